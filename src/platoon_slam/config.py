@@ -1,0 +1,362 @@
+"""Typed configuration: pydantic sections, YAML in and out, unknown keys rejected by name.
+
+Every model forbids extra keys, so a typo such as ``lenght`` is an error that names the key
+rather than a silently ignored value.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal, Optional, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import ConfigError
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Probability = Annotated[float, Field(ge=0, le=1)]
+Material = Literal["sand", "rock", "concrete"]
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _check_range(name: str, pair: tuple[float, float]) -> None:
+    lo, hi = pair
+    if not (0 < lo <= hi):
+        raise ValueError(f"{name} must be [min, max] with 0 < min <= max, got [{lo}, {hi}]")
+
+
+# ----------------------------------------------------------------------------- worlds
+
+
+class FeaturelessSection(Section):
+    """A straight stretch with smooth walls: the degenerate case for ICP along the axis."""
+
+    start: NonNegative = 10.0  # metres along the centreline
+    length: Positive = 10.0
+    roughness_scale: NonNegative = 0.05  # multiplies the wall roughness inside the stretch
+
+
+class Collapse(Section):
+    """A breakdown pile: a mound of rubble on the floor the robots climb over."""
+
+    at: NonNegative = 20.0
+    length: Positive = 4.0
+    height: Positive = 0.4
+    boulders: Annotated[int, Field(ge=0)] = 25
+
+
+class Skylight(Section):
+    """An opening in the ceiling with a shaft to the surface: rays escape through it."""
+
+    at: NonNegative = 16.0
+    length: Positive = 2.0
+    width_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.5  # of the local tube width
+    depth: Positive = 6.0  # the shaft's height above the ceiling (Pisgah: 6 m to the surface)
+
+
+class Branch(Section):
+    """A side passage leaving the main tube; the robots stay in the main tube."""
+
+    at: NonNegative = 12.0
+    angle_deg: Annotated[float, Field(ge=20, le=90)] = 45.0
+    side: Literal["left", "right"] = "left"
+    length: Positive = 8.0
+    width: Positive = 1.8
+    height: Positive = 1.5
+
+
+class LavaTubeWorld(Section):
+    """A procedural lava tube like Pisgah's (paper Sec. 4.3)."""
+
+    type: Literal["lava-tube"] = "lava-tube"
+    seed: Optional[int] = None  # defaults to the run's seed
+    length: Positive = 32.0
+    width_range: tuple[float, float] = (2.0, 4.0)
+    # Floor-to-roof height anywhere in a cross-section; the roof curves down to the walls,
+    # so the low end of the range is reached at the sides.
+    height_range: tuple[float, float] = (0.30, 3.0)
+    clearance: Positive = 0.9  # least floor-to-roof height on the centreline (robots pass)
+    floor_elevation_change: NonNegative = 0.5
+    max_pitch_deg: Annotated[float, Field(gt=0, le=45)] = 20.0
+    meander_deg: NonNegative = 30.0  # amplitude of the centreline's heading variation
+    bend_wavelength: Positive = 14.0  # metres between bends
+    roughness: NonNegative = 1.0  # multiplies the multi-scale wall roughness
+    rocks_per_metre: NonNegative = 1.5
+    station_spacing: Annotated[float, Field(gt=0.01, le=1.0)] = 0.1
+    featureless: Optional[FeaturelessSection] = None
+    collapse: Optional[Collapse] = None
+    skylight: Optional[Skylight] = None
+    branch: Optional[Branch] = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "LavaTubeWorld":
+        _check_range("width_range", self.width_range)
+        _check_range("height_range", self.height_range)
+        if self.clearance > self.height_range[1]:
+            raise ValueError(
+                f"clearance {self.clearance} exceeds height_range max {self.height_range[1]}"
+            )
+        for name in ("featureless", "collapse", "skylight", "branch"):
+            feature = getattr(self, name)
+            if feature is None:
+                continue
+            start = getattr(feature, "start", getattr(feature, "at", 0.0))
+            extent = getattr(feature, "length", 0.0) if name != "branch" else 0.0
+            if start + extent > self.length - 1.0 or start < 1.0:
+                raise ValueError(
+                    f"{name} spans {start}..{start + extent} m but must lie within "
+                    f"1..{self.length - 1.0} m of the {self.length} m tube"
+                )
+        return self
+
+
+class HallwayWorld(Section):
+    """The paper's rectangular hallway loop (Sec. 4.1), measured along the corridor centreline."""
+
+    type: Literal["hallway"] = "hallway"
+    seed: Optional[int] = None
+    size_x: Positive = 21.96
+    size_y: Positive = 17.86
+    width: Positive = 2.0
+    height: Positive = 3.0
+    door_spacing: Positive = 4.0  # metres between door recesses along the walls
+    pillar_spacing: Positive = 6.0
+
+    @model_validator(mode="after")
+    def _check(self) -> "HallwayWorld":
+        if self.width >= min(self.size_x, self.size_y):
+            raise ValueError(f"width {self.width} leaves no inner block in the loop")
+        return self
+
+
+class SandpitWorld(Section):
+    """An open, flat sand area for calibration experiments (Sec. 4.2)."""
+
+    type: Literal["sandpit"] = "sandpit"
+    seed: Optional[int] = None
+    size: Positive = 20.0
+    ripple_amplitude: NonNegative = 0.005
+    path_length: Positive = 10.0  # a straight run along +x through the middle
+
+
+class MeshWorld(Section):
+    """A user's own mesh (PLY/OBJ/STL) as a world."""
+
+    type: Literal["mesh"] = "mesh"
+    seed: Optional[int] = None
+    path: Optional[Path] = None
+    scale: Positive = 1.0  # multiply vertex coordinates (e.g. 0.01 for a mesh in cm)
+    start: Optional[tuple[float, float, float]] = None  # x, y, yaw (rad); default: computed
+    waypoints: Optional[list[tuple[float, float]]] = None  # default: computed along free space
+    floor_material: Material = "rock"
+    grid_resolution: Annotated[float, Field(gt=0.02, le=1.0)] = 0.2
+
+    @model_validator(mode="after")
+    def _check(self) -> "MeshWorld":
+        if self.path is None:
+            raise ValueError("world.path must name a mesh file (PLY, OBJ or STL)")
+        return self
+
+
+WorldConfig = Annotated[
+    Union[LavaTubeWorld, HallwayWorld, SandpitWorld, MeshWorld], Field(discriminator="type")
+]
+WORLD_TYPES = {"lava-tube": LavaTubeWorld, "hallway": HallwayWorld, "sandpit": SandpitWorld, "mesh": MeshWorld}
+
+
+# ----------------------------------------------------------------------------- robots, sensors
+
+
+class PlatformConfig(Section):
+    """Dr. Robot Jaguar Lite (paper Sec. 4): tracked differential drive."""
+
+    length: Positive = 0.64  # vendor footprint 640 x 538 x 176 mm
+    width: Positive = 0.538
+    body_height: Positive = 0.176
+    track_width: Positive = 0.45  # between track centre lines
+    sprocket_radius: Positive = 0.0825
+    encoder_ticks_per_rev: Annotated[int, Field(gt=0)] = 2048
+    speed: Positive = 0.3  # m/s
+    turn_rate: Positive = 0.5  # rad/s
+    laser_mount: tuple[float, float, float] = (0.12, 0.0, 0.28)  # tilt axis in base_link
+    imu_mount: tuple[float, float, float] = (0.0, 0.0, 0.10)
+
+
+class LaserConfig(Section):
+    """Hokuyo URG-04LX class (20-4000 mm, 240 deg, 683 steps of 360/1024 deg)."""
+
+    beams: Annotated[int, Field(gt=1)] = 683
+    angle_increment_deg: Positive = 360.0 / 1024.0
+    range_min: Positive = 0.02
+    range_max: Positive = 4.0
+    scan_time: Positive = 0.1
+    # "urg04lx": the datasheet accuracy (10 mm below 1 m, 1 % of range above) taken as 1 sigma;
+    # "percent": sigma = noise_percent % of range (the paper's "3% error"); "none": exact.
+    noise: Literal["urg04lx", "percent", "none"] = "urg04lx"
+    noise_percent: NonNegative = 3.0
+    range_resolution: NonNegative = 0.001  # the sensor reports whole millimetres
+    dropout_probability: Probability = 0.002
+    max_incidence_deg: Annotated[float, Field(gt=0, le=90)] = 82.0  # grazing beams return nothing
+    mixed_pixel_probability: Probability = 0.6
+    mixed_pixel_edge: Positive = 0.05  # depth jump within one beam footprint that mixes returns
+    beam_footprint_deg: NonNegative = 0.25  # half-width of the beam footprint in the scan plane
+
+    @model_validator(mode="after")
+    def _check(self) -> "LaserConfig":
+        if self.range_min >= self.range_max:
+            raise ValueError(f"range_min {self.range_min} must be below range_max {self.range_max}")
+        return self
+
+
+class ServoConfig(Section):
+    """Tilt servo under the laser; positive tilt raises the scan plane (joint axis -y)."""
+
+    sweep_min_deg: float = -30.0
+    sweep_max_deg: float = 90.0
+    step_deg: Positive = 5.0  # paper Sec. 4.4
+    resolution_deg: Positive = 300.0 / 1024.0  # a Dynamixel-class 10-bit servo
+    backlash_deg: NonNegative = 0.1  # 1 sigma of the true angle about the commanded one
+    speed_dps: Positive = 60.0
+    settle_time: NonNegative = 0.2
+    panel_scan_tilt_deg: float = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> "ServoConfig":
+        if self.sweep_min_deg > self.sweep_max_deg:
+            raise ValueError("sweep_min_deg must not exceed sweep_max_deg")
+        return self
+
+
+class ImuConfig(Section):
+    """9-DoF IMU (SparkFun Razor class); its AHRS yaw drifts underground."""
+
+    rate: Annotated[float, Field(gt=0, le=200)] = 10.0  # also the odometry and ground-truth rate
+    roll_pitch_bias_deg: NonNegative = 0.5  # constant per run, per axis (1 sigma)
+    roll_pitch_noise_deg: NonNegative = 0.3
+    yaw_drift_deg_per_min: NonNegative = 1.0  # 1 sigma of a constant drift rate
+    yaw_random_walk_deg: NonNegative = 0.05  # per sqrt(s)
+    gyro_bias_dps: NonNegative = 0.2
+    gyro_noise_dps: NonNegative = 0.1
+    accel_noise: NonNegative = 0.05  # m/s^2
+
+
+class SlipConfig(Section):
+    """Terrain-dependent slip of tracks (fractions; yaw terms in degrees per metre)."""
+
+    slip_mean: Annotated[float, Field(ge=0, lt=1)]
+    slip_sigma: NonNegative
+    yaw_bias_deg_per_m: float
+    yaw_sigma_deg_per_m: NonNegative
+    turn_slip_mean: Annotated[float, Field(ge=0, lt=1)]
+    turn_slip_sigma: NonNegative
+
+
+def _default_slip() -> dict[str, SlipConfig]:
+    return {
+        # Fine sand: large random, biased slip (paper Sec. 1, 4.4).
+        "sand": SlipConfig(slip_mean=0.25, slip_sigma=0.10, yaw_bias_deg_per_m=2.0,
+                           yaw_sigma_deg_per_m=4.0, turn_slip_mean=0.30, turn_slip_sigma=0.10),
+        "rock": SlipConfig(slip_mean=0.08, slip_sigma=0.05, yaw_bias_deg_per_m=0.5,
+                           yaw_sigma_deg_per_m=2.0, turn_slip_mean=0.10, turn_slip_sigma=0.05),
+        "concrete": SlipConfig(slip_mean=0.02, slip_sigma=0.01, yaw_bias_deg_per_m=0.2,
+                               yaw_sigma_deg_per_m=0.3, turn_slip_mean=0.03, turn_slip_sigma=0.02),
+    }
+
+
+class PanelConfig(Section):
+    """Target panel on the lead, facing backwards (paper Sec. 3)."""
+
+    width: Positive = 0.40
+    height: Positive = 0.30
+    centre_height: Positive = 0.28  # above base_link: the follower's laser height
+    offset_x: float = -0.34  # behind base_link, just past the rear of the body
+
+
+class PlatoonConfig(Section):
+    """The 3-step platoon cycle (paper Sec. 3.1)."""
+
+    robots: Annotated[int, Field(ge=2, le=8)] = 2
+    lead_step: Positive = 0.85  # distance the lead moves in step 1 (37 scans in 32 m, Sec. 4.3)
+    follow_gap: Positive = 1.0  # centre-to-centre distance behind the robot ahead after step 2
+    max_separation: Positive = 2.5  # paper Sec. 4.2: error stays ~2 cm below this
+    max_relative_angle_deg: Positive = 30.0
+    cycles: Optional[Annotated[int, Field(ge=1)]] = None  # default: as far as the path goes
+
+
+class SimulationConfig(Section):
+    seed: int = 0
+    world: WorldConfig = Field(default_factory=LavaTubeWorld)
+    platform: PlatformConfig = Field(default_factory=PlatformConfig)
+    laser: LaserConfig = Field(default_factory=LaserConfig)
+    servo: ServoConfig = Field(default_factory=ServoConfig)
+    imu: ImuConfig = Field(default_factory=ImuConfig)
+    slip: dict[Material, SlipConfig] = Field(default_factory=_default_slip)
+    panel: PanelConfig = Field(default_factory=PanelConfig)
+    platoon: PlatoonConfig = Field(default_factory=PlatoonConfig)
+
+    @property
+    def world_seed(self) -> int:
+        return self.seed if self.world.seed is None else self.world.seed
+
+
+# ----------------------------------------------------------------------------- YAML in / out
+
+
+def _format_errors(err: ValidationError, source: str) -> str:
+    parts = []
+    for e in err.errors():
+        # Drop the discriminator tag pydantic inserts after "world" (e.g. world.lava-tube.x).
+        loc = [str(p) for p in e["loc"] if str(p) not in WORLD_TYPES]
+        key = ".".join(loc)
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            parts.append(f"unknown key '{key}'")
+        else:
+            parts.append(f"'{key}': {msg}" if key else msg)
+    return f"{source}: " + "; ".join(parts)
+
+
+def validate(data: dict, source: str = "config") -> SimulationConfig:
+    """Build a SimulationConfig from a plain dict, raising ConfigError that names the key."""
+    try:
+        return SimulationConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(err, source)) from None
+
+
+def load(path: Path) -> SimulationConfig:
+    """Read a YAML configuration file."""
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read configuration ({err.strerror})") from None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML ({err})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections at the top level")
+    return validate(data, str(path))
+
+
+def merge(base: dict, override: dict) -> dict:
+    """Recursive dict merge: override's leaves win."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def to_dict(config: BaseModel) -> dict:
+    return config.model_dump(mode="json")
+
+
+def dump(config: BaseModel) -> str:
+    """YAML text that `load` reads back to an equal configuration."""
+    return yaml.safe_dump(to_dict(config), sort_keys=False)

@@ -1,0 +1,53 @@
+"""SE(3) on homogeneous (4,4) matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import rotations
+
+
+def from_rt(rot: np.ndarray, trans) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = rot
+    out[:3, 3] = trans
+    return out
+
+
+def from_xyz_rpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
+    return from_rt(rotations.from_rpy(roll, pitch, yaw), [x, y, z])
+
+
+def inverse(pose: np.ndarray) -> np.ndarray:
+    rot_t = pose[:3, :3].T
+    return from_rt(rot_t, -rot_t @ pose[:3, 3])
+
+
+def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply T_a_b to (N,3) points expressed in b; returns them in a."""
+    return points @ pose[:3, :3].T + pose[:3, 3]
+
+
+def _left_jacobian(omega: np.ndarray) -> np.ndarray:
+    theta = float(np.linalg.norm(omega))
+    k = rotations.hat(omega)
+    if theta < 1e-6:
+        return np.eye(3) + 0.5 * k + k @ k / 6.0
+    return (
+        np.eye(3)
+        + (1.0 - np.cos(theta)) / theta**2 * k
+        + (theta - np.sin(theta)) / theta**3 * k @ k
+    )
+
+
+def exp(tangent: np.ndarray) -> np.ndarray:
+    """Exponential map of [v (3), omega (3)] to a pose matrix."""
+    v, omega = np.asarray(tangent[:3]), np.asarray(tangent[3:])
+    return from_rt(rotations.so3_exp(omega), _left_jacobian(omega) @ v)
+
+
+def log(pose: np.ndarray) -> np.ndarray:
+    """Logarithm of a pose matrix to [v (3), omega (3)]."""
+    omega = rotations.so3_log(pose[:3, :3])
+    v = np.linalg.solve(_left_jacobian(omega), pose[:3, 3])
+    return np.concatenate([v, omega])

@@ -1,0 +1,104 @@
+"""Writes a ROS 2 bag (MCAP storage) with rosbags: standard message types, no ROS install.
+
+The bag is written into a temporary folder beside the destination and moved into place only
+when the run succeeds, so a failed run never leaves a recording that looks complete.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from ..errors import RecordingError
+
+log = logging.getLogger(__name__)
+EPOCH = 1_767_225_600.0  # 2026-01-01T00:00:00Z: simulated time starts here, for every run
+TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
+T = TYPESTORE.types
+
+
+def ros_time(t: float):
+    ns = int(round((EPOCH + t) * 1e9))
+    return T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def header(t: float, frame_id: str):
+    return T["std_msgs/msg/Header"](stamp=ros_time(t), frame_id=frame_id)
+
+
+def pose_msg(position, quat):
+    return T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=float(position[0]), y=float(position[1]), z=float(position[2])),
+        orientation=T["geometry_msgs/msg/Quaternion"](x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3])),
+    )
+
+
+def vector3(v):
+    return T["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def covariance(diag) -> np.ndarray:
+    n = len(diag)
+    return np.diag(np.asarray(diag, dtype=np.float64)).reshape(n * n)
+
+
+class BagRecorder:
+    """Context manager: ``with BagRecorder(path) as rec: rec.write(topic, msgtype, msg, t)``.
+
+    ``path`` ending in ``.mcap`` gives a single MCAP file; any other path a rosbag2 folder.
+    """
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.counts: dict[str, int] = {}
+        self._connections = {}
+        self._tmp: Path | None = None
+        self._writer: Writer | None = None
+
+    def __enter__(self) -> "BagRecorder":
+        parent = self.path.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=parent))
+        except OSError as err:
+            raise RecordingError(f"{self.path}: cannot write here ({err.strerror})") from None
+        bag_dir = self._tmp / (self.path.stem if self.path.suffix == ".mcap" else self.path.name)
+        self._writer = Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._bag_dir = bag_dir
+        return self
+
+    def write(self, topic: str, msgtype: str, msg, t: float) -> None:
+        conn = self._connections.get(topic)
+        if conn is None:
+            conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
+            self._connections[topic] = conn
+        stamp = int(round((EPOCH + t) * 1e9))
+        self._writer.write(conn, stamp, TYPESTORE.serialize_cdr(msg, msgtype))
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            self._writer.close()
+            if exc_type is None:
+                self._move_into_place()
+        finally:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def _move_into_place(self) -> None:
+        source = self._bag_dir / f"{self._bag_dir.name}.mcap" if self.path.suffix == ".mcap" else self._bag_dir
+        try:
+            if self.path.is_dir():
+                shutil.rmtree(self.path)
+            elif self.path.exists():
+                self.path.unlink()
+            source.replace(self.path)
+        except OSError as err:
+            raise RecordingError(f"{self.path}: cannot move the finished recording into place ({err.strerror})") from None
+        log.info("wrote %s (%d messages)", self.path, sum(self.counts.values()))

@@ -1,0 +1,303 @@
+"""The simulated platoon: true robot states on the terrain, a shared clock, and the sensor
+messages each robot publishes, written to the recording as real robots would write them.
+
+Time advances in ticks of 1/imu.rate seconds. In every tick each robot publishes its IMU,
+encoder, odometry and ground-truth messages whether it moves or not; a moving robot's pose
+advances by one tick of its commanded motion, degraded by the slip of the floor under it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from .. import topics
+from ..config import SimulationConfig
+from ..geometry import rotations, se2, se3
+from ..platoon.procedure import Phase
+from ..types import EncoderReading, ImuSample, LaserScan
+from . import bodies
+from .raycast import RayCaster
+from .recorder import T, BagRecorder, covariance, header, pose_msg, vector3
+from .sensors import Encoders, ImuModel, LaserModel, ServoModel, TrackSlip
+from .worlds import World
+
+
+class RobotState:
+    def __init__(self, name: str, cfg: SimulationConfig, rng_seeds, carries_panel: bool):
+        rngs = [np.random.default_rng(s) for s in rng_seeds]
+        self.name = name
+        self.carries_panel = carries_panel
+        self.laser = LaserModel(cfg.laser, rngs[0])
+        self.servo = ServoModel(cfg.servo, rngs[1])
+        self.imu = ImuModel(cfg.imu, rngs[2])
+        self.slip_rng = rngs[3]
+        self.encoders = Encoders(cfg.platform)
+        self.xy = np.zeros(2)
+        self.yaw = 0.0
+        self.T_world_base = np.eye(4)
+        self.prev_rot = np.eye(3)
+        self.odom = np.zeros(3)  # x, y, theta integrated from encoder ticks by the driver
+        self.last_ticks = (0.0, 0.0)
+        self.last_imu: ImuSample | None = None
+        self.tilt_reported = 0.0
+
+
+class PlatoonSimulator:
+    def __init__(self, cfg: SimulationConfig, world: World, recorder: BagRecorder, seed_sequence):
+        self.cfg = cfg
+        self.world = world
+        self.rec = recorder
+        self.dt = 1.0 / cfg.imu.rate
+        self.t = 0.0
+        names = topics.robot_names(cfg.platoon.robots)
+        seeds = seed_sequence.spawn(len(names))
+        self.robots = [
+            RobotState(name, cfg, seeds[i].spawn(4), carries_panel=i < len(names) - 1)
+            for i, name in enumerate(names)
+        ]
+        self._body = bodies.body_mesh(cfg.platform)
+        self._head = bodies.laser_head_mesh(cfg.platform)
+        self._panel = bodies.panel_mesh(cfg.panel)
+        self._dynamic: tuple[int, list[RayCaster]] | None = None
+        self._motion_version = 0
+        self.platoon_log: list[dict] = []
+
+    # ------------------------------------------------------------------ placement and truth
+
+    def place(self, index: int, x: float, y: float, yaw: float, z_hint: float) -> None:
+        robot = self.robots[index]
+        robot.xy = np.array([x, y], float)
+        robot.yaw = float(yaw)
+        robot.T_world_base = self._settle(robot.xy, robot.yaw, z_hint)
+        robot.prev_rot = robot.T_world_base[:3, :3]
+        self._motion_version += 1
+
+    def true_pose2d(self, index: int) -> np.ndarray:
+        r = self.robots[index]
+        return np.array([r.xy[0], r.xy[1], r.yaw])
+
+    def _settle(self, xy: np.ndarray, yaw: float, z_hint: float) -> np.ndarray:
+        """Rest the robot on the floor: highest contact under each quarter of each track."""
+        p = self.cfg.platform
+        xs = np.linspace(-p.length / 2, p.length / 2, 8)
+        c, s = math.cos(yaw), math.sin(yaw)
+        local = np.array([(x, side * p.track_width / 2) for side in (1, -1) for x in xs])
+        world_xy = xy + local @ np.array([[c, -s], [s, c]]).T
+        z = self.world.floor_heights(world_xy, z_hint + 0.35)
+        z = np.where(np.isfinite(z), z, z_hint)
+        quarters = z.reshape(2, 2, 4).max(axis=2)  # [left, right] x [rear, front]
+        qx = np.array([-p.length / 4, p.length / 4])
+        qy = np.array([p.track_width / 2, -p.track_width / 2])
+        A = np.array([[1.0, qx[j], qy[i]] for i in range(2) for j in range(2)])
+        a, b, cy = np.linalg.lstsq(A, quarters.ravel(), rcond=None)[0]
+        pitch = -math.atan(b)  # REP-103: positive pitch puts the nose down
+        roll = math.atan(cy * math.cos(pitch))
+        return se3.from_xyz_rpy(xy[0], xy[1], a, roll, pitch, yaw)
+
+    # ------------------------------------------------------------------ clock and publishing
+
+    def tick(self) -> None:
+        self.t += self.dt
+        for robot in self.robots:
+            self._publish_state(robot)
+
+    def wait(self, duration: float) -> None:
+        for _ in range(max(1, math.ceil(duration / self.dt - 1e-9))):
+            self.tick()
+
+    def _publish_state(self, robot: RobotState) -> None:
+        t, name, rot = self.t, robot.name, robot.T_world_base[:3, :3]
+        omega = rotations.so3_log(robot.prev_rot.T @ rot) / self.dt
+        robot.prev_rot = rot
+        quat, gyro, accel = robot.imu.measure(t, self.dt, rot, omega)
+        robot.last_imu = ImuSample(t, quat, gyro, accel)
+        ic = self.cfg.imu
+        rp_var = math.radians(math.hypot(ic.roll_pitch_bias_deg, ic.roll_pitch_noise_deg)) ** 2
+        self.rec.write(topics.imu(name), "sensor_msgs/msg/Imu", T["sensor_msgs/msg/Imu"](
+            header=header(t, f"{name}/imu_link"),
+            orientation=pose_msg((0, 0, 0), quat).orientation,
+            orientation_covariance=covariance([rp_var, rp_var, math.radians(10.0) ** 2]),
+            angular_velocity=vector3(gyro),
+            angular_velocity_covariance=covariance([math.radians(ic.gyro_noise_dps) ** 2] * 3),
+            linear_acceleration=vector3(accel),
+            linear_acceleration_covariance=covariance([ic.accel_noise**2] * 3),
+        ), t)
+        self._publish_odometry(robot)
+        gt_quat = rotations.to_quaternion(rot)
+        self.rec.write(topics.gt_pose(name), "geometry_msgs/msg/PoseStamped", T["geometry_msgs/msg/PoseStamped"](
+            header=header(t, "world"), pose=pose_msg(robot.T_world_base[:3, 3], gt_quat)), t)
+
+    def _publish_odometry(self, robot: RobotState) -> None:
+        """The driver's dead reckoning from encoder ticks (what a real robot's odom topic holds)."""
+        p, t, name = self.cfg.platform, self.t, robot.name
+        left, right = robot.encoders.read()
+        dl = (left - robot.last_ticks[0]) * p.sprocket_radius
+        dr = (right - robot.last_ticks[1]) * p.sprocket_radius
+        robot.last_ticks = (left, right)
+        ds, dth = 0.5 * (dl + dr), (dr - dl) / p.track_width
+        x, y, th = robot.odom
+        robot.odom = np.array([x + ds * math.cos(th + dth / 2), y + ds * math.sin(th + dth / 2), float(se2.wrap_angle(th + dth))])
+        quat = rotations.to_quaternion(rotations.rot_z(robot.odom[2]))
+        self.rec.write(topics.wheels(name), "sensor_msgs/msg/JointState", T["sensor_msgs/msg/JointState"](
+            header=header(t, f"{name}/base_link"),
+            name=[f"{name}/left_track_joint", f"{name}/right_track_joint"],
+            position=np.array([left, right]), velocity=np.array([dl, dr]) / p.sprocket_radius / self.dt,
+            effort=np.zeros(0)), t)
+        Twist = T["geometry_msgs/msg/Twist"]
+        self.rec.write(topics.odom(name), "nav_msgs/msg/Odometry", T["nav_msgs/msg/Odometry"](
+            header=header(t, f"{name}/odom"), child_frame_id=f"{name}/base_link",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                pose=pose_msg((robot.odom[0], robot.odom[1], 0.0), quat),
+                covariance=covariance([0.05, 0.05, 1e6, 1e6, 1e6, 0.1])),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=Twist(linear=vector3((ds / self.dt, 0, 0)), angular=vector3((0, 0, dth / self.dt))),
+                covariance=covariance([0.01, 1e6, 1e6, 1e6, 1e6, 0.01]))), t)
+
+    # ------------------------------------------------------------------ actions
+
+    def drive(self, index: int, distance: float, angle: float) -> None:
+        """Execute one command: turn in place by ``angle`` or drive ``distance``, in ticks."""
+        p = self.cfg.platform
+        robot = self.robots[index]
+        duration = abs(distance) / p.speed + abs(angle) / p.turn_rate
+        n = max(1, math.ceil(duration / self.dt - 1e-9))
+        slips: dict[str, TrackSlip] = {}
+        dc, da = distance / n, angle / n
+        for _ in range(n):
+            material = self.world.material_at(*robot.xy)
+            if material not in slips:
+                slips[material] = TrackSlip(self.cfg.slip[material], robot.slip_rng)
+            slip = slips[material]
+            robot.encoders.drive(dc - da * p.track_width / 2, dc + da * p.track_width / 2)
+            forward = dc * (1.0 - slip.forward)
+            dyaw = da * (1.0 - slip.turn) + dc * slip.yaw_per_m
+            mid = robot.yaw + dyaw / 2
+            robot.xy = robot.xy + forward * np.array([math.cos(mid), math.sin(mid)])
+            robot.yaw = float(se2.wrap_angle(robot.yaw + dyaw))
+            robot.T_world_base = self._settle(robot.xy, robot.yaw, robot.T_world_base[2, 3])
+            self._motion_version += 1
+            self.tick()
+
+    def _casters(self) -> list[RayCaster]:
+        """The world plus every robot's body and panel at its current pose."""
+        if self._dynamic is None or self._dynamic[0] != self._motion_version:
+            meshes = []
+            for robot in self.robots:
+                parts = [self._body, self._head] + ([self._panel] if robot.carries_panel else [])
+                for part in parts:
+                    meshes.append(part.copy().apply_transform(robot.T_world_base))
+            self._dynamic = (self._motion_version, [self.world.caster, RayCaster(meshes)])
+        return self._dynamic[1]
+
+    def laser_pose(self, robot: RobotState) -> np.ndarray:
+        return robot.T_world_base @ bodies.T_base_tilt(self.cfg.platform) @ bodies.T_tilt_laser(robot.servo.angle)
+
+    def scan(self, index: int, tilt: float) -> LaserScan:
+        robot = self.robots[index]
+        travel, reported = robot.servo.move_to(tilt)
+        if travel > 0.0 and abs(reported - robot.tilt_reported) > 1e-9:
+            self.wait(travel)
+        robot.tilt_reported = reported
+        T_world_laser = self.laser_pose(robot)
+        centre, cos_inc, edge_a, edge_b = robot.laser.true_ranges(self._casters(), T_world_laser)
+        ranges = robot.laser.measure(centre, cos_inc, edge_a, edge_b)
+        lc = self.cfg.laser
+        t, name = self.t, robot.name
+        scan = LaserScan(t, f"{name}/laser", robot.laser.angle_min, robot.laser.increment,
+                         lc.range_min, lc.range_max, ranges, reported)
+        self.rec.write(topics.tilt(name), "sensor_msgs/msg/JointState", T["sensor_msgs/msg/JointState"](
+            header=header(t, f"{name}/tilt_base"), name=[f"{name}/tilt_joint"],
+            position=np.array([reported]), velocity=np.zeros(0), effort=np.zeros(0)), t)
+        self.rec.write(topics.scan(name), "sensor_msgs/msg/LaserScan", T["sensor_msgs/msg/LaserScan"](
+            header=header(t, f"{name}/laser"), angle_min=scan.angle_min,
+            angle_max=scan.angle_min + scan.angle_increment * (lc.beams - 1),
+            angle_increment=scan.angle_increment, time_increment=lc.scan_time / 1024.0,
+            scan_time=lc.scan_time, range_min=lc.range_min, range_max=lc.range_max,
+            ranges=ranges.astype(np.float32), intensities=np.zeros(0, np.float32)), t)
+        if index > 0:
+            self._log_platoon_geometry(index, centre, T_world_laser)
+        self.wait(lc.scan_time)
+        return scan
+
+    def _log_platoon_geometry(self, index: int, centre_ranges, T_world_laser) -> None:
+        """Ground truth of a panel scan: separation, angles, and beams that hit the panel."""
+        ahead, me = self.robots[index - 1], self.robots[index]
+        panel = RayCaster(self._panel.copy().apply_transform(ahead.T_world_base))
+        angles = me.laser.angles
+        dirs = np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)]) @ T_world_laser[:3, :3].T
+        d_panel = panel.distances(np.broadcast_to(T_world_laser[:3, 3], dirs.shape), dirs, 10.0)
+        on_panel = np.isfinite(d_panel) & np.isclose(d_panel, centre_ranges, rtol=0.0, atol=1e-4)
+        rel = se2.inverse(se2.from_xytheta(*self.true_pose2d(index))) @ se2.from_xytheta(*self.true_pose2d(index - 1))
+        dx, dy, dth = se2.to_xytheta(rel)
+        pc = self.cfg.platoon
+        entry = {
+            "t": round(self.t, 3), "observer": me.name, "target": ahead.name,
+            "separation_m": round(float(math.hypot(dx, dy)), 4),
+            "bearing_deg": round(math.degrees(math.atan2(dy, dx)), 3),
+            "heading_difference_deg": round(math.degrees(dth), 3),
+            "panel_beams": int(on_panel.sum()),
+        }
+        entry["within_limits"] = bool(
+            entry["separation_m"] < pc.max_separation
+            and abs(entry["bearing_deg"]) < pc.max_relative_angle_deg
+            and abs(entry["heading_difference_deg"]) < pc.max_relative_angle_deg
+        )
+        self.platoon_log.append(entry)
+        self.rec.write(topics.GT_PLATOON, "std_msgs/msg/String", T["std_msgs/msg/String"](data=json.dumps(entry)), self.t)
+
+    # ------------------------------------------------------------------ recording extras
+
+    def phase(self, cycle: int, phase: Phase, robot: str, event: str) -> None:
+        data = json.dumps({"cycle": cycle, "phase": phase.value, "robot": robot, "event": event})
+        self.rec.write(topics.PHASE, "std_msgs/msg/String", T["std_msgs/msg/String"](data=data), self.t)
+
+    def publish_static(self) -> None:
+        """tf_static mounts and, under /ground_truth/, the world's description and centreline."""
+        p = self.cfg.platform
+        transforms = []
+        for robot in self.robots:
+            frames = [("tilt_base", bodies.T_base_tilt(p)), ("imu_link", bodies.T_base_imu(p))]
+            if robot.carries_panel:
+                frames.append(("panel", bodies.T_base_panel(self.cfg.panel)))
+            for child, pose in frames:
+                transforms.append(T["geometry_msgs/msg/TransformStamped"](
+                    header=header(0.0, f"{robot.name}/base_link"), child_frame_id=f"{robot.name}/{child}",
+                    transform=T["geometry_msgs/msg/Transform"](
+                        translation=vector3(pose[:3, 3]), rotation=pose_msg((0, 0, 0), rotations.to_quaternion(pose[:3, :3])).orientation)))
+        self.rec.write(topics.TF_STATIC, "tf2_msgs/msg/TFMessage", T["tf2_msgs/msg/TFMessage"](transforms=transforms), 0.0)
+        world = {"name": self.world.name, "spec": self.world.spec, "length_m": self.world.length,
+                 "closed": self.world.closed, **self.world.facts}
+        self.rec.write(topics.GT_WORLD, "std_msgs/msg/String", T["std_msgs/msg/String"](data=json.dumps(world)), 0.0)
+        poses = [T["geometry_msgs/msg/PoseStamped"](header=header(0.0, "world"), pose=pose_msg(pt, (0, 0, 0, 1)))
+                 for pt in self.world.centreline[::4]]
+        self.rec.write(topics.GT_CENTRELINE, "nav_msgs/msg/Path", T["nav_msgs/msg/Path"](header=header(0.0, "world"), poses=poses), 0.0)
+
+
+class SimRobot:
+    """The ``Robot`` interface over one simulated robot."""
+
+    def __init__(self, sim: PlatoonSimulator, index: int):
+        self.sim = sim
+        self.index = index
+        self.name = sim.robots[index].name
+
+    def move(self, distance: float) -> None:
+        if abs(distance) > 1e-9:
+            self.sim.drive(self.index, distance, 0.0)
+
+    def turn(self, angle: float) -> None:
+        if abs(angle) > 1e-9:
+            self.sim.drive(self.index, 0.0, angle)
+
+    def scan(self, tilt: float) -> LaserScan:
+        return self.sim.scan(self.index, tilt)
+
+    def read_imu(self) -> ImuSample:
+        return self.sim.robots[self.index].last_imu
+
+    def read_encoders(self) -> EncoderReading:
+        left, right = self.sim.robots[self.index].encoders.read()
+        return EncoderReading(self.sim.t, left, right)

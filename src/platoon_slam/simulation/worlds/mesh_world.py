@@ -1,0 +1,195 @@
+"""A user's mesh (PLY, OBJ, STL) as a world, with a path given or computed along free space.
+
+Free space is found on a grid: a ray cast up from below the mesh meets the floor first and the
+roof next; a cell is free where that gap lets a robot pass and the floor is not too steep.
+Cells closer to a wall than half the robot's width are dropped. The path runs between the two
+ends of the longest geodesic (a double Dijkstra sweep) through the connected free space that
+holds the start, with edge costs that keep it away from the walls.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.ndimage import distance_transform_edt, label, uniform_filter1d
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from ...config import MeshWorld
+from ...errors import WorldError
+from ..raycast import RayCaster
+from .base import World, resample_polyline
+
+MIN_GAP = 0.6  # floor-to-roof room a robot needs (m)
+MAX_STEP_SLOPE = np.tan(np.radians(25.0))
+ROBOT_HALF_WIDTH = 0.35
+
+
+def load_mesh(path: Path, scale: float = 1.0) -> trimesh.Trimesh:
+    path = Path(path)
+    if not path.is_file():
+        raise WorldError(f"{path}: mesh file not found")
+    if path.suffix.lower() not in (".ply", ".obj", ".stl", ".off", ".glb"):
+        raise WorldError(f"{path}: expected a PLY, OBJ or STL mesh, got '{path.suffix}'")
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as err:  # trimesh raises many types for corrupt files
+        raise WorldError(f"{path}: cannot read mesh ({err})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise WorldError(f"{path}: the file holds no triangles")
+    if scale != 1.0:
+        mesh.apply_scale(scale)
+    return mesh
+
+
+def generate(cfg: MeshWorld, seed: int) -> World:
+    mesh = load_mesh(cfg.path, cfg.scale)
+    caster = RayCaster(mesh)
+    grid = _free_space_grid(mesh, caster, cfg.grid_resolution, None if cfg.start is None else cfg.start[:2])
+    if cfg.waypoints:
+        start = np.array(cfg.start[:2]) if cfg.start else np.asarray(cfg.waypoints[0], float)
+        xy = np.vstack([start, np.asarray(cfg.waypoints, float)])
+        for k, (x, y) in enumerate(xy):
+            if not grid.is_free(x, y):
+                raise WorldError(f"world.waypoints[{max(k - 1, 0)}] ({x:.2f}, {y:.2f}) is not in free space")
+        path = resample_polyline(xy, 0.05)
+    else:
+        path = grid.longest_path(None if cfg.start is None else cfg.start[:2])
+    z = grid.floor_at(path)
+    centreline = np.column_stack([path, z])
+    spec = {"type": "mesh", "seed": seed, **cfg.model_dump(mode="json", exclude={"seed", "type"})}
+    return World(f"mesh:{Path(cfg.path).name}", mesh, centreline, False, cfg.floor_material, spec)
+
+
+class _FreeGrid:
+    def __init__(self, origin, res, floor, free):
+        self.origin, self.res, self.floor, self.free = origin, res, floor, free
+
+    def cell(self, x, y):
+        return (int(round((x - self.origin[0]) / self.res)), int(round((y - self.origin[1]) / self.res)))
+
+    def is_free(self, x, y) -> bool:
+        i, j = self.cell(x, y)
+        return 0 <= i < self.free.shape[0] and 0 <= j < self.free.shape[1] and bool(self.free[i, j])
+
+    def floor_at(self, xy) -> np.ndarray:
+        idx = np.array([self.cell(x, y) for x, y in xy])
+        idx = np.clip(idx, 0, np.array(self.free.shape) - 1)
+        return self.floor[idx[:, 0], idx[:, 1]]
+
+    def longest_path(self, start_xy) -> np.ndarray:
+        labels, count = label(self.free, structure=np.ones((3, 3)))
+        if count == 0:
+            raise WorldError("the mesh has no free space wide and high enough for the robots")
+        if start_xy is not None:
+            if not self.is_free(*start_xy):
+                raise WorldError(f"world.start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) is too close to a wall or not drivable")
+            component = labels[self.cell(*start_xy)]
+        else:
+            component = np.argmax(np.bincount(labels.ravel())[1:]) + 1
+        cells = np.argwhere(labels == component)
+        graph, index = self._graph(cells)
+        first = index[self.cell(*start_xy)] if start_xy is not None else 0
+        dist, _ = dijkstra(graph, indices=first, return_predecessors=True)
+        a = first if start_xy is not None else int(np.argmax(np.where(np.isinf(dist), -1, dist)))
+        dist, pred = dijkstra(graph, indices=a, return_predecessors=True)
+        b = int(np.argmax(np.where(np.isinf(dist), -1, dist)))
+        chain = [b]
+        while chain[-1] != a:
+            chain.append(pred[chain[-1]])
+        xy = self.origin + cells[chain[::-1]] * self.res
+        if len(xy) < 3:
+            raise WorldError("the free space is too small for a platoon path")
+        xy = uniform_filter1d(xy, size=min(9, len(xy)), axis=0, mode="nearest")
+        return resample_polyline(xy, 0.05)
+
+    def _graph(self, cells):
+        clearance = distance_transform_edt(self.free) * self.res
+        index = {tuple(c): k for k, c in enumerate(cells)}
+        rows, cols, weights = [], [], []
+        for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            for k, (i, j) in enumerate(cells):
+                other = index.get((i + di, j + dj))
+                if other is not None:
+                    step = self.res * np.hypot(di, dj)
+                    c = min(clearance[i, j], clearance[i + di, j + dj])
+                    rows.append(k)
+                    cols.append(other)
+                    weights.append(step * (1.0 + 1.0 / max(c, 1e-3)))
+        n = len(cells)
+        graph = coo_matrix((weights, (rows, cols)), shape=(n, n)).tocsr()
+        return graph + graph.T, index
+
+
+def _column_floor(caster: RayCaster, x: float, y: float, z_below: float) -> float | None:
+    """Lowest floor in a column under at least MIN_GAP of room, from hits cast up from below."""
+    z = z_below
+    hits = []
+    for _ in range(32):
+        d = caster.distances(np.array([[x, y, z]]), np.array([[0.0, 0.0, 1.0]]))[0]
+        if not np.isfinite(d):
+            break
+        z += d + 1e-4
+        hits.append(z)
+    hits.append(np.inf)
+    for lower, upper in zip(hits[:-1], hits[1:]):
+        if upper - lower >= MIN_GAP:
+            return lower
+    return None
+
+
+def _seed_cell(mesh, caster, xs, ys, start_xy):
+    """The start's column, or the column nearest the mesh centre that has room above a floor."""
+    lo = mesh.bounds[0][2] - 1.0
+    if start_xy is not None:
+        z = _column_floor(caster, *start_xy, lo)
+        if z is None:
+            raise WorldError(f"world.start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) has no floor with room above it")
+        return np.argmin(np.abs(xs - start_xy[0])), np.argmin(np.abs(ys - start_xy[1])), z
+    centre = mesh.bounds.mean(axis=0)
+    order = sorted(((i, j) for i in range(0, len(xs), 2) for j in range(0, len(ys), 2)),
+                   key=lambda ij: (xs[ij[0]] - centre[0]) ** 2 + (ys[ij[1]] - centre[1]) ** 2)
+    for i, j in order[:4000]:
+        z = _column_floor(caster, xs[i], ys[j], lo)
+        if z is not None:
+            return i, j, z
+    raise WorldError("no free space found in the mesh: give world.start (x, y, yaw) inside it")
+
+
+def _free_space_grid(mesh, caster: RayCaster, res: float, start_xy=None) -> _FreeGrid:
+    """Grow the drivable floor from a seed cell, one ring of neighbours per wave."""
+    lo, hi = mesh.bounds
+    xs = np.arange(lo[0], hi[0] + res, res)
+    ys = np.arange(lo[1], hi[1] + res, res)
+    shape = (len(xs), len(ys))
+    floor = np.full(shape, np.nan)
+    i0, j0, z0 = _seed_cell(mesh, caster, xs, ys, start_xy)
+    floor[i0, j0] = z0
+    frontier = np.array([[i0, j0]])
+    offsets = np.array([(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj])
+    max_rise = MAX_STEP_SLOPE * res * np.sqrt(2) + 0.02
+    while len(frontier):
+        cand = (frontier[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+        parent = np.repeat(floor[frontier[:, 0], frontier[:, 1]], len(offsets))
+        ok = (cand[:, 0] >= 0) & (cand[:, 0] < shape[0]) & (cand[:, 1] >= 0) & (cand[:, 1] < shape[1])
+        cand, parent = cand[ok], parent[ok]
+        ok = np.isnan(floor[cand[:, 0], cand[:, 1]])
+        cand, parent = cand[ok], parent[ok]
+        cand, first = np.unique(cand, axis=0, return_index=True)
+        parent = parent[first]
+        if not len(cand):
+            break
+        top = parent + 0.5 * MIN_GAP
+        origins = np.column_stack([xs[cand[:, 0]], ys[cand[:, 1]], top])
+        down = caster.distances(origins, np.tile([0.0, 0.0, -1.0], (len(cand), 1)), 0.5 * MIN_GAP + max_rise)
+        z = top - down
+        roof = caster.distances(np.column_stack([origins[:, :2], z + 0.02]), np.tile([0.0, 0.0, 1.0], (len(cand), 1)), MIN_GAP)
+        good = np.isfinite(down) & (np.abs(z - parent) <= max_rise) & (roof + 0.02 >= MIN_GAP)
+        floor[cand[good, 0], cand[good, 1]] = z[good]
+        floor[cand[~good, 0], cand[~good, 1]] = np.inf  # visited, not drivable
+        frontier = cand[good]
+    free = np.isfinite(floor)
+    free &= distance_transform_edt(free) * res >= ROBOT_HALF_WIDTH
+    return _FreeGrid(np.array([xs[0], ys[0]]), res, np.where(np.isfinite(floor), floor, 0.0), free)
