@@ -330,7 +330,12 @@ def validate(data: dict, source: str = "config") -> SimulationConfig:
 
 
 def load(path: Path) -> SimulationConfig:
-    """Read a YAML configuration file."""
+    """Read and validate a YAML configuration file."""
+    return validate(read_yaml(path), str(path))
+
+
+def read_yaml(path: Path) -> dict:
+    """The raw mapping of a YAML configuration file (validated by the caller)."""
     try:
         data = yaml.safe_load(Path(path).read_text()) or {}
     except OSError as err:
@@ -339,7 +344,7 @@ def load(path: Path) -> SimulationConfig:
         raise ConfigError(f"{path}: not valid YAML ({err})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of sections at the top level")
-    return validate(data, str(path))
+    return data
 
 
 def merge(base: dict, override: dict) -> dict:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from scipy.ndimage import distance_transform_edt, label, uniform_filter1d
+from scipy.ndimage import distance_transform_edt, label, maximum_filter, uniform_filter1d
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -90,12 +90,19 @@ class _FreeGrid:
         else:
             component = np.argmax(np.bincount(labels.ravel())[1:]) + 1
         cells = np.argwhere(labels == component)
-        graph, index = self._graph(cells)
-        first = index[self.cell(*start_xy)] if start_xy is not None else 0
-        dist, _ = dijkstra(graph, indices=first, return_predecessors=True)
-        a = first if start_xy is not None else int(np.argmax(np.where(np.isinf(dist), -1, dist)))
-        dist, pred = dijkstra(graph, indices=a, return_predecessors=True)
-        b = int(np.argmax(np.where(np.isinf(dist), -1, dist)))
+        graph, index, clearance = self._graph(cells)
+        # Path ends lie on the medial ridge of the free space, not in its corners.
+        ridge = clearance >= 0.9 * maximum_filter(clearance, size=max(3, int(round(1.0 / self.res))))
+        on_ridge = ridge[cells[:, 0], cells[:, 1]]
+
+        def farthest(source: int) -> tuple[int, np.ndarray]:
+            dist, pred = dijkstra(graph, indices=source, return_predecessors=True)
+            reach = np.where(np.isinf(dist) | ~on_ridge, -1.0, dist)
+            return int(np.argmax(reach)), pred
+
+        first = index[self.cell(*start_xy)] if start_xy is not None else int(np.argmax(on_ridge))
+        a = first if start_xy is not None else farthest(first)[0]
+        b, pred = farthest(a)
         chain = [b]
         while chain[-1] != a:
             chain.append(pred[chain[-1]])
@@ -120,7 +127,7 @@ class _FreeGrid:
                     weights.append(step * (1.0 + 1.0 / max(c, 1e-3)))
         n = len(cells)
         graph = coo_matrix((weights, (rows, cols)), shape=(n, n)).tocsr()
-        return graph + graph.T, index
+        return graph + graph.T, index, clearance
 
 
 def _column_floor(caster: RayCaster, x: float, y: float, z_below: float) -> float | None:
@@ -158,6 +165,10 @@ def _seed_cell(mesh, caster, xs, ys, start_xy):
     raise WorldError("no free space found in the mesh: give world.start (x, y, yaw) inside it")
 
 
+def _unit(n: int, direction) -> np.ndarray:
+    return np.tile(np.asarray(direction, float), (n, 1))
+
+
 def _free_space_grid(mesh, caster: RayCaster, res: float, start_xy=None) -> _FreeGrid:
     """Grow the drivable floor from a seed cell, one ring of neighbours per wave."""
     lo, hi = mesh.bounds
@@ -172,7 +183,7 @@ def _free_space_grid(mesh, caster: RayCaster, res: float, start_xy=None) -> _Fre
     max_rise = MAX_STEP_SLOPE * res * np.sqrt(2) + 0.02
     while len(frontier):
         cand = (frontier[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
-        parent = np.repeat(floor[frontier[:, 0], frontier[:, 1]], len(offsets))
+        parent = np.repeat(frontier, len(offsets), axis=0)
         ok = (cand[:, 0] >= 0) & (cand[:, 0] < shape[0]) & (cand[:, 1] >= 0) & (cand[:, 1] < shape[1])
         cand, parent = cand[ok], parent[ok]
         ok = np.isnan(floor[cand[:, 0], cand[:, 1]])
@@ -181,12 +192,18 @@ def _free_space_grid(mesh, caster: RayCaster, res: float, start_xy=None) -> _Fre
         parent = parent[first]
         if not len(cand):
             break
-        top = parent + 0.5 * MIN_GAP
-        origins = np.column_stack([xs[cand[:, 0]], ys[cand[:, 1]], top])
-        down = caster.distances(origins, np.tile([0.0, 0.0, -1.0], (len(cand), 1)), 0.5 * MIN_GAP + max_rise)
+        parent_z = floor[parent[:, 0], parent[:, 1]]
+        xy = np.column_stack([xs[cand[:, 0]], ys[cand[:, 1]]])
+        parent_xy = np.column_stack([xs[parent[:, 0]], ys[parent[:, 1]]])
+        top = parent_z + 0.5 * MIN_GAP
+        down = caster.distances(np.column_stack([xy, top]), _unit(len(cand), [0.0, 0.0, -1.0]), 0.5 * MIN_GAP + max_rise)
         z = top - down
-        roof = caster.distances(np.column_stack([origins[:, :2], z + 0.02]), np.tile([0.0, 0.0, 1.0], (len(cand), 1)), MIN_GAP)
-        good = np.isfinite(down) & (np.abs(z - parent) <= max_rise) & (roof + 0.02 >= MIN_GAP)
+        roof = caster.distances(np.column_stack([xy, z + 0.02]), _unit(len(cand), [0.0, 0.0, 1.0]), MIN_GAP)
+        # A wall between the cells blocks the step even where both cells have a floor.
+        step = xy - parent_xy
+        length = np.linalg.norm(step, axis=1)
+        across = caster.distances(np.column_stack([parent_xy, top]), np.column_stack([step / length[:, None], np.zeros(len(cand))]), 1.0)
+        good = np.isfinite(down) & (np.abs(z - parent_z) <= max_rise) & (roof + 0.02 >= MIN_GAP) & (across > length)
         floor[cand[good, 0], cand[good, 1]] = z[good]
         floor[cand[~good, 0], cand[~good, 1]] = np.inf  # visited, not drivable
         frontier = cand[good]

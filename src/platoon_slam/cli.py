@@ -1,0 +1,240 @@
+"""The `platoon-slam` command: thin adapters over library functions.
+
+Library errors become one-line messages and exit code 2 here, in one place; imports of the
+heavy modules happen inside the commands so that `--help` is instant.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Multi-robot platoon mapping of lava tubes: simulate, inspect recordings.")
+world_app = typer.Typer(no_args_is_help=True, help="Worlds: export their ground truth.")
+config_app = typer.Typer(no_args_is_help=True, help="Configuration files.")
+app.add_typer(world_app, name="world")
+app.add_typer(config_app, name="config")
+console = Console()
+err_console = Console(stderr=True, soft_wrap=True)
+
+
+class WorldType(str, Enum):
+    lava_tube = "lava-tube"
+    hallway = "hallway"
+    sandpit = "sandpit"
+    mesh = "mesh"
+
+
+def _errors(fn):
+    """Turn library errors into `error: ...` on stderr and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from .errors import PlatoonSlamError
+
+        try:
+            return fn(*args, **kwargs)
+        except PlatoonSlamError as err:
+            err_console.print(f"[bold red]error:[/] {err}", highlight=False)
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            err_console.print("interrupted; nothing was written")
+            raise typer.Exit(130) from None
+
+    return wrapper
+
+
+@app.callback()
+def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress details.")):
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+
+def _build_config(world: WorldType, config_file: Optional[Path], overrides: dict):
+    """Defaults, then the YAML file, then command-line options; the argument names the world."""
+    from . import config as cfgmod
+    from .errors import ConfigError
+
+    data = cfgmod.read_yaml(config_file) if config_file is not None else {}
+    section = data.setdefault("world", {})
+    if not isinstance(section, dict):
+        raise ConfigError(f"{config_file}: 'world' must be a mapping")
+    if section.setdefault("type", world.value) != world.value:
+        raise ConfigError(f"{config_file}: world.type is '{section['type']}' but the command asks for '{world.value}'")
+    return cfgmod.validate(cfgmod.merge(data, overrides), str(config_file or "command line"))
+
+
+def _overrides(seed, length, cycles, robots, mesh, lead_step) -> dict:
+    out: dict = {"world": {}, "platoon": {}}
+    if seed is not None:
+        out["seed"] = seed
+    if length is not None:
+        out["world"]["length"] = length
+    if mesh is not None:
+        out["world"]["path"] = str(mesh)
+    if cycles is not None:
+        out["platoon"]["cycles"] = cycles
+    if robots is not None:
+        out["platoon"]["robots"] = robots
+    if lead_step is not None:
+        out["platoon"]["lead_step"] = lead_step
+    return out
+
+
+SEED = typer.Option(None, "--seed", help="Seed of the run (world and noise); default 0.")
+CONFIG = typer.Option(None, "--config", "-c", exists=False, help="YAML configuration (see `config dump`).")
+LENGTH = typer.Option(None, "--length", help="Lava tube length in metres.")
+MESH = typer.Option(None, "--mesh", help="Mesh file (PLY/OBJ/STL) for the `mesh` world.")
+
+
+@app.command()
+@_errors
+def simulate(
+    world: WorldType = typer.Argument(..., help="lava-tube, hallway, sandpit or mesh."),
+    out: Path = typer.Option(Path("recording.mcap"), "--out", "-o", help="Output .mcap file (or a folder for a rosbag2 directory)."),
+    seed: Optional[int] = SEED,
+    config: Optional[Path] = CONFIG,
+    length: Optional[float] = LENGTH,
+    cycles: Optional[int] = typer.Option(None, "--cycles", help="Stop after this many platoon cycles."),
+    robots: Optional[int] = typer.Option(None, "--robots", help="Robots in the platoon (default 2)."),
+    lead_step: Optional[float] = typer.Option(None, "--lead-step", help="Lead step per cycle (m)."),
+    mesh: Optional[Path] = MESH,
+):
+    """Simulate the platoon procedure in a world and record a ROS 2 bag (MCAP)."""
+    cfg = _build_config(world, config, _overrides(seed, length, cycles, robots, mesh, lead_step))
+    result = _simulate_with_progress(cfg, out)
+    _print_simulation(result)
+
+
+def _simulate_with_progress(cfg, out: Path):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .simulation.run import planned_cycles, simulate as run_simulation
+    from .simulation.worlds import build_world
+
+    with console.status(f"generating world '{cfg.world.type}'"):
+        world = build_world(cfg.world, cfg.world_seed)
+    total = planned_cycles(world, cfg)
+    columns = (TextColumn("simulating"), BarColumn(), MofNCompleteColumn(), TextColumn("lead 3D scans"), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=False) as progress:
+        task = progress.add_task("cycles", total=total)
+        return run_simulation(cfg, out, world=world, on_cycle=lambda c: progress.update(task, completed=c + 1))
+
+
+def _print_simulation(result) -> None:
+    table = Table(title=f"recording {result.path}", show_header=False)
+    table.add_row("world", f"{result.world.name} ({result.world.length:.2f} m path)")
+    table.add_row("lead 3D scans", str(result.cycles))
+    table.add_row("messages", str(sum(result.messages.values())))
+    table.add_row("simulated time", f"{result.duration_s:.1f} s")
+    table.add_row("wall time", f"{result.wall_time_s:.1f} s")
+    violations = result.violations
+    table.add_row("panel scans outside limits", f"{len(violations)} of {len(result.platoon_log)}")
+    console.print(table)
+
+
+@app.command()
+@_errors
+def info(
+    recording: Path = typer.Argument(..., help="A .mcap, .db3 or .bag file, or a rosbag2 folder."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+):
+    """Summarise a recording: topics, counts, duration, path lengths."""
+    import json
+
+    from .datasets.rosbag import summarize
+
+    summary = summarize(recording)
+    if as_json:
+        console.print_json(json.dumps(summary))
+        return
+    _print_summary(summary)
+
+
+def _print_summary(summary: dict) -> None:
+    table = Table(title=f"{summary['path']}")
+    table.add_column("topic")
+    table.add_column("type")
+    table.add_column("messages", justify="right")
+    for t in summary["topics"]:
+        table.add_row(t["name"], t["msgtype"], str(t["count"]))
+    console.print(table)
+    facts = Table(show_header=False)
+    facts.add_row("duration", f"{summary['duration_s']:.1f} s")
+    facts.add_row("platoon cycles", str(summary["cycles"]))
+    for robot, length in summary["odometry_path_m"].items():
+        facts.add_row(f"{robot} path (wheel odometry)", f"{length:.2f} m")
+    gt = summary.get("ground_truth")
+    if gt:
+        if gt["world"]:
+            facts.add_row("world (ground truth)", f"{gt['world']['name']}, centreline {gt['world']['length_m']:.2f} m")
+        for robot, length in gt["path_m"].items():
+            facts.add_row(f"{robot} path (ground truth)", f"{length:.2f} m")
+        facts.add_row("panel scans outside limits (ground truth)", f"{gt['panel_scans_outside_limits']} of {gt['panel_scans']}")
+    console.print(facts)
+
+
+@world_app.command("export")
+@_errors
+def world_export(
+    world: WorldType = typer.Argument(...),
+    out: Path = typer.Option(Path("world"), "--out", "-o", help="Output folder."),
+    seed: Optional[int] = SEED,
+    config: Optional[Path] = CONFIG,
+    length: Optional[float] = LENGTH,
+    mesh: Optional[Path] = MESH,
+):
+    """Write a world's ground truth: mesh (PLY), centreline (CSV), world.json (length, spec)."""
+    from .simulation.worlds import build_world
+
+    cfg = _build_config(world, config, _overrides(seed, length, None, None, mesh, None))
+    with console.status("generating world"):
+        w = build_world(cfg.world, cfg.world_seed)
+    paths = w.export(out)
+    console.print(f"{w.name}: centreline {w.length:.2f} m, {len(w.mesh.faces)} triangles")
+    for kind, path in paths.items():
+        console.print(f"  {kind}: {path}")
+
+
+@config_app.command("dump")
+@_errors
+def config_dump(world: WorldType = typer.Option(WorldType.lava_tube, "--world", help="World section to show.")):
+    """Print the full default configuration as YAML (edit it and pass it with --config)."""
+    from . import config as cfgmod
+
+    data = {"world": {"type": world.value}}
+    if world is WorldType.mesh:
+        data["world"]["path"] = "my_cave.ply"
+    typer.echo(cfgmod.dump(cfgmod.validate(data)), nl=False)
+
+
+@app.command()
+@_errors
+def demo(out: Path = typer.Option(Path("outputs/demo"), "--out", "-o", help="Folder for the demo's files.")):
+    """Simulate the default 32 m lava tube and summarise the recording."""
+    from . import config as cfgmod
+    from .datasets.rosbag import summarize
+
+    cfg = cfgmod.SimulationConfig()
+    bag = out / "lava_tube.mcap"
+    result = _simulate_with_progress(cfg, bag)
+    result.world.export(out / "world")
+    (out / "config.yaml").write_text(cfgmod.dump(cfg))
+    _print_simulation(result)
+    _print_summary(summarize(bag))
+    console.print(f"ground truth of the world in {out / 'world'}; configuration in {out / 'config.yaml'}")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

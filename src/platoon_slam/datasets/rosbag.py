@@ -1,0 +1,189 @@
+"""Reading ROS 1 and ROS 2 bags (MCAP or SQLite) with rosbags' AnyReader.
+
+Ground truth is fenced off: ``messages()`` refuses ``/ground_truth/`` topics and never yields
+them; only ``ground_truth_messages()``, which evaluation calls by name, returns them. So code on
+the estimator side cannot read ground truth by accident.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator, Optional
+
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from .. import topics as topic_names
+from ..errors import RecordingError
+from ..types import LaserScan
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    msgtype: str
+    count: int
+
+
+def stamp_seconds(msg_header) -> float:
+    return msg_header.stamp.sec + 1e-9 * msg_header.stamp.nanosec
+
+
+class Recording:
+    """A recording opened for reading: ``with Recording(path) as rec: ...``."""
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise RecordingError(f"{self.path}: recording not found")
+        self._reader: Optional[AnyReader] = None
+
+    def __enter__(self) -> "Recording":
+        try:
+            reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            reader.open()
+        except Exception as err:  # rosbags raises several unrelated types for unreadable files
+            raise RecordingError(f"{self.path}: not a readable ROS bag or MCAP file ({err})") from None
+        self._reader = reader
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    @property
+    def reader(self) -> AnyReader:
+        if self._reader is None:
+            raise RecordingError(f"{self.path}: recording is not open (use it in a with block)")
+        return self._reader
+
+    # ------------------------------------------------------------------ listing
+
+    def _all_topics(self) -> dict[str, TopicInfo]:
+        out: dict[str, TopicInfo] = {}
+        for conn in self.reader.connections:
+            prev = out.get(conn.topic)
+            count = conn.msgcount + (prev.count if prev else 0)
+            out[conn.topic] = TopicInfo(conn.topic, conn.msgtype, count)
+        return dict(sorted(out.items()))
+
+    def topics(self) -> dict[str, TopicInfo]:
+        """Sensor topics (what a real robot records); ground truth is not listed."""
+        return {k: v for k, v in self._all_topics().items() if not topic_names.is_ground_truth(k)}
+
+    def ground_truth_topics(self) -> dict[str, TopicInfo]:
+        return {k: v for k, v in self._all_topics().items() if topic_names.is_ground_truth(k)}
+
+    @property
+    def start_time(self) -> float:
+        return self.reader.start_time * 1e-9
+
+    @property
+    def end_time(self) -> float:
+        return self.reader.end_time * 1e-9
+
+    # ------------------------------------------------------------------ messages
+
+    def messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[tuple[str, float, object]]:
+        """(topic, bag time in s, message) in time order; ground truth is refused."""
+        wanted = None if topics is None else set(topics)
+        if wanted is not None:
+            fenced = sorted(t for t in wanted if topic_names.is_ground_truth(t))
+            if fenced:
+                raise RecordingError(
+                    f"{self.path}: {fenced[0]} is ground truth; only evaluation reads it, "
+                    "through ground_truth_messages()"
+                )
+            missing = sorted(wanted - set(self.topics()))
+            if missing:
+                raise RecordingError(f"{self.path}: topic {missing[0]} not in the recording")
+        yield from self._read(lambda t: not topic_names.is_ground_truth(t) and (wanted is None or t in wanted))
+
+    def ground_truth_messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[tuple[str, float, object]]:
+        """Ground-truth topics only: for evaluation, never for the estimator."""
+        wanted = None if topics is None else set(topics)
+        yield from self._read(lambda t: topic_names.is_ground_truth(t) and (wanted is None or t in wanted))
+
+    def _read(self, keep) -> Iterator[tuple[str, float, object]]:
+        conns = [c for c in self.reader.connections if keep(c.topic)]
+        if not conns:
+            return
+        for conn, stamp, raw in self.reader.messages(connections=conns):
+            try:
+                msg = self.reader.deserialize(raw, conn.msgtype)
+            except Exception as err:
+                raise RecordingError(f"{self.path}: cannot decode a {conn.msgtype} on {conn.topic} ({err})") from None
+            yield conn.topic, stamp * 1e-9, msg
+
+    def laser_scans(self, robot: str) -> Iterator[LaserScan]:
+        """The robot's scans, each with the tilt reported at the same stamp."""
+        scan_topic, tilt_topic = topic_names.scan(robot), topic_names.tilt(robot)
+        tilt = 0.0
+        for topic, _, msg in self.messages([scan_topic, tilt_topic]):
+            if topic == tilt_topic:
+                tilt = float(msg.position[0])
+                continue
+            yield LaserScan(stamp_seconds(msg.header), msg.header.frame_id, float(msg.angle_min),
+                            float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
+                            np.asarray(msg.ranges, dtype=np.float64), tilt)
+
+
+def path_length(xyz: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(xyz, axis=0), axis=1).sum()) if len(xyz) > 1 else 0.0
+
+
+def summarize(path: Path | str) -> dict:
+    """What `platoon-slam info` prints: topics, counts, duration, path lengths, cycles."""
+    with Recording(path) as rec:
+        sensor_topics = rec.topics()
+        gt_topics = rec.ground_truth_topics()
+        robots = sorted({t.split("/")[1] for t in sensor_topics if t.endswith("/odom")})
+        odom_xyz = {r: [] for r in robots}
+        cycles = set()
+        odom_topics = [topic_names.odom(r) for r in robots]
+        wanted = odom_topics + ([topic_names.PHASE] if topic_names.PHASE in sensor_topics else [])
+        for topic, _, msg in rec.messages(wanted):
+            if topic == topic_names.PHASE:
+                cycles.add(json.loads(msg.data).get("cycle"))
+            else:
+                p = msg.pose.pose.position
+                odom_xyz[topic.split("/")[1]].append((p.x, p.y, p.z))
+        summary = {
+            "path": str(rec.path),
+            "duration_s": rec.end_time - rec.start_time,
+            "start_time": rec.start_time,
+            "topics": [vars(t) for t in sensor_topics.values()],
+            "robots": robots,
+            "cycles": len(cycles),
+            "odometry_path_m": {r: path_length(np.array(v)) for r, v in odom_xyz.items()},
+        }
+        if gt_topics:
+            summary["ground_truth"] = _ground_truth_summary(rec, robots)
+    return summary
+
+
+def _ground_truth_summary(rec: Recording, robots: list[str]) -> dict:
+    xyz = {r: [] for r in robots}
+    world = None
+    limits = [0, 0]
+    for topic, _, msg in rec.ground_truth_messages():
+        if topic == topic_names.GT_WORLD:
+            world = json.loads(msg.data)
+        elif topic == topic_names.GT_PLATOON:
+            entry = json.loads(msg.data)
+            limits[0] += 1
+            limits[1] += int(not entry["within_limits"] or entry["panel_beams"] == 0)
+        elif topic.endswith("/pose"):
+            robot = topic[len(topic_names.GROUND_TRUTH_PREFIX):].split("/")[0]
+            p = msg.pose.position
+            xyz.setdefault(robot, []).append((p.x, p.y, p.z))
+    return {
+        "world": None if world is None else {"name": world["name"], "length_m": world["length_m"]},
+        "path_m": {r: path_length(np.array(v)) for r, v in xyz.items()},
+        "panel_scans": limits[0],
+        "panel_scans_outside_limits": limits[1],
+    }
