@@ -88,11 +88,11 @@ class PlatoonSimulator:
         world_xy = xy + local @ np.array([[c, -s], [s, c]]).T
         z = self.world.floor_heights(world_xy, z_hint + 0.35)
         z = np.where(np.isfinite(z), z, z_hint)
-        quarters = z.reshape(2, 2, 4).max(axis=2)  # [left, right] x [rear, front]
-        qx = np.array([-p.length / 4, p.length / 4])
-        qy = np.array([p.track_width / 2, -p.track_width / 2])
-        A = np.array([[1.0, qx[j], qy[i]] for i in range(2) for j in range(2)])
-        a, b, cy = np.linalg.lstsq(A, quarters.ravel(), rcond=None)[0]
+        # The track rests on the highest contact in each quarter (left/right x rear/front).
+        quarter = np.arange(len(z)) // (len(xs) // 2)
+        support = np.array([np.flatnonzero(quarter == q)[np.argmax(z[quarter == q])] for q in range(4)])
+        A = np.column_stack([np.ones(4), local[support]])
+        a, b, cy = np.linalg.lstsq(A, z[support], rcond=None)[0]
         pitch = -math.atan(b)  # REP-103: positive pitch puts the nose down
         roll = math.atan(cy * math.cos(pitch))
         return se3.from_xyz_rpy(xy[0], xy[1], a, roll, pitch, yaw)

@@ -1,0 +1,161 @@
+"""The recording: round trips, independent reading, determinism, the ground-truth fence."""
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader as Rosbag2Reader
+
+from platoon_slam import topics
+from platoon_slam.datasets import Recording
+from platoon_slam.datasets.rosbag import summarize
+from platoon_slam.errors import RecordingError
+from platoon_slam.simulation.recorder import T, BagRecorder, header
+from platoon_slam.simulation.run import simulate
+
+
+def _sha(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_written_messages_read_back_equal(tmp_path):
+    ranges = np.array([0.5, np.inf, -np.inf, 3.25], dtype=np.float32)
+    scan = T["sensor_msgs/msg/LaserScan"](header=header(1.5, "lead/laser"), angle_min=-2.0, angle_max=2.0,
+                                        angle_increment=0.01, time_increment=1e-4, scan_time=0.1,
+                                        range_min=0.02, range_max=4.0, ranges=ranges, intensities=np.zeros(0, np.float32))
+    tilt = T["sensor_msgs/msg/JointState"](header=header(1.5, "lead/tilt_base"), name=["lead/tilt_joint"],
+                                         position=np.array([0.2618]), velocity=np.zeros(0), effort=np.zeros(0))
+    note = T["std_msgs/msg/String"](data=json.dumps({"cycle": 3}))
+    with BagRecorder(tmp_path / "rt.mcap") as rec:
+        rec.write("/lead/tilt", "sensor_msgs/msg/JointState", tilt, 1.5)
+        rec.write("/lead/scan", "sensor_msgs/msg/LaserScan", scan, 1.5)
+        rec.write("/platoon/phase", "std_msgs/msg/String", note, 2.0)
+    with Recording(tmp_path / "rt.mcap") as rd:
+        got = list(rd.messages())
+        scans = list(rd.laser_scans("lead"))
+    assert [g[0] for g in got] == ["/lead/tilt", "/lead/scan", "/platoon/phase"]
+    back = got[1][2]
+    np.testing.assert_array_equal(back.ranges, ranges)
+    assert back.header.frame_id == "lead/laser" and back.angle_increment == pytest.approx(0.01)
+    assert got[2][2].data == note.data
+    assert scans[0].tilt == pytest.approx(0.2618) and scans[0].stamp == pytest.approx(1767225601.5)
+    np.testing.assert_array_equal(scans[0].ranges, ranges.astype(float))
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from platoon_slam.config import validate
+
+    cfg = validate({"seed": 4, "world": {"type": "lava-tube", "length": 8.0}, "platoon": {"cycles": 3}})
+    path = tmp_path_factory.mktemp("bags") / "tube.mcap"
+    return cfg, simulate(cfg, path)
+
+
+def test_simulated_bag_opens_independently_with_rosbags(run):
+    cfg, result = run
+    # The single .mcap file, read by rosbags' own readers (no metadata.yaml next to it).
+    with Rosbag2Reader(result.path) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        types = {c.topic: c.msgtype for c in reader.connections}
+    assert counts == result.messages
+    assert types[topics.scan("lead")] == "sensor_msgs/msg/LaserScan"
+    assert types[topics.imu("follower")] == "sensor_msgs/msg/Imu"
+    assert types[topics.odom("lead")] == "nav_msgs/msg/Odometry"
+    assert types[topics.tilt("lead")] == "sensor_msgs/msg/JointState"
+    assert types[topics.TF_STATIC] == "tf2_msgs/msg/TFMessage"
+    assert types[topics.gt_pose("lead")] == "geometry_msgs/msg/PoseStamped"
+    with AnyReader([result.path]) as reader:
+        conn = next(c for c in reader.connections if c.topic == topics.scan("lead"))
+        _, _, raw = next(reader.messages(connections=[conn]))
+        msg = reader.deserialize(raw, conn.msgtype)
+    assert len(msg.ranges) == 683 and msg.range_max == pytest.approx(4.0)
+    # Every sweep scan is tagged with a tilt from the configured sweep (quantised by the servo).
+    sweep = np.radians(np.arange(cfg.servo.sweep_min_deg, cfg.servo.sweep_max_deg + 1e-9, cfg.servo.step_deg))
+    assert counts[topics.scan("lead")] == len(sweep) * result.cycles
+
+
+def test_tilts_follow_the_sweep(run):
+    cfg, result = run
+    with Recording(result.path) as rec:
+        tilts = np.array([s.tilt for s in rec.laser_scans("lead")])
+    sweep = np.radians(np.arange(cfg.servo.sweep_min_deg, cfg.servo.sweep_max_deg + 1e-9, cfg.servo.step_deg))
+    expected = np.tile(sweep, result.cycles)
+    err = tilts - expected
+    # Backlash (0.1 deg sigma) plus quantisation to 300/1024 deg steps.
+    assert np.abs(err).max() < np.radians(0.6)
+    step = np.radians(cfg.servo.resolution_deg)
+    np.testing.assert_allclose(tilts / step, np.round(tilts / step), atol=1e-6)
+
+
+def test_same_seed_same_bytes_other_seed_other_bytes(tmp_path):
+    from platoon_slam.config import validate
+
+    def bag(seed, folder):
+        cfg = validate({"seed": seed, "world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 2}})
+        return simulate(cfg, tmp_path / folder / "run.mcap").path
+
+    # The file name is stored inside the MCAP (rosbag2 metadata), so compare equal names.
+    a, b, c = bag(1, "a"), bag(1, "b"), bag(2, "c")
+    assert _sha(a) == _sha(b)
+    assert _sha(a) != _sha(c)
+
+
+def test_ground_truth_is_fenced_off(run):
+    _, result = run
+    with Recording(result.path) as rec:
+        assert not any(topics.is_ground_truth(t) for t in rec.topics())
+        assert all(not topics.is_ground_truth(topic) for topic, _, _ in rec.messages())
+        with pytest.raises(RecordingError, match="ground truth"):
+            list(rec.messages([topics.gt_pose("lead")]))
+        gt = {topic for topic, _, _ in rec.ground_truth_messages()}
+    assert {topics.GT_WORLD, topics.gt_pose("lead"), topics.gt_pose("follower"), topics.GT_PLATOON} <= gt
+
+
+def test_rosbag2_folder_output(tmp_path):
+    from platoon_slam.config import validate
+
+    cfg = validate({"world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 1}})
+    result = simulate(cfg, tmp_path / "run_bag")
+    assert (tmp_path / "run_bag" / "metadata.yaml").is_file()
+    with Recording(tmp_path / "run_bag") as rec:
+        assert topics.scan("follower") in rec.topics()
+
+
+def test_failed_run_leaves_no_recording(tmp_path):
+    from platoon_slam.config import validate
+
+    cfg = validate({"world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 3}})
+
+    def fail(cycle):
+        if cycle == 1:
+            raise RuntimeError("robot fell over")
+
+    with pytest.raises(RuntimeError):
+        simulate(cfg, tmp_path / "broken.mcap", on_cycle=fail)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_info_summary(run):
+    _, result = run
+    s = summarize(result.path)
+    assert s["cycles"] == result.cycles
+    assert s["robots"] == ["follower", "lead"]
+    assert s["duration_s"] == pytest.approx(result.duration_s, abs=0.2)
+    names = {t["name"] for t in s["topics"]}
+    assert topics.scan("lead") in names and not any(topics.is_ground_truth(n) for n in names)
+    gt = s["ground_truth"]
+    assert gt["world"]["name"] == "lava-tube"
+    # Wheel odometry on sand overstates the true path.
+    assert s["odometry_path_m"]["lead"] > gt["path_m"]["lead"] > 0
+
+
+def test_unreadable_recording_names_the_file(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap")
+    with pytest.raises(RecordingError, match="junk.mcap"):
+        with Recording(junk):
+            pass
+    with pytest.raises(RecordingError, match="not found"):
+        Recording(tmp_path / "absent.mcap")
