@@ -19,8 +19,9 @@ def test_plane_ranges_exact():
     plane = trimesh.creation.box(extents=(0.1, 40, 40), transform=trimesh.transformations.translation_matrix((2.05, 0, 0)))
     a, dirs = _fan()
     front = np.abs(a) < np.radians(80)
-    d = RayCaster(plane).distances(np.zeros((front.sum(), 3)), dirs[front], 100)
+    d, cos_inc = RayCaster(plane).cast(np.zeros((front.sum(), 3)), dirs[front], 100)
     np.testing.assert_allclose(d, 2.0 / np.cos(a[front]), atol=1e-3)
+    np.testing.assert_allclose(cos_inc, np.cos(a[front]), atol=1e-6)  # angle of incidence
     # Rays pointing away from the plane miss.
     back = RayCaster(plane).distances(np.zeros((1, 3)), np.array([[-1.0, 0, 0]]), 100)
     assert np.isinf(back[0])

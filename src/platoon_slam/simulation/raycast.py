@@ -24,14 +24,12 @@ class RayCaster:
             np.zeros(3) if self.empty else np.mean([m.bounds.mean(axis=0) for m in meshes], axis=0)
         )
         self._scene = rtcore_scene.EmbreeScene()
-        self._normals = []
         for mesh in meshes:
             TriangleMesh(
                 scene=self._scene,
                 vertices=(mesh.vertices - self.origin).astype(np.float32),
                 indices=mesh.faces.astype(np.int32),
             )
-            self._normals.append(np.asarray(mesh.face_normals))
 
     def cast(
         self, origins: np.ndarray, directions: np.ndarray, max_range: float = 1e4
@@ -48,13 +46,10 @@ class RayCaster:
         )
         hit = res["geomID"] >= 0
         dist = np.where(hit, res["tfar"].astype(np.float64), np.inf)
-        cos_inc = np.zeros(n)
-        if hit.any():
-            normals = np.zeros((n, 3))
-            for gid, face_normals in enumerate(self._normals):
-                sel = hit & (res["geomID"] == gid)
-                normals[sel] = face_normals[res["primID"][sel]]
-            cos_inc[hit] = np.abs(np.einsum("ij,ij->i", normals[hit], directions[hit]))
+        # Embree's geometric normal Ng is unnormalised; translation does not change it.
+        ng = res["Ng"]
+        norm = np.linalg.norm(ng, axis=1)
+        cos_inc = np.where(hit, np.abs(np.einsum("ij,ij->i", ng, directions)) / np.maximum(norm, 1e-30), 0.0)
         return dist, cos_inc
 
     def distances(self, origins, directions, max_range: float = 1e4) -> np.ndarray:

@@ -62,6 +62,7 @@ class PlatoonSimulator:
         self._head = bodies.laser_head_mesh(cfg.platform)
         self._panel = bodies.panel_mesh(cfg.panel)
         self._dynamic: tuple[int, list[RayCaster]] | None = None
+        self._cov = self._covariances(cfg)
         self._motion_version = 0
         self.platoon_log: list[dict] = []
 
@@ -97,6 +98,19 @@ class PlatoonSimulator:
         roll = math.atan(cy * math.cos(pitch))
         return se3.from_xyz_rpy(xy[0], xy[1], a, roll, pitch, yaw)
 
+    @staticmethod
+    def _covariances(cfg: SimulationConfig) -> dict[str, np.ndarray]:
+        """Row-major covariance arrays the messages carry (fixed for a run)."""
+        ic = cfg.imu
+        rp_var = math.radians(math.hypot(ic.roll_pitch_bias_deg, ic.roll_pitch_noise_deg)) ** 2
+        return {
+            "orientation": covariance([rp_var, rp_var, math.radians(10.0) ** 2]),
+            "gyro": covariance([math.radians(ic.gyro_noise_dps) ** 2] * 3),
+            "accel": covariance([ic.accel_noise**2] * 3),
+            "odom_pose": covariance([0.05, 0.05, 1e6, 1e6, 1e6, 0.1]),
+            "odom_twist": covariance([0.01, 1e6, 1e6, 1e6, 1e6, 0.01]),
+        }
+
     # ------------------------------------------------------------------ clock and publishing
 
     def tick(self) -> None:
@@ -114,16 +128,15 @@ class PlatoonSimulator:
         robot.prev_rot = rot
         quat, gyro, accel = robot.imu.measure(t, self.dt, rot, omega)
         robot.last_imu = ImuSample(t, quat, gyro, accel)
-        ic = self.cfg.imu
-        rp_var = math.radians(math.hypot(ic.roll_pitch_bias_deg, ic.roll_pitch_noise_deg)) ** 2
+        cov = self._cov
         self.rec.write(topics.imu(name), "sensor_msgs/msg/Imu", T["sensor_msgs/msg/Imu"](
             header=header(t, f"{name}/imu_link"),
             orientation=pose_msg((0, 0, 0), quat).orientation,
-            orientation_covariance=covariance([rp_var, rp_var, math.radians(10.0) ** 2]),
+            orientation_covariance=cov["orientation"],
             angular_velocity=vector3(gyro),
-            angular_velocity_covariance=covariance([math.radians(ic.gyro_noise_dps) ** 2] * 3),
+            angular_velocity_covariance=cov["gyro"],
             linear_acceleration=vector3(accel),
-            linear_acceleration_covariance=covariance([ic.accel_noise**2] * 3),
+            linear_acceleration_covariance=cov["accel"],
         ), t)
         self._publish_odometry(robot)
         gt_quat = rotations.to_quaternion(rot)
@@ -151,10 +164,10 @@ class PlatoonSimulator:
             header=header(t, f"{name}/odom"), child_frame_id=f"{name}/base_link",
             pose=T["geometry_msgs/msg/PoseWithCovariance"](
                 pose=pose_msg((robot.odom[0], robot.odom[1], 0.0), quat),
-                covariance=covariance([0.05, 0.05, 1e6, 1e6, 1e6, 0.1])),
+                covariance=self._cov["odom_pose"]),
             twist=T["geometry_msgs/msg/TwistWithCovariance"](
                 twist=Twist(linear=vector3((ds / self.dt, 0, 0)), angular=vector3((0, 0, dth / self.dt))),
-                covariance=covariance([0.01, 1e6, 1e6, 1e6, 1e6, 0.01]))), t)
+                covariance=self._cov["odom_twist"])), t)
 
     # ------------------------------------------------------------------ actions
 
