@@ -101,12 +101,16 @@ class LavaTubeWorld(Section):
             raise ValueError(
                 f"clearance {self.clearance} exceeds height_range max {self.height_range[1]}"
             )
-        for name in ("featureless", "collapse", "skylight", "branch"):
-            feature = getattr(self, name)
-            if feature is None:
+        spans = {
+            "featureless": self.featureless and (self.featureless.start, self.featureless.length),
+            "collapse": self.collapse and (self.collapse.at, self.collapse.length),
+            "skylight": self.skylight and (self.skylight.at, self.skylight.length),
+            "branch": self.branch and (self.branch.at, 0.0),  # its length leaves the main tube
+        }
+        for name, span in spans.items():
+            if not span:
                 continue
-            start = getattr(feature, "start", getattr(feature, "at", 0.0))
-            extent = getattr(feature, "length", 0.0) if name != "branch" else 0.0
+            start, extent = span
             if start + extent > self.length - 1.0 or start < 1.0:
                 raise ValueError(
                     f"{name} spans {start}..{start + extent} m but must lie within "
@@ -195,14 +199,18 @@ class LaserConfig(Section):
     range_min: Positive = 0.02
     range_max: Positive = 4.0
     scan_time: Positive = 0.1
-    # "urg04lx": the datasheet accuracy (10 mm below 1 m, 1 % of range above) taken as 1 sigma;
+    # "urg04lx": random noise fitted to real URG-04LX logs, sigma = 1.0 mm + 1.2 mm per metre;
+    # "datasheet": the accuracy bound (10 mm below 1 m, 1 % of range above) taken as 1 sigma;
     # "percent": sigma = noise_percent % of range (the paper's "3% error"); "none": exact.
-    noise: Literal["urg04lx", "percent", "none"] = "urg04lx"
+    noise: Literal["urg04lx", "datasheet", "percent", "none"] = "urg04lx"
     noise_percent: NonNegative = 3.0
     range_resolution: NonNegative = 0.001  # the sensor reports whole millimetres
-    dropout_probability: Probability = 0.002
+    dropout_probability: Probability = 0.0027  # invalid readings on smooth surfaces (real logs)
     max_incidence_deg: Annotated[float, Field(gt=0, le=90)] = 82.0  # grazing beams return nothing
-    mixed_pixel_probability: Probability = 0.6
+    # At a depth step inside the beam footprint the return may mix both surfaces or be lost;
+    # the defaults reproduce the rates in real URG-04LX logs (docs/simulation.md).
+    mixed_pixel_probability: Probability = 0.15
+    edge_dropout_probability: Probability = 0.04
     mixed_pixel_edge: Positive = 0.05  # depth jump within one beam footprint that mixes returns
     beam_footprint_deg: NonNegative = 0.25  # half-width of the beam footprint in the scan plane
 

@@ -10,7 +10,6 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .. import config as config_mod
 from ..config import SimulationConfig
 from ..errors import WorldError
 from ..platoon import procedure
@@ -73,7 +72,7 @@ def simulate(
         robots = [SimRobot(sim, i) for i in range(len(sim.robots))]
         cycles = procedure.run(
             robots, guide, sim,
-            sweep_tilts=robots[0].sim.robots[0].servo.sweep(),
+            sweep_tilts=sim.robots[0].servo.sweep(),
             panel_tilt=np.radians(cfg.servo.panel_scan_tilt_deg),
             max_cycles=cfg.platoon.cycles,
             on_cycle=lambda report: on_cycle(report.cycle),
@@ -83,5 +82,3 @@ def simulate(
     log.info("simulated %d cycles in %.1f s (%d messages)", cycles, result.wall_time_s, sum(rec.counts.values()))
     return result
 
-
-__all__ = ["simulate", "SimulationResult", "planned_cycles", "config_mod"]

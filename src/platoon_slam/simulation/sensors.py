@@ -30,7 +30,9 @@ class LaserModel:
             return np.zeros_like(true_range)
         if c.noise == "percent":
             return 0.01 * c.noise_percent * true_range
-        return np.where(true_range < 1.0, 0.01, 0.01 * true_range)
+        if c.noise == "datasheet":
+            return np.where(true_range < 1.0, 0.01, 0.01 * true_range)
+        return 0.001 + 0.0012 * true_range
 
     def true_ranges(self, casters, T_world_laser: np.ndarray):
         """Exact ranges of the centre beams and of the two footprint edges (for mixed pixels)."""
@@ -51,7 +53,9 @@ class LaserModel:
         far = np.maximum(edge_a, edge_b)
         with np.errstate(invalid="ignore"):  # inf - inf where both footprint edges miss
             edge = np.isfinite(far) & (far - near > c.mixed_pixel_edge)
-        mix = edge & (rng.random(len(r)) < c.mixed_pixel_probability)
+        draw = rng.random(len(r))
+        mix = edge & (draw < c.mixed_pixel_probability)
+        lost = edge & ~mix & (draw < c.mixed_pixel_probability + c.edge_dropout_probability)
         w = rng.random(len(r))
         r[mix] = (w * near + (1 - w) * far)[mix]
         finite = np.isfinite(r)
@@ -60,7 +64,7 @@ class LaserModel:
             r[finite] = np.round(r[finite] / c.range_resolution) * c.range_resolution
         grazing = cos_inc < np.cos(np.radians(c.max_incidence_deg))
         dropout = rng.random(len(r)) < c.dropout_probability
-        r[(grazing & ~mix) | dropout | (r > c.range_max)] = np.inf
+        r[(grazing & ~mix) | dropout | lost | (r > c.range_max)] = np.inf
         r[r < c.range_min] = -np.inf
         return r
 

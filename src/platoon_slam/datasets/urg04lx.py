@@ -1,0 +1,54 @@
+"""Hokuyo URG-04LX logs in the CoreSLAM / BreezySLAM text format (e.g. exp1.dat, exp2.dat).
+
+One scan a line, whitespace-separated: field 0 a timestamp in microseconds, fields 2 and 3 the
+left and right wheel-encoder ticks, fields 24..705 the 682 ranges in millimetres over 240
+degrees; 0 means no return and values below 20 are the sensor's error codes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RecordingError
+
+FIELDS = 707
+FIRST_RANGE, BEAMS = 24, 682
+ERROR_CODE_LIMIT_MM = 20
+
+
+@dataclass(frozen=True)
+class UrgLog:
+    stamps: np.ndarray  # s
+    encoders: np.ndarray  # (N, 2) ticks, left and right
+    ranges: np.ndarray  # (N, 682) m; NaN for no return or an error code
+    angles: np.ndarray  # beam angles (rad), REP-103, 240 degrees centred on x
+
+
+def read(path: Path | str) -> UrgLog:
+    path = Path(path)
+    try:
+        lines = path.read_text().split("\n")
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot read URG-04LX log ({err.strerror})") from None
+    rows = []
+    for number, line in enumerate(lines, start=1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) != FIELDS:
+            raise RecordingError(f"{path}:{number}: expected {FIELDS} fields, found {len(fields)}")
+        rows.append(fields)
+    if not rows:
+        raise RecordingError(f"{path}: no scans")
+    try:
+        data = np.array(rows, dtype=np.float64)
+    except ValueError:
+        raise RecordingError(f"{path}: a field is not a number") from None
+    mm = data[:, FIRST_RANGE:FIRST_RANGE + BEAMS]
+    ranges = np.where(mm >= ERROR_CODE_LIMIT_MM, mm / 1000.0, np.nan)
+    step = 2 * np.pi / 1024
+    angles = (np.arange(BEAMS) - (BEAMS - 1) / 2) * step
+    return UrgLog(data[:, 0] * 1e-6, data[:, 2:4], ranges, angles)
