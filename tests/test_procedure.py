@@ -111,3 +111,12 @@ def test_hallway_loop_returns_to_the_start_and_records_the_corners(tmp_path):
     # At the corners the follower sees the lead at a large angle: recorded, not hidden.
     big_angles = [e for e in result.platoon_log if abs(e["heading_difference_deg"]) > 20]
     assert big_angles, "no corner seen"
+
+
+def test_three_robot_platoon_records_every_pair(tmp_path):
+    cfg = validate({"world": {"type": "sandpit", "path_length": 8.0}, "platoon": {"robots": 3, "cycles": 3}})
+    result = simulate(cfg, tmp_path / "three.mcap")
+    assert {"/follower1/scan", "/follower2/scan", "/follower2/odom"} <= set(result.messages)
+    pairs = {(e["observer"], e["target"]) for e in result.platoon_log}
+    assert pairs == {("follower1", "lead"), ("follower2", "follower1")}
+    assert all(e["panel_beams"] > 0 for e in result.platoon_log)

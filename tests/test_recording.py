@@ -141,7 +141,7 @@ def test_info_summary(run):
     _, result = run
     s = summarize(result.path)
     assert s["cycles"] == result.cycles
-    assert s["robots"] == ["follower", "lead"]
+    assert s["robots"] == ["lead", "follower"]
     assert s["duration_s"] == pytest.approx(result.duration_s, abs=0.2)
     names = {t["name"] for t in s["topics"]}
     assert topics.scan("lead") in names and not any(topics.is_ground_truth(n) for n in names)

@@ -167,6 +167,14 @@ def test_mesh_world_follows_the_free_space_of_an_exported_tube(tmp_path):
     import json
 
     summary = json.loads(paths["summary"].read_text())
+    # The user's mesh runs through the whole simulator like a built-in world.
+    from platoon_slam.config import validate
+    from platoon_slam.simulation.run import simulate
+
+    cfg = validate({"world": {"type": "mesh", "path": str(paths["mesh"]), "start": [1.0, 0.0, 0.2]}, "platoon": {"cycles": 2}})
+    result = simulate(cfg, tmp_path / "mesh.mcap")
+    assert result.cycles == 3 and all(e["panel_beams"] > 0 for e in result.platoon_log)
+    assert result.world.start_yaw == 0.2
     assert summary["length_m"] == pytest.approx(tube.length)
     assert np.loadtxt(paths["centreline"], delimiter=",", skiprows=1).shape == tube.centreline.shape
 

@@ -155,7 +155,7 @@ class MeshWorld(Section):
     seed: Optional[int] = None
     path: Optional[Path] = None
     scale: Positive = 1.0  # multiply vertex coordinates (e.g. 0.01 for a mesh in cm)
-    start: Optional[tuple[float, float, float]] = None  # x, y, yaw (rad); default: computed
+    start: Optional[tuple[float, float, float]] = None  # x, y, initial yaw (rad); default: computed
     waypoints: Optional[list[tuple[float, float]]] = None  # default: computed along free space
     floor_material: Material = "rock"
     grid_resolution: Annotated[float, Field(gt=0.02, le=1.0)] = 0.2

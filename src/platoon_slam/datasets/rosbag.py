@@ -141,7 +141,7 @@ def summarize(path: Path | str) -> dict:
     with Recording(path) as rec:
         sensor_topics = rec.topics()
         gt_topics = rec.ground_truth_topics()
-        robots = sorted({t.split("/")[1] for t in sensor_topics if t.endswith("/odom")})
+        robots = sorted({t.split("/")[1] for t in sensor_topics if t.endswith("/odom")}, key=lambda r: (r != "lead", r))
         odom_xyz = {r: [] for r in robots}
         cycles = set()
         odom_topics = [topic_names.odom(r) for r in robots]

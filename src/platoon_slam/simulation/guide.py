@@ -54,9 +54,10 @@ class CentrelineGuide:
         a, b = self.point(s - 0.1), self.point(s + 0.1)
         return math.atan2(b[1] - a[1], b[0] - a[0])
 
-    def start_poses(self) -> list[tuple[float, float, float]]:
-        """Each robot on the centreline, facing along it (robot 0, the lead, furthest ahead)."""
-        return [(*self.point(s), self.heading(s)) for s in self.arc]
+    def start_poses(self, yaw: float | None = None) -> list[tuple[float, float, float]]:
+        """Each robot on the centreline (robot 0, the lead, furthest ahead), facing ``yaw`` or
+        along the path."""
+        return [(*self.point(s), self.heading(s) if yaw is None else yaw) for s in self.arc]
 
     def _motion_to(self, index: int, target: np.ndarray) -> Motion:
         x, y, yaw = self.true_pose(index)

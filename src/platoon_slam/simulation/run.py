@@ -65,7 +65,7 @@ def simulate(
         except ValueError as err:
             raise WorldError(str(err)) from None
         z0 = world.centreline[0, 2]
-        for index, (x, y, yaw) in enumerate(guide.start_poses()):
+        for index, (x, y, yaw) in enumerate(guide.start_poses(world.start_yaw)):
             sim.place(index, x, y, yaw, z0)
         sim.publish_static()
         sim.tick()

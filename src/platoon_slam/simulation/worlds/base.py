@@ -40,6 +40,7 @@ class World:
     spec: dict
     patches: list[MaterialPatch] = field(default_factory=list)
     facts: dict = field(default_factory=dict)  # measured dimensions (widths, heights, ...)
+    start_yaw: float | None = None  # the robots' initial heading; default: along the path
 
     @cached_property
     def caster(self) -> RayCaster:

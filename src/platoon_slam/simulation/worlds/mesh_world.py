@@ -60,7 +60,8 @@ def generate(cfg: MeshWorld, seed: int) -> World:
     z = grid.floor_at(path)
     centreline = np.column_stack([path, z])
     spec = {"type": "mesh", "seed": seed, **cfg.model_dump(mode="json", exclude={"seed", "type"})}
-    return World(f"mesh:{Path(cfg.path).name}", mesh, centreline, False, cfg.floor_material, spec)
+    start_yaw = None if cfg.start is None else float(cfg.start[2])
+    return World(f"mesh:{Path(cfg.path).name}", mesh, centreline, False, cfg.floor_material, spec, start_yaw=start_yaw)
 
 
 class _FreeGrid:
