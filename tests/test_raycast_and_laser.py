@@ -78,14 +78,22 @@ def test_percent_noise_statistics(true_range):
     assert r.std() == pytest.approx(0.03 * true_range, rel=0.01)
 
 
-def test_urg04lx_noise_statistics_and_quantisation():
-    laser = _laser(noise="urg04lx", range_resolution=0.001)
-    n = 100_000
-    near = laser.measure(np.full(n, 0.6), np.ones(n), np.full(n, 0.6), np.full(n, 0.6))
-    far = laser.measure(np.full(n, 3.0), np.ones(n), np.full(n, 3.0), np.full(n, 3.0))
+def _spread(laser, true_range, n=100_000):
+    return laser.measure(np.full(n, true_range), np.ones(n), np.full(n, true_range), np.full(n, true_range))
+
+
+def test_datasheet_noise_statistics_and_quantisation():
+    laser = _laser(noise="datasheet", range_resolution=0.001)
+    near, far = _spread(laser, 0.6), _spread(laser, 3.0)
     assert near.std() == pytest.approx(0.010, rel=0.02)  # 10 mm below 1 m
     assert far.std() == pytest.approx(0.030, rel=0.02)  # 1 % of range above
     np.testing.assert_allclose(near * 1000, np.round(near * 1000), atol=1e-6)  # whole millimetres
+
+
+def test_urg04lx_noise_statistics():
+    laser = _laser(noise="urg04lx")
+    for true_range in (0.5, 2.0, 3.8):
+        assert _spread(laser, true_range).std() == pytest.approx(0.001 + 0.0012 * true_range, rel=0.02)
 
 
 def test_no_return_limits_dropouts_and_grazing():
