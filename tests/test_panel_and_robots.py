@@ -30,11 +30,12 @@ def _panel_expectation(sim, T_world_laser):
     angles = sim.robots[1].laser.angles
     dirs = np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)]) @ T_world_laser[:3, :3].T
     origin = T_world_laser[:3, 3]
-    t = ((centre - origin) @ normal) / (dirs @ normal)
+    with np.errstate(divide="ignore"):
+        t = ((centre - origin) @ normal) / (dirs @ normal)  # where each beam crosses the plane
     hit = origin + t[:, None] * dirs
     local = (hit - centre) @ rear[:3, :3]
     inside = (t > 0) & (np.abs(local[:, 1]) < cfg.panel.width / 2) & (np.abs(local[:, 2]) < cfg.panel.height / 2)
-    return np.where(inside, t, np.nan), local
+    return np.where(inside, t, np.nan), local, t
 
 
 @pytest.mark.parametrize("lead_pose", [(1.6, 0.0, 0.0), (1.4, 0.35, 0.3), (2.2, -0.5, -0.4)])
@@ -44,16 +45,15 @@ def test_follower_scan_contains_the_panel_where_geometry_says(tmp_path, lead_pos
     sim.place(1, 0.0, 0.0, 0.0, 0.0)
     scan = sim.scan(1, 0.0)
     T_world_laser = sim.laser_pose(sim.robots[1])
-    expected, local = _panel_expectation(sim, T_world_laser)
+    expected, local, t_plane = _panel_expectation(sim, T_world_laser)
     on_panel = np.isfinite(expected)
     # Beams well inside the panel's outline see it at the analytic range.
     interior = on_panel & (np.abs(local[:, 1]) < sim.cfg.panel.width / 2 - 0.01)
     assert interior.sum() >= 10
     np.testing.assert_allclose(scan.ranges[interior], expected[interior], atol=1e-3)
-    # Beams off the panel do not return the panel's range (they hit the body or nothing).
-    off = ~on_panel
-    far_from_panel = np.isinf(scan.ranges[off]) | (scan.ranges[off] > 0)
-    assert far_from_panel.all()
+    # Beams off the panel do not stop at its plane: they pass by or hit the body behind it.
+    off = ~on_panel & np.isfinite(scan.ranges)
+    assert np.all(np.abs(scan.ranges[off] - t_plane[off]) > 0.005)
     assert sim.platoon_log[-1]["panel_beams"] == pytest.approx(on_panel.sum(), abs=2)
     rec.__exit__(None, None, None)
 
@@ -65,7 +65,7 @@ def test_an_obstacle_occludes_part_of_the_panel(tmp_path):
     sim.place(0, 1.8, 0.0, 0.0, 0.0)
     sim.place(1, 0.0, 0.0, 0.0, 0.0)
     scan = sim.scan(1, 0.0)
-    expected, _ = _panel_expectation(sim, sim.laser_pose(sim.robots[1]))
+    expected, _, _ = _panel_expectation(sim, sim.laser_pose(sim.robots[1]))
     angles = sim.robots[1].laser.angles
     laser_xy = sim.laser_pose(sim.robots[1])[:2, 3]
     # Beams whose bearing crosses the post (y in 0.03..0.13 at x = 0.775 m) stop there.

@@ -120,15 +120,21 @@ class Recording:
             yield conn.topic, stamp * 1e-9, msg
 
     def laser_scans(self, robot: str) -> Iterator[LaserScan]:
-        """The robot's scans, each with the tilt reported at the same stamp."""
+        """The robot's scans, each with the servo angle reported at (or last before) its stamp."""
         scan_topic, tilt_topic = topic_names.scan(robot), topic_names.tilt(robot)
-        tilt = 0.0
-        for topic, _, msg in self.messages([scan_topic, tilt_topic]):
-            if topic == tilt_topic:
-                tilt = float(msg.position[0])
-                continue
-            yield LaserScan(stamp_seconds(msg.header), msg.header.frame_id, float(msg.angle_min),
-                            float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
+        stamps, angles = [], []
+        if tilt_topic in self.topics():
+            for _, _, msg in self.messages([tilt_topic]):
+                stamps.append(stamp_seconds(msg.header))
+                angles.append(float(msg.position[0]))
+        order = np.argsort(stamps, kind="stable")
+        stamps, angles = np.asarray(stamps)[order], np.asarray(angles)[order]
+        for _, _, msg in self.messages([scan_topic]):
+            t = stamp_seconds(msg.header)
+            k = int(np.searchsorted(stamps, t + 1e-6)) - 1
+            tilt = float(angles[k]) if k >= 0 else 0.0
+            yield LaserScan(t, msg.header.frame_id, float(msg.angle_min), float(msg.angle_increment),
+                            float(msg.range_min), float(msg.range_max),
                             np.asarray(msg.ranges, dtype=np.float64), tilt)
 
 
