@@ -140,7 +140,7 @@ class _Tube:
     """Arrays of one generated tube (main or branch)."""
 
     def __init__(self, cfg, rng, length, ds, width_range, height_range, roughness,
-                 start=np.zeros(3), start_heading=0.0, features=True):
+                 start=(0.0, 0.0, 0.0), start_heading=0.0, features=True):
         n = int(round(length / ds)) + 1
         self.s = np.linspace(0.0, length, n)
         ds = self.s[1] - self.s[0]
@@ -150,7 +150,7 @@ class _Tube:
         h_lo, h_hi = height_range
         kappa_max = 1.0 / (0.5 * w_hi + 0.5)
         xy, self.heading = _centreline(cfg, rng, self.s, ds, self.flat, kappa_max, start_heading)
-        self.xy = start[:2] + xy
+        self.xy = np.asarray(start[:2]) + xy
         # Bulk dimensions shrunk by the roughness bound, so measured sizes stay in range.
         arc_spacing = 0.5 * np.pi * (0.5 * (w_lo + w_hi) + 0.5 * (h_lo + h_hi)) / ARC_POINTS
         disp, bound = _roughness_field(rng, n, ds, arc_spacing, roughness)
@@ -167,8 +167,9 @@ class _Tube:
         self.width = self._in_range(rng, n, ds, 3.0, w_nom)
         self.height = self._in_range(rng, n, ds, 2.5, h_nom)
         self.exponent = 2.2 + 1.8 * ndtr(_smooth_1d(rng, n, 3.0 / ds))
+        # Inside a featureless stretch the section is held at its value where the stretch begins.
+        i0 = int(np.argmax(self.flat > 0.999))
         for arr in (self.width, self.height, self.exponent):
-            i0 = int(np.argmax(self.flat > 0.999)) if self.flat.max() > 0.999 else 0
             arr[:] = arr * (1 - self.flat) + arr[i0] * self.flat
         self.bound = bound
         self.z = np.full(n, float(start[2]))
