@@ -1,0 +1,1 @@
+"""File formats, as symmetric read/write pairs: TUM trajectories, PLY and PCD point clouds."""

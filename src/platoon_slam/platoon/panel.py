@@ -1,0 +1,133 @@
+"""Target panel detection in the follower's 2D scan (paper Sec. 3.2).
+
+The scan is cut into runs of similar consecutive ranges. A run is the panel when it is as wide
+as the panel, straight, stands in front of what lies beside it, and is where the previous
+estimate says the robot ahead should be. Beams are returned as [rho_i, alpha_i] tuples with
+REP-103 angles (the paper's alpha is this plus pi/2, see ``paper_bearing``).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PanelDetectorConfig:
+    width: float = 0.40  # expected panel width (m)
+    width_tolerance: float = 0.08
+    jump: float = 0.04  # a range change above jump + jump_fraction * range breaks a run
+    jump_fraction: float = 0.03
+    max_rms: float = 0.012  # straightness: RMS distance of the points to their fitted line
+    min_points: int = 4
+    max_range: float = 4.0
+    gate: float = 0.8  # a candidate further than this from the predicted position is refused
+
+
+@dataclass(frozen=True)
+class PanelObservation:
+    """The panel's points in the laser frame and the line fitted to them."""
+
+    ranges: np.ndarray  # rho_i
+    angles: np.ndarray  # alpha_i (REP-103: 0 straight ahead, positive to the left)
+    points: np.ndarray  # (K, 2) [dx_i, dy_i]
+    centre: np.ndarray  # centre of the panel's face (m), corrected for a covered edge
+    normal: np.ndarray  # unit normal of the face pointing away from the laser
+    width: float  # visible width
+    rms: float
+    occluded: bool  # one edge was covered by something nearer
+
+
+def _runs(ranges: np.ndarray, cfg: PanelDetectorConfig) -> list[tuple[int, int]]:
+    valid = np.isfinite(ranges) & (ranges > 0) & (ranges <= cfg.max_range)
+    runs, start = [], None
+    for k in range(len(ranges)):
+        if not valid[k]:
+            if start is not None:
+                runs.append((start, k))
+            start = None
+            continue
+        if start is None:
+            start = k
+        elif abs(ranges[k] - ranges[k - 1]) > cfg.jump + cfg.jump_fraction * ranges[k]:
+            runs.append((start, k))
+            start = k
+    if start is not None:
+        runs.append((start, len(ranges)))
+    return [(a, b) for a, b in runs if b - a >= cfg.min_points]
+
+
+def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Total least squares: (centroid, unit direction, RMS distance); right at any slope."""
+    centroid = points.mean(axis=0)
+    _, s, vt = np.linalg.svd(points - centroid, full_matrices=False)
+    rms = float(s[1] / np.sqrt(len(points))) if len(s) > 1 else 0.0
+    return centroid, vt[0], rms
+
+
+def _side_is_nearer(ranges, k, r_edge, cfg) -> Optional[bool]:
+    """True if the beam beside the run is nearer (an occluder), False if farther or empty."""
+    if k < 0 or k >= len(ranges) or not np.isfinite(ranges[k]) or ranges[k] <= 0:
+        return False
+    return bool(ranges[k] < r_edge - (cfg.jump + cfg.jump_fraction * r_edge))
+
+
+def detect(ranges: np.ndarray, angles: np.ndarray, cfg: PanelDetectorConfig,
+           predicted: Optional[np.ndarray] = None) -> Optional[PanelObservation]:
+    """The panel in one scan, or None when no run qualifies (never a silent zero)."""
+    ranges = np.asarray(ranges, float)
+    best, best_score = None, np.inf
+    for a, b in _runs(ranges, cfg):
+        pts = np.column_stack([ranges[a:b] * np.cos(angles[a:b]), ranges[a:b] * np.sin(angles[a:b])])
+        centroid, direction, rms = fit_line(pts)
+        if rms > cfg.max_rms:
+            continue
+        # Beams sample an oblique face unevenly, so the face is measured from its ends, each
+        # pushed out by half the local beam spacing, not from the centroid.
+        if (pts[-1] - pts[0]) @ direction < 0:
+            direction = -direction  # from the first (right) beam toward the last (left)
+        proj = (pts - centroid) @ direction
+        lo = proj[0] - 0.5 * abs(proj[1] - proj[0])
+        hi = proj[-1] + 0.5 * abs(proj[-1] - proj[-2])
+        width = float(hi - lo)
+        left_near = _side_is_nearer(ranges, b, ranges[b - 1], cfg)
+        right_near = _side_is_nearer(ranges, a - 1, ranges[a], cfg)
+        occluded = left_near or right_near
+        too_wide = width > cfg.width + cfg.width_tolerance
+        if too_wide or (width < cfg.width - cfg.width_tolerance and not occluded):
+            continue
+        if occluded and width < 0.3 * cfg.width:
+            continue
+        normal = np.array([direction[1], -direction[0]])
+        if normal @ centroid < 0:
+            normal = -normal
+        centre = _centre(centroid, direction, lo, hi, cfg, left_near, right_near)
+        score = abs(width - cfg.width) / cfg.width_tolerance + rms / cfg.max_rms
+        if predicted is not None:
+            miss = float(np.linalg.norm(centre - predicted))
+            if miss > cfg.gate:
+                continue
+            score += 2.0 * miss / cfg.gate
+        else:
+            score += abs(np.arctan2(centre[1], centre[0]))  # the follower faces the robot ahead
+        if score < best_score:
+            best_score = score
+            best = PanelObservation(ranges[a:b].copy(), angles[a:b].copy(), pts, centre, normal, width, rms, occluded)
+    if best is None:
+        log.debug("no panel in scan")
+    return best
+
+
+def _centre(centroid, direction, lo, hi, cfg, left_near, right_near) -> np.ndarray:
+    """The face centre: mid-way between the ends, or, with one edge covered by something
+    nearer, half a panel width from the edge that is the panel's own."""
+    if left_near and not right_near and hi - lo < cfg.width - 0.25 * cfg.width_tolerance:
+        return centroid + (lo + cfg.width / 2) * direction
+    if right_near and not left_near and hi - lo < cfg.width - 0.25 * cfg.width_tolerance:
+        return centroid + (hi - cfg.width / 2) * direction
+    return centroid + 0.5 * (lo + hi) * direction
