@@ -1,0 +1,93 @@
+"""Robust point-to-line ICP in 2D, with convergence, residual, inliers and information matrix.
+
+Point-to-line error (each source point against the tangent line of its nearest target point)
+holds along walls where point-to-point slides, Huber weights limit outliers, and the
+correspondence distance shrinks from ``max_distance`` as the fit tightens. The information
+matrix J^T W J / sigma^2 at the solution shows the weak direction: along a straight corridor
+its smallest eigenvalue lies along the axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geometry import se2
+
+
+@dataclass(frozen=True)
+class ICPConfig:
+    max_distance: float = 0.5  # initial correspondence gate (m)
+    min_distance: float = 0.08  # the gate never shrinks below this
+    iterations: int = 60
+    tolerance: float = 1e-6  # stop when the update is smaller (m and rad)
+    huber: float = 0.03  # m
+    normal_neighbours: int = 8
+    min_inliers: int = 30
+
+
+@dataclass(frozen=True)
+class ICPResult:
+    T: np.ndarray  # T_target_source (SE(2))
+    converged: bool
+    iterations: int
+    rmse: float  # of inlier point-to-line distances (m)
+    inliers: int
+    fitness: float  # inliers / source points
+    information: np.ndarray  # (3,3) for [x, y, theta] (left perturbation)
+
+
+def _normals(points: np.ndarray, tree: cKDTree, k: int) -> np.ndarray:
+    k = min(k, len(points))
+    _, idx = tree.query(points, k=k)
+    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    _, vecs = np.linalg.eigh(cov)
+    return vecs[:, :, 0]  # eigenvector of the smallest eigenvalue
+
+
+def icp2d(source: np.ndarray, target: np.ndarray, init: np.ndarray, cfg: ICPConfig = ICPConfig()) -> ICPResult:
+    """Find T_target_source aligning ``source`` (N,2) to ``target`` (M,2), starting at ``init``."""
+    if len(source) < cfg.min_inliers or len(target) < cfg.min_inliers:
+        return ICPResult(init.copy(), False, 0, np.inf, 0, 0.0, np.zeros((3, 3)))
+    tree = cKDTree(target)
+    normals = _normals(target, tree, cfg.normal_neighbours)
+    T = init.copy()
+    gate = cfg.max_distance
+    converged = False
+    it = 0
+    for it in range(1, cfg.iterations + 1):
+        moved = se2.transform_points(T, source)
+        dist, idx = tree.query(moved, distance_upper_bound=gate)
+        ok = np.isfinite(dist)
+        if ok.sum() < cfg.min_inliers:
+            break
+        p, q, n = moved[ok], target[idx[ok]], normals[idx[ok]]
+        e = np.einsum("ij,ij->i", n, p - q)
+        J = np.column_stack([n, n[:, 1] * p[:, 0] - n[:, 0] * p[:, 1]])
+        w = np.where(np.abs(e) <= cfg.huber, 1.0, cfg.huber / np.maximum(np.abs(e), 1e-12))
+        H = J.T @ (w[:, None] * J)
+        g = J.T @ (w * e)
+        try:
+            delta = -np.linalg.solve(H + 1e-9 * np.eye(3), g)
+        except np.linalg.LinAlgError:
+            break
+        T = se2.exp(delta) @ T
+        rmse = float(np.sqrt(np.average(e**2, weights=w)))
+        gate = max(cfg.min_distance, min(gate, 4.0 * rmse + cfg.min_distance))
+        if np.linalg.norm(delta) < cfg.tolerance:
+            converged = True
+            break
+    moved = se2.transform_points(T, source)
+    dist, idx = tree.query(moved, distance_upper_bound=gate)
+    ok = np.isfinite(dist)
+    if ok.sum() < 3:
+        return ICPResult(T, False, it, np.inf, int(ok.sum()), float(ok.mean()), np.zeros((3, 3)))
+    p, q, n = moved[ok], target[idx[ok]], normals[idx[ok]]
+    e = np.einsum("ij,ij->i", n, p - q)
+    J = np.column_stack([n, n[:, 1] * p[:, 0] - n[:, 0] * p[:, 1]])
+    sigma2 = max(float(np.sum(e**2) / max(len(e) - 3, 1)), 1e-8)
+    info = J.T @ J / sigma2
+    return ICPResult(T, converged, it, float(np.sqrt(np.mean(e**2))), int(ok.sum()), float(ok.mean()), info)

@@ -1,0 +1,1 @@
+"""From raw sensor records to geometry: tilt sweeps to levelled 3D clouds, horizontal slices."""

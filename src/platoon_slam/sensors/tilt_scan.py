@@ -1,0 +1,58 @@
+"""3D scan assembly from the lead's tilt sweep, levelled with the IMU (paper Sec. 3.3).
+
+Each 2D scan of the sweep is placed by its reported servo angle: p_base = T_base_tilt @
+T_tilt_laser(tilt) @ [r cos a, r sin a, 0]. Levelling rotates base-frame points by the IMU's
+roll and pitch (not its drifting yaw), giving a gravity-aligned frame whose heading is the
+robot's. The horizontal slice keeps the points within a band of the levelled plane through the
+sensor; ICP runs on it.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ..geometry import rotations, se3
+from ..types import LaserScan
+
+
+def T_tilt_laser(tilt: float) -> np.ndarray:
+    """The tilt joint turns about -y, so a positive angle raises the scan plane."""
+    return se3.from_rt(rotations.rot_y(-tilt), np.zeros(3))
+
+
+def scan_points(scan: LaserScan) -> np.ndarray:
+    """Valid returns of one scan as (N,3) points in its laser frame (z = 0)."""
+    r = scan.ranges
+    ok = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)
+    a = scan.angles[ok]
+    return np.column_stack([r[ok] * np.cos(a), r[ok] * np.sin(a), np.zeros(ok.sum())])
+
+
+def sweep_to_base(scans: Sequence[LaserScan], T_base_tilt: np.ndarray) -> np.ndarray:
+    """All scans of one sweep in the robot's base frame."""
+    parts = [se3.transform_points(T_base_tilt @ T_tilt_laser(s.tilt), scan_points(s)) for s in scans]
+    return np.vstack(parts) if parts else np.zeros((0, 3))
+
+
+def levelling(roll: float, pitch: float) -> np.ndarray:
+    """Rotation from the base frame to the gravity-aligned frame with the robot's heading."""
+    return rotations.rot_y(pitch) @ rotations.rot_x(roll)
+
+
+def level(points_base: np.ndarray, roll: float, pitch: float) -> np.ndarray:
+    return points_base @ levelling(roll, pitch).T
+
+
+def horizontal_slice(points_level: np.ndarray, sensor_height: float, band: float) -> np.ndarray:
+    """(M,2) x, y of the levelled points within ``band`` of the plane z = ``sensor_height``."""
+    keep = np.abs(points_level[:, 2] - sensor_height) <= band
+    return points_level[keep, :2]
+
+
+def crop_box(points: np.ndarray, T_frame_box: np.ndarray, half_extents: Sequence[float]) -> np.ndarray:
+    """Drop the points inside a box (e.g. the robot's own body or the other robot)."""
+    local = se3.transform_points(se3.inverse(T_frame_box), points)
+    inside = np.all(np.abs(local) <= np.asarray(half_extents), axis=1)
+    return points[~inside]
