@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from platoon_slam.geometry import se2
-from platoon_slam.registration.icp2d import ICPConfig, icp2d
+from platoon_slam.registration.icp2d import icp2d
 
 
 def _room(rng, n=1500):

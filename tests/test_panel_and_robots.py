@@ -9,7 +9,7 @@ import trimesh
 from platoon_slam.config import SimulationConfig
 from platoon_slam.geometry import rotations, se3
 from platoon_slam.simulation import bodies
-from platoon_slam.simulation.recorder import BagRecorder
+from platoon_slam.io.bag_writer import BagRecorder
 from platoon_slam.simulation.simulator import PlatoonSimulator
 
 from conftest import exact_laser, plane_world

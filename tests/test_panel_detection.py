@@ -8,7 +8,8 @@ import pytest
 from platoon_slam.geometry import se2
 from platoon_slam.platoon import panel as panel_mod
 from platoon_slam.platoon.measurement import paper_quantities, relative_pose
-from platoon_slam.platoon.panel import PanelDetectorConfig, detect
+from platoon_slam.config import PanelDetectorConfig
+from platoon_slam.platoon.panel import detect
 
 ANGLES = (np.arange(683) - 341) * 2 * np.pi / 1024
 CFG = PanelDetectorConfig()
@@ -52,7 +53,7 @@ def test_panel_found_with_clutter_and_walls(rng_, bearing, heading):
                ((-3, 2.3), (6, 2.3)), ((-3, -2.3), (6, -2.3)),  # corridor walls at the panel's ranges
                ((4.5, -2.0), (4.5, 1.9))]
     ranges = _cast([face] + clutter, sigma=0.003, rng=rng)
-    obs = detect(ranges, ANGLES, CFG)
+    obs = detect(ranges, ANGLES, 0.40, CFG)
     assert obs is not None
     assert np.linalg.norm(obs.centre - centre) < 0.03
     phi = math.atan2(obs.normal[1], obs.normal[0])
@@ -64,24 +65,24 @@ def test_flat_wall_piece_of_panel_width_is_refused_by_the_prior():
     decoy = ((1.0, 1.6), (1.4, 1.6))
     face = _panel_segment(np.array([1.5, 0.0]), 0.0)
     ranges = _cast([face, decoy, ((-3, -2.5), (6, -2.5))])
-    obs = detect(ranges, ANGLES, CFG, predicted=np.array([1.5, 0.05]))
+    obs = detect(ranges, ANGLES, 0.40, CFG, predicted=np.array([1.5, 0.05]))
     assert abs(obs.centre[0] - 1.5) < 0.02 and abs(obs.centre[1]) < 0.02
     # Without the panel, the decoy is refused by the gate around the prediction.
-    assert detect(_cast([decoy]), ANGLES, CFG, predicted=np.array([1.5, 0.0])) is None
+    assert detect(_cast([decoy]), ANGLES, 0.40, CFG, predicted=np.array([1.5, 0.0])) is None
 
 
 def test_no_panel_is_reported_not_zero():
     ranges = _cast([((-3, 1.9), (6, 1.9)), ((-3, -2.0), (6, -2.0)), ((3.0, -2), (3.0, 2))])
-    assert detect(ranges, ANGLES, CFG) is None
-    assert detect(np.full(683, np.inf), ANGLES, CFG) is None
-    assert detect(np.full(683, np.nan), ANGLES, CFG) is None
+    assert detect(ranges, ANGLES, 0.40, CFG) is None
+    assert detect(np.full(683, np.inf), ANGLES, 0.40, CFG) is None
+    assert detect(np.full(683, np.nan), ANGLES, 0.40, CFG) is None
 
 
 def test_partial_occlusion_keeps_the_centre():
     centre = np.array([2.0, 0.0])
     face = _panel_segment(centre, 0.0)
     post = ((1.2, 0.05), (1.2, 0.25))  # covers the panel's left part
-    obs = detect(_cast([face, post]), ANGLES, CFG)
+    obs = detect(_cast([face, post]), ANGLES, 0.40, CFG)
     assert obs is not None and obs.occluded
     assert obs.width < 0.35
     assert np.linalg.norm(obs.centre - centre) < 0.03
@@ -104,7 +105,7 @@ def test_relative_pose_and_paper_quantities():
     T_laser_face = se2.inverse(T_base_laser) @ T_F_L @ T_base_panel @ se2.from_xytheta(-0.005, 0, 0)
     x, y, th = se2.to_xytheta(T_laser_face)
     face = _panel_segment(np.array([x, y]), th)
-    obs = detect(_cast([face]), ANGLES, CFG)
+    obs = detect(_cast([face]), ANGLES, 0.40, CFG)
     est = relative_pose(obs, T_base_laser, T_base_panel)
     np.testing.assert_allclose(se2.to_xytheta(est), [1.8, 0.3, math.radians(20)], atol=2e-3)
     assert paper_quantities(obs).phi == pytest.approx(math.radians(20), abs=1e-3)
@@ -114,7 +115,7 @@ def test_paper_quantities_of_a_panel_facing_the_laser():
     # Seen square-on, the beams sample the face evenly and its mean is its centre.
     bearing = math.radians(12)
     centre = 1.7 * np.array([math.cos(bearing), math.sin(bearing)])
-    obs = detect(_cast([_panel_segment(centre, bearing)]), ANGLES, CFG)
+    obs = detect(_cast([_panel_segment(centre, bearing)]), ANGLES, 0.40, CFG)
     m = paper_quantities(obs)
     assert m.rho == pytest.approx(1.7, abs=2e-3)
     half_beam = 0.5 * 2 * math.pi / 1024  # the beams that fall on the face are discrete

@@ -12,7 +12,7 @@ from platoon_slam import topics
 from platoon_slam.datasets import Recording
 from platoon_slam.datasets.rosbag import summarize
 from platoon_slam.errors import RecordingError
-from platoon_slam.simulation.recorder import T, BagRecorder, header
+from platoon_slam.io.bag_writer import T, BagRecorder, header
 from platoon_slam.simulation.run import simulate
 
 

@@ -312,6 +312,59 @@ class SimulationConfig(Section):
         return self.seed if self.world.seed is None else self.world.seed
 
 
+# ----------------------------------------------------------------------------- mapping
+
+
+class PanelDetectorConfig(Section):
+    """Finding the panel in a follower scan (paper Sec. 3.2); its width comes from `panel`."""
+
+    width_tolerance: Positive = 0.08
+    jump: Positive = 0.04  # a range step above jump + jump_fraction * range breaks a run
+    jump_fraction: NonNegative = 0.03
+    max_rms: Positive = 0.012  # straightness: RMS distance of the points to their line
+    min_points: Annotated[int, Field(ge=3)] = 4
+    max_range: Positive = 4.0
+    gate: Positive = 0.8  # candidates further than this from the predicted position are refused
+
+
+class ICPConfig(Section):
+    """Robust point-to-line ICP between consecutive horizontal slices (paper Sec. 3.3)."""
+
+    max_distance: Positive = 0.5
+    min_distance: Positive = 0.08
+    iterations: Annotated[int, Field(ge=1)] = 60
+    tolerance: Positive = 1e-6
+    huber: Positive = 0.03
+    normal_neighbours: Annotated[int, Field(ge=3)] = 8
+    min_inliers: Annotated[int, Field(ge=3)] = 30
+    min_fitness: Probability = 0.5  # below this the ICP result is not used (logged)
+
+
+class MappingConfig(Section):
+    """How a recording is mapped; robot names and mounting default to the simulator's."""
+
+    method: Literal["odometry", "platoon", "platoon-icp"] = "platoon-icp"
+    lead: str = "lead"
+    follower: str = "follower"
+    platform: PlatformConfig = Field(default_factory=PlatformConfig)
+    panel: PanelConfig = Field(default_factory=PanelConfig)
+    detector: PanelDetectorConfig = Field(default_factory=PanelDetectorConfig)
+    icp: ICPConfig = Field(default_factory=ICPConfig)
+    slice_band: Positive = 0.10  # half-height of the horizontal slice around the sensor (m)
+    # The paper's method is planar; "imu-pitch" adds height from the lead's pitch times its
+    # step (beyond the paper), "none" keeps z = 0.
+    vertical: Literal["imu-pitch", "none"] = "imu-pitch"
+    voxel: Positive = 0.05  # map voxel size (m)
+    self_filter_margin: NonNegative = 0.08  # drop returns this close to either robot's body
+
+
+def validate_mapping(data: dict, source: str = "mapping config") -> MappingConfig:
+    try:
+        return MappingConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(err, source)) from None
+
+
 # ----------------------------------------------------------------------------- YAML in / out
 
 

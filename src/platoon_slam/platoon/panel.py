@@ -14,19 +14,9 @@ from typing import Optional
 
 import numpy as np
 
+from ..config import PanelDetectorConfig
+
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class PanelDetectorConfig:
-    width: float = 0.40  # expected panel width (m)
-    width_tolerance: float = 0.08
-    jump: float = 0.04  # a range change above jump + jump_fraction * range breaks a run
-    jump_fraction: float = 0.03
-    max_rms: float = 0.012  # straightness: RMS distance of the points to their fitted line
-    min_points: int = 4
-    max_range: float = 4.0
-    gate: float = 0.8  # a candidate further than this from the predicted position is refused
 
 
 @dataclass(frozen=True)
@@ -77,9 +67,10 @@ def _side_is_nearer(ranges, k, r_edge, cfg) -> Optional[bool]:
     return bool(ranges[k] < r_edge - (cfg.jump + cfg.jump_fraction * r_edge))
 
 
-def detect(ranges: np.ndarray, angles: np.ndarray, cfg: PanelDetectorConfig,
+def detect(ranges: np.ndarray, angles: np.ndarray, width: float, cfg: PanelDetectorConfig = PanelDetectorConfig(),
            predicted: Optional[np.ndarray] = None) -> Optional[PanelObservation]:
-    """The panel in one scan, or None when no run qualifies (never a silent zero)."""
+    """The panel (``width`` wide) in one scan, or None when no run qualifies (never a silent
+    zero). ``predicted`` is where the panel's face centre is expected, in the laser frame."""
     ranges = np.asarray(ranges, float)
     best, best_score = None, np.inf
     for a, b in _runs(ranges, cfg):
@@ -94,20 +85,20 @@ def detect(ranges: np.ndarray, angles: np.ndarray, cfg: PanelDetectorConfig,
         proj = (pts - centroid) @ direction
         lo = proj[0] - 0.5 * abs(proj[1] - proj[0])
         hi = proj[-1] + 0.5 * abs(proj[-1] - proj[-2])
-        width = float(hi - lo)
+        seen = float(hi - lo)
         left_near = _side_is_nearer(ranges, b, ranges[b - 1], cfg)
         right_near = _side_is_nearer(ranges, a - 1, ranges[a], cfg)
         occluded = left_near or right_near
-        too_wide = width > cfg.width + cfg.width_tolerance
-        if too_wide or (width < cfg.width - cfg.width_tolerance and not occluded):
+        too_wide = seen > width + cfg.width_tolerance
+        if too_wide or (seen < width - cfg.width_tolerance and not occluded):
             continue
-        if occluded and width < 0.3 * cfg.width:
+        if occluded and seen < 0.3 * width:
             continue
         normal = np.array([direction[1], -direction[0]])
         if normal @ centroid < 0:
             normal = -normal
-        centre = _centre(centroid, direction, lo, hi, cfg, left_near, right_near)
-        score = abs(width - cfg.width) / cfg.width_tolerance + rms / cfg.max_rms
+        centre = _centre(centroid, direction, lo, hi, width, cfg.width_tolerance, left_near, right_near)
+        score = abs(seen - width) / cfg.width_tolerance + rms / cfg.max_rms
         if predicted is not None:
             miss = float(np.linalg.norm(centre - predicted))
             if miss > cfg.gate:
@@ -117,17 +108,18 @@ def detect(ranges: np.ndarray, angles: np.ndarray, cfg: PanelDetectorConfig,
             score += abs(np.arctan2(centre[1], centre[0]))  # the follower faces the robot ahead
         if score < best_score:
             best_score = score
-            best = PanelObservation(ranges[a:b].copy(), angles[a:b].copy(), pts, centre, normal, width, rms, occluded)
+            best = PanelObservation(ranges[a:b].copy(), angles[a:b].copy(), pts, centre, normal, seen, rms, occluded)
     if best is None:
         log.debug("no panel in scan")
     return best
 
 
-def _centre(centroid, direction, lo, hi, cfg, left_near, right_near) -> np.ndarray:
+def _centre(centroid, direction, lo, hi, width, tolerance, left_near, right_near) -> np.ndarray:
     """The face centre: mid-way between the ends, or, with one edge covered by something
     nearer, half a panel width from the edge that is the panel's own."""
-    if left_near and not right_near and hi - lo < cfg.width - 0.25 * cfg.width_tolerance:
-        return centroid + (lo + cfg.width / 2) * direction
-    if right_near and not left_near and hi - lo < cfg.width - 0.25 * cfg.width_tolerance:
-        return centroid + (hi - cfg.width / 2) * direction
+    cut = hi - lo < width - 0.25 * tolerance
+    if cut and left_near and not right_near:
+        return centroid + (lo + width / 2) * direction
+    if cut and right_near and not left_near:
+        return centroid + (hi - width / 2) * direction
     return centroid + 0.5 * (lo + hi) * direction

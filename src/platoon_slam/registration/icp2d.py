@@ -14,18 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..config import ICPConfig
 from ..geometry import se2
-
-
-@dataclass(frozen=True)
-class ICPConfig:
-    max_distance: float = 0.5  # initial correspondence gate (m)
-    min_distance: float = 0.08  # the gate never shrinks below this
-    iterations: int = 60
-    tolerance: float = 1e-6  # stop when the update is smaller (m and rad)
-    huber: float = 0.03  # m
-    normal_neighbours: int = 8
-    min_inliers: int = 30
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from ..config import SimulationConfig
 from ..errors import WorldError
 from ..platoon import procedure
 from .guide import CentrelineGuide
-from .recorder import BagRecorder
+from ..io.bag_writer import BagRecorder
 from .simulator import PlatoonSimulator, SimRobot
 from .worlds import World, build_world
 

@@ -20,7 +20,7 @@ from ..platoon.procedure import Phase
 from ..types import EncoderReading, ImuSample, LaserScan
 from . import bodies
 from .raycast import RayCaster
-from .recorder import T, BagRecorder, covariance, header, pose_msg, vector3
+from ..io.bag_writer import T, BagRecorder, covariance, header, pose_msg, vector3
 from .sensors import Encoders, ImuModel, LaserModel, ServoModel, TrackSlip
 from .worlds import World
 
