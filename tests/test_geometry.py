@@ -33,6 +33,16 @@ def test_se2_exp_near_identity(vx, vy, w):
     np.testing.assert_allclose(se2.exp(np.array([vx, vy, w])), np.eye(3) + np.array([[0, -w, vx], [w, 0, vy], [0, 0, 0]]), atol=1e-12)
 
 
+def test_long_chains_stay_proper_with_normalize():
+    # A pose composed with noisy relative motions and transposed inverses, 500 times.
+    rng = np.random.default_rng(0)
+    pose = np.eye(3)
+    for _ in range(500):
+        step = se2.from_xytheta(*rng.normal(size=3))
+        pose = se2.normalize(pose @ step @ se2.inverse(step) @ step)
+    assert abs(np.linalg.det(pose[:2, :2]) - 1.0) < 1e-12
+
+
 def test_se2_exp_of_pure_rotation_and_translation():
     np.testing.assert_allclose(se2.exp(np.array([1.0, 2.0, 0.0])), se2.from_xytheta(1, 2, 0))
     # A quarter-circle arc of radius 1: ends at (1, 1) facing +y.

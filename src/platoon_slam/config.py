@@ -318,13 +318,15 @@ class SimulationConfig(Section):
 class PanelDetectorConfig(Section):
     """Finding the panel in a follower scan (paper Sec. 3.2); its width comes from `panel`."""
 
-    width_tolerance: Positive = 0.08
+    width_tolerance: Positive = 0.04  # tight: a 0.35 m pillar face must not pass for the panel
     jump: Positive = 0.04  # a range step above jump + jump_fraction * range breaks a run
     jump_fraction: NonNegative = 0.03
     max_rms: Positive = 0.012  # straightness: RMS distance of the points to their line
     min_points: Annotated[int, Field(ge=3)] = 4
+    max_gap: Annotated[int, Field(ge=0)] = 2  # invalid beams a run may bridge
     max_range: Positive = 4.0
-    gate: Positive = 0.8  # candidates further than this from the predicted position are refused
+    gate: Positive = 0.5  # candidates further than this from the predicted position are refused
+    wide_gate: Positive = 1.2  # ... unless none is nearer: then this far, and no further
 
 
 class ICPConfig(Section):
@@ -333,11 +335,13 @@ class ICPConfig(Section):
     max_distance: Positive = 0.5
     min_distance: Positive = 0.08
     iterations: Annotated[int, Field(ge=1)] = 60
-    tolerance: Positive = 1e-6
+    tolerance: Positive = 1e-4  # stop when the update is below this (m and rad)
     huber: Positive = 0.03
     normal_neighbours: Annotated[int, Field(ge=3)] = 8
     min_inliers: Annotated[int, Field(ge=3)] = 30
     min_fitness: Probability = 0.5  # below this the ICP result is not used (logged)
+    max_correction: Positive = 0.3  # an ICP result further than this (m) from its seed is refused
+    max_correction_deg: Positive = 10.0
 
 
 class MappingConfig(Section):

@@ -21,6 +21,12 @@ def to_xytheta(pose: np.ndarray) -> np.ndarray:
     return np.array([pose[0, 2], pose[1, 2], np.arctan2(pose[1, 0], pose[0, 0])])
 
 
+def normalize(pose: np.ndarray) -> np.ndarray:
+    """The nearest proper pose: long chains of products and transposed inverses would
+    otherwise let the rotation's scale error grow with every cycle."""
+    return from_xytheta(*to_xytheta(pose))
+
+
 def inverse(pose: np.ndarray) -> np.ndarray:
     """T_b_a from T_a_b, using R^T rather than a general matrix inverse."""
     rot_t = pose[:2, :2].T

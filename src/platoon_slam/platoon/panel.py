@@ -33,23 +33,23 @@ class PanelObservation:
     occluded: bool  # one edge was covered by something nearer
 
 
-def _runs(ranges: np.ndarray, cfg: PanelDetectorConfig) -> list[tuple[int, int]]:
+def _runs(ranges: np.ndarray, cfg: PanelDetectorConfig) -> list[np.ndarray]:
+    """Beam indices of each run of similar consecutive ranges; a run bridges up to
+    ``max_gap`` invalid beams (dropouts) when the ranges on both sides agree."""
     valid = np.isfinite(ranges) & (ranges > 0) & (ranges <= cfg.max_range)
-    runs, start = [], None
-    for k in range(len(ranges)):
-        if not valid[k]:
-            if start is not None:
-                runs.append((start, k))
-            start = None
-            continue
-        if start is None:
-            start = k
-        elif abs(ranges[k] - ranges[k - 1]) > cfg.jump + cfg.jump_fraction * ranges[k]:
-            runs.append((start, k))
-            start = k
-    if start is not None:
-        runs.append((start, len(ranges)))
-    return [(a, b) for a, b in runs if b - a >= cfg.min_points]
+    runs, current, last = [], [], None
+    for k in np.flatnonzero(valid):
+        r = ranges[k]
+        if last is not None and k - last - 1 <= cfg.max_gap and abs(r - ranges[last]) <= cfg.jump + cfg.jump_fraction * r:
+            current.append(k)
+        else:
+            if current:
+                runs.append(np.array(current))
+            current = [k]
+        last = k
+    if current:
+        runs.append(np.array(current))
+    return [run for run in runs if len(run) >= cfg.min_points]
 
 
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -73,8 +73,9 @@ def detect(ranges: np.ndarray, angles: np.ndarray, width: float, cfg: PanelDetec
     zero). ``predicted`` is where the panel's face centre is expected, in the laser frame."""
     ranges = np.asarray(ranges, float)
     best, best_score = None, np.inf
-    for a, b in _runs(ranges, cfg):
-        pts = np.column_stack([ranges[a:b] * np.cos(angles[a:b]), ranges[a:b] * np.sin(angles[a:b])])
+    for run in _runs(ranges, cfg):
+        a, b = int(run[0]), int(run[-1]) + 1
+        pts = np.column_stack([ranges[run] * np.cos(angles[run]), ranges[run] * np.sin(angles[run])])
         centroid, direction, rms = fit_line(pts)
         if rms > cfg.max_rms:
             continue
@@ -103,12 +104,12 @@ def detect(ranges: np.ndarray, angles: np.ndarray, width: float, cfg: PanelDetec
             miss = float(np.linalg.norm(centre - predicted))
             if miss > cfg.gate:
                 continue
-            score += 2.0 * miss / cfg.gate
+            score += 5.0 * miss / cfg.gate
         else:
             score += abs(np.arctan2(centre[1], centre[0]))  # the follower faces the robot ahead
         if score < best_score:
             best_score = score
-            best = PanelObservation(ranges[a:b].copy(), angles[a:b].copy(), pts, centre, normal, seen, rms, occluded)
+            best = PanelObservation(ranges[run].copy(), angles[run].copy(), pts, centre, normal, seen, rms, occluded)
     if best is None:
         log.debug("no panel in scan")
     return best

@@ -38,6 +38,14 @@ def _normals(points: np.ndarray, tree: cKDTree, k: int) -> np.ndarray:
     return vecs[:, :, 0]  # eigenvector of the smallest eigenvalue
 
 
+def _truncated_solve(H: np.ndarray, g: np.ndarray, rel: float = 1e-4) -> np.ndarray:
+    """H^-1 g restricted to the well-constrained directions: along a direction the scans do
+    not constrain (a straight corridor's axis) ICP keeps its seed instead of sliding."""
+    vals, vecs = np.linalg.eigh(H)
+    keep = vals > rel * max(vals[-1], 1e-12)
+    return vecs[:, keep] @ ((vecs[:, keep].T @ g) / vals[keep])
+
+
 def icp2d(source: np.ndarray, target: np.ndarray, init: np.ndarray, cfg: ICPConfig = ICPConfig()) -> ICPResult:
     """Find T_target_source aligning ``source`` (N,2) to ``target`` (M,2), starting at ``init``."""
     if len(source) < cfg.min_inliers or len(target) < cfg.min_inliers:
@@ -60,11 +68,8 @@ def icp2d(source: np.ndarray, target: np.ndarray, init: np.ndarray, cfg: ICPConf
         w = np.where(np.abs(e) <= cfg.huber, 1.0, cfg.huber / np.maximum(np.abs(e), 1e-12))
         H = J.T @ (w[:, None] * J)
         g = J.T @ (w * e)
-        try:
-            delta = -np.linalg.solve(H + 1e-9 * np.eye(3), g)
-        except np.linalg.LinAlgError:
-            break
-        T = se2.exp(delta) @ T
+        delta = -_truncated_solve(H, g)
+        T = se2.normalize(se2.exp(delta) @ T)
         rmse = float(np.sqrt(np.average(e**2, weights=w)))
         gate = max(cfg.min_distance, min(gate, 4.0 * rmse + cfg.min_distance))
         if np.linalg.norm(delta) < cfg.tolerance:

@@ -71,8 +71,22 @@ class CentrelineGuide:
         self.arc[0] += min(self.cfg.lead_step, remaining)
         return self._motion_to(0, self.point(self.arc[0]))
 
+    def true_arc(self, index: int) -> float:
+        """Arc length of the point of the path nearest the robot's true position."""
+        x, y, _ = self.true_pose(index)
+        near = np.abs(self.s - self.arc[index]) < 3.0  # search near the planned arc (loops)
+        if self.closed:
+            near = np.abs((self.s - self.arc[index] + self.total / 2) % self.total - self.total / 2) < 3.0
+        idx = np.flatnonzero(near[: len(self.pts)])
+        k = idx[np.argmin(np.hypot(self.pts[idx, 0] - x, self.pts[idx, 1] - y))]
+        s = float(self.s[k])
+        if self.closed:  # keep the unwrapped arc continuous
+            s += self.total * round((self.arc[index] - s) / self.total)
+        return s
+
     def follower_motion(self, index: int) -> Motion:
-        self.arc[index] = self.arc[index - 1] - self.cfg.follow_gap
+        """To ``follow_gap`` behind where the robot ahead really stopped (it may have slipped)."""
+        self.arc[index] = self.true_arc(index - 1) - self.cfg.follow_gap
         return self._motion_to(index, self.point(self.arc[index]))
 
     def face_ahead(self, index: int) -> float:

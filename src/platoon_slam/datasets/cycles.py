@@ -1,0 +1,107 @@
+"""Platoon cycles from a recording: the scans, IMU and odometry of each 3-step cycle.
+
+The cycle boundaries come from `/platoon/phase` (docs/recording.md): step-1 and step-2 panel
+scans of the follower, the lead's sweep, the lead's IMU during the sweep (it is stationary)
+and both robots' wheel odometry when the sweep starts. Only sensor topics are read.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from typing import Iterator, Optional
+
+import numpy as np
+
+from .. import topics
+from ..errors import RecordingError
+from ..geometry import rotations
+from ..types import LaserScan
+from .rosbag import Recording, stamp_seconds
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Cycle:
+    index: int
+    panel_scan_1: Optional[LaserScan] = None  # step 1: after the lead moved
+    panel_scan_2: Optional[LaserScan] = None  # step 2: after the follower moved
+    sweep: list[LaserScan] = field(default_factory=list)
+    lead_roll_pitch: Optional[tuple[float, float]] = None  # median over the sweep
+    odometry: dict[str, np.ndarray] = field(default_factory=dict)  # [x, y, theta] per robot
+    imu_yaw: dict[str, float] = field(default_factory=dict)  # each robot's IMU yaw (drifts)
+    stamp: float = 0.0  # start of the lead's sweep
+
+
+def _odom_xytheta(msg) -> np.ndarray:
+    q = msg.pose.pose.orientation
+    yaw = rotations.to_rpy(rotations.from_quaternion([q.x, q.y, q.z, q.w]))[2]
+    return np.array([msg.pose.pose.position.x, msg.pose.pose.position.y, yaw])
+
+
+def _scan(msg, tilt: float) -> LaserScan:
+    return LaserScan(stamp_seconds(msg.header), msg.header.frame_id, float(msg.angle_min),
+                     float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
+                     np.asarray(msg.ranges, dtype=np.float64), tilt)
+
+
+def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") -> Iterator[Cycle]:
+    """Cycles in order, each yielded when its lead sweep ends."""
+    available = rec.topics()
+    needed = [topics.PHASE, topics.scan(lead), topics.scan(follower), topics.tilt(lead), topics.imu(lead)]
+    for name in needed:
+        if name not in available:
+            raise RecordingError(f"{rec.path}: topic {name} is missing; mapping needs {', '.join(needed)}")
+    odom_topics = [t for t in (topics.odom(lead), topics.odom(follower)) if t in available]
+    imu_topics = [t for t in (topics.imu(lead), topics.imu(follower)) if t in available]
+    optional = [t for t in (topics.tilt(follower), topics.imu(follower)) if t in available]
+    wanted = needed + odom_topics + optional
+    cycle: Optional[Cycle] = None
+    phase = None
+    tilt = {lead: 0.0, follower: 0.0}
+    odom: dict[str, np.ndarray] = {}
+    yaw: dict[str, float] = {}
+    rp = []
+    for topic, _, msg in rec.messages(wanted):
+        if topic == topics.PHASE:
+            event = json.loads(msg.data)
+            if event["event"] == "start":
+                if cycle is None or event["cycle"] != cycle.index:
+                    cycle = Cycle(event["cycle"])
+                phase = event["phase"]
+                if phase == "lead_3d_scan":
+                    cycle.odometry = {name: pose.copy() for name, pose in odom.items()}
+                    cycle.imu_yaw = dict(yaw)
+                    rp = []
+            elif event["phase"] == "lead_3d_scan" and cycle is not None:
+                if rp:
+                    cycle.lead_roll_pitch = tuple(np.median(np.array(rp), axis=0))
+                yield cycle
+                phase = None
+            else:
+                phase = None
+        elif topic in (topics.tilt(lead), topics.tilt(follower)):
+            tilt[topic.split("/")[1]] = float(msg.position[0])
+        elif topic in odom_topics:
+            odom[topic.split("/")[1]] = _odom_xytheta(msg)
+        elif topic in imu_topics:
+            q = msg.orientation
+            rpy = rotations.to_rpy(rotations.from_quaternion([q.x, q.y, q.z, q.w]))
+            yaw[topic.split("/")[1]] = float(rpy[2])
+            if topic == topics.imu(lead) and phase == "lead_3d_scan" and cycle is not None:
+                rp.append(rpy[:2])
+        elif cycle is None:
+            continue
+        elif topic == topics.scan(lead) and phase == "lead_3d_scan":
+            scan = _scan(msg, tilt[lead])
+            if not cycle.sweep:
+                cycle.stamp = scan.stamp
+            cycle.sweep.append(scan)
+        elif topic == topics.scan(follower) and phase in ("follower_scan_1", "follower_scan_2"):
+            scan = _scan(msg, tilt[follower])
+            if phase == "follower_scan_1":
+                cycle.panel_scan_1 = scan
+            else:
+                cycle.panel_scan_2 = scan

@@ -1,0 +1,1 @@
+"""Maps: the global point cloud (voxel-merged lead scans)."""

@@ -1,0 +1,33 @@
+"""The global point map (paper Sec. 3.4): lead scans placed by their poses, voxel-merged."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One point per occupied voxel: the mean of the points inside it."""
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inverse, points)
+    return sums / counts[:, None]
+
+
+class PointMap:
+    """Accumulates scans, downsampling each as it arrives so memory stays bounded per scan."""
+
+    def __init__(self, voxel: float):
+        self.voxel = voxel
+        self._parts: list[np.ndarray] = []
+
+    def add(self, points_world: np.ndarray) -> None:
+        self._parts.append(voxel_downsample(points_world, self.voxel))
+
+    def points(self) -> np.ndarray:
+        if not self._parts:
+            return np.zeros((0, 3))
+        return voxel_downsample(np.vstack(self._parts), self.voxel)

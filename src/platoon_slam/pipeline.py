@@ -1,0 +1,266 @@
+"""Mapping a recording: map_recording(path, config) -> MappingResult, and the streaming
+PlatoonMapper that takes one platoon cycle at a time (what the robots will run online).
+
+Per cycle (paper Sec. 3.2-3.4):
+1. find the panel in the follower's step-1 scan -> the lead's pose (Eqs. 1-2);
+2. find it in the step-2 scan -> the follower's pose (Eqs. 3-4);
+3. assemble the lead's sweep, level it with the IMU, cut the horizontal slice;
+4. (platoon-icp) ICP the slice to the previous one, seeded with the platoon estimate, and
+   update both robots from the result;
+5. place the sweep in the map.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from .config import MappingConfig
+from .datasets import Recording
+from .datasets.cycles import Cycle, read_cycles
+from .errors import RecordingError
+from .geometry import se2, se3
+from .mapping.point_map import PointMap
+from .platoon import estimator, panel
+from .platoon.measurement import planar, relative_pose
+from .registration.icp2d import ICPResult, icp2d
+from .sensors import tilt_scan
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class CycleEstimate:
+    index: int
+    stamp: float
+    T_world_lead: np.ndarray  # SE(2)
+    T_world_follower: np.ndarray
+    z_lead: float
+    panel_1: bool  # the step-1 panel was found
+    panel_2: bool
+    icp: Optional[ICPResult]
+    icp_used: bool
+    seconds: float  # processing time of this cycle
+
+
+@dataclass
+class MappingResult:
+    config: MappingConfig
+    cycles: list[CycleEstimate] = field(default_factory=list)
+    cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    seconds: float = 0.0
+
+    def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle."""
+        poses = []
+        for c in self.cycles:
+            T2 = c.T_world_lead if robot == self.config.lead else c.T_world_follower
+            z = c.z_lead
+            poses.append(se3.from_xyz_rpy(T2[0, 2], T2[1, 2], z, 0.0, 0.0, math.atan2(T2[1, 0], T2[0, 0])))
+        return np.array([c.stamp for c in self.cycles]), np.array(poses).reshape(-1, 4, 4)
+
+
+class PlatoonMapper:
+    """The estimator, one cycle at a time. The world frame is the lead's pose at cycle 0."""
+
+    def __init__(self, cfg: MappingConfig):
+        self.cfg = cfg
+        p = cfg.platform
+        self.T_base_tilt = se3.from_rt(np.eye(3), p.laser_mount)
+        self.T_base_laser2d = se2.from_xytheta(p.laser_mount[0], p.laser_mount[1], 0.0)
+        self.T_base_panel2d = se2.from_xytheta(cfg.panel.offset_x, 0.0, 0.0)
+        self.map = PointMap(cfg.voxel)
+        self.T_world_lead = np.eye(3)
+        self.T_world_follower: Optional[np.ndarray] = None
+        self.z = 0.0
+        self._prev_slice: Optional[np.ndarray] = None
+        self._prev_pitch: Optional[float] = None
+        self._prev_odom: dict[str, np.ndarray] = {}
+        self._prev_yaw: dict[str, float] = {}
+        self._T_F_L_prime: Optional[np.ndarray] = None
+
+    # ------------------------------------------------------------------ measurements
+
+    def measure(self, scan, predicted_T_F_L: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        """T_follower_lead from one follower scan, or None when the panel is not found."""
+        if scan is None:
+            return None
+        predicted = None
+        if predicted_T_F_L is not None:  # where the panel face should be, in the laser frame
+            T = se2.inverse(self.T_base_laser2d) @ predicted_T_F_L @ self.T_base_panel2d
+            predicted = T[:2, 2]
+        det = self.cfg.detector
+        obs = panel.detect(scan.ranges, scan.angles, self.cfg.panel.width, det, predicted)
+        if obs is None and predicted is not None:
+            # The prediction is a hint (wheel odometry on sand is poor): look again, wider.
+            wide = det.model_copy(update={"gate": det.wide_gate})
+            obs = panel.detect(scan.ranges, scan.angles, self.cfg.panel.width, wide, predicted)
+            if obs is not None:
+                log.info("panel found %.2f m from its predicted position", float(np.linalg.norm(obs.centre - predicted)))
+        if obs is None:
+            return None
+        return relative_pose(obs, self.T_base_laser2d, self.T_base_panel2d)
+
+    def _odom_delta(self, cycle: Cycle, robot: str) -> Optional[np.ndarray]:
+        now, before = cycle.odometry.get(robot), self._prev_odom.get(robot)
+        if now is None or before is None:
+            return None
+        return se2.inverse(se2.from_xytheta(*before)) @ se2.from_xytheta(*now)
+
+    def _dead_reckoning(self, cycle: Cycle, robot: str) -> Optional[np.ndarray]:
+        """Fallback motion when a panel is missing: wheel-odometry distance, and the heading
+        change from the IMU where there is one (tracks skid on sand; the gyro does not)."""
+        delta = self._odom_delta(cycle, robot)
+        now, before = cycle.imu_yaw.get(robot), self._prev_yaw.get(robot)
+        if now is None or before is None:
+            return delta
+        turn = float(se2.wrap_angle(now - before))
+        dist = float(np.hypot(*delta[:2, 2])) if delta is not None else 0.0
+        return se2.from_xytheta(dist * math.cos(turn / 2), dist * math.sin(turn / 2), turn)
+
+    # ------------------------------------------------------------------ the cycle
+
+    def process(self, cycle: Cycle) -> CycleEstimate:
+        started = time.perf_counter()
+        cfg = self.cfg
+        first = self.T_world_follower is None
+        T_lead_prev = self.T_world_lead.copy()
+        found1 = found2 = False
+        if cfg.method == "odometry":
+            self._odometry_update(cycle, first)
+        elif first:
+            T_F_L = self.measure(cycle.panel_scan_2, None)
+            if T_F_L is None:
+                raise RecordingError(f"cycle {cycle.index}: the panel is not in the follower's first scan; "
+                                     "the follower's start pose cannot be known")
+            found2 = True
+            self._T_F_L_prime = T_F_L
+            self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
+        else:
+            found1, found2 = self._platoon_update(cycle)
+        points_base = tilt_scan.sweep_to_base(cycle.sweep, self.T_base_tilt)
+        points_base = self._self_filter(points_base)
+        roll, pitch = cycle.lead_roll_pitch or (0.0, 0.0)
+        level = tilt_scan.level(points_base, roll, pitch)
+        sensor_height = (tilt_scan.levelling(roll, pitch) @ self.T_base_tilt[:3, 3])[2]
+        slice_ = tilt_scan.horizontal_slice(level, sensor_height, cfg.slice_band)
+        icp_result, used = None, False
+        if cfg.method == "platoon-icp" and self._prev_slice is not None:
+            icp_result, used = self._icp_update(slice_, T_lead_prev)
+        if cfg.vertical == "imu-pitch" and self._prev_pitch is not None and not first:
+            step = np.linalg.norm(se2.to_xytheta(se2.inverse(T_lead_prev) @ self.T_world_lead)[:2])
+            self.z -= step * math.sin(0.5 * (pitch + self._prev_pitch))  # nose-down pitch is positive
+        self.T_world_lead = se2.normalize(self.T_world_lead)
+        self.T_world_follower = se2.normalize(self.T_world_follower)
+        self._prev_pitch = pitch
+        self._prev_slice = slice_
+        self._prev_odom = dict(cycle.odometry)
+        self._prev_yaw = dict(cycle.imu_yaw)
+        self.map.add(self._to_world(level))
+        return CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
+                             self.z, found1, found2, icp_result, used, time.perf_counter() - started)
+
+    def _odometry_update(self, cycle: Cycle, first: bool) -> None:
+        if first:
+            T_F_L = self.measure(cycle.panel_scan_2, None)
+            # The follower's start relative to the lead: from the panel if seen, else unknown
+            # (assumed 1 m behind, logged), since wheel odometry has no relative information.
+            if T_F_L is None:
+                log.warning("cycle %d: no panel at the start; follower assumed 1 m behind the lead", cycle.index)
+                T_F_L = se2.from_xytheta(1.0, 0.0, 0.0)
+            self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
+            return
+        for robot in (self.cfg.lead, self.cfg.follower):
+            delta = self._odom_delta(cycle, robot)
+            if delta is None:
+                raise RecordingError(f"cycle {cycle.index}: no wheel odometry for {robot}; the odometry method needs /{robot}/odom")
+            if robot == self.cfg.lead:
+                self.T_world_lead = self.T_world_lead @ delta
+            else:
+                self.T_world_follower = self.T_world_follower @ delta
+
+    def _platoon_update(self, cycle: Cycle) -> tuple[bool, bool]:
+        """Eqs. (1)-(4), falling back to wheel odometry (logged) where a panel is missing."""
+        predicted_1 = None
+        lead_delta = self._odom_delta(cycle, self.cfg.lead)
+        if lead_delta is not None and self._T_F_L_prime is not None:
+            predicted_1 = self._T_F_L_prime @ lead_delta
+        T_F_L = self.measure(cycle.panel_scan_1, predicted_1)
+        if T_F_L is not None:
+            self.T_world_lead = estimator.step1_lead(self.T_world_follower, T_F_L)
+        else:
+            log.warning("cycle %d: panel not found in step 1; lead moved by dead reckoning", cycle.index)
+            fallback = self._dead_reckoning(cycle, self.cfg.lead)
+            self.T_world_lead = self.T_world_lead @ (fallback if fallback is not None else np.eye(3))
+        predicted_2 = self._T_F_L_prime
+        T_F_L2 = self.measure(cycle.panel_scan_2, predicted_2)
+        if T_F_L2 is not None:
+            self._T_F_L_prime = T_F_L2
+            self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L2)
+        else:
+            log.warning("cycle %d: panel not found in step 2; follower moved by dead reckoning", cycle.index)
+            delta = self._dead_reckoning(cycle, self.cfg.follower)
+            self.T_world_follower = self.T_world_follower @ (delta if delta is not None else np.eye(3))
+        return T_F_L is not None, T_F_L2 is not None
+
+    def _icp_update(self, slice_: np.ndarray, T_lead_prev: np.ndarray) -> tuple[ICPResult, bool]:
+        """Sec. 3.3-3.4: ICP seeded with the platoon estimate; both robots follow its result."""
+        seed = se2.inverse(T_lead_prev) @ self.T_world_lead
+        result = icp2d(slice_, self._prev_slice, seed, self.cfg.icp)
+        jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
+        icp = self.cfg.icp
+        far = np.hypot(jump[0], jump[1]) > icp.max_correction or abs(jump[2]) > math.radians(icp.max_correction_deg)
+        if not result.converged or result.fitness < icp.min_fitness or far:
+            log.warning("ICP not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
+                        result.converged, result.fitness, np.hypot(jump[0], jump[1]), math.degrees(jump[2]))
+            return result, False
+        correction = T_lead_prev @ result.T @ se2.inverse(self.T_world_lead)
+        self.T_world_lead = T_lead_prev @ result.T
+        if self._T_F_L_prime is not None:
+            self.T_world_follower = estimator.step2_follower(self.T_world_lead, self._T_F_L_prime)
+        else:
+            self.T_world_follower = correction @ self.T_world_follower
+        return result, True
+
+    def _self_filter(self, points_base: np.ndarray) -> np.ndarray:
+        """Drop returns from the lead's own body and panel and from the follower behind it."""
+        p, m = self.cfg.platform, self.cfg.self_filter_margin
+        half = (p.length / 2 + m, p.width / 2 + m, 1.0)
+        points_base = tilt_scan.crop_box(points_base, np.eye(4), half)
+        panel_box = se3.from_rt(np.eye(3), (self.cfg.panel.offset_x, 0.0, 0.0))
+        points_base = tilt_scan.crop_box(points_base, panel_box, (0.05 + m, self.cfg.panel.width / 2 + m, 1.0))
+        if self._T_F_L_prime is not None:
+            x, y, th = se2.to_xytheta(se2.inverse(self._T_F_L_prime))
+            points_base = tilt_scan.crop_box(points_base, se3.from_xyz_rpy(x, y, 0.0, 0.0, 0.0, th), half)
+        return points_base
+
+    def _to_world(self, level: np.ndarray) -> np.ndarray:
+        x, y, th = se2.to_xytheta(self.T_world_lead)
+        return se3.transform_points(se3.from_xyz_rpy(x, y, self.z, 0.0, 0.0, th), level)
+
+
+def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
+                  on_cycle: Callable[[CycleEstimate], None] = lambda c: None) -> MappingResult:
+    """Map a recording with the configured method (sensor topics only, never ground truth)."""
+    started = time.perf_counter()
+    mapper = PlatoonMapper(cfg)
+    result = MappingResult(cfg)
+    with Recording(path) as rec:
+        for cycle in read_cycles(rec, cfg.lead, cfg.follower):
+            if not cycle.sweep:
+                log.warning("cycle %d has no lead sweep; skipped", cycle.index)
+                continue
+            estimate = mapper.process(cycle)
+            result.cycles.append(estimate)
+            on_cycle(estimate)
+    if not result.cycles:
+        raise RecordingError(f"{path}: no complete platoon cycle found")
+    result.cloud = mapper.map.points()
+    result.seconds = time.perf_counter() - started
+    return result
