@@ -140,6 +140,79 @@ def _print_simulation(result) -> None:
     console.print(table)
 
 
+class Method(str, Enum):
+    odometry = "odometry"
+    platoon = "platoon"
+    platoon_icp = "platoon-icp"
+
+
+@app.command("map")
+@_errors
+def map_command(
+    recording: Path = typer.Argument(..., help="A recording (.mcap, rosbag2 folder, .db3, .bag)."),
+    out: Path = typer.Option(Path("map_output"), "--out", "-o", help="Output folder."),
+    method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4) or platoon-icp (the paper's full method, default)."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
+):
+    """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), config and summary."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from . import config as cfgmod
+    from .datasets.cycles import count_cycles
+    from .io.outputs import write_outputs
+    from .pipeline import map_recording
+
+    data = cfgmod.read_yaml(config) if config is not None else {}
+    if method is not None:
+        data["method"] = method.value
+    cfg = cfgmod.validate_mapping(data, str(config or "command line"))
+    total = count_cycles(recording)
+    columns = (TextColumn(f"mapping ({cfg.method})"), BarColumn(), MofNCompleteColumn(), TextColumn("cycles"), TimeElapsedColumn())
+    with Progress(*columns, console=console) as progress:
+        task = progress.add_task("cycles", total=total)
+        result = map_recording(recording, cfg, on_cycle=lambda c: progress.advance(task))
+    paths = write_outputs(result, out)
+    from .io.outputs import summary as summarize_run
+
+    s = summarize_run(result)
+    table = Table(title=f"map of {recording}", show_header=False)
+    table.add_row("method", s["method"])
+    table.add_row("cycles", str(s["cycles"]))
+    table.add_row("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}")
+    table.add_row("ICP results used", str(s["icp_used"]))
+    table.add_row("lead path", f"{s['lead_path_m']:.2f} m")
+    table.add_row("map points", str(s["map_points"]))
+    table.add_row("time", f"{s['seconds_total']:.1f} s ({1000 * s['seconds_per_cycle_median']:.0f} ms per cycle)")
+    console.print(table)
+    console.print(f"outputs in {out}: " + ", ".join(p.name for p in paths.values()))
+
+
+@app.command()
+@_errors
+def evaluate(
+    recording: Path = typer.Argument(..., help="The recording that was mapped (with ground truth)."),
+    output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
+):
+    """Compare a map's trajectories and points with the recording's ground truth."""
+    from .evaluation.report import evaluate as run_evaluation
+
+    with console.status("evaluating"):
+        report = run_evaluation(recording, output)
+    table = Table(title=f"{output} against ground truth")
+    for col in ("robot", "end error", "ATE RMSE", "RPE/1 m RMSE", "path est / true"):
+        table.add_column(col, justify="right")
+    for robot in ("lead", "follower"):
+        r = report[robot]
+        table.add_row(robot, f"{r['end_error_m']:.3f} m ({r['end_error_percent']:.1f} %)", f"{r['ate_rmse_m']:.3f} m",
+                      f"{r['rpe_1m_rmse_m']:.3f} m", f"{r['path_m']:.2f} / {r['true_path_m']:.2f} m")
+    console.print(table)
+    if "map" in report:
+        m = report["map"]
+        console.print(f"map to true surface: mean {m['mean_m']:.3f} m, median {m['median_m']:.3f} m, "
+                      f"95th percentile {m['p95_m']:.3f} m over {m['points']} points")
+    console.print(f"written to {output / 'evaluation.json'}")
+
+
 @app.command()
 @_errors
 def info(
@@ -205,10 +278,16 @@ def world_export(
 
 @config_app.command("dump")
 @_errors
-def config_dump(world: WorldType = typer.Option(WorldType.lava_tube, "--world", help="World section to show.")):
+def config_dump(
+    world: WorldType = typer.Option(WorldType.lava_tube, "--world", help="World section to show."),
+    mapping: bool = typer.Option(False, "--mapping", help="The mapping configuration instead of the simulation's."),
+):
     """Print the full default configuration as YAML (edit it and pass it with --config)."""
     from . import config as cfgmod
 
+    if mapping:
+        typer.echo(cfgmod.dump(cfgmod.MappingConfig()), nl=False)
+        return
     data = {"world": {"type": world.value}}
     if world is WorldType.mesh:
         data["world"]["path"] = "my_cave.ply"

@@ -355,9 +355,10 @@ class MappingConfig(Section):
     detector: PanelDetectorConfig = Field(default_factory=PanelDetectorConfig)
     icp: ICPConfig = Field(default_factory=ICPConfig)
     slice_band: Positive = 0.10  # half-height of the horizontal slice around the sensor (m)
-    # The paper's method is planar; "imu-pitch" adds height from the lead's pitch times its
-    # step (beyond the paper), "none" keeps z = 0.
-    vertical: Literal["imu-pitch", "none"] = "imu-pitch"
+    # The paper's method is planar (z = 0, "none"). "imu-pitch" adds height from the lead's
+    # pitch times its step (beyond the paper); an IMU pitch bias b tilts it by b: 0.5 degrees
+    # lifts an 80 m loop's end by 0.7 m, so it is not the default.
+    vertical: Literal["imu-pitch", "none"] = "none"
     voxel: Positive = 0.05  # map voxel size (m)
     self_filter_margin: NonNegative = 0.08  # drop returns this close to either robot's body
 

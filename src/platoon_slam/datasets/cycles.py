@@ -105,3 +105,12 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 cycle.panel_scan_1 = scan
             else:
                 cycle.panel_scan_2 = scan
+
+
+def count_cycles(path) -> int:
+    """Lead 3D scans announced in a recording's phase topic (for progress bars)."""
+    with Recording(path) as rec:
+        if topics.PHASE not in rec.topics():
+            return 0
+        return sum(1 for _, _, msg in rec.messages([topics.PHASE])
+                   if '"lead_3d_scan"' in msg.data and '"start"' in msg.data)

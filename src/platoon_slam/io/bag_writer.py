@@ -23,13 +23,13 @@ TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 T = TYPESTORE.types
 
 
-def ros_time(t: float):
-    ns = int(round((EPOCH + t) * 1e9))
+def ros_time(t: float, epoch: float = EPOCH):
+    ns = int(round((epoch + t) * 1e9))
     return T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def header(t: float, frame_id: str):
-    return T["std_msgs/msg/Header"](stamp=ros_time(t), frame_id=frame_id)
+def header(t: float, frame_id: str, epoch: float = EPOCH):
+    return T["std_msgs/msg/Header"](stamp=ros_time(t, epoch), frame_id=frame_id)
 
 
 def pose_msg(position, quat):
@@ -52,10 +52,12 @@ class BagRecorder:
     """Context manager: ``with BagRecorder(path) as rec: rec.write(topic, msgtype, msg, t)``.
 
     ``path`` ending in ``.mcap`` gives a single MCAP file; any other path a rosbag2 folder.
+    Times passed to ``write`` are seconds after ``epoch`` (0 for absolute Unix times).
     """
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, epoch: float = EPOCH):
         self.path = Path(path)
+        self.epoch = epoch
         self.counts: dict[str, int] = {}
         self._connections = {}
         self._tmp: Path | None = None
@@ -79,7 +81,7 @@ class BagRecorder:
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
             self._connections[topic] = conn
-        stamp = int(round((EPOCH + t) * 1e9))
+        stamp = int(round((self.epoch + t) * 1e9))
         self._writer.write(conn, stamp, TYPESTORE.serialize_cdr(msg, msgtype))
         self.counts[topic] = self.counts.get(topic, 0) + 1
 

@@ -1,0 +1,129 @@
+"""Trajectory and map metrics against ground truth (the only module family that reads it).
+
+ATE and RPE follow evo's definitions (APE of the translation after an SE(3) Umeyama alignment;
+RPE over pose pairs a given path distance apart), so the numbers agree with `evo_ape` /
+`evo_rpe` on the same TUM files (tested with evo as a test-only dependency).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from ..geometry import rotations, se3
+
+
+def umeyama(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """T (4,4) minimising sum |T source_i - target_i|^2 over rotations and translations."""
+    mu_s, mu_t = source.mean(axis=0), target.mean(axis=0)
+    cov = (target - mu_t).T @ (source - mu_s) / len(source)
+    u, _, vt = np.linalg.svd(cov)
+    s = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        s[2, 2] = -1.0
+    rot = u @ s @ vt
+    return se3.from_rt(rot, mu_t - rot @ mu_s)
+
+
+def ate_rmse(est: np.ndarray, gt: np.ndarray) -> float:
+    """Absolute trajectory error (translation RMSE, m) after SE(3) alignment; (N,4,4) poses."""
+    T = umeyama(est[:, :3, 3], gt[:, :3, 3])
+    err = se3.transform_points(T, est[:, :3, 3]) - gt[:, :3, 3]
+    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+
+def path_lengths(poses: np.ndarray) -> np.ndarray:
+    steps = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def rpe_pairs(gt: np.ndarray, delta: float) -> list[tuple[int, int]]:
+    """evo's pairs for a delta in metres: from each pose, the first one ``delta`` further on."""
+    s = path_lengths(gt)
+    pairs = []
+    for i in range(len(gt)):
+        j = int(np.searchsorted(s, s[i] + delta))
+        if j < len(gt):
+            pairs.append((i, j))
+    return pairs
+
+
+def rpe_translation(est: np.ndarray, gt: np.ndarray, delta: float = 1.0) -> np.ndarray:
+    """Translation part of the relative pose error for each pair ``delta`` metres apart (m)."""
+    errs = []
+    for i, j in rpe_pairs(gt, delta):
+        rel_est = se3.inverse(est[i]) @ est[j]
+        rel_gt = se3.inverse(gt[i]) @ gt[j]
+        errs.append(np.linalg.norm((se3.inverse(rel_gt) @ rel_est)[:3, 3]))
+    return np.array(errs)
+
+
+def start_anchor(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """T_world_estimate placing the estimate's first pose on the true one, by position and
+    heading only: estimates are gravity-levelled, so the true start's roll and pitch (the
+    floor under the robot) are not part of the frame."""
+    yaw = rotations.to_rpy(gt[0][:3, :3])[2]
+    level_start = se3.from_rt(rotations.rot_z(yaw), gt[0][:3, 3])
+    return level_start @ se3.inverse(est[0])
+
+
+def end_error(est: np.ndarray, gt: np.ndarray) -> float:
+    """End-position error with the estimate anchored at the true start (no fitting), m."""
+    return float(np.linalg.norm((start_anchor(est, gt) @ est[-1])[:3, 3] - gt[-1][:3, 3]))
+
+
+def surface_distances(points: np.ndarray, mesh: trimesh.Trimesh, candidates: int = 12,
+                      max_edge: float = 0.3) -> np.ndarray:
+    """Exact distance from each point to the nearest of the mesh's triangles.
+
+    Large triangles are first split to edges below ``max_edge``; candidate triangles are then
+    the ``candidates`` nearest by centroid, and the exact point-triangle distance is taken over
+    them. A point nearer than about ``max_edge`` to the surface gets its exact distance.
+    """
+    if mesh.edges_unique_length.max() > max_edge:
+        verts, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=max_edge)
+        mesh = trimesh.Trimesh(verts, faces, process=False)
+    tris = mesh.triangles
+    tree = cKDTree(tris.mean(axis=1))
+    _, idx = tree.query(points, k=min(candidates, len(tris)))
+    best = np.full(len(points), np.inf)
+    for k in range(idx.shape[1]):
+        d = _point_triangle_distance(points, tris[idx[:, k]])
+        best = np.minimum(best, d)
+    return best
+
+
+def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Vectorised distance of points (N,3) to triangles (N,3,3) (Ericson, Real-Time Collision
+    Detection, 5.1.5: the closest point by Voronoi regions)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    closest = np.empty_like(p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = vb / denom
+        w = vc / denom
+        closest[:] = a + ab * v[:, None] + ac * w[:, None]  # inside the face
+        # Edges (in reverse priority, so that vertices win where they apply).
+        m = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        closest[m] = (b + (c - b) * t[:, None])[m]
+        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        t = d2 / (d2 - d6)
+        closest[m] = (a + ac * t[:, None])[m]
+        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        t = d1 / (d1 - d3)
+        closest[m] = (a + ab * t[:, None])[m]
+    closest[(d6 >= 0) & (d5 <= d6)] = c[(d6 >= 0) & (d5 <= d6)]
+    closest[(d3 >= 0) & (d4 <= d3)] = b[(d3 >= 0) & (d4 <= d3)]
+    closest[(d1 <= 0) & (d2 <= 0)] = a[(d1 <= 0) & (d2 <= 0)]
+    return np.linalg.norm(p - closest, axis=1)

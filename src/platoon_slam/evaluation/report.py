@@ -1,0 +1,94 @@
+"""`platoon-slam evaluate`: a mapping output folder against the recording's ground truth."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from .. import topics
+from ..datasets import Recording
+from ..errors import PlatoonSlamError
+from ..geometry import rotations, se3
+from ..io import pointcloud, tum
+from . import metrics
+
+log = logging.getLogger(__name__)
+
+
+def ground_truth_poses(rec: Recording, robot: str) -> tuple[np.ndarray, np.ndarray]:
+    stamps, poses = [], []
+    for _, _, msg in rec.ground_truth_messages([topics.gt_pose(robot)]):
+        p, q = msg.pose.position, msg.pose.orientation
+        stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+        poses.append(se3.from_rt(rotations.from_quaternion([q.x, q.y, q.z, q.w]), [p.x, p.y, p.z]))
+    if not stamps:
+        raise PlatoonSlamError(f"{rec.path}: no ground truth for {robot} ({topics.gt_pose(robot)}); "
+                               "only simulated recordings can be evaluated this way")
+    return np.array(stamps), np.array(poses)
+
+
+def associate(stamps: np.ndarray, gt_stamps: np.ndarray, gt_poses: np.ndarray, max_dt: float = 0.15) -> np.ndarray:
+    """The ground-truth pose at each stamp (nearest in time, within ``max_dt``)."""
+    idx = np.clip(np.searchsorted(gt_stamps, stamps), 1, len(gt_stamps) - 1)
+    idx = np.where(np.abs(gt_stamps[idx - 1] - stamps) < np.abs(gt_stamps[idx] - stamps), idx - 1, idx)
+    if np.any(np.abs(gt_stamps[idx] - stamps) > max_dt):
+        raise PlatoonSlamError("trajectory stamps do not match the recording's ground truth (wrong recording?)")
+    return gt_poses[idx]
+
+
+def world_of(rec: Recording):
+    """Regenerate the simulated world from the spec stored under /ground_truth/world."""
+    from ..config import WORLD_TYPES
+    from ..simulation.worlds import build_world
+
+    for _, _, msg in rec.ground_truth_messages([topics.GT_WORLD]):
+        spec = dict(json.loads(msg.data)["spec"])
+        kind, seed = spec.pop("type"), spec.pop("seed")
+        return build_world(WORLD_TYPES[kind].model_validate({"type": kind, **spec}), seed)
+    return None
+
+
+def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", follower: str = "follower") -> dict:
+    out_dir = Path(out_dir)
+    report: dict = {"recording": str(recording), "output": str(out_dir)}
+    with Recording(recording) as rec:
+        for robot in (lead, follower):
+            path = out_dir / f"{robot}.tum"
+            if not path.is_file():
+                raise PlatoonSlamError(f"{path}: trajectory not found (run `platoon-slam map` first)")
+            stamps, est = tum.read(path)
+            gt = associate(stamps, *ground_truth_poses(rec, robot))
+            report[robot] = trajectory_metrics(est, gt)
+        world = world_of(rec)
+    if world is not None:
+        report["world"] = {"name": world.name, "centreline_m": world.length}
+        stamps, est = tum.read(out_dir / f"{lead}.tum")
+        with Recording(recording) as rec:
+            gt = associate(stamps, *ground_truth_poses(rec, lead))
+        cloud_path = out_dir / "map.ply"
+        if cloud_path.is_file():
+            cloud = pointcloud.read_ply(cloud_path)
+            T = metrics.start_anchor(est, gt)  # the map in the world frame, anchored at the start
+            d = metrics.surface_distances(se3.transform_points(T, cloud), world.mesh)
+            report["map"] = {"points": len(cloud), "mean_m": float(d.mean()), "median_m": float(np.median(d)),
+                             "p95_m": float(np.percentile(d, 95))}
+    (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def trajectory_metrics(est: np.ndarray, gt: np.ndarray) -> dict:
+    length_gt = float(metrics.path_lengths(gt)[-1])
+    rpe = metrics.rpe_translation(est, gt, 1.0)
+    return {
+        "poses": len(est),
+        "end_error_m": metrics.end_error(est, gt),
+        "end_error_percent": 100.0 * metrics.end_error(est, gt) / max(length_gt, 1e-9),
+        "ate_rmse_m": metrics.ate_rmse(est, gt),
+        "rpe_1m_rmse_m": float(np.sqrt(np.mean(rpe**2))) if len(rpe) else float("nan"),
+        "path_m": float(metrics.path_lengths(est)[-1]),
+        "true_path_m": length_gt,
+        "path_error_m": float(metrics.path_lengths(est)[-1]) - length_gt,
+    }

@@ -1,0 +1,63 @@
+"""Everything `platoon-slam map` writes into its output folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import config as cfgmod
+from ..errors import PlatoonSlamError
+from ..geometry import rotations
+from . import pointcloud, tum
+from .bag_writer import T, BagRecorder, header, pose_msg
+
+
+def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
+    """Trajectories (TUM + PoseStamped MCAP), map (PLY, PCD), resolved config, summary."""
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise PlatoonSlamError(f"{out_dir}: cannot create the output folder ({err.strerror})") from None
+    cfg = result.config
+    paths = {}
+    trajectories = {robot: result.trajectory(robot) for robot in (cfg.lead, cfg.follower)}
+    for robot, (stamps, poses) in trajectories.items():
+        paths[f"{robot}_tum"] = out_dir / f"{robot}.tum"
+        tum.write(paths[f"{robot}_tum"], stamps, poses)
+    paths["poses_mcap"] = out_dir / "poses.mcap"
+    with BagRecorder(paths["poses_mcap"], epoch=0.0) as rec:  # stamps are the recording's own
+        for robot, (stamps, poses) in trajectories.items():
+            for t, pose in zip(stamps, poses):
+                q = rotations.to_quaternion(pose[:3, :3])
+                msg = T["geometry_msgs/msg/PoseStamped"](header=header(t, "map", epoch=0.0), pose=pose_msg(pose[:3, 3], q))
+                rec.write(f"/platoon_slam/{robot}/pose", "geometry_msgs/msg/PoseStamped", msg, t)
+    paths["map_ply"], paths["map_pcd"] = out_dir / "map.ply", out_dir / "map.pcd"
+    pointcloud.write_ply(paths["map_ply"], result.cloud)
+    pointcloud.write_pcd(paths["map_pcd"], result.cloud)
+    paths["config"] = out_dir / "config.yaml"
+    paths["config"].write_text(cfgmod.dump(cfg))
+    paths["summary"] = out_dir / "summary.json"
+    paths["summary"].write_text(json.dumps(summary(result), indent=2) + "\n")
+    return paths
+
+
+def summary(result) -> dict:
+    cycles = result.cycles
+    seconds = np.array([c.seconds for c in cycles])
+    lead = result.trajectory(result.config.lead)[1]
+    return {
+        "method": result.config.method,
+        "cycles": len(cycles),
+        "panel_found_step1": int(sum(c.panel_1 for c in cycles[1:])),
+        "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
+        "icp_used": int(sum(c.icp_used for c in cycles)),
+        "map_points": int(len(result.cloud)),
+        "lead_path_m": float(np.linalg.norm(np.diff(lead[:, :3, 3], axis=0), axis=1).sum()) if len(lead) > 1 else 0.0,
+        "seconds_total": result.seconds,
+        "seconds_per_cycle_median": float(np.median(seconds)),
+        "seconds_per_cycle_first_10": float(np.median(seconds[:10])),
+        "seconds_per_cycle_last_10": float(np.median(seconds[-10:])),
+    }
