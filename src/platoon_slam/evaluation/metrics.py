@@ -39,14 +39,16 @@ def path_lengths(poses: np.ndarray) -> np.ndarray:
 
 
 def rpe_pairs(gt: np.ndarray, delta: float) -> list[tuple[int, int]]:
-    """evo's pairs for a delta in metres: from each pose, the first one ``delta`` further on."""
-    s = path_lengths(gt)
-    pairs = []
-    for i in range(len(gt)):
-        j = int(np.searchsorted(s, s[i] + delta))
-        if j < len(gt):
-            pairs.append((i, j))
-    return pairs
+    """evo's consecutive pairs for a delta in metres: from the first pose, each next pose
+    after at least ``delta`` of true path, and so on from there."""
+    steps = np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)
+    ids, travelled = [0], 0.0
+    for i, step in enumerate(steps, start=1):
+        travelled += step
+        if travelled >= delta:
+            ids.append(i)
+            travelled = 0.0
+    return list(zip(ids, ids[1:]))
 
 
 def rpe_translation(est: np.ndarray, gt: np.ndarray, delta: float = 1.0) -> np.ndarray:

@@ -1,0 +1,50 @@
+"""Our ATE / RPE agree with evo's (a test-only, GPL dependency) on the same TUM files."""
+
+import numpy as np
+import pytest
+
+from platoon_slam.evaluation import metrics
+from platoon_slam.geometry import se3
+from platoon_slam.io import tum
+
+evo_core = pytest.importorskip("evo.core", reason="evo (test extra) not installed")
+
+
+def _trajectories():
+    rng = np.random.default_rng(5)
+    gt, est = [np.eye(4)], [np.eye(4)]
+    for _ in range(120):
+        step = se3.exp(np.concatenate([[0.3, 0.02 * rng.normal(), 0.01 * rng.normal()], [0, 0, 0.05 * rng.normal()]]))
+        noise = se3.exp(np.concatenate([0.01 * rng.normal(size=3), 0.004 * rng.normal(size=3)]))
+        gt.append(gt[-1] @ step)
+        est.append(est[-1] @ step @ noise)
+    T = se3.from_xyz_rpy(3, -2, 0.5, 0, 0, 0.7)  # a different frame for the estimate
+    return np.array(gt), np.einsum("ij,njk->nik", T, np.array(est))
+
+
+def test_ate_and_rpe_match_evo(tmp_path):
+    from evo.core import metrics as evo_metrics
+    from evo.core import sync
+    from evo.tools import file_interface
+
+    gt, est = _trajectories()
+    stamps = np.arange(len(gt)) * 1.0
+    tum.write(tmp_path / "gt.tum", stamps, gt)
+    tum.write(tmp_path / "est.tum", stamps, est)
+    ref = file_interface.read_tum_trajectory_file(str(tmp_path / "gt.tum"))
+    traj = file_interface.read_tum_trajectory_file(str(tmp_path / "est.tum"))
+    ref, traj = sync.associate_trajectories(ref, traj)
+    traj.align(ref, correct_scale=False)
+    ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape.process_data((ref, traj))
+    _, ours_est = tum.read(tmp_path / "est.tum")
+    _, ours_gt = tum.read(tmp_path / "gt.tum")
+    assert metrics.ate_rmse(ours_est, ours_gt) == pytest.approx(ape.get_statistic(evo_metrics.StatisticsType.rmse), rel=1e-6)
+
+    ref = file_interface.read_tum_trajectory_file(str(tmp_path / "gt.tum"))
+    traj = file_interface.read_tum_trajectory_file(str(tmp_path / "est.tum"))
+    rpe = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=1.0, delta_unit=evo_metrics.Unit.meters, all_pairs=False)
+    rpe.process_data((ref, traj))
+    ours = metrics.rpe_translation(ours_est, ours_gt, 1.0)
+    assert len(ours) == len(rpe.error)
+    np.testing.assert_allclose(ours, rpe.error, rtol=1e-6, atol=1e-9)

@@ -1,0 +1,123 @@
+"""The paper's method end to end on short simulated runs, against ground truth."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from platoon_slam import topics
+from platoon_slam.config import MappingConfig, validate
+from platoon_slam.datasets import Recording
+from platoon_slam.errors import RecordingError
+from platoon_slam.evaluation.report import evaluate
+from platoon_slam.io import pointcloud, tum
+from platoon_slam.io.outputs import write_outputs
+from platoon_slam.pipeline import PlatoonMapper, map_recording
+from platoon_slam.datasets.cycles import read_cycles
+from platoon_slam.simulation.run import simulate
+
+
+@pytest.fixture(scope="module")
+def tube(tmp_path_factory):
+    path = tmp_path_factory.mktemp("tube") / "tube.mcap"
+    simulate(validate({"seed": 1, "world": {"type": "lava-tube", "length": 14.0}}), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def results(tube, tmp_path_factory):
+    out = {}
+    for method in ("odometry", "platoon", "platoon-icp"):
+        folder = tmp_path_factory.mktemp(method)
+        result = map_recording(tube, MappingConfig(method=method))
+        write_outputs(result, folder)
+        out[method] = (result, evaluate(tube, folder))
+    return out
+
+
+def test_platoon_beats_odometry_on_sand(results):
+    odo = results["odometry"][1]["lead"]
+    platoon = results["platoon"][1]["lead"]
+    full = results["platoon-icp"][1]["lead"]
+    # Wheel odometry on sand overstates the path by tens of percent; the platoon does not.
+    assert odo["path_m"] > 1.15 * odo["true_path_m"]
+    assert abs(platoon["path_error_m"]) < 0.05 * platoon["true_path_m"]
+    assert abs(full["path_error_m"]) < 0.05 * full["true_path_m"]
+    assert platoon["end_error_m"] < 0.5 * odo["end_error_m"]
+    assert full["end_error_m"] < 0.5 * odo["end_error_m"]
+    # Stated tolerance for this 12 m run: 4 % of the path (the paper's hallway: 0.8 %).
+    assert full["end_error_m"] < 0.04 * full["true_path_m"]
+
+
+def test_every_cycle_is_mapped_and_panels_found(results):
+    result, _ = results["platoon-icp"]
+    assert [c.index for c in result.cycles] == list(range(len(result.cycles)))
+    assert sum(c.panel_1 for c in result.cycles[1:]) >= 0.8 * (len(result.cycles) - 1)
+    assert sum(c.icp_used for c in result.cycles) >= 0.6 * (len(result.cycles) - 1)
+
+
+def test_map_lies_on_the_tube_walls(results):
+    report = results["platoon-icp"][1]
+    # The planar method ignores the floor's up to 0.5 m elevation change: stated tolerance.
+    assert report["map"]["median_m"] < 0.2
+
+
+def test_outputs_are_readable(results, tmp_path):
+    result, report = results["platoon-icp"]
+    folder = tmp_path / "out"
+    paths = write_outputs(result, folder)
+    stamps, poses = tum.read(paths["lead_tum"])
+    assert len(stamps) == len(result.cycles)
+    np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-9)  # the map frame is the lead's start
+    cloud = pointcloud.read_ply(paths["map_ply"])
+    np.testing.assert_allclose(cloud, pointcloud.read_pcd(paths["map_pcd"]))
+    assert len(cloud) == len(result.cloud)
+    summary = json.loads(paths["summary"].read_text())
+    assert summary["method"] == "platoon-icp" and summary["cycles"] == len(result.cycles)
+    with Recording(paths["poses_mcap"]) as rec:
+        assert rec.topics()["/platoon_slam/lead/pose"].count == len(result.cycles)
+
+
+def _strip_ground_truth(src, dst):
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    with Reader(src) as reader:
+        writer = Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        conns = {}
+        for conn in reader.connections:
+            if not topics.is_ground_truth(conn.topic):
+                conns[conn.id] = writer.add_connection(conn.topic, conn.msgtype, typestore=store)
+        for conn, stamp, raw in reader.messages():
+            if conn.id in conns:
+                writer.write(conns[conn.id], stamp, raw)
+        writer.close()
+
+
+def test_mapping_never_reads_ground_truth(tube, results, tmp_path):
+    _strip_ground_truth(tube, tmp_path / "stripped")
+    with Recording(tmp_path / "stripped") as rec:
+        assert not rec.ground_truth_topics()
+    stripped = map_recording(tmp_path / "stripped", MappingConfig())
+    full, _ = results["platoon-icp"]
+    np.testing.assert_array_equal(stripped.cloud, full.cloud)
+    for a, b in zip(stripped.cycles, full.cycles):
+        np.testing.assert_array_equal(a.T_world_lead, b.T_world_lead)
+
+
+def test_streaming_equals_batch(tube, results):
+    mapper = PlatoonMapper(MappingConfig())
+    with Recording(tube) as rec:
+        streamed = [mapper.process(c) for c in read_cycles(rec)]
+    batch, _ = results["platoon-icp"]
+    for a, b in zip(streamed, batch.cycles):
+        np.testing.assert_array_equal(a.T_world_follower, b.T_world_follower)
+
+
+def test_recording_without_needed_topics(tmp_path):
+    path = tmp_path / "pit.mcap"
+    simulate(validate({"world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 1}}), path)
+    with pytest.raises(RecordingError, match="/nobody/scan is missing"):
+        map_recording(path, MappingConfig(follower="nobody"))
