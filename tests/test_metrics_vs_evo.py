@@ -48,3 +48,31 @@ def test_ate_and_rpe_match_evo(tmp_path):
     ours = metrics.rpe_translation(ours_est, ours_gt, 1.0)
     assert len(ours) == len(rpe.error)
     np.testing.assert_allclose(ours, rpe.error, rtol=1e-6, atol=1e-9)
+
+
+def test_length_along_a_bent_path():
+    # An L-shaped path (6 m then 4 m) and map points spanning 1 m before to 0.5 m after it.
+    path = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 4.0]])
+    along = np.linspace(-1.0, 10.5, 2000)
+    xy = np.where(along[:, None] < 6.0, np.column_stack([along, np.zeros_like(along)]),
+                  np.column_stack([np.full_like(along, 6.0), along - 6.0]))
+    side = np.random.default_rng(2).uniform(-1.0, 1.0, len(along))
+    normal = np.where(along[:, None] < 6.0, [[0.0, 1.0]], [[-1.0, 0.0]])
+    pts = np.column_stack([xy + side[:, None] * normal, np.zeros(len(along))])
+    assert metrics.length_along_path(pts, path) == pytest.approx(11.5, abs=0.05)
+
+
+def test_point_to_surface_distance_is_exact():
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=2.0)
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(3000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = rng.uniform(1.7, 2.3, len(d))
+    got = metrics.surface_distances(d * r[:, None], sphere)
+    # The 20480-face sphere lies within 1 mm of the true one.
+    np.testing.assert_allclose(got, np.abs(r - 2.0), atol=1e-3)
+    box = trimesh.creation.box(extents=(20, 20, 20))  # 12 huge triangles: split before searching
+    pts = np.array([[0.0, 0.0, 9.9], [9.95, 3.0, -2.0], [0.0, 0.0, 10.2]])
+    np.testing.assert_allclose(metrics.surface_distances(pts, box), [0.1, 0.05, 0.2], atol=1e-9)

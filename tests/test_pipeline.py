@@ -121,3 +121,46 @@ def test_recording_without_needed_topics(tmp_path):
     simulate(validate({"world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 1}}), path)
     with pytest.raises(RecordingError, match="/nobody/scan is missing"):
         map_recording(path, MappingConfig(follower="nobody"))
+
+
+def _copy_without(src, dst, drop):
+    """A copy of a bag without the messages for which drop(topic, index) is true."""
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    counts = {}
+    with Reader(src) as reader:
+        writer = Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        conns = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
+        for conn, stamp, raw in reader.messages():
+            k = counts.get(conn.topic, 0)
+            counts[conn.topic] = k + 1
+            if not drop(conn.topic, k):
+                writer.write(conns[conn.id], stamp, raw)
+        writer.close()
+
+
+def test_missing_tilt_readings_drop_their_scans(tube, tmp_path):
+    _copy_without(tube, tmp_path / "gaps", lambda topic, k: topic == topics.tilt("lead") and k % 7 == 3)
+    with Recording(tmp_path / "gaps") as rec:
+        cycles = list(read_cycles(rec))
+    dropped = sum(c.dropped_scans for c in cycles)
+    assert dropped == len(range(3, 25 * len(cycles), 7))
+    assert all(len(c.sweep) + c.dropped_scans == 25 for c in cycles)
+    result = map_recording(tmp_path / "gaps", MappingConfig())
+    assert len(result.cycles) == len(cycles)
+
+
+def test_unusable_ranges_do_not_break_mapping(tube, tmp_path):
+    # Every follower scan with NaNs, zeros and infs sprinkled in: the panel is still found.
+    from platoon_slam.platoon.panel import detect
+
+    with Recording(tube) as rec:
+        scans = list(rec.laser_scans("follower"))
+    rng = np.random.default_rng(0)
+    found = 0
+    for scan in scans:
+        r = scan.ranges.copy()
+        idx = rng.choice(len(r), 30, replace=False)
+        r[idx[:10]], r[idx[10:20]], r[idx[20:]] = np.nan, 0.0, np.inf
+        found += detect(r, scan.angles, 0.40) is not None
+    assert found >= 0.9 * len(scans)

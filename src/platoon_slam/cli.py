@@ -210,6 +210,9 @@ def evaluate(
         m = report["map"]
         console.print(f"map to true surface: mean {m['mean_m']:.3f} m, median {m['median_m']:.3f} m, "
                       f"95th percentile {m['p95_m']:.3f} m over {m['points']} points")
+    if "tube_length" in report:
+        t = report["tube_length"]
+        console.print(f"tube length from the map: {t['mapped_m']:.2f} m (true {t['true_m']:.2f} m, error {t['error_m']:+.2f} m)")
     console.print(f"written to {output / 'evaluation.json'}")
 
 

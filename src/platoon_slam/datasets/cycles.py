@@ -21,6 +21,7 @@ from ..types import LaserScan
 from .rosbag import Recording, stamp_seconds
 
 log = logging.getLogger(__name__)
+TILT_MATCH = 0.01  # a tilt reading belongs to the scan stamped within this many seconds
 
 
 @dataclass
@@ -33,6 +34,7 @@ class Cycle:
     odometry: dict[str, np.ndarray] = field(default_factory=dict)  # [x, y, theta] per robot
     imu_yaw: dict[str, float] = field(default_factory=dict)  # each robot's IMU yaw (drifts)
     stamp: float = 0.0  # start of the lead's sweep
+    dropped_scans: int = 0  # sweep scans left out for want of a tilt reading
 
 
 def _odom_xytheta(msg) -> np.ndarray:
@@ -60,7 +62,7 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
     wanted = needed + odom_topics + optional
     cycle: Optional[Cycle] = None
     phase = None
-    tilt = {lead: 0.0, follower: 0.0}
+    tilt = {lead: (-np.inf, 0.0), follower: (-np.inf, 0.0)}  # (stamp, angle) last reported
     odom: dict[str, np.ndarray] = {}
     yaw: dict[str, float] = {}
     rp = []
@@ -83,7 +85,7 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
             else:
                 phase = None
         elif topic in (topics.tilt(lead), topics.tilt(follower)):
-            tilt[topic.split("/")[1]] = float(msg.position[0])
+            tilt[topic.split("/")[1]] = (stamp_seconds(msg.header), float(msg.position[0]))
         elif topic in odom_topics:
             odom[topic.split("/")[1]] = _odom_xytheta(msg)
         elif topic in imu_topics:
@@ -95,12 +97,18 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
         elif cycle is None:
             continue
         elif topic == topics.scan(lead) and phase == "lead_3d_scan":
-            scan = _scan(msg, tilt[lead])
+            tilt_stamp, angle = tilt[lead]
+            scan = _scan(msg, angle)
+            if abs(tilt_stamp - scan.stamp) > TILT_MATCH:
+                # Without its own servo angle a sweep scan would be placed at the wrong tilt.
+                log.warning("cycle %d: lead scan at %.3f has no tilt reading; left out", cycle.index, scan.stamp)
+                cycle.dropped_scans += 1
+                continue
             if not cycle.sweep:
                 cycle.stamp = scan.stamp
             cycle.sweep.append(scan)
         elif topic == topics.scan(follower) and phase in ("follower_scan_1", "follower_scan_2"):
-            scan = _scan(msg, tilt[follower])
+            scan = _scan(msg, tilt[follower][1])
             if phase == "follower_scan_1":
                 cycle.panel_scan_1 = scan
             else:

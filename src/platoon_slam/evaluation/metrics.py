@@ -129,3 +129,26 @@ def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
     closest[(d3 >= 0) & (d4 <= d3)] = b[(d3 >= 0) & (d4 <= d3)]
     closest[(d1 <= 0) & (d2 <= 0)] = a[(d1 <= 0) & (d2 <= 0)]
     return np.linalg.norm(p - closest, axis=1)
+
+
+def length_along_path(points: np.ndarray, path_xy: np.ndarray, corridor: float = 3.0) -> float:
+    """Extent of a map along a path, as the paper measures a tube's length from its map.
+
+    Each point within ``corridor`` of the path is given the arc length of its projection
+    onto the path (extended straight beyond both ends); the length is the spread of those.
+    """
+    seg = np.diff(path_xy, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    keep = seg_len > 1e-9
+    seg, seg_len, starts = seg[keep], seg_len[keep], path_xy[:-1][keep]
+    s0 = np.concatenate([[0.0], np.cumsum(seg_len)])[:-1]
+    tree = cKDTree(starts + 0.5 * seg)
+    _, k = tree.query(points[:, :2])
+    u = seg[k] / seg_len[k, None]
+    t = np.einsum("ij,ij->i", points[:, :2] - starts[k], u)
+    inner = (k > 0) & (k < len(seg) - 1)
+    t[inner] = np.clip(t[inner], 0.0, seg_len[k[inner]])  # only the ends extend
+    rel = points[:, :2] - starts[k]
+    lateral = np.abs(u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0])
+    arc = (s0[k] + t)[lateral < corridor]
+    return float(arc.max() - arc.min()) if len(arc) else 0.0
