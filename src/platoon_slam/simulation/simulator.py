@@ -43,6 +43,7 @@ class RobotState:
         self.last_ticks = (0.0, 0.0)
         self.last_imu: ImuSample | None = None
         self.tilt_reported = 0.0
+        self.panel_offset = np.eye(4)  # the panel's settling away from its nominal mount
 
 
 class PlatoonSimulator:
@@ -193,17 +194,32 @@ class PlatoonSimulator:
             robot.T_world_base = self._settle(robot.xy, robot.yaw, robot.T_world_base[2, 3])
             self._motion_version += 1
             self.tick()
+        self.resettle_panel(robot)
+
+    def resettle_panel(self, robot: RobotState) -> None:
+        """Draw where the panel settles on its mast after the robot stopped."""
+        pc = self.cfg.panel
+        if robot.carries_panel and (pc.mount_jitter_m > 0 or pc.mount_jitter_deg > 0):
+            dx, dy = pc.mount_jitter_m * robot.slip_rng.standard_normal(2)
+            dyaw = math.radians(pc.mount_jitter_deg) * robot.slip_rng.standard_normal()
+            robot.panel_offset = se3.from_xyz_rpy(dx, dy, 0.0, 0.0, 0.0, dyaw)
 
     def _casters(self) -> list[RayCaster]:
         """The world plus every robot's body and panel at its current pose."""
         if self._dynamic is None or self._dynamic[0] != self._motion_version:
             meshes = []
             for robot in self.robots:
-                parts = [self._body, self._head] + ([self._panel] if robot.carries_panel else [])
-                for part in parts:
-                    meshes.append(part.copy().apply_transform(robot.T_world_base))
+                meshes += [part.copy().apply_transform(robot.T_world_base) for part in (self._body, self._head)]
+                if robot.carries_panel:
+                    meshes.append(self._panel_in_world(robot))
             self._dynamic = (self._motion_version, [self.world.caster, RayCaster(meshes)])
         return self._dynamic[1]
+
+    def _panel_in_world(self, robot: RobotState):
+        """The panel mesh where it really is: nominal mount, then its settling offset."""
+        T_base_panel = bodies.T_base_panel(self.cfg.panel)
+        T = robot.T_world_base @ T_base_panel @ robot.panel_offset @ se3.inverse(T_base_panel)
+        return self._panel.copy().apply_transform(T)
 
     def laser_pose(self, robot: RobotState) -> np.ndarray:
         return robot.T_world_base @ bodies.T_base_tilt(self.cfg.platform) @ bodies.T_tilt_laser(robot.servo.angle)
@@ -238,7 +254,7 @@ class PlatoonSimulator:
     def _log_platoon_geometry(self, index: int, centre_ranges, T_world_laser) -> None:
         """Ground truth of a panel scan: separation, angles, and beams that hit the panel."""
         ahead, me = self.robots[index - 1], self.robots[index]
-        panel = RayCaster(self._panel.copy().apply_transform(ahead.T_world_base))
+        panel = RayCaster(self._panel_in_world(ahead))
         angles = me.laser.angles
         dirs = np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)]) @ T_world_laser[:3, :3].T
         d_panel = panel.distances(np.broadcast_to(T_world_laser[:3, 3], dirs.shape), dirs, 10.0)
