@@ -42,7 +42,6 @@ def measure(cfg: SimulationConfig, placements: int, seed: int) -> np.ndarray:
                     x, y = -sep * math.cos(bearing), -sep * math.sin(bearing)
                     facing = math.atan2(-y, -x) + math.radians(rng.normal(0, 5))
                     sim.place(1, x, y, facing, 0.0)
-                    sim.resettle_panel(sim.robots[0])
                     scan = sim.scan(1, 0.0)
                     T = mapper.measure(scan, None)
                     true = se2.inverse(se2.from_xytheta(*sim.true_pose2d(1))) @ se2.from_xytheta(*sim.true_pose2d(0))
@@ -67,7 +66,7 @@ def main() -> None:
 
     paper = yaml.safe_load((Path(__file__).parents[1] / "configs" / "paper.yaml").read_text())
     profiles = (("default: urg04lx noise (fitted to real logs), rigid panel", {}),
-                ("configs/paper.yaml: urg04lx noise, panel settling", paper),
+                ("configs/paper.yaml: urg04lx noise, swaying panel", paper),
                 ("laser 'percent' 3 % (the paper's sensor figure)", {"laser": {"noise": "percent", "noise_percent": 3.0}}))
     for label, extra in profiles:
         cfg = validate({"world": {"type": "sandpit"}, **extra})

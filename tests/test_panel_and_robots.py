@@ -139,3 +139,24 @@ def test_imu_roll_pitch_accurate_and_yaw_drifts(tmp_path):
     # Yaw wanders: its error changes over minutes (no magnetometer fix underground).
     assert abs(yaw_err[-1] - yaw_err[0]) > 0.05
     rec.__exit__(None, None, None)
+
+
+def test_panel_sway_has_the_configured_spread(tmp_path):
+    from platoon_slam.config import MappingConfig, PanelConfig
+    from platoon_slam.geometry import se2
+    from platoon_slam.pipeline import PlatoonMapper
+
+    sim, rec = _sim(tmp_path, plane_world(), panel=PanelConfig(sway_m=0.02, sway_deg=2.0))
+    sim.place(0, 1.6, 0.0, 0.0, 0.0)
+    sim.place(1, 0.0, 0.0, 0.0, 0.0)
+    mapper = PlatoonMapper(MappingConfig())
+    errors = []
+    for _ in range(150):  # each scan sees the panel somewhere else
+        T = mapper.measure(sim.scan(1, 0.0), None)
+        true = se2.inverse(se2.from_xytheta(*sim.true_pose2d(1))) @ se2.from_xytheta(*sim.true_pose2d(0))
+        errors.append(se2.to_xytheta(se2.inverse(true) @ T))
+    errors = np.array(errors)
+    # The laser adds ~mm; the spread is the panel's (sampling error of a std at n=150: ~6 %).
+    assert errors[:, 0].std() == pytest.approx(0.02, rel=0.25)
+    assert np.degrees(errors[:, 2].std()) == pytest.approx(2.0, rel=0.25)
+    rec.__exit__(None, None, None)

@@ -283,11 +283,11 @@ class PanelConfig(Section):
     height: Positive = 0.30
     centre_height: Positive = 0.28  # above base_link: the follower's laser height
     offset_x: float = -0.34  # behind base_link, just past the rear of the body
-    # A panel on a real mast is not rigid: each time the lead stops, the panel settles at a
-    # random offset from its nominal mount (1 sigma). 0 = rigid. `configs/paper.yaml` sets
-    # values that reproduce the paper's ~2 cm relative-position error (Sec. 4.2).
-    mount_jitter_m: NonNegative = 0.0
-    mount_jitter_deg: NonNegative = 0.0
+    # A panel on a real mast is not rigid: it sways, and each scan of it catches it at a random
+    # offset from its nominal mount (1 sigma, independent between scans). 0 = rigid.
+    # `configs/paper.yaml` sets values that give the paper's ~2 cm relative-position error.
+    sway_m: NonNegative = 0.0
+    sway_deg: NonNegative = 0.0
 
 
 class PlatoonConfig(Section):

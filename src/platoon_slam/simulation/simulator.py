@@ -43,7 +43,7 @@ class RobotState:
         self.last_ticks = (0.0, 0.0)
         self.last_imu: ImuSample | None = None
         self.tilt_reported = 0.0
-        self.panel_offset = np.eye(4)  # the panel's settling away from its nominal mount
+        self.panel_offset = np.eye(4)  # the swaying panel's offset from its nominal mount
 
 
 class PlatoonSimulator:
@@ -194,15 +194,15 @@ class PlatoonSimulator:
             robot.T_world_base = self._settle(robot.xy, robot.yaw, robot.T_world_base[2, 3])
             self._motion_version += 1
             self.tick()
-        self.resettle_panel(robot)
 
-    def resettle_panel(self, robot: RobotState) -> None:
-        """Draw where the panel settles on its mast after the robot stopped."""
+    def sway_panel(self, robot: RobotState) -> None:
+        """Draw where the swaying panel is at the moment of a scan."""
         pc = self.cfg.panel
-        if robot.carries_panel and (pc.mount_jitter_m > 0 or pc.mount_jitter_deg > 0):
-            dx, dy = pc.mount_jitter_m * robot.slip_rng.standard_normal(2)
-            dyaw = math.radians(pc.mount_jitter_deg) * robot.slip_rng.standard_normal()
+        if robot.carries_panel and (pc.sway_m > 0 or pc.sway_deg > 0):
+            dx, dy = pc.sway_m * robot.slip_rng.standard_normal(2)
+            dyaw = math.radians(pc.sway_deg) * robot.slip_rng.standard_normal()
             robot.panel_offset = se3.from_xyz_rpy(dx, dy, 0.0, 0.0, 0.0, dyaw)
+            self._motion_version += 1  # the scene changed: rebuild the robots' meshes
 
     def _casters(self) -> list[RayCaster]:
         """The world plus every robot's body and panel at its current pose."""
@@ -216,7 +216,7 @@ class PlatoonSimulator:
         return self._dynamic[1]
 
     def _panel_in_world(self, robot: RobotState):
-        """The panel mesh where it really is: nominal mount, then its settling offset."""
+        """The panel mesh where it really is: nominal mount, then its sway offset."""
         T_base_panel = bodies.T_base_panel(self.cfg.panel)
         T = robot.T_world_base @ T_base_panel @ robot.panel_offset @ se3.inverse(T_base_panel)
         return self._panel.copy().apply_transform(T)
@@ -230,6 +230,8 @@ class PlatoonSimulator:
         if travel > 0.0 and abs(reported - robot.tilt_reported) > 1e-9:
             self.wait(travel)
         robot.tilt_reported = reported
+        if index > 0:
+            self.sway_panel(self.robots[index - 1])
         T_world_laser = self.laser_pose(robot)
         centre, cos_inc, edge_a, edge_b = robot.laser.true_ranges(self._casters(), T_world_laser)
         ranges = robot.laser.measure(centre, cos_inc, edge_a, edge_b)
