@@ -65,3 +65,31 @@ def test_simulate_info_and_export(tmp_path):
     world = json.loads((tmp_path / "hall" / "world.json").read_text())
     assert abs(world["length_m"] - 79.64) < 0.05
     assert (tmp_path / "hall" / "world.ply").stat().st_size > 0
+
+
+def test_map_and_evaluate_commands(tmp_path):
+    bag = tmp_path / "tube.mcap"
+    assert runner.invoke(app, ["simulate", "lava-tube", "--length", "8", "--out", str(bag)]).exit_code == 0
+    out = tmp_path / "map"
+    res = runner.invoke(app, ["map", str(bag), "--out", str(out), "--method", "platoon"])
+    assert res.exit_code == 0, res.output
+    for name in ("lead.tum", "follower.tum", "poses.mcap", "map.ply", "map.pcd", "map_top.png", "config.yaml", "summary.json"):
+        assert (out / name).is_file(), name
+    assert (out / "map_top.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert cfgmod.validate_mapping(yaml.safe_load((out / "config.yaml").read_text())).method == "platoon"
+    res = runner.invoke(app, ["evaluate", str(bag), str(out)])
+    assert res.exit_code == 0, res.output
+    report = json.loads((out / "evaluation.json").read_text())
+    assert report["lead"]["poses"] == json.loads((out / "summary.json").read_text())["cycles"]
+    res = runner.invoke(app, ["evaluate", str(bag), str(tmp_path / "nothing")])
+    assert res.exit_code == 2 and "lead.tum" in res.stderr
+
+
+def test_mapping_config_dump_round_trips(tmp_path):
+    res = runner.invoke(app, ["config", "dump", "--mapping"])
+    assert res.exit_code == 0
+    assert cfgmod.validate_mapping(yaml.safe_load(res.stdout)) == cfgmod.MappingConfig()
+    bad = tmp_path / "m.yaml"
+    bad.write_text("icp:\n  huber_: 1\n")
+    res = runner.invoke(app, ["map", "x.mcap", "--config", str(bad)])
+    assert res.exit_code == 2 and "unknown key 'icp.huber_'" in res.stderr

@@ -5,14 +5,13 @@ import math
 import numpy as np
 import pytest
 import trimesh
+from conftest import exact_laser, plane_world
 
+from platoon_slam import mounts
 from platoon_slam.config import SimulationConfig
 from platoon_slam.geometry import rotations, se3
-from platoon_slam.simulation import bodies
 from platoon_slam.io.bag_writer import BagRecorder
 from platoon_slam.simulation.simulator import PlatoonSimulator
-
-from conftest import exact_laser, plane_world
 
 
 def _sim(tmp_path, world, **cfg_overrides):
@@ -24,7 +23,7 @@ def _sim(tmp_path, world, **cfg_overrides):
 def _panel_expectation(sim, T_world_laser):
     """Ranges along each beam to the panel's rear face, by ray-rectangle intersection."""
     cfg = sim.cfg
-    T_world_panel = sim.robots[0].T_world_base @ bodies.T_base_panel(cfg.panel)
+    T_world_panel = sim.robots[0].T_world_base @ mounts.T_base_panel(cfg.panel)
     rear = T_world_panel @ se3.from_rt(np.eye(3), (-0.005, 0, 0))  # the face toward the follower
     normal, centre = rear[:3, 0], rear[:3, 3]
     angles = sim.robots[1].laser.angles
@@ -98,7 +97,7 @@ def test_robots_rest_on_the_terrain(tmp_path, slope):
 
 
 def test_tilt_joint_raises_the_scan_plane():
-    T = bodies.T_tilt_laser(math.radians(30))
+    T = mounts.T_tilt_laser(math.radians(30))
     forward = T[:3, :3] @ [1.0, 0.0, 0.0]
     assert forward[2] == pytest.approx(0.5) and forward[0] == pytest.approx(math.sqrt(3) / 2)
 

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from platoon_slam.config import PanelDetectorConfig
 from platoon_slam.geometry import se2
 from platoon_slam.platoon import panel as panel_mod
 from platoon_slam.platoon.measurement import paper_quantities, relative_pose
-from platoon_slam.config import PanelDetectorConfig
 from platoon_slam.platoon.panel import detect
 
 ANGLES = (np.arange(683) - 341) * 2 * np.pi / 1024

@@ -1,7 +1,6 @@
 """The paper's method end to end on short simulated runs, against ground truth."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -11,12 +10,12 @@ from rosbags.typesys import Stores, get_typestore
 from platoon_slam import topics
 from platoon_slam.config import MappingConfig, validate
 from platoon_slam.datasets import Recording
+from platoon_slam.datasets.cycles import read_cycles
 from platoon_slam.errors import RecordingError
 from platoon_slam.evaluation.report import evaluate
 from platoon_slam.io import pointcloud, tum
 from platoon_slam.io.outputs import write_outputs
 from platoon_slam.pipeline import PlatoonMapper, map_recording
-from platoon_slam.datasets.cycles import read_cycles
 from platoon_slam.simulation.run import simulate
 
 

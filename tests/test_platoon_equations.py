@@ -8,8 +8,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from platoon_slam.geometry import se2
-from platoon_slam.platoon.estimator import (paper_eq2, paper_eq4, paper_eq4_corrected, step1_lead,
-                                            step2_follower)
+from platoon_slam.platoon.estimator import (
+    paper_eq2,
+    paper_eq4,
+    paper_eq4_corrected,
+    step1_lead,
+    step2_follower,
+)
 from platoon_slam.platoon.measurement import PaperMeasurement
 
 

@@ -1,7 +1,6 @@
 """The platoon cycle (paper Sec. 3.1) drives any Robot; the simulated one keeps the formation."""
 
 import numpy as np
-import pytest
 
 from platoon_slam.config import validate
 from platoon_slam.platoon.procedure import Motion, Phase, run

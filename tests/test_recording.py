@@ -12,7 +12,7 @@ from platoon_slam import topics
 from platoon_slam.datasets import Recording
 from platoon_slam.datasets.rosbag import summarize
 from platoon_slam.errors import RecordingError
-from platoon_slam.io.bag_writer import T, BagRecorder, header
+from platoon_slam.io.bag_writer import BagRecorder, T, header
 from platoon_slam.simulation.run import simulate
 
 
@@ -117,7 +117,7 @@ def test_rosbag2_folder_output(tmp_path):
     from platoon_slam.config import validate
 
     cfg = validate({"world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 1}})
-    result = simulate(cfg, tmp_path / "run_bag")
+    simulate(cfg, tmp_path / "run_bag")
     assert (tmp_path / "run_bag" / "metadata.yaml").is_file()
     with Recording(tmp_path / "run_bag") as rec:
         assert topics.scan("follower") in rec.topics()

@@ -3,8 +3,16 @@
 import numpy as np
 import pytest
 
-from platoon_slam.config import (Branch, Collapse, FeaturelessSection, HallwayWorld, LavaTubeWorld,
-                                 MeshWorld, SandpitWorld, validate)
+from platoon_slam.config import (
+    Branch,
+    Collapse,
+    FeaturelessSection,
+    HallwayWorld,
+    LavaTubeWorld,
+    MeshWorld,
+    SandpitWorld,
+    validate,
+)
 from platoon_slam.errors import ConfigError, WorldError
 from platoon_slam.simulation.worlds import build_world
 from platoon_slam.simulation.worlds.lava_tube import generate as generate_tube

@@ -114,9 +114,16 @@ def simulate(
 
 
 def _simulate_with_progress(cfg, out: Path):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
 
-    from .simulation.run import planned_cycles, simulate as run_simulation
+    from .simulation.run import planned_cycles
+    from .simulation.run import simulate as run_simulation
     from .simulation.worlds import build_world
 
     with console.status(f"generating world '{cfg.world.type}'"):
@@ -155,7 +162,13 @@ def map_command(
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
 ):
     """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), config and summary."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
 
     from . import config as cfgmod
     from .datasets.cycles import count_cycles
@@ -300,7 +313,7 @@ def config_dump(
 @app.command()
 @_errors
 def demo(out: Path = typer.Option(Path("outputs/demo"), "--out", "-o", help="Folder for the demo's files.")):
-    """Simulate the default 32 m lava tube and summarise the recording."""
+    """Simulate the default 32 m lava tube, map it with the paper's method, and evaluate."""
     from . import config as cfgmod
     from .datasets.rosbag import summarize
 
@@ -311,7 +324,9 @@ def demo(out: Path = typer.Option(Path("outputs/demo"), "--out", "-o", help="Fol
     (out / "config.yaml").write_text(cfgmod.dump(cfg))
     _print_simulation(result)
     _print_summary(summarize(bag))
-    console.print(f"ground truth of the world in {out / 'world'}; configuration in {out / 'config.yaml'}")
+    map_command(bag, out / "map", None, None)
+    evaluate(bag, out / "map")
+    console.print(f"picture of the map: {out / 'map' / 'map_top.png'}; the world's ground truth: {out / 'world'}")
 
 
 def main() -> None:

@@ -271,8 +271,10 @@ def _default_slip() -> dict[str, SlipConfig]:
                            yaw_sigma_deg_per_m=4.0, turn_slip_mean=0.30, turn_slip_sigma=0.10),
         "rock": SlipConfig(slip_mean=0.08, slip_sigma=0.05, yaw_bias_deg_per_m=0.5,
                            yaw_sigma_deg_per_m=2.0, turn_slip_mean=0.10, turn_slip_sigma=0.05),
-        "concrete": SlipConfig(slip_mean=0.02, slip_sigma=0.01, yaw_bias_deg_per_m=0.2,
-                               yaw_sigma_deg_per_m=0.3, turn_slip_mean=0.03, turn_slip_sigma=0.02),
+        # Hard floor: little forward slip, but tracks scrub when they skid-steer, so turns
+        # fall short of what the encoders' geometric track width says.
+        "concrete": SlipConfig(slip_mean=0.03, slip_sigma=0.02, yaw_bias_deg_per_m=0.5,
+                               yaw_sigma_deg_per_m=1.0, turn_slip_mean=0.10, turn_slip_sigma=0.05),
     }
 
 

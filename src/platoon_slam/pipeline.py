@@ -21,6 +21,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from . import mounts
 from .config import MappingConfig
 from .datasets import Recording
 from .datasets.cycles import Cycle, read_cycles
@@ -72,9 +73,9 @@ class PlatoonMapper:
     def __init__(self, cfg: MappingConfig):
         self.cfg = cfg
         p = cfg.platform
-        self.T_base_tilt = se3.from_rt(np.eye(3), p.laser_mount)
-        self.T_base_laser2d = se2.from_xytheta(p.laser_mount[0], p.laser_mount[1], 0.0)
-        self.T_base_panel2d = se2.from_xytheta(cfg.panel.offset_x, 0.0, 0.0)
+        self.T_base_tilt = mounts.T_base_tilt(p)
+        self.T_base_laser2d = planar(self.T_base_tilt)  # the panel scans are taken at tilt 0
+        self.T_base_panel2d = planar(mounts.T_base_panel(cfg.panel))
         self.map = PointMap(cfg.voxel)
         self.T_world_lead = np.eye(3)
         self.T_world_follower: Optional[np.ndarray] = None

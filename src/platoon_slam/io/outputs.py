@@ -11,7 +11,7 @@ from .. import config as cfgmod
 from ..errors import PlatoonSlamError
 from ..geometry import rotations
 from . import pointcloud, tum
-from .bag_writer import T, BagRecorder, header, pose_msg
+from .bag_writer import BagRecorder, T, header, pose_msg
 
 
 def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
@@ -37,6 +37,11 @@ def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
     paths["map_ply"], paths["map_pcd"] = out_dir / "map.ply", out_dir / "map.pcd"
     pointcloud.write_ply(paths["map_ply"], result.cloud)
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
+    from ..mapping.render import top_view
+    from .png import write_png
+
+    paths["map_png"] = out_dir / "map_top.png"
+    write_png(paths["map_png"], top_view(result.cloud, {r: p[:, :3, 3] for r, (_, p) in trajectories.items()}))
     paths["config"] = out_dir / "config.yaml"
     paths["config"].write_text(cfgmod.dump(cfg))
     paths["summary"] = out_dir / "summary.json"

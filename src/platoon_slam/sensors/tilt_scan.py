@@ -14,12 +14,8 @@ from typing import Sequence
 import numpy as np
 
 from ..geometry import rotations, se3
+from ..mounts import T_tilt_laser
 from ..types import LaserScan
-
-
-def T_tilt_laser(tilt: float) -> np.ndarray:
-    """The tilt joint turns about -y, so a positive angle raises the scan plane."""
-    return se3.from_rt(rotations.rot_y(-tilt), np.zeros(3))
 
 
 def scan_points(scan: LaserScan) -> np.ndarray:

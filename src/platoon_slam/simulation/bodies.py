@@ -1,34 +1,14 @@
-"""Robot geometry in base_link: the Jaguar Lite's body, the laser head and the target panel.
-
-base_link sits on the ground plane under the tracks' centre (x forward, y left, z up).
-"""
+"""Robot meshes in base_link: the Jaguar Lite's body, the laser head and the target panel
+(the mounts themselves are in ``platoon_slam.mounts``)."""
 
 from __future__ import annotations
 
-import numpy as np
 import trimesh
 
 from ..config import PanelConfig, PlatformConfig
-from ..geometry import rotations, se3
+from ..mounts import T_base_panel
 
 BODY_CLEARANCE = 0.02  # ground clearance of the hull
-
-
-def T_base_tilt(platform: PlatformConfig) -> np.ndarray:
-    return se3.from_rt(np.eye(3), platform.laser_mount)
-
-
-def T_tilt_laser(tilt: float) -> np.ndarray:
-    """The tilt joint turns about -y, so a positive angle raises the scan plane."""
-    return se3.from_rt(rotations.rot_y(-tilt), np.zeros(3))
-
-
-def T_base_panel(panel: PanelConfig) -> np.ndarray:
-    return se3.from_rt(np.eye(3), (panel.offset_x, 0.0, panel.centre_height))
-
-
-def T_base_imu(platform: PlatformConfig) -> np.ndarray:
-    return se3.from_rt(np.eye(3), platform.imu_mount)
 
 
 def body_mesh(platform: PlatformConfig) -> trimesh.Trimesh:

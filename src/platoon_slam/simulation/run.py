@@ -12,9 +12,9 @@ import numpy as np
 
 from ..config import SimulationConfig
 from ..errors import WorldError
+from ..io.bag_writer import BagRecorder
 from ..platoon import procedure
 from .guide import CentrelineGuide
-from ..io.bag_writer import BagRecorder
 from .simulator import PlatoonSimulator, SimRobot
 from .worlds import World, build_world
 

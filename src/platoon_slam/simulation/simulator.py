@@ -13,14 +13,14 @@ import math
 
 import numpy as np
 
-from .. import topics
+from .. import mounts, topics
 from ..config import SimulationConfig
 from ..geometry import rotations, se2, se3
+from ..io.bag_writer import BagRecorder, T, covariance, header, pose_msg, vector3
 from ..platoon.procedure import Phase
 from ..types import EncoderReading, ImuSample, LaserScan
 from . import bodies
 from .raycast import RayCaster
-from ..io.bag_writer import T, BagRecorder, covariance, header, pose_msg, vector3
 from .sensors import Encoders, ImuModel, LaserModel, ServoModel, TrackSlip
 from .worlds import World
 
@@ -217,12 +217,12 @@ class PlatoonSimulator:
 
     def _panel_in_world(self, robot: RobotState):
         """The panel mesh where it really is: nominal mount, then its sway offset."""
-        T_base_panel = bodies.T_base_panel(self.cfg.panel)
+        T_base_panel = mounts.T_base_panel(self.cfg.panel)
         T = robot.T_world_base @ T_base_panel @ robot.panel_offset @ se3.inverse(T_base_panel)
         return self._panel.copy().apply_transform(T)
 
     def laser_pose(self, robot: RobotState) -> np.ndarray:
-        return robot.T_world_base @ bodies.T_base_tilt(self.cfg.platform) @ bodies.T_tilt_laser(robot.servo.angle)
+        return robot.T_world_base @ mounts.T_base_tilt(self.cfg.platform) @ mounts.T_tilt_laser(robot.servo.angle)
 
     def scan(self, index: int, tilt: float) -> LaserScan:
         robot = self.robots[index]
@@ -290,9 +290,9 @@ class PlatoonSimulator:
         p = self.cfg.platform
         transforms = []
         for robot in self.robots:
-            frames = [("tilt_base", bodies.T_base_tilt(p)), ("imu_link", bodies.T_base_imu(p))]
+            frames = [("tilt_base", mounts.T_base_tilt(p)), ("imu_link", mounts.T_base_imu(p))]
             if robot.carries_panel:
-                frames.append(("panel", bodies.T_base_panel(self.cfg.panel)))
+                frames.append(("panel", mounts.T_base_panel(self.cfg.panel)))
             for child, pose in frames:
                 transforms.append(T["geometry_msgs/msg/TransformStamped"](
                     header=header(0.0, f"{robot.name}/base_link"), child_frame_id=f"{robot.name}/{child}",

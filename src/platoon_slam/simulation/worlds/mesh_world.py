@@ -13,7 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from scipy.ndimage import distance_transform_edt, label, maximum_filter, uniform_filter1d
+from scipy.ndimage import (
+    distance_transform_edt,
+    label,
+    maximum_filter,
+    uniform_filter1d,
+)
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
