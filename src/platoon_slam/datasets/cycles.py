@@ -43,6 +43,11 @@ def _odom_xytheta(msg) -> np.ndarray:
     return np.array([msg.pose.pose.position.x, msg.pose.pose.position.y, yaw])
 
 
+def _rpy(imu_msg) -> np.ndarray:
+    q = imu_msg.orientation
+    return rotations.to_rpy(rotations.from_quaternion([q.x, q.y, q.z, q.w]))
+
+
 def _scan(msg, tilt: float) -> LaserScan:
     return LaserScan(stamp_seconds(msg.header), msg.header.frame_id, float(msg.angle_min),
                      float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
@@ -63,10 +68,15 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
     cycle: Optional[Cycle] = None
     phase = None
     tilt = {lead: (-np.inf, 0.0), follower: (-np.inf, 0.0)}  # (stamp, angle) last reported
-    odom: dict[str, np.ndarray] = {}
-    yaw: dict[str, float] = {}
+    odom: dict = {}  # robot -> the latest odometry message, decoded only when a sweep starts
+    imu: dict = {}  # robot -> the latest IMU message, likewise
     rp = []
-    for topic, _, msg in rec.messages(wanted):
+    state_topics = set(odom_topics) | set(imu_topics)
+    for topic, _, lazy in rec.messages(wanted, lazy=True):
+        if topic in state_topics and not (topic == topics.imu(lead) and phase == "lead_3d_scan"):
+            (odom if topic in odom_topics else imu)[topic.split("/")[1]] = lazy
+            continue
+        msg = lazy.get()
         if topic == topics.PHASE:
             event = json.loads(msg.data)
             if event["event"] == "start":
@@ -74,8 +84,8 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                     cycle = Cycle(event["cycle"])
                 phase = event["phase"]
                 if phase == "lead_3d_scan":
-                    cycle.odometry = {name: pose.copy() for name, pose in odom.items()}
-                    cycle.imu_yaw = dict(yaw)
+                    cycle.odometry = {name: _odom_xytheta(m.get()) for name, m in odom.items()}
+                    cycle.imu_yaw = {name: float(_rpy(m.get())[2]) for name, m in imu.items()}
                     rp = []
             elif event["phase"] == "lead_3d_scan" and cycle is not None:
                 if rp:
@@ -86,14 +96,10 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 phase = None
         elif topic in (topics.tilt(lead), topics.tilt(follower)):
             tilt[topic.split("/")[1]] = (stamp_seconds(msg.header), float(msg.position[0]))
-        elif topic in odom_topics:
-            odom[topic.split("/")[1]] = _odom_xytheta(msg)
-        elif topic in imu_topics:
-            q = msg.orientation
-            rpy = rotations.to_rpy(rotations.from_quaternion([q.x, q.y, q.z, q.w]))
-            yaw[topic.split("/")[1]] = float(rpy[2])
-            if topic == topics.imu(lead) and phase == "lead_3d_scan" and cycle is not None:
-                rp.append(rpy[:2])
+        elif topic == topics.imu(lead):  # during the lead's sweep: levelling
+            imu[lead] = lazy
+            if cycle is not None:
+                rp.append(_rpy(msg)[:2])
         elif cycle is None:
             continue
         elif topic == topics.scan(lead) and phase == "lead_3d_scan":

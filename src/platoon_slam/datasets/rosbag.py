@@ -32,6 +32,18 @@ def stamp_seconds(msg_header) -> float:
     return msg_header.stamp.sec + 1e-9 * msg_header.stamp.nanosec
 
 
+class LazyMessage:
+    """A message not yet decoded."""
+
+    __slots__ = ("rec", "conn", "raw")
+
+    def __init__(self, rec: "Recording", conn, raw):
+        self.rec, self.conn, self.raw = rec, conn, raw
+
+    def get(self):
+        return self.rec.decode(self.conn, self.raw)
+
+
 class Recording:
     """A recording opened for reading: ``with Recording(path) as rec: ...``."""
 
@@ -88,8 +100,11 @@ class Recording:
 
     # ------------------------------------------------------------------ messages
 
-    def messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[tuple[str, float, object]]:
-        """(topic, bag time in s, message) in time order; ground truth is refused."""
+    def messages(self, topics: Optional[Iterable[str]] = None, lazy: bool = False) -> Iterator[tuple[str, float, object]]:
+        """(topic, bag time in s, message) in time order; ground truth is refused.
+
+        With ``lazy``, the message is a ``LazyMessage`` decoded only when ``.get()`` is called
+        (reading a run's 10 Hz state topics then costs little when few are needed)."""
         wanted = None if topics is None else set(topics)
         if wanted is not None:
             fenced = sorted(t for t in wanted if topic_names.is_ground_truth(t))
@@ -101,23 +116,26 @@ class Recording:
             missing = sorted(wanted - set(self.topics()))
             if missing:
                 raise RecordingError(f"{self.path}: topic {missing[0]} not in the recording")
-        yield from self._read(lambda t: not topic_names.is_ground_truth(t) and (wanted is None or t in wanted))
+        yield from self._read(lambda t: not topic_names.is_ground_truth(t) and (wanted is None or t in wanted), lazy)
 
     def ground_truth_messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[tuple[str, float, object]]:
         """Ground-truth topics only: for evaluation, never for the estimator."""
         wanted = None if topics is None else set(topics)
         yield from self._read(lambda t: topic_names.is_ground_truth(t) and (wanted is None or t in wanted))
 
-    def _read(self, keep) -> Iterator[tuple[str, float, object]]:
+    def _read(self, keep, lazy: bool = False) -> Iterator[tuple[str, float, object]]:
         conns = [c for c in self.reader.connections if keep(c.topic)]
         if not conns:
             return
         for conn, stamp, raw in self.reader.messages(connections=conns):
-            try:
-                msg = self.reader.deserialize(raw, conn.msgtype)
-            except Exception as err:
-                raise RecordingError(f"{self.path}: cannot decode a {conn.msgtype} on {conn.topic} ({err})") from None
-            yield conn.topic, stamp * 1e-9, msg
+            msg = LazyMessage(self, conn, raw)
+            yield conn.topic, stamp * 1e-9, (msg if lazy else msg.get())
+
+    def decode(self, conn, raw):
+        try:
+            return self.reader.deserialize(raw, conn.msgtype)
+        except Exception as err:
+            raise RecordingError(f"{self.path}: cannot decode a {conn.msgtype} on {conn.topic} ({err})") from None
 
     def laser_scans(self, robot: str) -> Iterator[LaserScan]:
         """The robot's scans, each with the servo angle reported at (or last before) its stamp."""
