@@ -121,3 +121,12 @@ def test_paper_quantities_of_a_panel_facing_the_laser():
     half_beam = 0.5 * 2 * math.pi / 1024  # the beams that fall on the face are discrete
     assert m.alpha == pytest.approx(bearing + math.pi / 2, abs=half_beam)  # the paper's pi/2 = ahead
     assert m.phi == pytest.approx(bearing, abs=1e-3)
+
+
+@pytest.mark.parametrize("heading", [-30.0, 0.0, 30.0])
+def test_panel_found_near_the_end_of_the_range(heading):
+    centre = np.array([3.85, 0.1])
+    bearing = math.atan2(centre[1], centre[0])
+    face = _panel_segment(centre, bearing + math.radians(heading))
+    obs = detect(_cast([face, ((-3, 2.3), (6, 2.3))], sigma=0.004, rng=np.random.default_rng(1)), ANGLES, 0.40, CFG)
+    assert obs is not None and np.linalg.norm(obs.centre - centre) < 0.04

@@ -163,3 +163,18 @@ def test_unusable_ranges_do_not_break_mapping(tube, tmp_path):
         r[idx[:10]], r[idx[10:20]], r[idx[20:]] = np.nan, 0.0, np.inf
         found += detect(r, scan.angles, 0.40) is not None
     assert found >= 0.9 * len(scans)
+
+
+def test_panel_never_seen_is_a_clear_error(tube):
+    # Expecting a 1.2 m panel, the detector finds none at the start: no silent zero.
+    cfg = MappingConfig(panel={"width": 1.2})
+    with pytest.raises(RecordingError, match="panel is not in the follower's first scan"):
+        map_recording(tube, cfg)
+
+
+def test_a_failure_mid_run_keeps_what_was_mapped(tube, tmp_path):
+    # Odometry vanishes after a few cycles: the odometry method stops, the cycles before stay.
+    _copy_without(tube, tmp_path / "cut", lambda topic, k: topic == topics.odom("lead") and k > 500)
+    result = map_recording(tmp_path / "cut", MappingConfig(method="odometry"))
+    assert result.stopped and "no wheel odometry" in result.stopped
+    assert 2 <= len(result.cycles) < 15 and len(result.cloud) > 0

@@ -198,6 +198,10 @@ def map_command(
     table.add_row("time", f"{s['seconds_total']:.1f} s ({1000 * s['seconds_per_cycle_median']:.0f} ms per cycle)")
     console.print(table)
     console.print(f"outputs in {out}: " + ", ".join(p.name for p in paths.values()))
+    if result.stopped:
+        err_console.print(f"[bold red]error:[/] mapping stopped after {len(result.cycles)} cycles ({result.stopped}); "
+                          "the cycles before were written", highlight=False)
+        raise typer.Exit(3)
 
 
 @app.command()

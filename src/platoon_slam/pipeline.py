@@ -56,6 +56,7 @@ class MappingResult:
     cycles: list[CycleEstimate] = field(default_factory=list)
     cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     seconds: float = 0.0
+    stopped: Optional[str] = None  # why mapping stopped early; the cycles before are kept
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle."""
@@ -253,13 +254,20 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     mapper = PlatoonMapper(cfg)
     result = MappingResult(cfg)
     with Recording(path) as rec:
-        for cycle in read_cycles(rec, cfg.lead, cfg.follower):
-            if not cycle.sweep:
-                log.warning("cycle %d has no lead sweep; skipped", cycle.index)
-                continue
-            estimate = mapper.process(cycle)
-            result.cycles.append(estimate)
-            on_cycle(estimate)
+        try:
+            for cycle in read_cycles(rec, cfg.lead, cfg.follower):
+                if not cycle.sweep:
+                    log.warning("cycle %d has no lead sweep; skipped", cycle.index)
+                    continue
+                estimate = mapper.process(cycle)
+                result.cycles.append(estimate)
+                on_cycle(estimate)
+        except RecordingError as err:
+            if not result.cycles:
+                raise
+            # Keep what was mapped: the caller writes it and reports why the run stopped.
+            result.stopped = str(err)
+            log.error("mapping stopped after %d cycles: %s", len(result.cycles), err)
     if not result.cycles:
         raise RecordingError(f"{path}: no complete platoon cycle found")
     result.cloud = mapper.map.points()

@@ -22,6 +22,7 @@ from .rosbag import Recording, stamp_seconds
 
 log = logging.getLogger(__name__)
 TILT_MATCH = 0.01  # a tilt reading belongs to the scan stamped within this many seconds
+MAX_AGE = 1.0  # odometry or IMU older than this (s) when a sweep starts counts as missing
 
 
 @dataclass
@@ -72,9 +73,9 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
     imu: dict = {}  # robot -> the latest IMU message, likewise
     rp = []
     state_topics = set(odom_topics) | set(imu_topics)
-    for topic, _, lazy in rec.messages(wanted, lazy=True):
+    for topic, t, lazy in rec.messages(wanted, lazy=True):
         if topic in state_topics and not (topic == topics.imu(lead) and phase == "lead_3d_scan"):
-            (odom if topic in odom_topics else imu)[topic.split("/")[1]] = lazy
+            (odom if topic in odom_topics else imu)[topic.split("/")[1]] = (t, lazy)
             continue
         msg = lazy.get()
         if topic == topics.PHASE:
@@ -83,9 +84,9 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 if cycle is None or event["cycle"] != cycle.index:
                     cycle = Cycle(event["cycle"])
                 phase = event["phase"]
-                if phase == "lead_3d_scan":
-                    cycle.odometry = {name: _odom_xytheta(m.get()) for name, m in odom.items()}
-                    cycle.imu_yaw = {name: float(_rpy(m.get())[2]) for name, m in imu.items()}
+                if phase == "lead_3d_scan":  # the state when the sweep starts, if it is fresh
+                    cycle.odometry = {name: _odom_xytheta(m.get()) for name, (tm, m) in odom.items() if t - tm < MAX_AGE}
+                    cycle.imu_yaw = {name: float(_rpy(m.get())[2]) for name, (tm, m) in imu.items() if t - tm < MAX_AGE}
                     rp = []
             elif event["phase"] == "lead_3d_scan" and cycle is not None:
                 if rp:
@@ -97,7 +98,7 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
         elif topic in (topics.tilt(lead), topics.tilt(follower)):
             tilt[topic.split("/")[1]] = (stamp_seconds(msg.header), float(msg.position[0]))
         elif topic == topics.imu(lead):  # during the lead's sweep: levelling
-            imu[lead] = lazy
+            imu[lead] = (t, lazy)
             if cycle is not None:
                 rp.append(_rpy(msg)[:2])
         elif cycle is None:

@@ -56,6 +56,7 @@ def summary(result) -> dict:
     return {
         "method": result.config.method,
         "cycles": len(cycles),
+        "stopped": result.stopped,
         "panel_found_step1": int(sum(c.panel_1 for c in cycles[1:])),
         "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
         "icp_used": int(sum(c.icp_used for c in cycles)),
