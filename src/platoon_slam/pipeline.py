@@ -188,7 +188,7 @@ class PlatoonMapper:
                 self.T_world_follower = self.T_world_follower @ delta
 
     def _platoon_update(self, cycle: Cycle) -> tuple[bool, bool]:
-        """Eqs. (1)-(4), falling back to wheel odometry (logged) where a panel is missing."""
+        """Eqs. (1)-(4), falling back to dead reckoning (logged) where a panel is missing."""
         predicted_1 = None
         lead_delta = self._odom_delta(cycle, self.cfg.lead)
         if lead_delta is not None and self._T_F_L_prime is not None:
