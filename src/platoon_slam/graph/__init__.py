@@ -1,0 +1,1 @@
+"""Factor graphs on GTSAM: pose-graph optimisation (and, next, the platoon's fused graph)."""
