@@ -1,4 +1,5 @@
-"""The paper's experiments in simulation: odometry, platoon (Eqs. 1-4) and platoon-icp on the
+"""The paper's experiments in simulation: odometry, platoon (Eqs. 1-4), platoon-icp and the
+fused graph (beyond the paper) on the
 hallway loop (85 scans) and the 32 m lava tube (37 scans), over several seeds.
 
     python benchmarks/bench_methods.py [--seeds 5] [--workers 2]
@@ -21,7 +22,7 @@ WORLDS = {
     "hallway": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},
     "lava tube 32 m": {},
 }
-METHODS = ("odometry", "platoon", "platoon-icp")
+METHODS = ("odometry", "platoon", "platoon-icp", "graph")
 PAPER = {  # Huang et al., Sec. 4.1 and 4.3
     ("hallway", "platoon"): "≈ 5 m end error",
     ("hallway", "platoon-icp"): "0.63 m end error",

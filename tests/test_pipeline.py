@@ -29,7 +29,7 @@ def tube(tmp_path_factory):
 @pytest.fixture(scope="module")
 def results(tube, tmp_path_factory):
     out = {}
-    for method in ("odometry", "platoon", "platoon-icp"):
+    for method in ("odometry", "platoon", "platoon-icp", "graph"):
         folder = tmp_path_factory.mktemp(method)
         result = map_recording(tube, MappingConfig(method=method))
         write_outputs(result, folder)
@@ -178,3 +178,10 @@ def test_a_failure_mid_run_keeps_what_was_mapped(tube, tmp_path):
     result = map_recording(tmp_path / "cut", MappingConfig(method="odometry"))
     assert result.stopped and "no wheel odometry" in result.stopped
     assert 2 <= len(result.cycles) < 15 and len(result.cloud) > 0
+
+
+def test_the_fused_graph_is_not_worse_than_the_paper_method(results):
+    graph, paper = results["graph"][1]["lead"], results["platoon-icp"][1]["lead"]
+    assert graph["ate_rmse_m"] <= 1.2 * paper["ate_rmse_m"]
+    assert graph["rpe_1m_rmse_m"] <= 1.2 * paper["rpe_1m_rmse_m"]
+    assert results["graph"][1]["map"]["median_m"] <= 1.2 * results["platoon-icp"][1]["map"]["median_m"]

@@ -151,6 +151,7 @@ class Method(str, Enum):
     odometry = "odometry"
     platoon = "platoon"
     platoon_icp = "platoon-icp"
+    graph = "graph"
 
 
 @app.command("map")
@@ -158,7 +159,7 @@ class Method(str, Enum):
 def map_command(
     recording: Path = typer.Argument(..., help="A recording (.mcap, rosbag2 folder, .db3, .bag)."),
     out: Path = typer.Option(Path("map_output"), "--out", "-o", help="Output folder."),
-    method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4) or platoon-icp (the paper's full method, default)."),
+    method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method, default) or graph (fused, beyond the paper)."),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
 ):
     """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), config and summary."""

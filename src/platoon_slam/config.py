@@ -351,16 +351,27 @@ class ICPConfig(Section):
     max_correction_deg: Positive = 10.0
 
 
+class GraphConfig(Section):
+    """The fused estimate (beyond the paper): panel and ICP measurements weighed by their
+    uncertainty in one factor graph (GTSAM), instead of ICP overriding the panel."""
+
+    panel_sigma_m: Positive = 0.01  # per axis; the sand-pit benchmark measures 5 mm rigid, 2 cm swaying
+    panel_sigma_deg: Positive = 0.5
+    icp_information_scale: Positive = 0.05  # ICP's J^T J / sigma^2 ignores correlated errors: deflate it
+    icp_cauchy: Positive = 2.0  # Cauchy kernel on ICP factors (in sigmas): a wrong match barely pulls
+
+
 class MappingConfig(Section):
     """How a recording is mapped; robot names and mounting default to the simulator's."""
 
-    method: Literal["odometry", "platoon", "platoon-icp"] = "platoon-icp"
+    method: Literal["odometry", "platoon", "platoon-icp", "graph"] = "platoon-icp"
     lead: str = "lead"
     follower: str = "follower"
     platform: PlatformConfig = Field(default_factory=PlatformConfig)
     panel: PanelConfig = Field(default_factory=PanelConfig)
     detector: PanelDetectorConfig = Field(default_factory=PanelDetectorConfig)
     icp: ICPConfig = Field(default_factory=ICPConfig)
+    graph: GraphConfig = Field(default_factory=GraphConfig)
     slice_band: Positive = 0.10  # half-height of the horizontal slice around the sensor (m)
     # The paper's method is planar (z = 0, "none"). "imu-pitch" adds height from the lead's
     # pitch times its step (beyond the paper); an IMU pitch bias b tilts it by b: 0.5 degrees

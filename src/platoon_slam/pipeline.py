@@ -27,7 +27,7 @@ from .datasets import Recording
 from .datasets.cycles import Cycle, read_cycles
 from .errors import RecordingError
 from .geometry import se2, se3
-from .mapping.point_map import PointMap
+from .mapping.point_map import PointMap, voxel_downsample
 from .platoon import estimator, panel
 from .platoon.measurement import planar, relative_pose
 from .registration.icp2d import ICPResult, icp2d
@@ -43,11 +43,20 @@ class CycleEstimate:
     T_world_lead: np.ndarray  # SE(2)
     T_world_follower: np.ndarray
     z_lead: float
-    panel_1: bool  # the step-1 panel was found
-    panel_2: bool
+    T_F_L_1: Optional[np.ndarray]  # step-1 panel measurement (None: not found)
+    T_F_L_2: Optional[np.ndarray]  # step-2 panel measurement
     icp: Optional[ICPResult]
-    icp_used: bool
+    icp_used: bool  # the ICP result passed its checks
     seconds: float  # processing time of this cycle
+    local_cloud: Optional[np.ndarray] = None  # the levelled sweep in the lead's frame (voxelled)
+
+    @property
+    def panel_1(self) -> bool:
+        return self.T_F_L_1 is not None
+
+    @property
+    def panel_2(self) -> bool:
+        return self.T_F_L_2 is not None
 
 
 @dataclass
@@ -133,7 +142,7 @@ class PlatoonMapper:
         cfg = self.cfg
         first = self.T_world_follower is None
         T_lead_prev = self.T_world_lead.copy()
-        found1 = found2 = False
+        m1 = m2 = None
         if cfg.method == "odometry":
             self._odometry_update(cycle, first)
         elif first:
@@ -141,11 +150,11 @@ class PlatoonMapper:
             if T_F_L is None:
                 raise RecordingError(f"cycle {cycle.index}: the panel is not in the follower's first scan; "
                                      "the follower's start pose cannot be known")
-            found2 = True
+            m2 = T_F_L
             self._T_F_L_prime = T_F_L
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
         else:
-            found1, found2 = self._platoon_update(cycle)
+            m1, m2 = self._platoon_update(cycle)
         points_base = tilt_scan.sweep_to_base(cycle.sweep, self.T_base_tilt)
         points_base = self._self_filter(points_base)
         roll, pitch = cycle.lead_roll_pitch or (0.0, 0.0)
@@ -153,7 +162,7 @@ class PlatoonMapper:
         sensor_height = (tilt_scan.levelling(roll, pitch) @ self.T_base_tilt[:3, 3])[2]
         slice_ = tilt_scan.horizontal_slice(level, sensor_height, cfg.slice_band)
         icp_result, used = None, False
-        if cfg.method == "platoon-icp" and self._prev_slice is not None:
+        if cfg.method in ("platoon-icp", "graph") and self._prev_slice is not None:
             icp_result, used = self._icp_update(slice_, T_lead_prev)
         if cfg.vertical == "imu-pitch" and self._prev_pitch is not None and not first:
             step = np.linalg.norm(se2.to_xytheta(se2.inverse(T_lead_prev) @ self.T_world_lead)[:2])
@@ -165,8 +174,9 @@ class PlatoonMapper:
         self._prev_odom = dict(cycle.odometry)
         self._prev_yaw = dict(cycle.imu_yaw)
         self.map.add(self._to_world(level))
+        local = voxel_downsample(level, cfg.voxel) if cfg.method == "graph" else None
         return CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
-                             self.z, found1, found2, icp_result, used, time.perf_counter() - started)
+                             self.z, m1, m2, icp_result, used, time.perf_counter() - started, local)
 
     def _odometry_update(self, cycle: Cycle, first: bool) -> None:
         if first:
@@ -187,7 +197,7 @@ class PlatoonMapper:
             else:
                 self.T_world_follower = self.T_world_follower @ delta
 
-    def _platoon_update(self, cycle: Cycle) -> tuple[bool, bool]:
+    def _platoon_update(self, cycle: Cycle) -> tuple[Optional[np.ndarray], Optional[np.ndarray]]:
         """Eqs. (1)-(4), falling back to dead reckoning (logged) where a panel is missing."""
         predicted_1 = None
         lead_delta = self._odom_delta(cycle, self.cfg.lead)
@@ -209,7 +219,7 @@ class PlatoonMapper:
             log.warning("cycle %d: panel not found in step 2; follower moved by dead reckoning", cycle.index)
             delta = self._dead_reckoning(cycle, self.cfg.follower)
             self.T_world_follower = self.T_world_follower @ (delta if delta is not None else np.eye(3))
-        return T_F_L is not None, T_F_L2 is not None
+        return T_F_L, T_F_L2
 
     def _icp_update(self, slice_: np.ndarray, T_lead_prev: np.ndarray) -> tuple[ICPResult, bool]:
         """Sec. 3.3-3.4: ICP seeded with the platoon estimate; both robots follow its result."""
@@ -270,6 +280,21 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
             log.error("mapping stopped after %d cycles: %s", len(result.cycles), err)
     if not result.cycles:
         raise RecordingError(f"{path}: no complete platoon cycle found")
-    result.cloud = mapper.map.points()
+    if cfg.method == "graph":
+        from .graph.platoon_graph import optimize_cycles
+
+        optimize_cycles(result.cycles, cfg.graph)
+        result.cloud = _rebuild_map(result.cycles, cfg.voxel)
+    else:
+        result.cloud = mapper.map.points()
     result.seconds = time.perf_counter() - started
     return result
+
+
+def _rebuild_map(cycles: list[CycleEstimate], voxel: float) -> np.ndarray:
+    """The map again from each cycle's local cloud at its (optimised) lead pose."""
+    point_map = PointMap(voxel)
+    for c in cycles:
+        x, y, th = se2.to_xytheta(c.T_world_lead)
+        point_map.add(se3.transform_points(se3.from_xyz_rpy(x, y, c.z_lead, 0.0, 0.0, th), c.local_cloud))
+    return point_map.points()
