@@ -17,7 +17,7 @@ from rich.console import Console
 from rich.table import Table
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Multi-robot platoon mapping of lava tubes: simulate, inspect recordings.")
+                  help="Multi-robot platoon mapping of lava tubes: simulate, map, evaluate, inspect recordings.")
 world_app = typer.Typer(no_args_is_help=True, help="Worlds: export their ground truth.")
 config_app = typer.Typer(no_args_is_help=True, help="Configuration files.")
 app.add_typer(world_app, name="world")

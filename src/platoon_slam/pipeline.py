@@ -229,7 +229,7 @@ class PlatoonMapper:
         icp = self.cfg.icp
         far = np.hypot(jump[0], jump[1]) > icp.max_correction or abs(jump[2]) > math.radians(icp.max_correction_deg)
         if not result.converged or result.fitness < icp.min_fitness or far:
-            log.warning("ICP not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
+            log.info("ICP not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
                         result.converged, result.fitness, np.hypot(jump[0], jump[1]), math.degrees(jump[2]))
             return result, False
         correction = T_lead_prev @ result.T @ se2.inverse(self.T_world_lead)
