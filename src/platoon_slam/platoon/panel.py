@@ -60,7 +60,7 @@ def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return centroid, vt[0], rms
 
 
-def _side_is_nearer(ranges, k, r_edge, cfg) -> Optional[bool]:
+def _side_is_nearer(ranges, k, r_edge, cfg) -> bool:
     """True if the beam beside the run is nearer (an occluder), False if farther or empty."""
     if k < 0 or k >= len(ranges) or not np.isfinite(ranges[k]) or ranges[k] <= 0:
         return False
