@@ -51,3 +51,54 @@ def test_one_wrong_icp_result_does_not_bend_the_map():
     heading = [abs(se2.to_xytheta(c.T_world_lead)[2]) for c in cycles]
     assert max(heading) < math.radians(0.5)  # the robust kernel and the panel factors hold it
     np.testing.assert_allclose(se2.to_xytheta(cycles[-1].T_world_lead)[:2], se2.to_xytheta(lead[-1])[:2], atol=0.02)
+
+
+def _true_lead_poses(bag, stamps):
+    from platoon_slam.datasets import Recording
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+
+    with Recording(bag) as rec:
+        return associate(np.asarray(stamps), *ground_truth_poses(rec, "lead"))
+
+
+def test_hallway_loop_closes(tmp_path):
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.evaluation import metrics
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.run import simulate
+
+    bag = tmp_path / "hall.mcap"
+    simulate(validate({"seed": 3, "world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}}), bag)
+    result = map_recording(bag, MappingConfig(method="graph"))
+    accepted = [lc for lc in result.loop_closures if lc.accepted]
+    assert accepted and all(lc.later - lc.earlier > 70 for lc in accepted)
+    stamps, est = result.trajectory("lead")
+    gt = _true_lead_poses(bag, stamps)
+    # Issue 4's target for the hallway: end-position error <= 0.10 m (paper 0.63 m).
+    assert metrics.end_error(est, gt) < 0.10
+
+
+def test_false_loop_closure_candidates_are_rejected(tmp_path):
+    from platoon_slam.config import GraphConfig, MappingConfig, validate
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.run import simulate
+
+    bag = tmp_path / "tube.mcap"
+    simulate(validate({"seed": 2, "world": {"type": "lava-tube", "length": 20.0}}), bag)
+    # Every scan is offered an earlier one 5+ cycles back, anywhere within 30 m: in a tube
+    # without loops each such candidate is a different place.
+    cfg = MappingConfig(method="graph", graph=GraphConfig(loop_radius=30.0, loop_min_separation=5))
+    result = map_recording(bag, cfg)
+    assert len(result.loop_closures) >= 5
+    stamps = [c.stamp for c in result.cycles]
+    gt = _true_lead_poses(bag, stamps)
+    rejected = 0
+    for lc in result.loop_closures:
+        true_rel = np.linalg.inv(gt[lc.earlier]) @ gt[lc.later]
+        if lc.accepted:  # no false closure: a wrong match is off by metres or tens of degrees
+            err = se2.to_xytheta(se2.inverse(se2.from_xytheta(true_rel[0, 3], true_rel[1, 3],
+                                                              math.atan2(true_rel[1, 0], true_rel[0, 0]))) @ lc.T)
+            assert np.hypot(err[0], err[1]) < 0.2 and abs(err[2]) < math.radians(3), (lc.earlier, lc.later, err)
+        else:
+            rejected += 1
+    assert rejected >= 3  # scans metres apart in a winding tube do not all register

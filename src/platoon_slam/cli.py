@@ -194,6 +194,9 @@ def map_command(
     table.add_row("cycles", str(s["cycles"]))
     table.add_row("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}")
     table.add_row("ICP results used", str(s["icp_used"]))
+    if s["loop_closures"]:
+        accepted = sum(lc["accepted"] for lc in s["loop_closures"])
+        table.add_row("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)")
     table.add_row("lead path", f"{s['lead_path_m']:.2f} m")
     table.add_row("map points", str(s["map_points"]))
     table.add_row("time", f"{s['seconds_total']:.1f} s ({1000 * s['seconds_per_cycle_median']:.0f} ms per cycle)")

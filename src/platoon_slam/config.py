@@ -359,6 +359,13 @@ class GraphConfig(Section):
     panel_sigma_deg: Positive = 0.5
     icp_information_scale: Positive = 0.05  # ICP's J^T J / sigma^2 ignores correlated errors: deflate it
     icp_cauchy: Positive = 2.0  # Cauchy kernel on ICP factors (in sigmas): a wrong match barely pulls
+    # Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one).
+    loop_closure: bool = True
+    loop_radius: Positive = 2.0  # candidates: earlier lead poses this close in the estimate (m)
+    loop_min_separation: Annotated[int, Field(ge=2)] = 15  # ... and at least this many cycles back
+    loop_min_fitness: Probability = 0.2  # the two scans may overlap only in part
+    loop_max_rmse: Positive = 0.01  # m
+    loop_max_step: Positive = 1e-3  # an ICP still creeping by less than this counts as settled
 
 
 class MappingConfig(Section):

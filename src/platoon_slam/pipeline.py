@@ -49,6 +49,7 @@ class CycleEstimate:
     icp_used: bool  # the ICP result passed its checks
     seconds: float  # processing time of this cycle
     local_cloud: Optional[np.ndarray] = None  # the levelled sweep in the lead's frame (voxelled)
+    slice_: Optional[np.ndarray] = None  # the horizontal slice in the lead's frame (graph only)
 
     @property
     def panel_1(self) -> bool:
@@ -66,6 +67,7 @@ class MappingResult:
     cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     seconds: float = 0.0
     stopped: Optional[str] = None  # why mapping stopped early; the cycles before are kept
+    loop_closures: list = field(default_factory=list)  # graph only: every candidate, judged
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle."""
@@ -174,9 +176,11 @@ class PlatoonMapper:
         self._prev_odom = dict(cycle.odometry)
         self._prev_yaw = dict(cycle.imu_yaw)
         self.map.add(self._to_world(level))
-        local = voxel_downsample(level, cfg.voxel) if cfg.method == "graph" else None
+        graph = cfg.method == "graph"
+        local = voxel_downsample(level, cfg.voxel) if graph else None
         return CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
-                             self.z, m1, m2, icp_result, used, time.perf_counter() - started, local)
+                             self.z, m1, m2, icp_result, used, time.perf_counter() - started, local,
+                             slice_ if graph else None)
 
     def _odometry_update(self, cycle: Cycle, first: bool) -> None:
         if first:
@@ -283,7 +287,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     if cfg.method == "graph":
         from .graph.platoon_graph import optimize_cycles
 
-        optimize_cycles(result.cycles, cfg.graph)
+        result.loop_closures = optimize_cycles(result.cycles, cfg.graph, cfg.icp)
         result.cloud = _rebuild_map(result.cycles, cfg.voxel)
     else:
         result.cloud = mapper.map.points()

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
 
-from ..config import GraphConfig
+from ..config import GraphConfig, ICPConfig
 from ..geometry import se2
+from ..registration.icp2d import icp2d
 
 log = logging.getLogger(__name__)
 
@@ -30,8 +32,19 @@ def _matrix(p: gtsam.Pose2) -> np.ndarray:
     return se2.from_xytheta(p.x(), p.y(), p.theta())
 
 
-def optimize_cycles(cycles: list, cfg: GraphConfig) -> None:
-    """Replace each cycle's lead and follower poses by the graph's optimum (in place)."""
+@dataclass(frozen=True)
+class LoopClosure:
+    earlier: int  # cycle index
+    later: int
+    accepted: bool
+    reason: str
+    T: np.ndarray  # T_earlier_later from ICP
+    information: np.ndarray  # ICP's (3,3)
+
+
+def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig()) -> list[LoopClosure]:
+    """Replace each cycle's lead and follower poses by the graph's optimum (in place); with
+    loop closure, optimise, look for closures near the optimum, and optimise again."""
     L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     panel_noise = gtsam.noiseModel.Diagonal.Sigmas(
@@ -62,10 +75,64 @@ def optimize_cycles(cycles: list, cfg: GraphConfig) -> None:
         if c.T_F_L_2 is None and (t + 1 >= len(cycles) or cycles[t + 1].T_F_L_1 is None):
             graph.add(gtsam.BetweenFactorPose2(L(t), F(t), _pose(se2.inverse(c.T_world_lead) @ c.T_world_follower),
                                                gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(100)
-    result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-    log.info("platoon graph: %d cycles, %d factors (%d ICP)", len(cycles), graph.size(), used_icp)
+    result = _optimize(graph, values)
+    closures: list[LoopClosure] = []
+    if cfg.loop_closure:
+        closures = _loop_closures(cycles, result, cfg, icp_cfg)
+        for lc in closures:
+            if lc.accepted:
+                info = cfg.icp_information_scale * lc.information + 1e-9 * np.eye(3)
+                noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.icp_cauchy),
+                                                       gtsam.noiseModel.Gaussian.Information(info))
+                graph.add(gtsam.BetweenFactorPose2(L(lc.earlier), L(lc.later), _pose(lc.T), noise))
+        if any(lc.accepted for lc in closures):
+            result = _optimize(graph, result)
+    log.info("platoon graph: %d cycles, %d factors (%d ICP), loop closures %d accepted of %d candidates",
+             len(cycles), graph.size(), used_icp, sum(lc.accepted for lc in closures), len(closures))
     for t, c in enumerate(cycles):
         c.T_world_lead = _matrix(result.atPose2(L(t)))
         c.T_world_follower = _matrix(result.atPose2(F(t)))
+    return closures
+
+
+def _optimize(graph, values):
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(100)
+    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+
+
+def _loop_closures(cycles, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
+    """Each later scan against the nearest earlier one far enough back, verified by ICP."""
+    L = lambda t: gtsam.symbol("l", t)  # noqa: E731
+    poses = [_matrix(result.atPose2(L(t))) for t in range(len(cycles))]
+    xy = np.array([p[:2, 2] for p in poses])
+    out = []
+    last_closed = -np.inf
+    for t in range(len(cycles)):
+        if cycles[t].slice_ is None or t - last_closed < 3:
+            continue
+        earlier = np.arange(0, t - cfg.loop_min_separation + 1)
+        if not len(earlier):
+            continue
+        d = np.linalg.norm(xy[earlier] - xy[t], axis=1)
+        s = int(earlier[np.argmin(d)])
+        if d.min() > cfg.loop_radius or cycles[s].slice_ is None:
+            continue
+        seed = se2.inverse(poses[s]) @ poses[t]
+        res = icp2d(cycles[t].slice_, cycles[s].slice_, seed, icp_cfg)
+        jump = se2.to_xytheta(se2.inverse(seed) @ res.T)
+        if not (res.converged or res.last_step < cfg.loop_max_step):
+            reason, ok = "did not converge", False
+        elif res.fitness < cfg.loop_min_fitness:
+            reason, ok = f"fitness {res.fitness:.2f}", False
+        elif res.rmse > cfg.loop_max_rmse:
+            reason, ok = f"rmse {res.rmse:.3f} m", False
+        elif np.hypot(jump[0], jump[1]) > 2 * icp_cfg.max_correction or abs(jump[2]) > math.radians(icp_cfg.max_correction_deg):
+            reason, ok = (f"inconsistent with the estimate by {np.hypot(jump[0], jump[1]):.2f} m, "
+                          f"{math.degrees(jump[2]):.1f} deg"), False
+        else:
+            reason, ok = "registered", True
+            last_closed = t
+        out.append(LoopClosure(s, t, ok, reason, res.T, res.information))
+        log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
+    return out

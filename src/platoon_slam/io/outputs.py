@@ -61,6 +61,8 @@ def summary(result) -> dict:
         "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
         "icp_used": int(sum(c.icp_used for c in cycles)),
         "map_points": int(len(result.cloud)),
+        "loop_closures": [{"earlier": lc.earlier, "later": lc.later, "accepted": lc.accepted, "reason": lc.reason}
+                          for lc in result.loop_closures],
         "lead_path_m": float(np.linalg.norm(np.diff(lead[:, :3, 3], axis=0), axis=1).sum()) if len(lead) > 1 else 0.0,
         "seconds_total": result.seconds,
         "seconds_per_cycle_median": float(np.median(seconds)),

@@ -27,6 +27,8 @@ class ICPResult:
     inliers: int
     fitness: float  # inliers / source points
     information: np.ndarray  # (3,3) for [x, y, theta] (left perturbation)
+    last_step: float = np.inf  # size of the final update (m and rad): small but above
+    # ``tolerance`` means it was still creeping along a weak direction when it stopped
 
 
 def _normals(points: np.ndarray, tree: cKDTree, k: int) -> np.ndarray:
@@ -56,6 +58,7 @@ def icp2d(source: np.ndarray, target: np.ndarray, init: np.ndarray, cfg: ICPConf
     gate = cfg.max_distance
     converged = False
     it = 0
+    step = np.inf
     for it in range(1, cfg.iterations + 1):
         moved = se2.transform_points(T, source)
         dist, idx = tree.query(moved, distance_upper_bound=gate)
@@ -70,6 +73,7 @@ def icp2d(source: np.ndarray, target: np.ndarray, init: np.ndarray, cfg: ICPConf
         g = J.T @ (w * e)
         delta = -_truncated_solve(H, g)
         T = se2.normalize(se2.exp(delta) @ T)
+        step = float(np.linalg.norm(delta))
         rmse = float(np.sqrt(np.average(e**2, weights=w)))
         gate = max(cfg.min_distance, min(gate, 4.0 * rmse + cfg.min_distance))
         if np.linalg.norm(delta) < cfg.tolerance:
@@ -85,4 +89,4 @@ def icp2d(source: np.ndarray, target: np.ndarray, init: np.ndarray, cfg: ICPConf
     J = np.column_stack([n, n[:, 1] * p[:, 0] - n[:, 0] * p[:, 1]])
     sigma2 = max(float(np.sum(e**2) / max(len(e) - 3, 1)), 1e-8)
     info = J.T @ J / sigma2
-    return ICPResult(T, converged, it, float(np.sqrt(np.mean(e**2))), int(ok.sum()), float(ok.mean()), info)
+    return ICPResult(T, converged, it, float(np.sqrt(np.mean(e**2))), int(ok.sum()), float(ok.mean()), info, step)
