@@ -175,8 +175,9 @@ class PlatoonMapper:
         self._prev_slice = slice_
         self._prev_odom = dict(cycle.odometry)
         self._prev_yaw = dict(cycle.imu_yaw)
-        self.map.add(self._to_world(level))
         graph = cfg.method == "graph"
+        if not graph:  # the graph's map is built after optimisation, from the local clouds
+            self.map.add(self._to_world(level))
         local = voxel_downsample(level, cfg.voxel) if graph else None
         return CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
                              self.z, m1, m2, icp_result, used, time.perf_counter() - started, local,

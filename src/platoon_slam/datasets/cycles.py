@@ -18,7 +18,7 @@ from .. import topics
 from ..errors import RecordingError
 from ..geometry import rotations
 from ..types import LaserScan
-from .rosbag import Recording, stamp_seconds
+from .rosbag import Recording, scan_from_msg, stamp_seconds
 
 log = logging.getLogger(__name__)
 TILT_MATCH = 0.01  # a tilt reading belongs to the scan stamped within this many seconds
@@ -47,12 +47,6 @@ def _odom_xytheta(msg) -> np.ndarray:
 def _rpy(imu_msg) -> np.ndarray:
     q = imu_msg.orientation
     return rotations.to_rpy(rotations.from_quaternion([q.x, q.y, q.z, q.w]))
-
-
-def _scan(msg, tilt: float) -> LaserScan:
-    return LaserScan(stamp_seconds(msg.header), msg.header.frame_id, float(msg.angle_min),
-                     float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
-                     np.asarray(msg.ranges, dtype=np.float64), tilt)
 
 
 def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") -> Iterator[Cycle]:
@@ -105,7 +99,7 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
             continue
         elif topic == topics.scan(lead) and phase == "lead_3d_scan":
             tilt_stamp, angle = tilt[lead]
-            scan = _scan(msg, angle)
+            scan = scan_from_msg(msg, angle)
             if abs(tilt_stamp - scan.stamp) > TILT_MATCH:
                 # Without its own servo angle a sweep scan would be placed at the wrong tilt.
                 log.warning("cycle %d: lead scan at %.3f has no tilt reading; left out", cycle.index, scan.stamp)
@@ -115,7 +109,7 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 cycle.stamp = scan.stamp
             cycle.sweep.append(scan)
         elif topic == topics.scan(follower) and phase in ("follower_scan_1", "follower_scan_2"):
-            scan = _scan(msg, tilt[follower][1])
+            scan = scan_from_msg(msg, tilt[follower][1])
             if phase == "follower_scan_1":
                 cycle.panel_scan_1 = scan
             else:

@@ -150,10 +150,14 @@ class Recording:
         for _, _, msg in self.messages([scan_topic]):
             t = stamp_seconds(msg.header)
             k = int(np.searchsorted(stamps, t + 1e-6)) - 1
-            tilt = float(angles[k]) if k >= 0 else 0.0
-            yield LaserScan(t, msg.header.frame_id, float(msg.angle_min), float(msg.angle_increment),
-                            float(msg.range_min), float(msg.range_max),
-                            np.asarray(msg.ranges, dtype=np.float64), tilt)
+            yield scan_from_msg(msg, float(angles[k]) if k >= 0 else 0.0)
+
+
+def scan_from_msg(msg, tilt: float) -> LaserScan:
+    """A sensor_msgs/LaserScan as a LaserScan record, with the servo angle that goes with it."""
+    return LaserScan(stamp_seconds(msg.header), msg.header.frame_id, float(msg.angle_min),
+                     float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
+                     np.asarray(msg.ranges, dtype=np.float64), tilt)
 
 
 def path_length(xyz: np.ndarray) -> float:

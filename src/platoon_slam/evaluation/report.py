@@ -54,20 +54,19 @@ def world_of(rec: Recording):
 def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", follower: str = "follower") -> dict:
     out_dir = Path(out_dir)
     report: dict = {"recording": str(recording), "output": str(out_dir)}
+    pairs = {}  # robot -> (estimate, ground truth at its stamps)
     with Recording(recording) as rec:
         for robot in (lead, follower):
             path = out_dir / f"{robot}.tum"
             if not path.is_file():
                 raise PlatoonSlamError(f"{path}: trajectory not found (run `platoon-slam map` first)")
             stamps, est = tum.read(path)
-            gt = associate(stamps, *ground_truth_poses(rec, robot))
-            report[robot] = trajectory_metrics(est, gt)
+            pairs[robot] = (est, associate(stamps, *ground_truth_poses(rec, robot)))
+            report[robot] = trajectory_metrics(*pairs[robot])
         world = world_of(rec)
     if world is not None:
         report["world"] = {"name": world.name, "centreline_m": world.length}
-        stamps, est = tum.read(out_dir / f"{lead}.tum")
-        with Recording(recording) as rec:
-            gt = associate(stamps, *ground_truth_poses(rec, lead))
+        est, gt = pairs[lead]
         cloud_path = out_dir / "map.ply"
         if cloud_path.is_file():
             cloud = pointcloud.read_ply(cloud_path)
@@ -85,10 +84,11 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
 def trajectory_metrics(est: np.ndarray, gt: np.ndarray) -> dict:
     length_gt = float(metrics.path_lengths(gt)[-1])
     rpe = metrics.rpe_translation(est, gt, 1.0)
+    end = metrics.end_error(est, gt)
     return {
         "poses": len(est),
-        "end_error_m": metrics.end_error(est, gt),
-        "end_error_percent": 100.0 * metrics.end_error(est, gt) / max(length_gt, 1e-9),
+        "end_error_m": end,
+        "end_error_percent": 100.0 * end / max(length_gt, 1e-9),
         "ate_rmse_m": metrics.ate_rmse(est, gt),
         "rpe_1m_rmse_m": float(np.sqrt(np.mean(rpe**2))) if len(rpe) else float("nan"),
         "path_m": float(metrics.path_lengths(est)[-1]),
