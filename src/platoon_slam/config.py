@@ -81,7 +81,8 @@ class LavaTubeWorld(Section):
     # so the low end of the range is reached at the sides.
     height_range: tuple[float, float] = (0.30, 3.0)
     clearance: Positive = 0.9  # least floor-to-roof height on the centreline (robots pass)
-    floor_elevation_change: NonNegative = 0.5
+    floor_elevation_change: NonNegative = 0.5  # peak to peak of the undulation about the slope
+    slope_deg: Annotated[float, Field(ge=-30, le=30)] = 0.0  # mean floor grade (positive: uphill)
     max_pitch_deg: Annotated[float, Field(gt=0, le=45)] = 20.0
     meander_deg: NonNegative = 30.0  # amplitude of the centreline's heading variation
     bend_wavelength: Positive = 14.0  # metres between bends
@@ -351,6 +352,30 @@ class ICPConfig(Section):
     max_correction_deg: Positive = 10.0
 
 
+class Registration3DConfig(Section):
+    """Scan-to-scan registration of whole lead sweeps, for the 6-DoF graph (see registration/icp3d.py)."""
+
+    voxel: Positive = 0.10  # source points (m)
+    target_voxel: Positive = 0.05  # target points, whose normals need the denser cloud (m)
+    normal_radius: Positive = 0.30  # neighbours for a normal: wider than the gap between scan lines (m)
+    min_planarity: Probability = 0.05  # middle / largest eigenvalue; below it the points form a line
+    max_curvature: Probability = 1.0  # smallest eigenvalue / their sum; above it, an edge or corner
+    max_normal_angle_deg: Annotated[float, Field(gt=0, le=90)] = 30.0  # a pair beyond it is two surfaces
+    max_distance: Positive = 0.5  # first correspondence gate (m), shrinking as the fit tightens
+    inlier_distance: Positive = 0.10  # a point this close to the target surface is an inlier (m)
+    huber: Positive = 0.05
+    iterations: Annotated[int, Field(ge=1)] = 40
+    tolerance: Positive = 5e-4  # stop when the update is below this (m and rad)
+    settled_step: Positive = 1e-3  # a last update below this counts as settled (creeping on a weak axis)
+    min_points: Annotated[int, Field(ge=6)] = 200
+    min_fitness: Probability = 0.5  # below this the result is not used (logged)
+    max_correction: Positive = 0.3  # a result further than this (m) from its seed is refused
+    max_correction_deg: Positive = 10.0
+    dead_reckoning_factor: Positive = 3.0  # ... times this when the seed was dead-reckoned (no panel)
+    # Directions with less information than this times the strongest keep the seed's value.
+    weak_ratio: Positive = 1e-4
+
+
 class GraphConfig(Section):
     """The fused estimate (beyond the paper): panel and ICP measurements weighed by their
     uncertainty in one factor graph (GTSAM), instead of ICP overriding the panel."""
@@ -359,6 +384,13 @@ class GraphConfig(Section):
     panel_sigma_deg: Positive = 0.5
     icp_information_scale: Positive = 0.05  # ICP's J^T J / sigma^2 ignores correlated errors: deflate it
     icp_cauchy: Positive = 2.0  # Cauchy kernel on ICP factors (in sigmas): a wrong match barely pulls
+    # 6-DoF (Pose3, point-to-plane ICP of whole sweeps, IMU roll/pitch) or 3-DoF (Pose2, ICP on the slice).
+    dof: Literal[3, 6] = 3
+    registration: Registration3DConfig = Field(default_factory=Registration3DConfig)
+    registration_information_scale: Positive = 0.05  # as icp_information_scale, for the 3D registration
+    imu_sigma_deg: Positive = 1.0  # roll/pitch per cycle; covers the simulated bias + noise
+    panel_sigma_z: Positive = 0.10  # the planar panel measurement says little about height (m)
+    panel_sigma_tilt_deg: Positive = 5.0  # ... or about the robots' relative roll and pitch
     # Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one).
     loop_closure: bool = True
     loop_radius: Positive = 2.0  # candidates: earlier lead poses this close in the estimate (m)
@@ -366,6 +398,7 @@ class GraphConfig(Section):
     loop_min_fitness: Probability = 0.2  # the two scans may overlap only in part
     loop_max_rmse: Positive = 0.01  # m
     loop_max_step: Positive = 1e-3  # an ICP still creeping by less than this counts as settled
+    loop_max_rmse_3d: Positive = 0.02  # the 3D registration.s point-to-plane RMSE (m)
 
 
 class MappingConfig(Section):

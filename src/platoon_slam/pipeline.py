@@ -29,7 +29,8 @@ from .errors import RecordingError
 from .geometry import se2, se3
 from .mapping.point_map import PointMap, voxel_downsample
 from .platoon import estimator, panel
-from .platoon.measurement import planar, relative_pose
+from .platoon.measurement import lift, planar, relative_pose
+from .registration.icp3d import Cloud3D, Registration3D, register3d
 from .registration.icp2d import ICPResult, icp2d
 from .sensors import tilt_scan
 
@@ -48,8 +49,25 @@ class CycleEstimate:
     icp: Optional[ICPResult]
     icp_used: bool  # the ICP result passed its checks
     seconds: float  # processing time of this cycle
-    local_cloud: Optional[np.ndarray] = None  # the levelled sweep in the lead's frame (voxelled)
-    slice_: Optional[np.ndarray] = None  # the horizontal slice in the lead's frame (graph only)
+    local_cloud: Optional[np.ndarray] = None  # graph only: the sweep in the lead's base frame (voxelled)
+    slice_: Optional[np.ndarray] = None  # graph only: the horizontal slice in the lead's levelled frame
+    roll_pitch: Optional[tuple[float, float]] = None  # the lead's IMU during the sweep
+    follower_roll_pitch: Optional[tuple[float, float]] = None
+    reg3d: Optional[Registration3D] = None  # 6-DoF graph: 3D registration to the previous sweep
+    reg3d_used: bool = False
+    T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
+    T3_world_follower: Optional[np.ndarray] = None
+
+    def lifted(self) -> tuple[np.ndarray, np.ndarray]:
+        """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
+        return (lift(self.T_world_lead, self.z_lead, self.roll_pitch),
+                lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch))
+
+    def set_pose3(self, lead: np.ndarray, follower: np.ndarray) -> None:
+        """Set the SE(3) poses and their planar projections (x, y, heading; z)."""
+        self.T3_world_lead, self.T3_world_follower = lead, follower
+        self.T_world_lead, self.T_world_follower = planar(lead), planar(follower)
+        self.z_lead = float(lead[2, 3])
 
     @property
     def panel_1(self) -> bool:
@@ -72,10 +90,13 @@ class MappingResult:
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle."""
         poses = []
+        lead = robot == self.config.lead
         for c in self.cycles:
-            T2 = c.T_world_lead if robot == self.config.lead else c.T_world_follower
-            z = c.z_lead
-            poses.append(se3.from_xyz_rpy(T2[0, 2], T2[1, 2], z, 0.0, 0.0, math.atan2(T2[1, 0], T2[0, 0])))
+            if c.T3_world_lead is not None:
+                poses.append(c.T3_world_lead if lead else c.T3_world_follower)
+                continue
+            T2 = c.T_world_lead if lead else c.T_world_follower
+            poses.append(se3.from_xyz_rpy(T2[0, 2], T2[1, 2], c.z_lead, 0.0, 0.0, math.atan2(T2[1, 0], T2[0, 0])))
         return np.array([c.stamp for c in self.cycles]), np.array(poses).reshape(-1, 4, 4)
 
 
@@ -93,6 +114,8 @@ class PlatoonMapper:
         self.T_world_follower: Optional[np.ndarray] = None
         self.z = 0.0
         self._prev_slice: Optional[np.ndarray] = None
+        self._prev_cloud: Optional[Cloud3D] = None  # 6-DoF: the previous sweep, prepared for registration
+        self._prev_T3: Optional[np.ndarray] = None
         self._prev_pitch: Optional[float] = None
         self._prev_odom: dict[str, np.ndarray] = {}
         self._prev_yaw: dict[str, float] = {}
@@ -164,9 +187,10 @@ class PlatoonMapper:
         sensor_height = (tilt_scan.levelling(roll, pitch) @ self.T_base_tilt[:3, 3])[2]
         slice_ = tilt_scan.horizontal_slice(level, sensor_height, cfg.slice_band)
         icp_result, used = None, False
-        if cfg.method in ("platoon-icp", "graph") and self._prev_slice is not None:
+        six_dof = cfg.method == "graph" and cfg.graph.dof == 6
+        if cfg.method in ("platoon-icp", "graph") and self._prev_slice is not None and not six_dof:
             icp_result, used = self._icp_update(slice_, T_lead_prev)
-        if cfg.vertical == "imu-pitch" and self._prev_pitch is not None and not first:
+        if (cfg.vertical == "imu-pitch" or six_dof) and self._prev_pitch is not None and not first:
             step = np.linalg.norm(se2.to_xytheta(se2.inverse(T_lead_prev) @ self.T_world_lead)[:2])
             self.z -= step * math.sin(0.5 * (pitch + self._prev_pitch))  # nose-down pitch is positive
         self.T_world_lead = se2.normalize(self.T_world_lead)
@@ -178,10 +202,35 @@ class PlatoonMapper:
         graph = cfg.method == "graph"
         if not graph:  # the graph's map is built after optimisation, from the local clouds
             self.map.add(self._to_world(level))
-        local = voxel_downsample(level, cfg.voxel) if graph else None
-        return CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
-                             self.z, m1, m2, icp_result, used, time.perf_counter() - started, local,
-                             slice_ if graph else None)
+        estimate = CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
+                                 self.z, m1, m2, icp_result, used, 0.0,
+                                 voxel_downsample(points_base, cfg.voxel) if graph else None,
+                                 slice_ if graph else None, (roll, pitch),
+                                 cycle.imu_roll_pitch.get(cfg.follower))
+        if six_dof:
+            self._register3d(estimate, points_base)
+        estimate.seconds = time.perf_counter() - started
+        return estimate
+
+    def _register3d(self, estimate: CycleEstimate, points_base: np.ndarray) -> None:
+        """6-DoF: 3D registration of this sweep to the previous one, seeded with the platoon estimate."""
+        reg_cfg = self.cfg.graph.registration
+        cloud = Cloud3D.prepare(points_base, reg_cfg)
+        T3 = estimate.lifted()[0]
+        if self._prev_cloud is not None:
+            seed = se3.inverse(self._prev_T3) @ T3
+            reg = register3d(cloud, self._prev_cloud, seed, reg_cfg)
+            moved_m, moved_deg = reg.correction(seed)
+            # A seed from dead reckoning (no step-1 panel) may be far off: allow a larger correction.
+            allow = reg_cfg.dead_reckoning_factor if estimate.T_F_L_1 is None else 1.0
+            estimate.reg3d = reg
+            estimate.reg3d_used = (reg.settled(reg_cfg) and reg.fitness >= reg_cfg.min_fitness
+                                   and moved_m <= allow * reg_cfg.max_correction
+                                   and moved_deg <= allow * reg_cfg.max_correction_deg)
+            if not estimate.reg3d_used:
+                log.info("cycle %d: 3D registration not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
+                         estimate.index, reg.converged, reg.fitness, moved_m, moved_deg)
+        self._prev_cloud, self._prev_T3 = cloud, T3
 
     def _odometry_update(self, cycle: Cycle, first: bool) -> None:
         if first:
@@ -285,7 +334,14 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
             log.error("mapping stopped after %d cycles: %s", len(result.cycles), err)
     if not result.cycles:
         raise RecordingError(f"{path}: no complete platoon cycle found")
-    if cfg.method == "graph":
+    if cfg.method == "graph" and cfg.graph.dof == 6:
+        from .graph.platoon_graph3d import optimize_cycles_3d
+
+        for c in result.cycles:
+            c.set_pose3(*c.lifted())
+        result.loop_closures = optimize_cycles_3d(result.cycles, cfg.graph)
+        result.cloud = _rebuild_map(result.cycles, cfg.voxel)
+    elif cfg.method == "graph":
         from .graph.platoon_graph import optimize_cycles
 
         result.loop_closures = optimize_cycles(result.cycles, cfg.graph, cfg.icp)
@@ -300,6 +356,7 @@ def _rebuild_map(cycles: list[CycleEstimate], voxel: float) -> np.ndarray:
     """The map again from each cycle's local cloud at its (optimised) lead pose."""
     point_map = PointMap(voxel)
     for c in cycles:
-        x, y, th = se2.to_xytheta(c.T_world_lead)
-        point_map.add(se3.transform_points(se3.from_xyz_rpy(x, y, c.z_lead, 0.0, 0.0, th), c.local_cloud))
+        T = c.T3_world_lead if c.T3_world_lead is not None else c.lifted()[0]
+        point_map.add(se3.transform_points(T, c.local_cloud))
     return point_map.points()
+

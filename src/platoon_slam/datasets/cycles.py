@@ -34,6 +34,7 @@ class Cycle:
     lead_roll_pitch: Optional[tuple[float, float]] = None  # median over the sweep
     odometry: dict[str, np.ndarray] = field(default_factory=dict)  # [x, y, theta] per robot
     imu_yaw: dict[str, float] = field(default_factory=dict)  # each robot's IMU yaw (drifts)
+    imu_roll_pitch: dict[str, tuple[float, float]] = field(default_factory=dict)  # when the sweep starts
     stamp: float = 0.0  # start of the lead's sweep
     dropped_scans: int = 0  # sweep scans left out for want of a tilt reading
 
@@ -80,7 +81,9 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 phase = event["phase"]
                 if phase == "lead_3d_scan":  # the state when the sweep starts, if it is fresh
                     cycle.odometry = {name: _odom_xytheta(m.get()) for name, (tm, m) in odom.items() if t - tm < MAX_AGE}
-                    cycle.imu_yaw = {name: float(_rpy(m.get())[2]) for name, (tm, m) in imu.items() if t - tm < MAX_AGE}
+                    fresh = {name: _rpy(m.get()) for name, (tm, m) in imu.items() if t - tm < MAX_AGE}
+                    cycle.imu_yaw = {name: float(rpy[2]) for name, rpy in fresh.items()}
+                    cycle.imu_roll_pitch = {name: (float(rpy[0]), float(rpy[1])) for name, rpy in fresh.items()}
                     rp = []
             elif event["phase"] == "lead_3d_scan" and cycle is not None:
                 if rp:

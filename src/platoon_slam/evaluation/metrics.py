@@ -63,11 +63,13 @@ def rpe_translation(est: np.ndarray, gt: np.ndarray, delta: float = 1.0) -> np.n
 
 def start_anchor(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """T_world_estimate placing the estimate's first pose on the true one, by position and
-    heading only: estimates are gravity-levelled, so the true start's roll and pitch (the
-    floor under the robot) are not part of the frame."""
-    yaw = rotations.to_rpy(gt[0][:3, :3])[2]
-    level_start = se3.from_rt(rotations.rot_z(yaw), gt[0][:3, 3])
-    return level_start @ se3.inverse(est[0])
+    heading only: both frames are gravity-levelled, so neither start's roll and pitch (the
+    floor under the robot, or the IMU's reading of it) is part of the frame."""
+    return _level(gt[0]) @ se3.inverse(_level(est[0]))
+
+
+def _level(pose: np.ndarray) -> np.ndarray:
+    return se3.from_rt(rotations.rot_z(rotations.to_rpy(pose[:3, :3])[2]), pose[:3, 3])
 
 
 def end_error(est: np.ndarray, gt: np.ndarray) -> float:
@@ -131,24 +133,27 @@ def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p - closest, axis=1)
 
 
-def length_along_path(points: np.ndarray, path_xy: np.ndarray, corridor: float = 3.0) -> float:
+def length_along_path(points: np.ndarray, path: np.ndarray, corridor: float = 4.0) -> float:
     """Extent of a map along a path, as the paper measures a tube's length from its map.
 
     Each point within ``corridor`` of the path is given the arc length of its projection
     onto the path (extended straight beyond both ends); the length is the spread of those.
+    ``path`` is (N,3) (a sloping tube is longer than its plan) or (N,2) for a plan.
     """
-    seg = np.diff(path_xy, axis=0)
+    dim = path.shape[1]
+    points = points[:, :dim]
+    seg = np.diff(path, axis=0)
     seg_len = np.linalg.norm(seg, axis=1)
     keep = seg_len > 1e-9
-    seg, seg_len, starts = seg[keep], seg_len[keep], path_xy[:-1][keep]
+    seg, seg_len, starts = seg[keep], seg_len[keep], path[:-1][keep]
     s0 = np.concatenate([[0.0], np.cumsum(seg_len)])[:-1]
     tree = cKDTree(starts + 0.5 * seg)
-    _, k = tree.query(points[:, :2])
+    _, k = tree.query(points)
     u = seg[k] / seg_len[k, None]
-    t = np.einsum("ij,ij->i", points[:, :2] - starts[k], u)
+    rel = points - starts[k]
+    t = np.einsum("ij,ij->i", rel, u)
+    lateral = np.linalg.norm(rel - t[:, None] * u, axis=1)
     inner = (k > 0) & (k < len(seg) - 1)
     t[inner] = np.clip(t[inner], 0.0, seg_len[k[inner]])  # only the ends extend
-    rel = points[:, :2] - starts[k]
-    lateral = np.abs(u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0])
     arc = (s0[k] + t)[lateral < corridor]
     return float(arc.max() - arc.min()) if len(arc) else 0.0

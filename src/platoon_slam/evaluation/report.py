@@ -75,7 +75,7 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             report["map"] = {"points": len(cloud), "mean_m": float(d.mean()), "median_m": float(np.median(d)),
                              "p95_m": float(np.percentile(d, 95))}
             if not world.closed:  # the paper's tube length: measured on the map, end to end
-                mapped = metrics.length_along_path(cloud, est[:, :2, 3])
+                mapped = metrics.length_along_path(cloud, est[:, :3, 3])
                 report["tube_length"] = {"mapped_m": mapped, "true_m": world.length, "error_m": mapped - world.length}
     (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n")
     return report

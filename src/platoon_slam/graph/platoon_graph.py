@@ -67,7 +67,7 @@ def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConf
                                                    gtsam.noiseModel.Gaussian.Information(info + 1e-9 * np.eye(3)))
             graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(c.icp.T), noise))
             used_icp += 1
-        if c.T_F_L_1 is None and c.T_F_L_2 is None and not (c.icp is not None and c.icp_used):
+        if c.T_F_L_1 is None and not (c.icp is not None and c.icp_used):
             # Nothing ties this cycle to the last: keep the dead-reckoned step, loosely.
             step = se2.inverse(cycles[t - 1].T_world_lead) @ c.T_world_lead
             graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(step), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))

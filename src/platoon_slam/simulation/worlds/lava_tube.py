@@ -212,6 +212,7 @@ def generate(cfg: LavaTubeWorld, seed: int) -> World:
     base = gaussian_filter1d(rng.standard_normal(n), 1.2 * cfg.bend_wavelength / 4 / ds, mode="reflect")
     span = base.max() - base.min()
     tube.z = cfg.floor_elevation_change * (base - base.min()) / span if span > 0 else np.zeros(n)
+    tube.z += s * np.tan(np.radians(cfg.slope_deg))
     tube.z -= tube.z[0]
 
     mound = np.zeros(n)
@@ -226,7 +227,7 @@ def generate(cfg: LavaTubeWorld, seed: int) -> World:
     if pitch.max() > cfg.max_pitch_deg:
         raise WorldError(
             f"floor pitch reaches {pitch.max():.1f} deg, above max_pitch_deg {cfg.max_pitch_deg}: "
-            "lengthen collapse.length, lower collapse.height or floor_elevation_change"
+            "lengthen collapse.length, lower collapse.height, floor_elevation_change or slope_deg"
         )
 
     parts = [tube.mesh(tube.floor_v(rng, mound=mound))]

@@ -1,0 +1,174 @@
+"""Scan-to-scan 3D registration of whole lead sweeps, for the 6-DoF graph.
+
+A tilt sweep is a stack of scan lines 5 degrees apart: 13 cm between lines at 1.5 m, 35 cm at
+4 m, against 1 cm between the beams of one line. Normals or covariances from the k nearest
+neighbours then describe the line, not the surface, and since the lines sit at the same place
+relative to the robot in every sweep, GICP pulls consecutive sweeps toward zero motion: in the
+32 m tube small_gicp's GICP shortened each 0.85 m step by 3 cm (6 mm at best with 40
+neighbours on 5 cm voxels), where the 2D slice ICP is unbiased. So the default here is our own
+point-to-plane ICP whose target normals come from every neighbour within a radius that spans
+several lines, and only where that neighbourhood is a surface (a line-shaped one gives no
+normal). small_gicp's GICP is the peer in the benchmarks (benchmarks/bench_peers.py).
+
+The information matrix is J^T J / sigma^2 of the point-to-plane residuals at the solution, with
+sigma from the residuals, in GTSAM's Pose3 tangent order [rotation (3), translation (3)] with
+right perturbation T exp(xi). Where the scans leave a direction unconstrained (a smooth
+straight tube's axis) the solution keeps the seed's value along it (truncated solve).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..config import Registration3DConfig
+from ..geometry import rotations, se3
+from ..mapping.point_map import voxel_downsample
+
+
+@dataclass
+class Cloud3D:
+    """A sweep prepared once for registration, as the source of one and the target of the next:
+    the points where the surface is determined (``target_voxel``) with their normals, and a
+    sparser subset of them (``voxel``) as source points."""
+
+    target: np.ndarray  # (M,3)
+    normals: np.ndarray  # (M,3)
+    tree: Optional[cKDTree]  # on ``target``
+    source: np.ndarray  # indices into ``target``
+
+    @classmethod
+    def prepare(cls, points: np.ndarray, cfg: Registration3DConfig) -> "Cloud3D":
+        dense = voxel_downsample(points, cfg.target_voxel)
+        normals, ok = surface_normals(dense, cfg.normal_radius, cfg.min_planarity, cfg.max_curvature)
+        target = dense[ok]
+        return cls(target, normals[ok], cKDTree(target) if len(target) else None, _subsample(target, cfg.voxel))
+
+    @property
+    def points(self) -> np.ndarray:
+        return self.target[self.source]
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+
+def _subsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Index of one point per voxel."""
+    if not len(points):
+        return np.zeros(0, int)
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return np.sort(first)
+
+
+def surface_normals(points: np.ndarray, radius: float, min_planarity: float, max_curvature: float,
+                    max_neighbours: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """Normals from the neighbours within ``radius`` (PCA), and which of them are surfaces:
+    the middle eigenvalue at least ``min_planarity`` times the largest (a line has none), and
+    the smallest at most ``max_curvature`` of their sum (an edge or corner has no one normal)."""
+    if len(points) < 3:
+        return np.zeros((len(points), 3)), np.zeros(len(points), bool)
+    tree = cKDTree(points)
+    dist, idx = tree.query(points, k=min(max_neighbours, len(points)), distance_upper_bound=radius)
+    valid = np.isfinite(dist)
+    idx = np.where(valid, idx, 0)
+    w = valid.astype(float)
+    count = w.sum(axis=1)
+    nb = points[idx]
+    mean = np.einsum("nk,nki->ni", w, nb) / count[:, None]
+    d = (nb - mean[:, None, :]) * w[:, :, None]
+    cov = np.matmul(d.transpose(0, 2, 1), d) / count[:, None, None]
+    vals, vecs = np.linalg.eigh(cov)
+    ok = ((count >= 6) & (vals[:, 1] >= min_planarity * np.maximum(vals[:, 2], 1e-12))
+          & (vals[:, 0] <= max_curvature * vals.sum(axis=1)))
+    return vecs[:, :, 0], ok
+
+
+@dataclass(frozen=True)
+class Registration3D:
+    T: np.ndarray  # T_target_source (4,4)
+    converged: bool
+    iterations: int
+    rmse: float  # point-to-plane, of the inliers (m)
+    inliers: int
+    fitness: float  # inliers / source points
+    information: np.ndarray  # (6,6), [rotation, translation], right perturbation
+    last_step: float = np.inf  # size of the final update: small but above tolerance means it
+    # was still creeping along a weak direction when the iterations ran out
+
+    def settled(self, cfg: Registration3DConfig) -> bool:
+        return self.converged or self.last_step < cfg.settled_step
+
+    def correction(self, seed: np.ndarray) -> tuple[float, float]:
+        """How far the result moved from ``seed``: (metres, degrees)."""
+        d = se3.inverse(seed) @ self.T
+        return float(np.linalg.norm(d[:3, 3])), float(np.degrees(np.linalg.norm(rotations.so3_log(d[:3, :3]))))
+
+
+def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
+    """Residuals n.(T p - q), their Jacobians (N,6) and the mask of matched source points. A
+    pair whose normals disagree is two surfaces (a wall point next to the sparse ceiling
+    lines), not a match."""
+    p = source.points
+    moved = se3.transform_points(T, p)
+    dist, idx = target.tree.query(moved, distance_upper_bound=gate)
+    ok = np.isfinite(dist)
+    agree = np.abs(np.einsum("ij,ij->i", source.normals[source.source[ok]] @ T[:3, :3].T, target.normals[idx[ok]]))
+    ok[np.flatnonzero(ok)[agree < min_cos]] = False
+    n, q = target.normals[idx[ok]], target.target[idx[ok]]
+    e = np.einsum("ij,ij->i", n, moved[ok] - q)
+    nR = n @ T[:3, :3]  # n^T R per point
+    # d/d(omega) of n.R(I + [omega]x)p = (p x R^T n) . omega;  d/dv of n.R v = R^T n . v
+    J = np.hstack([np.cross(p[ok], nR), nR])
+    return e, J, ok
+
+
+def _min_cos(cfg: Registration3DConfig) -> float:
+    return math.cos(math.radians(cfg.max_normal_angle_deg))
+
+
+def _truncated_solve(H: np.ndarray, g: np.ndarray, rel: float) -> np.ndarray:
+    vals, vecs = np.linalg.eigh(H)
+    keep = vals > rel * max(vals[-1], 1e-12)
+    return vecs[:, keep] @ ((vecs[:, keep].T @ g) / vals[keep])
+
+
+def _retract(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    return T @ se3.from_rt(rotations.so3_exp(xi[:3]), xi[3:])
+
+
+def register3d(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registration3DConfig) -> Registration3D:
+    """T_target_source aligning ``source`` to ``target``, starting from ``seed``."""
+    if len(source) < cfg.min_points or target.tree is None or len(target.target) < cfg.min_points:
+        return Registration3D(seed.copy(), False, 0, np.inf, 0, 0.0, np.zeros((6, 6)))
+    T, converged, it, step = _icp(source, target, seed, cfg)
+    e, J, ok = _point_to_plane(source, target, T, cfg.inlier_distance, _min_cos(cfg))
+    if ok.sum() < 6:
+        return Registration3D(T, False, it, np.inf, int(ok.sum()), float(ok.mean()), np.zeros((6, 6)))
+    sigma2 = max(float(np.sum(e**2) / max(len(e) - 6, 1)), 1e-8)
+    return Registration3D(T, converged, it, float(np.sqrt(np.mean(e**2))), int(ok.sum()), float(ok.mean()),
+                          J.T @ J / sigma2, step)
+
+
+def _icp(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registration3DConfig):
+    """Point-to-plane Gauss-Newton with Huber weights and a shrinking correspondence gate."""
+    T, gate, step = seed.copy(), cfg.max_distance, np.inf
+    for it in range(1, cfg.iterations + 1):
+        e, J, ok = _point_to_plane(source, target, T, gate, _min_cos(cfg))
+        if ok.sum() < cfg.min_points:
+            return T, False, it, step
+        w = np.where(np.abs(e) <= cfg.huber, 1.0, cfg.huber / np.maximum(np.abs(e), 1e-12))
+        H = J.T @ (w[:, None] * J)
+        delta = -_truncated_solve(H, J.T @ (w * e), cfg.weak_ratio)
+        T = _retract(T, delta)
+        step = float(np.linalg.norm(delta))
+        rmse = float(np.sqrt(np.average(e**2, weights=w)))
+        gate = max(cfg.inlier_distance, min(gate, 4.0 * rmse + cfg.inlier_distance))
+        if step < cfg.tolerance:
+            return T, True, it, step
+    return T, False, cfg.iterations, step
+
