@@ -99,15 +99,15 @@ def test_mapping_never_reads_ground_truth(tube, results, tmp_path):
     _strip_ground_truth(tube, tmp_path / "stripped")
     with Recording(tmp_path / "stripped") as rec:
         assert not rec.ground_truth_topics()
-    stripped = map_recording(tmp_path / "stripped", MappingConfig())
-    full, _ = results["platoon-icp"]
+    stripped = map_recording(tmp_path / "stripped", MappingConfig())  # the default method: graph
+    full, _ = results["graph"]
     np.testing.assert_array_equal(stripped.cloud, full.cloud)
     for a, b in zip(stripped.cycles, full.cycles):
-        np.testing.assert_array_equal(a.T_world_lead, b.T_world_lead)
+        np.testing.assert_array_equal(a.T3_world_lead, b.T3_world_lead)
 
 
 def test_streaming_equals_batch(tube, results):
-    mapper = PlatoonMapper(MappingConfig())
+    mapper = PlatoonMapper(MappingConfig(method="platoon-icp"))  # graph optimises after the stream
     with Recording(tube) as rec:
         streamed = [mapper.process(c) for c in read_cycles(rec)]
     batch, _ = results["platoon-icp"]

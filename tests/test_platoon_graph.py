@@ -3,11 +3,13 @@
 import math
 
 import numpy as np
+import pytest
 
 from platoon_slam.config import GraphConfig
 from platoon_slam.geometry import se2
 from platoon_slam.graph.platoon_graph import optimize_cycles
 from platoon_slam.pipeline import CycleEstimate
+from platoon_slam.platoon.measurement import planar
 from platoon_slam.registration.icp2d import ICPResult
 
 
@@ -61,15 +63,24 @@ def _true_lead_poses(bag, stamps):
         return associate(np.asarray(stamps), *ground_truth_poses(rec, "lead"))
 
 
-def test_hallway_loop_closes(tmp_path):
-    from platoon_slam.config import MappingConfig, validate
-    from platoon_slam.evaluation import metrics
-    from platoon_slam.pipeline import map_recording
+@pytest.fixture(scope="module")
+def hallway_bag(tmp_path_factory):
+    from platoon_slam.config import validate
     from platoon_slam.simulation.run import simulate
 
-    bag = tmp_path / "hall.mcap"
+    bag = tmp_path_factory.mktemp("hallway") / "hall.mcap"
     simulate(validate({"seed": 3, "world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}}), bag)
-    result = map_recording(bag, MappingConfig(method="graph"))
+    return bag
+
+
+@pytest.mark.parametrize("dof", [3, 6])
+def test_hallway_loop_closes(hallway_bag, dof):
+    from platoon_slam.config import MappingConfig
+    from platoon_slam.evaluation import metrics
+    from platoon_slam.pipeline import map_recording
+
+    bag = hallway_bag
+    result = map_recording(bag, MappingConfig.model_validate({"method": "graph", "graph": {"dof": dof}}))
     accepted = [lc for lc in result.loop_closures if lc.accepted]
     assert accepted and all(lc.later - lc.earlier > 70 for lc in accepted)
     stamps, est = result.trajectory("lead")
@@ -78,7 +89,8 @@ def test_hallway_loop_closes(tmp_path):
     assert metrics.end_error(est, gt) < 0.10
 
 
-def test_false_loop_closure_candidates_are_rejected(tmp_path):
+@pytest.mark.parametrize("dof", [3, 6])
+def test_false_loop_closure_candidates_are_rejected(tmp_path, dof):
     from platoon_slam.config import GraphConfig, MappingConfig, validate
     from platoon_slam.pipeline import map_recording
     from platoon_slam.simulation.run import simulate
@@ -87,7 +99,7 @@ def test_false_loop_closure_candidates_are_rejected(tmp_path):
     simulate(validate({"seed": 2, "world": {"type": "lava-tube", "length": 20.0}}), bag)
     # Every scan is offered an earlier one 5+ cycles back, anywhere within 30 m: in a tube
     # without loops each such candidate is a different place.
-    cfg = MappingConfig(method="graph", graph=GraphConfig(loop_radius=30.0, loop_min_separation=5))
+    cfg = MappingConfig(method="graph", graph=GraphConfig(loop_radius=30.0, loop_min_separation=5, dof=dof))
     result = map_recording(bag, cfg)
     assert len(result.loop_closures) >= 5
     stamps = [c.stamp for c in result.cycles]
@@ -96,8 +108,8 @@ def test_false_loop_closure_candidates_are_rejected(tmp_path):
     for lc in result.loop_closures:
         true_rel = np.linalg.inv(gt[lc.earlier]) @ gt[lc.later]
         if lc.accepted:  # no false closure: a wrong match is off by metres or tens of degrees
-            err = se2.to_xytheta(se2.inverse(se2.from_xytheta(true_rel[0, 3], true_rel[1, 3],
-                                                              math.atan2(true_rel[1, 0], true_rel[0, 0]))) @ lc.T)
+            T = lc.T if dof == 3 else planar(lc.T)
+            err = se2.to_xytheta(se2.inverse(planar(true_rel)) @ T)
             assert np.hypot(err[0], err[1]) < 0.2 and abs(err[2]) < math.radians(3), (lc.earlier, lc.later, err)
         else:
             rejected += 1

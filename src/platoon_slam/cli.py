@@ -159,7 +159,7 @@ class Method(str, Enum):
 def map_command(
     recording: Path = typer.Argument(..., help="A recording (.mcap, rosbag2 folder, .db3, .bag)."),
     out: Path = typer.Option(Path("map_output"), "--out", "-o", help="Output folder."),
-    method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method, default) or graph (fused, beyond the paper)."),
+    method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method) or graph (fused in a factor graph, beyond the paper; the default)."),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
 ):
     """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), config and summary."""
@@ -190,10 +190,13 @@ def map_command(
 
     s = summarize_run(result)
     table = Table(title=f"map of {recording}", show_header=False)
-    table.add_row("method", s["method"])
+    table.add_row("method", s["method"] + (" (6-DoF)" if s["dof"] == 6 else ""))
     table.add_row("cycles", str(s["cycles"]))
     table.add_row("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}")
-    table.add_row("ICP results used", str(s["icp_used"]))
+    if s["dof"] == 6:
+        table.add_row("3D registrations used", f"{s['registration3d_used']} of {s['cycles'] - 1}")
+    else:
+        table.add_row("ICP results used", str(s["icp_used"]))
     if s["loop_closures"]:
         accepted = sum(lc["accepted"] for lc in s["loop_closures"])
         table.add_row("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)")
@@ -233,7 +236,8 @@ def evaluate(
                       f"95th percentile {m['p95_m']:.3f} m over {m['points']} points")
     if "tube_length" in report:
         t = report["tube_length"]
-        console.print(f"tube length from the map: {t['mapped_m']:.2f} m (true {t['true_m']:.2f} m, error {t['error_m']:+.2f} m)")
+        console.print(f"tube length from the map: {t['mapped_m']:.2f} m (true {t['true_m']:.2f} m, error {t['error_m']:+.2f} m; "
+                      f"{t['reference_m']:.2f} m on the same scans at the true poses, error {t['error_vs_reference_m']:+.2f} m)")
     console.print(f"written to {output / 'evaluation.json'}")
 
 

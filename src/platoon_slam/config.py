@@ -366,7 +366,7 @@ class Registration3DConfig(Section):
     huber: Positive = 0.05
     iterations: Annotated[int, Field(ge=1)] = 40
     tolerance: Positive = 5e-4  # stop when the update is below this (m and rad)
-    settled_step: Positive = 1e-3  # a last update below this counts as settled (creeping on a weak axis)
+    settled_step: Positive = 3e-3  # a last update below this counts as settled (creeping on a weak axis)
     min_points: Annotated[int, Field(ge=6)] = 200
     min_fitness: Probability = 0.5  # below this the result is not used (logged)
     max_correction: Positive = 0.3  # a result further than this (m) from its seed is refused
@@ -385,10 +385,11 @@ class GraphConfig(Section):
     icp_information_scale: Positive = 0.05  # ICP's J^T J / sigma^2 ignores correlated errors: deflate it
     icp_cauchy: Positive = 2.0  # Cauchy kernel on ICP factors (in sigmas): a wrong match barely pulls
     # 6-DoF (Pose3, point-to-plane ICP of whole sweeps, IMU roll/pitch) or 3-DoF (Pose2, ICP on the slice).
-    dof: Literal[3, 6] = 3
+    dof: Literal[3, 6] = 6
     registration: Registration3DConfig = Field(default_factory=Registration3DConfig)
     registration_information_scale: Positive = 0.05  # as icp_information_scale, for the 3D registration
-    imu_sigma_deg: Positive = 1.0  # roll/pitch per cycle; covers the simulated bias + noise
+    imu_sigma_deg: Positive = 0.3  # roll/pitch noise per cycle
+    imu_bias_sigma_deg: Positive = 0.5  # prior on each IMU's constant roll/pitch bias (estimated)
     panel_sigma_z: Positive = 0.10  # the planar panel measurement says little about height (m)
     panel_sigma_tilt_deg: Positive = 5.0  # ... or about the robots' relative roll and pitch
     # Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one).
@@ -404,7 +405,7 @@ class GraphConfig(Section):
 class MappingConfig(Section):
     """How a recording is mapped; robot names and mounting default to the simulator's."""
 
-    method: Literal["odometry", "platoon", "platoon-icp", "graph"] = "platoon-icp"
+    method: Literal["odometry", "platoon", "platoon-icp", "graph"] = "graph"
     lead: str = "lead"
     follower: str = "follower"
     platform: PlatformConfig = Field(default_factory=PlatformConfig)

@@ -339,7 +339,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
 
         for c in result.cycles:
             c.set_pose3(*c.lifted())
-        result.loop_closures = optimize_cycles_3d(result.cycles, cfg.graph)
+        result.loop_closures = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp)
         result.cloud = _rebuild_map(result.cycles, cfg.voxel)
     elif cfg.method == "graph":
         from .graph.platoon_graph import optimize_cycles

@@ -77,6 +77,11 @@ def end_error(est: np.ndarray, gt: np.ndarray) -> float:
     return float(np.linalg.norm((start_anchor(est, gt) @ est[-1])[:3, 3] - gt[-1][:3, 3]))
 
 
+def vertical_errors(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """Height error of every pose with the estimate anchored at the true start, m."""
+    return (start_anchor(est, gt) @ est)[:, 2, 3] - gt[:, 2, 3]
+
+
 def surface_distances(points: np.ndarray, mesh: trimesh.Trimesh, candidates: int = 12,
                       max_edge: float = 0.3) -> np.ndarray:
     """Exact distance from each point to the nearest of the mesh's triangles.

@@ -8,8 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import topics
+from .. import mounts, topics
+from ..config import MappingConfig, read_yaml, validate_mapping
 from ..datasets import Recording
+from ..datasets.cycles import read_cycles
+from ..mapping.point_map import PointMap
+from ..sensors import tilt_scan
 from ..errors import PlatoonSlamError
 from ..geometry import rotations, se3
 from ..io import pointcloud, tum
@@ -64,11 +68,10 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             pairs[robot] = (est, associate(stamps, *ground_truth_poses(rec, robot)))
             report[robot] = trajectory_metrics(*pairs[robot])
         world = world_of(rec)
-    if world is not None:
-        report["world"] = {"name": world.name, "centreline_m": world.length}
-        est, gt = pairs[lead]
         cloud_path = out_dir / "map.ply"
-        if cloud_path.is_file():
+        if world is not None and cloud_path.is_file():
+            report["world"] = {"name": world.name, "centreline_m": world.length}
+            est, gt = pairs[lead]
             cloud = pointcloud.read_ply(cloud_path)
             T = metrics.start_anchor(est, gt)  # the map in the world frame, anchored at the start
             d = metrics.surface_distances(se3.transform_points(T, cloud), world.mesh)
@@ -76,9 +79,43 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
                              "p95_m": float(np.percentile(d, 95))}
             if not world.closed:  # the paper's tube length: measured on the map, end to end
                 mapped = metrics.length_along_path(cloud, est[:, :3, 3])
-                report["tube_length"] = {"mapped_m": mapped, "true_m": world.length, "error_m": mapped - world.length}
+                reference = reference_length(rec, _mapping_config(out_dir), lead, follower)
+                report["tube_length"] = {"mapped_m": mapped, "true_m": world.length, "error_m": mapped - world.length,
+                                         "reference_m": reference, "error_vs_reference_m": mapped - reference}
+        elif world is not None:
+            report["world"] = {"name": world.name, "centreline_m": world.length}
     (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+def _mapping_config(out_dir: Path) -> MappingConfig:
+    """The configuration the map was made with (for the sensor mounting), else the default."""
+    path = out_dir / "config.yaml"
+    return validate_mapping(read_yaml(path), str(path)) if path.is_file() else MappingConfig()
+
+
+def reference_length(rec: Recording, cfg: MappingConfig, lead: str, follower: str) -> float:
+    """The tube length measured the same way on a map of the same sweeps placed at the true
+    poses: what a perfect estimator would report. The robots never see the tube's very ends
+    (the follower stands in the way of the start), so this is the fair reference; the true
+    centreline length is reported beside it."""
+    stamps, lead_gt = ground_truth_poses(rec, lead)
+    follower_stamps, follower_gt = ground_truth_poses(rec, follower)
+    T_base_tilt = mounts.T_base_tilt(cfg.platform)
+    p, m = cfg.platform, cfg.self_filter_margin
+    body = (p.length / 2 + m, p.width / 2 + m, 1.0)
+    reference, path = PointMap(cfg.voxel), []
+    for cycle in read_cycles(rec, cfg.lead, cfg.follower):
+        if not cycle.sweep:
+            continue
+        T = associate(np.array([cycle.stamp]), stamps, lead_gt)[0]
+        T_F = associate(np.array([cycle.stamp]), follower_stamps, follower_gt)[0]
+        points = tilt_scan.sweep_to_base(cycle.sweep, T_base_tilt)
+        points = tilt_scan.crop_box(points, np.eye(4), body)
+        points = tilt_scan.crop_box(points, se3.inverse(T) @ T_F, body)  # as the mapper leaves both robots out
+        reference.add(se3.transform_points(T, points))
+        path.append(T[:3, 3])
+    return metrics.length_along_path(reference.points(), np.array(path))
 
 
 def trajectory_metrics(est: np.ndarray, gt: np.ndarray) -> dict:
@@ -89,6 +126,7 @@ def trajectory_metrics(est: np.ndarray, gt: np.ndarray) -> dict:
         "poses": len(est),
         "end_error_m": end,
         "end_error_percent": 100.0 * end / max(length_gt, 1e-9),
+        "vertical_error_max_m": float(np.abs(metrics.vertical_errors(est, gt)).max()),
         "ate_rmse_m": metrics.ate_rmse(est, gt),
         "rpe_1m_rmse_m": float(np.sqrt(np.mean(rpe**2))) if len(rpe) else float("nan"),
         "path_m": float(metrics.path_lengths(est)[-1]),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import gtsam
 import numpy as np
@@ -101,6 +102,33 @@ def _optimize(graph, values):
     return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
+def nearest_earlier(positions: np.ndarray, t: int, cfg: GraphConfig) -> Optional[int]:
+    """The loop-closure candidate for pose t: the nearest pose at least ``loop_min_separation``
+    cycles earlier, if within ``loop_radius`` in the current estimate."""
+    earlier = np.arange(0, t - cfg.loop_min_separation + 1)
+    if not len(earlier):
+        return None
+    d = np.linalg.norm(positions[earlier] - positions[t], axis=1)
+    return int(earlier[np.argmin(d)]) if d.min() <= cfg.loop_radius else None
+
+
+def verify_slice_closure(source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig):
+    """ICP of one horizontal slice to an earlier one, and whether it is a closure: settled,
+    overlapping, tight and consistent with the estimate. Returns (result, accepted, reason)."""
+    res = icp2d(source, target, seed, icp_cfg)
+    jump = se2.to_xytheta(se2.inverse(seed) @ res.T)
+    if not (res.converged or res.last_step < cfg.loop_max_step):
+        return res, False, "did not converge"
+    if res.fitness < cfg.loop_min_fitness:
+        return res, False, f"fitness {res.fitness:.2f}"
+    if res.rmse > cfg.loop_max_rmse:
+        return res, False, f"rmse {res.rmse:.3f} m"
+    if np.hypot(jump[0], jump[1]) > 2 * icp_cfg.max_correction or abs(jump[2]) > math.radians(icp_cfg.max_correction_deg):
+        return res, False, (f"inconsistent with the estimate by {np.hypot(jump[0], jump[1]):.2f} m, "
+                            f"{math.degrees(jump[2]):.1f} deg")
+    return res, True, "registered"
+
+
 def _loop_closures(cycles, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later scan against the nearest earlier one far enough back, verified by ICP."""
     L = lambda t: gtsam.symbol("l", t)  # noqa: E731
@@ -111,27 +139,12 @@ def _loop_closures(cycles, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list
     for t in range(len(cycles)):
         if cycles[t].slice_ is None or t - last_closed < 3:
             continue
-        earlier = np.arange(0, t - cfg.loop_min_separation + 1)
-        if not len(earlier):
+        s = nearest_earlier(xy, t, cfg)
+        if s is None or cycles[s].slice_ is None:
             continue
-        d = np.linalg.norm(xy[earlier] - xy[t], axis=1)
-        s = int(earlier[np.argmin(d)])
-        if d.min() > cfg.loop_radius or cycles[s].slice_ is None:
-            continue
-        seed = se2.inverse(poses[s]) @ poses[t]
-        res = icp2d(cycles[t].slice_, cycles[s].slice_, seed, icp_cfg)
-        jump = se2.to_xytheta(se2.inverse(seed) @ res.T)
-        if not (res.converged or res.last_step < cfg.loop_max_step):
-            reason, ok = "did not converge", False
-        elif res.fitness < cfg.loop_min_fitness:
-            reason, ok = f"fitness {res.fitness:.2f}", False
-        elif res.rmse > cfg.loop_max_rmse:
-            reason, ok = f"rmse {res.rmse:.3f} m", False
-        elif np.hypot(jump[0], jump[1]) > 2 * icp_cfg.max_correction or abs(jump[2]) > math.radians(icp_cfg.max_correction_deg):
-            reason, ok = (f"inconsistent with the estimate by {np.hypot(jump[0], jump[1]):.2f} m, "
-                          f"{math.degrees(jump[2]):.1f} deg"), False
-        else:
-            reason, ok = "registered", True
+        res, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, se2.inverse(poses[s]) @ poses[t],
+                                               cfg, icp_cfg)
+        if ok:
             last_closed = t
         out.append(LoopClosure(s, t, ok, reason, res.T, res.information))
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)

@@ -18,14 +18,15 @@ import math
 import gtsam
 import numpy as np
 
-from ..config import GraphConfig
+from ..config import GraphConfig, ICPConfig
 from ..geometry import rotations, se3
-from ..platoon.measurement import lift
+from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
-from .platoon_graph import LoopClosure
+from .platoon_graph import LoopClosure, nearest_earlier, verify_slice_closure
 
 log = logging.getLogger(__name__)
 L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))
+BIAS = {"lead": gtsam.symbol("b", 0), "follower": gtsam.symbol("b", 1)}  # each robot's IMU
 
 
 def _robust(cfg: GraphConfig, information: np.ndarray):
@@ -34,11 +35,22 @@ def _robust(cfg: GraphConfig, information: np.ndarray):
                                           gtsam.noiseModel.Gaussian.Information(info))
 
 
-def _attitude(key, roll_pitch, sigma: float):
-    """Gravity ('up') measured in the body frame by the IMU: R_world_body @ up_body = e_z."""
-    up_body = rotations.from_rpy(roll_pitch[0], roll_pitch[1], 0.0).T @ np.array([0.0, 0.0, 1.0])
-    return gtsam.AttitudeFactorPose3(key, gtsam.Unit3(np.array([0.0, 0.0, 1.0])),
-                                     gtsam.noiseModel.Isotropic.Sigma(2, sigma), gtsam.Unit3(up_body))
+def _attitude(pose_key, bias_key, roll_pitch, sigma: float) -> gtsam.CustomFactor:
+    """The IMU's roll/pitch: gravity's direction ('up') in the IMU frame, which is the body
+    frame turned by the robot's constant bias rotation B: R_world_body B up_imu = e_z. The
+    error is the horizontal part of R_world_body B up_imu (zero when it points up)."""
+    up_imu = rotations.from_rpy(roll_pitch[0], roll_pitch[1], 0.0).T @ np.array([0.0, 0.0, 1.0])
+
+    def error(factor, values, jacobians):
+        R = values.atPose3(factor.keys()[0]).rotation().matrix()
+        B = values.atRot3(factor.keys()[1]).matrix()
+        w = B @ up_imu
+        if jacobians is not None:  # right perturbations: d(R exp(a) w)/da = -R [w]x
+            jacobians[0] = np.hstack([-(R @ rotations.hat(w))[:2], np.zeros((2, 3))])
+            jacobians[1] = -(R @ B @ rotations.hat(up_imu))[:2]
+        return (R @ w)[:2]
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, sigma), [pose_key, bias_key], error)
 
 
 def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
@@ -52,13 +64,19 @@ def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGr
     for t, c in enumerate(cycles):
         values.insert(L(t), gtsam.Pose3(c.T3_world_lead))
         values.insert(F(t), gtsam.Pose3(c.T3_world_follower))
-    first = cycles[0].T3_world_lead
-    graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(first), gtsam.noiseModel.Constrained.All(6)))
+    # The map frame: the lead's first position and heading; its roll and pitch are the IMU's
+    # to estimate like every other pose's.
+    gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
+    graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(cycles[0].T3_world_lead), gauge))
+    bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([deg(cfg.imu_bias_sigma_deg)] * 2 + [1e-3]))
+    for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
+        values.insert(key, gtsam.Rot3())
+        graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
     for t, c in enumerate(cycles):
-        if c.roll_pitch is not None and t > 0:
-            graph.add(_attitude(L(t), c.roll_pitch, deg(cfg.imu_sigma_deg)))
+        if c.roll_pitch is not None:
+            graph.add(_attitude(L(t), BIAS["lead"], c.roll_pitch, deg(cfg.imu_sigma_deg)))
         if c.follower_roll_pitch is not None:
-            graph.add(_attitude(F(t), c.follower_roll_pitch, deg(cfg.imu_sigma_deg)))
+            graph.add(_attitude(F(t), BIAS["follower"], c.follower_roll_pitch, deg(cfg.imu_sigma_deg)))
         if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
             graph.add(gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), panel))
         if t == 0:
@@ -78,13 +96,13 @@ def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGr
     return graph, values
 
 
-def optimize_cycles_3d(cycles: list, cfg: GraphConfig) -> list[LoopClosure]:
+def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig()) -> list[LoopClosure]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place)."""
     graph, values = build_graph(cycles, cfg)
     result = _optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
-        closures = _loop_closures(cycles, result, cfg)
+        closures = _loop_closures(cycles, result, cfg, icp_cfg)
         for lc in closures:
             if lc.accepted:
                 graph.add(gtsam.BetweenFactorPose3(L(lc.earlier), L(lc.later), gtsam.Pose3(lc.T),
@@ -104,38 +122,46 @@ def _optimize(graph, values):
     return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
-def _loop_closures(cycles, result, cfg: GraphConfig) -> list[LoopClosure]:
-    """Each later sweep against the nearest earlier one far enough back, verified by 3D registration."""
+def _loop_closures(cycles, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
+    """Each later sweep against the nearest earlier one far enough back. The horizontal slices
+    are registered first, as in the 3-DoF graph: drift along a corridor is larger than the 3D
+    registration's reach, and the dense slice sees the door frames and pillars that fix it;
+    the 3D registration, seeded with that, then adds height, roll and pitch."""
     reg = cfg.registration
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
     xyz = np.array([p[:3, 3] for p in poses])
     out = []
     last_closed = -np.inf
     for t in range(len(cycles)):
-        if cycles[t].local_cloud is None or t - last_closed < 3:
+        if cycles[t].slice_ is None or t - last_closed < 3:
             continue
-        earlier = np.arange(0, t - cfg.loop_min_separation + 1)
-        if not len(earlier):
+        s = nearest_earlier(xyz, t, cfg)
+        if s is None or cycles[s].slice_ is None:
             continue
-        d = np.linalg.norm(xyz[earlier] - xyz[t], axis=1)
-        s = int(earlier[np.argmin(d)])
-        if d.min() > cfg.loop_radius or cycles[s].local_cloud is None:
-            continue
-        seed = se3.inverse(poses[s]) @ poses[t]
-        res = register3d(Cloud3D.prepare(cycles[t].local_cloud, reg), Cloud3D.prepare(cycles[s].local_cloud, reg),
-                         seed, reg)
-        moved_m, moved_deg = res.correction(seed)
-        if not res.settled(reg):
-            reason, ok = "did not converge", False
-        elif res.fitness < cfg.loop_min_fitness:
-            reason, ok = f"fitness {res.fitness:.2f}", False
-        elif res.rmse > cfg.loop_max_rmse_3d:
-            reason, ok = f"rmse {res.rmse:.3f} m", False
-        elif moved_m > 2 * reg.max_correction or moved_deg > reg.max_correction_deg:
-            reason, ok = f"inconsistent with the estimate by {moved_m:.2f} m, {moved_deg:.1f} deg", False
-        else:
-            reason, ok = "registered", True
+        level_s, level_t = _heading_frame(poses[s]), _heading_frame(poses[t])
+        seed2 = planar(se3.inverse(level_s) @ level_t)
+        res2, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, seed2, cfg, icp_cfg)
+        T, information = lift(res2.T, 0.0, None), np.zeros((6, 6))
+        if ok:
+            corrected_t = level_s @ lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
+            seed3 = se3.inverse(poses[s]) @ corrected_t @ se3.inverse(level_t) @ poses[t]
+            res = register3d(Cloud3D.prepare(cycles[t].local_cloud, reg), Cloud3D.prepare(cycles[s].local_cloud, reg),
+                             seed3, reg)
+            T, information = res.T, res.information
+            moved_m, moved_deg = res.correction(seed3)
+            if not res.settled(reg):
+                reason, ok = "3D registration did not converge", False
+            elif res.fitness < cfg.loop_min_fitness or res.rmse > cfg.loop_max_rmse_3d:
+                reason, ok = f"3D registration fitness {res.fitness:.2f}, rmse {res.rmse:.3f} m", False
+            elif moved_m > reg.max_correction or moved_deg > reg.max_correction_deg:
+                reason, ok = f"3D registration {moved_m:.2f} m, {moved_deg:.1f} deg from the slices' result", False
+        if ok:
             last_closed = t
-        out.append(LoopClosure(s, t, ok, reason, res.T, res.information))
+        out.append(LoopClosure(s, t, ok, reason, T, information))
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
     return out
+
+
+def _heading_frame(pose: np.ndarray) -> np.ndarray:
+    """The pose's position with its heading only: the frame its levelled slice is in."""
+    return se3.from_xyz_rpy(*pose[:3, 3], 0.0, 0.0, rotations.to_rpy(pose[:3, :3])[2])

@@ -59,7 +59,9 @@ def summary(result) -> dict:
         "stopped": result.stopped,
         "panel_found_step1": int(sum(c.panel_1 for c in cycles[1:])),
         "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
-        "icp_used": int(sum(c.icp_used for c in cycles)),
+        "dof": result.config.graph.dof if result.config.method == "graph" else 3,
+        "icp_used": int(sum(c.icp_used for c in cycles)),  # 2D slice ICP
+        "registration3d_used": int(sum(c.reg3d_used for c in cycles)),  # 6-DoF graph
         "map_points": int(len(result.cloud)),
         "loop_closures": [{"earlier": lc.earlier, "later": lc.later, "accepted": lc.accepted, "reason": lc.reason}
                           for lc in result.loop_closures],

@@ -1,0 +1,104 @@
+"""3D point-to-plane registration of whole sweeps (the 6-DoF graph's scan matcher)."""
+
+import numpy as np
+import pytest
+
+from platoon_slam.config import Registration3DConfig
+from platoon_slam.geometry import rotations, se3
+from platoon_slam.registration.icp3d import Cloud3D, register3d, surface_normals
+
+
+def _tube(length=8.0, radius=1.5, bumps=True, spacing=0.03, seed=0):
+    """Points on a tube along x (radius varying with angle and x, so every axis is fixed)."""
+    rng = np.random.default_rng(seed)
+    x, a = np.meshgrid(np.arange(-length / 2, length / 2, spacing), np.arange(0, 2 * np.pi, spacing / radius))
+    r = radius + (0.15 * np.sin(3 * a) * np.cos(1.3 * x) + 0.1 * np.cos(2.1 * x + a) if bumps else 0.0)
+    pts = np.column_stack([x.ravel(), (r * np.cos(a)).ravel(), (r * np.sin(a)).ravel()])
+    return pts + rng.normal(0, 0.002, pts.shape)
+
+
+def _error(T, truth):
+    d = se3.inverse(truth) @ T
+    return np.linalg.norm(d[:3, 3]), np.degrees(np.linalg.norm(rotations.so3_log(d[:3, :3])))
+
+
+TRUTH = se3.from_xyz_rpy(0.4, -0.05, 0.03, 0.01, -0.02, 0.05)  # T_target_source
+
+
+def test_recovers_a_known_transform_from_a_perturbed_start():
+    cfg = Registration3DConfig()
+    target = _tube()
+    source = se3.transform_points(se3.inverse(TRUTH), target)
+    seed = TRUTH @ se3.from_xyz_rpy(0.08, 0.05, -0.04, 0.02, 0.02, -0.03)
+    res = register3d(Cloud3D.prepare(source, cfg), Cloud3D.prepare(target, cfg), seed, cfg)
+    metres, degrees = _error(res.T, TRUTH)
+    assert res.settled(cfg) and res.fitness > 0.9
+    assert metres < 0.005 and degrees < 0.1
+
+
+def test_swapped_inputs_give_the_inverse():
+    cfg = Registration3DConfig()
+    target = _tube()
+    source = se3.transform_points(se3.inverse(TRUTH), target)
+    a, b = Cloud3D.prepare(source, cfg), Cloud3D.prepare(target, cfg)
+    forward = register3d(a, b, np.eye(4), cfg).T
+    backward = register3d(b, a, np.eye(4), cfg).T
+    metres, degrees = _error(forward @ backward, np.eye(4))
+    assert metres < 0.005 and degrees < 0.1
+
+
+def test_a_smooth_straight_tube_leaves_its_axis_to_the_seed():
+    cfg = Registration3DConfig()
+    target = _tube(bumps=False)
+    true_shift = se3.from_xyz_rpy(0.3, 0.0, 0.0, 0.0, 0.0, 0.0)  # along the axis: invisible
+    source = se3.transform_points(se3.inverse(true_shift), target)
+    seed = se3.from_xyz_rpy(0.1, 0.02, -0.02, 0.0, 0.0, 0.0)
+    res = register3d(Cloud3D.prepare(source, cfg), Cloud3D.prepare(target, cfg), seed, cfg)
+    # The information's weakest directions are the axis (translation x) and the roll about it.
+    vals, vecs = np.linalg.eigh(res.information)
+    weak = vecs[:, :2]
+    assert np.linalg.norm(weak[3, :]) > 0.99 and np.linalg.norm(weak[0, :]) > 0.99
+    assert vals[1] < 1e-4 * vals[-1]  # below weak_ratio: the solve leaves them alone
+    # Across the axis the scans decide; along it the seed's 0.1 m is kept, not slid away.
+    assert abs(res.T[1, 3]) < 0.003 and abs(res.T[2, 3]) < 0.003
+    assert res.T[0, 3] == pytest.approx(0.1, abs=0.01)
+
+
+def test_points_along_a_scan_line_get_no_normal_and_a_corner_none_either():
+    line = np.column_stack([np.linspace(0, 2, 200), np.zeros(200), np.zeros(200)])
+    _, ok = surface_normals(line, 0.3, 0.05, 1.0)
+    assert not ok.any()
+    g = np.arange(-1, 1, 0.05)
+    floor = np.array([[x, y, 0.0] for x in g for y in g])
+    wall = np.array([[x, 1.0, z] for x in g for z in np.arange(0, 1, 0.05)])
+    normals, ok = surface_normals(np.vstack([floor, wall]), 0.3, 0.05, 0.02)
+    centre = np.linalg.norm(floor[:, :2], axis=1) < 0.5
+    assert ok[: len(floor)][centre].all()
+    np.testing.assert_allclose(np.abs(normals[: len(floor)][centre][:, 2]), 1.0, atol=1e-6)
+    near_corner = np.abs(floor[:, 1] - 1.0) < 0.06
+    assert not ok[: len(floor)][near_corner].any()
+
+
+def test_consecutive_simulated_sweeps_register_without_the_scan_line_bias(tmp_path):
+    """Tilt sweeps are stacks of scan lines fixed to the robot. Normals from k nearest
+    neighbours describe the lines and pull consecutive sweeps toward zero motion (3 cm per
+    0.85 m step with small_gicp's GICP); ours must be unbiased against ground truth."""
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.datasets import Recording
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.run import simulate
+
+    bag = tmp_path / "tube.mcap"
+    simulate(validate({"seed": 1, "world": {"type": "lava-tube", "length": 24.0}}), bag)
+    result = map_recording(bag, MappingConfig.model_validate({"method": "graph", "graph": {"dof": 6}}))
+    with Recording(bag) as rec:
+        gt = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "lead"))
+    errors = []
+    for t, c in enumerate(result.cycles):
+        if c.reg3d is not None and c.reg3d_used:
+            errors.append((se3.inverse(se3.inverse(gt[t - 1]) @ gt[t]) @ c.reg3d.T)[:3, 3])
+    errors = np.array(errors)
+    assert len(errors) >= 0.8 * (len(result.cycles) - 1)
+    assert abs(errors[:, 0].mean()) < 0.005  # along the direction of travel: no shortening
+    assert np.abs(errors).mean(axis=0).max() < 0.02

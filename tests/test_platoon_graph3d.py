@@ -1,0 +1,121 @@
+"""The 6-DoF platoon graph: Pose3 variables, 3D registration, IMU attitude with its bias."""
+
+import math
+
+import gtsam
+import numpy as np
+import pytest
+
+from platoon_slam.config import GraphConfig
+from platoon_slam.geometry import rotations, se3
+from platoon_slam.graph import platoon_graph3d as g3
+from platoon_slam.pipeline import CycleEstimate
+from platoon_slam.platoon.measurement import planar
+from platoon_slam.registration.icp3d import Registration3D
+
+
+def _numerical_jacobian(f, x, retract, dim, eps=1e-6):
+    cols = []
+    for i in range(dim):
+        d = np.zeros(dim)
+        d[i] = eps
+        cols.append((f(retract(x, d)) - f(retract(x, -d))) / (2 * eps))
+    return np.column_stack(cols)
+
+
+def test_attitude_factor_error_and_jacobians():
+    pose = gtsam.Pose3(se3.from_xyz_rpy(1.0, 2.0, 0.5, 0.1, -0.2, 0.7))
+    bias = gtsam.Rot3(rotations.from_rpy(0.01, -0.02, 0.0))
+    roll_pitch = (0.12, -0.15)
+    factor = g3._attitude(1, 2, roll_pitch, 0.01)
+    values = gtsam.Values()
+    values.insert(1, pose)
+    values.insert(2, bias)
+
+    def error(p, b):
+        v = gtsam.Values()
+        v.insert(1, p)
+        v.insert(2, b)
+        return factor.unwhitenedError(v)
+
+    # Zero exactly when the body turned by the bias has the measured roll and pitch.
+    truth = gtsam.Pose3(gtsam.Rot3(rotations.from_rpy(*roll_pitch, 0.3) @ bias.matrix().T), np.zeros(3))
+    np.testing.assert_allclose(error(truth, bias), 0.0, atol=1e-12)
+    jacobians = factor.linearize(values).jacobian()[0]  # whitened: undo the 1/sigma
+    J_pose = _numerical_jacobian(lambda p: error(p, bias), pose, lambda p, d: p.retract(d), 6)
+    J_bias = _numerical_jacobian(lambda b: error(pose, b), bias, lambda b, d: b.retract(d), 3)
+    np.testing.assert_allclose(jacobians * 0.01, np.hstack([J_pose, J_bias]), atol=1e-6)
+
+
+def _path(turns: bool, n=24, step=0.9):
+    """Flat lead poses: a square loop (heading along each side) or a straight line."""
+    poses = [se3.from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
+    for t in range(1, n):
+        yaw = (t // (n // 4)) * math.pi / 2 if turns else 0.0
+        x, y = poses[-1][:2, 3] + step * np.array([math.cos(yaw), math.sin(yaw)])
+        poses.append(se3.from_xyz_rpy(x, y, 0.0, 0.0, 0.0, yaw))
+    return poses
+
+
+def _cycles(poses, imu_bias_pitch, rng):
+    """Exact relative 3D registrations; IMU readings with a constant pitch bias and noise;
+    initial values dead-reckoned from the biased IMU (nose up, so climbing)."""
+    out = []
+    for t, T in enumerate(poses):
+        rp = (rng.normal(0, math.radians(0.05)), imu_bias_pitch + rng.normal(0, math.radians(0.05)))
+        reg = None
+        if t:
+            reg = Registration3D(se3.inverse(poses[t - 1]) @ T, True, 5, 0.005, 1000, 0.9, np.diag([4e6] * 3 + [1e6] * 3))
+        c = CycleEstimate(t, float(t), planar(T), planar(T @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0)), 0.0, None, None,
+                          None, False, 0.0, roll_pitch=rp, reg3d=reg, reg3d_used=t > 0)
+        guess = T.copy()
+        guess[2, 3] = -0.9 * t * math.sin(imu_bias_pitch)  # nose-down positive: a negative bias climbs
+        c.set_pose3(guess @ se3.from_xyz_rpy(0, 0, 0, *rp, 0), guess @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0))
+        out.append(c)
+    return out
+
+
+@pytest.mark.parametrize("turns", [False, True])
+def test_imu_pitch_bias_is_estimated_where_the_heading_turns(turns):
+    rng = np.random.default_rng(0)
+    poses = _path(turns)
+    bias = math.radians(-1.0)  # the IMU reads 1 degree nose-up on level ground
+    graph, values = g3.build_graph(_cycles(poses, bias, rng), GraphConfig(registration_information_scale=1.0))
+    result = g3._optimize(graph, values)
+    z_end = result.atPose3(g3.L(len(poses) - 1)).translation()[2]
+    estimated_bias = rotations.to_rpy(result.atRot3(g3.BIAS["lead"]).matrix())[1]
+    if turns:
+        # A body-fixed bias turns with the robot while a true slope does not: around the loop
+        # the registrations tell them apart, the bias is found and the height stays level.
+        assert estimated_bias == pytest.approx(bias, abs=math.radians(0.1))
+        assert abs(z_end) < 0.02
+    else:
+        # Straight ahead the two are the same reading: the map climbs by bias x distance,
+        # which no estimator can undo without another reference for gravity.
+        distance = 0.9 * (len(poses) - 1)
+        assert abs(z_end) == pytest.approx(distance * math.sin(abs(bias)), rel=0.3)
+
+
+def test_a_sloping_tube_in_6dof_where_the_planar_mode_cannot(tmp_path):
+    """Issue 4: a tube whose floor pitches 10-20 degrees. The 6-DoF graph keeps the height;
+    the planar mode, even with its IMU-pitch height, drifts in height and along the tube."""
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.evaluation import metrics
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+    from platoon_slam.datasets import Recording
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.run import simulate
+
+    bag = tmp_path / "slope.mcap"
+    world = {"type": "lava-tube", "length": 40.0, "slope_deg": 12.0, "floor_elevation_change": 1.0}
+    simulate(validate({"seed": 2, "world": world}), bag)
+    errors = {}
+    for name, cfg in {"6-DoF": {"method": "graph"}, "planar": {"method": "platoon-icp", "vertical": "imu-pitch"}}.items():
+        result = map_recording(bag, MappingConfig.model_validate(cfg))
+        stamps, est = result.trajectory("lead")
+        with Recording(bag) as rec:
+            gt = associate(stamps, *ground_truth_poses(rec, "lead"))
+        assert gt[-1][2, 3] - gt[0][2, 3] > 6.0  # it really climbs
+        errors[name] = (np.abs(metrics.vertical_errors(est, gt)).max(), metrics.end_error(est, gt))
+    assert errors["6-DoF"][0] < 0.15 and errors["6-DoF"][1] < 0.3
+    assert errors["planar"][0] > 2 * errors["6-DoF"][0] and errors["planar"][1] > 2 * errors["6-DoF"][1]
