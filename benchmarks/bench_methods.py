@@ -1,10 +1,12 @@
-"""The paper's experiments in simulation: odometry, platoon (Eqs. 1-4), platoon-icp and the
-fused graph (beyond the paper) on the
-hallway loop (85 scans) and the 32 m lava tube (37 scans), over several seeds.
+"""Our methods and their peers on the same recordings, over several seeds: odometry, platoon
+(Eqs. 1-4), platoon-icp (the paper's method), the fused graph in 3 and 6 DoF (beyond the
+paper), and KISS-ICP and small_gicp on the lead's 3D sweeps (benchmarks/peers.py says how
+they are run). Worlds: the hallway loop (85 scans), the 32 m lava tube (37 scans) and a 100 m
+tube sloping at 12 degrees.
 
-    python benchmarks/bench_methods.py [--seeds 5] [--workers 2]
+    python benchmarks/bench_methods.py [--seeds 5] [--workers 2] [--worlds hallway ...] [--profile F]
 
-Each seed simulates both worlds with the default sensor and terrain settings, maps every
+Each seed simulates each world with the default sensor and terrain settings, maps every
 recording with every method, evaluates against ground truth and prints mean +- std.
 """
 
@@ -21,11 +23,23 @@ from pathlib import Path
 WORLDS = {
     "hallway": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},
     "lava tube 32 m": {},
+    "sloped tube 100 m": {"world": {"type": "lava-tube", "length": 100.0, "slope_deg": 12.0,
+                                    "floor_elevation_change": 1.5}},
 }
-METHODS = ("odometry", "platoon", "platoon-icp", "graph")
+METHODS = {
+    "odometry": {"method": "odometry"},
+    "platoon": {"method": "platoon"},
+    "platoon-icp": {"method": "platoon-icp"},
+    "graph 3-DoF": {"method": "graph", "graph": {"dof": 3}},
+    "graph 6-DoF": {"method": "graph"},  # the default
+}
+PEERS = ("KISS-ICP", "small_gicp GICP")
 PAPER = {  # Huang et al., Sec. 4.1 and 4.3
     ("hallway", "platoon"): "≈ 5 m end error",
     ("hallway", "platoon-icp"): "0.63 m end error",
+    ("hallway", "graph 6-DoF"): "issue 4: ≤ 0.10 m",
+    ("lava tube 32 m", "graph 6-DoF"): "issue 4: length ≤ 0.15 m",
+    ("sloped tube 100 m", "graph 6-DoF"): "issue 4: vertical < 0.2 m",
     ("lava tube 32 m", "platoon-icp"): "length 30.97 of 32 m (−1.03 m)",
 }
 
@@ -42,23 +56,74 @@ def run_seed(args) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "run.mcap"
         simulate(validate(merge({"seed": seed, **WORLDS[world_name]}, profile)), bag)
-        for method in METHODS:
+        for name, method in METHODS.items():
             t = time.perf_counter()
-            result = map_recording(bag, MappingConfig(method=method))
+            result = map_recording(bag, MappingConfig.model_validate(method))
             seconds = time.perf_counter() - t
-            out = Path(tmp) / method
+            out = Path(tmp) / name.replace(" ", "_")
             write_outputs(result, out)
             report = evaluate(bag, out)
             s = summary(result)
-            rows.append({
-                "world": world_name, "seed": seed, "method": method,
-                "end_error_m": report["lead"]["end_error_m"], "ate_m": report["lead"]["ate_rmse_m"],
-                "rpe_m": report["lead"]["rpe_1m_rmse_m"], "path_error_m": report["lead"]["path_error_m"],
-                "tube_length_error_m": report.get("tube_length", {}).get("error_m", float("nan")),
-                "map_median_m": report["map"]["median_m"], "seconds": seconds,
-                "ms_per_cycle_first": 1000 * s["seconds_per_cycle_first_10"],
-                "ms_per_cycle_last": 1000 * s["seconds_per_cycle_last_10"],
-            })
+            rows.append(_row(world_name, seed, name, report["lead"], report, seconds,
+                             s["seconds_per_cycle_first_10"], s["seconds_per_cycle_last_10"]))
+        rows += run_peers(world_name, seed, bag)
+    return rows
+
+
+def _row(world, seed, method, lead, report, seconds, first, last) -> dict:
+    length = report.get("tube_length", {})
+    return {
+        "world": world, "seed": seed, "method": method,
+        "end_error_m": lead["end_error_m"], "vertical_m": lead["vertical_error_max_m"], "ate_m": lead["ate_rmse_m"],
+        "rpe_m": lead["rpe_1m_rmse_m"],
+        "tube_length_error_m": length.get("error_m", float("nan")),
+        "length_vs_reference_m": length.get("error_vs_reference_m", float("nan")),
+        "map_median_m": report["map"]["median_m"], "seconds": seconds,
+        "ms_per_cycle_first": 1000 * first, "ms_per_cycle_last": 1000 * last,
+    }
+
+
+def run_peers(world_name, seed, bag) -> list[dict]:
+    """KISS-ICP and small_gicp on the lead's sweeps, evaluated as our methods are."""
+    import numpy as np
+
+    from platoon_slam.config import MappingConfig
+    from platoon_slam.datasets import Recording
+    from platoon_slam.evaluation import metrics
+    from platoon_slam.evaluation.report import (associate, ground_truth_poses, reference_length,
+                                                trajectory_metrics, world_of)
+    from platoon_slam.geometry import se3
+    from platoon_slam.mapping.point_map import PointMap
+
+    try:
+        from peers import PEERS as RUNNERS, lead_sweeps
+    except ImportError:
+        return []
+    stamps, sweeps = lead_sweeps(bag)
+    with Recording(bag) as rec:
+        gt = associate(stamps, *ground_truth_poses(rec, "lead"))
+        world = world_of(rec)
+        reference = None if world.closed else reference_length(rec, MappingConfig(), "lead", "follower")
+    rows = []
+    for name, run in RUNNERS.items():
+        t = time.perf_counter()
+        try:
+            poses, per_scan = run(sweeps)
+        except Exception as err:  # a peer that fails is reported, not fatal to the table
+            print(f"{name} failed on {world_name} seed {seed}: {err}")
+            continue
+        seconds = time.perf_counter() - t
+        cloud = PointMap(0.05)
+        for T, points in zip(poses, sweeps):
+            cloud.add(se3.transform_points(T, points))
+        cloud = cloud.points()
+        anchored = se3.transform_points(metrics.start_anchor(poses, gt), cloud)
+        d = metrics.surface_distances(anchored, world.mesh)
+        report = {"map": {"median_m": float(np.median(d))}}
+        if reference is not None:
+            mapped = metrics.length_along_path(cloud, poses[:, :3, 3])
+            report["tube_length"] = {"error_m": mapped - world.length, "error_vs_reference_m": mapped - reference}
+        rows.append(_row(world_name, seed, name, trajectory_metrics(poses, gt), report, seconds, per_scan, per_scan))
     return rows
 
 
@@ -76,26 +141,29 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--profile", type=Path, help="YAML merged into every simulation (e.g. configs/paper.yaml)")
+    parser.add_argument("--worlds", nargs="+", choices=list(WORLDS), default=list(WORLDS))
     args = parser.parse_args()
     import yaml
 
     profile = yaml.safe_load(args.profile.read_text()) if args.profile else {}
-    jobs = [(w, s, profile) for w in WORLDS for s in range(args.seeds)]
+    jobs = [(w, s, profile) for w in args.worlds for s in range(args.seeds)]
     with ProcessPoolExecutor(args.workers) as pool:
         rows = [r for batch in pool.map(run_seed, jobs) for r in batch]
     print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mean ± std (lead robot)")
-    print("\n| world | method | end error (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | map median (m) | "
-          "map time (s) | ms/cycle first 10 → last 10 | paper |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
-    for world in WORLDS:
-        for method in METHODS:
+    print("\n| world | method | end error (m) | vertical max (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | "
+          "… vs same scans at true poses (m) | map median (m) | map time (s) | ms/cycle first 10 → last 10 | target |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+    for world in args.worlds:
+        for method in [*METHODS, *PEERS]:
             sel = [r for r in rows if r["world"] == world and r["method"] == method]
+            if not sel:
+                continue
             col = lambda k: _ms([r[k] for r in sel])  # noqa: E731
             per_cycle = f"{statistics.median(r['ms_per_cycle_first'] for r in sel):.0f} → {statistics.median(r['ms_per_cycle_last'] for r in sel):.0f}"
-            print(f"| {world} | {method} | {col('end_error_m')} | {col('ate_m')} | {col('rpe_m')} | "
-                  f"{col('tube_length_error_m')} | {col('map_median_m')} | {col('seconds')} | {per_cycle} | "
-                  f"{PAPER.get((world, method), '')} |")
+            print(f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | {col('rpe_m')} | "
+                  f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('map_median_m')} | "
+                  f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')} |")
 
 
 if __name__ == "__main__":
