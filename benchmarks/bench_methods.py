@@ -37,7 +37,7 @@ PEERS = ("KISS-ICP", "small_gicp GICP")
 PAPER = {  # Huang et al., Sec. 4.1 and 4.3
     ("hallway", "platoon"): "≈ 5 m end error",
     ("hallway", "platoon-icp"): "0.63 m end error",
-    ("hallway", "graph 6-DoF"): "issue 4: ≤ 0.10 m",
+    ("hallway", "graph 6-DoF"): "issue 4: end ≤ 0.10 m, rectangle ≤ 0.05 m",
     ("lava tube 32 m", "graph 6-DoF"): "issue 4: length ≤ 0.15 m",
     ("sloped tube 100 m", "graph 6-DoF"): "issue 4: vertical < 0.2 m",
     ("lava tube 32 m", "platoon-icp"): "length 30.97 of 32 m (−1.03 m)",
@@ -79,6 +79,8 @@ def _row(world, seed, method, lead, report, seconds, first, last) -> dict:
         "tube_length_error_m": length.get("error_m", float("nan")),
         "length_vs_reference_m": length.get("error_vs_reference_m", float("nan")),
         "map_median_m": report["map"]["median_m"], "seconds": seconds,
+        "rectangle_error_m": (max(abs(e) for e in report["rectangle"]["error_m"]) if "rectangle" in report
+                              else float("nan")),
         "ms_per_cycle_first": 1000 * first, "ms_per_cycle_last": 1000 * last,
     }
 
@@ -120,6 +122,9 @@ def run_peers(world_name, seed, bag) -> list[dict]:
         anchored = se3.transform_points(metrics.start_anchor(poses, gt), cloud)
         d = metrics.surface_distances(anchored, world.mesh)
         report = {"map": {"median_m": float(np.median(d))}}
+        if world.name == "hallway":
+            sides = metrics.rectangle_sides(cloud)
+            report["rectangle"] = {"error_m": [sides[0] - world.spec["size_x"], sides[1] - world.spec["size_y"]]}
         if reference is not None:
             mapped = metrics.length_along_path(cloud, poses[:, :3, 3])
             report["tube_length"] = {"error_m": mapped - world.length, "error_vs_reference_m": mapped - reference}
@@ -152,8 +157,9 @@ def main() -> None:
     print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mean ± std (lead robot)")
     print("\n| world | method | end error (m) | vertical max (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | "
-          "… vs same scans at true poses (m) | map median (m) | map time (s) | ms/cycle first 10 → last 10 | target |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+          "… vs same scans at true poses (m) | rectangle error (m) | map median (m) | map time (s) | "
+          "ms/cycle first 10 → last 10 | target |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for world in args.worlds:
         for method in [*METHODS, *PEERS]:
             sel = [r for r in rows if r["world"] == world and r["method"] == method]
@@ -162,7 +168,8 @@ def main() -> None:
             col = lambda k: _ms([r[k] for r in sel])  # noqa: E731
             per_cycle = f"{statistics.median(r['ms_per_cycle_first'] for r in sel):.0f} → {statistics.median(r['ms_per_cycle_last'] for r in sel):.0f}"
             print(f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | {col('rpe_m')} | "
-                  f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('map_median_m')} | "
+                  f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('rectangle_error_m')} | "
+                  f"{col('map_median_m')} | "
                   f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')} |")
 
 

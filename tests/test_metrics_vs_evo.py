@@ -76,3 +76,21 @@ def test_point_to_surface_distance_is_exact():
     box = trimesh.creation.box(extents=(20, 20, 20))  # 12 huge triangles: split before searching
     pts = np.array([[0.0, 0.0, 9.9], [9.95, 3.0, -2.0], [0.0, 0.0, 10.2]])
     np.testing.assert_allclose(metrics.surface_distances(pts, box), [0.1, 0.05, 0.2], atol=1e-9)
+
+
+def test_rectangle_sides_of_the_true_hallway():
+    """The paper's rectangle measure on the true hallway surface gives its design sides, also
+    with the map turned a little (as a drifted map is)."""
+    from platoon_slam.config import HallwayWorld
+    from platoon_slam.geometry import se3
+    from platoon_slam.simulation.worlds import build_world
+
+    world = build_world(HallwayWorld(), 0)
+    from scipy.spatial import cKDTree
+
+    points = world.mesh.sample(400000)
+    near, _ = cKDTree(world.centreline[:, :2]).query(points[:, :2])
+    points = points[near < 1.22]  # the faces the corridor sees (not the walls' outsides)
+    for turn in (0.0, 1.5):
+        sides = metrics.rectangle_sides(se3.transform_points(se3.from_xyz_rpy(3, -2, 0, 0, 0, np.radians(turn)), points))
+        np.testing.assert_allclose(sides, (21.96, 17.86), atol=0.01)

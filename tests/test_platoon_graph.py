@@ -114,3 +114,33 @@ def test_false_loop_closure_candidates_are_rejected(tmp_path, dof):
         else:
             rejected += 1
     assert rejected >= 3  # scans metres apart in a winding tube do not all register
+
+
+def test_reported_covariance_matches_monte_carlo():
+    """The end-position covariance the graph reports against the spread of its own end
+    positions over many noisy realisations of the same run."""
+    rng = np.random.default_rng(1)
+    lead, follower = _straight_run(n=10)
+    cfg = GraphConfig(panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0, loop_closure=False)
+    icp_sigma = np.array([0.05, 0.005, math.radians(0.2)])  # weak along the axis
+    icp_info = np.diag(1 / icp_sigma**2)
+    panel_sigma = np.array([0.01, 0.01, math.radians(0.5)])
+
+    def noisy(T, sigma):
+        return T @ se2.from_xytheta(*rng.normal(0, sigma))
+
+    ends, reported = [], []
+    for _ in range(300):
+        cycles = []
+        for t in range(len(lead)):
+            m1 = noisy(se2.inverse(follower[t - 1]) @ lead[t], panel_sigma) if t else None
+            m2 = noisy(se2.inverse(follower[t]) @ lead[t], panel_sigma)
+            icp = ICPResult(noisy(se2.inverse(lead[t - 1]) @ lead[t], icp_sigma), True, 5, 0.003, 500, 0.95, icp_info) if t else None
+            cycles.append(CycleEstimate(t, float(t), lead[t].copy(), follower[t].copy(), 0.0, m1, m2, icp, t > 0, 0.0))
+        _, cov = optimize_cycles(cycles, cfg)
+        ends.append(cycles[-1].T_world_lead[:2, 2])
+        reported.append(cov)
+    sample = np.cov(np.array(ends).T)
+    reported = np.mean(reported, axis=0)
+    # 300 samples: the sample variances are within about 15 % of the truth.
+    np.testing.assert_allclose(np.diag(sample), np.diag(reported), rtol=0.25)

@@ -234,6 +234,10 @@ def evaluate(
         m = report["map"]
         console.print(f"map to true surface: mean {m['mean_m']:.3f} m, median {m['median_m']:.3f} m, "
                       f"95th percentile {m['p95_m']:.3f} m over {m['points']} points")
+    if "rectangle" in report:
+        r = report["rectangle"]
+        console.print(f"hallway rectangle from the map: {r['mapped_m'][0]:.3f} x {r['mapped_m'][1]:.3f} m "
+                      f"(true {r['true_m'][0]:.2f} x {r['true_m'][1]:.2f} m; the paper mapped 22.59 x 17.91 m)")
     if "tube_length" in report:
         t = report["tube_length"]
         console.print(f"tube length from the map: {t['mapped_m']:.2f} m (true {t['true_m']:.2f} m, error {t['error_m']:+.2f} m; "

@@ -86,6 +86,7 @@ class MappingResult:
     seconds: float = 0.0
     stopped: Optional[str] = None  # why mapping stopped early; the cycles before are kept
     loop_closures: list = field(default_factory=list)  # graph only: every candidate, judged
+    end_position_covariance: Optional[np.ndarray] = None  # graph only: of the last lead position
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle."""
@@ -339,12 +340,12 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
 
         for c in result.cycles:
             c.set_pose3(*c.lifted())
-        result.loop_closures = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp)
+        result.loop_closures, result.end_position_covariance = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp)
         result.cloud = _rebuild_map(result.cycles, cfg.voxel)
     elif cfg.method == "graph":
         from .graph.platoon_graph import optimize_cycles
 
-        result.loop_closures = optimize_cycles(result.cycles, cfg.graph, cfg.icp)
+        result.loop_closures, result.end_position_covariance = optimize_cycles(result.cycles, cfg.graph, cfg.icp)
         result.cloud = _rebuild_map(result.cycles, cfg.voxel)
     else:
         result.cloud = mapper.map.points()

@@ -7,6 +7,8 @@ RPE over pose pairs a given path distance apart), so the numbers agree with `evo
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
@@ -162,3 +164,40 @@ def length_along_path(points: np.ndarray, path: np.ndarray, corridor: float = 4.
     t[inner] = np.clip(t[inner], 0.0, seg_len[k[inner]])  # only the ends extend
     arc = (s0[k] + t)[lateral < corridor]
     return float(arc.max() - arc.min()) if len(arc) else 0.0
+
+
+def rectangle_sides(points: np.ndarray, bin_size: float = 0.01, wall_band=(0.3, 2.5),
+                    search_deg: float = 3.0) -> tuple[float, float]:
+    """The sides of a rectangular corridor loop measured on its map, as the paper measured its
+    hallway (Sec. 4.1): along each axis the four strongest wall planes (both walls of the two
+    corridors running across it), each corridor's centre midway between its walls, the side
+    the distance between the two centres. The map is first turned (within ``search_deg``) to
+    where its walls are sharpest. Door recesses and pillars make weaker planes and are passed
+    over. Returns (side along x, side along y) in the map's first heading."""
+    walls = points[(points[:, 2] > wall_band[0]) & (points[:, 2] < wall_band[1]), :2]
+
+    def peaks(values: np.ndarray, count: int = 4, apart: float = 0.5) -> np.ndarray:
+        hist, edges = np.histogram(values, bins=np.arange(values.min(), values.max() + bin_size, bin_size))
+        order, chosen = np.argsort(hist)[::-1], []
+        for i in order:
+            if all(abs(i - j) * bin_size >= apart for j in chosen):
+                chosen.append(i)
+            if len(chosen) == count:
+                break
+        return np.sort(edges[chosen] + bin_size / 2)
+
+    def sharpness(angle: float) -> float:
+        c, s = math.cos(angle), math.sin(angle)
+        rotated = walls @ np.array([[c, -s], [s, c]])
+        return sum(np.histogram(v, bins=np.arange(v.min(), v.max() + bin_size, bin_size))[0].astype(float).max()
+                   for v in rotated.T)
+
+    angles = np.radians(np.arange(-search_deg, search_deg + 1e-9, 0.05))
+    best = angles[int(np.argmax([sharpness(a) for a in angles]))]
+    c, s = math.cos(best), math.sin(best)
+    rotated = walls @ np.array([[c, -s], [s, c]])
+    sides = []
+    for axis in range(2):
+        p = peaks(rotated[:, axis])
+        sides.append(float((p[2] + p[3]) / 2 - (p[0] + p[1]) / 2))
+    return sides[0], sides[1]

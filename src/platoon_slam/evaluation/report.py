@@ -67,6 +67,7 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             stamps, est = tum.read(path)
             pairs[robot] = (est, associate(stamps, *ground_truth_poses(rec, robot)))
             report[robot] = trajectory_metrics(*pairs[robot])
+        report[lead].update(_end_consistency(out_dir, *pairs[lead]))
         world = world_of(rec)
         cloud_path = out_dir / "map.ply"
         if world is not None and cloud_path.is_file():
@@ -77,6 +78,11 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             d = metrics.surface_distances(se3.transform_points(T, cloud), world.mesh)
             report["map"] = {"points": len(cloud), "mean_m": float(d.mean()), "median_m": float(np.median(d)),
                              "p95_m": float(np.percentile(d, 95))}
+            if world.name == "hallway":  # the paper's mapped rectangle (22.59 x 17.91 m)
+                true_sides = (world.spec["size_x"], world.spec["size_y"])
+                sides = metrics.rectangle_sides(cloud)
+                report["rectangle"] = {"mapped_m": list(sides), "true_m": list(true_sides),
+                                       "error_m": [a - b for a, b in zip(sides, true_sides)]}
             if not world.closed:  # the paper's tube length: measured on the map, end to end
                 mapped = metrics.length_along_path(cloud, est[:, :3, 3])
                 reference = reference_length(rec, _mapping_config(out_dir), lead, follower)
@@ -86,6 +92,19 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             report["world"] = {"name": world.name, "centreline_m": world.length}
     (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+def _end_consistency(out_dir: Path, est: np.ndarray, gt: np.ndarray) -> dict:
+    """The end-position error against the covariance the graph reported for it: its
+    normalised estimation error squared (NEES; mean = dimension if the covariance is right)."""
+    path = out_dir / "summary.json"
+    cov = json.loads(path.read_text()).get("end_position_covariance_m2") if path.is_file() else None
+    if cov is None:
+        return {}
+    cov = np.array(cov)
+    error = ((metrics.start_anchor(est, gt) @ est[-1])[:3, 3] - gt[-1][:3, 3])[: len(cov)]
+    return {"end_position_sigma_m": np.sqrt(np.diag(cov)).tolist(),
+            "end_nees": float(error @ np.linalg.solve(cov, error)), "end_nees_dof": len(cov)}
 
 
 def _mapping_config(out_dir: Path) -> MappingConfig:

@@ -43,9 +43,11 @@ class LoopClosure:
     information: np.ndarray  # ICP's (3,3)
 
 
-def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig()) -> list[LoopClosure]:
+def optimize_cycles(cycles: list, cfg: GraphConfig,
+                    icp_cfg: ICPConfig = ICPConfig()) -> tuple[list[LoopClosure], np.ndarray]:
     """Replace each cycle's lead and follower poses by the graph's optimum (in place); with
-    loop closure, optimise, look for closures near the optimum, and optimise again."""
+    loop closure, optimise, look for closures near the optimum, and optimise again. Returns
+    the loop closures and the (2,2) covariance of the last lead position (world axes)."""
     L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     panel_noise = gtsam.noiseModel.Diagonal.Sigmas(
@@ -93,7 +95,10 @@ def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConf
     for t, c in enumerate(cycles):
         c.T_world_lead = _matrix(result.atPose2(L(t)))
         c.T_world_follower = _matrix(result.atPose2(F(t)))
-    return closures
+    last = len(cycles) - 1
+    R = cycles[last].T_world_lead[:2, :2]
+    body = gtsam.Marginals(graph, result).marginalCovariance(L(last))[:2, :2]  # tangent: [x, y, theta]
+    return closures, R @ body @ R.T
 
 
 def _optimize(graph, values):

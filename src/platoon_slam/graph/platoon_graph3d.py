@@ -96,8 +96,10 @@ def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGr
     return graph, values
 
 
-def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig()) -> list[LoopClosure]:
-    """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place)."""
+def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
+                       icp_cfg: ICPConfig = ICPConfig()) -> tuple[list[LoopClosure], np.ndarray]:
+    """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place).
+    Returns the loop closures and the (3,3) covariance of the last lead position (world axes)."""
     graph, values = build_graph(cycles, cfg)
     result = _optimize(graph, values)
     closures: list[LoopClosure] = []
@@ -113,7 +115,10 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPC
              len(cycles), graph.size(), sum(lc.accepted for lc in closures), len(closures))
     for t, c in enumerate(cycles):
         c.set_pose3(result.atPose3(L(t)).matrix(), result.atPose3(F(t)).matrix())
-    return closures
+    last = len(cycles) - 1
+    R = result.atPose3(L(last)).rotation().matrix()
+    body = gtsam.Marginals(graph, result).marginalCovariance(L(last))[3:, 3:]  # tangent: [rot, trans]
+    return closures, R @ body @ R.T
 
 
 def _optimize(graph, values):

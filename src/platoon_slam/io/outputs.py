@@ -65,6 +65,8 @@ def summary(result) -> dict:
         "map_points": int(len(result.cloud)),
         "loop_closures": [{"earlier": lc.earlier, "later": lc.later, "accepted": lc.accepted, "reason": lc.reason}
                           for lc in result.loop_closures],
+        "end_position_covariance_m2": (None if result.end_position_covariance is None
+                                       else result.end_position_covariance.tolist()),
         "lead_path_m": float(np.linalg.norm(np.diff(lead[:, :3, 3], axis=0), axis=1).sum()) if len(lead) > 1 else 0.0,
         "seconds_total": result.seconds,
         "seconds_per_cycle_median": float(np.median(seconds)),

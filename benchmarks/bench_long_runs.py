@@ -1,0 +1,100 @@
+"""Long open tubes, where nothing closes a loop (issue 4's targets):
+
+- a 100 m straight, nearly featureless section (110 m tube, walls smoothed to 5 % of their
+  roughness): no collapse along the axis (tube length error < 1 %), and the graph's reported
+  covariance of the end position covers the true error (NEES over the seeds);
+- a 200 m meandering tube: error growth in mm per metre travelled (target <= 8 mm/m; the
+  paper's 20 mm/m).
+
+    python benchmarks/bench_long_runs.py [--seeds 5] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from scipy.stats import chi2
+
+WORLDS = {
+    "featureless 100 m": {"world": {"type": "lava-tube", "length": 110.0,
+                                    "featureless": {"start": 5.0, "length": 100.0}}},
+    "open tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}},
+}
+METHODS = {
+    "platoon-icp": {"method": "platoon-icp"},
+    "graph 3-DoF": {"method": "graph", "graph": {"dof": 3}},
+    "graph 6-DoF": {"method": "graph"},
+}
+
+
+def run(args) -> list[dict]:
+    world_name, seed = args
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.evaluation.report import evaluate
+    from platoon_slam.io.outputs import write_outputs
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.run import simulate
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "run.mcap"
+        simulate(validate({"seed": seed, **WORLDS[world_name]}), bag)
+        for name, method in METHODS.items():
+            t = time.perf_counter()
+            result = map_recording(bag, MappingConfig.model_validate(method))
+            seconds = time.perf_counter() - t
+            out = Path(tmp) / name.replace(" ", "_")
+            write_outputs(result, out)
+            report = evaluate(bag, out)
+            lead, length = report["lead"], report["tube_length"]
+            rows.append({
+                "world": world_name, "seed": seed, "method": name, "seconds": seconds,
+                "end_error_m": lead["end_error_m"], "path_m": lead["true_path_m"],
+                "growth_mm_per_m": 1000 * lead["end_error_m"] / lead["true_path_m"],
+                "length_error_percent": 100 * length["error_vs_reference_m"] / length["reference_m"],
+                "nees": lead.get("end_nees", float("nan")), "nees_dof": lead.get("end_nees_dof", 0),
+            })
+    return rows
+
+
+def _ms(values) -> str:
+    values = [v for v in values if v == v]
+    if not values:
+        return "—"
+    if len(values) == 1:
+        return f"{values[0]:.3f}"
+    return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    jobs = [(w, s) for w in WORLDS for s in range(args.seeds)]
+    with ProcessPoolExecutor(args.workers) as pool:
+        rows = [r for batch in pool.map(run, jobs) for r in batch]
+    print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
+          f"seeds 0..{args.seeds - 1}, mean ± std (lead robot)")
+    print("\n| world | method | end error (m) | growth (mm/m) | length error vs same scans at true poses (%) | "
+          "end NEES mean (dof) | NEES 95 % band for the mean | map time (s) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for world in WORLDS:
+        for method in METHODS:
+            sel = [r for r in rows if r["world"] == world and r["method"] == method]
+            col = lambda k: _ms([r[k] for r in sel])  # noqa: E731
+            dof, n = sel[0]["nees_dof"], len(sel)
+            band = (f"{chi2.ppf(0.025, n * dof) / n:.2f} – {chi2.ppf(0.975, n * dof) / n:.2f}" if dof else "—")
+            nees = f"{statistics.mean(r['nees'] for r in sel):.2f} ({dof})" if dof else "—"
+            print(f"| {world} | {method} | {col('end_error_m')} | {col('growth_mm_per_m')} | "
+                  f"{col('length_error_percent')} | {nees} | {band} | {col('seconds')} |")
+
+
+if __name__ == "__main__":
+    main()
