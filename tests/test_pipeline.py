@@ -185,3 +185,21 @@ def test_the_fused_graph_is_not_worse_than_the_paper_method(results):
     assert graph["ate_rmse_m"] <= 1.2 * paper["ate_rmse_m"]
     assert graph["rpe_1m_rmse_m"] <= 1.2 * paper["rpe_1m_rmse_m"]
     assert results["graph"][1]["map"]["median_m"] <= 1.2 * results["platoon-icp"][1]["map"]["median_m"]
+
+
+def test_online_form_follows_the_batch_optimum(tube):
+    """iSAM2 one cycle at a time ends where the batch graph does, and a snapshot of the map
+    and poses can be taken at any cycle."""
+    mapper = PlatoonMapper(MappingConfig(), online=True)
+    returned = []
+    with Recording(tube) as rec:
+        for i, cycle in enumerate(read_cycles(rec)):
+            returned.append(mapper.process(cycle))
+            if i == 3:
+                cycles, cloud = mapper.snapshot()
+                assert len(cycles) == 4 and len(cloud) > 1000
+    batch = map_recording(tube, MappingConfig())
+    for a, b in zip(returned, batch.cycles):  # the returned estimates were updated in place
+        assert np.linalg.norm(a.T3_world_lead[:3, 3] - b.T3_world_lead[:3, 3]) < 0.1
+    with pytest.raises(ValueError, match="6-DoF"):
+        PlatoonMapper(MappingConfig(method="platoon-icp"), online=True)

@@ -102,10 +102,22 @@ class MappingResult:
 
 
 class PlatoonMapper:
-    """The estimator, one cycle at a time. The world frame is the lead's pose at cycle 0."""
+    """The estimator, one cycle at a time. The world frame is the lead's pose at cycle 0.
 
-    def __init__(self, cfg: MappingConfig):
+    With ``online`` (the 6-DoF graph only) every cycle also updates the factor graph with
+    iSAM2, so after each cycle every pose so far is the current optimum (the estimates already
+    returned are updated in place) and the next cycle starts from it; ``snapshot()`` gives the
+    map and trajectories at any time."""
+
+    def __init__(self, cfg: MappingConfig, online: bool = False):
         self.cfg = cfg
+        self.online = None
+        if online:
+            if not (cfg.method == "graph" and cfg.graph.dof == 6):
+                raise ValueError("the online form is the 6-DoF graph's (method: graph, graph.dof: 6)")
+            from .graph.platoon_graph3d import OnlineGraph3D
+
+            self.online = OnlineGraph3D(cfg.graph, cfg.icp)
         p = cfg.platform
         self.T_base_tilt = mounts.T_base_tilt(p)
         self.T_base_laser2d = planar(self.T_base_tilt)  # the panel scans are taken at tilt 0
@@ -210,8 +222,24 @@ class PlatoonMapper:
                                  cycle.imu_roll_pitch.get(cfg.follower))
         if six_dof:
             self._register3d(estimate, points_base)
+        if self.online is not None:
+            self._update_online(estimate)
         estimate.seconds = time.perf_counter() - started
         return estimate
+
+    def _update_online(self, estimate: CycleEstimate) -> None:
+        """iSAM2 with this cycle; the platoon chain then continues from the optimum."""
+        estimate.set_pose3(*estimate.lifted())
+        self.online.add(estimate)
+        self.T_world_lead, self.T_world_follower = estimate.T_world_lead.copy(), estimate.T_world_follower.copy()
+        self.z = estimate.z_lead
+        self._prev_T3 = estimate.T3_world_lead
+
+    def snapshot(self) -> tuple[list[CycleEstimate], np.ndarray]:
+        """The cycles so far (current poses) and the map rebuilt from them (online form)."""
+        if self.online is None:
+            raise ValueError("snapshot() needs the online form (PlatoonMapper(cfg, online=True))")
+        return list(self.online.cycles), _rebuild_map(self.online.cycles, self.cfg.voxel)
 
     def _register3d(self, estimate: CycleEstimate, points_base: np.ndarray) -> None:
         """6-DoF: 3D registration of this sweep to the previous one, seeded with the platoon estimate."""

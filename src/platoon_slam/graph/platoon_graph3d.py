@@ -53,47 +53,94 @@ def _attitude(pose_key, bias_key, roll_pitch, sigma: float) -> gtsam.CustomFacto
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, sigma), [pose_key, bias_key], error)
 
 
-def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
-    """The factor graph and its initial values (the cycles' 3D estimates)."""
-    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: list, t: int, cfg: GraphConfig) -> None:
+    """Add cycle t's variables (initial values: its 3D estimates) and factors; cycle t-1 must
+    be in already. The same for the batch graph and, one cycle at a time, for iSAM2."""
     deg = math.radians
     panel = gtsam.noiseModel.Diagonal.Sigmas(np.array(
         [deg(cfg.panel_sigma_tilt_deg), deg(cfg.panel_sigma_tilt_deg), deg(cfg.panel_sigma_deg),
          cfg.panel_sigma_m, cfg.panel_sigma_m, cfg.panel_sigma_z]))
     loose = gtsam.noiseModel.Isotropic.Sigma(6, 0.5)
-    for t, c in enumerate(cycles):
-        values.insert(L(t), gtsam.Pose3(c.T3_world_lead))
-        values.insert(F(t), gtsam.Pose3(c.T3_world_follower))
-    # The map frame: the lead's first position and heading; its roll and pitch are the IMU's
-    # to estimate like every other pose's.
-    gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
-    graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(cycles[0].T3_world_lead), gauge))
-    bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([deg(cfg.imu_bias_sigma_deg)] * 2 + [1e-3]))
-    for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
-        values.insert(key, gtsam.Rot3())
-        graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
-    for t, c in enumerate(cycles):
-        if c.roll_pitch is not None:
-            graph.add(_attitude(L(t), BIAS["lead"], c.roll_pitch, deg(cfg.imu_sigma_deg)))
-        if c.follower_roll_pitch is not None:
-            graph.add(_attitude(F(t), BIAS["follower"], c.follower_roll_pitch, deg(cfg.imu_sigma_deg)))
-        if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
-            graph.add(gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), panel))
-        if t == 0:
-            continue
-        if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
-            graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel))
-        if c.reg3d is not None and c.reg3d_used:
-            graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
-        if c.T_F_L_1 is None and not c.reg3d_used:
-            # Nothing ties this cycle to the last: keep the dead-reckoned step, loosely.
-            step = se3.inverse(cycles[t - 1].T3_world_lead) @ c.T3_world_lead
-            graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), loose))
-    for t, c in enumerate(cycles):  # a follower seen in neither step keeps its estimate, loosely
-        if c.T_F_L_2 is None and (t + 1 >= len(cycles) or cycles[t + 1].T_F_L_1 is None):
-            rel = se3.inverse(c.T3_world_lead) @ c.T3_world_follower
-            graph.add(gtsam.BetweenFactorPose3(L(t), F(t), gtsam.Pose3(rel), loose))
+    c = cycles[t]
+    values.insert(L(t), gtsam.Pose3(c.T3_world_lead))
+    values.insert(F(t), gtsam.Pose3(c.T3_world_follower))
+    if t == 0:
+        # The map frame: the lead's first position and heading; its roll and pitch are the
+        # IMU's to estimate like every other pose's.
+        gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
+        graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(c.T3_world_lead), gauge))
+        bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([deg(cfg.imu_bias_sigma_deg)] * 2 + [1e-3]))
+        for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
+            values.insert(key, gtsam.Rot3())
+            graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
+    if c.roll_pitch is not None:
+        graph.add(_attitude(L(t), BIAS["lead"], c.roll_pitch, deg(cfg.imu_sigma_deg)))
+    if c.follower_roll_pitch is not None:
+        graph.add(_attitude(F(t), BIAS["follower"], c.follower_roll_pitch, deg(cfg.imu_sigma_deg)))
+    if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
+        graph.add(gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), panel))
+    else:  # the follower keeps its estimate relative to the lead, loosely
+        rel = se3.inverse(c.T3_world_lead) @ c.T3_world_follower
+        graph.add(gtsam.BetweenFactorPose3(L(t), F(t), gtsam.Pose3(rel), loose))
+    if t == 0:
+        return
+    if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
+        graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel))
+    if c.reg3d is not None and c.reg3d_used:
+        graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
+    if c.T_F_L_1 is None and not c.reg3d_used:
+        # Nothing ties this cycle to the last: keep the dead-reckoned step, loosely.
+        step = se3.inverse(cycles[t - 1].T3_world_lead) @ c.T3_world_lead
+        graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), loose))
+
+
+def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """The factor graph of all cycles and its initial values."""
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for t in range(len(cycles)):
+        add_cycle(graph, values, cycles, t, cfg)
     return graph, values
+
+
+def _closure_factor(lc: LoopClosure, cfg: GraphConfig):
+    return gtsam.BetweenFactorPose3(L(lc.earlier), L(lc.later), gtsam.Pose3(lc.T), _robust(cfg, lc.information))
+
+
+class OnlineGraph3D:
+    """The 6-DoF graph kept up to date one cycle at a time with iSAM2 (the online form): after
+    each cycle every pose so far is the current optimum, and loop closures are tried as the
+    cycles come."""
+
+    def __init__(self, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig()):
+        self.cfg, self.icp_cfg = cfg, icp_cfg
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(0.01)
+        self.isam = gtsam.ISAM2(params)
+        self.cycles: list = []
+        self.closures: list[LoopClosure] = []
+        self._last_closed = -np.inf
+
+    def add(self, cycle) -> None:
+        """Add a cycle (its 3D estimates set) and update every pose so far in place."""
+        self.cycles.append(cycle)
+        t = len(self.cycles) - 1
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        add_cycle(graph, values, self.cycles, t, self.cfg)
+        self.isam.update(graph, values)
+        estimate = self.isam.calculateEstimate()
+        if self.cfg.loop_closure and t - self._last_closed >= 3:
+            poses = [estimate.atPose3(L(k)).matrix() for k in range(t + 1)]
+            lc = _closure_for(self.cycles, poses, t, self.cfg, self.icp_cfg)
+            if lc is not None:
+                self.closures.append(lc)
+                if lc.accepted:
+                    self._last_closed = t
+                    closure = gtsam.NonlinearFactorGraph()
+                    closure.add(_closure_factor(lc, self.cfg))
+                    self.isam.update(closure, gtsam.Values())
+                    estimate = self.isam.calculateEstimate()
+        for k, c in enumerate(self.cycles):
+            c.set_pose3(estimate.atPose3(L(k)).matrix(), estimate.atPose3(F(k)).matrix())
 
 
 def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
@@ -107,8 +154,7 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
         closures = _loop_closures(cycles, result, cfg, icp_cfg)
         for lc in closures:
             if lc.accepted:
-                graph.add(gtsam.BetweenFactorPose3(L(lc.earlier), L(lc.later), gtsam.Pose3(lc.T),
-                                                   _robust(cfg, lc.information)))
+                graph.add(_closure_factor(lc, cfg))
         if any(lc.accepted for lc in closures):
             result = _optimize(graph, result)
     log.info("6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
@@ -128,43 +174,51 @@ def _optimize(graph, values):
 
 
 def _loop_closures(cycles, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
-    """Each later sweep against the nearest earlier one far enough back. The horizontal slices
-    are registered first, as in the 3-DoF graph: drift along a corridor is larger than the 3D
-    registration's reach, and the dense slice sees the door frames and pillars that fix it;
-    the 3D registration, seeded with that, then adds height, roll and pitch."""
-    reg = cfg.registration
+    """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
-    xyz = np.array([p[:3, 3] for p in poses])
     out = []
     last_closed = -np.inf
     for t in range(len(cycles)):
-        if cycles[t].slice_ is None or t - last_closed < 3:
+        if t - last_closed < 3:
             continue
-        s = nearest_earlier(xyz, t, cfg)
-        if s is None or cycles[s].slice_ is None:
-            continue
-        level_s, level_t = _heading_frame(poses[s]), _heading_frame(poses[t])
-        seed2 = planar(se3.inverse(level_s) @ level_t)
-        res2, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, seed2, cfg, icp_cfg)
-        T, information = lift(res2.T, 0.0, None), np.zeros((6, 6))
-        if ok:
-            corrected_t = level_s @ lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
-            seed3 = se3.inverse(poses[s]) @ corrected_t @ se3.inverse(level_t) @ poses[t]
-            res = register3d(Cloud3D.prepare(cycles[t].local_cloud, reg), Cloud3D.prepare(cycles[s].local_cloud, reg),
-                             seed3, reg)
-            T, information = res.T, res.information
-            moved_m, moved_deg = res.correction(seed3)
-            if not res.settled(reg):
-                reason, ok = "3D registration did not converge", False
-            elif res.fitness < cfg.loop_min_fitness or res.rmse > cfg.loop_max_rmse_3d:
-                reason, ok = f"3D registration fitness {res.fitness:.2f}, rmse {res.rmse:.3f} m", False
-            elif moved_m > reg.max_correction or moved_deg > reg.max_correction_deg:
-                reason, ok = f"3D registration {moved_m:.2f} m, {moved_deg:.1f} deg from the slices' result", False
-        if ok:
-            last_closed = t
-        out.append(LoopClosure(s, t, ok, reason, T, information))
-        log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
+        lc = _closure_for(cycles, poses, t, cfg, icp_cfg)
+        if lc is not None:
+            out.append(lc)
+            last_closed = t if lc.accepted else last_closed
     return out
+
+
+def _closure_for(cycles, poses, t: int, cfg: GraphConfig, icp_cfg: ICPConfig):
+    """The loop-closure candidate of cycle t, judged, or None when it has none. The horizontal
+    slices are registered first, as in the 3-DoF graph: drift along a corridor is larger than
+    the 3D registration's reach, and the dense slice sees the door frames and pillars that fix
+    it; the 3D registration, seeded with that, then adds height, roll and pitch."""
+    reg = cfg.registration
+    xyz = np.array([p[:3, 3] for p in poses])
+    if cycles[t].slice_ is None:
+        return None
+    s = nearest_earlier(xyz, t, cfg)
+    if s is None or cycles[s].slice_ is None:
+        return None
+    level_s, level_t = _heading_frame(poses[s]), _heading_frame(poses[t])
+    seed2 = planar(se3.inverse(level_s) @ level_t)
+    res2, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, seed2, cfg, icp_cfg)
+    T, information = lift(res2.T, 0.0, None), np.zeros((6, 6))
+    if ok:
+        corrected_t = level_s @ lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
+        seed3 = se3.inverse(poses[s]) @ corrected_t @ se3.inverse(level_t) @ poses[t]
+        res = register3d(Cloud3D.prepare(cycles[t].local_cloud, reg), Cloud3D.prepare(cycles[s].local_cloud, reg),
+                         seed3, reg)
+        T, information = res.T, res.information
+        moved_m, moved_deg = res.correction(seed3)
+        if not res.settled(reg):
+            reason, ok = "3D registration did not converge", False
+        elif res.fitness < cfg.loop_min_fitness or res.rmse > cfg.loop_max_rmse_3d:
+            reason, ok = f"3D registration fitness {res.fitness:.2f}, rmse {res.rmse:.3f} m", False
+        elif moved_m > reg.max_correction or moved_deg > reg.max_correction_deg:
+            reason, ok = f"3D registration {moved_m:.2f} m, {moved_deg:.1f} deg from the slices' result", False
+    log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
+    return LoopClosure(s, t, ok, reason, T, information)
 
 
 def _heading_frame(pose: np.ndarray) -> np.ndarray:
