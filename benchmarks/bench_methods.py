@@ -45,7 +45,7 @@ PAPER = {  # Huang et al., Sec. 4.1 and 4.3
 
 
 def run_seed(args) -> list[dict]:
-    world_name, seed, profile = args
+    world_name, seed, profile, mapping = args
     from platoon_slam.config import MappingConfig, merge, validate
     from platoon_slam.evaluation.report import evaluate
     from platoon_slam.io.outputs import summary, write_outputs
@@ -58,7 +58,7 @@ def run_seed(args) -> list[dict]:
         simulate(validate(merge({"seed": seed, **WORLDS[world_name]}, profile)), bag)
         for name, method in METHODS.items():
             t = time.perf_counter()
-            result = map_recording(bag, MappingConfig.model_validate(method))
+            result = map_recording(bag, MappingConfig.model_validate(merge(mapping, method)))
             seconds = time.perf_counter() - t
             out = Path(tmp) / name.replace(" ", "_")
             write_outputs(result, out)
@@ -146,16 +146,20 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--profile", type=Path, help="YAML merged into every simulation (e.g. configs/paper.yaml)")
+    parser.add_argument("--mapping", type=Path, help="YAML merged into every method's mapping configuration "
+                        "(e.g. configs/paper-mapping.yaml, the panel error model calibrated for the paper profile)")
     parser.add_argument("--worlds", nargs="+", choices=list(WORLDS), default=list(WORLDS))
     args = parser.parse_args()
     import yaml
 
     profile = yaml.safe_load(args.profile.read_text()) if args.profile else {}
-    jobs = [(w, s, profile) for w in args.worlds for s in range(args.seeds)]
+    mapping = yaml.safe_load(args.mapping.read_text()) if args.mapping else {}
+    jobs = [(w, s, profile, mapping) for w in args.worlds for s in range(args.seeds)]
     with ProcessPoolExecutor(args.workers) as pool:
         rows = [r for batch in pool.map(run_seed, jobs) for r in batch]
     print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-          f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mean ± std (lead robot)")
+          f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mapping {args.mapping or 'default'}, "
+          "mean ± std (lead robot)")
     print("\n| world | method | end error (m) | vertical max (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | "
           "… vs same scans at true poses (m) | rectangle error (m) | map median (m) | map time (s) | "
           "ms/cycle first 10 → last 10 | target |")

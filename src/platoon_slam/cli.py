@@ -308,6 +308,42 @@ def world_export(
         console.print(f"  {kind}: {path}")
 
 
+@app.command()
+@_errors
+def calibrate(
+    out: Path = typer.Option(Path("panel_error.yaml"), "--out", "-o", help="Mapping configuration to write (use with map --config)."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="Simulation profile (YAML) whose laser and panel to calibrate."),
+    placements: int = typer.Option(10, "--placements", help="Placements of the follower per grid position (49 positions)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sand pit and the placements."),
+):
+    """Calibrate the panel error model in the simulated sand pit (paper Sec. 4.2), for the graph."""
+    import numpy as np
+    import yaml
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from .simulation import calibration
+
+    cfg = _build_config(WorldType.sandpit, config, {})
+    total = len(calibration.SEPARATIONS) * len(calibration.BEARINGS) * placements
+    with Progress(TextColumn("sand pit"), BarColumn(), MofNCompleteColumn(), TextColumn("placements"), console=console) as bar:
+        task = bar.add_task("placements", total=total)
+        rows = calibration.sand_pit_errors(cfg, placements, seed, progress=lambda: bar.advance(task))
+    model = calibration.fit_panel_error(rows)
+    header = f"# panel error model: `platoon-slam calibrate --placements {placements} --seed {seed}"
+    header += f" --config {config}`\n" if config else "`\n"
+    out.write_text(header + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False))
+    found = np.isfinite(rows[:, 2])
+    table = Table(title="panel measurement error in the sand pit", show_header=True)
+    for col in ("region", "found", "position RMS", "heading RMS"):
+        table.add_column(col)
+    for region, sel in (("< 2.5 m and < 30°", (rows[:, 0] < 2.5) & (rows[:, 1] < np.radians(30))), ("all", np.ones(len(rows), bool))):
+        ok = sel & found
+        table.add_row(region, f"{ok.sum() / max(sel.sum(), 1):.0%}", f"{np.sqrt(np.mean(rows[ok, 2] ** 2)):.4f} m",
+                      f"{np.degrees(np.sqrt(np.mean(rows[ok, 3] ** 2))):.2f}°")
+    console.print(table)
+    console.print(f"model written to {out} (platoon-slam map RECORDING --config {out})")
+
+
 @config_app.command("dump")
 @_errors
 def config_dump(

@@ -376,10 +376,39 @@ class Registration3DConfig(Section):
     weak_ratio: Positive = 1e-4
 
 
+class PanelErrorModel(Section):
+    """The panel measurement's RMS error as polynomials in separation (m) and |relative
+    heading| (rad), fitted in the simulated sand pit (`platoon-slam calibrate`; see
+    platoon/error_model.py). Coefficients follow error_model.terms."""
+
+    order: Annotated[int, Field(ge=0, le=6)] = 4
+    separation_range: tuple[float, float]
+    angle_range: tuple[float, float]
+    position: list[float]  # RMS of the position error's norm (m)
+    heading_deg: list[float]
+    floor_m: Positive
+    floor_deg: Positive
+
+    @model_validator(mode="after")
+    def _check(self) -> "PanelErrorModel":
+        n = (self.order + 1) * (self.order + 2) // 2
+        if len(self.position) != n or len(self.heading_deg) != n:
+            raise ValueError(f"an order-{self.order} model has {n} coefficients per polynomial")
+        return self
+
+
+def _default_panel_error_model() -> PanelErrorModel:
+    path = Path(__file__).parent / "data" / "panel_error_default.yaml"
+    return PanelErrorModel.model_validate(yaml.safe_load(path.read_text())["graph"]["panel_error_model"])
+
+
 class GraphConfig(Section):
     """The fused estimate (beyond the paper): panel and ICP measurements weighed by their
     uncertainty in one factor graph (GTSAM), instead of ICP overriding the panel."""
 
+    # Panel factor sigmas: from the calibrated error model (default: the one `platoon-slam
+    # calibrate` fits for the default simulated laser and panel), or these constants if null.
+    panel_error_model: Optional[PanelErrorModel] = Field(default_factory=lambda: _default_panel_error_model())
     panel_sigma_m: Positive = 0.01  # per axis; the sand-pit benchmark measures 5 mm rigid, 2 cm swaying
     panel_sigma_deg: Positive = 0.5
     icp_information_scale: Positive = 0.05  # ICP's J^T J / sigma^2 ignores correlated errors: deflate it

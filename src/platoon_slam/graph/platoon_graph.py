@@ -19,6 +19,7 @@ import numpy as np
 
 from ..config import GraphConfig, ICPConfig
 from ..geometry import se2
+from ..platoon.error_model import panel_sigmas
 from ..registration.icp2d import icp2d
 
 log = logging.getLogger(__name__)
@@ -50,8 +51,11 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     the loop closures and the (2,2) covariance of the last lead position (world axes)."""
     L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    panel_noise = gtsam.noiseModel.Diagonal.Sigmas(
-        np.array([cfg.panel_sigma_m, cfg.panel_sigma_m, math.radians(cfg.panel_sigma_deg)]))
+
+    def panel_noise(T_follower_lead):
+        position, heading = panel_sigmas(cfg, T_follower_lead)
+        return gtsam.noiseModel.Diagonal.Sigmas(np.array([position, position, heading]))
+
     for t, c in enumerate(cycles):
         values.insert(L(t), _pose(c.T_world_lead))
         values.insert(F(t), _pose(c.T_world_follower))
@@ -59,11 +63,11 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     used_icp = 0
     for t, c in enumerate(cycles):
         if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
-            graph.add(gtsam.BetweenFactorPose2(F(t), L(t), _pose(c.T_F_L_2), panel_noise))
+            graph.add(gtsam.BetweenFactorPose2(F(t), L(t), _pose(c.T_F_L_2), panel_noise(c.T_F_L_2)))
         if t == 0:
             continue
         if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
-            graph.add(gtsam.BetweenFactorPose2(F(t - 1), L(t), _pose(c.T_F_L_1), panel_noise))
+            graph.add(gtsam.BetweenFactorPose2(F(t - 1), L(t), _pose(c.T_F_L_1), panel_noise(c.T_F_L_1)))
         if c.icp is not None and c.icp_used:
             info = cfg.icp_information_scale * c.icp.information
             noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.icp_cauchy),

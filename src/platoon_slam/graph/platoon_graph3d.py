@@ -20,6 +20,7 @@ import numpy as np
 
 from ..config import GraphConfig, ICPConfig
 from ..geometry import rotations, se3
+from ..platoon.error_model import panel_sigmas
 from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
 from .platoon_graph import LoopClosure, nearest_earlier, verify_slice_closure
@@ -57,9 +58,12 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
     """Add cycle t's variables (initial values: its 3D estimates) and factors; cycle t-1 must
     be in already. The same for the batch graph and, one cycle at a time, for iSAM2."""
     deg = math.radians
-    panel = gtsam.noiseModel.Diagonal.Sigmas(np.array(
-        [deg(cfg.panel_sigma_tilt_deg), deg(cfg.panel_sigma_tilt_deg), deg(cfg.panel_sigma_deg),
-         cfg.panel_sigma_m, cfg.panel_sigma_m, cfg.panel_sigma_z]))
+
+    def panel(T_follower_lead):
+        position, heading = panel_sigmas(cfg, T_follower_lead)
+        tilt = deg(cfg.panel_sigma_tilt_deg)
+        return gtsam.noiseModel.Diagonal.Sigmas(np.array([tilt, tilt, heading, position, position, cfg.panel_sigma_z]))
+
     loose = gtsam.noiseModel.Isotropic.Sigma(6, 0.5)
     c = cycles[t]
     values.insert(L(t), gtsam.Pose3(c.T3_world_lead))
@@ -78,14 +82,14 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
     if c.follower_roll_pitch is not None:
         graph.add(_attitude(F(t), BIAS["follower"], c.follower_roll_pitch, deg(cfg.imu_sigma_deg)))
     if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
-        graph.add(gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), panel))
+        graph.add(gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), panel(c.T_F_L_2)))
     else:  # the follower keeps its estimate relative to the lead, loosely
         rel = se3.inverse(c.T3_world_lead) @ c.T3_world_follower
         graph.add(gtsam.BetweenFactorPose3(L(t), F(t), gtsam.Pose3(rel), loose))
     if t == 0:
         return
     if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
-        graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel))
+        graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel(c.T_F_L_1)))
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
     if c.T_F_L_1 is None and not c.reg3d_used:

@@ -1,0 +1,68 @@
+"""The paper's sand-pit calibration (Sec. 4.2) in simulation: the lead stands still, the
+follower is placed around it and measures the lead's relative pose; the errors against ground
+truth give the panel error model the graph uses."""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..config import MappingConfig, PanelErrorModel, SimulationConfig
+from ..geometry import se2
+from ..io.bag_writer import BagRecorder
+from ..platoon import error_model
+from .simulator import PlatoonSimulator
+from .worlds import build_world
+
+SEPARATIONS = np.linspace(0.8, 3.2, 7)  # lead base to follower base (m)
+BEARINGS = np.radians(np.linspace(-45, 45, 7))  # where the follower stands, seen from the lead's rear
+
+
+def sand_pit_errors(cfg: SimulationConfig, placements: int, seed: int = 0,
+                    mapping: MappingConfig = MappingConfig(),
+                    progress: Callable[[], None] = lambda: None) -> np.ndarray:
+    """Rows (separation m, |relative heading| rad, position error m, heading error rad) over
+    7 separations x 7 bearings x ``placements`` (random heading, 5 degrees); NaN errors where
+    the panel was not found."""
+    from ..pipeline import PlatoonMapper
+
+    world = build_world(cfg.world, seed)
+    rng = np.random.default_rng(seed)
+    mapper = PlatoonMapper(mapping)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, BagRecorder(Path(tmp) / "pit.mcap") as rec:
+        sim = PlatoonSimulator(cfg, world, rec, np.random.SeedSequence(seed))
+        sim.place(0, 0.0, 0.0, 0.0, 0.0)
+        for sep in SEPARATIONS:
+            for bearing in BEARINGS:
+                for _ in range(placements):
+                    x, y = -sep * math.cos(bearing), -sep * math.sin(bearing)
+                    sim.place(1, x, y, math.atan2(-y, -x) + math.radians(rng.normal(0, 5)), 0.0)
+                    T = mapper.measure(sim.scan(1, 0.0), None)
+                    true = se2.inverse(se2.from_xytheta(*sim.true_pose2d(1))) @ se2.from_xytheta(*sim.true_pose2d(0))
+                    rho, theta = float(np.hypot(*true[:2, 2])), abs(float(se2.to_xytheta(true)[2]))
+                    if T is None:
+                        rows.append((rho, theta, np.nan, np.nan))
+                    else:
+                        e = se2.to_xytheta(se2.inverse(true) @ T)
+                        rows.append((rho, theta, math.hypot(e[0], e[1]), abs(e[2])))
+                    progress()
+    return np.array(rows)
+
+
+def fit_panel_error(rows: np.ndarray, order: int = 4) -> PanelErrorModel:
+    """The error model through the RMS errors of each grid cell (the placements at one
+    separation and bearing), found panels only."""
+    per_cell = len(rows) // (len(SEPARATIONS) * len(BEARINGS))
+    cells = rows.reshape(len(SEPARATIONS) * len(BEARINGS), per_cell, 4)
+    keep = [c[np.isfinite(c[:, 2])] for c in cells]
+    keep = [c for c in keep if len(c) >= 2]
+    rho = np.array([c[:, 0].mean() for c in keep])
+    theta = np.array([c[:, 1].mean() for c in keep])
+    position = np.array([math.sqrt(np.mean(c[:, 2] ** 2)) for c in keep])
+    heading = np.array([math.degrees(math.sqrt(np.mean(c[:, 3] ** 2))) for c in keep])
+    return error_model.fit(rho, theta, position, heading, order)
