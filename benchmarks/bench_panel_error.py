@@ -4,54 +4,20 @@ relative angle, for the laser noise settings (default: fitted to a real URG-04LX
     python benchmarks/bench_panel_error.py [--placements 5]
 
 The lead stands still; the follower is placed at 49 positions (7 separations x 7 bearings),
-each `--placements` times with a random heading, and measures the lead's relative pose.
+each `--placements` times with a random heading, and measures the lead's relative pose
+(simulation/calibration.py, which `platoon-slam calibrate` fits the graph's error model to).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from platoon_slam.config import MappingConfig, SimulationConfig, validate
-from platoon_slam.geometry import se2
-from platoon_slam.io.bag_writer import BagRecorder
-from platoon_slam.pipeline import PlatoonMapper
-from platoon_slam.simulation.simulator import PlatoonSimulator
-from platoon_slam.simulation.worlds import build_world
-
-SEPARATIONS = np.linspace(0.8, 3.2, 7)  # lead base to follower base (m)
-BEARINGS = np.radians(np.linspace(-45, 45, 7))  # where the follower stands, seen from the lead's rear
-
-
-def measure(cfg: SimulationConfig, placements: int, seed: int) -> np.ndarray:
-    world = build_world(cfg.world, seed)
-    rng = np.random.default_rng(seed)
-    mapper = PlatoonMapper(MappingConfig())
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp, BagRecorder(Path(tmp) / "pit.mcap") as rec:
-        sim = PlatoonSimulator(cfg, world, rec, np.random.SeedSequence(seed))
-        sim.place(0, 0.0, 0.0, 0.0, 0.0)
-        for sep in SEPARATIONS:
-            for bearing in BEARINGS:
-                for _ in range(placements):
-                    x, y = -sep * math.cos(bearing), -sep * math.sin(bearing)
-                    facing = math.atan2(-y, -x) + math.radians(rng.normal(0, 5))
-                    sim.place(1, x, y, facing, 0.0)
-                    scan = sim.scan(1, 0.0)
-                    T = mapper.measure(scan, None)
-                    true = se2.inverse(se2.from_xytheta(*sim.true_pose2d(1))) @ se2.from_xytheta(*sim.true_pose2d(0))
-                    rel_angle = abs(math.degrees(se2.to_xytheta(true)[2]))
-                    if T is None:
-                        rows.append((sep, rel_angle, np.nan, np.nan))
-                        continue
-                    e = se2.to_xytheta(se2.inverse(true) @ T)
-                    rows.append((sep, rel_angle, math.hypot(e[0], e[1]), abs(math.degrees(e[2]))))
-    return np.array(rows)
+from platoon_slam.config import validate
+from platoon_slam.simulation.calibration import BEARINGS, SEPARATIONS, sand_pit_errors
 
 
 def main() -> None:
@@ -70,7 +36,8 @@ def main() -> None:
                 ("laser 'percent' 3 % (the paper's sensor figure)", {"laser": {"noise": "percent", "noise_percent": 3.0}}))
     for label, extra in profiles:
         cfg = validate({"world": {"type": "sandpit"}, **extra})
-        rows = measure(cfg, args.placements, seed=0)
+        rows = sand_pit_errors(cfg, args.placements, seed=0)
+        rows[:, 1], rows[:, 3] = np.degrees(rows[:, 1]), np.degrees(rows[:, 3])
         for region, sel in (("< 2.5 m and < 30°", (rows[:, 0] < 2.5) & (rows[:, 1] < 30)),
                             ("all", np.ones(len(rows), bool))):
             r = rows[sel]

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from platoon_slam.config import GraphConfig
+from platoon_slam.config import GraphConfig, ICPConfig
 from platoon_slam.geometry import se2
 from platoon_slam.graph.platoon_graph import optimize_cycles
 from platoon_slam.pipeline import CycleEstimate
@@ -39,7 +39,7 @@ def test_along_a_straight_tube_the_panel_decides_and_across_icp_helps():
     icp_T = se2.from_xytheta(0.7, 0.0, 0.0)
     info = np.diag([1e-2, 1e6, 1e7])
     cycles = _cycles(lead, follower, icp_T, info, start_error=np.array([0.05, 0.03, 0.01]))
-    optimize_cycles(cycles, GraphConfig(panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0))
+    optimize_cycles(cycles, GraphConfig(panel_error_model=None, panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0))
     end = se2.to_xytheta(cycles[-1].T_world_lead)
     np.testing.assert_allclose(end, se2.to_xytheta(lead[-1]), atol=0.02)  # x from the panel, not ICP's 0.7 m steps
 
@@ -121,7 +121,7 @@ def test_reported_covariance_matches_monte_carlo():
     positions over many noisy realisations of the same run."""
     rng = np.random.default_rng(1)
     lead, follower = _straight_run(n=10)
-    cfg = GraphConfig(panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0, loop_closure=False)
+    cfg = GraphConfig(panel_error_model=None, panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0, loop_closure=False)
     icp_sigma = np.array([0.05, 0.005, math.radians(0.2)])  # weak along the axis
     icp_info = np.diag(1 / icp_sigma**2)
     panel_sigma = np.array([0.01, 0.01, math.radians(0.5)])
@@ -144,3 +144,32 @@ def test_reported_covariance_matches_monte_carlo():
     reported = np.mean(reported, axis=0)
     # 300 samples: the sample variances are within about 15 % of the truth.
     np.testing.assert_allclose(np.diag(sample), np.diag(reported), rtol=0.25)
+
+
+def _corridor_slice(rng, length=8.0, doors=(1.3, 4.1, 6.6)):
+    """A horizontal slice of a 2 m corridor along x with door recesses in one wall, 1 cm apart."""
+    x = np.arange(-length / 2, length / 2, 0.01)
+    left = np.column_stack([x, np.full_like(x, 1.0)])
+    for d in doors:  # recesses 15 cm deep, 0.9 m wide
+        inside = np.abs(x - (d - length / 2)) < 0.45
+        left[inside, 1] += 0.15
+    right = np.column_stack([x, np.full_like(x, -1.0)])
+    return np.vstack([left, right]) + rng.normal(0, 0.002, (2 * len(x), 2))
+
+
+def test_a_loop_closure_beyond_icp_reach_is_found_by_searching_the_uncertainty():
+    from platoon_slam.graph.platoon_graph import verify_slice_closure
+
+    rng = np.random.default_rng(0)
+    target = _corridor_slice(rng)
+    truth = se2.from_xytheta(0.2, 0.05, math.radians(1.0))
+    source = se2.transform_points(se2.inverse(truth), _corridor_slice(rng))
+    seed = truth @ se2.from_xytheta(0.8, -0.1, math.radians(2.5))  # the drifted estimate
+    cfg = GraphConfig()
+    _, ok, _ = verify_slice_closure(source, target, seed, cfg, ICPConfig())
+    assert not ok  # from the estimate alone ICP cannot reach it
+    res, ok, reason = verify_slice_closure(source, target, seed, cfg, ICPConfig(), (1.2, math.radians(4.0)))
+    assert ok, reason
+    err = se2.to_xytheta(se2.inverse(truth) @ res.T)
+    # Along the corridor only the door recesses' edges hold it; across, both walls do.
+    assert abs(err[0]) < 0.05 and abs(err[1]) < 0.01 and abs(err[2]) < math.radians(0.2)

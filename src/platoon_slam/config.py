@@ -428,7 +428,11 @@ class GraphConfig(Section):
     loop_min_fitness: Probability = 0.2  # the two scans may overlap only in part
     loop_max_rmse: Positive = 0.01  # m
     loop_max_step: Positive = 1e-3  # an ICP still creeping by less than this counts as settled
-    loop_max_rmse_3d: Positive = 0.02  # the 3D registration.s point-to-plane RMSE (m)
+    # Where the estimate's 3-sigma uncertainty is wider than ICP's reach, ICP also starts from a
+    # grid over it (this step, up to this radius) and the tightest settled result is taken.
+    loop_search_step: Positive = 0.25  # m
+    loop_search_max: Positive = 1.5  # m
+    loop_max_rmse_3d: Positive = 0.02  # the 3D registration's point-to-plane RMSE (m)
 
 
 class MappingConfig(Section):

@@ -85,7 +85,7 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     result = _optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
-        closures = _loop_closures(cycles, result, cfg, icp_cfg)
+        closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
         for lc in closures:
             if lc.accepted:
                 info = cfg.icp_information_scale * lc.information + 1e-9 * np.eye(3)
@@ -121,26 +121,76 @@ def nearest_earlier(positions: np.ndarray, t: int, cfg: GraphConfig) -> Optional
     return int(earlier[np.argmin(d)]) if d.min() <= cfg.loop_radius else None
 
 
-def verify_slice_closure(source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig):
+def verify_slice_closure(source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig,
+                         search: tuple[float, float] = (0.0, 0.0)):
     """ICP of one horizontal slice to an earlier one, and whether it is a closure: settled,
-    overlapping, tight and consistent with the estimate. Returns (result, accepted, reason)."""
+    overlapping, tight and consistent with the estimate. ``search`` is the estimate's 3-sigma
+    uncertainty (m, rad): where it is wider than ICP's reach, ICP also starts from a grid over
+    it and the tightest settled result is taken. Returns (result, accepted, reason)."""
+    reach = (max(2 * icp_cfg.max_correction, min(search[0], cfg.loop_search_max)),
+             max(math.radians(icp_cfg.max_correction_deg), search[1]))
     res = icp2d(source, target, seed, icp_cfg)
+    ok, reason = _judge(res, seed, cfg, reach)
+    if ok or reach[0] <= 2 * icp_cfg.max_correction:
+        return res, ok, reason
+    best = None
+    for start in _best_starts(source, target, seed, reach, cfg.loop_search_step, icp_cfg):
+        candidate = icp2d(source, target, start, icp_cfg)
+        if _judge(candidate, seed, cfg, reach)[0] and (best is None or candidate.rmse < best.rmse):
+            best = candidate
+    if best is None:
+        return res, False, reason + f" (also from {reach[0]:.2f} m around the estimate)"
+    return best, True, f"registered after a search {reach[0]:.2f} m around the estimate"
+
+
+def _judge(res, seed, cfg: GraphConfig, reach: tuple[float, float]) -> tuple[bool, str]:
     jump = se2.to_xytheta(se2.inverse(seed) @ res.T)
     if not (res.converged or res.last_step < cfg.loop_max_step):
-        return res, False, "did not converge"
+        return False, "did not converge"
     if res.fitness < cfg.loop_min_fitness:
-        return res, False, f"fitness {res.fitness:.2f}"
+        return False, f"fitness {res.fitness:.2f}"
     if res.rmse > cfg.loop_max_rmse:
-        return res, False, f"rmse {res.rmse:.3f} m"
-    if np.hypot(jump[0], jump[1]) > 2 * icp_cfg.max_correction or abs(jump[2]) > math.radians(icp_cfg.max_correction_deg):
-        return res, False, (f"inconsistent with the estimate by {np.hypot(jump[0], jump[1]):.2f} m, "
-                            f"{math.degrees(jump[2]):.1f} deg")
-    return res, True, "registered"
+        return False, f"rmse {res.rmse:.3f} m"
+    if np.hypot(jump[0], jump[1]) > reach[0] or abs(jump[2]) > reach[1]:
+        return False, (f"inconsistent with the estimate by {np.hypot(jump[0], jump[1]):.2f} m, "
+                       f"{math.degrees(jump[2]):.1f} deg")
+    return True, "registered"
 
 
-def _loop_closures(cycles, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
+def _best_starts(source, target, seed: np.ndarray, reach: tuple[float, float], step: float,
+                 icp_cfg: ICPConfig, keep: int = 5):
+    """Where to start ICP over the uncertainty: a grid (offsets ``step`` apart within the
+    radius, headings 2 degrees apart, at most 4 degrees either way), each start refined by a few
+    iterations of ICP on a third of the points; the ``keep`` tightest of those. Overlap alone
+    cannot rank them in a corridor, where every offset along the axis overlaps as well."""
+    offsets = np.arange(-reach[0], reach[0] + 1e-9, step)
+    turn = min(reach[1], math.radians(4.0))
+    turns = np.arange(-turn, turn + 1e-9, math.radians(2.0))
+    quick = icp_cfg.model_copy(update={"iterations": 8, "min_inliers": 10})
+    sparse = source[::3]
+    results = []
+    for dx in offsets:
+        for dy in offsets:
+            if math.hypot(dx, dy) > reach[0]:
+                continue
+            for dth in turns:
+                r = icp2d(sparse, target, seed @ se2.from_xytheta(dx, dy, dth), quick)
+                if r.fitness > 0.5 * icp_cfg.min_fitness:
+                    results.append((r.rmse, r.T))
+    results.sort(key=lambda item: item[0])
+    return [T for _, T in results[:keep]]
+
+
+def uncertainty(marginals, key, position: slice, heading: int) -> tuple[float, float]:
+    """3-sigma of a pose's position (largest axis, m) and heading (rad) from GTSAM marginals."""
+    cov = marginals.marginalCovariance(key)
+    return 3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[position, position])[-1], 0.0)), 3.0 * math.sqrt(cov[heading, heading])
+
+
+def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later scan against the nearest earlier one far enough back, verified by ICP."""
     L = lambda t: gtsam.symbol("l", t)  # noqa: E731
+    marginals = None  # computed when the first candidate needs them
     poses = [_matrix(result.atPose2(L(t))) for t in range(len(cycles))]
     xy = np.array([p[:2, 2] for p in poses])
     out = []
@@ -151,8 +201,10 @@ def _loop_closures(cycles, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list
         s = nearest_earlier(xy, t, cfg)
         if s is None or cycles[s].slice_ is None:
             continue
+        if marginals is None:
+            marginals = gtsam.Marginals(graph, result)
         res, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, se2.inverse(poses[s]) @ poses[t],
-                                               cfg, icp_cfg)
+                                               cfg, icp_cfg, uncertainty(marginals, L(t), slice(0, 2), 2))
         if ok:
             last_closed = t
         out.append(LoopClosure(s, t, ok, reason, res.T, res.information))

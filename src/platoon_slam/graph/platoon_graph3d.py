@@ -23,7 +23,7 @@ from ..geometry import rotations, se3
 from ..platoon.error_model import panel_sigmas
 from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
-from .platoon_graph import LoopClosure, nearest_earlier, verify_slice_closure
+from .platoon_graph import LoopClosure, nearest_earlier, uncertainty, verify_slice_closure
 
 log = logging.getLogger(__name__)
 L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))
@@ -134,7 +134,8 @@ class OnlineGraph3D:
         estimate = self.isam.calculateEstimate()
         if self.cfg.loop_closure and t - self._last_closed >= 3:
             poses = [estimate.atPose3(L(k)).matrix() for k in range(t + 1)]
-            lc = _closure_for(self.cycles, poses, t, self.cfg, self.icp_cfg)
+            lc = _closure_for(self.cycles, poses, t, self.cfg, self.icp_cfg,
+                              lambda k: uncertainty(self.isam, L(k), slice(3, 6), 2))
             if lc is not None:
                 self.closures.append(lc)
                 if lc.accepted:
@@ -155,7 +156,7 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
     result = _optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
-        closures = _loop_closures(cycles, result, cfg, icp_cfg)
+        closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
         for lc in closures:
             if lc.accepted:
                 graph.add(_closure_factor(lc, cfg))
@@ -177,26 +178,34 @@ def _optimize(graph, values):
     return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
-def _loop_closures(cycles, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
+def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
+    marginals = []  # computed when the first candidate needs them
+
+    def search(t):
+        if not marginals:
+            marginals.append(gtsam.Marginals(graph, result))
+        return uncertainty(marginals[0], L(t), slice(3, 6), 2)
+
     out = []
     last_closed = -np.inf
     for t in range(len(cycles)):
         if t - last_closed < 3:
             continue
-        lc = _closure_for(cycles, poses, t, cfg, icp_cfg)
+        lc = _closure_for(cycles, poses, t, cfg, icp_cfg, search)
         if lc is not None:
             out.append(lc)
             last_closed = t if lc.accepted else last_closed
     return out
 
 
-def _closure_for(cycles, poses, t: int, cfg: GraphConfig, icp_cfg: ICPConfig):
+def _closure_for(cycles, poses, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search):
     """The loop-closure candidate of cycle t, judged, or None when it has none. The horizontal
     slices are registered first, as in the 3-DoF graph: drift along a corridor is larger than
     the 3D registration's reach, and the dense slice sees the door frames and pillars that fix
-    it; the 3D registration, seeded with that, then adds height, roll and pitch."""
+    it; the 3D registration, seeded with that, then adds height, roll and pitch. ``search(t)``
+    gives the estimate's 3-sigma uncertainty there (m, rad)."""
     reg = cfg.registration
     xyz = np.array([p[:3, 3] for p in poses])
     if cycles[t].slice_ is None:
@@ -206,7 +215,7 @@ def _closure_for(cycles, poses, t: int, cfg: GraphConfig, icp_cfg: ICPConfig):
         return None
     level_s, level_t = _heading_frame(poses[s]), _heading_frame(poses[t])
     seed2 = planar(se3.inverse(level_s) @ level_t)
-    res2, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, seed2, cfg, icp_cfg)
+    res2, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, seed2, cfg, icp_cfg, search(t))
     T, information = lift(res2.T, 0.0, None), np.zeros((6, 6))
     if ok:
         corrected_t = level_s @ lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
