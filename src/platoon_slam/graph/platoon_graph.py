@@ -59,7 +59,7 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     for t, c in enumerate(cycles):
         values.insert(L(t), _pose(c.T_world_lead))
         values.insert(F(t), _pose(c.T_world_follower))
-    graph.add(gtsam.PriorFactorPose2(L(0), _pose(cycles[0].T_world_lead), gtsam.noiseModel.Constrained.All(3)))
+    graph.add(gtsam.PriorFactorPose2(L(0), _pose(cycles[0].T_world_lead), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))  # the gauge
     used_icp = 0
     for t, c in enumerate(cycles):
         if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
@@ -74,8 +74,9 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
                                                    gtsam.noiseModel.Gaussian.Information(info + 1e-9 * np.eye(3)))
             graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(c.icp.T), noise))
             used_icp += 1
-        if c.T_F_L_1 is None and not (c.icp is not None and c.icp_used):
-            # Nothing ties this cycle to the last: keep the dead-reckoned step, loosely.
+        if c.T_F_L_1 is None:
+            # Without the step-1 panel only ICP ties this cycle to the last, and its robust
+            # kernel may let go: keep the dead-reckoned step too, loosely.
             step = se2.inverse(cycles[t - 1].T_world_lead) @ c.T_world_lead
             graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(step), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
     for t, c in enumerate(cycles):  # a follower seen in neither step keeps its estimate, loosely
@@ -100,9 +101,46 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
         c.T_world_lead = _matrix(result.atPose2(L(t)))
         c.T_world_follower = _matrix(result.atPose2(F(t)))
     last = len(cycles) - 1
+    body = end_covariance(graph, result, L(last))
     R = cycles[last].T_world_lead[:2, :2]
-    body = gtsam.Marginals(graph, result).marginalCovariance(L(last))[:2, :2]  # tangent: [x, y, theta]
-    return closures, R @ body @ R.T
+    return closures, None if body is None else R @ body[:2, :2] @ R.T  # tangent: [x, y, theta]
+
+
+def marginals(graph, result) -> Optional[gtsam.Marginals]:
+    """GTSAM marginals at the optimum. Where a robust kernel has all but let go of the only
+    factors along some direction the system is too poorly conditioned to factor; then every
+    variable gets a weak prior (100 m, 100 rad), which caps the covariance of what the data do
+    not determine and leaves the rest as it is. None (logged) if even that fails."""
+    try:
+        return gtsam.Marginals(graph, result)
+    except RuntimeError:
+        pass
+    regularised = gtsam.NonlinearFactorGraph(graph)
+    for key in result.keys():
+        regularised.add(_weak_prior(result, key, 100.0))
+    try:
+        return gtsam.Marginals(regularised, result)
+    except RuntimeError as err:
+        log.warning("no covariances: %s", str(err).strip().splitlines()[0])
+        return None
+
+
+def _weak_prior(values: gtsam.Values, key: int, sigma: float):
+    """A prior at the variable's own value, whichever of our variable types it is."""
+    for get, prior, dim in (("atPose2", gtsam.PriorFactorPose2, 3), ("atPose3", gtsam.PriorFactorPose3, 6),
+                            ("atRot3", gtsam.PriorFactorRot3, 3)):
+        try:
+            value = getattr(values, get)(key)
+        except RuntimeError:
+            continue
+        return prior(key, value, gtsam.noiseModel.Isotropic.Sigma(dim, sigma))
+    raise TypeError(f"no prior for variable {gtsam.Symbol(key).string()}")
+
+
+def end_covariance(graph, result, key) -> Optional[np.ndarray]:
+    """The marginal covariance of one variable (None if there are no marginals)."""
+    m = marginals(graph, result)
+    return None if m is None else m.marginalCovariance(key)
 
 
 def _optimize(graph, values):
@@ -190,7 +228,7 @@ def uncertainty(marginals, key, position: slice, heading: int) -> tuple[float, f
 def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later scan against the nearest earlier one far enough back, verified by ICP."""
     L = lambda t: gtsam.symbol("l", t)  # noqa: E731
-    marginals = None  # computed when the first candidate needs them
+    computed = None  # the marginals, when the first candidate needs them
     poses = [_matrix(result.atPose2(L(t))) for t in range(len(cycles))]
     xy = np.array([p[:2, 2] for p in poses])
     out = []
@@ -201,10 +239,11 @@ def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) 
         s = nearest_earlier(xy, t, cfg)
         if s is None or cycles[s].slice_ is None:
             continue
-        if marginals is None:
-            marginals = gtsam.Marginals(graph, result)
+        if computed is None:
+            computed = [marginals(graph, result)]
+        search = (0.0, 0.0) if computed[0] is None else uncertainty(computed[0], L(t), slice(0, 2), 2)
         res, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, se2.inverse(poses[s]) @ poses[t],
-                                               cfg, icp_cfg, uncertainty(marginals, L(t), slice(0, 2), 2))
+                                               cfg, icp_cfg, search)
         if ok:
             last_closed = t
         out.append(LoopClosure(s, t, ok, reason, res.T, res.information))

@@ -23,7 +23,8 @@ from ..geometry import rotations, se3
 from ..platoon.error_model import panel_sigmas
 from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
-from .platoon_graph import LoopClosure, nearest_earlier, uncertainty, verify_slice_closure
+from .platoon_graph import (LoopClosure, end_covariance, marginals, nearest_earlier, uncertainty,
+                            verify_slice_closure)
 
 log = logging.getLogger(__name__)
 L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))
@@ -92,8 +93,9 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel(c.T_F_L_1)))
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
-    if c.T_F_L_1 is None and not c.reg3d_used:
-        # Nothing ties this cycle to the last: keep the dead-reckoned step, loosely.
+    if c.T_F_L_1 is None:
+        # Without the step-1 panel only the registration ties this cycle to the last, and its
+        # robust kernel may let go: keep the dead-reckoned step too, loosely.
         step = se3.inverse(cycles[t - 1].T3_world_lead) @ c.T3_world_lead
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), loose))
 
@@ -168,8 +170,8 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
         c.set_pose3(result.atPose3(L(t)).matrix(), result.atPose3(F(t)).matrix())
     last = len(cycles) - 1
     R = result.atPose3(L(last)).rotation().matrix()
-    body = gtsam.Marginals(graph, result).marginalCovariance(L(last))[3:, 3:]  # tangent: [rot, trans]
-    return closures, R @ body @ R.T
+    body = end_covariance(graph, result, L(last))
+    return closures, None if body is None else R @ body[3:, 3:] @ R.T  # tangent: [rot, trans]
 
 
 def _optimize(graph, values):
@@ -181,12 +183,12 @@ def _optimize(graph, values):
 def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
-    marginals = []  # computed when the first candidate needs them
+    computed = []  # the marginals, when the first candidate needs them
 
     def search(t):
-        if not marginals:
-            marginals.append(gtsam.Marginals(graph, result))
-        return uncertainty(marginals[0], L(t), slice(3, 6), 2)
+        if not computed:
+            computed.append(marginals(graph, result))
+        return (0.0, 0.0) if computed[0] is None else uncertainty(computed[0], L(t), slice(3, 6), 2)
 
     out = []
     last_closed = -np.inf
