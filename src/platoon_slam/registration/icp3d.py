@@ -5,10 +5,11 @@ A tilt sweep is a stack of scan lines 5 degrees apart: 13 cm between lines at 1.
 neighbours then describe the line, not the surface, and since the lines sit at the same place
 relative to the robot in every sweep, GICP pulls consecutive sweeps toward zero motion: in the
 32 m tube small_gicp's GICP shortened each 0.85 m step by 3 cm (6 mm at best with 40
-neighbours on 5 cm voxels), where the 2D slice ICP is unbiased. So the default here is our own
-point-to-plane ICP whose target normals come from every neighbour within a radius that spans
-several lines, and only where that neighbourhood is a surface (a line-shaped one gives no
-normal). small_gicp's GICP is the peer in the benchmarks (benchmarks/bench_peers.py).
+neighbours on 5 cm voxels), where the 2D slice ICP is unbiased. So this is a point-to-plane
+ICP whose target normals come from every neighbour within a radius that spans several lines,
+only where that neighbourhood is a surface (a line-shaped one gives no normal), and whose pairs
+must agree in normal (a wall point beside the sparse ceiling lines is no ceiling match).
+small_gicp's GICP is a peer in the benchmarks (benchmarks/peers.py).
 
 The information matrix is J^T J / sigma^2 of the point-to-plane residuals at the solution, with
 sigma from the residuals, in GTSAM's Pose3 tangent order [rotation (3), translation (3)] with
