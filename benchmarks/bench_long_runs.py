@@ -47,7 +47,11 @@ def run(args) -> list[dict]:
         simulate(validate({"seed": seed, **WORLDS[world_name]}), bag)
         for name, method in METHODS.items():
             t = time.perf_counter()
-            result = map_recording(bag, MappingConfig.model_validate(method))
+            try:
+                result = map_recording(bag, MappingConfig.model_validate(method))
+            except Exception as err:  # reported, not fatal to the table
+                print(f"{name} failed on {world_name} seed {seed}: {err}")
+                continue
             seconds = time.perf_counter() - t
             out = Path(tmp) / name.replace(" ", "_")
             write_outputs(result, out)
@@ -88,6 +92,8 @@ def main() -> None:
     for world in WORLDS:
         for method in METHODS:
             sel = [r for r in rows if r["world"] == world and r["method"] == method]
+            if not sel:
+                continue
             col = lambda k: _ms([r[k] for r in sel])  # noqa: E731
             dof, n = sel[0]["nees_dof"], len(sel)
             band = (f"{chi2.ppf(0.025, n * dof) / n:.2f} – {chi2.ppf(0.975, n * dof) / n:.2f}" if dof else "—")

@@ -58,7 +58,12 @@ def run_seed(args) -> list[dict]:
         simulate(validate(merge({"seed": seed, **WORLDS[world_name]}, profile)), bag)
         for name, method in METHODS.items():
             t = time.perf_counter()
-            result = map_recording(bag, MappingConfig.model_validate(merge(mapping, method)))
+            try:
+                result = map_recording(bag, MappingConfig.model_validate(merge(mapping, method)))
+            except Exception as err:  # reported in the table, not fatal to it
+                print(f"{name} failed on {world_name} seed {seed}: {err}")
+                rows.append({"world": world_name, "seed": seed, "method": name, "failed": True})
+                continue
             seconds = time.perf_counter() - t
             out = Path(tmp) / name.replace(" ", "_")
             write_outputs(result, out)
@@ -166,15 +171,17 @@ def main() -> None:
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for world in args.worlds:
         for method in [*METHODS, *PEERS]:
-            sel = [r for r in rows if r["world"] == world and r["method"] == method]
+            every = [r for r in rows if r["world"] == world and r["method"] == method]
+            sel = [r for r in every if not r.get("failed")]
             if not sel:
                 continue
+            failed = f" ({len(every) - len(sel)} of {len(every)} runs failed)" if len(every) > len(sel) else ""
             col = lambda k: _ms([r[k] for r in sel])  # noqa: E731
             per_cycle = f"{statistics.median(r['ms_per_cycle_first'] for r in sel):.0f} → {statistics.median(r['ms_per_cycle_last'] for r in sel):.0f}"
             print(f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | {col('rpe_m')} | "
                   f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('rectangle_error_m')} | "
                   f"{col('map_median_m')} | "
-                  f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')} |")
+                  f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')}{failed} |")
 
 
 if __name__ == "__main__":

@@ -15,3 +15,7 @@ class WorldError(PlatoonSlamError, ValueError):
 
 class RecordingError(PlatoonSlamError):
     """A recording cannot be written or read; the message names the file or topic."""
+
+
+class StartPanelMissing(RecordingError):
+    """The follower did not see the panel when mapping would start: its start pose is unknown."""

@@ -25,7 +25,7 @@ from . import mounts
 from .config import MappingConfig
 from .datasets import Recording
 from .datasets.cycles import Cycle, read_cycles
-from .errors import RecordingError
+from .errors import RecordingError, StartPanelMissing
 from .geometry import se2, se3
 from .mapping.point_map import PointMap, voxel_downsample
 from .platoon import estimator, panel
@@ -186,8 +186,8 @@ class PlatoonMapper:
         elif first:
             T_F_L = self.measure(cycle.panel_scan_2, None)
             if T_F_L is None:
-                raise RecordingError(f"cycle {cycle.index}: the panel is not in the follower's first scan; "
-                                     "the follower's start pose cannot be known")
+                raise StartPanelMissing(f"cycle {cycle.index}: the panel is not in the follower's first scan; "
+                                        "the follower's start pose cannot be known")
             m2 = T_F_L
             self._T_F_L_prime = T_F_L
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
@@ -346,13 +346,22 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     started = time.perf_counter()
     mapper = PlatoonMapper(cfg)
     result = MappingResult(cfg)
+    skipped = 0  # cycles before the follower first saw the panel
     with Recording(path) as rec:
         try:
             for cycle in read_cycles(rec, cfg.lead, cfg.follower):
                 if not cycle.sweep:
                     log.warning("cycle %d has no lead sweep; skipped", cycle.index)
                     continue
-                estimate = mapper.process(cycle)
+                try:
+                    estimate = mapper.process(cycle)
+                except StartPanelMissing as err:
+                    if result.cycles:
+                        raise
+                    # Documented fallback: the map starts at the first cycle the panel is seen.
+                    log.warning("%s; the map starts at a later cycle", err)
+                    skipped += 1
+                    continue
                 result.cycles.append(estimate)
                 on_cycle(estimate)
         except RecordingError as err:
@@ -361,6 +370,9 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
             # Keep what was mapped: the caller writes it and reports why the run stopped.
             result.stopped = str(err)
             log.error("mapping stopped after %d cycles: %s", len(result.cycles), err)
+    if not result.cycles and skipped:
+        raise RecordingError(f"{path}: the panel is not in the follower's first scan of any of {skipped} cycles; "
+                             "the follower's start pose cannot be known")
     if not result.cycles:
         raise RecordingError(f"{path}: no complete platoon cycle found")
     if cfg.method == "graph" and cfg.graph.dof == 6:
