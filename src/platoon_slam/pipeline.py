@@ -218,7 +218,7 @@ class PlatoonMapper:
         estimate = CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
                                  self.z, m1, m2, icp_result, used, 0.0,
                                  voxel_downsample(points_base, cfg.voxel) if graph else None,
-                                 slice_ if graph else None, (roll, pitch),
+                                 slice_ if graph else None, cycle.lead_roll_pitch,  # None: no IMU, no factor
                                  cycle.imu_roll_pitch.get(cfg.follower))
         if six_dof:
             self._register3d(estimate, points_base)
