@@ -1,13 +1,16 @@
 """The platoon as a 6-DoF factor graph (GTSAM Pose3), for tubes whose floor pitches.
 
-Variables: the lead's and the follower's Pose3 at every cycle. Factors:
-- panel measurements (Eqs. 1-4) as Pose3 between-factors: firm in the laser plane (x, y, yaw),
-  loose in height and relative roll/pitch, which a planar measurement cannot see;
-- point-to-plane ICP between consecutive lead sweeps with the information its point-to-plane residuals imply
+Variables: the lead's and the follower's Pose3 at every cycle, and each robot's IMU bias.
+Factors:
+- panel measurements (Eqs. 1-4) as Pose3 between-factors, sigmas from the panel error model:
+  firm in the laser plane (x, y, yaw), loose in height and relative roll/pitch, which a planar
+  measurement cannot see;
+- point-to-plane ICP between consecutive lead sweeps with the information its residuals imply
   (Cauchy kernel), so a featureless stretch constrains little along its axis;
-- IMU roll/pitch of each robot as attitude factors (gravity's direction in the body frame);
-- loop closures verified by 3D registration, as in the 3-DoF graph.
-The first lead pose is the map frame (its roll and pitch come from the IMU).
+- IMU roll/pitch of each robot through its constant bias (estimated);
+- loop closures, the slices first and then the sweeps in 3D.
+The map frame is the lead's first position and heading. Batch (Levenberg-Marquardt) or one
+cycle at a time (iSAM2, OnlineGraph3D); docs/method.md explains each choice.
 """
 
 from __future__ import annotations
