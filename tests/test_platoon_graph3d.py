@@ -119,3 +119,31 @@ def test_a_sloping_tube_in_6dof_where_the_planar_mode_cannot(tmp_path):
         errors[name] = (np.abs(metrics.vertical_errors(est, gt)).max(), metrics.end_error(est, gt))
     assert errors["6-DoF"][0] < 0.15 and errors["6-DoF"][1] < 0.3
     assert errors["planar"][0] > 2 * errors["6-DoF"][0] and errors["planar"][1] > 2 * errors["6-DoF"][1]
+
+
+def test_odometry_and_gyro_factors_bridge_a_cycle_without_panel_or_registration():
+    """Optional weak factors: where neither panel nor registration links two cycles, the wheel
+    distance and the gyro's turn carry the pose across (instead of the loose fallback alone)."""
+    rng = np.random.default_rng(0)
+    poses = _path(False, n=8)
+    cycles = _cycles(poses, 0.0, rng)
+    for t, c in enumerate(cycles[1:], start=1):
+        true_step = planar(se3.inverse(poses[t - 1]) @ poses[t])
+        c.dead_reckoned = {"lead": true_step @ se2_step(0.02, 0.0, 0.0)}  # 2 cm wheel error
+    gap = cycles[4]
+    gap.reg3d_used, gap.T_F_L_1 = False, None
+    gap.set_pose3(gap.T3_world_lead @ se3.from_xyz_rpy(0.4, 0.3, 0, 0, 0, 0.1), gap.T3_world_follower)
+    ends = {}
+    for on in (False, True):
+        graph, values = g3.build_graph(cycles, GraphConfig(odometry_factors=on, registration_information_scale=1.0))
+        result = g3._optimize(graph, values)
+        ends[on] = np.linalg.norm(result.atPose3(g3.L(7)).translation() - poses[7][:3, 3])
+    # The loose fallback still pulls toward the bad guess, but the gyro fixes the heading and
+    # the wheels most of the step.
+    assert ends[True] < 0.4 * ends[False]
+
+
+def se2_step(x, y, th):
+    from platoon_slam.geometry import se2
+
+    return se2.from_xytheta(x, y, th)

@@ -419,6 +419,11 @@ class GraphConfig(Section):
     registration_information_scale: Positive = 0.05  # as icp_information_scale, for the 3D registration
     imu_sigma_deg: Positive = 0.3  # roll/pitch noise per cycle
     imu_bias_sigma_deg: Positive = 0.5  # prior on each IMU's constant roll/pitch bias (estimated)
+    # Wheel odometry (distance) and gyro (turn) between cycles as weak factors (6-DoF graph):
+    # optional, never required; on sand the tracks slip 25 +- 10 %, hence the wide sigma.
+    odometry_factors: bool = False
+    odometry_sigma_fraction: Positive = 0.3  # of the distance travelled, per axis
+    gyro_sigma_deg: Positive = 0.5  # per cycle (the simulated yaw drift is 1 degree a minute)
     panel_sigma_z: Positive = 0.10  # the planar panel measurement says little about height (m)
     panel_sigma_tilt_deg: Positive = 5.0  # ... or about the robots' relative roll and pitch
     # Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one).

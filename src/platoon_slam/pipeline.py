@@ -55,6 +55,7 @@ class CycleEstimate:
     follower_roll_pitch: Optional[tuple[float, float]] = None
     reg3d: Optional[Registration3D] = None  # 6-DoF graph: 3D registration to the previous sweep
     reg3d_used: bool = False
+    dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
     T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
     T3_world_follower: Optional[np.ndarray] = None
 
@@ -210,6 +211,8 @@ class PlatoonMapper:
         self.T_world_follower = se2.normalize(self.T_world_follower)
         self._prev_pitch = pitch
         self._prev_slice = slice_
+        dead_reckoned = ({"lead": self._dead_reckoning(cycle, cfg.lead), "follower": self._dead_reckoning(cycle, cfg.follower)}
+                         if not first else {})
         self._prev_odom = dict(cycle.odometry)
         self._prev_yaw = dict(cycle.imu_yaw)
         graph = cfg.method == "graph"
@@ -220,6 +223,7 @@ class PlatoonMapper:
                                  voxel_downsample(points_base, cfg.voxel) if graph else None,
                                  slice_ if graph else None, cycle.lead_roll_pitch,  # None: no IMU, no factor
                                  cycle.imu_roll_pitch.get(cfg.follower))
+        estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         if six_dof:
             self._register3d(estimate, points_base)
         if self.online is not None:

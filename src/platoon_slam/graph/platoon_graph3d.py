@@ -96,11 +96,24 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel(c.T_F_L_1)))
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
+    if cfg.odometry_factors:
+        for robot, key in (("lead", L), ("follower", F)):
+            step = c.dead_reckoned.get(robot)
+            if step is not None:
+                graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), gtsam.Pose3(lift(step, 0.0, None)),
+                                                   _odometry_noise(cfg, step)))
     if c.T_F_L_1 is None:
         # Without the step-1 panel only the registration ties this cycle to the last, and its
         # robust kernel may let go: keep the dead-reckoned step too, loosely.
         step = se3.inverse(cycles[t - 1].T3_world_lead) @ c.T3_world_lead
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), loose))
+
+
+def _odometry_noise(cfg: GraphConfig, step: np.ndarray):
+    """Wheel distance (sigma a fraction of it), gyro turn; roll, pitch and height are the IMU's
+    and the registration's to say."""
+    along = cfg.odometry_sigma_fraction * float(np.hypot(*step[:2, 2])) + 0.01
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([0.2, 0.2, math.radians(cfg.gyro_sigma_deg), along, along, 0.5]))
 
 
 def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
