@@ -21,6 +21,8 @@ from pathlib import Path
 
 from scipy.stats import chi2
 
+from bench_methods import mean_std
+
 WORLDS = {
     "featureless 100 m": {"world": {"type": "lava-tube", "length": 110.0,
                                     "featureless": {"start": 5.0, "length": 100.0}}},
@@ -67,15 +69,6 @@ def run(args) -> list[dict]:
     return rows
 
 
-def _ms(values) -> str:
-    values = [v for v in values if v == v]
-    if not values:
-        return "—"
-    if len(values) == 1:
-        return f"{values[0]:.3f}"
-    return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, default=5)
@@ -94,7 +87,7 @@ def main() -> None:
             sel = [r for r in rows if r["world"] == world and r["method"] == method]
             if not sel:
                 continue
-            col = lambda k: _ms([r[k] for r in sel])  # noqa: E731
+            col = lambda k: mean_std([r[k] for r in sel])  # noqa: E731
             dof, n = sel[0]["nees_dof"], len(sel)
             band = (f"{chi2.ppf(0.025, n * dof) / n:.2f} – {chi2.ppf(0.975, n * dof) / n:.2f}" if dof else "—")
             nees = f"{statistics.mean(r['nees'] for r in sel):.2f} ({dof})" if dof else "—"

@@ -137,7 +137,8 @@ def run_peers(world_name, seed, bag) -> list[dict]:
     return rows
 
 
-def _ms(values) -> str:
+def mean_std(values) -> str:
+    """'mean ± std' of the finite values ('—' if none)."""
     values = [v for v in values if v == v]
     if not values:
         return "—"
@@ -176,7 +177,7 @@ def main() -> None:
             if not sel:
                 continue
             failed = f" ({len(every) - len(sel)} of {len(every)} runs failed)" if len(every) > len(sel) else ""
-            col = lambda k: _ms([r[k] for r in sel])  # noqa: E731
+            col = lambda k: mean_std([r[k] for r in sel])  # noqa: E731
             per_cycle = f"{statistics.median(r['ms_per_cycle_first'] for r in sel):.0f} → {statistics.median(r['ms_per_cycle_last'] for r in sel):.0f}"
             print(f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | {col('rpe_m')} | "
                   f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('rectangle_error_m')} | "

@@ -81,7 +81,7 @@ def test_imu_pitch_bias_is_estimated_where_the_heading_turns(turns):
     poses = _path(turns)
     bias = math.radians(-1.0)  # the IMU reads 1 degree nose-up on level ground
     graph, values = g3.build_graph(_cycles(poses, bias, rng), GraphConfig(registration_information_scale=1.0))
-    result = g3._optimize(graph, values)
+    result = g3.optimize(graph, values)
     z_end = result.atPose3(g3.L(len(poses) - 1)).translation()[2]
     estimated_bias = rotations.to_rpy(result.atRot3(g3.BIAS["lead"]).matrix())[1]
     if turns:
@@ -136,7 +136,7 @@ def test_odometry_and_gyro_factors_bridge_a_cycle_without_panel_or_registration(
     ends = {}
     for on in (False, True):
         graph, values = g3.build_graph(cycles, GraphConfig(odometry_factors=on, registration_information_scale=1.0))
-        result = g3._optimize(graph, values)
+        result = g3.optimize(graph, values)
         ends[on] = np.linalg.norm(result.atPose3(g3.L(7)).translation() - poses[7][:3, 3])
     # The loose fallback still pulls toward the bad guess, but the gyro fixes the heading and
     # the wheels most of the step.

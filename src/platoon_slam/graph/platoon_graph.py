@@ -83,7 +83,7 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
         if c.T_F_L_2 is None and (t + 1 >= len(cycles) or cycles[t + 1].T_F_L_1 is None):
             graph.add(gtsam.BetweenFactorPose2(L(t), F(t), _pose(se2.inverse(c.T_world_lead) @ c.T_world_follower),
                                                gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
-    result = _optimize(graph, values)
+    result = optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
         closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
@@ -94,7 +94,7 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
                                                        gtsam.noiseModel.Gaussian.Information(info))
                 graph.add(gtsam.BetweenFactorPose2(L(lc.earlier), L(lc.later), _pose(lc.T), noise))
         if any(lc.accepted for lc in closures):
-            result = _optimize(graph, result)
+            result = optimize(graph, result)
     log.info("platoon graph: %d cycles, %d factors (%d ICP), loop closures %d accepted of %d candidates",
              len(cycles), graph.size(), used_icp, sum(lc.accepted for lc in closures), len(closures))
     for t, c in enumerate(cycles):
@@ -143,7 +143,8 @@ def end_covariance(graph, result, key) -> Optional[np.ndarray]:
     return None if m is None else m.marginalCovariance(key)
 
 
-def _optimize(graph, values):
+def optimize(graph, values):
+    """Batch Levenberg-Marquardt."""
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(100)
     return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()

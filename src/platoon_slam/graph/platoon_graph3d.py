@@ -26,7 +26,7 @@ from ..geometry import rotations, se3
 from ..platoon.error_model import panel_sigmas
 from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
-from .platoon_graph import (LoopClosure, end_covariance, marginals, nearest_earlier, uncertainty,
+from .platoon_graph import (LoopClosure, end_covariance, marginals, nearest_earlier, optimize, uncertainty,
                             verify_slice_closure)
 
 log = logging.getLogger(__name__)
@@ -171,7 +171,7 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place).
     Returns the loop closures and the (3,3) covariance of the last lead position (world axes)."""
     graph, values = build_graph(cycles, cfg)
-    result = _optimize(graph, values)
+    result = optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
         closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
@@ -179,7 +179,7 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
             if lc.accepted:
                 graph.add(_closure_factor(lc, cfg))
         if any(lc.accepted for lc in closures):
-            result = _optimize(graph, result)
+            result = optimize(graph, result)
     log.info("6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
              len(cycles), graph.size(), sum(lc.accepted for lc in closures), len(closures))
     for t, c in enumerate(cycles):
@@ -188,12 +188,6 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
     R = result.atPose3(L(last)).rotation().matrix()
     body = end_covariance(graph, result, L(last))
     return closures, None if body is None else R @ body[3:, 3:] @ R.T  # tangent: [rot, trans]
-
-
-def _optimize(graph, values):
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(100)
-    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
 def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
