@@ -31,14 +31,14 @@ from platoon_slam.sensors import tilt_scan
 def lead_sweeps(bag, cfg: MappingConfig = MappingConfig()) -> tuple[np.ndarray, list[np.ndarray]]:
     """(stamps, sweeps in the lead's base frame with its own body cropped)."""
     T_base_tilt = mounts.T_base_tilt(cfg.platform)
-    p, m = cfg.platform, cfg.self_filter_margin
+    body = mounts.body_half_extents(cfg.platform, cfg.self_filter_margin)
     stamps, sweeps = [], []
     with Recording(bag) as rec:
         for cycle in read_cycles(rec, cfg.lead, cfg.follower):
             if not cycle.sweep:
                 continue
             points = tilt_scan.sweep_to_base(cycle.sweep, T_base_tilt)
-            sweeps.append(tilt_scan.crop_box(points, np.eye(4), (p.length / 2 + m, p.width / 2 + m, 1.0)))
+            sweeps.append(tilt_scan.crop_box(points, np.eye(4), body))
             stamps.append(cycle.stamp)
     return np.array(stamps), sweeps
 

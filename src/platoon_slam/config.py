@@ -6,6 +6,7 @@ rather than a silently ignored value.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
@@ -398,6 +399,12 @@ class PanelErrorModel(Section):
 
 
 def _default_panel_error_model() -> PanelErrorModel:
+    return _shipped_panel_error_model().model_copy(deep=True)  # each config its own copy
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_panel_error_model() -> PanelErrorModel:
+    """Read once: every MappingConfig() would otherwise read and validate the file again."""
     path = Path(__file__).parent / "data" / "panel_error_default.yaml"
     return PanelErrorModel.model_validate(yaml.safe_load(path.read_text())["graph"]["panel_error_model"])
 

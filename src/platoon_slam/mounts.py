@@ -27,3 +27,8 @@ def T_base_panel(panel: PanelConfig) -> np.ndarray:
 
 def T_base_imu(platform: PlatformConfig) -> np.ndarray:
     return se3.from_rt(np.eye(3), platform.imu_mount)
+
+
+def body_half_extents(platform: PlatformConfig, margin: float) -> tuple[float, float, float]:
+    """Half sizes of the box around a robot (base frame) whose returns are its own body."""
+    return (platform.length / 2 + margin, platform.width / 2 + margin, 1.0)

@@ -211,8 +211,10 @@ class PlatoonMapper:
         self.T_world_follower = se2.normalize(self.T_world_follower)
         self._prev_pitch = pitch
         self._prev_slice = slice_
-        dead_reckoned = ({"lead": self._dead_reckoning(cycle, cfg.lead), "follower": self._dead_reckoning(cycle, cfg.follower)}
-                         if not first else {})
+        dead_reckoned = {}  # only the graph's optional odometry factors use it
+        if six_dof and cfg.graph.odometry_factors and not first:
+            dead_reckoned = {"lead": self._dead_reckoning(cycle, cfg.lead),
+                             "follower": self._dead_reckoning(cycle, cfg.follower)}
         self._prev_odom = dict(cycle.odometry)
         self._prev_yaw = dict(cycle.imu_yaw)
         graph = cfg.method == "graph"
@@ -329,8 +331,8 @@ class PlatoonMapper:
 
     def _self_filter(self, points_base: np.ndarray) -> np.ndarray:
         """Drop returns from the lead's own body and panel and from the follower behind it."""
-        p, m = self.cfg.platform, self.cfg.self_filter_margin
-        half = (p.length / 2 + m, p.width / 2 + m, 1.0)
+        m = self.cfg.self_filter_margin
+        half = mounts.body_half_extents(self.cfg.platform, m)
         points_base = tilt_scan.crop_box(points_base, np.eye(4), half)
         panel_box = se3.from_rt(np.eye(3), (self.cfg.panel.offset_x, 0.0, 0.0))
         points_base = tilt_scan.crop_box(points_base, panel_box, (0.05 + m, self.cfg.panel.width / 2 + m, 1.0))

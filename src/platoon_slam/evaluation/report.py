@@ -121,8 +121,7 @@ def reference_length(rec: Recording, cfg: MappingConfig, lead: str, follower: st
     stamps, lead_gt = ground_truth_poses(rec, lead)
     follower_stamps, follower_gt = ground_truth_poses(rec, follower)
     T_base_tilt = mounts.T_base_tilt(cfg.platform)
-    p, m = cfg.platform, cfg.self_filter_margin
-    body = (p.length / 2 + m, p.width / 2 + m, 1.0)
+    body = mounts.body_half_extents(cfg.platform, cfg.self_filter_margin)
     reference, path = PointMap(cfg.voxel), []
     for cycle in read_cycles(rec, cfg.lead, cfg.follower):
         if not cycle.sweep:

@@ -23,6 +23,8 @@ from ..platoon.error_model import panel_sigmas
 from ..registration.icp2d import icp2d
 
 log = logging.getLogger(__name__)
+L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))  # lead, follower at cycle t
+CLOSURE_SPACING = 3  # after an accepted loop closure, the next candidate at least this many cycles on
 
 
 def _pose(T: np.ndarray) -> gtsam.Pose2:
@@ -49,7 +51,6 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     """Replace each cycle's lead and follower poses by the graph's optimum (in place); with
     loop closure, optimise, look for closures near the optimum, and optimise again. Returns
     the loop closures and the (2,2) covariance of the last lead position (world axes)."""
-    L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
 
     def panel_noise(T_follower_lead):
@@ -69,9 +70,7 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
         if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
             graph.add(gtsam.BetweenFactorPose2(F(t - 1), L(t), _pose(c.T_F_L_1), panel_noise(c.T_F_L_1)))
         if c.icp is not None and c.icp_used:
-            info = cfg.icp_information_scale * c.icp.information
-            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.icp_cauchy),
-                                                   gtsam.noiseModel.Gaussian.Information(info + 1e-9 * np.eye(3)))
+            noise = robust_noise(c.icp.information, cfg.icp_information_scale, cfg.icp_cauchy)
             graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(c.icp.T), noise))
             used_icp += 1
         if c.T_F_L_1 is None:
@@ -87,14 +86,9 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
         closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
-        for lc in closures:
-            if lc.accepted:
-                info = cfg.icp_information_scale * lc.information + 1e-9 * np.eye(3)
-                noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.icp_cauchy),
-                                                       gtsam.noiseModel.Gaussian.Information(info))
-                graph.add(gtsam.BetweenFactorPose2(L(lc.earlier), L(lc.later), _pose(lc.T), noise))
-        if any(lc.accepted for lc in closures):
-            result = optimize(graph, result)
+        result = close_loops(graph, result, closures, lambda lc: gtsam.BetweenFactorPose2(
+            L(lc.earlier), L(lc.later), _pose(lc.T),
+            robust_noise(lc.information, cfg.icp_information_scale, cfg.icp_cauchy)))
     log.info("platoon graph: %d cycles, %d factors (%d ICP), loop closures %d accepted of %d candidates",
              len(cycles), graph.size(), used_icp, sum(lc.accepted for lc in closures), len(closures))
     for t, c in enumerate(cycles):
@@ -104,6 +98,49 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     body = end_covariance(graph, result, L(last))
     R = cycles[last].T_world_lead[:2, :2]
     return closures, None if body is None else R @ body[:2, :2] @ R.T  # tangent: [x, y, theta]
+
+
+def robust_noise(information: np.ndarray, scale: float, cauchy: float):
+    """A registration's information, deflated by ``scale`` (J^T J / sigma^2 treats correlated
+    residuals as independent), under a Cauchy kernel so that a wrong match barely pulls."""
+    info = scale * information + 1e-9 * np.eye(len(information))
+    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cauchy),
+                                          gtsam.noiseModel.Gaussian.Information(info))
+
+
+def close_loops(graph, result, closures: list[LoopClosure], factor):
+    """Add ``factor(lc)`` for every accepted closure and optimise again from ``result``."""
+    accepted = [lc for lc in closures if lc.accepted]
+    for lc in accepted:
+        graph.add(factor(lc))
+    return optimize(graph, result) if accepted else result
+
+
+def closures_along(count: int, closure_for) -> list[LoopClosure]:
+    """``closure_for(t)`` (a judged LoopClosure, or None without a candidate) for each cycle t,
+    skipping the cycles just after an accepted one."""
+    out, last_closed = [], -np.inf
+    for t in range(count):
+        if t - last_closed < CLOSURE_SPACING:
+            continue
+        lc = closure_for(t)
+        if lc is not None:
+            out.append(lc)
+            last_closed = t if lc.accepted else last_closed
+    return out
+
+
+def lazy_uncertainty(graph, result, position: slice, heading: int):
+    """``search(key)``: the 3-sigma uncertainty of a pose (see ``uncertainty``), with the
+    marginals computed when first asked for; (0, 0) where there are none."""
+    computed = []
+
+    def search(key) -> tuple[float, float]:
+        if not computed:
+            computed.append(marginals(graph, result))
+        return (0.0, 0.0) if computed[0] is None else uncertainty(computed[0], key, position, heading)
+
+    return search
 
 
 def marginals(graph, result) -> Optional[gtsam.Marginals]:
@@ -228,25 +265,19 @@ def uncertainty(marginals, key, position: slice, heading: int) -> tuple[float, f
 
 def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later scan against the nearest earlier one far enough back, verified by ICP."""
-    L = lambda t: gtsam.symbol("l", t)  # noqa: E731
-    computed = None  # the marginals, when the first candidate needs them
     poses = [_matrix(result.atPose2(L(t))) for t in range(len(cycles))]
     xy = np.array([p[:2, 2] for p in poses])
-    out = []
-    last_closed = -np.inf
-    for t in range(len(cycles)):
-        if cycles[t].slice_ is None or t - last_closed < 3:
-            continue
+    search = lazy_uncertainty(graph, result, slice(0, 2), 2)
+
+    def closure_for(t: int) -> Optional[LoopClosure]:
+        if cycles[t].slice_ is None:
+            return None
         s = nearest_earlier(xy, t, cfg)
         if s is None or cycles[s].slice_ is None:
-            continue
-        if computed is None:
-            computed = [marginals(graph, result)]
-        search = (0.0, 0.0) if computed[0] is None else uncertainty(computed[0], L(t), slice(0, 2), 2)
+            return None
         res, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, se2.inverse(poses[s]) @ poses[t],
-                                               cfg, icp_cfg, search)
-        if ok:
-            last_closed = t
-        out.append(LoopClosure(s, t, ok, reason, res.T, res.information))
+                                               cfg, icp_cfg, search(L(t)))
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
-    return out
+        return LoopClosure(s, t, ok, reason, res.T, res.information)
+
+    return closures_along(len(cycles), closure_for)

@@ -26,18 +26,16 @@ from ..geometry import rotations, se3
 from ..platoon.error_model import panel_sigmas
 from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
-from .platoon_graph import (LoopClosure, end_covariance, marginals, nearest_earlier, optimize, uncertainty,
+from .platoon_graph import (CLOSURE_SPACING, F, L, LoopClosure, close_loops, closures_along, end_covariance,
+                            lazy_uncertainty, nearest_earlier, optimize, robust_noise, uncertainty,
                             verify_slice_closure)
 
 log = logging.getLogger(__name__)
-L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))
 BIAS = {"lead": gtsam.symbol("b", 0), "follower": gtsam.symbol("b", 1)}  # each robot's IMU
 
 
 def _robust(cfg: GraphConfig, information: np.ndarray):
-    info = cfg.registration_information_scale * information + 1e-9 * np.eye(6)
-    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.icp_cauchy),
-                                          gtsam.noiseModel.Gaussian.Information(info))
+    return robust_noise(information, cfg.registration_information_scale, cfg.icp_cauchy)
 
 
 def _attitude(pose_key, bias_key, roll_pitch, sigma: float) -> gtsam.CustomFactor:
@@ -150,10 +148,10 @@ class OnlineGraph3D:
         add_cycle(graph, values, self.cycles, t, self.cfg)
         self.isam.update(graph, values)
         estimate = self.isam.calculateEstimate()
-        if self.cfg.loop_closure and t - self._last_closed >= 3:
+        if self.cfg.loop_closure and t - self._last_closed >= CLOSURE_SPACING:
             poses = [estimate.atPose3(L(k)).matrix() for k in range(t + 1)]
-            lc = _closure_for(self.cycles, poses, t, self.cfg, self.icp_cfg,
-                              lambda k: uncertainty(self.isam, L(k), slice(3, 6), 2))
+            lc = _closure_for(self.cycles, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg, self.icp_cfg,
+                              lambda key: uncertainty(self.isam, key, slice(3, 6), 2))
             if lc is not None:
                 self.closures.append(lc)
                 if lc.accepted:
@@ -175,11 +173,7 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
         closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
-        for lc in closures:
-            if lc.accepted:
-                graph.add(_closure_factor(lc, cfg))
-        if any(lc.accepted for lc in closures):
-            result = optimize(graph, result)
+        result = close_loops(graph, result, closures, lambda lc: _closure_factor(lc, cfg))
     log.info("6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
              len(cycles), graph.size(), sum(lc.accepted for lc in closures), len(closures))
     for t, c in enumerate(cycles):
@@ -193,41 +187,26 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
 def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
-    computed = []  # the marginals, when the first candidate needs them
-
-    def search(t):
-        if not computed:
-            computed.append(marginals(graph, result))
-        return (0.0, 0.0) if computed[0] is None else uncertainty(computed[0], L(t), slice(3, 6), 2)
-
-    out = []
-    last_closed = -np.inf
-    for t in range(len(cycles)):
-        if t - last_closed < 3:
-            continue
-        lc = _closure_for(cycles, poses, t, cfg, icp_cfg, search)
-        if lc is not None:
-            out.append(lc)
-            last_closed = t if lc.accepted else last_closed
-    return out
+    positions = np.array([p[:3, 3] for p in poses])
+    search = lazy_uncertainty(graph, result, slice(3, 6), 2)
+    return closures_along(len(cycles), lambda t: _closure_for(cycles, poses, positions, t, cfg, icp_cfg, search))
 
 
-def _closure_for(cycles, poses, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search):
+def _closure_for(cycles, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search):
     """The loop-closure candidate of cycle t, judged, or None when it has none. The horizontal
     slices are registered first, as in the 3-DoF graph: drift along a corridor is larger than
     the 3D registration's reach, and the dense slice sees the door frames and pillars that fix
-    it; the 3D registration, seeded with that, then adds height, roll and pitch. ``search(t)``
-    gives the estimate's 3-sigma uncertainty there (m, rad)."""
+    it; the 3D registration, seeded with that, then adds height, roll and pitch. ``search(key)``
+    gives the estimate's 3-sigma uncertainty of a pose (m, rad)."""
     reg = cfg.registration
-    xyz = np.array([p[:3, 3] for p in poses])
     if cycles[t].slice_ is None:
         return None
-    s = nearest_earlier(xyz, t, cfg)
+    s = nearest_earlier(positions, t, cfg)
     if s is None or cycles[s].slice_ is None:
         return None
     level_s, level_t = _heading_frame(poses[s]), _heading_frame(poses[t])
     seed2 = planar(se3.inverse(level_s) @ level_t)
-    res2, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, seed2, cfg, icp_cfg, search(t))
+    res2, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, seed2, cfg, icp_cfg, search(L(t)))
     T, information = lift(res2.T, 0.0, None), np.zeros((6, 6))
     if ok:
         corrected_t = level_s @ lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
