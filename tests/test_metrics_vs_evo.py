@@ -94,3 +94,34 @@ def test_rectangle_sides_of_the_true_hallway():
     for turn in (0.0, 1.5):
         sides = metrics.rectangle_sides(se3.transform_points(se3.from_xyz_rpy(3, -2, 0, 0, 0, np.radians(turn)), points))
         np.testing.assert_allclose(sides, (21.96, 17.86), atol=0.01)
+
+
+def test_closest_points_lie_on_the_surface_at_their_distance():
+    import trimesh
+
+    box = trimesh.creation.box(extents=(2.0, 1.0, 0.5))
+    pts = np.random.default_rng(3).uniform(-1.5, 1.5, (500, 3))
+    d, closest, _ = metrics.Surface(box).nearest(pts)
+    np.testing.assert_allclose(np.linalg.norm(pts - closest, axis=1), d, atol=1e-12)
+    np.testing.assert_allclose(metrics.surface_distances(closest, box), 0.0, atol=1e-9)
+
+
+def test_align_to_surface_undoes_a_rigid_displacement():
+    import math
+
+    import trimesh
+
+    # Points on an asymmetric box's faces, moved by 3 degrees and 8 cm: the fit finds the inverse.
+    half = np.array([1.5, 1.0, 0.5])
+    box = trimesh.creation.box(extents=2 * half)
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-half, half, (20000, 3))
+    axis = rng.integers(0, 3, len(pts))
+    pts[np.arange(len(pts)), axis] = half[axis] * rng.choice([-1.0, 1.0], len(pts))
+    moved_by = se3.from_xyz_rpy(0.05, -0.06, 0.02, math.radians(1.0), math.radians(-2.0), math.radians(3.0))
+    moved = se3.transform_points(moved_by, pts)
+    surface = metrics.Surface(box)
+    assert np.median(surface.nearest(moved)[0]) > 0.01
+    fitted = metrics.align_to_surface(moved, surface)
+    np.testing.assert_allclose(fitted @ moved_by, np.eye(4), atol=1e-4)
+    assert np.median(surface.nearest(se3.transform_points(fitted, moved))[0]) < 1e-4

@@ -147,3 +147,35 @@ def se2_step(x, y, th):
     from platoon_slam.geometry import se2
 
     return se2.from_xytheta(x, y, th)
+
+
+def test_ground_contact_zero_on_an_arc_and_jacobians_match():
+    # Two poses on a vertical circular arc (a floor curving up by 4 degrees over the step),
+    # heading along it and pitched with it: the chord is perpendicular to the mean normal.
+    r = 12.0
+    poses = []
+    for a in (0.0, math.radians(4.0)):
+        x, z = r * math.sin(a), r * (1.0 - math.cos(a))
+        poses.append(gtsam.Pose3(se3.from_xyz_rpy(x, 0.0, z, 0.0, -a, 0.0)))  # nose up: negative pitch
+    factor = g3._ground_contact(1, 2, 0.02)
+
+    def error(p1, p2):
+        v = gtsam.Values()
+        v.insert(1, p1)
+        v.insert(2, p2)
+        return factor.unwhitenedError(v)
+
+    np.testing.assert_allclose(error(*poses), 0.0, atol=1e-12)
+    # Lifting the second pose by 5 cm is an error of about 5 cm.
+    lifted = gtsam.Pose3(poses[1].rotation(), poses[1].translation() + np.array([0.0, 0.0, 0.05]))
+    assert error(poses[0], lifted)[0] == pytest.approx(0.05, abs=1e-3)
+    # Analytic Jacobians against numerical ones at a generic pair.
+    p1 = gtsam.Pose3(se3.from_xyz_rpy(1.0, 2.0, 0.3, 0.1, -0.2, 0.7))
+    p2 = gtsam.Pose3(se3.from_xyz_rpy(1.8, 2.4, 0.1, -0.05, 0.15, 0.9))
+    values = gtsam.Values()
+    values.insert(1, p1)
+    values.insert(2, p2)
+    jacobians = factor.linearize(values).jacobian()[0] * 0.02  # whitened: undo the 1/sigma
+    J1 = _numerical_jacobian(lambda p: error(p, p2), p1, lambda p, d: p.retract(d), 6)
+    J2 = _numerical_jacobian(lambda p: error(p1, p), p2, lambda p, d: p.retract(d), 6)
+    np.testing.assert_allclose(jacobians, np.hstack([J1, J2]), atol=1e-6)

@@ -424,7 +424,13 @@ class GraphConfig(Section):
     dof: Literal[3, 6] = 6
     registration: Registration3DConfig = Field(default_factory=Registration3DConfig)
     registration_information_scale: Positive = 0.05  # as icp_information_scale, for the 3D registration
-    imu_sigma_deg: Positive = 0.3  # roll/pitch noise per cycle
+    imu_sigma_deg: Positive = 0.3  # roll/pitch noise of one IMU reading
+    # Both robots stand still during the sweep: the median of its n readings is good to
+    # 1.25 sigma / sqrt(n), but no better than this floor (vibration, correlated noise).
+    imu_sigma_floor_deg: Positive = 0.05
+    # Each robot's step between cycles is perpendicular to its mean floor normal, to within
+    # the floor's roughness under the tracks (m).
+    ground_sigma_m: Positive = 0.02
     imu_bias_sigma_deg: Positive = 0.5  # prior on each IMU's constant roll/pitch bias (estimated)
     # Wheel odometry (distance) and gyro (turn) between cycles as weak factors (6-DoF graph):
     # optional, never required; on sand the tracks slip 25 +- 10 %, hence the wide sigma.

@@ -53,6 +53,7 @@ class CycleEstimate:
     slice_: Optional[np.ndarray] = None  # graph only: the horizontal slice in the lead's levelled frame
     roll_pitch: Optional[tuple[float, float]] = None  # the lead's IMU during the sweep
     follower_roll_pitch: Optional[tuple[float, float]] = None
+    imu_samples: dict = field(default_factory=dict)  # "lead"/"follower" -> IMU readings behind its roll/pitch
     reg3d: Optional[Registration3D] = None  # 6-DoF graph: 3D registration to the previous sweep
     reg3d_used: bool = False
     dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
@@ -224,7 +225,9 @@ class PlatoonMapper:
                                  self.z, m1, m2, icp_result, used, 0.0,
                                  voxel_downsample(points_base, cfg.voxel) if graph else None,
                                  slice_ if graph else None, cycle.lead_roll_pitch,  # None: no IMU, no factor
-                                 cycle.imu_roll_pitch.get(cfg.follower))
+                                 cycle.follower_roll_pitch,
+                                 {"lead": cycle.imu_samples.get(cfg.lead, 1),
+                                  "follower": cycle.imu_samples.get(cfg.follower, 1)})
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         if six_dof:
             self._register3d(estimate, points_base)

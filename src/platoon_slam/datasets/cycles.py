@@ -32,6 +32,8 @@ class Cycle:
     panel_scan_2: Optional[LaserScan] = None  # step 2: after the follower moved
     sweep: list[LaserScan] = field(default_factory=list)
     lead_roll_pitch: Optional[tuple[float, float]] = None  # median over the sweep
+    follower_roll_pitch: Optional[tuple[float, float]] = None  # median over the lead's sweep (it stands still)
+    imu_samples: dict[str, int] = field(default_factory=dict)  # IMU readings behind each median
     odometry: dict[str, np.ndarray] = field(default_factory=dict)  # [x, y, theta] per robot
     imu_yaw: dict[str, float] = field(default_factory=dict)  # each robot's IMU yaw (drifts)
     imu_roll_pitch: dict[str, tuple[float, float]] = field(default_factory=dict)  # when the sweep starts
@@ -66,11 +68,14 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
     tilt = {lead: (-np.inf, 0.0), follower: (-np.inf, 0.0)}  # (stamp, angle) last reported
     odom: dict = {}  # robot -> the latest odometry message, decoded only when a sweep starts
     imu: dict = {}  # robot -> the latest IMU message, likewise
-    rp = []
+    rp: dict[str, list] = {lead: [], follower: []}  # IMU roll/pitch during the lead's sweep
     state_topics = set(odom_topics) | set(imu_topics)
     for topic, t, lazy in rec.messages(wanted, lazy=True):
-        if topic in state_topics and not (topic == topics.imu(lead) and phase == "lead_3d_scan"):
-            (odom if topic in odom_topics else imu)[topic.split("/")[1]] = (t, lazy)
+        if topic in state_topics:
+            robot = topic.split("/")[1]
+            (odom if topic in odom_topics else imu)[robot] = (t, lazy)
+            if topic in imu_topics and phase == "lead_3d_scan" and cycle is not None:
+                rp[robot].append(_rpy(lazy.get())[:2])  # both robots stand still: average the noise
             continue
         msg = lazy.get()
         if topic == topics.PHASE:
@@ -84,20 +89,22 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                     fresh = {name: _rpy(m.get()) for name, (tm, m) in imu.items() if t - tm < MAX_AGE}
                     cycle.imu_yaw = {name: float(rpy[2]) for name, rpy in fresh.items()}
                     cycle.imu_roll_pitch = {name: (float(rpy[0]), float(rpy[1])) for name, rpy in fresh.items()}
-                    rp = []
+                    rp = {lead: [], follower: []}
             elif event["phase"] == "lead_3d_scan" and cycle is not None:
-                if rp:
-                    cycle.lead_roll_pitch = tuple(np.median(np.array(rp), axis=0))
+                cycle.imu_samples = {name: len(r) for name, r in rp.items() if r}
+                if rp[lead]:
+                    cycle.lead_roll_pitch = tuple(np.median(np.array(rp[lead]), axis=0))
+                if rp[follower]:
+                    cycle.follower_roll_pitch = tuple(np.median(np.array(rp[follower]), axis=0))
+                elif follower in cycle.imu_roll_pitch:
+                    cycle.follower_roll_pitch = cycle.imu_roll_pitch[follower]
+                    cycle.imu_samples[follower] = 1
                 yield cycle
                 phase = None
             else:
                 phase = None
         elif topic in (topics.tilt(lead), topics.tilt(follower)):
             tilt[topic.split("/")[1]] = (stamp_seconds(msg.header), float(msg.position[0]))
-        elif topic == topics.imu(lead):  # during the lead's sweep: levelling
-            imu[lead] = (t, lazy)
-            if cycle is not None:
-                rp.append(_rpy(msg)[:2])
         elif cycle is None:
             continue
         elif topic == topics.scan(lead) and phase == "lead_3d_scan":

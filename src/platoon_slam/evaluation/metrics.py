@@ -84,29 +84,67 @@ def vertical_errors(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return (start_anchor(est, gt) @ est)[:, 2, 3] - gt[:, 2, 3]
 
 
-def surface_distances(points: np.ndarray, mesh: trimesh.Trimesh, candidates: int = 12,
-                      max_edge: float = 0.3) -> np.ndarray:
-    """Exact distance from each point to the nearest of the mesh's triangles.
+class Surface:
+    """A mesh prepared for exact nearest-point queries.
 
     Large triangles are first split to edges below ``max_edge``; candidate triangles are then
     the ``candidates`` nearest by centroid, and the exact point-triangle distance is taken over
     them. A point nearer than about ``max_edge`` to the surface gets its exact distance.
     """
-    if mesh.edges_unique_length.max() > max_edge:
-        verts, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=max_edge)
-        mesh = trimesh.Trimesh(verts, faces, process=False)
-    tris = mesh.triangles
-    tree = cKDTree(tris.mean(axis=1))
-    _, idx = tree.query(points, k=min(candidates, len(tris)))
-    best = np.full(len(points), np.inf)
-    for k in range(idx.shape[1]):
-        d = _point_triangle_distance(points, tris[idx[:, k]])
-        best = np.minimum(best, d)
-    return best
+
+    def __init__(self, mesh: trimesh.Trimesh, candidates: int = 12, max_edge: float = 0.3):
+        if mesh.edges_unique_length.max() > max_edge:
+            verts, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=max_edge)
+            mesh = trimesh.Trimesh(verts, faces, process=False)
+        self.triangles = mesh.triangles
+        self.normals = np.cross(self.triangles[:, 1] - self.triangles[:, 0], self.triangles[:, 2] - self.triangles[:, 0])
+        self.normals /= np.linalg.norm(self.normals, axis=1, keepdims=True)
+        self.candidates = min(candidates, len(self.triangles))
+        self.tree = cKDTree(self.triangles.mean(axis=1))
+
+    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distances (N,), closest surface points (N,3), their triangles' indices (N,))."""
+        _, idx = self.tree.query(points, k=self.candidates)
+        idx = idx.reshape(len(points), -1)
+        best, closest, face = np.full(len(points), np.inf), np.zeros_like(points), np.zeros(len(points), int)
+        for k in range(idx.shape[1]):
+            c = _closest_on_triangles(points, self.triangles[idx[:, k]])
+            d = np.linalg.norm(points - c, axis=1)
+            better = d < best
+            best[better], closest[better], face[better] = d[better], c[better], idx[better, k]
+        return best, closest, face
 
 
-def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Vectorised distance of points (N,3) to triangles (N,3,3) (Ericson, Real-Time Collision
+def surface_distances(points: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
+    """Exact distance from each point to the mesh's surface (see Surface)."""
+    return Surface(mesh).nearest(points)[0]
+
+
+def align_to_surface(points: np.ndarray, surface: Surface, iterations: int = 20,
+                     sample: int = 50_000, seed: int = 0) -> np.ndarray:
+    """T (4,4) moving ``points`` rigidly onto the surface (point-to-plane ICP against the
+    mesh's closest points, trimmed at 3 x the median distance): the map's shape error without
+    its drift as one rigid body, the way a map is compared with a survey (cloud-to-mesh
+    distances after fine registration)."""
+    rng = np.random.default_rng(seed)
+    sub = points[rng.choice(len(points), sample, replace=False)] if len(points) > sample else points
+    T = np.eye(4)
+    for _ in range(iterations):
+        moved = se3.transform_points(T, sub)
+        d, closest, face = surface.nearest(moved)
+        keep = d <= max(3.0 * np.median(d), 1e-4)
+        p, n = moved[keep], surface.normals[face[keep]]
+        J = np.hstack([np.cross(p, n), n])  # d(n.(R p + t))/d(rotation, translation) at zero
+        r = np.einsum("ij,ij->i", n, p - closest[keep])
+        delta = np.linalg.lstsq(J, -r, rcond=None)[0]
+        T = se3.from_rt(rotations.so3_exp(delta[:3]), delta[3:]) @ T
+        if np.linalg.norm(delta) < 1e-7:
+            break
+    return T
+
+
+def _closest_on_triangles(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Vectorised closest points of triangles (N,3,3) to points (N,3) (Ericson, Real-Time Collision
     Detection, 5.1.5: the closest point by Voronoi regions)."""
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     ab, ac, ap = b - a, c - a, p - a
@@ -137,7 +175,7 @@ def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
     closest[(d6 >= 0) & (d5 <= d6)] = c[(d6 >= 0) & (d5 <= d6)]
     closest[(d3 >= 0) & (d4 <= d3)] = b[(d3 >= 0) & (d4 <= d3)]
     closest[(d1 <= 0) & (d2 <= 0)] = a[(d1 <= 0) & (d2 <= 0)]
-    return np.linalg.norm(p - closest, axis=1)
+    return closest
 
 
 def length_along_path(points: np.ndarray, path: np.ndarray, corridor: float = 4.0) -> float:

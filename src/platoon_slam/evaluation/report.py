@@ -74,10 +74,15 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             report["world"] = {"name": world.name, "centreline_m": world.length}
             est, gt = pairs[lead]
             cloud = pointcloud.read_ply(cloud_path)
-            T = metrics.start_anchor(est, gt)  # the map in the world frame, anchored at the start
-            d = metrics.surface_distances(se3.transform_points(T, cloud), world.mesh)
-            report["map"] = {"points": len(cloud), "mean_m": float(d.mean()), "median_m": float(np.median(d)),
-                             "p95_m": float(np.percentile(d, 95))}
+            # The map in the world frame anchored at the start (its drift counts), and fitted
+            # onto the true surface as one rigid body (its shape alone).
+            placed = se3.transform_points(metrics.start_anchor(est, gt), cloud)
+            surface = metrics.Surface(world.mesh)
+            report["map"] = {"points": len(cloud), **_distance_stats(surface.nearest(placed)[0])}
+            fitted = metrics.align_to_surface(placed, surface)
+            report["map_fitted"] = {**_distance_stats(surface.nearest(se3.transform_points(fitted, placed))[0]),
+                                    "fit_m": float(np.linalg.norm(fitted[:3, 3])),
+                                    "fit_deg": float(np.degrees(np.linalg.norm(rotations.so3_log(fitted[:3, :3]))))}
             if world.name == "hallway":  # the paper's mapped rectangle (22.59 x 17.91 m)
                 true_sides = (world.spec["size_x"], world.spec["size_y"])
                 sides = metrics.rectangle_sides(cloud)
@@ -92,6 +97,10 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             report["world"] = {"name": world.name, "centreline_m": world.length}
     (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+def _distance_stats(d: np.ndarray) -> dict:
+    return {"mean_m": float(d.mean()), "median_m": float(np.median(d)), "p95_m": float(np.percentile(d, 95))}
 
 
 def _end_consistency(out_dir: Path, est: np.ndarray, gt: np.ndarray) -> dict:

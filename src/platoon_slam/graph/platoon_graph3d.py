@@ -22,7 +22,7 @@ import gtsam
 import numpy as np
 
 from ..config import GraphConfig, ICPConfig
-from ..geometry import rotations, se3
+from ..geometry import rotations, se2, se3
 from ..platoon.error_model import panel_sigmas
 from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
@@ -36,6 +36,13 @@ BIAS = {"lead": gtsam.symbol("b", 0), "follower": gtsam.symbol("b", 1)}  # each 
 
 def _robust(cfg: GraphConfig, information: np.ndarray):
     return robust_noise(information, cfg.registration_information_scale, cfg.icp_cauchy)
+
+
+def attitude_sigma(cfg: GraphConfig, samples: int) -> float:
+    """Roll/pitch noise (rad) of the median of ``samples`` IMU readings taken standing still:
+    1.25 sigma / sqrt(n) (the median's efficiency), floored for what averaging cannot remove."""
+    spread = cfg.imu_sigma_deg if samples < 3 else 1.2533 * cfg.imu_sigma_deg / math.sqrt(samples)
+    return math.radians(max(spread, cfg.imu_sigma_floor_deg))
 
 
 def _attitude(pose_key, bias_key, roll_pitch, sigma: float) -> gtsam.CustomFactor:
@@ -79,10 +86,9 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
         for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
             values.insert(key, gtsam.Rot3())
             graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
-    if c.roll_pitch is not None:
-        graph.add(_attitude(L(t), BIAS["lead"], c.roll_pitch, deg(cfg.imu_sigma_deg)))
-    if c.follower_roll_pitch is not None:
-        graph.add(_attitude(F(t), BIAS["follower"], c.follower_roll_pitch, deg(cfg.imu_sigma_deg)))
+    for robot, key, roll_pitch in (("lead", L, c.roll_pitch), ("follower", F, c.follower_roll_pitch)):
+        if roll_pitch is not None:
+            graph.add(_attitude(key(t), BIAS[robot], roll_pitch, attitude_sigma(cfg, c.imu_samples.get(robot, 1))))
     if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
         graph.add(gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), panel(c.T_F_L_2)))
     else:  # the follower keeps its estimate relative to the lead, loosely
@@ -94,6 +100,8 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel(c.T_F_L_1)))
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
+    for key in (L, F):
+        graph.add(_ground_contact(key(t - 1), key(t), cfg.ground_sigma_m))
     if cfg.odometry_factors:
         for robot, key in (("lead", L), ("follower", F)):
             step = c.dead_reckoned.get(robot)
@@ -112,6 +120,27 @@ def _odometry_noise(cfg: GraphConfig, step: np.ndarray):
     and the registration's to say."""
     along = cfg.odometry_sigma_fraction * float(np.hypot(*step[:2, 2])) + 0.01
     return gtsam.noiseModel.Diagonal.Sigmas(np.array([0.2, 0.2, math.radians(cfg.gyro_sigma_deg), along, along, 0.5]))
+
+
+def _ground_contact(key_1, key_2, sigma: float) -> gtsam.CustomFactor:
+    """A tracked robot drives on the floor: the chord between two of its poses is perpendicular
+    to the mean of their floor normals (their body z axes), exactly so on a circular arc.
+    This keeps the height continuous where no registration ties two sweeps together."""
+    e3 = np.array([0.0, 0.0, 1.0])
+
+    def error(factor, values, jacobians):
+        X1, X2 = values.atPose3(factor.keys()[0]), values.atPose3(factor.keys()[1])
+        R1, R2 = X1.rotation().matrix(), X2.rotation().matrix()
+        chord = X2.translation() - X1.translation()
+        s = R1 @ e3 + R2 @ e3
+        u = s / np.linalg.norm(s)
+        if jacobians is not None:  # right perturbations [w, v]: R exp(w), t + R v
+            du = chord @ (np.eye(3) - np.outer(u, u)) / np.linalg.norm(s)
+            jacobians[0] = np.hstack([-du @ R1 @ rotations.hat(e3), -u @ R1])[None, :]
+            jacobians[1] = np.hstack([-du @ R2 @ rotations.hat(e3), u @ R2])[None, :]
+        return np.array([u @ chord])
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, sigma), [key_1, key_2], error)
 
 
 def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
@@ -221,8 +250,28 @@ def _closure_for(cycles, poses, positions, t: int, cfg: GraphConfig, icp_cfg: IC
             reason, ok = f"3D registration fitness {res.fitness:.2f}, rmse {res.rmse:.3f} m", False
         elif moved_m > reg.max_correction or moved_deg > reg.max_correction_deg:
             reason, ok = f"3D registration {moved_m:.2f} m, {moved_deg:.1f} deg from the slices' result", False
+        if ok:
+            T, information = _slices_and_sweeps(res, res2, poses[s], poses[t])
     log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
     return LoopClosure(s, t, ok, reason, T, information)
+
+
+def _slices_and_sweeps(sweeps, slices, pose_s: np.ndarray, pose_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A closure as each registration measures it best: x, y and heading from the dense
+    horizontal slices, height, roll and pitch from the whole sweeps. Along a corridor the
+    sweeps' scan lines, 5 degrees apart, barely sample the door frames that fix the axis: on a
+    simulated hallway the 3D optimum lay 7 cm along it where the slices' was within 2 mm."""
+    tilt_s = se3.inverse(_heading_frame(pose_s)) @ pose_s  # each pose's roll and pitch
+    tilt_t = se3.inverse(_heading_frame(pose_t)) @ pose_t
+    between_headings = tilt_s @ sweeps.T @ se3.inverse(tilt_t)
+    x, y, yaw = se2.to_xytheta(slices.T)
+    roll, pitch, _ = rotations.to_rpy(between_headings[:3, :3])
+    between_headings = se3.from_xyz_rpy(x, y, between_headings[2, 3], roll, pitch, yaw)
+    information = np.zeros((6, 6))  # GTSAM's order: rotation (roll, pitch, yaw), translation
+    sweep_axes, slice_axes = [0, 1, 5], [3, 4, 2]  # roll, pitch, z; x, y, yaw
+    information[np.ix_(sweep_axes, sweep_axes)] = sweeps.information[np.ix_(sweep_axes, sweep_axes)]
+    information[np.ix_(slice_axes, slice_axes)] = slices.information
+    return se3.inverse(tilt_s) @ between_headings @ tilt_t, information
 
 
 def _heading_frame(pose: np.ndarray) -> np.ndarray:
