@@ -83,7 +83,8 @@ def _row(world, seed, method, lead, report, seconds, first, last) -> dict:
         "rpe_m": lead["rpe_1m_rmse_m"],
         "tube_length_error_m": length.get("error_m", float("nan")),
         "length_vs_reference_m": length.get("error_vs_reference_m", float("nan")),
-        "map_median_m": report["map"]["median_m"], "seconds": seconds,
+        "map_median_m": report["map"]["median_m"], "map_fitted_median_m": report["map_fitted"]["median_m"],
+        "seconds": seconds,
         "rectangle_error_m": (max(abs(e) for e in report["rectangle"]["error_m"]) if "rectangle" in report
                               else float("nan")),
         "ms_per_cycle_first": 1000 * first, "ms_per_cycle_last": 1000 * last,
@@ -92,12 +93,10 @@ def _row(world, seed, method, lead, report, seconds, first, last) -> dict:
 
 def run_peers(world_name, seed, bag) -> list[dict]:
     """KISS-ICP and small_gicp on the lead's sweeps, evaluated as our methods are."""
-    import numpy as np
-
     from platoon_slam.config import MappingConfig
     from platoon_slam.datasets import Recording
     from platoon_slam.evaluation import metrics
-    from platoon_slam.evaluation.report import (associate, ground_truth_poses, reference_length,
+    from platoon_slam.evaluation.report import (associate, ground_truth_poses, map_accuracy, reference_length,
                                                 trajectory_metrics, world_of)
     from platoon_slam.geometry import se3
     from platoon_slam.mapping.point_map import PointMap
@@ -124,9 +123,7 @@ def run_peers(world_name, seed, bag) -> list[dict]:
         for T, points in zip(poses, sweeps):
             cloud.add(se3.transform_points(T, points))
         cloud = cloud.points()
-        anchored = se3.transform_points(metrics.start_anchor(poses, gt), cloud)
-        d = metrics.surface_distances(anchored, world.mesh)
-        report = {"map": {"median_m": float(np.median(d))}}
+        report = map_accuracy(cloud, poses, gt, world)
         if world.name == "hallway":
             sides = metrics.rectangle_sides(cloud)
             report["rectangle"] = {"error_m": [sides[0] - world.spec["size_x"], sides[1] - world.spec["size_y"]]}
@@ -167,9 +164,9 @@ def main() -> None:
           f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mapping {args.mapping or 'default'}, "
           "mean ± std (lead robot)")
     print("\n| world | method | end error (m) | vertical max (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | "
-          "… vs same scans at true poses (m) | rectangle error (m) | map median (m) | map time (s) | "
+          "… vs same scans at true poses (m) | rectangle error (m) | map median (m) | … fitted (m) | map time (s) | "
           "ms/cycle first 10 → last 10 | target |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for world in args.worlds:
         for method in [*METHODS, *PEERS]:
             every = [r for r in rows if r["world"] == world and r["method"] == method]
@@ -181,7 +178,7 @@ def main() -> None:
             per_cycle = f"{statistics.median(r['ms_per_cycle_first'] for r in sel):.0f} → {statistics.median(r['ms_per_cycle_last'] for r in sel):.0f}"
             print(f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | {col('rpe_m')} | "
                   f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('rectangle_error_m')} | "
-                  f"{col('map_median_m')} | "
+                  f"{col('map_median_m')} | {col('map_fitted_median_m')} | "
                   f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')}{failed} |")
 
 

@@ -173,3 +173,14 @@ def test_a_loop_closure_beyond_icp_reach_is_found_by_searching_the_uncertainty()
     err = se2.to_xytheta(se2.inverse(truth) @ res.T)
     # Along the corridor only the door recesses' edges hold it; across, both walls do.
     assert abs(err[0]) < 0.05 and abs(err[1]) < 0.01 and abs(err[2]) < math.radians(0.2)
+
+
+def test_robust_noise_floor_adds_to_the_covariance():
+    from platoon_slam.graph.platoon_graph import robust_noise
+
+    information = np.diag([4e6, 1e4, 0.0])  # the third direction unconstrained
+    noise = robust_noise(information, 0.25, 2.0, floor=np.array([0.01, 0.01, 0.02]))
+    cov = np.linalg.inv(noise.noise().information())
+    # 1 / (0.25 * 4e6) + 0.01^2, 1 / (0.25 * 1e4) + 0.01^2; the free direction stays free.
+    np.testing.assert_allclose(np.diag(cov)[:2], [1e-6 + 1e-4, 4e-4 + 1e-4], rtol=1e-6)
+    assert cov[2, 2] > 1e6

@@ -179,3 +179,28 @@ def test_ground_contact_zero_on_an_arc_and_jacobians_match():
     J1 = _numerical_jacobian(lambda p: error(p, p2), p1, lambda p, d: p.retract(d), 6)
     J2 = _numerical_jacobian(lambda p: error(p1, p), p2, lambda p, d: p.retract(d), 6)
     np.testing.assert_allclose(jacobians, np.hstack([J1, J2]), atol=1e-6)
+
+
+def test_loop_closure_takes_the_plane_from_the_slices_and_the_rest_from_the_sweeps():
+    from platoon_slam.geometry import se2
+    from platoon_slam.registration.icp2d import ICPResult
+
+    pose_s = se3.from_xyz_rpy(2.0, 1.0, 0.3, 0.02, -0.03, 0.4)
+    pose_t = se3.from_xyz_rpy(2.6, 1.2, 0.35, -0.01, 0.04, 0.5)
+    truth = se3.inverse(pose_s) @ pose_t
+    heading = lambda p: se3.from_xyz_rpy(*p[:3, 3], 0.0, 0.0, rotations.to_rpy(p[:3, :3])[2])  # noqa: E731
+    between_headings = se3.inverse(heading(pose_s)) @ heading(pose_t)
+    tilt = lambda p: se3.inverse(heading(p)) @ p  # noqa: E731
+    # The sweeps slid 7 cm along x and turned 0.5 degrees about the vertical; the slices are
+    # exact in the plane.
+    slid = between_headings @ se3.from_xyz_rpy(0.07, 0.0, 0.0, 0.0, 0.0, math.radians(0.5))
+    sweeps_T = se3.inverse(tilt(pose_s)) @ slid @ tilt(pose_t)
+    slice_T = planar(between_headings)
+    info3, info2 = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) * 1e4, np.diag([7.0, 8.0, 9.0]) * 1e4
+    sweeps = Registration3D(sweeps_T, True, 10, 0.01, 1000, 0.8, info3)
+    slices = ICPResult(slice_T, True, 10, 0.005, 300, 0.9, info2)
+    T, information = g3._slices_and_sweeps(sweeps, slices, pose_s, pose_t)
+    np.testing.assert_allclose(T, truth, atol=1e-9)  # the slide and the turn are gone
+    # Roll, pitch, height keep the sweeps' information; x, y, heading take the slices'.
+    np.testing.assert_allclose(np.diag(information), [1e4, 2e4, 9e4, 7e4, 8e4, 6e4])
+    assert se2.to_xytheta(slice_T)[0] > 0.5  # a real step, not a trivial case

@@ -358,7 +358,7 @@ class Registration3DConfig(Section):
 
     voxel: Positive = 0.10  # source points (m)
     target_voxel: Positive = 0.05  # target points, whose normals need the denser cloud (m)
-    normal_radius: Positive = 0.30  # neighbours for a normal: wider than the gap between scan lines (m)
+    normal_radius: Positive = 0.50  # neighbours for a normal: wider than the gap between scan lines (m)
     min_planarity: Probability = 0.05  # middle / largest eigenvalue; below it the points form a line
     max_curvature: Probability = 1.0  # smallest eigenvalue / their sum; above it, an edge or corner
     max_normal_angle_deg: Annotated[float, Field(gt=0, le=90)] = 30.0  # a pair beyond it is two surfaces
@@ -444,6 +444,10 @@ class GraphConfig(Section):
     loop_radius: Positive = 2.0  # candidates: earlier lead poses this close in the estimate (m)
     loop_min_separation: Annotated[int, Field(ge=2)] = 15  # ... and at least this many cycles back
     loop_min_fitness: Probability = 0.2  # the two scans may overlap only in part
+    # Added to a closure's covariance: its registration's own bias, which no residual shows
+    # (accepted hallway closures were off by 2-22 mm and up to 0.18 degrees over 5 seeds).
+    loop_sigma_floor_m: Positive = 0.01
+    loop_sigma_floor_deg: Positive = 0.1
     loop_max_rmse: Positive = 0.01  # m
     loop_max_step: Positive = 1e-3  # an ICP still creeping by less than this counts as settled
     # Where the estimate's 3-sigma uncertainty is wider than ICP's reach, ICP also starts from a

@@ -74,15 +74,7 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             report["world"] = {"name": world.name, "centreline_m": world.length}
             est, gt = pairs[lead]
             cloud = pointcloud.read_ply(cloud_path)
-            # The map in the world frame anchored at the start (its drift counts), and fitted
-            # onto the true surface as one rigid body (its shape alone).
-            placed = se3.transform_points(metrics.start_anchor(est, gt), cloud)
-            surface = metrics.Surface(world.mesh)
-            report["map"] = {"points": len(cloud), **_distance_stats(surface.nearest(placed)[0])}
-            fitted = metrics.align_to_surface(placed, surface)
-            report["map_fitted"] = {**_distance_stats(surface.nearest(se3.transform_points(fitted, placed))[0]),
-                                    "fit_m": float(np.linalg.norm(fitted[:3, 3])),
-                                    "fit_deg": float(np.degrees(np.linalg.norm(rotations.so3_log(fitted[:3, :3]))))}
+            report.update(map_accuracy(cloud, est, gt, world))
             if world.name == "hallway":  # the paper's mapped rectangle (22.59 x 17.91 m)
                 true_sides = (world.spec["size_x"], world.spec["size_y"])
                 sides = metrics.rectangle_sides(cloud)
@@ -97,6 +89,18 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             report["world"] = {"name": world.name, "centreline_m": world.length}
     (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+def map_accuracy(cloud: np.ndarray, est: np.ndarray, gt: np.ndarray, world) -> dict:
+    """Distances of the map's points to the world's true surface: with the map anchored at the
+    true start ("map": its drift counts) and fitted onto the surface as one rigid body
+    ("map_fitted": its shape alone, as a map is compared with a survey)."""
+    placed = se3.transform_points(metrics.start_anchor(est, gt), cloud)
+    surface = metrics.Surface(world.mesh)
+    fitted = metrics.align_to_surface(placed, surface)
+    return {"map": {"points": len(cloud), **_distance_stats(surface.nearest(placed)[0])},
+            "map_fitted": {**_distance_stats(surface.nearest(se3.transform_points(fitted, placed))[0]),
+                           "fit_deg": float(np.degrees(np.linalg.norm(rotations.so3_log(fitted[:3, :3]))))}}
 
 
 def _distance_stats(d: np.ndarray) -> dict:

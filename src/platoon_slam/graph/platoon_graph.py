@@ -86,9 +86,10 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
         closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
+        floor = np.array([cfg.loop_sigma_floor_m, cfg.loop_sigma_floor_m, math.radians(cfg.loop_sigma_floor_deg)])
         result = close_loops(graph, result, closures, lambda lc: gtsam.BetweenFactorPose2(
             L(lc.earlier), L(lc.later), _pose(lc.T),
-            robust_noise(lc.information, cfg.icp_information_scale, cfg.icp_cauchy)))
+            robust_noise(lc.information, cfg.icp_information_scale, cfg.icp_cauchy, floor)))
     log.info("platoon graph: %d cycles, %d factors (%d ICP), loop closures %d accepted of %d candidates",
              len(cycles), graph.size(), used_icp, sum(lc.accepted for lc in closures), len(closures))
     for t, c in enumerate(cycles):
@@ -100,10 +101,15 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     return closures, None if body is None else R @ body[:2, :2] @ R.T  # tangent: [x, y, theta]
 
 
-def robust_noise(information: np.ndarray, scale: float, cauchy: float):
+def robust_noise(information: np.ndarray, scale: float, cauchy: float, floor: Optional[np.ndarray] = None):
     """A registration's information, deflated by ``scale`` (J^T J / sigma^2 treats correlated
-    residuals as independent), under a Cauchy kernel so that a wrong match barely pulls."""
+    residuals as independent), under a Cauchy kernel so that a wrong match barely pulls.
+    ``floor`` (sigmas in the tangent's order) is added to its covariance: what no residual
+    shows, such as a bias of the registration itself."""
     info = scale * information + 1e-9 * np.eye(len(information))
+    if floor is not None:  # (info^-1 + D)^-1 = info (I + D info)^-1, without inverting info
+        info = info @ np.linalg.inv(np.eye(len(info)) + np.diag(np.square(floor)) @ info)
+        info = 0.5 * (info + info.T)
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cauchy),
                                           gtsam.noiseModel.Gaussian.Information(info))
 

@@ -152,7 +152,9 @@ def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGr
 
 
 def _closure_factor(lc: LoopClosure, cfg: GraphConfig):
-    return gtsam.BetweenFactorPose3(L(lc.earlier), L(lc.later), gtsam.Pose3(lc.T), _robust(cfg, lc.information))
+    floor = np.array([math.radians(cfg.loop_sigma_floor_deg)] * 3 + [cfg.loop_sigma_floor_m] * 3)
+    noise = robust_noise(lc.information, cfg.registration_information_scale, cfg.icp_cauchy, floor)
+    return gtsam.BetweenFactorPose3(L(lc.earlier), L(lc.later), gtsam.Pose3(lc.T), noise)
 
 
 class OnlineGraph3D:
