@@ -152,6 +152,7 @@ def main() -> None:
     parser.add_argument("--mapping", type=Path, help="YAML merged into every method's mapping configuration "
                         "(e.g. configs/paper-mapping.yaml, the panel error model calibrated for the paper profile)")
     parser.add_argument("--worlds", nargs="+", choices=list(WORLDS), default=list(WORLDS))
+    parser.add_argument("--rows", type=Path, help="also write every run's figures to this JSON file (per seed)")
     args = parser.parse_args()
     import yaml
 
@@ -160,6 +161,10 @@ def main() -> None:
     jobs = [(w, s, profile, mapping) for w in args.worlds for s in range(args.seeds)]
     with ProcessPoolExecutor(args.workers) as pool:
         rows = [r for batch in pool.map(run_seed, jobs) for r in batch]
+    if args.rows:
+        import json
+
+        args.rows.write_text(json.dumps(rows, indent=1) + "\n")
     print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mapping {args.mapping or 'default'}, "
           "mean ± std (lead robot)")

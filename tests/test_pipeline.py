@@ -64,6 +64,17 @@ def test_map_lies_on_the_tube_walls(results):
     assert report["map"]["median_m"] < 0.2
 
 
+def test_graph_map_within_three_laser_sigmas_of_the_walls(results):
+    # Issue 3's map target: median distance to the true surface <= 3 x the laser's noise at
+    # 2 m (URG-04LX fit: 1.0 mm + 1.2 mm/m). Fitted as one rigid body the map meets it; anchored
+    # at the start it also carries the tilt of the IMUs' common bias, stated tolerance 2 cm.
+    three_sigma = 3 * (1.0e-3 + 1.2e-3 * 2.0)
+    report = results["graph"][1]
+    assert report["map_fitted"]["median_m"] < three_sigma
+    assert report["map"]["median_m"] < 0.02
+    assert report["map_fitted"]["median_m"] <= report["map"]["median_m"]
+
+
 def test_outputs_are_readable(results, tmp_path):
     result, report = results["platoon-icp"]
     folder = tmp_path / "out"
