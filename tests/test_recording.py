@@ -159,3 +159,56 @@ def test_unreadable_recording_names_the_file(tmp_path):
             pass
     with pytest.raises(RecordingError, match="not found"):
         Recording(tmp_path / "absent.mcap")
+
+
+def test_imu_orientation_read_from_cdr_bytes_equals_the_full_decode(tmp_path):
+    from platoon_slam.geometry import rotations
+
+    # Frame names of every length modulo 8, so that every alignment pad is exercised.
+    frames = ["", "a", "ab", "imu", "lead", "lead/", "lead/im", "lead/imu"]
+    rng = np.random.default_rng(5)
+    quats = rng.normal(size=(len(frames), 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    Imu, Quaternion, Vector3 = T["sensor_msgs/msg/Imu"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"]
+    with BagRecorder(tmp_path / "imu.mcap") as rec:
+        for i, (frame, q) in enumerate(zip(frames, quats)):
+            msg = Imu(header=header(1.0 + i, frame), orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+                      orientation_covariance=np.zeros(9), angular_velocity=Vector3(x=0.1, y=0.2, z=0.3),
+                      angular_velocity_covariance=np.zeros(9), linear_acceleration=Vector3(x=0.0, y=0.0, z=9.8),
+                      linear_acceleration_covariance=np.zeros(9))
+            rec.write("/lead/imu", "sensor_msgs/msg/Imu", msg, 1.0 + i)
+    from platoon_slam.datasets.rosbag import _cdr_imu_orientation
+
+    with Recording(tmp_path / "imu.mcap") as rd:
+        lazies = [lazy for _, _, lazy in rd.messages(["/lead/imu"], lazy=True)]
+        full = [lazy.get().orientation for lazy in lazies]
+        np.testing.assert_array_equal([_cdr_imu_orientation(lazy.raw) for lazy in lazies], quats)  # the fast path
+        np.testing.assert_array_equal([[o.x, o.y, o.z, o.w] for o in full], quats)
+        np.testing.assert_array_equal([lazy.imu_orientation() for lazy in lazies], quats)
+        assert _cdr_imu_orientation(lazies[0].raw[:40]) is None  # cut short: not this layout
+    # ... and the many-at-once roll, pitch, yaw equal the matrix route.
+    expected = [rotations.to_rpy(rotations.from_quaternion(q)) for q in quats]
+    np.testing.assert_allclose(rotations.rpy_of_quaternions(quats), expected, atol=1e-12)
+
+
+def test_prefetched_keeps_order_passes_errors_and_stops_with_its_consumer():
+    import threading
+
+    from platoon_slam.datasets.cycles import prefetched
+
+    assert list(prefetched(iter(range(50)), depth=3)) == list(range(50))
+
+    def failing():
+        yield 1
+        yield 2
+        raise RecordingError("bad chunk")
+
+    got = []
+    with pytest.raises(RecordingError, match="bad chunk"):
+        for item in prefetched(failing()):
+            got.append(item)
+    assert got == [1, 2]  # what came before the error is delivered first
+    endless = prefetched(iter(range(10**9)), depth=2)
+    assert next(endless) == 0
+    endless.close()  # the consumer leaves: the reader thread must end, not hang
+    assert not any(t.name == "read-cycles" for t in threading.enumerate())

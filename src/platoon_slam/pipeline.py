@@ -24,7 +24,7 @@ import numpy as np
 from . import mounts
 from .config import MappingConfig
 from .datasets import Recording
-from .datasets.cycles import Cycle, read_cycles
+from .datasets.cycles import Cycle, prefetched, read_cycles
 from .errors import RecordingError, StartPanelMissing
 from .geometry import se2, se3
 from .mapping.point_map import PointMap, voxel_downsample
@@ -358,7 +358,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     skipped = 0  # cycles before the follower first saw the panel
     with Recording(path) as rec:
         try:
-            for cycle in read_cycles(rec, cfg.lead, cfg.follower):
+            for cycle in prefetched(read_cycles(rec, cfg.lead, cfg.follower)):
                 if not cycle.sweep:
                     log.warning("cycle %d has no lead sweep; skipped", cycle.index)
                     continue

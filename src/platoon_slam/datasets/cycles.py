@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import logging
+import threading
 from dataclasses import dataclass, field
+from queue import Full, Queue
 from typing import Iterator, Optional
 
 import numpy as np
@@ -47,9 +49,9 @@ def _odom_xytheta(msg) -> np.ndarray:
     return np.array([msg.pose.pose.position.x, msg.pose.pose.position.y, yaw])
 
 
-def _rpy(imu_msg) -> np.ndarray:
-    q = imu_msg.orientation
-    return rotations.to_rpy(rotations.from_quaternion([q.x, q.y, q.z, q.w]))
+def _median_roll_pitch(quaternions: list) -> tuple[float, float]:
+    roll, pitch = np.median(rotations.rpy_of_quaternions(np.array(quaternions))[:, :2], axis=0)
+    return float(roll), float(pitch)
 
 
 def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") -> Iterator[Cycle]:
@@ -75,7 +77,7 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
             robot = topic.split("/")[1]
             (odom if topic in odom_topics else imu)[robot] = (t, lazy)
             if topic in imu_topics and phase == "lead_3d_scan" and cycle is not None:
-                rp[robot].append(_rpy(lazy.get())[:2])  # both robots stand still: average the noise
+                rp[robot].append(lazy.imu_orientation())  # both robots stand still: average the noise
             continue
         msg = lazy.get()
         if topic == topics.PHASE:
@@ -86,16 +88,17 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 phase = event["phase"]
                 if phase == "lead_3d_scan":  # the state when the sweep starts, if it is fresh
                     cycle.odometry = {name: _odom_xytheta(m.get()) for name, (tm, m) in odom.items() if t - tm < MAX_AGE}
-                    fresh = {name: _rpy(m.get()) for name, (tm, m) in imu.items() if t - tm < MAX_AGE}
+                    fresh = {name: rotations.rpy_of_quaternions(m.imu_orientation())[0]
+                             for name, (tm, m) in imu.items() if t - tm < MAX_AGE}
                     cycle.imu_yaw = {name: float(rpy[2]) for name, rpy in fresh.items()}
                     cycle.imu_roll_pitch = {name: (float(rpy[0]), float(rpy[1])) for name, rpy in fresh.items()}
                     rp = {lead: [], follower: []}
             elif event["phase"] == "lead_3d_scan" and cycle is not None:
                 cycle.imu_samples = {name: len(r) for name, r in rp.items() if r}
                 if rp[lead]:
-                    cycle.lead_roll_pitch = tuple(np.median(np.array(rp[lead]), axis=0))
+                    cycle.lead_roll_pitch = _median_roll_pitch(rp[lead])
                 if rp[follower]:
-                    cycle.follower_roll_pitch = tuple(np.median(np.array(rp[follower]), axis=0))
+                    cycle.follower_roll_pitch = _median_roll_pitch(rp[follower])
                 elif follower in cycle.imu_roll_pitch:
                     cycle.follower_roll_pitch = cycle.imu_roll_pitch[follower]
                     cycle.imu_samples[follower] = 1
@@ -124,6 +127,48 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 cycle.panel_scan_1 = scan
             else:
                 cycle.panel_scan_2 = scan
+
+
+def prefetched(items: Iterator, depth: int = 2) -> Iterator:
+    """``items`` produced in a background thread, up to ``depth`` ahead: reading a recording
+    is Python-bound, while mapping a cycle spends most of its time in NumPy and SciPy, which
+    release the interpreter lock, so the two overlap on a second core. An error in the reader
+    is raised here, in order, after the items before it."""
+    queue: Queue = Queue(maxsize=depth)
+    done = object()
+    stop = threading.Event()  # the consumer has gone: the producer ends too
+
+    def put(entry) -> bool:
+        while not stop.is_set():
+            try:
+                queue.put(entry, timeout=0.1)
+                return True
+            except Full:
+                continue
+        return False
+
+    def produce():
+        try:
+            for item in items:
+                if not put((item, None)):
+                    return
+            put((done, None))
+        except BaseException as err:  # handed to the consumer, raised there
+            put((done, err))
+
+    thread = threading.Thread(target=produce, daemon=True, name="read-cycles")
+    thread.start()
+    try:
+        while True:
+            item, err = queue.get()
+            if item is done:
+                if err is not None:
+                    raise err
+                return
+            yield item
+    finally:
+        stop.set()
+        thread.join()
 
 
 def count_cycles(path) -> int:

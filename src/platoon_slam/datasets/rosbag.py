@@ -8,6 +8,7 @@ the estimator side cannot read ground truth by accident.
 from __future__ import annotations
 
 import json
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Optional
@@ -42,6 +43,33 @@ class LazyMessage:
 
     def get(self):
         return self.rec.decode(self.conn, self.raw)
+
+    def imu_orientation(self) -> np.ndarray:
+        """[x, y, z, w] of a sensor_msgs/Imu. A ROS 2 message is read straight from its CDR
+        bytes: a sweep brings a hundred IMU readings per robot, and decoding each whole cost
+        more than the rest of reading the run. Anything else is decoded in full."""
+        if self.rec.reader.is2 and self.conn.msgtype == "sensor_msgs/msg/Imu":
+            q = _cdr_imu_orientation(self.raw)
+            if q is not None:
+                return q
+        o = self.get().orientation
+        return np.array([o.x, o.y, o.z, o.w])
+
+
+def _cdr_imu_orientation(raw: bytes) -> Optional[np.ndarray]:
+    """The orientation of a CDR-encoded sensor_msgs/Imu: after the 4-byte encapsulation header,
+    header.stamp (2 x 4 bytes), header.frame_id (uint32 length, then that many bytes), then
+    four float64 aligned to 8 from the end of the encapsulation header. None if the bytes do
+    not fit that layout."""
+    if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
+        return None
+    order = "<" if raw[1] == 1 else ">"
+    (length,) = struct.unpack_from(order + "I", raw, 12)
+    start = 16 + length
+    start += -(start - 4) % 8
+    if start + 32 > len(raw):
+        return None
+    return np.array(struct.unpack_from(order + "4d", raw, start))
 
 
 class Recording:

@@ -39,6 +39,17 @@ def to_rpy(rot: np.ndarray) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
+def rpy_of_quaternions(q: np.ndarray) -> np.ndarray:
+    """[roll, pitch, yaw] (N,3) of quaternions [x, y, z, w] (N,4), as to_rpy(from_quaternion(q))
+    but for many at once."""
+    q = np.asarray(q, dtype=float).reshape(-1, 4)
+    x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    roll = np.arctan2(2 * (y * z + x * w), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(-2 * (x * z - y * w), -1.0, 1.0))
+    yaw = np.arctan2(2 * (x * y + z * w), 1 - 2 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])
+
+
 def so3_exp(omega: np.ndarray) -> np.ndarray:
     """Rodrigues' formula, with a Taylor series near zero."""
     theta = float(np.linalg.norm(omega))

@@ -74,7 +74,7 @@ def surface_normals(points: np.ndarray, radius: float, min_planarity: float, max
     if len(points) < 3:
         return np.zeros((len(points), 3)), np.zeros(len(points), bool)
     tree = cKDTree(points)
-    dist, idx = tree.query(points, k=min(max_neighbours, len(points)), distance_upper_bound=radius)
+    dist, idx = tree.query(points, k=min(max_neighbours, len(points)), distance_upper_bound=radius, workers=-1)
     valid = np.isfinite(dist)
     idx = np.where(valid, idx, 0)
     w = valid.astype(float)
@@ -116,7 +116,7 @@ def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float
     lines), not a match."""
     p = source.points
     moved = se3.transform_points(T, p)
-    dist, idx = target.tree.query(moved, distance_upper_bound=gate)
+    dist, idx = target.tree.query(moved, distance_upper_bound=gate, workers=-1)
     ok = np.isfinite(dist)
     agree = np.abs(np.einsum("ij,ij->i", source.normals[source.source[ok]] @ T[:3, :3].T, target.normals[idx[ok]]))
     ok[np.flatnonzero(ok)[agree < min_cos]] = False
