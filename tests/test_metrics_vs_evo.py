@@ -125,3 +125,14 @@ def test_align_to_surface_undoes_a_rigid_displacement():
     fitted = metrics.align_to_surface(moved, surface)
     np.testing.assert_allclose(fitted @ moved_by, np.eye(4), atol=1e-4)
     assert np.median(surface.nearest(se3.transform_points(fitted, moved))[0]) < 1e-4
+
+
+def test_align_to_surface_never_reports_a_fit_worse_than_none():
+    import trimesh
+
+    box = trimesh.creation.box(extents=(3.0, 2.0, 1.0))
+    surface = metrics.Surface(box)
+    garbage = np.random.default_rng(2).uniform(-40.0, 40.0, (3000, 3))  # a failed map, far off
+    fitted = metrics.align_to_surface(garbage, surface)
+    before = np.median(surface.nearest(garbage)[0])
+    assert np.median(surface.nearest(se3.transform_points(fitted, garbage))[0]) <= before

@@ -125,10 +125,12 @@ def align_to_surface(points: np.ndarray, surface: Surface, iterations: int = 20,
     """T (4,4) moving ``points`` rigidly onto the surface (point-to-plane ICP against the
     mesh's closest points, trimmed at 3 x the median distance): the map's shape error without
     its drift as one rigid body, the way a map is compared with a survey (cloud-to-mesh
-    distances after fine registration)."""
+    distances after fine registration). Steps are capped (0.05 rad, 0.5 m) so that a map far
+    from the surface does not fling the fit away."""
     rng = np.random.default_rng(seed)
     sub = points[rng.choice(len(points), sample, replace=False)] if len(points) > sample else points
     T = np.eye(4)
+    start = np.median(surface.nearest(sub)[0])
     for _ in range(iterations):
         moved = se3.transform_points(T, sub)
         d, closest, face = surface.nearest(moved)
@@ -137,10 +139,12 @@ def align_to_surface(points: np.ndarray, surface: Surface, iterations: int = 20,
         J = np.hstack([np.cross(p, n), n])  # d(n.(R p + t))/d(rotation, translation) at zero
         r = np.einsum("ij,ij->i", n, p - closest[keep])
         delta = np.linalg.lstsq(J, -r, rcond=None)[0]
+        delta *= min(1.0, 0.05 / max(np.linalg.norm(delta[:3]), 1e-12), 0.5 / max(np.linalg.norm(delta[3:]), 1e-12))
         T = se3.from_rt(rotations.so3_exp(delta[:3]), delta[3:]) @ T
         if np.linalg.norm(delta) < 1e-7:
             break
-    return T
+    # A map far from any surface (a failed estimate) has no fit: never report one worse than none.
+    return T if np.median(surface.nearest(se3.transform_points(T, sub))[0]) <= start else np.eye(4)
 
 
 def _closest_on_triangles(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
