@@ -70,12 +70,12 @@ def test_point_to_surface_distance_is_exact():
     d = rng.normal(size=(3000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     r = rng.uniform(1.7, 2.3, len(d))
-    got = metrics.surface_distances(d * r[:, None], sphere)
+    got = metrics.Surface(sphere).nearest(d * r[:, None])[0]
     # The 20480-face sphere lies within 1 mm of the true one.
     np.testing.assert_allclose(got, np.abs(r - 2.0), atol=1e-3)
     box = trimesh.creation.box(extents=(20, 20, 20))  # 12 huge triangles: split before searching
     pts = np.array([[0.0, 0.0, 9.9], [9.95, 3.0, -2.0], [0.0, 0.0, 10.2]])
-    np.testing.assert_allclose(metrics.surface_distances(pts, box), [0.1, 0.05, 0.2], atol=1e-9)
+    np.testing.assert_allclose(metrics.Surface(box).nearest(pts)[0], [0.1, 0.05, 0.2], atol=1e-9)
 
 
 def test_rectangle_sides_of_the_true_hallway():
@@ -103,7 +103,7 @@ def test_closest_points_lie_on_the_surface_at_their_distance():
     pts = np.random.default_rng(3).uniform(-1.5, 1.5, (500, 3))
     d, closest, _ = metrics.Surface(box).nearest(pts)
     np.testing.assert_allclose(np.linalg.norm(pts - closest, axis=1), d, atol=1e-12)
-    np.testing.assert_allclose(metrics.surface_distances(closest, box), 0.0, atol=1e-9)
+    np.testing.assert_allclose(metrics.Surface(box).nearest(closest)[0], 0.0, atol=1e-9)
 
 
 def test_align_to_surface_undoes_a_rigid_displacement():

@@ -115,11 +115,6 @@ class Surface:
         return best, closest, face
 
 
-def surface_distances(points: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
-    """Exact distance from each point to the mesh's surface (see Surface)."""
-    return Surface(mesh).nearest(points)[0]
-
-
 def align_to_surface(points: np.ndarray, surface: Surface, iterations: int = 20,
                      sample: int = 50_000, seed: int = 0) -> np.ndarray:
     """T (4,4) moving ``points`` rigidly onto the surface (point-to-plane ICP against the
