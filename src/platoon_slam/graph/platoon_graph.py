@@ -21,6 +21,7 @@ from ..config import GraphConfig, ICPConfig
 from ..geometry import se2
 from ..platoon.error_model import panel_sigmas
 from ..registration.icp2d import icp2d
+from .solver import levenberg_marquardt
 
 log = logging.getLogger(__name__)
 L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))  # lead, follower at cycle t
@@ -187,10 +188,8 @@ def end_covariance(graph, result, key) -> Optional[np.ndarray]:
 
 
 def optimize(graph, values):
-    """Batch Levenberg-Marquardt."""
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(100)
-    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    """Batch Levenberg-Marquardt (graph/solver.py: GTSAM's algorithm, driven from Python)."""
+    return levenberg_marquardt(graph, values, max_iterations=100)
 
 
 def nearest_earlier(positions: np.ndarray, t: int, cfg: GraphConfig) -> Optional[int]:

@@ -1,0 +1,72 @@
+"""Batch Levenberg-Marquardt on a GTSAM factor graph, driven from Python.
+
+GTSAM's own LevenbergMarquardtOptimizer hands its internal Values to every Python
+CustomFactor call, and pybind11 copies a C++-owned Values on each call: the cost of one
+linearisation grows as (custom factors) x (variables), 2.5 s per step on the 1 km tube's
+8,230 factors where the same graph linearised from Python takes 0.15 s (a Values that Python
+owns is passed by reference). So this loop does what GTSAM's does — linearise, damp with
+lambda I, solve, accept the step if the cost falls as the linear model predicts — with every
+call into the graph made from Python; linearisation and elimination stay in GTSAM's C++.
+tests/test_graph.py checks it against GTSAM's optimizer.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import gtsam
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int = 100,
+                        relative_tolerance: float = 1e-5, absolute_tolerance: float = 1e-5,
+                        lambda_initial: float = 1e-5, lambda_factor: float = 10.0,
+                        lambda_max: float = 1e5, min_fidelity: float = 1e-3) -> gtsam.Values:
+    """The local optimum from ``values``, with GTSAM's default parameters and stopping rules."""
+    error, lam = graph.error(values), lambda_initial
+    dims = _dimensions(values)
+    for iteration in range(max_iterations):
+        linear = graph.linearize(values)
+        predicted_base = linear.error(values.zeroVectors())
+        while True:
+            try:
+                delta = _damped(linear, dims, lam).optimize()
+            except RuntimeError as err:  # numerically indeterminate at this damping: damp more, as GTSAM does
+                if "Indeterminate" not in str(err):
+                    raise
+                delta = None
+            if delta is not None:
+                candidate = values.retract(delta)
+                new_error = graph.error(candidate)
+                predicted = predicted_base - linear.error(delta)
+                fidelity = (error - new_error) / predicted if predicted > 0 else -1.0
+            if delta is not None and new_error <= error and fidelity >= min_fidelity:
+                lam = max(lam / lambda_factor, 1e-20)
+                break
+            lam *= lambda_factor
+            if lam > lambda_max:
+                log.debug("Levenberg-Marquardt: no step lowers the cost (lambda %.0e)", lam)
+                return values
+        decrease = error - new_error
+        if decrease < absolute_tolerance or decrease < relative_tolerance * error:
+            values, error = candidate, new_error
+            break
+        values, error = candidate, new_error
+    log.debug("Levenberg-Marquardt: %d iterations, cost %.6g", iteration + 1, error)
+    return values
+
+
+def _dimensions(values: gtsam.Values) -> dict[int, int]:
+    zero = values.zeroVectors()
+    return {key: zero.at(key).shape[0] for key in values.keys()}
+
+
+def _damped(linear: gtsam.GaussianFactorGraph, dims: dict[int, int], lam: float) -> gtsam.GaussianFactorGraph:
+    """The linear system with lambda |delta|^2 added (one unit prior per variable)."""
+    damped = linear.clone()
+    root = np.sqrt(lam)
+    for key, dim in dims.items():
+        damped.add(key, root * np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
+    return damped
