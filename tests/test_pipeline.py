@@ -126,6 +126,20 @@ def test_streaming_equals_batch(tube, results):
         np.testing.assert_array_equal(a.T_world_follower, b.T_world_follower)
 
 
+def test_background_registration_equals_registering_in_turn(tube, results):
+    """map_recording registers the sweeps on worker threads; the streaming mapper one at a
+    time: every registration the same, bit for bit."""
+    mapper = PlatoonMapper(MappingConfig())
+    with Recording(tube) as rec:
+        streamed = [mapper.process(c) for c in read_cycles(rec)]
+    batch, _ = results["graph"]
+    assert sum(c.reg3d is not None for c in streamed) == len(streamed) - 1
+    for a, b in zip(streamed[1:], batch.cycles[1:]):
+        np.testing.assert_array_equal(a.reg3d.T, b.reg3d.T)
+        np.testing.assert_array_equal(a.reg3d.information, b.reg3d.information)
+        assert a.reg3d_used == b.reg3d_used
+
+
 def test_recording_without_needed_topics(tmp_path):
     path = tmp_path / "pit.mcap"
     simulate(validate({"world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 1}}), path)

@@ -15,6 +15,8 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
@@ -22,7 +24,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import mounts
-from .config import MappingConfig
+from .config import MappingConfig, Registration3DConfig
 from .datasets import Recording
 from .datasets.cycles import Cycle, prefetched, read_cycles
 from .errors import RecordingError, StartPanelMissing
@@ -48,7 +50,7 @@ class CycleEstimate:
     T_F_L_2: Optional[np.ndarray]  # step-2 panel measurement
     icp: Optional[ICPResult]
     icp_used: bool  # the ICP result passed its checks
-    seconds: float  # processing time of this cycle
+    seconds: float  # the mapper's wall time on this cycle (with background registration: its pace)
     local_cloud: Optional[np.ndarray] = None  # graph only: the sweep in the lead's base frame (voxelled)
     slice_: Optional[np.ndarray] = None  # graph only: the horizontal slice in the lead's levelled frame
     roll_pitch: Optional[tuple[float, float]] = None  # the lead's IMU during the sweep
@@ -109,9 +111,13 @@ class PlatoonMapper:
     With ``online`` (the 6-DoF graph only) every cycle also updates the factor graph with
     iSAM2, so after each cycle every pose so far is the current optimum (the estimates already
     returned are updated in place) and the next cycle starts from it; ``snapshot()`` gives the
-    map and trajectories at any time."""
+    map and trajectories at any time.
 
-    def __init__(self, cfg: MappingConfig, online: bool = False):
+    With ``background`` (the batch 6-DoF graph) the 3D registrations run on two worker
+    threads while the next cycles are read and measured; they are in the estimates after
+    ``finish()``."""
+
+    def __init__(self, cfg: MappingConfig, online: bool = False, background: bool = False):
         self.cfg = cfg
         self.online = None
         if online:
@@ -129,7 +135,7 @@ class PlatoonMapper:
         self.T_world_follower: Optional[np.ndarray] = None
         self.z = 0.0
         self._prev_slice: Optional[np.ndarray] = None
-        self._prev_cloud: Optional[Cloud3D] = None  # 6-DoF: the previous sweep, prepared for registration
+        self._registrar = _Registrar(cfg.graph.registration, background and online is False)
         self._prev_T3: Optional[np.ndarray] = None
         self._prev_pitch: Optional[float] = None
         self._prev_odom: dict[str, np.ndarray] = {}
@@ -229,7 +235,7 @@ class PlatoonMapper:
                                  {"lead": cycle.imu_samples.get(cfg.lead, 1),
                                   "follower": cycle.imu_samples.get(cfg.follower, 1)})
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
-        if six_dof:
+        if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
         if self.online is not None:
             self._update_online(estimate)
@@ -252,23 +258,14 @@ class PlatoonMapper:
 
     def _register3d(self, estimate: CycleEstimate, points_base: np.ndarray) -> None:
         """6-DoF: 3D registration of this sweep to the previous one, seeded with the platoon estimate."""
-        reg_cfg = self.cfg.graph.registration
-        cloud = Cloud3D.prepare(points_base, reg_cfg)
         T3 = estimate.lifted()[0]
-        if self._prev_cloud is not None:
-            seed = se3.inverse(self._prev_T3) @ T3
-            reg = register3d(cloud, self._prev_cloud, seed, reg_cfg)
-            moved_m, moved_deg = reg.correction(seed)
-            # A seed from dead reckoning (no step-1 panel) may be far off: allow a larger correction.
-            allow = reg_cfg.dead_reckoning_factor if estimate.T_F_L_1 is None else 1.0
-            estimate.reg3d = reg
-            estimate.reg3d_used = (reg.settled(reg_cfg) and reg.fitness >= reg_cfg.min_fitness
-                                   and moved_m <= allow * reg_cfg.max_correction
-                                   and moved_deg <= allow * reg_cfg.max_correction_deg)
-            if not estimate.reg3d_used:
-                log.info("cycle %d: 3D registration not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
-                         estimate.index, reg.converged, reg.fitness, moved_m, moved_deg)
-        self._prev_cloud, self._prev_T3 = cloud, T3
+        seed = None if self._prev_T3 is None else se3.inverse(self._prev_T3) @ T3
+        self._registrar.add(estimate, points_base, seed)
+        self._prev_T3 = T3
+
+    def finish(self) -> None:
+        """Wait for the background registrations (a no-op without ``background``)."""
+        self._registrar.finish()
 
     def _odometry_update(self, cycle: Cycle, first: bool) -> None:
         if first:
@@ -349,11 +346,58 @@ class PlatoonMapper:
         return se3.transform_points(se3.from_xyz_rpy(x, y, self.z, 0.0, 0.0, th), level)
 
 
+class _Registrar:
+    """Each sweep prepared (normals, k-d tree) and registered to the previous one, in order.
+    In the background two worker threads do it (NumPy and SciPy release the interpreter lock)
+    while the mapper goes on, at most ``AHEAD`` cycles behind it; otherwise at once."""
+
+    AHEAD = 4
+
+    def __init__(self, cfg: Registration3DConfig, background: bool):
+        self.cfg = cfg
+        self.pool = ThreadPoolExecutor(2, thread_name_prefix="register3d") if background else None
+        self._prev: Optional[Future] = None  # the previous sweep, prepared
+        self._pending: deque[Future] = deque()
+
+    def add(self, estimate: CycleEstimate, points_base: np.ndarray, seed: Optional[np.ndarray]) -> None:
+        cloud = self._run(Cloud3D.prepare, points_base, self.cfg)
+        if self._prev is not None:
+            self._pending.append(self._run(_register_pair, estimate, cloud, self._prev, seed, self.cfg))
+        self._prev = cloud
+        while len(self._pending) > (self.AHEAD if self.pool else 0):
+            self._pending.popleft().result()
+
+    def finish(self) -> None:
+        while self._pending:
+            self._pending.popleft().result()
+
+    def _run(self, fn, *args) -> Future:
+        if self.pool is not None:
+            return self.pool.submit(fn, *args)
+        done: Future = Future()
+        done.set_result(fn(*args))
+        return done
+
+
+def _register_pair(estimate: CycleEstimate, cloud: Future, previous: Future, seed: np.ndarray,
+                   cfg: Registration3DConfig) -> None:
+    reg = register3d(cloud.result(), previous.result(), seed, cfg)
+    moved_m, moved_deg = reg.correction(seed)
+    # A seed from dead reckoning (no step-1 panel) may be far off: allow a larger correction.
+    allow = cfg.dead_reckoning_factor if estimate.T_F_L_1 is None else 1.0
+    estimate.reg3d = reg
+    estimate.reg3d_used = (reg.settled(cfg) and reg.fitness >= cfg.min_fitness
+                           and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg)
+    if not estimate.reg3d_used:
+        log.info("cycle %d: 3D registration not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
+                 estimate.index, reg.converged, reg.fitness, moved_m, moved_deg)
+
+
 def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
                   on_cycle: Callable[[CycleEstimate], None] = lambda c: None) -> MappingResult:
     """Map a recording with the configured method (sensor topics only, never ground truth)."""
     started = time.perf_counter()
-    mapper = PlatoonMapper(cfg)
+    mapper = PlatoonMapper(cfg, background=True)
     result = MappingResult(cfg)
     skipped = 0  # cycles before the follower first saw the panel
     with Recording(path) as rec:
@@ -379,6 +423,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
             # Keep what was mapped: the caller writes it and reports why the run stopped.
             result.stopped = str(err)
             log.error("mapping stopped after %d cycles: %s", len(result.cycles), err)
+    mapper.finish()
     if not result.cycles and skipped:
         raise RecordingError(f"{path}: the panel is not in the follower's first scan of any of {skipped} cycles; "
                              "the follower's start pose cannot be known")

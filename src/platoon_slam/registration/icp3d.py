@@ -76,13 +76,16 @@ def surface_normals(points: np.ndarray, radius: float, min_planarity: float, max
     tree = cKDTree(points)
     dist, idx = tree.query(points, k=min(max_neighbours, len(points)), distance_upper_bound=radius, workers=-1)
     valid = np.isfinite(dist)
-    idx = np.where(valid, idx, 0)
-    w = valid.astype(float)
-    count = w.sum(axis=1)
-    nb = points[idx]
-    mean = np.einsum("nk,nki->ni", w, nb) / count[:, None]
-    d = (nb - mean[:, None, :]) * w[:, :, None]
-    cov = np.matmul(d.transpose(0, 2, 1), d) / count[:, None, None]
+    count = valid.sum(axis=1)
+    # Neighbours relative to their query point (no cancellation in the second moments); a
+    # missing neighbour is the point itself, which adds zero to every sum.
+    idx = np.where(valid, idx, np.arange(len(points))[:, None])
+    rel = [points[:, i][idx] - points[:, i, None] for i in range(3)]
+    mean = [r.sum(axis=1) / count for r in rel]
+    cov = np.empty((len(points), 3, 3))
+    for i in range(3):  # the six distinct entries, each one pass over (N, k)
+        for j in range(i, 3):
+            cov[:, i, j] = cov[:, j, i] = np.einsum("nk,nk->n", rel[i], rel[j]) / count - mean[i] * mean[j]
     vals, vecs = np.linalg.eigh(cov)
     ok = ((count >= 6) & (vals[:, 1] >= min_planarity * np.maximum(vals[:, 2], 1e-12))
           & (vals[:, 0] <= max_curvature * vals.sum(axis=1)))
