@@ -70,7 +70,7 @@ def run_seed(args) -> list[dict]:
             report = evaluate(bag, out)
             s = summary(result)
             rows.append(_row(world_name, seed, name, report["lead"], report, seconds,
-                             s["seconds_per_cycle_first_10"], s["seconds_per_cycle_last_10"]))
+                             s["seconds_per_cycle_first_tenth"], s["seconds_per_cycle_last_tenth"]))
         rows += run_peers(world_name, seed, bag)
     return rows
 
@@ -170,7 +170,7 @@ def main() -> None:
           "mean ± std (lead robot)")
     print("\n| world | method | end error (m) | vertical max (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | "
           "… vs same scans at true poses (m) | rectangle error (m) | map median (m) | … fitted (m) | map time (s) | "
-          "ms/cycle first 10 → last 10 | target |")
+          "ms/cycle first → last tenth | target |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for world in args.worlds:
         for method in [*METHODS, *PEERS]:

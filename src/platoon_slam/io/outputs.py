@@ -52,6 +52,7 @@ def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
 def summary(result) -> dict:
     cycles = result.cycles
     seconds = np.array([c.seconds for c in cycles])
+    tenth = max(10, len(cycles) // 10)  # time per cycle at the start and the end of the run
     lead = result.trajectory(result.config.lead)[1]
     return {
         "method": result.config.method,
@@ -70,6 +71,6 @@ def summary(result) -> dict:
         "lead_path_m": float(np.linalg.norm(np.diff(lead[:, :3, 3], axis=0), axis=1).sum()) if len(lead) > 1 else 0.0,
         "seconds_total": result.seconds,
         "seconds_per_cycle_median": float(np.median(seconds)),
-        "seconds_per_cycle_first_10": float(np.median(seconds[:10])),
-        "seconds_per_cycle_last_10": float(np.median(seconds[-10:])),
+        "seconds_per_cycle_first_tenth": float(np.median(seconds[:tenth])),
+        "seconds_per_cycle_last_tenth": float(np.median(seconds[-tenth:])),
     }

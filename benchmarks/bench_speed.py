@@ -1,0 +1,114 @@
+"""Where the default 6-DoF graph's mapping time goes, against the slower ways it replaced,
+measured in the same run (issue 4's speed target: the 1 km tube in <= 60 s, <= 1.5 GB).
+
+Three rows per recording, each the median of ``--repeats`` runs:
+- cycles: the mapper over every cycle with the 3D registrations in turn (the streaming
+  mapper) and on the two background threads (what ``map_recording`` does);
+- graph: the batch optimisation of the same graph by GTSAM's LevenbergMarquardtOptimizer and
+  by graph/solver.py (the same algorithm driven from Python, see there why);
+- end to end: ``platoon-slam map`` in a subprocess, wall time and peak resident memory.
+
+    python benchmarks/bench_speed.py [--length 1000] [--repeats 3] [--recording FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def time_cycles(recording: Path, background: bool) -> tuple[float, list]:
+    from platoon_slam.config import MappingConfig
+    from platoon_slam.datasets import Recording
+    from platoon_slam.datasets.cycles import prefetched, read_cycles
+    from platoon_slam.pipeline import PlatoonMapper
+
+    mapper, cycles = PlatoonMapper(MappingConfig(), background=background), []
+    started = time.perf_counter()
+    with Recording(recording) as rec:
+        for cycle in prefetched(read_cycles(rec)):
+            cycles.append(mapper.process(cycle))
+    mapper.finish()
+    return time.perf_counter() - started, cycles
+
+
+def time_graph(cycles: list, ours: bool) -> float:
+    import gtsam
+
+    from platoon_slam.config import MappingConfig
+    from platoon_slam.graph import platoon_graph3d
+    from platoon_slam.graph.solver import levenberg_marquardt
+
+    for c in cycles:
+        c.set_pose3(*c.lifted())
+    graph, values = platoon_graph3d.build_graph(cycles, MappingConfig().graph)
+    started = time.perf_counter()
+    if ours:
+        levenberg_marquardt(graph, values)
+    else:
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(100)
+        gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    return time.perf_counter() - started
+
+
+def time_end_to_end(recording: Path) -> tuple[float, float]:
+    """Wall seconds and peak resident MB of `platoon-slam map` in a fresh process."""
+    with tempfile.TemporaryDirectory() as out:
+        started = time.perf_counter()
+        cli = Path(sys.executable).with_name("platoon-slam")
+        subprocess.run([str(cli), "map", str(recording), "--out", out],
+                       check=True, capture_output=True)
+        seconds = time.perf_counter() - started
+    return seconds, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--length", type=float, default=1000.0, help="simulated lava tube length (m)")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--recording", type=Path, help="map this recording instead of simulating one")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.ERROR)  # the mapper's warnings (a missed panel) are not the subject here
+    with tempfile.TemporaryDirectory() as tmp:
+        recording = args.recording
+        if recording is None:
+            from platoon_slam.config import validate
+            from platoon_slam.simulation.run import simulate
+
+            recording = Path(tmp) / "tube.mcap"
+            simulate(validate({"world": {"type": "lava-tube", "length": args.length}}), recording)
+        times: dict[str, list[float]] = {}
+        for _ in range(args.repeats):
+            for name, background in (("cycles, registrations in turn", False), ("cycles, in the background", True)):
+                seconds, cycles = time_cycles(recording, background)
+                times.setdefault(name, []).append(seconds)
+            for name, ours in (("graph, GTSAM's optimizer", False), ("graph, graph/solver.py", True)):
+                times.setdefault(name, []).append(time_graph(cycles, ours))
+            seconds, peak_mb = time_end_to_end(recording)
+            times.setdefault("platoon-slam map, end to end", []).append(seconds)
+        n = len(cycles)
+    print(f"{platform.node()}, {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+          f"{recording.name if args.recording else f'{args.length:.0f} m tube'}: {n} cycles, "
+          f"median of {args.repeats}")
+    print("| stage | seconds (median) | ms per cycle | ratio to the row above |")
+    print("|---|---:|---:|---:|")
+    previous = None
+    for name, values in times.items():
+        median = statistics.median(values)
+        ratio = "" if previous is None or name.startswith(("graph, GTSAM", "platoon")) else f"{median / previous:.2f}"
+        print(f"| {name} | {median:.1f} | {1000 * median / n:.0f} | {ratio} |")
+        previous = median
+    print(f"peak resident memory of `platoon-slam map`: {peak_mb:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
