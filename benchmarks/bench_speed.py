@@ -2,8 +2,9 @@
 measured in the same run (issue 4's speed target: the 1 km tube in <= 60 s, <= 1.5 GB).
 
 Three rows per recording, each the median of ``--repeats`` runs:
-- cycles: the mapper over every cycle with the 3D registrations in turn (the streaming
-  mapper) and on the two background threads (what ``map_recording`` does);
+- cycles: the mapper over every cycle, the recording read in a thread (as before) or in a
+  child process, the 3D registrations in turn (the streaming mapper) or on the two background
+  threads (what ``map_recording`` does now);
 - graph: the batch optimisation of the same graph by GTSAM's LevenbergMarquardtOptimizer and
   by graph/solver.py (the same algorithm driven from Python, see there why);
 - end to end: ``platoon-slam map`` in a subprocess, wall time and peak resident memory.
@@ -14,9 +15,9 @@ Three rows per recording, each the median of ``--repeats`` runs:
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import platform
-import resource
 import statistics
 import subprocess
 import sys
@@ -25,16 +26,17 @@ import time
 from pathlib import Path
 
 
-def time_cycles(recording: Path, background: bool) -> tuple[float, list]:
+def time_cycles(recording: Path, background: bool, reader: str) -> tuple[float, list]:
     from platoon_slam.config import MappingConfig
     from platoon_slam.datasets import Recording
-    from platoon_slam.datasets.cycles import prefetched, read_cycles
+    from platoon_slam.datasets.cycles import prefetched, read_ahead, read_cycles
     from platoon_slam.pipeline import PlatoonMapper
 
     mapper, cycles = PlatoonMapper(MappingConfig(), background=background), []
     started = time.perf_counter()
     with Recording(recording) as rec:
-        for cycle in prefetched(read_cycles(rec)):
+        source = read_ahead(recording) if reader == "process" else prefetched(read_cycles(rec))
+        for cycle in source:
             cycles.append(mapper.process(cycle))
     mapper.finish()
     return time.perf_counter() - started, cycles
@@ -61,14 +63,40 @@ def time_graph(cycles: list, ours: bool) -> float:
 
 
 def time_end_to_end(recording: Path) -> tuple[float, float]:
-    """Wall seconds and peak resident MB of `platoon-slam map` in a fresh process."""
+    """Wall seconds of `platoon-slam map` in a fresh process, and the peak of the resident
+    memory of it and its reader process together (sampled every 0.1 s from /proc; shared
+    pages count twice, so this errs high)."""
     with tempfile.TemporaryDirectory() as out:
-        started = time.perf_counter()
         cli = Path(sys.executable).with_name("platoon-slam")
-        subprocess.run([str(cli), "map", str(recording), "--out", out],
-                       check=True, capture_output=True)
+        started = time.perf_counter()
+        process = subprocess.Popen([str(cli), "map", str(recording), "--out", out],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        peak = 0.0
+        while process.poll() is None:
+            peak = max(peak, sum(_rss_mb(pid) for pid in _tree(process.pid)))
+            time.sleep(0.1)
         seconds = time.perf_counter() - started
-    return seconds, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        if process.returncode:
+            raise RuntimeError(f"platoon-slam map {recording} failed ({process.returncode})")
+    return seconds, peak
+
+
+def _tree(pid: int) -> list[int]:
+    try:
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return [pid]
+    return [pid] + [p for child in children for p in _tree(int(child))]
+
+
+def _rss_mb(pid: int) -> float:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
 
 
 def main() -> None:
@@ -88,14 +116,19 @@ def main() -> None:
             simulate(validate({"world": {"type": "lava-tube", "length": args.length}}), recording)
         times: dict[str, list[float]] = {}
         for _ in range(args.repeats):
-            for name, background in (("cycles, registrations in turn", False), ("cycles, in the background", True)):
-                seconds, cycles = time_cycles(recording, background)
+            for name, background, reader in (("cycles: read in a thread, registered in turn", False, "thread"),
+                                             ("cycles: read in a process, registered in turn", False, "process"),
+                                             ("cycles: read in a process, registered in the background", True, "process")):
+                cycles = None  # each pass starts without the last one's cycles in memory
+                gc.collect()
+                seconds, cycles = time_cycles(recording, background, reader)
                 times.setdefault(name, []).append(seconds)
             for name, ours in (("graph, GTSAM's optimizer", False), ("graph, graph/solver.py", True)):
                 times.setdefault(name, []).append(time_graph(cycles, ours))
+            n, cycles = len(cycles), None
+            gc.collect()
             seconds, peak_mb = time_end_to_end(recording)
             times.setdefault("platoon-slam map, end to end", []).append(seconds)
-        n = len(cycles)
     print(f"{platform.node()}, {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
           f"{recording.name if args.recording else f'{args.length:.0f} m tube'}: {n} cycles, "
           f"median of {args.repeats}")
@@ -107,7 +140,7 @@ def main() -> None:
         ratio = "" if previous is None or name.startswith(("graph, GTSAM", "platoon")) else f"{median / previous:.2f}"
         print(f"| {name} | {median:.1f} | {1000 * median / n:.0f} | {ratio} |")
         previous = median
-    print(f"peak resident memory of `platoon-slam map`: {peak_mb:.0f} MB")
+    print(f"peak resident memory of `platoon-slam map` with its reader process (last run): {peak_mb:.0f} MB")
 
 
 if __name__ == "__main__":

@@ -212,3 +212,25 @@ def test_prefetched_keeps_order_passes_errors_and_stops_with_its_consumer():
     assert next(endless) == 0
     endless.close()  # the consumer leaves: the reader thread must end, not hang
     assert not any(t.name == "read-cycles" for t in threading.enumerate())
+
+
+def test_read_ahead_in_a_child_process_yields_what_read_cycles_does(run, tmp_path):
+    import multiprocessing
+
+    from platoon_slam.datasets.cycles import read_ahead, read_cycles
+
+    _, result = run
+    with Recording(result.path) as rec:
+        expected = list(read_cycles(rec))
+    got = list(read_ahead(result.path))
+    assert [c.index for c in got] == [c.index for c in expected] and len(got) >= 3
+    for a, b in zip(got, expected):
+        assert a.stamp == b.stamp and a.lead_roll_pitch == b.lead_roll_pitch
+        for sa, sb in zip(a.sweep + [a.panel_scan_1, a.panel_scan_2], b.sweep + [b.panel_scan_1, b.panel_scan_2]):
+            np.testing.assert_array_equal(getattr(sa, "ranges", None), getattr(sb, "ranges", None))
+    early = read_ahead(result.path, depth=1)
+    assert next(early).index == expected[0].index
+    early.close()  # the consumer leaves: the reader process must end, not linger
+    assert not [p for p in multiprocessing.active_children() if p.name == "read-cycles"]
+    with pytest.raises(RecordingError, match="/nobody/scan is missing"):  # the child's error, raised here
+        list(read_ahead(result.path, follower="nobody"))

@@ -26,7 +26,7 @@ import numpy as np
 from . import mounts
 from .config import MappingConfig, Registration3DConfig
 from .datasets import Recording
-from .datasets.cycles import Cycle, prefetched, read_cycles
+from .datasets.cycles import Cycle, read_ahead
 from .errors import RecordingError, StartPanelMissing
 from .geometry import se2, se3
 from .mapping.point_map import PointMap, voxel_downsample
@@ -360,7 +360,9 @@ class _Registrar:
         self._pending: deque[Future] = deque()
 
     def add(self, estimate: CycleEstimate, points_base: np.ndarray, seed: Optional[np.ndarray]) -> None:
-        cloud = self._run(Cloud3D.prepare, points_base, self.cfg)
+        # In the background the two workers are the parallelism: single-threaded k-NN inside
+        # them was 45 ms a cycle on the 1 km tube against 55 with each query on both cores.
+        cloud = self._run(Cloud3D.prepare, points_base, self.cfg, 1 if self.pool else -1)
         if self._prev is not None:
             self._pending.append(self._run(_register_pair, estimate, cloud, self._prev, seed, self.cfg))
         self._prev = cloud
@@ -400,9 +402,9 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     mapper = PlatoonMapper(cfg, background=True)
     result = MappingResult(cfg)
     skipped = 0  # cycles before the follower first saw the panel
-    with Recording(path) as rec:
+    with Recording(path):  # opened here first: a file that is not a recording fails at once, clearly
         try:
-            for cycle in prefetched(read_cycles(rec, cfg.lead, cfg.follower)):
+            for cycle in read_ahead(path, cfg.lead, cfg.follower):
                 if not cycle.sweep:
                     log.warning("cycle %d has no lead sweep; skipped", cycle.index)
                     continue

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
 import threading
 from dataclasses import dataclass, field
 from queue import Full, Queue
@@ -169,6 +170,44 @@ def prefetched(items: Iterator, depth: int = 2) -> Iterator:
     finally:
         stop.set()
         thread.join()
+
+
+def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int = 4) -> Iterator[Cycle]:
+    """read_cycles of the recording at ``path`` in a child process, up to ``depth`` cycles
+    ahead. Reading is pure Python and holds the interpreter lock, so in a thread (prefetched)
+    it takes turns with the mapper's own Python; a process has its own lock and core. Where
+    processes cannot be forked, the thread. Errors are raised here, in order, as in
+    prefetched."""
+    if "fork" not in multiprocessing.get_all_start_methods():
+        with Recording(path) as rec:
+            yield from prefetched(read_cycles(rec, lead, follower))
+        return
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue(maxsize=depth)
+    child = context.Process(target=_read_into, args=(path, lead, follower, queue), daemon=True, name="read-cycles")
+    child.start()
+    try:
+        while True:
+            kind, item = queue.get()
+            if kind == "error":
+                raise item
+            if kind == "end":
+                return
+            yield item
+    finally:
+        if child.is_alive():
+            child.terminate()
+        child.join()
+
+
+def _read_into(path, lead: str, follower: str, queue) -> None:
+    try:
+        with Recording(path) as rec:
+            for cycle in read_cycles(rec, lead, follower):
+                queue.put(("cycle", cycle))
+        queue.put(("end", None))
+    except BaseException as err:  # handed to the parent, raised there
+        queue.put(("error", err))
 
 
 def count_cycles(path) -> int:

@@ -41,13 +41,15 @@ class Cloud3D:
     normals: np.ndarray  # (M,3)
     tree: Optional[cKDTree]  # on ``target``
     source: np.ndarray  # indices into ``target``
+    workers: int = -1  # threads for its k-NN queries (-1: all cores)
 
     @classmethod
-    def prepare(cls, points: np.ndarray, cfg: Registration3DConfig) -> "Cloud3D":
+    def prepare(cls, points: np.ndarray, cfg: Registration3DConfig, workers: int = -1) -> "Cloud3D":
+        """``workers=1`` where the caller already runs registrations in parallel threads."""
         dense = voxel_downsample(points, cfg.target_voxel)
-        normals, ok = surface_normals(dense, cfg.normal_radius, cfg.min_planarity, cfg.max_curvature)
+        normals, ok = surface_normals(dense, cfg.normal_radius, cfg.min_planarity, cfg.max_curvature, workers=workers)
         target = dense[ok]
-        return cls(target, normals[ok], cKDTree(target) if len(target) else None, _subsample(target, cfg.voxel))
+        return cls(target, normals[ok], cKDTree(target) if len(target) else None, _subsample(target, cfg.voxel), workers)
 
     @property
     def points(self) -> np.ndarray:
@@ -67,14 +69,14 @@ def _subsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
 
 def surface_normals(points: np.ndarray, radius: float, min_planarity: float, max_curvature: float,
-                    max_neighbours: int = 32) -> tuple[np.ndarray, np.ndarray]:
+                    max_neighbours: int = 32, workers: int = -1) -> tuple[np.ndarray, np.ndarray]:
     """Normals from the neighbours within ``radius`` (PCA), and which of them are surfaces:
     the middle eigenvalue at least ``min_planarity`` times the largest (a line has none), and
     the smallest at most ``max_curvature`` of their sum (an edge or corner has no one normal)."""
     if len(points) < 3:
         return np.zeros((len(points), 3)), np.zeros(len(points), bool)
     tree = cKDTree(points)
-    dist, idx = tree.query(points, k=min(max_neighbours, len(points)), distance_upper_bound=radius, workers=-1)
+    dist, idx = tree.query(points, k=min(max_neighbours, len(points)), distance_upper_bound=radius, workers=workers)
     valid = np.isfinite(dist)
     count = valid.sum(axis=1)
     # Neighbours relative to their query point (no cancellation in the second moments); a
@@ -119,7 +121,7 @@ def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float
     lines), not a match."""
     p = source.points
     moved = se3.transform_points(T, p)
-    dist, idx = target.tree.query(moved, distance_upper_bound=gate, workers=-1)
+    dist, idx = target.tree.query(moved, distance_upper_bound=gate, workers=target.workers)
     ok = np.isfinite(dist)
     agree = np.abs(np.einsum("ij,ij->i", source.normals[source.source[ok]] @ T[:3, :3].T, target.normals[idx[ok]]))
     ok[np.flatnonzero(ok)[agree < min_cos]] = False
