@@ -163,16 +163,10 @@ def map_command(
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
 ):
     """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), config and summary."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-    )
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from . import config as cfgmod
-    from .datasets.cycles import count_cycles
+    from .datasets import Recording
     from .io.outputs import write_outputs
     from .pipeline import map_recording
 
@@ -180,11 +174,18 @@ def map_command(
     if method is not None:
         data["method"] = method.value
     cfg = cfgmod.validate_mapping(data, str(config or "command line"))
-    total = count_cycles(recording)
-    columns = (TextColumn(f"mapping ({cfg.method})"), BarColumn(), MofNCompleteColumn(), TextColumn("cycles"), TimeElapsedColumn())
+    # Progress through the recording's time: its span is in the summary, while counting the
+    # cycles first meant reading the whole recording once more (9 s of a 1 km tube's 60).
+    with Recording(recording) as rec:
+        start, span = rec.start_time, max(rec.end_time - rec.start_time, 1e-9)
+    columns = (TextColumn(f"mapping ({cfg.method})"), BarColumn(),
+               TextColumn("{task.fields[cycles]} cycles, {task.completed:.0f} of {task.total:.0f} s recorded"),
+               TimeElapsedColumn())
     with Progress(*columns, console=console) as progress:
-        task = progress.add_task("cycles", total=total)
-        result = map_recording(recording, cfg, on_cycle=lambda c: progress.advance(task))
+        task = progress.add_task("cycles", total=span, cycles=0)
+        result = map_recording(recording, cfg, on_cycle=lambda c: progress.update(
+            task, completed=min(c.stamp - start, span), cycles=c.index + 1))
+        progress.update(task, completed=span)
     paths = write_outputs(result, out)
     from .io.outputs import summary as summarize_run
 

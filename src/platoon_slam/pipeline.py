@@ -88,6 +88,7 @@ class MappingResult:
     cycles: list[CycleEstimate] = field(default_factory=list)
     cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     seconds: float = 0.0
+    stage_seconds: dict = field(default_factory=dict)  # "cycles", "graph", "map": where the time went
     stopped: Optional[str] = None  # why mapping stopped early; the cycles before are kept
     loop_closures: list = field(default_factory=list)  # graph only: every candidate, judged
     end_position_covariance: Optional[np.ndarray] = None  # graph only: of the last lead position
@@ -431,21 +432,26 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
                              "the follower's start pose cannot be known")
     if not result.cycles:
         raise RecordingError(f"{path}: no complete platoon cycle found")
-    if cfg.method == "graph" and cfg.graph.dof == 6:
-        from .graph.platoon_graph3d import optimize_cycles_3d
+    stage = time.perf_counter()
+    result.stage_seconds["cycles"] = stage - started
+    if cfg.method == "graph":
+        if cfg.graph.dof == 6:
+            from .graph.platoon_graph3d import optimize_cycles_3d as optimize_cycles
 
-        for c in result.cycles:
-            c.set_pose3(*c.lifted())
-        result.loop_closures, result.end_position_covariance = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp)
-        result.cloud = _rebuild_map(result.cycles, cfg.voxel)
-    elif cfg.method == "graph":
-        from .graph.platoon_graph import optimize_cycles
-
+            for c in result.cycles:
+                c.set_pose3(*c.lifted())
+        else:
+            from .graph.platoon_graph import optimize_cycles
         result.loop_closures, result.end_position_covariance = optimize_cycles(result.cycles, cfg.graph, cfg.icp)
+        result.stage_seconds["graph"] = time.perf_counter() - stage
+        stage = time.perf_counter()
         result.cloud = _rebuild_map(result.cycles, cfg.voxel)
     else:
         result.cloud = mapper.map.points()
+    result.stage_seconds["map"] = time.perf_counter() - stage
     result.seconds = time.perf_counter() - started
+    log.info("mapped in %.1f s (%s)", result.seconds,
+             ", ".join(f"{name} {seconds:.1f} s" for name, seconds in result.stage_seconds.items()))
     return result
 
 

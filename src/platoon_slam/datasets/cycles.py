@@ -208,12 +208,3 @@ def _read_into(path, lead: str, follower: str, queue) -> None:
         queue.put(("end", None))
     except BaseException as err:  # handed to the parent, raised there
         queue.put(("error", err))
-
-
-def count_cycles(path) -> int:
-    """Lead 3D scans announced in a recording's phase topic (for progress bars)."""
-    with Recording(path) as rec:
-        if topics.PHASE not in rec.topics():
-            return 0
-        return sum(1 for _, _, msg in rec.messages([topics.PHASE])
-                   if '"lead_3d_scan"' in msg.data and '"start"' in msg.data)

@@ -50,14 +50,15 @@ def _attitude(pose_key, bias_key, roll_pitch, sigma: float) -> gtsam.CustomFacto
     frame turned by the robot's constant bias rotation B: R_world_body B up_imu = e_z. The
     error is the horizontal part of R_world_body B up_imu (zero when it points up)."""
     up_imu = rotations.from_rpy(roll_pitch[0], roll_pitch[1], 0.0).T @ np.array([0.0, 0.0, 1.0])
+    hat_up, no_translation = rotations.hat(up_imu), np.zeros((2, 3))  # constant: computed once
 
-    def error(factor, values, jacobians):
-        R = values.atPose3(factor.keys()[0]).rotation().matrix()
-        B = values.atRot3(factor.keys()[1]).matrix()
+    def error(factor, values, jacobians):  # called ~10^5 times on a long run: few NumPy calls
+        R = values.atPose3(pose_key).rotation().matrix()
+        B = values.atRot3(bias_key).matrix()
         w = B @ up_imu
         if jacobians is not None:  # right perturbations: d(R exp(a) w)/da = -R [w]x
-            jacobians[0] = np.hstack([-(R @ rotations.hat(w))[:2], np.zeros((2, 3))])
-            jacobians[1] = -(R @ B @ rotations.hat(up_imu))[:2]
+            jacobians[0] = np.hstack([-(R @ rotations.hat(w))[:2], no_translation])
+            jacobians[1] = -(R @ B @ hat_up)[:2]
         return (R @ w)[:2]
 
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, sigma), [pose_key, bias_key], error)
@@ -126,19 +127,20 @@ def _ground_contact(key_1, key_2, sigma: float) -> gtsam.CustomFactor:
     """A tracked robot drives on the floor: the chord between two of its poses is perpendicular
     to the mean of their floor normals (their body z axes), exactly so on a circular arc.
     This keeps the height continuous where no registration ties two sweeps together."""
-    e3 = np.array([0.0, 0.0, 1.0])
-
-    def error(factor, values, jacobians):
-        X1, X2 = values.atPose3(factor.keys()[0]), values.atPose3(factor.keys()[1])
+    def error(factor, values, jacobians):  # called ~10^5 times on a long run: few NumPy calls
+        X1, X2 = values.atPose3(key_1), values.atPose3(key_2)
         R1, R2 = X1.rotation().matrix(), X2.rotation().matrix()
         chord = X2.translation() - X1.translation()
-        s = R1 @ e3 + R2 @ e3
-        u = s / np.linalg.norm(s)
+        s = R1[:, 2] + R2[:, 2]  # the body z axes R e3
+        norm = math.sqrt(s @ s)
+        u = s / norm
+        e = u @ chord
         if jacobians is not None:  # right perturbations [w, v]: R exp(w), t + R v
-            du = chord @ (np.eye(3) - np.outer(u, u)) / np.linalg.norm(s)
-            jacobians[0] = np.hstack([-du @ R1 @ rotations.hat(e3), -u @ R1])[None, :]
-            jacobians[1] = np.hstack([-du @ R2 @ rotations.hat(e3), u @ R2])[None, :]
-        return np.array([u @ chord])
+            du = (chord - e * u) / norm  # d(u.chord)/ds = chord (I - u u^T) / |s|
+            a, b = du @ R1, du @ R2  # -du R [e3]x = (-a_y, a_x, 0)
+            jacobians[0] = np.array([[-a[1], a[0], 0.0, *(-(u @ R1))]])
+            jacobians[1] = np.array([[-b[1], b[0], 0.0, *(u @ R2)]])
+        return np.array([e])
 
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, sigma), [key_1, key_2], error)
 

@@ -70,6 +70,7 @@ def summary(result) -> dict:
                                        else result.end_position_covariance.tolist()),
         "lead_path_m": float(np.linalg.norm(np.diff(lead[:, :3, 3], axis=0), axis=1).sum()) if len(lead) > 1 else 0.0,
         "seconds_total": result.seconds,
+        "seconds_by_stage": result.stage_seconds,
         "seconds_per_cycle_median": float(np.median(seconds)),
         "seconds_per_cycle_first_tenth": float(np.median(seconds[:tenth])),
         "seconds_per_cycle_last_tenth": float(np.median(seconds[-tenth:])),

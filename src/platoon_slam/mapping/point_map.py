@@ -15,8 +15,7 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     # One integer per voxel (row-major index): a 1D unique is far faster than unique rows.
     keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, points)
+    sums = np.column_stack([np.bincount(inverse, weights=points[:, i], minlength=len(counts)) for i in range(3)])
     return sums / counts[:, None]
 
 
