@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import json
 import logging
 import platform
 import statistics
@@ -62,10 +63,11 @@ def time_graph(cycles: list, ours: bool) -> float:
     return time.perf_counter() - started
 
 
-def time_end_to_end(recording: Path) -> tuple[float, float]:
-    """Wall seconds of `platoon-slam map` in a fresh process, and the peak of the resident
-    memory of it and its reader process together (sampled every 0.1 s from /proc; shared
-    pages count twice, so this errs high)."""
+def time_end_to_end(recording: Path) -> tuple[float, float, float]:
+    """Wall seconds of `platoon-slam map` in a fresh process, the mapping time it reports
+    (summary.json: reading, cycles, graph and map, without start-up and writing the outputs),
+    and the peak of the resident memory of it and its reader process together (sampled every
+    0.1 s from /proc; shared pages count twice, so this errs high)."""
     with tempfile.TemporaryDirectory() as out:
         cli = Path(sys.executable).with_name("platoon-slam")
         started = time.perf_counter()
@@ -78,7 +80,14 @@ def time_end_to_end(recording: Path) -> tuple[float, float]:
         seconds = time.perf_counter() - started
         if process.returncode:
             raise RuntimeError(f"platoon-slam map {recording} failed ({process.returncode})")
-    return seconds, peak
+        mapping = json.loads((Path(out) / "summary.json").read_text())["seconds_total"]
+    return seconds, mapping, peak
+
+
+def _cycle_count(recording: Path) -> int:
+    from platoon_slam.datasets.cycles import read_ahead
+
+    return sum(1 for _ in read_ahead(recording))
 
 
 def _tree(pid: int) -> list[int]:
@@ -104,6 +113,7 @@ def main() -> None:
     parser.add_argument("--length", type=float, default=1000.0, help="simulated lava tube length (m)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--recording", type=Path, help="map this recording instead of simulating one")
+    parser.add_argument("--end-to-end-only", action="store_true", help="only the last rows (platoon-slam map)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)  # the mapper's warnings (a missed panel) are not the subject here
     with tempfile.TemporaryDirectory() as tmp:
@@ -115,20 +125,23 @@ def main() -> None:
             recording = Path(tmp) / "tube.mcap"
             simulate(validate({"world": {"type": "lava-tube", "length": args.length}}), recording)
         times: dict[str, list[float]] = {}
+        n = _cycle_count(recording)
         for _ in range(args.repeats):
-            for name, background, reader in (("cycles: read in a thread, registered in turn", False, "thread"),
+            for name, background, reader in () if args.end_to_end_only else (("cycles: read in a thread, registered in turn", False, "thread"),
                                              ("cycles: read in a process, registered in turn", False, "process"),
                                              ("cycles: read in a process, registered in the background", True, "process")):
                 cycles = None  # each pass starts without the last one's cycles in memory
                 gc.collect()
                 seconds, cycles = time_cycles(recording, background, reader)
                 times.setdefault(name, []).append(seconds)
-            for name, ours in (("graph, GTSAM's optimizer", False), ("graph, graph/solver.py", True)):
+            for name, ours in () if args.end_to_end_only else (("graph, GTSAM's optimizer", False),
+                                                               ("graph, graph/solver.py", True)):
                 times.setdefault(name, []).append(time_graph(cycles, ours))
-            n, cycles = len(cycles), None
+            cycles = None
             gc.collect()
-            seconds, peak_mb = time_end_to_end(recording)
-            times.setdefault("platoon-slam map, end to end", []).append(seconds)
+            seconds, mapping, peak_mb = time_end_to_end(recording)
+            times.setdefault("platoon-slam map: its mapping time (summary.json)", []).append(mapping)
+            times.setdefault("platoon-slam map: wall, with start-up and writing the outputs", []).append(seconds)
     print(f"{platform.node()}, {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
           f"{recording.name if args.recording else f'{args.length:.0f} m tube'}: {n} cycles, "
           f"median of {args.repeats}")

@@ -27,12 +27,17 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     """The local optimum from ``values``, with GTSAM's default parameters and stopping rules."""
     error, lam = graph.error(values), lambda_initial
     dims = _dimensions(values)
+    damping: dict[float, gtsam.GaussianFactorGraph] = {}  # by lambda, which takes few values
     for iteration in range(max_iterations):
         linear = graph.linearize(values)
         predicted_base = linear.error(values.zeroVectors())
         while True:
             try:
-                delta = _damped(linear, dims, lam).optimize()
+                if lam not in damping:
+                    damping[lam] = _damping(dims, lam)
+                damped = linear.clone()
+                damped.push_back(damping[lam])
+                delta = damped.optimize()
             except RuntimeError as err:  # numerically indeterminate at this damping: damp more, as GTSAM does
                 if "Indeterminate" not in str(err):
                     raise
@@ -63,10 +68,10 @@ def _dimensions(values: gtsam.Values) -> dict[int, int]:
     return {key: zero.at(key).shape[0] for key in values.keys()}
 
 
-def _damped(linear: gtsam.GaussianFactorGraph, dims: dict[int, int], lam: float) -> gtsam.GaussianFactorGraph:
-    """The linear system with lambda |delta|^2 added (one unit prior per variable)."""
-    damped = linear.clone()
+def _damping(dims: dict[int, int], lam: float) -> gtsam.GaussianFactorGraph:
+    """lambda |delta|^2 as factors: one unit prior per variable, added to the linear system."""
+    damping = gtsam.GaussianFactorGraph()
     root = np.sqrt(lam)
     for key, dim in dims.items():
-        damped.add(key, root * np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
-    return damped
+        damping.add(key, root * np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
+    return damping
