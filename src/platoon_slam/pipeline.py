@@ -136,7 +136,7 @@ class PlatoonMapper:
         self.T_world_follower: Optional[np.ndarray] = None
         self.z = 0.0
         self._prev_slice: Optional[np.ndarray] = None
-        self._registrar = _Registrar(cfg.graph.registration, background and online is False)
+        self._registrar = _Registrar(cfg.graph.registration, background and not online)
         self._prev_T3: Optional[np.ndarray] = None
         self._prev_pitch: Optional[float] = None
         self._prev_odom: dict[str, np.ndarray] = {}
@@ -265,7 +265,8 @@ class PlatoonMapper:
         self._prev_T3 = T3
 
     def finish(self) -> None:
-        """Wait for the background registrations (a no-op without ``background``)."""
+        """Wait for the background registrations and end their threads (a no-op without
+        ``background``); cycles processed after it are registered in turn."""
         self._registrar.finish()
 
     def _odometry_update(self, cycle: Cycle, first: bool) -> None:
@@ -373,6 +374,9 @@ class _Registrar:
     def finish(self) -> None:
         while self._pending:
             self._pending.popleft().result()
+        if self.pool is not None:
+            self.pool.shutdown()
+            self.pool = None
 
     def _run(self, fn, *args) -> Future:
         if self.pool is not None:

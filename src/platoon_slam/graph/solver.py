@@ -7,7 +7,7 @@ linearisation grows as (custom factors) x (variables), 2.5 s per step on the 1 k
 owns is passed by reference). So this loop does what GTSAM's does — linearise, damp with
 lambda I, solve, accept the step if the cost falls as the linear model predicts — with every
 call into the graph made from Python; linearisation and elimination stay in GTSAM's C++.
-tests/test_graph.py checks it against GTSAM's optimizer.
+tests/test_solver.py checks it against a known optimum and GTSAM's optimizer.
 """
 
 from __future__ import annotations
