@@ -35,10 +35,13 @@ def time_cycles(recording: Path, background: bool, reader: str) -> tuple[float, 
 
     mapper, cycles = PlatoonMapper(MappingConfig(), background=background), []
     started = time.perf_counter()
-    with Recording(recording) as rec:
-        source = read_ahead(recording) if reader == "process" else prefetched(read_cycles(rec))
-        for cycle in source:
+    if reader == "process":
+        for cycle in read_ahead(recording):
             cycles.append(mapper.process(cycle))
+    else:
+        with Recording(recording) as rec:
+            for cycle in prefetched(read_cycles(rec)):
+                cycles.append(mapper.process(cycle))
     mapper.finish()
     return time.perf_counter() - started, cycles
 

@@ -234,3 +234,9 @@ def test_read_ahead_in_a_child_process_yields_what_read_cycles_does(run, tmp_pat
     assert not [p for p in multiprocessing.active_children() if p.name == "read-cycles"]
     with pytest.raises(RecordingError, match="/nobody/scan is missing"):  # the child's error, raised here
         list(read_ahead(result.path, follower="nobody"))
+    killed = read_ahead(result.path, depth=1)
+    next(killed)
+    (child,) = [p for p in multiprocessing.active_children() if p.name == "read-cycles"]
+    child.kill()  # as the OOM killer would: no error is sent, and the mapper must not wait forever
+    with pytest.raises(RecordingError, match="ended without finishing"):
+        list(killed)

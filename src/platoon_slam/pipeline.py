@@ -25,7 +25,6 @@ import numpy as np
 
 from . import mounts
 from .config import MappingConfig, Registration3DConfig
-from .datasets import Recording
 from .datasets.cycles import Cycle, read_ahead
 from .errors import RecordingError, StartPanelMissing
 from .geometry import se2, se3
@@ -407,29 +406,28 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     mapper = PlatoonMapper(cfg, background=True)
     result = MappingResult(cfg)
     skipped = 0  # cycles before the follower first saw the panel
-    with Recording(path):  # opened here first: a file that is not a recording fails at once, clearly
-        try:
-            for cycle in read_ahead(path, cfg.lead, cfg.follower):
-                if not cycle.sweep:
-                    log.warning("cycle %d has no lead sweep; skipped", cycle.index)
-                    continue
-                try:
-                    estimate = mapper.process(cycle)
-                except StartPanelMissing as err:
-                    if result.cycles:
-                        raise
-                    # Documented fallback: the map starts at the first cycle the panel is seen.
-                    log.warning("%s; the map starts at a later cycle", err)
-                    skipped += 1
-                    continue
-                result.cycles.append(estimate)
-                on_cycle(estimate)
-        except RecordingError as err:
-            if not result.cycles:
-                raise
-            # Keep what was mapped: the caller writes it and reports why the run stopped.
-            result.stopped = str(err)
-            log.error("mapping stopped after %d cycles: %s", len(result.cycles), err)
+    try:
+        for cycle in read_ahead(path, cfg.lead, cfg.follower):
+            if not cycle.sweep:
+                log.warning("cycle %d has no lead sweep; skipped", cycle.index)
+                continue
+            try:
+                estimate = mapper.process(cycle)
+            except StartPanelMissing as err:
+                if result.cycles:
+                    raise
+                # Documented fallback: the map starts at the first cycle the panel is seen.
+                log.warning("%s; the map starts at a later cycle", err)
+                skipped += 1
+                continue
+            result.cycles.append(estimate)
+            on_cycle(estimate)
+    except RecordingError as err:
+        if not result.cycles:
+            raise
+        # Keep what was mapped: the caller writes it and reports why the run stopped.
+        result.stopped = str(err)
+        log.error("mapping stopped after %d cycles: %s", len(result.cycles), err)
     mapper.finish()
     if not result.cycles and skipped:
         raise RecordingError(f"{path}: the panel is not in the follower's first scan of any of {skipped} cycles; "

@@ -12,7 +12,7 @@ import logging
 import multiprocessing
 import threading
 from dataclasses import dataclass, field
-from queue import Full, Queue
+from queue import Empty, Full, Queue
 from typing import Iterator, Optional
 
 import numpy as np
@@ -188,7 +188,14 @@ def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int 
     child.start()
     try:
         while True:
-            kind, item = queue.get()
+            try:
+                kind, item = queue.get(timeout=1.0)
+            except Empty:
+                if child.is_alive():
+                    continue
+                # Killed, or its error could not be sent: without this the mapper would wait forever.
+                raise RecordingError(f"{path}: the process reading it ended without finishing "
+                                     f"(exit code {child.exitcode})") from None
             if kind == "error":
                 raise item
             if kind == "end":
