@@ -163,15 +163,18 @@ def _copy_without(src, dst, drop):
         writer.close()
 
 
-def test_missing_tilt_readings_drop_their_scans(tube, tmp_path):
+def test_missing_tilt_readings_drop_their_scans(tube, tmp_path, caplog):
     _copy_without(tube, tmp_path / "gaps", lambda topic, k: topic == topics.tilt("lead") and k % 7 == 3)
     with Recording(tmp_path / "gaps") as rec:
         cycles = list(read_cycles(rec))
     dropped = sum(c.dropped_scans for c in cycles)
     assert dropped == len(range(3, 25 * len(cycles), 7))
     assert all(len(c.sweep) + c.dropped_scans == 25 for c in cycles)
-    result = map_recording(tmp_path / "gaps", MappingConfig())
+    caplog.clear()
+    result = map_recording(tmp_path / "gaps", MappingConfig())  # reads in a child process ...
     assert len(result.cycles) == len(cycles)
+    warned = [r for r in caplog.records if "has no tilt reading" in r.getMessage()]
+    assert len(warned) == dropped  # ... whose warnings reach this process's logging
 
 
 def test_unusable_ranges_do_not_break_mapping(tube, tmp_path):

@@ -2,6 +2,10 @@
 
 import hashlib
 import json
+import os
+import signal
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -214,9 +218,22 @@ def test_prefetched_keeps_order_passes_errors_and_stops_with_its_consumer():
     assert not any(t.name == "read-cycles" for t in threading.enumerate())
 
 
-def test_read_ahead_in_a_child_process_yields_what_read_cycles_does(run, tmp_path):
-    import multiprocessing
+def _reader_children():
+    """Our live read_ahead child processes, found in /proc (Linux)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == os.getpid() and b"_serve_cycles" in cmdline:
+            found.append(int(stat.parent.name))
+    return found
 
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the child process in /proc")
+def test_read_ahead_in_a_child_process_yields_what_read_cycles_does(run, tmp_path):
     from platoon_slam.datasets.cycles import read_ahead, read_cycles
 
     _, result = run
@@ -230,13 +247,19 @@ def test_read_ahead_in_a_child_process_yields_what_read_cycles_does(run, tmp_pat
             np.testing.assert_array_equal(getattr(sa, "ranges", None), getattr(sb, "ranges", None))
     early = read_ahead(result.path, depth=1)
     assert next(early).index == expected[0].index
+    assert len(_reader_children()) == 1
     early.close()  # the consumer leaves: the reader process must end, not linger
-    assert not [p for p in multiprocessing.active_children() if p.name == "read-cycles"]
+    assert not _reader_children()
     with pytest.raises(RecordingError, match="/nobody/scan is missing"):  # the child's error, raised here
         list(read_ahead(result.path, follower="nobody"))
-    killed = read_ahead(result.path, depth=1)
-    next(killed)
-    (child,) = [p for p in multiprocessing.active_children() if p.name == "read-cycles"]
-    child.kill()  # as the OOM killer would: no error is sent, and the mapper must not wait forever
-    with pytest.raises(RecordingError, match="ended without finishing"):
-        list(killed)
+    # Killed (as the OOM killer would) at every moment of sending, even halfway through a
+    # cycle: no error is sent, and the mapper must neither wait forever nor take a torn cycle.
+    for delay in (0.0, 0.01, 0.03, 0.1, 0.3):
+        killed = read_ahead(result.path, depth=1)
+        next(killed)
+        time.sleep(delay)
+        (pid,) = _reader_children()
+        os.kill(pid, signal.SIGKILL)
+        with pytest.raises(RecordingError, match="ended without finishing"):
+            list(killed)
+        assert not _reader_children()

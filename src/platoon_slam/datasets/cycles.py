@@ -9,10 +9,16 @@ from __future__ import annotations
 
 import json
 import logging
-import multiprocessing
+import logging.handlers
+import os
+import pickle
+import signal
+import subprocess
+import sys
 import threading
 from dataclasses import dataclass, field
-from queue import Empty, Full, Queue
+from pathlib import Path
+from queue import Full, Queue
 from typing import Iterator, Optional
 
 import numpy as np
@@ -175,43 +181,83 @@ def prefetched(items: Iterator, depth: int = 2) -> Iterator:
 def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int = 4) -> Iterator[Cycle]:
     """read_cycles of the recording at ``path`` in a child process, up to ``depth`` cycles
     ahead. Reading is pure Python and holds the interpreter lock, so in a thread (prefetched)
-    it takes turns with the mapper's own Python; a process has its own lock and core. Where
-    processes cannot be forked, the thread. Errors are raised here, in order, as in
-    prefetched."""
-    if "fork" not in multiprocessing.get_all_start_methods():
-        with Recording(path) as rec:
-            yield from prefetched(read_cycles(rec, lead, follower))
-        return
-    context = multiprocessing.get_context("fork")
-    queue = context.Queue(maxsize=depth)
-    child = context.Process(target=_read_into, args=(path, lead, follower, queue), daemon=True, name="read-cycles")
-    child.start()
+    it takes turns with the mapper's own Python; a process has its own lock and core.
+
+    The child is a fresh interpreter, not a fork (forking a process that runs threads can
+    deadlock the child). It pickles its cycles, log records and errors down a pipe that only
+    it writes to, so its end, however it comes, is an end of file here and never a wait on
+    a half-sent cycle. Errors are raised here, in order, as in prefetched; the child's log
+    records go to this process's handlers."""
+    package_root = str(Path(__file__).resolve().parents[2])  # the child runs this very code
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")])))
+    level = logging.getLogger("platoon_slam").getEffectiveLevel()
+    args = [str(path), lead, follower, str(depth), str(level)]
+    child = subprocess.Popen([sys.executable, "-c", _CHILD, *args], stdin=subprocess.DEVNULL,
+                             stdout=subprocess.PIPE, env=env)
     try:
         while True:
             try:
-                kind, item = queue.get(timeout=1.0)
-            except Empty:
-                if child.is_alive():
-                    continue
-                # Killed, or its error could not be sent: without this the mapper would wait forever.
+                kind, item = pickle.load(child.stdout)
+            except (EOFError, pickle.UnpicklingError):
+                # Killed (say by the out-of-memory killer) or crashed before sending its error.
                 raise RecordingError(f"{path}: the process reading it ended without finishing "
-                                     f"(exit code {child.exitcode})") from None
-            if kind == "error":
+                                     f"(exit code {child.wait()})") from None
+            if kind == "log":
+                logging.getLogger(item.name).handle(item)
+            elif kind == "error":
                 raise item
-            if kind == "end":
+            elif kind == "end":
                 return
-            yield item
+            else:
+                yield item
     finally:
-        if child.is_alive():
+        child.stdout.close()
+        if child.poll() is None:
             child.terminate()
-        child.join()
+        child.wait()
 
 
-def _read_into(path, lead: str, follower: str, queue) -> None:
+_CHILD = "import sys; from platoon_slam.datasets.cycles import _serve_cycles; _serve_cycles(*sys.argv[1:])"
+
+
+def _serve_cycles(path: str, lead: str, follower: str, depth: str, level: str) -> None:
+    """The child's side of read_ahead: cycles, log records and the error, pickled to stdout."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it ends us
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # a stray print goes to stderr, never into the stream
+    outbox: Queue = Queue(maxsize=int(depth))
+    root = logging.getLogger()
+    root.setLevel(int(level))
+    root.addHandler(_ForwardLogs(outbox))
+    sender = threading.Thread(target=_send_all, args=(outbox, out), daemon=True)
+    sender.start()
     try:
         with Recording(path) as rec:
             for cycle in read_cycles(rec, lead, follower):
-                queue.put(("cycle", cycle))
-        queue.put(("end", None))
+                outbox.put(("cycle", cycle))
+        outbox.put(("end", None))
     except BaseException as err:  # handed to the parent, raised there
-        queue.put(("error", err))
+        outbox.put(("error", err))
+    sender.join()
+
+
+class _ForwardLogs(logging.handlers.QueueHandler):
+    def enqueue(self, record: logging.LogRecord) -> None:
+        self.queue.put(("log", record))
+
+
+def _send_all(outbox: Queue, out) -> None:
+    while True:
+        kind, item = outbox.get()
+        try:
+            data = pickle.dumps((kind, item), protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception:  # an error that cannot be pickled still reaches the parent, as text
+            kind, item = "error", RecordingError(f"{type(item).__name__}: {item}")
+            data = pickle.dumps((kind, item), protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            out.write(data)
+            out.flush()
+        except BrokenPipeError:  # the consumer has gone
+            os._exit(0)
+        if kind in ("end", "error"):
+            return
