@@ -16,6 +16,7 @@ from platoon_slam.evaluation.report import evaluate
 from platoon_slam.io import pointcloud, tum
 from platoon_slam.io.outputs import write_outputs
 from platoon_slam.pipeline import PlatoonMapper, map_recording
+from platoon_slam.platoon.measurement import planar
 from platoon_slam.simulation.run import simulate
 
 
@@ -138,6 +139,49 @@ def test_background_registration_equals_registering_in_turn(tube, results):
         np.testing.assert_array_equal(a.reg3d.T, b.reg3d.T)
         np.testing.assert_array_equal(a.reg3d.information, b.reg3d.information)
         assert a.reg3d_used == b.reg3d_used
+
+
+def _lead_steps(tube, cfg, falsify=None):
+    """Each cycle's estimate and the lead's step error (m) against ground truth, with the
+    step-1 panel measurement of cycle ``falsify[0]`` replaced by ``falsify[1]`` applied to it."""
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+
+    mapper = PlatoonMapper(cfg)
+    measure = mapper.measure
+    estimates, errors = [], []
+    with Recording(tube) as rec:
+        truth = ground_truth_poses(rec, "lead")
+        cycles = list(read_cycles(rec))
+    for cycle in cycles:
+        if falsify is not None and cycle.index == falsify[0]:
+            def wrong(scan, predicted, cycle=cycle):
+                T = measure(scan, predicted)
+                return T @ falsify[1] if scan is cycle.panel_scan_1 and T is not None else T
+            mapper.measure = wrong
+        estimates.append(mapper.process(cycle))
+        mapper.measure = measure
+    for a, b in zip(estimates, estimates[1:]):
+        true = planar(np.linalg.inv(associate(np.array([a.stamp]), *truth)[0]) @ associate(np.array([b.stamp]), *truth)[0])
+        errors.append(float(np.hypot(*(np.linalg.inv(a.T_world_lead) @ b.T_world_lead - true)[:2, 2])))
+    return estimates, errors
+
+
+def test_a_panel_detection_the_gyro_contradicts_is_refused(tube):
+    # A flat wall patch taken for the panel by the wide gate (sloped tube, seed 1): 1 m and
+    # 20 degrees off. Refused, the lead's step comes from dead reckoning, well inside 0.3 m;
+    # let through, the step is as wrong as the detection. No true detection is refused.
+    import math
+
+    from platoon_slam.geometry import se2
+
+    false = (6, se2.from_xytheta(0.8, 0.6, math.radians(20.0)))
+    estimates, errors = _lead_steps(tube, MappingConfig(method="platoon"), false)
+    assert estimates[6].T_F_L_1 is None and [e.panels_refused for e in estimates].count(1) == 1
+    assert sum(e.panels_refused for e in estimates) == 1
+    assert errors[5] < 0.3
+    let_through, errors_unchecked = _lead_steps(tube, MappingConfig(method="platoon", detector={"max_turn_sigmas": 1e6}), false)
+    assert let_through[6].T_F_L_1 is not None and errors_unchecked[5] > 0.8
+    assert sum(e.panels_refused for e in _lead_steps(tube, MappingConfig(method="platoon"))[0]) == 0
 
 
 def test_recording_without_needed_topics(tmp_path):

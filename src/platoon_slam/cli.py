@@ -193,7 +193,8 @@ def map_command(
     table = Table(title=f"map of {recording}", show_header=False)
     table.add_row("method", s["method"] + (" (6-DoF)" if s["dof"] == 6 else ""))
     table.add_row("cycles", str(s["cycles"]))
-    table.add_row("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}")
+    refused = f" ({s['panel_refused_by_gyro']} more refused: the gyro contradicts them)" if s["panel_refused_by_gyro"] else ""
+    table.add_row("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}{refused}")
     if s["dof"] == 6:
         table.add_row("3D registrations used", f"{s['registration3d_used']} of {s['cycles'] - 1}")
     else:

@@ -30,6 +30,7 @@ from .errors import RecordingError, StartPanelMissing
 from .geometry import se2, se3
 from .mapping.point_map import PointMap, voxel_downsample
 from .platoon import estimator, panel
+from .platoon.error_model import panel_sigmas
 from .platoon.measurement import lift, planar, relative_pose
 from .registration.icp3d import Cloud3D, Registration3D, register3d
 from .registration.icp2d import ICPResult, icp2d
@@ -60,6 +61,7 @@ class CycleEstimate:
     dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
     T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
     T3_world_follower: Optional[np.ndarray] = None
+    panels_refused: int = 0  # panel detections refused because the gyro contradicts them
 
     def lifted(self) -> tuple[np.ndarray, np.ndarray]:
         """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
@@ -140,7 +142,8 @@ class PlatoonMapper:
         self._prev_pitch: Optional[float] = None
         self._prev_odom: dict[str, np.ndarray] = {}
         self._prev_yaw: dict[str, float] = {}
-        self._T_F_L_prime: Optional[np.ndarray] = None
+        self._T_F_L_prime: Optional[np.ndarray] = None  # the latest step-2 measurement
+        self._last_T_F_L2: Optional[np.ndarray] = None  # the previous cycle's, None if it had none
 
     # ------------------------------------------------------------------ measurements
 
@@ -189,6 +192,7 @@ class PlatoonMapper:
         first = self.T_world_follower is None
         T_lead_prev = self.T_world_lead.copy()
         m1 = m2 = None
+        refused = 0
         if cfg.method == "odometry":
             self._odometry_update(cycle, first)
         elif first:
@@ -197,10 +201,10 @@ class PlatoonMapper:
                 raise StartPanelMissing(f"cycle {cycle.index}: the panel is not in the follower's first scan; "
                                         "the follower's start pose cannot be known")
             m2 = T_F_L
-            self._T_F_L_prime = T_F_L
+            self._T_F_L_prime = self._last_T_F_L2 = T_F_L
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
         else:
-            m1, m2 = self._platoon_update(cycle)
+            m1, m2, refused = self._platoon_update(cycle)
         points_base = tilt_scan.sweep_to_base(cycle.sweep, self.T_base_tilt)
         points_base = self._self_filter(points_base)
         roll, pitch = cycle.lead_roll_pitch or (0.0, 0.0)
@@ -235,6 +239,7 @@ class PlatoonMapper:
                                  {"lead": cycle.imu_samples.get(cfg.lead, 1),
                                   "follower": cycle.imu_samples.get(cfg.follower, 1)})
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
+        estimate.panels_refused = refused
         if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
         if self.online is not None:
@@ -287,29 +292,59 @@ class PlatoonMapper:
             else:
                 self.T_world_follower = self.T_world_follower @ delta
 
-    def _platoon_update(self, cycle: Cycle) -> tuple[Optional[np.ndarray], Optional[np.ndarray]]:
-        """Eqs. (1)-(4), falling back to dead reckoning (logged) where a panel is missing."""
+    def _platoon_update(self, cycle: Cycle) -> tuple[Optional[np.ndarray], Optional[np.ndarray], int]:
+        """Eqs. (1)-(4), falling back to dead reckoning (logged) where a panel is missing or
+        refused; also how many detections were refused."""
         predicted_1 = None
         lead_delta = self._odom_delta(cycle, self.cfg.lead)
         if lead_delta is not None and self._T_F_L_prime is not None:
             predicted_1 = self._T_F_L_prime @ lead_delta
+        refused = 0
         T_F_L = self.measure(cycle.panel_scan_1, predicted_1)
+        if T_F_L is not None and self._last_T_F_L2 is not None:  # the lead turned by the heading change
+            if not self._turn_agrees(cycle, self.cfg.lead, 1, T_F_L, self._last_T_F_L2):
+                T_F_L, refused = None, refused + 1
         if T_F_L is not None:
             self.T_world_lead = estimator.step1_lead(self.T_world_follower, T_F_L)
         else:
-            log.warning("cycle %d: panel not found in step 1; lead moved by dead reckoning", cycle.index)
+            log.warning("cycle %d: no panel measurement in step 1; lead moved by dead reckoning", cycle.index)
             fallback = self._dead_reckoning(cycle, self.cfg.lead)
             self.T_world_lead = self.T_world_lead @ (fallback if fallback is not None else np.eye(3))
         predicted_2 = self._T_F_L_prime
         T_F_L2 = self.measure(cycle.panel_scan_2, predicted_2)
+        if T_F_L2 is not None and T_F_L is not None:  # the follower turned by minus the heading change
+            if not self._turn_agrees(cycle, self.cfg.follower, 2, T_F_L2, T_F_L):
+                T_F_L2, refused = None, refused + 1
         if T_F_L2 is not None:
             self._T_F_L_prime = T_F_L2
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L2)
         else:
-            log.warning("cycle %d: panel not found in step 2; follower moved by dead reckoning", cycle.index)
+            log.warning("cycle %d: no panel measurement in step 2; follower moved by dead reckoning", cycle.index)
             delta = self._dead_reckoning(cycle, self.cfg.follower)
             self.T_world_follower = self.T_world_follower @ (delta if delta is not None else np.eye(3))
-        return T_F_L, T_F_L2
+        self._last_T_F_L2 = T_F_L2
+        return T_F_L, T_F_L2, refused
+
+    def _turn_agrees(self, cycle: Cycle, robot: str, step: int, after: np.ndarray, before: np.ndarray) -> bool:
+        """Whether the turn that the panel measurements ``before`` and ``after`` the robot's own
+        step imply agrees with its gyro, within ``detector.max_turn_sigmas`` of their combined
+        sigma (panel error model, gyro per cycle). A false detection (another flat surface taken
+        for the panel, or a line fitted across its corner) is off by tens of degrees. Without
+        gyro readings everything agrees."""
+        now, then = cycle.imu_yaw.get(robot), self._prev_yaw.get(robot)
+        if now is None or then is None:
+            return True
+        change = se2.to_xytheta(after)[2] - se2.to_xytheta(before)[2]  # of the lead seen from the follower
+        implied = change if step == 1 else -change
+        off = abs(float(se2.wrap_angle(implied - (now - then))))
+        graph = self.cfg.graph
+        sigma = math.hypot(panel_sigmas(graph, after)[1], panel_sigmas(graph, before)[1],
+                           math.radians(graph.gyro_sigma_deg))
+        if off <= self.cfg.detector.max_turn_sigmas * sigma:
+            return True
+        log.warning("cycle %d: step-%d panel measurement refused: the %s's turn it implies is %.1f deg off "
+                    "its gyro's (%.0f sigma)", cycle.index, step, robot, math.degrees(off), off / sigma)
+        return False
 
     def _icp_update(self, slice_: np.ndarray, T_lead_prev: np.ndarray) -> tuple[ICPResult, bool]:
         """Sec. 3.3-3.4: ICP seeded with the platoon estimate; both robots follow its result."""

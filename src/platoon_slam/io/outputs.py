@@ -60,6 +60,7 @@ def summary(result) -> dict:
         "stopped": result.stopped,
         "panel_found_step1": int(sum(c.panel_1 for c in cycles[1:])),
         "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
+        "panel_refused_by_gyro": int(sum(c.panels_refused for c in cycles)),
         "dof": result.config.graph.dof if result.config.method == "graph" else 3,
         "icp_used": int(sum(c.icp_used for c in cycles)),  # 2D slice ICP
         "registration3d_used": int(sum(c.reg3d_used for c in cycles)),  # 6-DoF graph
