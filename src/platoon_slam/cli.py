@@ -249,6 +249,26 @@ def evaluate(
 
 @app.command()
 @_errors
+def view(
+    output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
+    page: Optional[Path] = typer.Option(None, "--out", "-o", help="Page to write (default: view.html in the folder)."),
+    budget: int = typer.Option(1_500_000, "--points", min=1000, help="Most points to put in the page (decimated beyond)."),
+    open_page: bool = typer.Option(False, "--open", help="Open the page in the default browser."),
+):
+    """Write a self-contained HTML page to look around the map: orbit, pan, zoom, measure."""
+    from .viewer import write_viewer
+
+    with console.status("writing the viewer page"):
+        path = write_viewer(output, page, budget)
+    console.print(f"viewer page: {path} ({path.stat().st_size / 1e6:.1f} MB; works offline)")
+    if open_page:
+        import webbrowser
+
+        webbrowser.open(path.resolve().as_uri())
+
+
+@app.command()
+@_errors
 def info(
     recording: Path = typer.Argument(..., help="A .mcap, .db3 or .bag file, or a rosbag2 folder."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),

@@ -1,0 +1,132 @@
+"""A self-contained HTML page to look around a map: the point cloud (and mesh, where there is
+one), both robots' trajectories, the scan positions and the loop closures, with orbit, pan,
+zoom, colour by height or by scan, and a tool that measures between two picked points.
+
+The page needs no network and no libraries: its WebGL2 code (viewer.js, ours) and its data
+(base64 float32 arrays) are inside it. Maps larger than the point budget are decimated
+(uniformly at random, seeded) so that a 1 km tube stays responsive.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import logging
+from importlib import resources
+from pathlib import Path
+from string import Template
+from typing import Optional
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import PlatoonSlamError
+from ..io import pointcloud, tum
+
+log = logging.getLogger(__name__)
+POINT_BUDGET = 1_500_000  # WebGL draws this many points smoothly on a laptop's integrated GPU
+
+
+def _b64(array: np.ndarray, dtype: str) -> str:
+    return base64.b64encode(np.ascontiguousarray(array, dtype=dtype).tobytes()).decode("ascii")
+
+
+def _read_trajectory(path: Path) -> Optional[np.ndarray]:
+    return tum.read(path)[1][:, :3, 3] if path.exists() else None
+
+
+def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tuple[np.ndarray, np.ndarray]] = None,
+              seed: int = 0) -> dict:
+    """What the page shows, from a `platoon-slam map` output folder (map.ply, lead.tum,
+    follower.tum, summary.json) and an optional mesh (vertices, triangles)."""
+    map_dir = Path(map_dir)
+    if not (map_dir / "map.ply").exists():
+        raise PlatoonSlamError(f"{map_dir}: no map.ply here (expected a `platoon-slam map` output folder)")
+    cloud = pointcloud.read_ply(map_dir / "map.ply")
+    summary = json.loads((map_dir / "summary.json").read_text()) if (map_dir / "summary.json").exists() else {}
+    robots = {"lead": "lead.tum", "follower": "follower.tum"}
+    config = map_dir / "config.yaml"
+    if config.exists():
+        import yaml
+
+        cfg = yaml.safe_load(config.read_text()) or {}
+        robots = {"lead": f"{cfg.get('lead', 'lead')}.tum", "follower": f"{cfg.get('follower', 'follower')}.tum"}
+    paths = {role: _read_trajectory(map_dir / name) for role, name in robots.items()}
+    lead = paths["lead"]
+    total = len(cloud)
+    if total > point_budget:
+        keep = np.sort(np.random.default_rng(seed).choice(total, point_budget, replace=False))
+        cloud = cloud[keep]
+        log.info("map decimated to %d of %d points for the viewer", point_budget, total)
+    everything = [cloud] + [p for p in paths.values() if p is not None]
+    if mesh is not None:
+        everything.append(mesh[0])
+    stacked = np.vstack([a for a in everything if len(a)]) if any(len(a) for a in everything) else np.zeros((1, 3))
+    origin = np.round(stacked.mean(axis=0), 1)
+    lo, hi = stacked.min(axis=0) - origin, stacked.max(axis=0) - origin
+    # Each point's scan: the lead scan position nearest to it (map points are merged across
+    # scans in voxels, so this is where it was most likely seen from, not a stored label).
+    scan = (cKDTree(lead).query(cloud, workers=-1)[1] if lead is not None and len(lead) and len(cloud)
+            else np.zeros(len(cloud), int))
+    data = {
+        "origin": origin.tolist(), "extent": [*lo.tolist(), *hi.tolist()],
+        "points": _b64(cloud - origin, "<f4"), "scan": _b64(np.minimum(scan, 65535), "<u2"),
+        "scans": int(len(lead)) if lead is not None else 0,
+        "total_points": int(total), "decimated": bool(total > point_budget),
+        "lines": [], "markers": [], "mesh": None,
+    }
+    colours = {"lead": [0.90, 0.24, 0.16, 1.0], "follower": [0.16, 0.47, 0.90, 1.0]}
+    for role, path in paths.items():
+        if path is not None and len(path) > 1:
+            data["lines"].append({"group": "trajectories", "name": role, "rgba": colours[role], "xyz": _b64(path - origin, "<f4")})
+    if lead is not None and len(lead):
+        data["markers"] += [
+            {"group": "scans", "name": "scan positions", "rgba": [1.0, 0.85, 0.3, 1.0], "size": 4.0, "xyz": _b64(lead - origin, "<f4")},
+            {"group": "scans", "name": "start", "rgba": [0.2, 0.8, 0.2, 1.0], "size": 11.0, "xyz": _b64(lead[:1] - origin, "<f4")},
+            {"group": "scans", "name": "end", "rgba": [1.0, 0.27, 1.0, 1.0], "size": 11.0, "xyz": _b64(lead[-1:] - origin, "<f4")},
+        ]
+        for accepted, rgba in ((True, [0.2, 0.93, 0.5, 1.0]), (False, [0.55, 0.55, 0.55, 1.0])):
+            pairs = [(lc["earlier"], lc["later"]) for lc in summary.get("loop_closures", [])
+                     if lc["accepted"] == accepted and max(lc["earlier"], lc["later"]) < len(lead)]
+            if pairs:
+                xyz = lead[np.array(pairs).ravel()] - origin
+                data["lines"].append({"group": "closures", "name": "accepted" if accepted else "rejected",
+                                      "rgba": rgba, "pairs": True, "xyz": _b64(xyz, "<f4")})
+    if mesh is not None:
+        vertices, faces = mesh
+        data["mesh"] = {"xyz": _b64(vertices - origin, "<f4"), "normals": _b64(_vertex_normals(vertices, faces), "<f4"),
+                        "index": _b64(faces.ravel(), "<u4")}
+    return data
+
+
+def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    normals = np.zeros_like(vertices, dtype=float)
+    face_normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    for k in range(3):
+        np.add.at(normals, faces[:, k], face_normals)
+    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+
+
+def render_page(data: dict, title: str) -> str:
+    package = resources.files(__package__)
+    page = Template(package.joinpath("page.html").read_text(encoding="utf-8"))
+    script = package.joinpath("viewer.js").read_text(encoding="utf-8")
+    payload = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")  # never ends its <script>
+    return page.substitute(title=_html_escape(title), data=payload, script=script)
+
+
+def _html_escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
+
+
+def write_viewer(map_dir: Path | str, out: Optional[Path | str] = None, point_budget: int = POINT_BUDGET,
+                 mesh: Optional[tuple[np.ndarray, np.ndarray]] = None, title: Optional[str] = None) -> Path:
+    """Write the viewer page for a `platoon-slam map` output folder (default: its view.html)."""
+    map_dir = Path(map_dir)
+    out = Path(out) if out is not None else map_dir / "view.html"
+    html = render_page(page_data(map_dir, point_budget, mesh), title or f"platoon-slam map: {map_dir.resolve().name}")
+    try:
+        out.write_text(html, encoding="utf-8")
+    except OSError as err:
+        raise PlatoonSlamError(f"{out}: cannot write the viewer page ({err.strerror})") from None
+    return out
