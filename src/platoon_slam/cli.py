@@ -236,6 +236,10 @@ def evaluate(
         m = report["map"]
         console.print(f"map to true surface: mean {m['mean_m']:.3f} m, median {m['median_m']:.3f} m, "
                       f"95th percentile {m['p95_m']:.3f} m over {m['points']} points")
+    if "mesh" in report:
+        m = report["mesh"]
+        console.print(f"mesh to true surface: median {m['median_m']:.3f} m, 95th percentile {m['p95_m']:.3f} m over its "
+                      f"{m['on_mapped_surface']:.0%} of vertices on mapped surface ({'watertight' if m['watertight'] else 'open'})")
     if "rectangle" in report:
         r = report["rectangle"]
         console.print(f"hallway rectangle from the map: {r['mapped_m'][0]:.3f} x {r['mapped_m'][1]:.3f} m "
@@ -245,6 +249,56 @@ def evaluate(
         console.print(f"tube length from the map: {t['mapped_m']:.2f} m (true {t['true_m']:.2f} m, error {t['error_m']:+.2f} m; "
                       f"{t['reference_m']:.2f} m on the same scans at the true poses, error {t['error_vs_reference_m']:+.2f} m)")
     console.print(f"written to {output / 'evaluation.json'}")
+
+
+@app.command()
+@_errors
+def experiment(
+    name: str = typer.Argument(..., help="lava-tube, or all."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for the recordings, results, figures and report."),
+    seeds: Optional[int] = typer.Option(None, "--seeds", min=1, help="Seeds 0..N-1 (default: the experiment's own)."),
+    workers: int = typer.Option(2, "--workers", min=1, help="Seeds run in parallel in this many processes."),
+    fresh: bool = typer.Option(False, "--fresh", help="Simulate again even where a seed's recording is kept."),
+):
+    """Run one of the paper's experiments (Sec. 4) and write its report (report.md, report.html)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from . import experiments
+
+    todo = experiments.names() if name == "all" else [name]
+    for item in todo:
+        experiments._module(item)  # an unknown name fails before anything runs
+    for item in todo:
+        folder = out / item if name == "all" else out
+        count = seeds or experiments._module(item).SEEDS
+        with Progress(TextColumn(f"{item}"), BarColumn(), MofNCompleteColumn(), TextColumn("seeds"),
+                      TimeElapsedColumn(), console=console) as bar:
+            task = bar.add_task(item, total=count)
+            md, page = experiments.run(item, folder, list(range(count)), workers, fresh,
+                                       on_seed=lambda seed: bar.advance(task))
+        console.print(f"{item}: report {md} and {page}")
+
+
+@app.command()
+@_errors
+def report(folder: Path = typer.Argument(..., help="A folder `platoon-slam experiment` wrote.")):
+    """Rebuild an experiment's report.md and report.html from its saved results."""
+    from . import experiments
+
+    with console.status("writing the report"):
+        md, page = experiments.write_report(folder)
+    console.print(f"report: {md} and {page}")
+
+
+@app.command()
+@_errors
+def mesh(output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote.")):
+    """The tube's surface mesh (PLY, OBJ, STL) and its cross-section profile (CSV, PNG) from a map."""
+    from .io.outputs import write_mesh_outputs
+
+    with console.status("meshing the map"):
+        paths = write_mesh_outputs(output)
+    console.print(f"written to {output}: " + ", ".join(p.name for p in paths.values()))
 
 
 @app.command()

@@ -75,6 +75,8 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
             est, gt = pairs[lead]
             cloud = pointcloud.read_ply(cloud_path)
             report.update(map_accuracy(cloud, est, gt, world))
+            if (out_dir / "mesh.ply").is_file():
+                report["mesh"] = mesh_accuracy(out_dir / "mesh.ply", cloud, est, gt, world)
             if world.name == "hallway":  # the paper's mapped rectangle (22.59 x 17.91 m)
                 true_sides = (world.spec["size_x"], world.spec["size_y"])
                 sides = metrics.rectangle_sides(cloud)
@@ -101,6 +103,20 @@ def map_accuracy(cloud: np.ndarray, est: np.ndarray, gt: np.ndarray, world) -> d
     return {"map": {"points": len(cloud), **_distance_stats(surface.nearest(placed)[0])},
             "map_fitted": {**_distance_stats(surface.nearest(se3.transform_points(fitted, placed))[0]),
                            "fit_deg": float(np.degrees(np.linalg.norm(rotations.so3_log(fitted[:3, :3]))))}}
+
+
+def mesh_accuracy(path: Path, cloud: np.ndarray, est: np.ndarray, gt: np.ndarray, world) -> dict:
+    """Distances of the mesh's vertices on mapped surface (not its caps) to the true surface,
+    anchored at the true start as the map is."""
+    import trimesh
+
+    from ..mapping.mesh import supported
+
+    mesh = trimesh.load(path, process=False)
+    on_map = supported(np.asarray(mesh.vertices), cloud)
+    placed = se3.transform_points(metrics.start_anchor(est, gt), np.asarray(mesh.vertices)[on_map])
+    return {"vertices": len(mesh.vertices), "on_mapped_surface": float(on_map.mean()),
+            "watertight": bool(mesh.is_watertight), **_distance_stats(metrics.Surface(world.mesh).nearest(placed)[0])}
 
 
 def _distance_stats(d: np.ndarray) -> dict:

@@ -76,3 +76,39 @@ def summary(result) -> dict:
         "seconds_per_cycle_first_tenth": float(np.median(seconds[:tenth])),
         "seconds_per_cycle_last_tenth": float(np.median(seconds[-tenth:])),
     }
+
+
+def write_mesh_outputs(map_dir: Path | str) -> dict[str, Path]:
+    """The tube's mesh (PLY, OBJ, STL) and its cross-section profile (CSV, PNG) beside the map
+    in a `platoon-slam map` output folder."""
+    import trimesh
+
+    from ..config import read_yaml, validate_mapping
+    from ..mapping.mesh import cross_sections, tube_mesh
+    from ..mounts import T_base_tilt
+
+    map_dir = Path(map_dir)
+    for name in ("map.ply", "lead.tum", "follower.tum", "config.yaml"):
+        if not (map_dir / name).is_file():
+            raise PlatoonSlamError(f"{map_dir / name}: not found (expected a `platoon-slam map` output folder)")
+    cfg = validate_mapping(read_yaml(map_dir / "config.yaml"))
+    cloud = pointcloud.read_ply(map_dir / "map.ply")
+    lead = tum.read(map_dir / f"{cfg.lead}.tum")[1]
+    follower = tum.read(map_dir / f"{cfg.follower}.tum")[1]
+    sensors = (lead @ T_base_tilt(cfg.platform))[:, :3, 3]
+    p = cfg.platform  # the bodies up to the laser: space the robots filled, no beam crossed
+    body = (max(p.length, p.width) / 2, p.laser_mount[2])
+    vertices, faces = tube_mesh(cloud, sensors, np.vstack([lead[:, :3, 3], follower[:, :3, 3]]), body)
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    paths = {}
+    for ext in ("ply", "obj", "stl"):
+        paths[f"mesh_{ext}"] = map_dir / f"mesh.{ext}"
+        mesh.export(paths[f"mesh_{ext}"])
+    profile = cross_sections(vertices, faces, lead[:, :3, 3] + [0.0, 0.0, 0.5])  # inside, above the floor
+    paths["sections_csv"] = map_dir / "cross_sections.csv"
+    np.savetxt(paths["sections_csv"], profile, delimiter=",", fmt="%.3f", header="distance_m,width_m,height_m", comments="")
+    from ..experiments import plots
+
+    plots.style()
+    paths["sections_png"] = plots.cross_section_figure(profile, map_dir / "cross_sections")
+    return paths

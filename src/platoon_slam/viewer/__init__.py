@@ -124,6 +124,11 @@ def write_viewer(map_dir: Path | str, out: Optional[Path | str] = None, point_bu
     """Write the viewer page for a `platoon-slam map` output folder (default: its view.html)."""
     map_dir = Path(map_dir)
     out = Path(out) if out is not None else map_dir / "view.html"
+    if mesh is None and (map_dir / "mesh.ply").is_file():  # `platoon-slam mesh` wrote one
+        import trimesh
+
+        loaded = trimesh.load(map_dir / "mesh.ply", process=False)
+        mesh = (np.asarray(loaded.vertices), np.asarray(loaded.faces))
     html = render_page(page_data(map_dir, point_budget, mesh), title or f"platoon-slam map: {map_dir.resolve().name}")
     try:
         out.write_text(html, encoding="utf-8")

@@ -73,13 +73,15 @@
     precision highp float; uniform vec4 rgba; out vec4 colour;
     void main() { colour = rgba; }`);
   const meshProg = program(`#version 300 es
-    in vec3 position; in vec3 normal; uniform mat4 mvp; out vec3 n; out float h;
+    in vec3 position; in vec3 normal; uniform mat4 mvp; out vec3 n; out float h; out float z;
     uniform vec2 zRange;
-    void main() { gl_Position = mvp * vec4(position, 1.0); n = normal; h = (position.z - zRange.x) / (zRange.y - zRange.x); }`,
+    void main() { gl_Position = mvp * vec4(position, 1.0); n = normal; z = position.z;
+                  h = (position.z - zRange.x) / (zRange.y - zRange.x); }`,
   `#version 300 es
-    precision highp float; in vec3 n; in float h; out vec4 colour;
+    precision highp float; in vec3 n; in float h; in float z; uniform float zCut; out vec4 colour;
     ${TURBO}
-    void main() { float l = 0.35 + 0.65 * abs(dot(normalize(n), normalize(vec3(0.3, 0.5, 0.8))));
+    void main() { if (z > zCut) discard;
+                  float l = 0.35 + 0.65 * abs(dot(normalize(n), normalize(vec3(0.3, 0.5, 0.8))));
                   colour = vec4(mix(vec3(0.8), turbo(h), 0.35) * l, 1.0); }`);
 
   function buffer(array, target = gl.ARRAY_BUFFER) {
@@ -182,6 +184,7 @@
       attribute(meshProg, "normal", mesh.nbuf, 3);
       gl.uniformMatrix4fv(gl.getUniformLocation(meshProg, "mvp"), false, m);
       gl.uniform2f(gl.getUniformLocation(meshProg, "zRange"), zMin, zMax);
+      gl.uniform1f(gl.getUniformLocation(meshProg, "zCut"), Math.min(state.zCut, 3.0e38));
       gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, mesh.ibuf);
       gl.drawElements(gl.TRIANGLES, mesh.index.length, gl.UNSIGNED_INT, 0);
     }

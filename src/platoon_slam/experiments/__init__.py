@@ -1,0 +1,130 @@
+"""The paper's experiments (Sec. 4), one command each: `platoon-slam experiment NAME --out DIR`.
+
+Each experiment simulates one recording per seed (kept in DIR/recordings and reused on a
+rerun unless asked to simulate afresh), runs its analysis on every seed in parallel worker
+processes (each seed's result depends on the seed alone, not on the worker count), saves
+every number in DIR/results.json and writes DIR/report.md and DIR/report.html beside the
+paper's figures. `platoon-slam report DIR` rebuilds the report from the saved results.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import logging
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from importlib import metadata
+from pathlib import Path
+from typing import Callable, Optional
+
+from ..errors import PlatoonSlamError
+
+log = logging.getLogger(__name__)
+MODULES = {"lava-tube": "lava_tube"}  # experiment name -> module in this package
+RESULTS = "results.json"
+
+
+def names() -> list[str]:
+    return list(MODULES)
+
+
+def _module(name: str):
+    if name not in MODULES:
+        raise PlatoonSlamError(f"no experiment '{name}'; the experiments are: {', '.join(MODULES)} (or all)")
+    return importlib.import_module(f"{__name__}.{MODULES[name]}")
+
+
+def recording_path(folder: Path, seed: int) -> Path:
+    return Path(folder) / "recordings" / f"seed_{seed}.mcap"
+
+
+def _run_seed(name: str, seed: int, folder: str, fresh: bool) -> dict:
+    """One seed, in a worker process: its recording (simulated unless kept), its analysis."""
+    from ..config import validate
+    from ..simulation.run import simulate
+
+    module = _module(name)
+    recording = recording_path(Path(folder), seed)
+    if fresh or not recording.exists():
+        recording.parent.mkdir(parents=True, exist_ok=True)
+        simulate(validate(module.simulation(seed)), recording)
+    started = time.perf_counter()
+    result = module.run_seed(seed, recording, Path(folder) / f"seed_{seed}")
+    return {"seed": seed, "seconds": time.perf_counter() - started, **result}
+
+
+def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, workers: int = 2, fresh: bool = False,
+        on_seed: Callable[[int], None] = lambda seed: None) -> tuple[Path, Path]:
+    """Run experiment ``name`` into ``folder``; returns (report.md, report.html)."""
+    module = _module(name)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    seeds = list(range(module.SEEDS)) if seeds is None else list(seeds)
+    started = time.perf_counter()
+    results = {}
+    if workers <= 1 or len(seeds) == 1:
+        for seed in seeds:
+            results[seed] = _run_seed(name, seed, str(folder), fresh)
+            on_seed(seed)
+    else:
+        with ProcessPoolExecutor(min(workers, len(seeds))) as pool:
+            jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh): seed for seed in seeds}
+            for job in as_completed(jobs):
+                results[jobs[job]] = job.result()
+                on_seed(jobs[job])
+    saved = {"experiment": name, "seeds": seeds, "workers": workers, "seconds": time.perf_counter() - started,
+             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "versions": versions(),
+             "configuration": {"simulation": module.simulation(0), "methods": getattr(module, "METHODS", {})},
+             "results": [results[s] for s in seeds]}
+    (folder / RESULTS).write_text(json.dumps(saved, indent=2) + "\n")
+    return write_report(folder)
+
+
+def write_report(folder: Path | str) -> tuple[Path, Path]:
+    """report.md and report.html from the saved results (and the seeds' saved outputs)."""
+    from . import plots
+    from .document import Code, Document, Heading, Paragraph
+
+    folder = Path(folder)
+    try:
+        saved = json.loads((folder / RESULTS).read_text())
+    except FileNotFoundError:
+        raise PlatoonSlamError(f"{folder}: no {RESULTS} here (run `platoon-slam experiment NAME --out {folder}` first)") from None
+    except json.JSONDecodeError as err:
+        raise PlatoonSlamError(f"{folder / RESULTS}: not valid JSON ({err})") from None
+    module = _module(saved["experiment"])
+    plots.style()
+    doc = Document(f"{module.TITLE} (paper Sec. {module.SECTION})")
+    doc.add(Paragraph(f"{len(saved['seeds'])} seeds ({', '.join(map(str, saved['seeds']))}), "
+                      f"{saved['seconds']:.0f} s on {saved['workers']} worker processes, {saved['date']}. "
+                      "Mean ± standard deviation over the seeds; each seed's recording is in `recordings/`."))
+    module.report(doc, saved, folder)
+    doc.add(Heading("Configuration and versions"),
+            Paragraph("The simulation of seed 0 (other seeds change `seed` only) and the mapping methods, as "
+                      "`platoon-slam` configuration (every other setting at its default, `platoon-slam config dump`):"),
+            Code(json.dumps(saved["configuration"], indent=2), "json"),
+            Code("\n".join(f"{k}: {v}" for k, v in saved["versions"].items())))
+    return doc.write(folder)
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for package in ("platoon-slam", "numpy", "scipy", "gtsam", "rosbags", "trimesh", "matplotlib"):
+        try:
+            out[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            out[package] = "not installed"
+    return out
+
+
+def mean_std(values) -> str:
+    """'mean ± std' of the finite values, '—' if none."""
+    import numpy as np
+
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return "—"
+    return f"{v.mean():.3f} ± {v.std():.3f}"

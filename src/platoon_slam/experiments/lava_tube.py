@@ -1,0 +1,82 @@
+"""Sec. 4.3: a Pisgah-like lava tube, 32 m, 37 lead scans. The paper's map gave the tube as
+30.97 m long against 32 m by GPS; its Fig. 10 shows the ceiling from above at an angle."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from . import mean_std, plots
+from .document import Document, Figure, Heading, Paragraph, Table
+
+TITLE = "The lava tube"
+SECTION = "4.3"
+SEEDS = 3
+METHODS = {"platoon": {"method": "platoon"}, "platoon-icp": {"method": "platoon-icp"}, "graph": {"method": "graph"}}
+PAPER = {"length_m": 30.97, "true_m": 32.0, "scans": 37}
+
+
+def simulation(seed: int) -> dict:
+    return {"seed": seed}  # the default world is this tube
+
+
+def run_seed(seed: int, recording: Path, folder: Path) -> dict:
+    from ..config import MappingConfig
+    from ..evaluation.report import evaluate
+    from ..io.outputs import write_outputs
+    from ..pipeline import map_recording
+    from ..viewer import write_viewer
+
+    methods = {}
+    for name, overrides in METHODS.items():
+        result = map_recording(recording, MappingConfig.model_validate(overrides))
+        write_outputs(result, folder / name)
+        report = evaluate(recording, folder / name)
+        methods[name] = {"scans": len(result.cycles), "end_error_m": report["lead"]["end_error_m"],
+                         "ate_m": report["lead"]["ate_rmse_m"], "tube_length": report["tube_length"],
+                         "map_median_m": report["map"]["median_m"], "map_seconds": result.seconds}
+    write_viewer(folder / "graph")
+    return {"methods": methods}
+
+
+def report(doc: Document, saved: dict, folder: Path) -> None:
+    from ..io import pointcloud, tum
+
+    results = saved["results"]
+    rows = []
+    for name in METHODS:
+        per_seed = [r["methods"][name] for r in results]
+        rows.append([name, mean_std(m["tube_length"]["mapped_m"] for m in per_seed),
+                     mean_std(m["tube_length"]["error_m"] for m in per_seed),
+                     mean_std(m["tube_length"]["error_vs_reference_m"] for m in per_seed),
+                     mean_std(m["end_error_m"] for m in per_seed), mean_std(m["map_median_m"] for m in per_seed),
+                     mean_std(m["map_seconds"] for m in per_seed)])
+    true_m = results[0]["methods"]["graph"]["tube_length"]["true_m"]
+    rows.append(["the paper (platoon-icp, real tube)", f"{PAPER['length_m']:.2f}", f"{PAPER['length_m'] - PAPER['true_m']:+.2f}",
+                 "—", "—", "—", "—"])
+    doc.add(Heading("Tube length"),
+            Paragraph(f"The length is measured on the map end to end along the lead's path (`metrics.length_along_path`), "
+                      f"against the simulated tube's true centreline ({true_m:.2f} m) and against the same measure on "
+                      "the same sweeps placed at the true poses (the robots never see the tube's very ends, so a "
+                      "perfect estimator scores about −0.2 m on the first and 0 on the second)."),
+            Table(["method", "length (m)", "error vs true (m)", "error vs same scans at true poses (m)",
+                   "end error (m)", "map median distance to the surface (m)", "map time (s)"], rows))
+    seed0 = folder / f"seed_{saved['seeds'][0]}"
+    cloud = pointcloud.read_ply(seed0 / "graph" / "map.ply")
+    fig = plt.figure(figsize=(9, 6))
+    plots.isometric(fig.add_subplot(projection="3d"), cloud, f"seed {saved['seeds'][0]}, graph method: the tube from above")
+    iso = plots.save(fig, folder / "figures" / "tube_isometric")
+    fig, axes = plt.subplots(1, len(METHODS), figsize=(5 * len(METHODS), 5))
+    for ax, name in zip(np.atleast_1d(axes), METHODS):
+        trajectories = {robot: tum.read(seed0 / name / f"{robot}.tum")[1][:, :3, 3] for robot in ("lead", "follower")}
+        plots.top_view(ax, pointcloud.read_ply(seed0 / name / "map.ply"), trajectories, name)
+    np.atleast_1d(axes)[0].legend(loc="best", fontsize=7)
+    top = plots.save(fig, folder / "figures" / "tube_top")
+    doc.add(Heading("The map"),
+            Figure(iso, "The ceiling and walls from above at an angle, coloured by height (like the paper's Fig. 10)."),
+            Figure(top, "Top views of the same recording mapped by each method, with both robots' paths; "
+                        "start: blue star, end: red star."),
+            Paragraph(f"Look around in 3D and measure: `{(seed0 / 'graph' / 'view.html').relative_to(folder)}` "
+                      "(offline page, `platoon-slam view`)."))

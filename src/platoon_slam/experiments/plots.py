@@ -1,0 +1,89 @@
+"""The experiments' figures (matplotlib, no display): one style, metres on every axis, each
+figure saved as PNG and SVG (dense point clouds rasterised inside the SVG to keep it small)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+COLOURS = {"lead": "#d6402a", "follower": "#2b73d6", "truth": "#222222"}
+METHOD_COLOURS = {"odometry": "#999999", "platoon": "#e08a1e", "platoon-icp": "#2b73d6", "graph": "#1f9e55"}
+MAX_POINTS = 60_000  # drawn per panel: enough to show walls, fast to draw
+
+
+def style() -> None:
+    plt.rcParams.update({"figure.dpi": 110, "savefig.dpi": 150, "font.size": 9, "axes.grid": True,
+                         "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False,
+                         "legend.frameon": False, "svg.fonttype": "none"})
+
+
+def save(fig, path: Path) -> Path:
+    """``path``.png and ``path``.svg; returns the PNG."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path.with_suffix(".png"), bbox_inches="tight")
+    fig.savefig(path.with_suffix(".svg"), bbox_inches="tight")
+    plt.close(fig)
+    return path.with_suffix(".png")
+
+
+def thin(points: np.ndarray, n: int = MAX_POINTS, seed: int = 0) -> np.ndarray:
+    if len(points) <= n:
+        return points
+    return points[np.random.default_rng(seed).choice(len(points), n, replace=False)]
+
+
+def top_view(ax, cloud: np.ndarray, trajectories: dict[str, np.ndarray], title: str,
+             truth: Optional[np.ndarray] = None) -> None:
+    """The map from above, shaded by height, with trajectories, start (blue star) and end
+    (red star) as in the paper's Fig. 7."""
+    pts = thin(cloud)
+    if len(pts):
+        order = np.argsort(-pts[:, 2])  # high points first: floor and walls stay visible
+        ax.scatter(pts[order, 0], pts[order, 1], c=pts[order, 2], s=0.3, cmap="Greys_r", rasterized=True, linewidths=0)
+    if truth is not None:
+        ax.plot(truth[:, 0], truth[:, 1], color=COLOURS["truth"], lw=0.8, ls="--", label="true lead path")
+    for name, xyz in trajectories.items():
+        ax.plot(xyz[:, 0], xyz[:, 1], color=COLOURS.get(name, "#1f9e55"), lw=1.2, label=name)
+    lead = trajectories.get("lead")
+    if lead is not None and len(lead):
+        ax.plot(*lead[0, :2], marker="*", ms=12, color="#2b73d6", mec="k", ls="", label="start")
+        ax.plot(*lead[-1, :2], marker="*", ms=12, color="#d6402a", mec="k", ls="", label="end")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title)
+
+
+def isometric(ax, cloud: np.ndarray, title: str, elev: float = 55.0, azim: float = -60.0) -> None:
+    """A 3D view from above at an angle, coloured by height (the paper's Fig. 10)."""
+    pts = thin(cloud, 120_000)
+    ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=pts[:, 2], s=0.2, cmap="viridis", rasterized=True, linewidths=0)
+    span = np.ptp(pts, axis=0).max() if len(pts) else 1.0
+    centre = pts.mean(axis=0) if len(pts) else np.zeros(3)
+    ax.set_xlim(centre[0] - span / 2, centre[0] + span / 2)
+    ax.set_ylim(centre[1] - span / 2, centre[1] + span / 2)
+    ax.set_zlim(centre[2] - span / 2, centre[2] + span / 2)
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title(title)
+
+
+def cross_section_figure(profile: np.ndarray, path: Path) -> Path:
+    """Width and height of the tube along its length (rows: distance, width, height)."""
+    fig, axes = plt.subplots(2, 1, figsize=(8, 4.5), sharex=True)
+    for ax, column, label in ((axes[0], 1, "width (m)"), (axes[1], 2, "height (m)")):
+        ax.plot(profile[:, 0], profile[:, column], color="#2b73d6", lw=1.2)
+        ax.set_ylabel(label)
+        ax.set_ylim(bottom=0)
+    axes[1].set_xlabel("distance along the lead's path (m)")
+    axes[0].set_title("cross-section profile of the tube (from the map)")
+    return save(fig, path)

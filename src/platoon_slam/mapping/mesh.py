@@ -1,0 +1,158 @@
+"""A surface mesh of a tube from its map, and the tube's cross-section profile along its length.
+
+The mesh: the tube's inside is the space the laser beams crossed. Each map point is joined to
+the sensors of the ``beams_per_point`` scan positions nearest to it (the map merges scans, so
+which scans saw a point is not stored; the nearest ones did, except round a sharp corner; one
+is not enough, since a laser is blind behind itself, over its own robot) and the voxels along
+those beams, up to the point's own voxel, are free. A morphological closing with a ball of radius
+``close`` fills the wedges between neighbouring beams (scan lines are 35 cm apart at 4 m)
+without moving the boundary off the points (a dilation alone would push it through the wall
+wherever the beams graze it); marching cubes on the (lightly smoothed) indicator gives the
+surface. Space no beam crossed stays solid, so a hole in the map cannot flood the
+inside: the mesh is closed (watertight), with caps where the map ends; `supported` tells
+which vertices lie on mapped surface.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import trimesh
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from ..errors import PlatoonSlamError
+
+log = logging.getLogger(__name__)
+MAX_VOXELS = 60_000_000  # ~60 MB per boolean grid; a coarser voxel beyond it
+
+
+def _ball(radius_voxels: float) -> np.ndarray:
+    r = int(np.ceil(radius_voxels))
+    g = np.mgrid[-r:r + 1, -r:r + 1, -r:r + 1]
+    return (g**2).sum(axis=0) <= radius_voxels**2
+
+
+def tube_mesh(cloud: np.ndarray, sensors: np.ndarray, robots: np.ndarray = np.zeros((0, 3)),
+              body: tuple[float, float] = (0.35, 0.45), voxel: float = 0.08,
+              close: float = 0.16, beams_per_point: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3), triangles (F, 3)) of the tube's surface from its map ``cloud``, the
+    laser's position at every scan (``sensors``, (N, 3)) and where the robots stood
+    (``robots``, their base on the floor): the space their bodies filled (``body``: half
+    width, height) is inside too, though no beam crossed it."""
+    if len(cloud) < 100 or len(sensors) < 1:
+        raise PlatoonSlamError(f"a mesh needs a map ({len(cloud)} points) and scan positions ({len(sensors)})")
+    lo = np.minimum(cloud.min(axis=0), sensors.min(axis=0)) - 3 * voxel - close
+    hi = np.maximum(cloud.max(axis=0), sensors.max(axis=0)) + 3 * voxel + close
+    shape = np.ceil((hi - lo) / voxel).astype(int) + 1
+    while np.prod(shape) > MAX_VOXELS:  # a long tube: coarser, never out of memory
+        voxel *= 1.25
+        shape = np.ceil((hi - lo) / voxel).astype(int) + 1
+    if voxel > 0.08:
+        log.warning("mesh voxel coarsened to %.2f m to fit a %s grid", voxel, "x".join(map(str, shape)))
+    carved = np.zeros(shape, bool)
+    nearest = cKDTree(sensors).query(cloud, k=min(beams_per_point, len(sensors)))[1].reshape(len(cloud), -1)
+    for k in range(nearest.shape[1]):
+        origin = sensors[nearest[:, k]]
+        for chunk in range(0, len(cloud), 200_000):
+            _carve(carved, origin[chunk:chunk + 200_000], cloud[chunk:chunk + 200_000], voxel / 2, lo, voxel)
+    half, height = body
+    for base in robots:  # axis-aligned boxes: a little generous when the robot stands askew
+        a = np.maximum(((base - [half, half, -voxel] - lo) / voxel).astype(int), 0)
+        b = ((base + [half, half, height] - lo) / voxel).astype(int) + 1
+        carved[a[0]:b[0], a[1]:b[1], a[2]:b[2]] = True
+    inside = ndimage.binary_closing(carved, structure=_ball(close / voxel))
+    # Zeros all round, so the surface closes even where the inside reaches the grid's edge.
+    field = np.pad(ndimage.gaussian_filter(inside.astype(np.float32), sigma=0.8), 1)
+    from skimage.measure import marching_cubes
+
+    vertices, faces, _, _ = marching_cubes(field, level=0.5)
+    # Index i is the voxel [lo + i voxel, lo + (i + 1) voxel) (the pad adds one): its centre.
+    vertices, faces = lo + (vertices - 0.5) * voxel, faces[:, ::-1].astype(np.int64)  # normals out of the tube
+    # The tube is the largest piece. Others: a solid speck the smoothing cut off a thin link,
+    # or a little space freed beyond a thin wall by a beam joined to the wrong scan.
+    pieces = trimesh.Trimesh(vertices, faces, process=False).split(only_watertight=False)
+    tube = max(pieces, key=lambda piece: len(piece.faces))
+    return np.asarray(tube.vertices), np.asarray(tube.faces, dtype=np.int64)
+
+
+def _carve(carved: np.ndarray, origin: np.ndarray, target: np.ndarray, short: float, lo: np.ndarray,
+           voxel: float) -> None:
+    """Mark the voxels along each beam origin -> target, stopping ``short`` of the target."""
+    ray = target - origin
+    length = np.linalg.norm(ray, axis=1)
+    reach = length - short
+    step = voxel / 2
+    for t in np.arange(0.0, float(reach.max(initial=0.0)), step):
+        live = reach > t
+        if not live.any():
+            break
+        at = origin[live] + ray[live] * (t / length[live])[:, None]
+        carved[tuple(((at - lo) / voxel).astype(int).T)] = True
+
+
+def supported(vertices: np.ndarray, cloud: np.ndarray, distance: float = 0.25) -> np.ndarray:
+    """Which mesh vertices lie on mapped surface (within ``distance`` of a map point); the
+    others are caps where the map ends."""
+    return cKDTree(cloud).query(vertices, distance_upper_bound=distance)[0] < distance
+
+
+def _resample(path: np.ndarray, step: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    t = np.arange(0.0, s[-1] + step, step)
+    return np.column_stack([np.interp(t, s, path[:, k]) for k in range(3)])
+
+
+def cross_sections(vertices: np.ndarray, faces: np.ndarray, path: np.ndarray, spacing: float = 0.5) -> np.ndarray:
+    """The tube's width and height along ``path``: rows (distance along the path, width,
+    height) every ``spacing`` metres, from the mesh's section by the vertical plane across the
+    path there: the loop of the section around the path point (the largest, where rocks give
+    small ones inside it); width is its extent across the path, height floor to ceiling on
+    the vertical through the path point. NaN where no loop surrounds the path point."""
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    dense = _resample(path, 0.05)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+    rows = []
+    for at in np.arange(0.0, s[-1] + 1e-9, spacing):
+        k = min(int(np.searchsorted(s, at)), len(dense) - 1)
+        a, b = dense[max(k - 4, 0)], dense[min(k + 4, len(dense) - 1)]
+        tangent = np.array([*(b - a)[:2], 0.0])
+        tangent /= max(np.linalg.norm(tangent), 1e-9)
+        across_axis = np.array([-tangent[1], tangent[0], 0.0])
+        loop = _surrounding_loop(mesh.section(plane_origin=dense[k], plane_normal=tangent), dense[k], across_axis)
+        if loop is None:
+            rows.append((at, np.nan, np.nan))
+            continue
+        u, z = loop[:, 0], loop[:, 1]
+        a, b = np.arange(len(u)), np.roll(np.arange(len(u)), -1)
+        cut = (u[a] > 0) != (u[b] > 0)  # edges across the vertical through the path point
+        z_cut = z[a[cut]] + (0.0 - u[a[cut]]) * (z[b[cut]] - z[a[cut]]) / (u[b[cut]] - u[a[cut]])
+        rows.append((at, float(u.max() - u.min()), float(z_cut.max() - z_cut.min())))
+    return np.array(rows)
+
+
+def _surrounding_loop(section, origin: np.ndarray, across_axis: np.ndarray) -> "np.ndarray | None":
+    """(across, up) coordinates of the largest closed loop of a section that surrounds ``origin``."""
+    if section is None:
+        return None
+    best, best_area = None, 0.0
+    for loop in section.discrete:
+        uv = np.column_stack([(loop - origin) @ across_axis, loop[:, 2] - origin[2]])
+        if len(uv) < 4 or not _contains(uv, (0.0, 0.0)):
+            continue
+        area = 0.5 * abs(np.dot(uv[:, 0], np.roll(uv[:, 1], 1)) - np.dot(uv[:, 1], np.roll(uv[:, 0], 1)))
+        if area > best_area:
+            best, best_area = uv, area
+    return best
+
+
+def _contains(polygon: np.ndarray, point) -> bool:
+    """Even-odd rule: a ray from ``point`` along +u crosses the polygon's edges an odd number of times."""
+    x, y = point
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    crosses = (a[:, 1] > y) != (b[:, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        at = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return bool(np.count_nonzero(crosses & (at > x)) % 2)
