@@ -259,12 +259,15 @@ def experiment(
     seeds: Optional[int] = typer.Option(None, "--seeds", min=1, help="Seeds 0..N-1 (default: the experiment's own)."),
     workers: int = typer.Option(2, "--workers", min=1, help="Seeds run in parallel in this many processes."),
     fresh: bool = typer.Option(False, "--fresh", help="Simulate again even where a seed's recording is kept."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML merged into every seed's simulation (e.g. configs/paper.yaml)."),
 ):
     """Run one of the paper's experiments (Sec. 4) and write its report (report.md, report.html)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from . import experiments
+    from .config import read_yaml
 
+    overrides = read_yaml(config) if config else {}
     todo = experiments.names() if name == "all" else [name]
     for item in todo:
         experiments._module(item)  # an unknown name fails before anything runs
@@ -274,7 +277,7 @@ def experiment(
         with Progress(TextColumn(f"{item}"), BarColumn(), MofNCompleteColumn(), TextColumn("seeds"),
                       TimeElapsedColumn(), console=console) as bar:
             task = bar.add_task(item, total=count)
-            md, page = experiments.run(item, folder, list(range(count)), workers, fresh,
+            md, page = experiments.run(item, folder, list(range(count)), workers, fresh, overrides,
                                        on_seed=lambda seed: bar.advance(task))
         console.print(f"{item}: report {md} and {page}")
 

@@ -40,7 +40,14 @@ def recording_path(folder: Path, seed: int) -> Path:
     return Path(folder) / "recordings" / f"seed_{seed}.mcap"
 
 
-def _run_seed(name: str, seed: int, folder: str, fresh: bool) -> dict:
+def simulation(module, seed: int, overrides: dict) -> dict:
+    """The experiment's simulation of ``seed`` with the user's ``overrides`` merged in."""
+    from ..config import merge
+
+    return merge(module.simulation(seed), overrides)
+
+
+def _run_seed(name: str, seed: int, folder: str, fresh: bool, overrides: dict) -> dict:
     """One seed, in a worker process: its recording (simulated unless kept), its analysis."""
     from ..config import validate
     from ..simulation.run import simulate
@@ -49,37 +56,53 @@ def _run_seed(name: str, seed: int, folder: str, fresh: bool) -> dict:
     recording = recording_path(Path(folder), seed)
     if fresh or not recording.exists():
         recording.parent.mkdir(parents=True, exist_ok=True)
-        simulate(validate(module.simulation(seed)), recording)
+        simulate(validate(simulation(module, seed, overrides), f"experiment {name}"), recording)
     started = time.perf_counter()
     result = module.run_seed(seed, recording, Path(folder) / f"seed_{seed}")
     return {"seed": seed, "seconds": time.perf_counter() - started, **result}
 
 
 def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, workers: int = 2, fresh: bool = False,
-        on_seed: Callable[[int], None] = lambda seed: None) -> tuple[Path, Path]:
-    """Run experiment ``name`` into ``folder``; returns (report.md, report.html)."""
+        overrides: Optional[dict] = None, on_seed: Callable[[int], None] = lambda seed: None) -> tuple[Path, Path]:
+    """Run experiment ``name`` into ``folder``, with ``overrides`` merged into every seed's
+    simulation; returns (report.md, report.html). A kept recording is reused only if it
+    was simulated with the same settings (else it is simulated again)."""
     module = _module(name)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     seeds = list(range(module.SEEDS)) if seeds is None else list(seeds)
+    overrides = overrides or {}
+    from ..config import validate
+
+    validate(simulation(module, seeds[0], overrides), f"experiment {name}")  # a bad key fails here, before any work
+    fresh = fresh or _settings_changed(folder, overrides)
     started = time.perf_counter()
     results = {}
     if workers <= 1 or len(seeds) == 1:
         for seed in seeds:
-            results[seed] = _run_seed(name, seed, str(folder), fresh)
+            results[seed] = _run_seed(name, seed, str(folder), fresh, overrides)
             on_seed(seed)
     else:
         with ProcessPoolExecutor(min(workers, len(seeds))) as pool:
-            jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh): seed for seed in seeds}
+            jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh, overrides): seed for seed in seeds}
             for job in as_completed(jobs):
                 results[jobs[job]] = job.result()
                 on_seed(jobs[job])
     saved = {"experiment": name, "seeds": seeds, "workers": workers, "seconds": time.perf_counter() - started,
              "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "versions": versions(),
-             "configuration": {"simulation": module.simulation(0), "methods": getattr(module, "METHODS", {})},
+             "configuration": {"simulation": simulation(module, seeds[0], overrides), "overrides": overrides,
+                               "methods": getattr(module, "METHODS", {})},
              "results": [results[s] for s in seeds]}
     (folder / RESULTS).write_text(json.dumps(saved, indent=2) + "\n")
     return write_report(folder)
+
+
+def _settings_changed(folder: Path, overrides: dict) -> bool:
+    """Whether the kept recordings were simulated with other overrides than these."""
+    try:
+        return json.loads((folder / RESULTS).read_text())["configuration"].get("overrides", {}) != overrides
+    except (OSError, ValueError, KeyError):
+        return False  # no earlier run on record: recordings there are taken as they are
 
 
 def write_report(folder: Path | str) -> tuple[Path, Path]:
@@ -102,7 +125,7 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
                       "Mean ± standard deviation over the seeds; each seed's recording is in `recordings/`."))
     module.report(doc, saved, folder)
     doc.add(Heading("Configuration and versions"),
-            Paragraph("The simulation of seed 0 (other seeds change `seed` only) and the mapping methods, as "
+            Paragraph("The simulation of the first seed (the others change `seed` only) and the mapping methods, as "
                       "`platoon-slam` configuration (every other setting at its default, `platoon-slam config dump`):"),
             Code(json.dumps(saved["configuration"], indent=2), "json"),
             Code("\n".join(f"{k}: {v}" for k, v in saved["versions"].items())))

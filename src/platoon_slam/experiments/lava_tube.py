@@ -19,13 +19,13 @@ PAPER = {"length_m": 30.97, "true_m": 32.0, "scans": 37}
 
 
 def simulation(seed: int) -> dict:
-    return {"seed": seed}  # the default world is this tube
+    return {"seed": seed, "world": {"type": "lava-tube"}}  # the default tube
 
 
 def run_seed(seed: int, recording: Path, folder: Path) -> dict:
     from ..config import MappingConfig
     from ..evaluation.report import evaluate
-    from ..io.outputs import write_outputs
+    from ..io.outputs import write_mesh_outputs, write_outputs
     from ..pipeline import map_recording
     from ..viewer import write_viewer
 
@@ -33,10 +33,13 @@ def run_seed(seed: int, recording: Path, folder: Path) -> dict:
     for name, overrides in METHODS.items():
         result = map_recording(recording, MappingConfig.model_validate(overrides))
         write_outputs(result, folder / name)
+        if name == "graph":  # the default method's map: its mesh and cross-sections too
+            write_mesh_outputs(folder / name)
         report = evaluate(recording, folder / name)
         methods[name] = {"scans": len(result.cycles), "end_error_m": report["lead"]["end_error_m"],
                          "ate_m": report["lead"]["ate_rmse_m"], "tube_length": report["tube_length"],
-                         "map_median_m": report["map"]["median_m"], "map_seconds": result.seconds}
+                         "map_median_m": report["map"]["median_m"], "map_seconds": result.seconds,
+                         "mesh": report.get("mesh")}
     write_viewer(folder / "graph")
     return {"methods": methods}
 
@@ -74,6 +77,19 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
         plots.top_view(ax, pointcloud.read_ply(seed0 / name / "map.ply"), trajectories, name)
     np.atleast_1d(axes)[0].legend(loc="best", fontsize=7)
     top = plots.save(fig, folder / "figures" / "tube_top")
+    mesh_rows = [[str(r["seed"]), f"{m['vertices']}", f"{m['on_mapped_surface']:.0%}", "yes" if m["watertight"] else "no",
+                  f"{m['median_m']:.3f}", f"{m['p95_m']:.3f}"]
+                 for r in results if (m := r["methods"]["graph"]["mesh"]) is not None]
+    sections = plots.cross_section_figure(np.loadtxt(seed0 / "graph" / "cross_sections.csv", delimiter=",", skiprows=1),
+                                          folder / "figures" / "tube_sections")
+    doc.add(Heading("The mesh and the tube's cross-sections"),
+            Paragraph("`platoon-slam mesh` on the graph method's map: the space the laser beams crossed, meshed by "
+                      "marching cubes (`mapping/mesh.py`); `mesh.ply`, `mesh.obj`, `mesh.stl` and `cross_sections.csv` "
+                      "in each seed's `graph/` folder. Accuracy: distance of the vertices on mapped surface (the rest "
+                      "are the caps where the map ends) to the true surface, with the map anchored at the true start."),
+            Table(["seed", "vertices", "on mapped surface", "watertight", "median (m)", "95th percentile (m)"], mesh_rows),
+            Figure(sections, f"Width and height of the tube along the lead's path, seed {saved['seeds'][0]} "
+                             "(from the mesh's sections across the path): what passability for both robots needs."))
     doc.add(Heading("The map"),
             Figure(iso, "The ceiling and walls from above at an angle, coloured by height (like the paper's Fig. 10)."),
             Figure(top, "Top views of the same recording mapped by each method, with both robots' paths; "

@@ -65,11 +65,8 @@ def isometric(ax, cloud: np.ndarray, title: str, elev: float = 55.0, azim: float
     """A 3D view from above at an angle, coloured by height (the paper's Fig. 10)."""
     pts = thin(cloud, 120_000)
     ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=pts[:, 2], s=0.2, cmap="viridis", rasterized=True, linewidths=0)
-    span = np.ptp(pts, axis=0).max() if len(pts) else 1.0
-    centre = pts.mean(axis=0) if len(pts) else np.zeros(3)
-    ax.set_xlim(centre[0] - span / 2, centre[0] + span / 2)
-    ax.set_ylim(centre[1] - span / 2, centre[1] + span / 2)
-    ax.set_zlim(centre[2] - span / 2, centre[2] + span / 2)
+    if len(pts):
+        ax.set_box_aspect(np.maximum(np.ptp(pts, axis=0), 1e-3))  # true proportions: metres alike on all axes
     ax.view_init(elev=elev, azim=azim)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

@@ -1,0 +1,64 @@
+"""`platoon-slam experiment`: seeds in parallel with per-seed results that do not depend on
+the worker count, kept recordings reused, reports (Markdown and self-contained HTML) that
+rebuild from the saved results."""
+
+import json
+import re
+
+import pytest
+from typer.testing import CliRunner
+
+from platoon_slam import experiments
+from platoon_slam.cli import app
+from platoon_slam.errors import ConfigError, PlatoonSlamError
+
+SHORT = {"world": {"length": 10.0}}  # a short tube keeps the test quick; the default is 32 m
+runner = CliRunner()
+
+
+def _numbers(folder):
+    saved = json.loads((folder / "results.json").read_text())
+    return [{k: v for k, v in r["methods"].items()} for r in saved["results"]], saved
+
+
+@pytest.mark.slow
+def test_lava_tube_experiment_parallel_equals_serial_and_reuses_recordings(tmp_path):
+    parallel, serial = tmp_path / "parallel", tmp_path / "serial"
+    md, page = experiments.run("lava-tube", parallel, [0, 1], workers=2, overrides=SHORT)
+    experiments.run("lava-tube", serial, [0, 1], workers=1, overrides=SHORT)
+    a, saved = _numbers(parallel)
+    b, _ = _numbers(serial)
+    for x, y in zip(a, b):  # every figure but the timings
+        for method in x:
+            assert {k: v for k, v in x[method].items() if k != "map_seconds"} == \
+                   {k: v for k, v in y[method].items() if k != "map_seconds"}
+    assert saved["seeds"] == [0, 1] and saved["configuration"]["simulation"]["world"]["length"] == 10.0
+    graph = a[0]["graph"]
+    assert abs(graph["tube_length"]["error_vs_reference_m"]) < 0.15 and graph["mesh"]["watertight"]
+    # The report: the paper's figure beside ours, figures as PNG and SVG, HTML self-contained.
+    text = md.read_text()
+    assert "30.97" in text and "| graph |" in text
+    for figure in ("tube_isometric", "tube_top", "tube_sections"):
+        assert (parallel / "figures" / f"{figure}.png").is_file() and (parallel / "figures" / f"{figure}.svg").is_file()
+    html = page.read_text()
+    assert html.count("data:image/png;base64,") == 3
+    assert not re.search(r'(src|href)="(?!data:)', html)  # nothing to fetch
+    # A rerun keeps the recordings (same settings); `report` rebuilds the same text.
+    recording = experiments.recording_path(parallel, 0)
+    stamp = recording.stat().st_mtime_ns
+    experiments.run("lava-tube", parallel, [0], workers=1, overrides=SHORT)
+    assert recording.stat().st_mtime_ns == stamp
+    before = md.read_text()
+    md.unlink()
+    result = runner.invoke(app, ["report", str(parallel)])
+    assert result.exit_code == 0, result.output
+    assert md.read_text().split("\n", 3)[3] == before.split("\n", 3)[3]  # all but the run's time line
+
+
+def test_experiment_errors_name_what_is_wrong(tmp_path):
+    with pytest.raises(PlatoonSlamError, match="no experiment 'nope'"):
+        experiments.run("nope", tmp_path)
+    with pytest.raises(ConfigError, match="world.lenght"):
+        experiments.run("lava-tube", tmp_path, [0], overrides={"world": {"lenght": 3}})
+    result = runner.invoke(app, ["report", str(tmp_path / "empty")])
+    assert result.exit_code == 2 and "no results.json" in result.stderr
