@@ -444,20 +444,27 @@ def config_dump(
 @app.command()
 @_errors
 def demo(out: Path = typer.Option(Path("outputs/demo"), "--out", "-o", help="Folder for the demo's files.")):
-    """Simulate the default 32 m lava tube, map it with the paper's method, and evaluate."""
-    from . import config as cfgmod
-    from .datasets.rosbag import summarize
+    """Simulate the default 32 m lava tube, map it (paper methods and the graph), evaluate, mesh it,
+    and write the report and the 3D viewer page."""
+    import json
 
-    cfg = cfgmod.SimulationConfig()
-    bag = out / "lava_tube.mcap"
-    result = _simulate_with_progress(cfg, bag)
-    result.world.export(out / "world")
-    (out / "config.yaml").write_text(cfgmod.dump(cfg))
-    _print_simulation(result)
-    _print_summary(summarize(bag))
-    map_command(bag, out / "map", None, None)
-    evaluate(bag, out / "map")
-    console.print(f"picture of the map: {out / 'map' / 'map_top.png'}; the world's ground truth: {out / 'world'}")
+    from . import experiments
+
+    with console.status("simulating the default lava tube, mapping it three ways, evaluating and meshing (about a minute)"):
+        md, page = experiments.run("lava-tube", out, [0], workers=1)
+    saved = json.loads((out / experiments.RESULTS).read_text())["results"][0]["methods"]
+    table = Table(title="the default 32 m lava tube, seed 0 (true centreline 32.03 m; the paper mapped 30.97 of 32 m)")
+    for col in ("method", "tube length", "vs same scans at true poses", "end error", "map to true surface (median)"):
+        table.add_column(col, justify="right")
+    for name, m in saved.items():
+        t = m["tube_length"]
+        table.add_row(name, f"{t['mapped_m']:.2f} m", f"{t['error_vs_reference_m']:+.2f} m", f"{m['end_error_m']:.2f} m",
+                      f"{m['map_median_m']:.3f} m")
+    console.print(table)
+    seed = out / "seed_0" / "graph"
+    console.print(f"report: {md} (and {page.name}, self-contained)")
+    console.print(f"look around and measure: {seed / 'view.html'} (open it in a browser; works offline)")
+    console.print(f"map, trajectories, mesh, cross-sections: {seed}; the recording: {experiments.recording_path(out, 0)}")
 
 
 def main() -> None:
