@@ -25,16 +25,17 @@ def _numbers(folder):
 def test_lava_tube_experiment_parallel_equals_serial_and_reuses_recordings(tmp_path):
     parallel, serial = tmp_path / "parallel", tmp_path / "serial"
     md, page = experiments.run("lava-tube", parallel, [0, 1], workers=2, overrides=SHORT)
-    experiments.run("lava-tube", serial, [0, 1], workers=1, overrides=SHORT)
+    experiments.run("lava-tube", serial, [1], workers=1, overrides=SHORT)  # seed 1 alone, in this process
     a, saved = _numbers(parallel)
     b, _ = _numbers(serial)
-    for x, y in zip(a, b):  # every figure but the timings
+    for x, y in zip(a[1:], b):  # seed 1: every figure but the timings
         for method in x:
             assert {k: v for k, v in x[method].items() if k != "map_seconds"} == \
                    {k: v for k, v in y[method].items() if k != "map_seconds"}
     assert saved["seeds"] == [0, 1] and saved["configuration"]["simulation"]["world"]["length"] == 10.0
     graph = a[0]["graph"]
     assert abs(graph["tube_length"]["error_vs_reference_m"]) < 0.15 and graph["mesh"]["watertight"]
+    assert graph["lead"]["end_error_m"] < a[0]["platoon-icp"]["lead"]["end_error_m"]  # the graph beats the paper's method
     # The report: the paper's figure beside ours, figures as PNG and SVG, HTML self-contained.
     text = md.read_text()
     assert "30.97" in text and "| graph |" in text
@@ -62,3 +63,18 @@ def test_experiment_errors_name_what_is_wrong(tmp_path):
         experiments.run("lava-tube", tmp_path, [0], overrides={"world": {"lenght": 3}})
     result = runner.invoke(app, ["report", str(tmp_path / "empty")])
     assert result.exit_code == 2 and "no results.json" in result.stderr
+
+
+@pytest.mark.slow
+def test_hallway_experiment_reports_every_method_beside_the_paper(tmp_path):
+    small = {"world": {"size_x": 8.0, "size_y": 6.0}, "platoon": {"lead_step": 0.9}}  # a 24 m loop, not 80 m
+    md, _ = experiments.run("hallway", tmp_path, [0], workers=1, overrides=small)
+    methods = json.loads((tmp_path / "results.json").read_text())["results"][0]["methods"]
+    assert list(methods) == ["odometry", "platoon", "platoon-icp", "graph"]
+    graph = methods["graph"]
+    assert graph["rectangle"]["true_m"] == [8.0, 6.0]
+    assert graph["lead"]["end_error_m"] < 0.10 and max(map(abs, graph["rectangle"]["error_m"])) < 0.10
+    assert methods["odometry"]["lead"]["end_error_m"] > graph["lead"]["end_error_m"]
+    text = md.read_text()
+    assert "0.63" in text and "22.59" in text and "| graph | " in text
+    assert (tmp_path / "figures" / "hallway_maps.png").is_file() and (tmp_path / "seed_0" / "graph" / "view.html").is_file()

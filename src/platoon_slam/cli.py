@@ -458,8 +458,8 @@ def demo(out: Path = typer.Option(Path("outputs/demo"), "--out", "-o", help="Fol
         table.add_column(col, justify="right")
     for name, m in saved.items():
         t = m["tube_length"]
-        table.add_row(name, f"{t['mapped_m']:.2f} m", f"{t['error_vs_reference_m']:+.2f} m", f"{m['end_error_m']:.2f} m",
-                      f"{m['map_median_m']:.3f} m")
+        table.add_row(name, f"{t['mapped_m']:.2f} m", f"{t['error_vs_reference_m']:+.2f} m",
+                      f"{m['lead']['end_error_m']:.2f} m", f"{m['map']['median_m']:.3f} m")
     console.print(table)
     seed = out / "seed_0" / "graph"
     console.print(f"report: {md} (and {page.name}, self-contained)")

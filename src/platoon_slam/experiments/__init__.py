@@ -22,7 +22,7 @@ from typing import Callable, Optional
 from ..errors import PlatoonSlamError
 
 log = logging.getLogger(__name__)
-MODULES = {"lava-tube": "lava_tube"}  # experiment name -> module in this package
+MODULES = {"hallway": "hallway", "lava-tube": "lava_tube"}  # experiment name -> module in this package
 RESULTS = "results.json"
 
 
@@ -142,7 +142,7 @@ def versions() -> dict:
     return out
 
 
-def mean_std(values) -> str:
+def mean_std(values, digits: int = 3) -> str:
     """'mean ± std' of the finite values, '—' if none."""
     import numpy as np
 
@@ -150,4 +150,4 @@ def mean_std(values) -> str:
     v = v[np.isfinite(v)]
     if not len(v):
         return "—"
-    return f"{v.mean():.3f} ± {v.std():.3f}"
+    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"

@@ -23,25 +23,9 @@ def simulation(seed: int) -> dict:
 
 
 def run_seed(seed: int, recording: Path, folder: Path) -> dict:
-    from ..config import MappingConfig
-    from ..evaluation.report import evaluate
-    from ..io.outputs import write_mesh_outputs, write_outputs
-    from ..pipeline import map_recording
-    from ..viewer import write_viewer
+    from .mapping_runs import map_methods
 
-    methods = {}
-    for name, overrides in METHODS.items():
-        result = map_recording(recording, MappingConfig.model_validate(overrides))
-        write_outputs(result, folder / name)
-        if name == "graph":  # the default method's map: its mesh and cross-sections too
-            write_mesh_outputs(folder / name)
-        report = evaluate(recording, folder / name)
-        methods[name] = {"scans": len(result.cycles), "end_error_m": report["lead"]["end_error_m"],
-                         "ate_m": report["lead"]["ate_rmse_m"], "tube_length": report["tube_length"],
-                         "map_median_m": report["map"]["median_m"], "map_seconds": result.seconds,
-                         "mesh": report.get("mesh")}
-    write_viewer(folder / "graph")
-    return {"methods": methods}
+    return {"methods": map_methods(recording, folder, METHODS, mesh="graph", view="graph")}
 
 
 def report(doc: Document, saved: dict, folder: Path) -> None:
@@ -54,7 +38,7 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
         rows.append([name, mean_std(m["tube_length"]["mapped_m"] for m in per_seed),
                      mean_std(m["tube_length"]["error_m"] for m in per_seed),
                      mean_std(m["tube_length"]["error_vs_reference_m"] for m in per_seed),
-                     mean_std(m["end_error_m"] for m in per_seed), mean_std(m["map_median_m"] for m in per_seed),
+                     mean_std(m["lead"]["end_error_m"] for m in per_seed), mean_std(m["map"]["median_m"] for m in per_seed),
                      mean_std(m["map_seconds"] for m in per_seed)])
     true_m = results[0]["methods"]["graph"]["tube_length"]["true_m"]
     rows.append(["the paper (platoon-icp, real tube)", f"{PAPER['length_m']:.2f}", f"{PAPER['length_m'] - PAPER['true_m']:+.2f}",
@@ -79,7 +63,7 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     top = plots.save(fig, folder / "figures" / "tube_top")
     mesh_rows = [[str(r["seed"]), f"{m['vertices']}", f"{m['on_mapped_surface']:.0%}", "yes" if m["watertight"] else "no",
                   f"{m['median_m']:.3f}", f"{m['p95_m']:.3f}"]
-                 for r in results if (m := r["methods"]["graph"]["mesh"]) is not None]
+                 for r in results if (m := r["methods"]["graph"].get("mesh")) is not None]
     sections = plots.cross_section_figure(np.loadtxt(seed0 / "graph" / "cross_sections.csv", delimiter=",", skiprows=1),
                                           folder / "figures" / "tube_sections")
     doc.add(Heading("The mesh and the tube's cross-sections"),

@@ -49,7 +49,7 @@ def top_view(ax, cloud: np.ndarray, trajectories: dict[str, np.ndarray], title: 
         ax.scatter(pts[order, 0], pts[order, 1], c=pts[order, 2], s=0.3, cmap="Greys_r", rasterized=True, linewidths=0)
     if truth is not None:
         ax.plot(truth[:, 0], truth[:, 1], color=COLOURS["truth"], lw=0.8, ls="--", label="true lead path")
-    for name, xyz in trajectories.items():
+    for name, xyz in reversed(list(trajectories.items())):  # the first (the lead) on top
         ax.plot(xyz[:, 0], xyz[:, 1], color=COLOURS.get(name, "#1f9e55"), lw=1.2, label=name)
     lead = trajectories.get("lead")
     if lead is not None and len(lead):

@@ -1,0 +1,50 @@
+"""One recording mapped by several methods, each evaluated against the ground truth: the
+common step of the hallway and lava-tube experiments."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+KEPT = ("lead", "follower", "map", "map_fitted", "mesh", "rectangle", "tube_length", "world")
+
+
+def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mesh: Optional[str] = None,
+                view: Optional[str] = None) -> dict:
+    """For each method (name -> mapping overrides): its outputs in ``folder/name`` and its
+    evaluation; the ``mesh`` method's map also meshed, the ``view`` method's viewer page written."""
+    from ..config import MappingConfig
+    from ..evaluation.report import evaluate
+    from ..io.outputs import summary, write_mesh_outputs, write_outputs
+    from ..pipeline import map_recording
+    from ..viewer import write_viewer
+
+    out = {}
+    for name, overrides in methods.items():
+        result = map_recording(recording, MappingConfig.model_validate(overrides))
+        write_outputs(result, folder / name)
+        if name == mesh:
+            write_mesh_outputs(folder / name)
+        report = evaluate(recording, folder / name)
+        s = summary(result)
+        out[name] = {"scans": s["cycles"], "map_seconds": s["seconds_total"], "loop_closures": s["loop_closures"],
+                     **{key: report[key] for key in KEPT if key in report}}
+    if view is not None:
+        write_viewer(folder / view)
+    return out
+
+
+def true_path(recording: Path, map_dir: Path, robot: str = "lead"):
+    """The robot's true path at its mapped stamps, in the map's frame (the map anchored at the
+    true start), for drawing beside the estimate."""
+    import numpy as np
+
+    from ..datasets import Recording
+    from ..evaluation import metrics
+    from ..evaluation.report import associate, ground_truth_poses
+    from ..io import tum
+
+    stamps, est = tum.read(Path(map_dir) / f"{robot}.tum")
+    with Recording(recording) as rec:
+        gt = associate(stamps, *ground_truth_poses(rec, robot))
+    return (np.linalg.inv(metrics.start_anchor(est, gt)) @ gt)[:, :3, 3]
