@@ -78,3 +78,18 @@ def test_hallway_experiment_reports_every_method_beside_the_paper(tmp_path):
     text = md.read_text()
     assert "0.63" in text and "22.59" in text and "| graph | " in text
     assert (tmp_path / "figures" / "hallway_maps.png").is_file() and (tmp_path / "seed_0" / "graph" / "view.html").is_file()
+
+
+def test_sandpit_experiment_fits_the_model_the_graph_can_use(tmp_path):
+    from platoon_slam.config import read_yaml, validate_mapping
+    from platoon_slam.simulation.calibration import BEARINGS, SEPARATIONS
+
+    md, _ = experiments.run("sandpit", tmp_path, [0, 1], workers=2)
+    saved = json.loads((tmp_path / "results.json").read_text())
+    for r in saved["results"]:
+        assert len(r["rows"]) == len(SEPARATIONS) * len(BEARINGS) * 5 and r["near"]["found"] > 0.95
+        assert r["near"]["position_rms_m"] < 0.02  # the paper's figure, for a rigid panel
+    model = validate_mapping(read_yaml(tmp_path / "panel_error.yaml")).graph.panel_error_model
+    assert model.order == 4 and len(model.position) == 15
+    text = md.read_text()
+    assert "≈ 0.02" in text and (tmp_path / "figures" / "sandpit_error.svg").is_file()

@@ -56,3 +56,16 @@ def test_calibrate_command_writes_a_mapping_configuration(tmp_path):
     assert res.exit_code == 0, res.stdout
     cfg = validate_mapping(read_yaml(out))
     assert isinstance(cfg.graph, GraphConfig) and len(cfg.graph.panel_error_model.position) == 15
+
+
+def test_the_shipped_default_model_is_what_calibrate_fits_today(tmp_path):
+    # One source of truth: data/panel_error_default.yaml must be `platoon-slam calibrate
+    # --placements 10 --seed 0` with today's simulator and detector, not a stale copy.
+    from platoon_slam.config import _shipped_panel_error_model
+    from platoon_slam.simulation.calibration import fit_panel_error, sand_pit_errors
+
+    fitted = fit_panel_error(sand_pit_errors(validate({"world": {"type": "sandpit"}}), placements=10, seed=0))
+    shipped = _shipped_panel_error_model()
+    np.testing.assert_allclose(fitted.position, shipped.position, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fitted.heading_deg, shipped.heading_deg, rtol=1e-9, atol=1e-12)
+    assert (fitted.floor_m, fitted.floor_deg) == pytest.approx((shipped.floor_m, shipped.floor_deg))

@@ -22,7 +22,7 @@ from typing import Callable, Optional
 from ..errors import PlatoonSlamError
 
 log = logging.getLogger(__name__)
-MODULES = {"hallway": "hallway", "lava-tube": "lava_tube"}  # experiment name -> module in this package
+MODULES = {"hallway": "hallway", "sandpit": "sandpit", "lava-tube": "lava_tube"}  # experiment name -> module in this package
 RESULTS = "results.json"
 
 
@@ -53,8 +53,8 @@ def _run_seed(name: str, seed: int, folder: str, fresh: bool, overrides: dict) -
     from ..simulation.run import simulate
 
     module = _module(name)
-    recording = recording_path(Path(folder), seed)
-    if fresh or not recording.exists():
+    recording = recording_path(Path(folder), seed) if getattr(module, "NEEDS_RECORDING", True) else None
+    if recording is not None and (fresh or not recording.exists()):
         recording.parent.mkdir(parents=True, exist_ok=True)
         simulate(validate(simulation(module, seed, overrides), f"experiment {name}"), recording)
     started = time.perf_counter()
