@@ -69,3 +69,24 @@ def test_the_shipped_default_model_is_what_calibrate_fits_today(tmp_path):
     np.testing.assert_allclose(fitted.position, shipped.position, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(fitted.heading_deg, shipped.heading_deg, rtol=1e-9, atol=1e-12)
     assert (fitted.floor_m, fitted.floor_deg) == pytest.approx((shipped.floor_m, shipped.floor_deg))
+
+
+def test_propagated_error_growth_matches_monte_carlo():
+    # A platoon chain of 30 cycles around a gentle curve; each measurement perturbed by the
+    # model's sigmas: the sample covariance of the lead's end pose against the propagation.
+    cfg = GraphConfig()
+    rng = np.random.default_rng(4)
+    steps = [(se2.from_xytheta(1.6, 0.2, 0.15), se2.from_xytheta(1.2, -0.1, 0.05)) for _ in range(30)]
+    predicted = error_model.propagate(cfg, steps)[-1]
+    covariances = [error_model.measurement_covariance(cfg, m) for m in steps[0]]
+    noise = [rng.multivariate_normal(np.zeros(3), c, size=(2000, len(steps))) for c in covariances]
+    ends = []
+    for run in range(2000):
+        T = np.eye(3)
+        for k, (m1, m2) in enumerate(steps):
+            lead = T @ m1 @ se2.from_xytheta(*noise[0][run, k])
+            T = lead @ se2.inverse(m2 @ se2.from_xytheta(*noise[1][run, k]))
+        ends.append(se2.to_xytheta(lead))
+    sample = np.cov(np.array(ends).T)
+    assert np.sqrt(np.trace(sample[:2, :2])) == pytest.approx(np.sqrt(np.trace(predicted[:2, :2])), rel=0.1)
+    assert np.sqrt(sample[2, 2]) == pytest.approx(np.sqrt(predicted[2, 2]), rel=0.1)

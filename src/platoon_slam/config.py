@@ -147,7 +147,15 @@ class SandpitWorld(Section):
     seed: Optional[int] = None
     size: Positive = 20.0
     ripple_amplitude: NonNegative = 0.005
-    path_length: Positive = 10.0  # a straight run along +x through the middle
+    path_length: Positive = 10.0  # a straight run along +x through the middle ...
+    # ... or, given (x, y) sides in metres, a closed rectangular loop around the middle (Sec. 4.2's error growth)
+    rectangle: Optional[tuple[Positive, Positive]] = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "SandpitWorld":
+        if self.rectangle is not None and max(self.rectangle) > self.size - 4.0:
+            raise ValueError(f"rectangle {list(self.rectangle)} does not fit a {self.size} m pit with 2 m to spare")
+        return self
 
 
 class MeshWorld(Section):

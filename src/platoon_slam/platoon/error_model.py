@@ -53,3 +53,45 @@ def panel_sigmas(cfg: GraphConfig, T_follower_lead: np.ndarray) -> tuple[float, 
     if cfg.panel_error_model is not None:
         return sigmas(cfg.panel_error_model, T_follower_lead)
     return cfg.panel_sigma_m, math.radians(cfg.panel_sigma_deg)
+
+
+def _compose_jacobians(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of [x, y, theta](A @ B) with respect to A's and B's [x, y, theta]."""
+    c, s = A[0, 0], A[1, 0]
+    xb, yb = B[0, 2], B[1, 2]
+    J_A = np.array([[1.0, 0.0, -s * xb - c * yb], [0.0, 1.0, c * xb - s * yb], [0.0, 0.0, 1.0]])
+    J_B = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return J_A, J_B
+
+
+def _inverse_jacobian(T: np.ndarray) -> np.ndarray:
+    """Jacobian of [x, y, theta](T^-1) with respect to T's [x, y, theta]."""
+    c, s = T[0, 0], T[1, 0]
+    x, y = T[0, 2], T[1, 2]
+    return np.array([[-c, -s, s * x - c * y], [s, -c, c * x + s * y], [0.0, 0.0, -1.0]])
+
+
+def measurement_covariance(cfg: GraphConfig, T_follower_lead: np.ndarray) -> np.ndarray:
+    """diag(position sigma^2 per axis, twice, heading sigma^2) of one panel measurement."""
+    position, heading = panel_sigmas(cfg, T_follower_lead)
+    return np.diag([position**2, position**2, heading**2])
+
+
+def propagate(cfg: GraphConfig, steps: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """The lead's pose covariance after each cycle of the platoon chain (Eqs. 1-4 alone), from
+    the panel error model: ``steps`` are (T_follower_lead of step 1, of step 2) per cycle,
+    from a start known exactly. Step 1: lead = follower @ m1; step 2: follower = lead @ m2^-1.
+    First-order propagation: the paper's predicted error growth (Sec. 4.2, Fig. 9)."""
+    P_follower, T_follower = np.zeros((3, 3)), np.eye(3)
+    out = []
+    for m1, m2 in steps:
+        J_A, J_B = _compose_jacobians(T_follower, m1)
+        P_lead = J_A @ P_follower @ J_A.T + J_B @ measurement_covariance(cfg, m1) @ J_B.T
+        T_lead = T_follower @ m1
+        inverse = se2.inverse(m2)
+        J_A, J_B = _compose_jacobians(T_lead, inverse)
+        J_m2 = J_B @ _inverse_jacobian(m2)
+        P_follower = J_A @ P_lead @ J_A.T + J_m2 @ measurement_covariance(cfg, m2) @ J_m2.T
+        T_follower = T_lead @ inverse
+        out.append(P_lead)
+    return out

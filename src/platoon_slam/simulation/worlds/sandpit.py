@@ -6,7 +6,7 @@ import numpy as np
 import trimesh
 
 from ...config import SandpitWorld
-from .base import World
+from .base import World, resample_polyline
 
 GRID = 0.25
 
@@ -23,8 +23,14 @@ def generate(cfg: SandpitWorld, seed: int) -> World:
     a = (i * n + j).ravel()
     faces = np.concatenate([np.column_stack([a, a + n, a + n + 1]), np.column_stack([a, a + n + 1, a + 1])])
     mesh = trimesh.Trimesh(verts, faces, process=False)
-    run = min(cfg.path_length, cfg.size - 2.0)
-    x = np.linspace(-run / 2, run / 2, int(run / 0.05) + 1)
-    centreline = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    if cfg.rectangle is not None:  # a loop, anticlockwise from the middle of its bottom side
+        hx, hy = cfg.rectangle[0] / 2, cfg.rectangle[1] / 2
+        corners = np.array([[0.0, -hy], [hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]])
+        loop = resample_polyline(corners, 0.05, closed=True)
+        centreline = np.column_stack([loop, np.zeros(len(loop))])
+    else:
+        run = min(cfg.path_length, cfg.size - 2.0)
+        x = np.linspace(-run / 2, run / 2, int(run / 0.05) + 1)
+        centreline = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
     spec = {"type": "sandpit", "seed": seed, **cfg.model_dump(mode="json", exclude={"seed", "type"})}
-    return World("sandpit", mesh, centreline, False, "sand", spec, [], {"size_m": cfg.size})
+    return World("sandpit", mesh, centreline, cfg.rectangle is not None, "sand", spec, [], {"size_m": cfg.size})
