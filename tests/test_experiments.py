@@ -93,3 +93,14 @@ def test_sandpit_experiment_fits_the_model_the_graph_can_use(tmp_path):
     assert model.order == 4 and len(model.position) == 15
     text = md.read_text()
     assert "≈ 0.02" in text and (tmp_path / "figures" / "sandpit_error.svg").is_file()
+
+
+def test_error_growth_experiment_predicts_and_fits_the_growth(tmp_path):
+    md, _ = experiments.run("error-growth", tmp_path, [0, 1], workers=2)
+    for r in json.loads((tmp_path / "results.json").read_text())["results"]:
+        assert r["path_m"] > 20 and len(r["error_m"]) == len(r["travelled_m"])
+        assert r["predicted_m"][0] == 0.0 and r["cycles_predicted"] >= 0.8 * (len(r["error_m"]) - 1)
+        assert 0 < r["slope_mm_per_m"] < 30  # grows, and under the paper's 20 mm/m give or take
+        # The model's prediction is of the same order as what happens (both are RMS-like).
+        assert 0.2 < max(r["predicted_m"]) / max(r["error_m"]) < 5
+    assert "≈ 20" in md.read_text() and (tmp_path / "figures" / "error_growth.png").is_file()

@@ -22,7 +22,7 @@ from typing import Callable, Optional
 from ..errors import PlatoonSlamError
 
 log = logging.getLogger(__name__)
-MODULES = {"hallway": "hallway", "sandpit": "sandpit", "lava-tube": "lava_tube"}  # experiment name -> module in this package
+MODULES = {"hallway": "hallway", "sandpit": "sandpit", "error-growth": "error_growth", "lava-tube": "lava_tube"}  # experiment name -> module in this package
 RESULTS = "results.json"
 
 
