@@ -104,3 +104,11 @@ def test_error_growth_experiment_predicts_and_fits_the_growth(tmp_path):
         # The model's prediction is of the same order as what happens (both are RMS-like).
         assert 0.2 < max(r["predicted_m"]) / max(r["error_m"]) < 5
     assert "≈ 20" in md.read_text() and (tmp_path / "figures" / "error_growth.png").is_file()
+
+
+def test_index_of_all_experiments_puts_headlines_beside_the_paper(tmp_path):
+    experiments.run("sandpit", tmp_path / "sandpit", [0], workers=1)
+    experiments.run("error-growth", tmp_path / "error-growth", [0], workers=1)
+    md, page = experiments.write_index(tmp_path, ["sandpit", "error-growth"])
+    text = md.read_text()
+    assert "≈ 0.02" in text and "≈ 20" in text and "`sandpit/report.html`" in text and page.is_file()

@@ -264,10 +264,13 @@ def experiment(
     """Run one of the paper's experiments (Sec. 4) and write its report (report.md, report.html)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    import time
+
     from . import experiments
     from .config import read_yaml
 
     overrides = read_yaml(config) if config else {}
+    started = time.perf_counter()
     todo = experiments.names() if name == "all" else [name]
     for item in todo:
         experiments._module(item)  # an unknown name fails before anything runs
@@ -280,6 +283,9 @@ def experiment(
             md, page = experiments.run(item, folder, list(range(count)), workers, fresh, overrides,
                                        on_seed=lambda seed: bar.advance(task))
         console.print(f"{item}: report {md} and {page}")
+    if name == "all":
+        md, _ = experiments.write_index(out, todo)
+        console.print(f"all experiments: {md} ({time.perf_counter() - started:.0f} s)")
 
 
 @app.command()

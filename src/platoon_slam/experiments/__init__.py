@@ -132,6 +132,22 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
     return doc.write(folder)
 
 
+def write_index(folder: Path | str, names: list[str]) -> tuple[Path, Path]:
+    """The index of `experiment all`: each experiment's headline figures beside the paper's."""
+    from .document import Document, Paragraph, Table
+
+    folder = Path(folder)
+    rows, links = [], []
+    for name in names:
+        saved = json.loads((folder / name / RESULTS).read_text())
+        rows += [[label, ours, paper] for label, ours, paper in _module(name).headline(saved)]
+        links.append(f"`{name}/report.html` ({len(saved['seeds'])} seeds, {saved['seconds']:.0f} s)")
+    doc = Document("The paper's experiments (Sec. 4), reproduced in simulation")
+    doc.add(Table(["figure", "ours (mean ± std over seeds)", "the paper"], rows),
+            Paragraph("Each experiment's full report: " + "; ".join(links) + "."))
+    return doc.write(folder)
+
+
 def versions() -> dict:
     out = {"python": platform.python_version(), "platform": platform.platform()}
     for package in ("platoon-slam", "numpy", "scipy", "gtsam", "rosbags", "trimesh", "matplotlib"):

@@ -84,3 +84,7 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     seed = saved["seeds"][0]
     doc.add(Paragraph(f"Seed {seed}'s trajectories: `{(folder / f'seed_{seed}' / 'platoon').relative_to(folder)}`; "
                       f"its recording: `{recording_path(folder, seed).relative_to(folder)}`."))
+
+
+def headline(saved: dict) -> list[tuple[str, str, str]]:
+    return [("error growth in the sand pit (mm/m)", mean_std((r["slope_mm_per_m"] for r in saved["results"]), 1), "≈ 20")]

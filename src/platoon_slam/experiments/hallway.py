@@ -67,3 +67,14 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
             Figure(path, f"Seed {seed}: the hallway mapped before ICP, after ICP and by the graph; the robots start at "
                          "the blue star and stop at the red star; dashed: the true lead path."),
             Paragraph(f"Look around in 3D and measure: `{(seed_dir / 'graph' / 'view.html').relative_to(folder)}`."))
+
+
+def headline(saved: dict) -> list[tuple[str, str, str]]:
+    """(figure, ours, the paper's) for the index of `experiment all`."""
+    from . import mean_std
+
+    ms = [r["methods"] for r in saved["results"]]
+    return [("hallway end error, after ICP (m)", mean_std(m["platoon-icp"]["lead"]["end_error_m"] for m in ms), "0.63"),
+            ("hallway end error, graph (m)", mean_std(m["graph"]["lead"]["end_error_m"] for m in ms), "—"),
+            ("hallway rectangle, graph (m)", " × ".join(mean_std(m["graph"]["rectangle"]["mapped_m"][k] for m in ms) for k in (0, 1)),
+             "22.59 × 17.91 (true 21.96 × 17.86)")]

@@ -80,3 +80,10 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
                         "start: blue star, end: red star."),
             Paragraph(f"Look around in 3D and measure: `{(seed0 / 'graph' / 'view.html').relative_to(folder)}` "
                       "(offline page, `platoon-slam view`)."))
+
+
+def headline(saved: dict) -> list[tuple[str, str, str]]:
+    ms = [r["methods"] for r in saved["results"]]
+    true_m = ms[0]["graph"]["tube_length"]["true_m"]
+    return [(f"tube length, after ICP (m; true {true_m:.2f})", mean_std(m["platoon-icp"]["tube_length"]["mapped_m"] for m in ms), "30.97 of 32"),
+            (f"tube length, graph (m; true {true_m:.2f})", mean_std(m["graph"]["tube_length"]["mapped_m"] for m in ms), "—")]

@@ -120,3 +120,8 @@ def _figure(rows: np.ndarray, model, path: Path) -> Path:
     right.set_ylabel("relative angle (°)")
     fig.colorbar(cs, ax=right, label="model position RMS (mm)")
     return plots.save(fig, path)
+
+
+def headline(saved: dict) -> list[tuple[str, str, str]]:
+    values = [r["near"]["position_rms_m"] for r in saved["results"]]
+    return [("panel position error, < 2.5 m and < 30° (m)", f"{np.mean(values):.4f} ± {np.std(values):.4f}", "≈ 0.02")]
