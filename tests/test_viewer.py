@@ -9,6 +9,7 @@ import shutil
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from platoon_slam.errors import PlatoonSlamError
 from platoon_slam.geometry import se3
@@ -47,7 +48,8 @@ def test_page_data_keeps_every_point_within_budget_and_decimates_beyond(map_dir)
     data = page_data(map_dir)
     points = _floats(data["points"]) + data["origin"]
     cloud = pointcloud.read_ply(map_dir / "map.ply")
-    np.testing.assert_allclose(points, cloud, atol=1e-5)
+    distance, index = cKDTree(cloud).query(points)  # the page holds them in random order
+    assert len(points) == len(cloud) and distance.max() < 1e-5 and len(np.unique(index)) == len(cloud)
     assert data["scans"] == 11 and not data["decimated"]
     assert {line["name"] for line in data["lines"]} == {"lead", "follower", "rejected"}
     small = page_data(map_dir, point_budget=5000)

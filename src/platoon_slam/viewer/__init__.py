@@ -54,9 +54,11 @@ def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tu
     paths = {role: _read_trajectory(map_dir / name) for role, name in robots.items()}
     lead = paths["lead"]
     total = len(cloud)
+    # In random order (seeded), so that any first n points are a uniform sample: the page
+    # draws only the first LOD_POINTS while the view moves, all of them when it rests.
+    order = np.random.default_rng(seed).permutation(total)[:point_budget]
+    cloud = cloud[order]
     if total > point_budget:
-        keep = np.sort(np.random.default_rng(seed).choice(total, point_budget, replace=False))
-        cloud = cloud[keep]
         log.info("map decimated to %d of %d points for the viewer", point_budget, total)
     everything = [cloud] + [p for p in paths.values() if p is not None]
     if mesh is not None:

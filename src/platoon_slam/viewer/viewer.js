@@ -119,7 +119,18 @@
     yaw: -Math.PI / 2, pitch: 1.2, fov: Math.PI / 4,
   };
   // zCut: points above it are hidden (and cannot be picked), to look into a tube from above.
-  const state = { colour: "height", size: 2.0, showPoints: true, showMesh: !!mesh, measuring: false, picked: [], zCut: Infinity };
+  const state = { colour: "height", size: 2.0, showPoints: true, showMesh: !!mesh, measuring: false, picked: [], zCut: Infinity,
+                  moving: false };
+  // While the view moves, only the first LOD_POINTS are drawn (the page's points are in random
+  // order, so they are a uniform sample); all of them once it rests.
+  const LOD_POINTS = 250000;
+  let restTimer = null;
+  function moved() {
+    state.moving = true;
+    clearTimeout(restTimer);
+    restTimer = setTimeout(() => { state.moving = false; redraw(); }, 250);
+    redraw();
+  }
 
   function sub(a, b) { return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]; }
   function cross(a, b) { return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]; }
@@ -153,12 +164,12 @@
   }
   function mvp() { return multiply(projection(), viewMatrix()); }
 
-  // Screen position (CSS pixels) and depth of a point in map coordinates (relative to origin).
-  function project(m, x, y, z) {
+  // Screen position (CSS pixels) and depth of a point in map coordinates (relative to origin);
+  // `r`: the canvas's bounding rectangle (asked once per search, not per point: it is slow).
+  function project(m, x, y, z, r = canvas.getBoundingClientRect()) {
     const cx = m[0] * x + m[4] * y + m[8] * z + m[12], cy = m[1] * x + m[5] * y + m[9] * z + m[13];
     const cw = m[3] * x + m[7] * y + m[11] * z + m[15];
     if (cw <= 0) return null;
-    const r = canvas.getBoundingClientRect();
     return [(cx / cw + 1) / 2 * r.width, (1 - cy / cw) / 2 * r.height, cw];
   }
 
@@ -195,7 +206,7 @@
       gl.uniformMatrix4fv(gl.getUniformLocation(pointProg, "mvp"), false, m);
       gl.uniform1f(gl.getUniformLocation(pointProg, "size"), state.size * dpr);
       gl.uniform1f(gl.getUniformLocation(pointProg, "zCut"), Math.min(state.zCut, 3.0e38));
-      gl.drawArrays(gl.POINTS, 0, nPoints);
+      gl.drawArrays(gl.POINTS, 0, state.moving ? Math.min(nPoints, LOD_POINTS) : nPoints);
     }
     gl.useProgram(flatProg);
     gl.uniformMatrix4fv(gl.getUniformLocation(flatProg, "mvp"), false, m);
@@ -229,15 +240,20 @@
   // The map point under the cursor: of the points drawn within `radius` CSS pixels of it, those
   // within 1.5 px of the nearest, and of these the one nearest the eye (the one in front).
   function pick(px, py, radius = 8) {
-    const m = mvp(), near = [];
+    const m = mvp(), near = [], r = canvas.getBoundingClientRect();
+    const hw = r.width / 2, hh = r.height / 2, r2 = radius * radius;
     let dMin = Infinity;
-    for (let i = 0; i < nPoints; i++) {
-      if (points[3 * i + 2] > state.zCut) continue;
-      const p = project(m, points[3 * i], points[3 * i + 1], points[3 * i + 2]);
-      if (!p) continue;
-      const d = Math.hypot(p[0] - px, p[1] - py);
-      if (d > radius) continue;
-      near.push([i, d, p[2]]);
+    for (let i = 0; i < nPoints; i++) {  // inlined projection: this loop runs over every point
+      const x = points[3 * i], y = points[3 * i + 1], z = points[3 * i + 2];
+      if (z > state.zCut) continue;
+      const cw = m[3] * x + m[7] * y + m[11] * z + m[15];
+      if (cw <= 0) continue;
+      const dx = ((m[0] * x + m[4] * y + m[8] * z + m[12]) / cw + 1) * hw - px;
+      const dy = (1 - (m[1] * x + m[5] * y + m[9] * z + m[13]) / cw) * hh - py;
+      const d2 = dx * dx + dy * dy;
+      if (d2 > r2) continue;
+      const d = Math.sqrt(d2);
+      near.push([i, d, cw]);
       dMin = Math.min(dMin, d);
     }
     let best = null;
@@ -277,7 +293,7 @@
       cam.yaw -= dx * 0.005;
       cam.pitch = Math.min(1.55, Math.max(-1.55, cam.pitch + dy * 0.005));
     }
-    redraw();
+    moved();
   });
   canvas.addEventListener("pointerup", (e) => {
     const click = drag && !drag.moved;
@@ -293,7 +309,7 @@
   canvas.addEventListener("wheel", (e) => {
     e.preventDefault();
     cam.distance = Math.min(1e5, Math.max(0.2, cam.distance * Math.exp(e.deltaY * 0.001)));
-    redraw();
+    moved();
   }, { passive: false });
   window.addEventListener("resize", redraw);
 
@@ -323,7 +339,8 @@
     ready: true, nPoints, camera: cam, state,
     project: (xyz) => { const p = project(mvp(), xyz[0] - data.origin[0], xyz[1] - data.origin[1], xyz[2] - data.origin[2]);
                         return p && [p[0], p[1]]; },
-    redraw: () => { draw(); },
+    // Draw now; with `sync`, wait until the GPU has finished (for timing it).
+    redraw: (sync = false) => { draw(); if (sync) gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4)); },
   };
   draw();
 })();
