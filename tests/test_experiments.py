@@ -112,3 +112,21 @@ def test_index_of_all_experiments_puts_headlines_beside_the_paper(tmp_path):
     md, page = experiments.write_index(tmp_path, ["sandpit", "error-growth"])
     text = md.read_text()
     assert "≈ 0.02" in text and "≈ 20" in text and "`sandpit/report.html`" in text and page.is_file()
+
+
+def test_a_failing_seed_keeps_the_others_and_is_reported(tmp_path, monkeypatch):
+    from platoon_slam.experiments import sandpit
+
+    real = sandpit.run_seed
+
+    def flaky(seed, recording, folder):
+        if seed == 1:
+            raise RuntimeError("disk full")
+        return real(seed, recording, folder)
+
+    monkeypatch.setattr(sandpit, "run_seed", flaky)
+    with pytest.raises(PlatoonSlamError, match=r"seeds \[1\] failed .*disk full"):
+        experiments.run("sandpit", tmp_path, [0, 1], workers=1)
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["seeds"] == [0] and "disk full" in saved["failed"]["1"]
+    assert "Failed seeds" in (tmp_path / "report.md").read_text()

@@ -22,7 +22,8 @@ from typing import Callable, Optional
 from ..errors import PlatoonSlamError
 
 log = logging.getLogger(__name__)
-MODULES = {"hallway": "hallway", "sandpit": "sandpit", "error-growth": "error_growth", "lava-tube": "lava_tube"}  # experiment name -> module in this package
+# Experiment name -> module in this package, in the paper's order.
+MODULES = {"hallway": "hallway", "sandpit": "sandpit", "error-growth": "error_growth", "lava-tube": "lava_tube"}
 RESULTS = "results.json"
 
 
@@ -67,34 +68,48 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
     """Run experiment ``name`` into ``folder``, with ``overrides`` merged into every seed's
     simulation; returns (report.md, report.html). A kept recording is reused only if it
     was simulated with the same settings (else it is simulated again)."""
+    from ..config import validate
+
     module = _module(name)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     seeds = list(range(module.SEEDS)) if seeds is None else list(seeds)
     overrides = overrides or {}
-    from ..config import validate
-
     validate(simulation(module, seeds[0], overrides), f"experiment {name}")  # a bad key fails here, before any work
     fresh = fresh or _settings_changed(folder, overrides)
     started = time.perf_counter()
-    results = {}
+    results, failed = {}, {}
+
+    def finished(seed: int, outcome: Callable[[], dict]) -> None:
+        try:
+            results[seed] = outcome()
+        except Exception as err:  # one bad seed must not lose the others: kept, reported, raised below
+            failed[seed] = f"{type(err).__name__}: {err}"
+            log.error("experiment %s, seed %d failed: %s", name, seed, failed[seed])
+        on_seed(seed)
+
     if workers <= 1 or len(seeds) == 1:
         for seed in seeds:
-            results[seed] = _run_seed(name, seed, str(folder), fresh, overrides)
-            on_seed(seed)
+            finished(seed, lambda seed=seed: _run_seed(name, seed, str(folder), fresh, overrides))
     else:
         with ProcessPoolExecutor(min(workers, len(seeds))) as pool:
             jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh, overrides): seed for seed in seeds}
             for job in as_completed(jobs):
-                results[jobs[job]] = job.result()
-                on_seed(jobs[job])
-    saved = {"experiment": name, "seeds": seeds, "workers": workers, "seconds": time.perf_counter() - started,
+                finished(jobs[job], job.result)
+    if not results:
+        raise PlatoonSlamError(f"experiment {name}: every seed failed; " + "; ".join(f"seed {s}: {e}" for s, e in failed.items()))
+    done = [s for s in seeds if s in results]
+    saved = {"experiment": name, "seeds": done, "failed": failed, "workers": workers, "seconds": time.perf_counter() - started,
              "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "versions": versions(),
-             "configuration": {"simulation": simulation(module, seeds[0], overrides), "overrides": overrides,
+             "configuration": {"simulation": simulation(module, done[0], overrides), "overrides": overrides,
                                "methods": getattr(module, "METHODS", {})},
-             "results": [results[s] for s in seeds]}
+             "results": [results[s] for s in done]}
     (folder / RESULTS).write_text(json.dumps(saved, indent=2) + "\n")
-    return write_report(folder)
+    report = write_report(folder)
+    if failed:
+        raise PlatoonSlamError(f"experiment {name}: seeds {sorted(failed)} failed (the report has the other seeds, "
+                               f"{report[0]}): " + "; ".join(f"seed {s}: {e}" for s, e in failed.items()))
+    return report
 
 
 def _settings_changed(folder: Path, overrides: dict) -> bool:
@@ -123,6 +138,9 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
     doc.add(Paragraph(f"{len(saved['seeds'])} seeds ({', '.join(map(str, saved['seeds']))}), "
                       f"{saved['seconds']:.0f} s on {saved['workers']} worker processes, {saved['date']}. "
                       "Mean ± standard deviation over the seeds; each seed's recording is in `recordings/`."))
+    if saved.get("failed"):
+        doc.add(Paragraph("**Failed seeds, left out of every figure below:** "
+                          + "; ".join(f"seed {s}: {e}" for s, e in saved["failed"].items())))
     module.report(doc, saved, folder)
     doc.add(Heading("Configuration and versions"),
             Paragraph("The simulation of the first seed (the others change `seed` only) and the mapping methods, as "
