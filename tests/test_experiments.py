@@ -119,10 +119,10 @@ def test_a_failing_seed_keeps_the_others_and_is_reported(tmp_path, monkeypatch):
 
     real = sandpit.run_seed
 
-    def flaky(seed, recording, folder):
+    def flaky(seed, *args):
         if seed == 1:
             raise RuntimeError("disk full")
-        return real(seed, recording, folder)
+        return real(seed, *args)
 
     monkeypatch.setattr(sandpit, "run_seed", flaky)
     with pytest.raises(PlatoonSlamError, match=r"seeds \[1\] failed .*disk full"):
@@ -130,3 +130,11 @@ def test_a_failing_seed_keeps_the_others_and_is_reported(tmp_path, monkeypatch):
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["seeds"] == [0] and "disk full" in saved["failed"]["1"]
     assert "Failed seeds" in (tmp_path / "report.md").read_text()
+
+
+def test_overrides_reach_the_sand_pit_which_simulates_on_its_own(tmp_path):
+    # The paper's swaying panel (configs/paper.yaml) must show as the paper's ~2 cm error.
+    swaying = {"panel": {"sway_m": 0.015, "sway_deg": 1.0}}
+    experiments.run("sandpit", tmp_path, [0], workers=1, overrides=swaying)
+    near = json.loads((tmp_path / "results.json").read_text())["results"][0]["near"]["position_rms_m"]
+    assert 0.012 < near < 0.04

@@ -260,6 +260,7 @@ def experiment(
     workers: int = typer.Option(2, "--workers", min=1, help="Seeds run in parallel in this many processes."),
     fresh: bool = typer.Option(False, "--fresh", help="Simulate again even where a seed's recording is kept."),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML merged into every seed's simulation (e.g. configs/paper.yaml)."),
+    mapping: Optional[Path] = typer.Option(None, "--mapping", "-m", help="YAML merged into every method's mapping configuration (e.g. configs/paper-mapping.yaml)."),
 ):
     """Run one of the paper's experiments (Sec. 4) and write its report (report.md, report.html)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -270,6 +271,7 @@ def experiment(
     from .config import read_yaml
 
     overrides = read_yaml(config) if config else {}
+    mapping_overrides = read_yaml(mapping) if mapping else {}
     started = time.perf_counter()
     todo = experiments.names() if name == "all" else [name]
     for item in todo:
@@ -281,7 +283,7 @@ def experiment(
                       TimeElapsedColumn(), console=console) as bar:
             task = bar.add_task(item, total=count)
             md, page = experiments.run(item, folder, list(range(count)), workers, fresh, overrides,
-                                       on_seed=lambda seed: bar.advance(task))
+                                       on_seed=lambda seed: bar.advance(task), mapping=mapping_overrides)
         console.print(f"{item}: report {md} and {page}")
     if name == "all":
         md, _ = experiments.write_index(out, todo)

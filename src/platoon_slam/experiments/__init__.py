@@ -48,34 +48,40 @@ def simulation(module, seed: int, overrides: dict) -> dict:
     return merge(module.simulation(seed), overrides)
 
 
-def _run_seed(name: str, seed: int, folder: str, fresh: bool, overrides: dict) -> dict:
+def _run_seed(name: str, seed: int, folder: str, fresh: bool, overrides: dict, mapping: dict) -> dict:
     """One seed, in a worker process: its recording (simulated unless kept), its analysis."""
     from ..config import validate
     from ..simulation.run import simulate
 
     module = _module(name)
+    sim = simulation(module, seed, overrides)
     recording = recording_path(Path(folder), seed) if getattr(module, "NEEDS_RECORDING", True) else None
     if recording is not None and (fresh or not recording.exists()):
         recording.parent.mkdir(parents=True, exist_ok=True)
-        simulate(validate(simulation(module, seed, overrides), f"experiment {name}"), recording)
+        simulate(validate(sim, f"experiment {name}"), recording)
     started = time.perf_counter()
-    result = module.run_seed(seed, recording, Path(folder) / f"seed_{seed}")
+    # sim: for the experiments that simulate in their own way (the sand pit places the robots).
+    result = module.run_seed(seed, recording, Path(folder) / f"seed_{seed}", mapping, sim)
     return {"seed": seed, "seconds": time.perf_counter() - started, **result}
 
 
 def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, workers: int = 2, fresh: bool = False,
-        overrides: Optional[dict] = None, on_seed: Callable[[int], None] = lambda seed: None) -> tuple[Path, Path]:
+        overrides: Optional[dict] = None, on_seed: Callable[[int], None] = lambda seed: None,
+        mapping: Optional[dict] = None) -> tuple[Path, Path]:
     """Run experiment ``name`` into ``folder``, with ``overrides`` merged into every seed's
-    simulation; returns (report.md, report.html). A kept recording is reused only if it
+    simulation and ``mapping`` into every method's mapping configuration (a panel error model
+    calibrated for the simulated noise, say); returns (report.md, report.html). A kept recording is reused only if it
     was simulated with the same settings (else it is simulated again)."""
-    from ..config import validate
+    from ..config import validate, validate_mapping
 
     module = _module(name)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     seeds = list(range(module.SEEDS)) if seeds is None else list(seeds)
     overrides = overrides or {}
+    mapping = mapping or {}
     validate(simulation(module, seeds[0], overrides), f"experiment {name}")  # a bad key fails here, before any work
+    validate_mapping(mapping, f"experiment {name} mapping")
     fresh = fresh or _settings_changed(folder, overrides)
     started = time.perf_counter()
     results, failed = {}, {}
@@ -90,10 +96,10 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
 
     if workers <= 1 or len(seeds) == 1:
         for seed in seeds:
-            finished(seed, lambda seed=seed: _run_seed(name, seed, str(folder), fresh, overrides))
+            finished(seed, lambda seed=seed: _run_seed(name, seed, str(folder), fresh, overrides, mapping))
     else:
         with ProcessPoolExecutor(min(workers, len(seeds))) as pool:
-            jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh, overrides): seed for seed in seeds}
+            jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh, overrides, mapping): seed for seed in seeds}
             for job in as_completed(jobs):
                 finished(jobs[job], job.result)
     if not results:
@@ -102,7 +108,7 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
     saved = {"experiment": name, "seeds": done, "failed": failed, "workers": workers, "seconds": time.perf_counter() - started,
              "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "versions": versions(),
              "configuration": {"simulation": simulation(module, done[0], overrides), "overrides": overrides,
-                               "methods": getattr(module, "METHODS", {})},
+                               "mapping": mapping, "methods": getattr(module, "METHODS", {})},
              "results": [results[s] for s in done]}
     (folder / RESULTS).write_text(json.dumps(saved, indent=2) + "\n")
     report = write_report(folder)

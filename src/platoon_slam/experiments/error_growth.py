@@ -24,14 +24,14 @@ def simulation(seed: int) -> dict:
     return {"seed": seed, "world": {"type": "sandpit", "rectangle": list(RECTANGLE)}}
 
 
-def run_seed(seed: int, recording: Path, folder: Path) -> dict:
-    from ..config import MappingConfig
+def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict) -> dict:
+    from ..config import MappingConfig, merge
     from ..io.outputs import write_outputs
     from ..pipeline import map_recording
     from ..platoon.error_model import propagate
     from .mapping_runs import true_path
 
-    cfg = MappingConfig(method="platoon")
+    cfg = MappingConfig.model_validate(merge(mapping, {"method": "platoon"}))
     result = map_recording(recording, cfg)
     write_outputs(result, folder / "platoon")
     estimate = result.trajectory(cfg.lead)[1][:, :3, 3]

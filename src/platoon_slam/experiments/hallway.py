@@ -26,10 +26,10 @@ def simulation(seed: int) -> dict:
     return {"seed": seed, "world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}}  # 85 scans
 
 
-def run_seed(seed: int, recording: Path, folder: Path) -> dict:
+def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict) -> dict:
     from .mapping_runs import map_methods
 
-    return {"methods": map_methods(recording, folder, METHODS, view="graph")}
+    return {"methods": map_methods(recording, folder, METHODS, mapping, view="graph")}
 
 
 def report(doc: Document, saved: dict, folder: Path) -> None:

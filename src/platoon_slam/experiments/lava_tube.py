@@ -22,10 +22,10 @@ def simulation(seed: int) -> dict:
     return {"seed": seed, "world": {"type": "lava-tube"}}  # the default tube
 
 
-def run_seed(seed: int, recording: Path, folder: Path) -> dict:
+def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict) -> dict:
     from .mapping_runs import map_methods
 
-    return {"methods": map_methods(recording, folder, METHODS, mesh="graph", view="graph")}
+    return {"methods": map_methods(recording, folder, METHODS, mapping, mesh="graph", view="graph")}
 
 
 def report(doc: Document, saved: dict, folder: Path) -> None:

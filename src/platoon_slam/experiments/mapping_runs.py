@@ -9,11 +9,12 @@ from typing import Optional
 KEPT = ("lead", "follower", "map", "map_fitted", "mesh", "rectangle", "tube_length", "world")
 
 
-def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mesh: Optional[str] = None,
-                view: Optional[str] = None) -> dict:
-    """For each method (name -> mapping overrides): its outputs in ``folder/name`` and its
-    evaluation; the ``mesh`` method's map also meshed, the ``view`` method's viewer page written."""
-    from ..config import MappingConfig
+def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mapping: dict,
+                mesh: Optional[str] = None, view: Optional[str] = None) -> dict:
+    """For each method (name -> its overrides of ``mapping``): its outputs in ``folder/name``
+    and its evaluation; the ``mesh`` method's map also meshed, the ``view`` method's viewer
+    page written."""
+    from ..config import MappingConfig, merge
     from ..evaluation.report import evaluate
     from ..io.outputs import summary, write_mesh_outputs, write_outputs
     from ..pipeline import map_recording
@@ -21,7 +22,7 @@ def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mesh: O
 
     out = {}
     for name, overrides in methods.items():
-        result = map_recording(recording, MappingConfig.model_validate(overrides))
+        result = map_recording(recording, MappingConfig.model_validate(merge(mapping, overrides)))
         write_outputs(result, folder / name)
         if name == mesh:
             write_mesh_outputs(folder / name)

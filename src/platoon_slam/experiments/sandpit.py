@@ -31,11 +31,11 @@ def simulation(seed: int) -> dict:
     return {"seed": seed, "world": {"type": "sandpit"}}
 
 
-def run_seed(seed: int, recording, folder: Path) -> dict:
-    from ..config import validate
+def run_seed(seed: int, recording, folder: Path, mapping: dict, sim: dict) -> dict:
+    from ..config import MappingConfig, validate
     from ..simulation.calibration import sand_pit_errors
 
-    rows = sand_pit_errors(validate(simulation(seed)), PLACEMENTS, seed)
+    rows = sand_pit_errors(validate(sim), PLACEMENTS, seed, MappingConfig.model_validate(mapping))
     folder.mkdir(parents=True, exist_ok=True)
     np.savetxt(folder / "errors.csv", rows, delimiter=",", fmt="%.6f",
                header="separation_m,abs_relative_heading_rad,position_error_m,heading_error_rad", comments="")
