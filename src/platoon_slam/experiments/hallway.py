@@ -7,7 +7,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 
 from . import mean_std, plots, recording_path
 from .document import Document, Figure, Heading, Paragraph, Table
