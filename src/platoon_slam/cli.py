@@ -254,7 +254,7 @@ def evaluate(
 @app.command()
 @_errors
 def experiment(
-    name: str = typer.Argument(..., help="lava-tube, or all."),
+    name: str = typer.Argument(..., help="hallway, sandpit, error-growth, lava-tube, or all."),
     out: Path = typer.Option(..., "--out", "-o", help="Folder for the recordings, results, figures and report."),
     seeds: Optional[int] = typer.Option(None, "--seeds", min=1, help="Seeds 0..N-1 (default: the experiment's own)."),
     workers: int = typer.Option(2, "--workers", min=1, help="Seeds run in parallel in this many processes."),
@@ -275,10 +275,10 @@ def experiment(
     started = time.perf_counter()
     todo = experiments.names() if name == "all" else [name]
     for item in todo:
-        experiments._module(item)  # an unknown name fails before anything runs
+        experiments.get(item)  # an unknown name fails before anything runs
     for item in todo:
         folder = out / item if name == "all" else out
-        count = seeds or experiments._module(item).SEEDS
+        count = seeds or experiments.get(item).SEEDS
         with Progress(TextColumn(f"{item}"), BarColumn(), MofNCompleteColumn(), TextColumn("seeds"),
                       TimeElapsedColumn(), console=console) as bar:
             task = bar.add_task(item, total=count)
@@ -404,8 +404,6 @@ def calibrate(
     seed: int = typer.Option(0, "--seed", help="Seed of the sand pit and the placements."),
 ):
     """Calibrate the panel error model in the simulated sand pit (paper Sec. 4.2), for the graph."""
-    import numpy as np
-    import yaml
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from .simulation import calibration
@@ -416,17 +414,15 @@ def calibrate(
         task = bar.add_task("placements", total=total)
         rows = calibration.sand_pit_errors(cfg, placements, seed, progress=lambda: bar.advance(task))
     model = calibration.fit_panel_error(rows)
-    header = f"# panel error model: `platoon-slam calibrate --placements {placements} --seed {seed}"
-    header += f" --config {config}`\n" if config else "`\n"
-    out.write_text(header + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False))
-    found = np.isfinite(rows[:, 2])
+    command = f"platoon-slam calibrate --placements {placements} --seed {seed}" + (f" --config {config}" if config else "")
+    calibration.write_model(out, model, f"`{command}`")
     table = Table(title="panel measurement error in the sand pit", show_header=True)
     for col in ("region", "found", "position RMS", "heading RMS"):
         table.add_column(col)
-    for region, sel in (("< 2.5 m and < 30°", (rows[:, 0] < 2.5) & (rows[:, 1] < np.radians(30))), ("all", np.ones(len(rows), bool))):
-        ok = sel & found
-        table.add_row(region, f"{ok.sum() / max(sel.sum(), 1):.0%}", f"{np.sqrt(np.mean(rows[ok, 2] ** 2)):.4f} m",
-                      f"{np.degrees(np.sqrt(np.mean(rows[ok, 3] ** 2))):.2f}°")
+    regions = calibration.region_errors(rows)
+    for label, region in (("< 2.5 m and < 30°", "near"), ("all", "all")):
+        r = regions[region]
+        table.add_row(label, f"{r['found']:.0%}", f"{r['position_rms_m']:.4f} m", f"{r['heading_rms_deg']:.2f}°")
     console.print(table)
     console.print(f"model written to {out} (platoon-slam map RECORDING --config {out})")
 

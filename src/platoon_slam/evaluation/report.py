@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import mounts, topics
-from ..config import MappingConfig, read_yaml, validate_mapping
+from ..config import MappingConfig
 from ..datasets import Recording
 from ..datasets.cycles import read_cycles
 from ..mapping.point_map import PointMap
@@ -17,6 +17,7 @@ from ..sensors import tilt_scan
 from ..errors import PlatoonSlamError
 from ..geometry import rotations, se3
 from ..io import pointcloud, tum
+from ..io.outputs import mapping_config
 from . import metrics
 
 log = logging.getLogger(__name__)
@@ -84,7 +85,7 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
                                        "error_m": [a - b for a, b in zip(sides, true_sides)]}
             if not world.closed:  # the paper's tube length: measured on the map, end to end
                 mapped = metrics.length_along_path(cloud, est[:, :3, 3])
-                reference = reference_length(rec, _mapping_config(out_dir), lead, follower)
+                reference = reference_length(rec, mapping_config(out_dir), lead, follower)
                 report["tube_length"] = {"mapped_m": mapped, "true_m": world.length, "error_m": mapped - world.length,
                                          "reference_m": reference, "error_vs_reference_m": mapped - reference}
         elif world is not None:
@@ -134,12 +135,6 @@ def _end_consistency(out_dir: Path, est: np.ndarray, gt: np.ndarray) -> dict:
     error = ((metrics.start_anchor(est, gt) @ est[-1])[:3, 3] - gt[-1][:3, 3])[: len(cov)]
     return {"end_position_sigma_m": np.sqrt(np.diag(cov)).tolist(),
             "end_nees": float(error @ np.linalg.solve(cov, error)), "end_nees_dof": len(cov)}
-
-
-def _mapping_config(out_dir: Path) -> MappingConfig:
-    """The configuration the map was made with (for the sensor mounting), else the default."""
-    path = out_dir / "config.yaml"
-    return validate_mapping(read_yaml(path), str(path)) if path.is_file() else MappingConfig()
 
 
 def reference_length(rec: Recording, cfg: MappingConfig, lead: str, follower: str) -> float:

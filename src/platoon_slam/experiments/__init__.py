@@ -31,7 +31,8 @@ def names() -> list[str]:
     return list(MODULES)
 
 
-def _module(name: str):
+def get(name: str):
+    """The experiment's module (SEEDS, simulation, run_seed, report, headline)."""
     if name not in MODULES:
         raise PlatoonSlamError(f"no experiment '{name}'; the experiments are: {', '.join(MODULES)} (or all)")
     return importlib.import_module(f"{__name__}.{MODULES[name]}")
@@ -53,7 +54,7 @@ def _run_seed(name: str, seed: int, folder: str, fresh: bool, overrides: dict, m
     from ..config import validate
     from ..simulation.run import simulate
 
-    module = _module(name)
+    module = get(name)
     sim = simulation(module, seed, overrides)
     recording = recording_path(Path(folder), seed) if getattr(module, "NEEDS_RECORDING", True) else None
     if recording is not None and (fresh or not recording.exists()):
@@ -74,7 +75,7 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
     was simulated with the same settings (else it is simulated again)."""
     from ..config import validate, validate_mapping
 
-    module = _module(name)
+    module = get(name)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     seeds = list(range(module.SEEDS)) if seeds is None else list(seeds)
@@ -138,7 +139,7 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
         raise PlatoonSlamError(f"{folder}: no {RESULTS} here (run `platoon-slam experiment NAME --out {folder}` first)") from None
     except json.JSONDecodeError as err:
         raise PlatoonSlamError(f"{folder / RESULTS}: not valid JSON ({err})") from None
-    module = _module(saved["experiment"])
+    module = get(saved["experiment"])
     plots.style()
     doc = Document(f"{module.TITLE} (paper Sec. {module.SECTION})")
     doc.add(Paragraph(f"{len(saved['seeds'])} seeds ({', '.join(map(str, saved['seeds']))}), "
@@ -164,7 +165,7 @@ def write_index(folder: Path | str, names: list[str]) -> tuple[Path, Path]:
     rows, links = [], []
     for name in names:
         saved = json.loads((folder / name / RESULTS).read_text())
-        rows += [[label, ours, paper] for label, ours, paper in _module(name).headline(saved)]
+        rows += [[label, ours, paper] for label, ours, paper in get(name).headline(saved)]
         links.append(f"`{name}/report.html` ({len(saved['seeds'])} seeds, {saved['seconds']:.0f} s)")
     doc = Document("The paper's experiments (Sec. 4), reproduced in simulation")
     doc.add(Table(["figure", "ours (mean ± std over seeds)", "the paper"], rows),

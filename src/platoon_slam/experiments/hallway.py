@@ -6,9 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib.pyplot as plt
-
-from . import mean_std, plots, recording_path
+from . import mean_std, recording_path
 from .document import Document, Figure, Heading, Paragraph, Table
 
 TITLE = "The hallway loop"
@@ -32,8 +30,7 @@ def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict)
 
 
 def report(doc: Document, saved: dict, folder: Path) -> None:
-    from ..io import pointcloud, tum
-    from .mapping_runs import true_path
+    from .mapping_runs import top_views, true_path
 
     results = saved["results"]
     true_sides = results[0]["methods"]["graph"]["rectangle"]["true_m"]
@@ -56,12 +53,7 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     seed = saved["seeds"][0]
     seed_dir = folder / f"seed_{seed}"
     truth = true_path(recording_path(folder, seed), seed_dir / "graph")
-    fig, axes = plt.subplots(1, len(FIGURE), figsize=(5.5 * len(FIGURE), 5))
-    for ax, (name, title) in zip(axes, FIGURE.items()):
-        trajectories = {robot: tum.read(seed_dir / name / f"{robot}.tum")[1][:, :3, 3] for robot in ("lead", "follower")}
-        plots.top_view(ax, pointcloud.read_ply(seed_dir / name / "map.ply"), trajectories, title, truth)
-    axes[0].legend(loc="center", fontsize=7)
-    path = plots.save(fig, folder / "figures" / "hallway_maps")
+    path = top_views(seed_dir, FIGURE, folder / "figures" / "hallway_maps", truth, legend="center")
     doc.add(Heading("The maps (like the paper's Fig. 7)"),
             Figure(path, f"Seed {seed}: the hallway mapped before ICP, after ICP and by the graph; the robots start at "
                          "the blue star and stop at the red star; dashed: the true lead path."),

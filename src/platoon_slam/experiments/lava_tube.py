@@ -29,7 +29,8 @@ def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict)
 
 
 def report(doc: Document, saved: dict, folder: Path) -> None:
-    from ..io import pointcloud, tum
+    from ..io import pointcloud
+    from .mapping_runs import top_views
 
     results = saved["results"]
     rows = []
@@ -55,12 +56,7 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     fig = plt.figure(figsize=(9, 6))
     plots.isometric(fig.add_subplot(projection="3d"), cloud, f"seed {saved['seeds'][0]}, graph method: the tube from above")
     iso = plots.save(fig, folder / "figures" / "tube_isometric")
-    fig, axes = plt.subplots(1, len(METHODS), figsize=(5 * len(METHODS), 5))
-    for ax, name in zip(np.atleast_1d(axes), METHODS):
-        trajectories = {robot: tum.read(seed0 / name / f"{robot}.tum")[1][:, :3, 3] for robot in ("lead", "follower")}
-        plots.top_view(ax, pointcloud.read_ply(seed0 / name / "map.ply"), trajectories, name)
-    np.atleast_1d(axes)[0].legend(loc="best", fontsize=7)
-    top = plots.save(fig, folder / "figures" / "tube_top")
+    top = top_views(seed0, {name: name for name in METHODS}, folder / "figures" / "tube_top")
     mesh_rows = [[str(r["seed"]), f"{m['vertices']}", f"{m['on_mapped_surface']:.0%}", "yes" if m["watertight"] else "no",
                   f"{m['median_m']:.3f}", f"{m['p95_m']:.3f}"]
                  for r in results if (m := r["methods"]["graph"].get("mesh")) is not None]
@@ -85,5 +81,6 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
 def headline(saved: dict) -> list[tuple[str, str, str]]:
     ms = [r["methods"] for r in saved["results"]]
     true_m = ms[0]["graph"]["tube_length"]["true_m"]
-    return [(f"tube length, after ICP (m; true {true_m:.2f})", mean_std(m["platoon-icp"]["tube_length"]["mapped_m"] for m in ms), "30.97 of 32"),
+    paper = f"{PAPER['length_m']:.2f} of {PAPER['true_m']:.0f}"
+    return [(f"tube length, after ICP (m; true {true_m:.2f})", mean_std(m["platoon-icp"]["tube_length"]["mapped_m"] for m in ms), paper),
             (f"tube length, graph (m; true {true_m:.2f})", mean_std(m["graph"]["tube_length"]["mapped_m"] for m in ms), "—")]

@@ -49,3 +49,19 @@ def true_path(recording: Path, map_dir: Path, robot: str = "lead"):
     with Recording(recording) as rec:
         gt = associate(stamps, *ground_truth_poses(rec, robot))
     return (np.linalg.inv(metrics.start_anchor(est, gt)) @ gt)[:, :3, 3]
+
+
+def top_views(seed_dir: Path, titles: dict[str, str], path: Path, truth=None, legend: str = "best") -> Path:
+    """One top view per method (name -> panel title) of the maps in ``seed_dir/name``, side by
+    side, with both robots' paths (and the true lead path, if given); the figure's PNG."""
+    import matplotlib.pyplot as plt
+
+    from ..io import pointcloud, tum
+    from . import plots
+
+    fig, axes = plt.subplots(1, len(titles), figsize=(5.5 * len(titles), 5), squeeze=False)
+    for ax, (name, title) in zip(axes[0], titles.items()):
+        trajectories = {robot: tum.read(seed_dir / name / f"{robot}.tum")[1][:, :3, 3] for robot in ("lead", "follower")}
+        plots.top_view(ax, pointcloud.read_ply(seed_dir / name / "map.ply"), trajectories, title, truth)
+    axes[0][0].legend(loc=legend, fontsize=7)
+    return plots.save(fig, path)

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-import yaml
 
 from . import plots
 from .document import Document, Figure, Heading, Paragraph, Table
@@ -24,7 +23,7 @@ SECTION = "4.2"
 SEEDS = 3
 PLACEMENTS = 5  # the paper's
 NEEDS_RECORDING = False  # it places the robots itself
-PAPER = {"position_m": 0.02, "separation_m": 2.5, "angle_deg": 30.0}
+PAPER = {"position_m": 0.02}  # below calibration.NEAR: 2.5 m and 30°
 
 
 def simulation(seed: int) -> dict:
@@ -33,40 +32,27 @@ def simulation(seed: int) -> dict:
 
 def run_seed(seed: int, recording, folder: Path, mapping: dict, sim: dict) -> dict:
     from ..config import MappingConfig, validate
-    from ..simulation.calibration import sand_pit_errors
+    from ..simulation.calibration import region_errors, sand_pit_errors
 
     rows = sand_pit_errors(validate(sim), PLACEMENTS, seed, MappingConfig.model_validate(mapping))
     folder.mkdir(parents=True, exist_ok=True)
     np.savetxt(folder / "errors.csv", rows, delimiter=",", fmt="%.6f",
                header="separation_m,abs_relative_heading_rad,position_error_m,heading_error_rad", comments="")
-    return {"rows": rows.tolist(), **_region_stats(rows)}
-
-
-def _region_stats(rows: np.ndarray) -> dict:
-    found = np.isfinite(rows[:, 2])
-    near = (rows[:, 0] < PAPER["separation_m"]) & (rows[:, 1] < math.radians(PAPER["angle_deg"]))
-    out = {}
-    for name, sel in (("near", near), ("all", np.ones(len(rows), bool))):
-        ok = sel & found
-        out[name] = {"placements": int(sel.sum()), "found": float(ok.sum() / max(sel.sum(), 1)),
-                     "position_rms_m": float(np.sqrt(np.mean(rows[ok, 2] ** 2))),
-                     "heading_rms_deg": float(np.degrees(np.sqrt(np.mean(rows[ok, 3] ** 2))))}
-    return out
+    return {"rows": rows.tolist(), **region_errors(rows)}
 
 
 def report(doc: Document, saved: dict, folder: Path) -> None:
     from ..config import _default_panel_error_model
-    from ..simulation.calibration import fit_panel_error
+    from ..simulation.calibration import NEAR, fit_panel_error, write_model
 
     results = saved["results"]
     per_seed = [np.array(r["rows"]) for r in results]
     # One model from all seeds' placements: cell by cell, the seeds are more placements.
     model = fit_panel_error(np.concatenate([r.reshape(49, -1, 4) for r in per_seed], axis=1).reshape(-1, 4))
     path = folder / "panel_error.yaml"
-    path.write_text(f"# panel error model: sand pit experiment, seeds {saved['seeds']}, {PLACEMENTS} placements each\n"
-                    + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False))
+    write_model(path, model, f"sand pit experiment, seeds {saved['seeds']}, {PLACEMENTS} placements each")
     rows = []
-    for region, label in (("near", f"< {PAPER['separation_m']} m and < {PAPER['angle_deg']:.0f}°"), ("all", "all 49 positions")):
+    for region, label in (("near", f"< {NEAR[0]} m and < {math.degrees(NEAR[1]):.0f}°"), ("all", "all 49 positions")):
         stats = [r[region] for r in results]
         rows.append([label, f"{np.mean([s['found'] for s in stats]):.0%}",
                      f"{np.mean([s['position_rms_m'] for s in stats]):.4f} ± {np.std([s['position_rms_m'] for s in stats]):.4f}",
@@ -115,7 +101,10 @@ def _figure(rows: np.ndarray, model, path: Path) -> Path:
     theta = np.linspace(*model.angle_range, 50)
     grid = np.array([[1000 * _position(model, r, t) for r in rho] for t in theta])
     cs = right.contourf(rho, np.degrees(theta), grid, levels=12, cmap="magma")
-    right.plot([rho[0], 2.5, 2.5], [30, 30, np.degrees(theta[0])], color="w", lw=1.2, ls="--")
+    from ..simulation.calibration import NEAR
+
+    near_rho, near_deg = NEAR[0], math.degrees(NEAR[1])
+    right.plot([rho[0], near_rho, near_rho], [near_deg, near_deg, np.degrees(theta[0])], color="w", lw=1.2, ls="--")
     right.set_xlabel("separation (m)")
     right.set_ylabel("relative angle (°)")
     fig.colorbar(cs, ax=right, label="model position RMS (mm)")

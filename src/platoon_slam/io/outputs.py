@@ -49,6 +49,12 @@ def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
     return paths
 
 
+def mapping_config(out_dir: Path | str) -> "cfgmod.MappingConfig":
+    """The configuration a map in ``out_dir`` was made with (its config.yaml), else the default."""
+    path = Path(out_dir) / "config.yaml"
+    return cfgmod.validate_mapping(cfgmod.read_yaml(path), str(path)) if path.is_file() else cfgmod.MappingConfig()
+
+
 def summary(result) -> dict:
     cycles = result.cycles
     seconds = np.array([c.seconds for c in cycles])
@@ -83,7 +89,6 @@ def write_mesh_outputs(map_dir: Path | str) -> dict[str, Path]:
     in a `platoon-slam map` output folder."""
     import trimesh
 
-    from ..config import read_yaml, validate_mapping
     from ..mapping.mesh import cross_sections, tube_mesh
     from ..mounts import T_base_tilt
 
@@ -91,7 +96,7 @@ def write_mesh_outputs(map_dir: Path | str) -> dict[str, Path]:
     for name in ("map.ply", "lead.tum", "follower.tum", "config.yaml"):
         if not (map_dir / name).is_file():
             raise PlatoonSlamError(f"{map_dir / name}: not found (expected a `platoon-slam map` output folder)")
-    cfg = validate_mapping(read_yaml(map_dir / "config.yaml"))
+    cfg = mapping_config(map_dir)
     cloud = pointcloud.read_ply(map_dir / "map.ply")
     lead = tum.read(map_dir / f"{cfg.lead}.tum")[1]
     follower = tum.read(map_dir / f"{cfg.follower}.tum")[1]

@@ -23,6 +23,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from ..errors import PlatoonSlamError
+from ..simulation.worlds.base import resample_polyline
 
 log = logging.getLogger(__name__)
 MAX_VOXELS = 60_000_000  # ~60 MB per boolean grid; a coarser voxel beyond it
@@ -98,13 +99,6 @@ def supported(vertices: np.ndarray, cloud: np.ndarray, distance: float = 0.25) -
     return cKDTree(cloud).query(vertices, distance_upper_bound=distance)[0] < distance
 
 
-def _resample(path: np.ndarray, step: float) -> np.ndarray:
-    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    t = np.arange(0.0, s[-1] + step, step)
-    return np.column_stack([np.interp(t, s, path[:, k]) for k in range(3)])
-
-
 def cross_sections(vertices: np.ndarray, faces: np.ndarray, path: np.ndarray, spacing: float = 0.5) -> np.ndarray:
     """The tube's width and height along ``path``: rows (distance along the path, width,
     height) every ``spacing`` metres, from the mesh's section by the vertical plane across the
@@ -112,7 +106,7 @@ def cross_sections(vertices: np.ndarray, faces: np.ndarray, path: np.ndarray, sp
     small ones inside it); width is its extent across the path, height floor to ceiling on
     the vertical through the path point. NaN where no loop surrounds the path point."""
     mesh = trimesh.Trimesh(vertices, faces, process=False)
-    dense = _resample(path, 0.05)
+    dense = resample_polyline(path, 0.05)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
     rows = []
     for at in np.arange(0.0, s[-1] + 1e-9, spacing):

@@ -20,6 +20,7 @@ from .worlds import build_world
 
 SEPARATIONS = np.linspace(0.8, 3.2, 7)  # lead base to follower base (m)
 BEARINGS = np.radians(np.linspace(-45, 45, 7))  # where the follower stands, seen from the lead's rear
+NEAR = (2.5, math.radians(30.0))  # the paper's region of ~2 cm error: separation (m), |relative angle| (rad)
 
 
 def sand_pit_errors(cfg: SimulationConfig, placements: int, seed: int = 0,
@@ -66,3 +67,25 @@ def fit_panel_error(rows: np.ndarray, order: int = 4) -> PanelErrorModel:
     position = np.array([math.sqrt(np.mean(c[:, 2] ** 2)) for c in keep])
     heading = np.array([math.degrees(math.sqrt(np.mean(c[:, 3] ** 2))) for c in keep])
     return error_model.fit(rho, theta, position, heading, order)
+
+
+def region_errors(rows: np.ndarray) -> dict:
+    """For the paper's near region (``NEAR``) and for every placement: how many placements,
+    the share where the panel was found, and the RMS position (m) and heading (deg) errors."""
+    found = np.isfinite(rows[:, 2])
+    near = (rows[:, 0] < NEAR[0]) & (rows[:, 1] < NEAR[1])
+    out = {}
+    for name, sel in (("near", near), ("all", np.ones(len(rows), bool))):
+        ok = sel & found
+        out[name] = {"placements": int(sel.sum()), "found": float(ok.sum() / max(sel.sum(), 1)),
+                     "position_rms_m": float(np.sqrt(np.mean(rows[ok, 2] ** 2))),
+                     "heading_rms_deg": float(np.degrees(np.sqrt(np.mean(rows[ok, 3] ** 2))))}
+    return out
+
+
+def write_model(path: Path, model: PanelErrorModel, made_by: str) -> None:
+    """The model as a mapping configuration file (for `platoon-slam map --config`)."""
+    import yaml
+
+    path.write_text(f"# panel error model: {made_by}\n"
+                    + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False))

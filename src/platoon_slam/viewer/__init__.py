@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import PlatoonSlamError
 from ..io import pointcloud, tum
+from ..io.outputs import mapping_config
 
 log = logging.getLogger(__name__)
 POINT_BUDGET = 1_500_000  # WebGL draws this many points smoothly on a laptop's integrated GPU
@@ -44,14 +45,8 @@ def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tu
         raise PlatoonSlamError(f"{map_dir}: no map.ply here (expected a `platoon-slam map` output folder)")
     cloud = pointcloud.read_ply(map_dir / "map.ply")
     summary = json.loads((map_dir / "summary.json").read_text()) if (map_dir / "summary.json").exists() else {}
-    robots = {"lead": "lead.tum", "follower": "follower.tum"}
-    config = map_dir / "config.yaml"
-    if config.exists():
-        import yaml
-
-        cfg = yaml.safe_load(config.read_text()) or {}
-        robots = {"lead": f"{cfg.get('lead', 'lead')}.tum", "follower": f"{cfg.get('follower', 'follower')}.tum"}
-    paths = {role: _read_trajectory(map_dir / name) for role, name in robots.items()}
+    cfg = mapping_config(map_dir)
+    paths = {role: _read_trajectory(map_dir / f"{name}.tum") for role, name in (("lead", cfg.lead), ("follower", cfg.follower))}
     lead = paths["lead"]
     total = len(cloud)
     # In random order (seeded), so that any first n points are a uniform sample: the page
