@@ -141,6 +141,30 @@ def test_background_registration_equals_registering_in_turn(tube, results):
         assert a.reg3d_used == b.reg3d_used
 
 
+@pytest.mark.timeout(300)
+def test_a_failed_sweep_preparation_is_raised_not_waited_on(tube, monkeypatch):
+    """Each background task prepares its sweep and then waits for the previous one's: when a
+    preparation fails, the error reaches the mapper and the next task does not wait forever."""
+    from platoon_slam.registration.icp3d import Cloud3D
+
+    prepare, calls = Cloud3D.prepare.__func__, []
+
+    def failing(cls, points, cfg, workers=-1):
+        calls.append(len(points))
+        if len(calls) == 3:
+            raise MemoryError("injected")
+        return prepare(cls, points, cfg, workers)
+
+    monkeypatch.setattr(Cloud3D, "prepare", classmethod(failing))
+    mapper = PlatoonMapper(MappingConfig(), background=True)
+    with Recording(tube) as rec, pytest.raises(MemoryError, match="injected"):
+        for cycle in read_cycles(rec):
+            mapper.process(cycle)
+    with pytest.raises(MemoryError, match="injected"):  # the next cycle's task: failed, not waiting
+        mapper.finish()
+    assert len(calls) > 3
+
+
 def _lead_steps(tube, cfg, falsify=None):
     """Each cycle's estimate and the lead's step error (m) against ground truth, with the
     step-1 panel measurement of cycle ``falsify[0]`` replaced by ``falsify[1]`` applied to it."""

@@ -396,11 +396,14 @@ class _Registrar:
         self._pending: deque[Future] = deque()
 
     def add(self, estimate: CycleEstimate, points_base: np.ndarray, seed: Optional[np.ndarray]) -> None:
-        # In the background the two workers are the parallelism: single-threaded k-NN inside
-        # them was 45 ms a cycle on the 1 km tube against 55 with each query on both cores.
-        cloud = self._run(Cloud3D.prepare, points_base, self.cfg, 1 if self.pool else -1)
-        if self._prev is not None:
-            self._pending.append(self._run(_register_pair, estimate, cloud, self._prev, seed, self.cfg))
+        # One task per cycle, preparing its sweep and then registering it to the previous one,
+        # which the other worker began a cycle earlier. (Preparing and registering as separate
+        # tasks kept one worker waiting on the other's preparation: 40 ms a cycle on the 1 km
+        # tube against 33.) In the background the two workers are the parallelism: the k-NN
+        # inside them is single-threaded.
+        cloud: Future = Future()
+        self._pending.append(self._run(_prepare_and_register, estimate, points_base, cloud, self._prev, seed,
+                                       self.cfg, 1 if self.pool else -1))
         self._prev = cloud
         while len(self._pending) > (self.AHEAD if self.pool else 0):
             self._pending.popleft().result()
@@ -420,9 +423,21 @@ class _Registrar:
         return done
 
 
-def _register_pair(estimate: CycleEstimate, cloud: Future, previous: Future, seed: np.ndarray,
+def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, cloud: Future,
+                          previous: Optional[Future], seed: Optional[np.ndarray], cfg: Registration3DConfig,
+                          workers: int) -> None:
+    try:
+        cloud.set_result(Cloud3D.prepare(points_base, cfg, workers))
+    except BaseException as err:  # the next cycle's task waits on this cloud: it must not wait forever
+        cloud.set_exception(err)
+        raise
+    if previous is not None:
+        _register_pair(estimate, cloud.result(), previous.result(), seed, cfg)
+
+
+def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, seed: np.ndarray,
                    cfg: Registration3DConfig) -> None:
-    reg = register3d(cloud.result(), previous.result(), seed, cfg)
+    reg = register3d(cloud, previous, seed, cfg)
     moved_m, moved_deg = reg.correction(seed)
     # A seed from dead reckoning (no step-1 panel) may be far off: allow a larger correction.
     allow = cfg.dead_reckoning_factor if estimate.T_F_L_1 is None else 1.0
