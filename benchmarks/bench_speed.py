@@ -4,7 +4,8 @@ measured in the same run (issue 4's speed target: the 1 km tube in <= 60 s, <= 1
 Three rows per recording, each the median of ``--repeats`` runs:
 - cycles: the mapper over every cycle, the recording read in a thread (as before) or in a
   child process, the 3D registrations in turn (the streaming mapper) or on the two background
-  threads (what ``map_recording`` does now);
+  threads, each sweep's preparation and registration as two tasks (as before) or as one (what
+  ``map_recording`` does now);
 - graph: the batch optimisation of the same graph by GTSAM's LevenbergMarquardtOptimizer and
   by graph/solver.py (the same algorithm driven from Python, see there why);
 - end to end: ``platoon-slam map`` in a subprocess, wall time and peak resident memory.
@@ -27,13 +28,29 @@ import time
 from pathlib import Path
 
 
-def time_cycles(recording: Path, background: bool, reader: str) -> tuple[float, list]:
+def _add_as_two_tasks(self, estimate, points_base, seed) -> None:
+    """The background registrar's scheduling before the sixth session: a sweep's preparation
+    and its registration as separate tasks (the registration waits on the other worker)."""
+    from platoon_slam.pipeline import Cloud3D, _register_pair
+
+    cloud, previous = self._run(Cloud3D.prepare, points_base, self.cfg, 1), self._prev
+    if previous is not None:
+        self._pending.append(self._run(lambda: _register_pair(estimate, cloud.result(), previous.result(), seed,
+                                                              self.cfg)))
+    self._prev = cloud
+    while len(self._pending) > self.AHEAD:
+        self._pending.popleft().result()
+
+
+def time_cycles(recording: Path, background: bool, reader: str, two_tasks: bool = False) -> tuple[float, list]:
     from platoon_slam.config import MappingConfig
     from platoon_slam.datasets import Recording
     from platoon_slam.datasets.cycles import prefetched, read_ahead, read_cycles
     from platoon_slam.pipeline import PlatoonMapper
 
     mapper, cycles = PlatoonMapper(MappingConfig(), background=background), []
+    if two_tasks:
+        mapper._registrar.add = _add_as_two_tasks.__get__(mapper._registrar)
     started = time.perf_counter()
     if reader == "process":
         for cycle in read_ahead(recording):
@@ -130,12 +147,14 @@ def main() -> None:
         times: dict[str, list[float]] = {}
         n = _cycle_count(recording)
         for _ in range(args.repeats):
-            for name, background, reader in () if args.end_to_end_only else (("cycles: read in a thread, registered in turn", False, "thread"),
-                                             ("cycles: read in a process, registered in turn", False, "process"),
-                                             ("cycles: read in a process, registered in the background", True, "process")):
+            for name, background, reader, two_tasks in () if args.end_to_end_only else (
+                    ("cycles: read in a thread, registered in turn", False, "thread", False),
+                    ("cycles: read in a process, registered in turn", False, "process", False),
+                    ("cycles: read in a process, registered in the background as two tasks a sweep", True, "process", True),
+                    ("cycles: read in a process, registered in the background as one task a sweep", True, "process", False)):
                 cycles = None  # each pass starts without the last one's cycles in memory
                 gc.collect()
-                seconds, cycles = time_cycles(recording, background, reader)
+                seconds, cycles = time_cycles(recording, background, reader, two_tasks)
                 times.setdefault(name, []).append(seconds)
             for name, ours in () if args.end_to_end_only else (("graph, GTSAM's optimizer", False),
                                                                ("graph, graph/solver.py", True)):

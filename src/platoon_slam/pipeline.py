@@ -398,9 +398,8 @@ class _Registrar:
     def add(self, estimate: CycleEstimate, points_base: np.ndarray, seed: Optional[np.ndarray]) -> None:
         # One task per cycle, preparing its sweep and then registering it to the previous one,
         # which the other worker began a cycle earlier. (Preparing and registering as separate
-        # tasks kept one worker waiting on the other's preparation: 40 ms a cycle on the 1 km
-        # tube against 33.) In the background the two workers are the parallelism: the k-NN
-        # inside them is single-threaded.
+        # tasks kept one worker waiting on the other's preparation: benchmarks/bench_speed.py.)
+        # In the background the two workers are the parallelism: their k-NN is single-threaded.
         cloud: Future = Future()
         self._pending.append(self._run(_prepare_and_register, estimate, points_base, cloud, self._prev, seed,
                                        self.cfg, 1 if self.pool else -1))
