@@ -25,7 +25,10 @@ def _numbers(folder):
 def test_lava_tube_experiment_parallel_equals_serial_and_reuses_recordings(tmp_path):
     parallel, serial = tmp_path / "parallel", tmp_path / "serial"
     md, page = experiments.run("lava-tube", parallel, [0, 1], workers=2, overrides=SHORT)
-    experiments.run("lava-tube", serial, [1], workers=1, overrides=SHORT)  # seed 1 alone, in this process
+    stages = []  # seed 1 alone, in this process: its steps reach the caller
+    experiments.run("lava-tube", serial, [1], workers=1, overrides=SHORT, on_stage=stages.append)
+    assert stages[0] == "seed_1: simulating" and stages[-1] == "writing the report"
+    assert {"seed_1: mapping with graph", "seed_1: meshing the graph map", "seed_1: writing the viewer page"} <= set(stages)
     a, saved = _numbers(parallel)
     b, _ = _numbers(serial)
     for x, y in zip(a[1:], b):  # seed 1: every figure but the timings
@@ -47,8 +50,9 @@ def test_lava_tube_experiment_parallel_equals_serial_and_reuses_recordings(tmp_p
     # A rerun keeps the recordings (same settings); `report` rebuilds the same text.
     recording = experiments.recording_path(parallel, 0)
     stamp = recording.stat().st_mtime_ns
-    experiments.run("lava-tube", parallel, [0], workers=1, overrides=SHORT)
-    assert recording.stat().st_mtime_ns == stamp
+    stages = []
+    experiments.run("lava-tube", parallel, [0], workers=1, overrides=SHORT, on_stage=stages.append)
+    assert recording.stat().st_mtime_ns == stamp and not any("simulating" in text for text in stages)
     before = md.read_text()
     md.unlink()
     result = runner.invoke(app, ["report", str(parallel)])

@@ -263,8 +263,6 @@ def experiment(
     mapping: Optional[Path] = typer.Option(None, "--mapping", "-m", help="YAML merged into every method's mapping configuration (e.g. configs/paper-mapping.yaml)."),
 ):
     """Run one of the paper's experiments (Sec. 4) and write its report (report.md, report.html)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     import time
 
     from . import experiments
@@ -279,15 +277,26 @@ def experiment(
     for item in todo:
         folder = out / item if name == "all" else out
         count = seeds or experiments.get(item).SEEDS
-        with Progress(TextColumn(f"{item}"), BarColumn(), MofNCompleteColumn(), TextColumn("seeds"),
-                      TimeElapsedColumn(), console=console) as bar:
-            task = bar.add_task(item, total=count)
-            md, page = experiments.run(item, folder, list(range(count)), workers, fresh, overrides,
-                                       on_seed=lambda seed: bar.advance(task), mapping=mapping_overrides)
+        md, page = _run_experiment(item, folder, count, workers, fresh, overrides, mapping_overrides)
         console.print(f"{item}: report {md} and {page}")
     if name == "all":
         md, _ = experiments.write_index(out, todo)
         console.print(f"all experiments: {md} ({time.perf_counter() - started:.0f} s)")
+
+
+def _run_experiment(name: str, folder: Path, seeds: int, workers: int = 2, fresh: bool = False,
+                    overrides: Optional[dict] = None, mapping: Optional[dict] = None) -> tuple[Path, Path]:
+    """experiments.run with a bar over the seeds and, where they run in this process, the step."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from . import experiments
+
+    with Progress(TextColumn(name), BarColumn(), MofNCompleteColumn(), TextColumn("seeds"), TimeElapsedColumn(),
+                  TextColumn("{task.fields[stage]}"), console=console) as bar:
+        task = bar.add_task(name, total=seeds, stage="")
+        return experiments.run(name, folder, list(range(seeds)), workers, fresh, overrides,
+                               on_seed=lambda seed: bar.advance(task), mapping=mapping,
+                               on_stage=lambda text: bar.update(task, stage=text))
 
 
 @app.command()
@@ -330,6 +339,53 @@ def view(
         import webbrowser
 
         webbrowser.open(path.resolve().as_uri())
+
+
+class G2oWeights(str, Enum):
+    file = "file"
+    sesync = "sesync"
+
+
+class G2oStart(str, Enum):
+    file = "file"
+    odometry = "odometry"
+    chordal = "chordal"
+
+
+@app.command()
+@_errors
+def optimize(
+    graph_file: Path = typer.Argument(..., help="A g2o pose graph (EDGE_SE2 or EDGE_SE3:QUAT; vertices optional)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Where to write the optimised graph (g2o)."),
+    weights: G2oWeights = typer.Option(G2oWeights.file, "--weights", help="Weigh the edges as the file says (g2o's "
+                                       "chi-squared) or as SE-Sync's objective does (to compare with its optima)."),
+    start: G2oStart = typer.Option(G2oStart.file, "--start", help="Start from the file's vertices (else the chained "
+                                   "odometry), the chained odometry edges, or GTSAM's chordal relaxation."),
+    iterations: int = typer.Option(200, "--iterations", min=1, help="Levenberg-Marquardt iterations at most."),
+):
+    """Optimise a g2o pose graph with the mapping's back-end (GTSAM) and write the solved graph."""
+    from .datasets import g2o
+    from .graph import pose_graph
+
+    with console.status(f"reading {graph_file}"):
+        graph = g2o.read(graph_file)
+    before = graph.poses
+    with console.status(f"optimising {len(graph.poses)} poses, {len(graph.edges)} edges"):
+        solution = pose_graph.optimize(graph, weights.value, start.value, iterations)
+    g2o.write(out, graph, solution.poses)
+    table = Table(title=f"{graph_file.name}: {graph.dim}D, {len(solution.poses)} poses, {len(graph.edges)} edges")
+    for col in ("", "g2o chi-squared", "SE-Sync objective"):
+        table.add_column(col, justify="right")
+    if set(before) >= set(solution.poses):
+        table.add_row("the file's vertices", f"{pose_graph.g2o_chi2(graph, before):.6g}",
+                      f"{pose_graph.sesync_objective(graph, before):.6g}")
+    table.add_row(f"optimised ({solution.iterations} iterations, {solution.seconds:.2f} s)",
+                  f"{pose_graph.g2o_chi2(graph, solution.poses):.6g}",
+                  f"{pose_graph.sesync_objective(graph, solution.poses):.6g}")
+    console.print(table)
+    if graph.skipped:
+        console.print("lines skipped (not poses or pose edges): " + ", ".join(f"{k} {v}" for k, v in graph.skipped.items()))
+    console.print(f"written: {out}")
 
 
 @app.command()
@@ -454,8 +510,8 @@ def demo(out: Path = typer.Option(Path("outputs/demo"), "--out", "-o", help="Fol
 
     from . import experiments
 
-    with console.status("simulating the default lava tube, mapping it three ways, evaluating and meshing (about a minute)"):
-        md, page = experiments.run("lava-tube", out, [0], workers=1)
+    console.print("the default lava tube: simulating it, mapping it three ways, evaluating and meshing (about a minute)")
+    md, page = _run_experiment("lava-tube", out, 1, workers=1)
     saved = json.loads((out / experiments.RESULTS).read_text())["results"][0]["methods"]
     table = Table(title="the default 32 m lava tube, seed 0 (true centreline 32.03 m; the paper mapped 30.97 of 32 m)")
     for col in ("method", "tube length", "vs same scans at true poses", "end error", "map to true surface (median)"):

@@ -1,18 +1,26 @@
-"""g2o pose-graph files (2D: VERTEX_SE2 / EDGE_SE2), as used by the SLAM benchmarks.
+"""g2o pose-graph files, as used by the SLAM benchmarks: 2D (VERTEX_SE2 / EDGE_SE2) and 3D
+(VERTEX_SE3:QUAT / EDGE_SE3:QUAT).
 
 Edges carry the measured relative pose and its information matrix (upper triangle, row by
-row). Files without vertices are initialised by chaining the odometry edges (j = i + 1).
+row), in g2o's order: [x, y, theta] in 2D, [x, y, z, qx, qy, qz] in 3D (the rotation as the
+vector part of a unit quaternion). Files without vertices are initialised by chaining the
+odometry edges (j = i + 1). Other lines (FIX, landmarks, parameters) are counted and skipped.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Union
 
 import numpy as np
 
 from ..errors import RecordingError
-from ..geometry import se2
+from ..geometry import rotations, se2, se3
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -27,6 +35,30 @@ class Edge2D:
 class PoseGraph2D:
     poses: dict[int, np.ndarray]  # id -> [x, y, theta] (initial guess)
     edges: list[Edge2D]
+    skipped: dict[str, int] = field(default_factory=dict)  # line tag -> lines not read
+    chained: bool = False  # no VERTEX lines: ``poses`` chained from the odometry edges
+    dim = 2
+
+
+@dataclass(frozen=True)
+class Edge3D:
+    i: int
+    j: int
+    measurement: np.ndarray  # (4,4) T_i_j
+    information: np.ndarray  # (6,6), g2o's order: translation, quaternion vector part
+
+
+@dataclass
+class PoseGraph3D:
+    poses: dict[int, np.ndarray]  # id -> (4,4) T_world_i (initial guess)
+    edges: list[Edge3D]
+    skipped: dict[str, int] = field(default_factory=dict)
+    chained: bool = False
+    dim = 3
+
+
+PoseGraph = Union[PoseGraph2D, PoseGraph3D]
+_FIELDS = {"VERTEX_SE2": 4, "EDGE_SE2": 11, "VERTEX_SE3:QUAT": 8, "EDGE_SE3:QUAT": 30}
 
 
 def _upper_to_full(values: list[float], n: int) -> np.ndarray:
@@ -35,44 +67,120 @@ def _upper_to_full(values: list[float], n: int) -> np.ndarray:
     return m + np.triu(m, 1).T
 
 
-def read_2d(path: Path | str) -> PoseGraph2D:
+def _pose3(values: list[float], path: Path, number: int) -> np.ndarray:
+    x, y, z, qx, qy, qz, qw = values
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if not 0.9 < norm < 1.1:
+        raise RecordingError(f"{path}:{number}: the quaternion's norm is {norm:.3g}, not 1")
+    return se3.from_rt(rotations.from_quaternion(np.array([qx, qy, qz, qw]) / norm), (x, y, z))
+
+
+def read(path: Path | str) -> PoseGraph:
+    """The pose graph in a g2o file, 2D or 3D as its lines say (one kind per file)."""
     path = Path(path)
-    poses, edges = {}, []
     try:
-        lines = path.read_text().splitlines()
+        with open(path, encoding="utf-8", errors="strict") as f:
+            lines = f.read().splitlines()
     except OSError as err:
         raise RecordingError(f"{path}: cannot read g2o file ({err.strerror})") from None
+    except UnicodeDecodeError as err:
+        raise RecordingError(f"{path}: not a g2o text file (byte {err.start} is not text)") from None
+    poses, edges, skipped, kind = {}, [], {}, None
     for number, line in enumerate(lines, start=1):
         f = line.split()
-        if not f:
+        if not f or f[0].startswith("#"):
             continue
+        tag = f[0]
+        if tag not in _FIELDS:
+            skipped[tag] = skipped.get(tag, 0) + 1
+            continue
+        dim = 2 if tag.endswith("SE2") else 3
+        if kind is None:
+            kind = dim
+        elif dim != kind:
+            raise RecordingError(f"{path}:{number}: {tag} in a {kind}D graph (2D and 3D lines mixed)")
+        if len(f) - 1 != _FIELDS[tag]:
+            raise RecordingError(f"{path}:{number}: {tag} needs {_FIELDS[tag]} values, found {len(f) - 1}")
         try:
-            if f[0] == "VERTEX_SE2":
-                poses[int(f[1])] = np.array(list(map(float, f[2:5])))
-            elif f[0] == "EDGE_SE2":
-                if len(f) != 12:
-                    raise RecordingError(f"{path}:{number}: EDGE_SE2 needs 11 values, found {len(f) - 1}")
-                edges.append(Edge2D(int(f[1]), int(f[2]), np.array(list(map(float, f[3:6]))),
-                                    _upper_to_full(list(map(float, f[6:12])), 3)))
-            elif f[0].startswith(("VERTEX_SE3", "EDGE_SE3")):
-                raise RecordingError(f"{path}:{number}: a 3D graph ({f[0]}); read_2d reads 2D graphs")
+            ids, values = [int(v) for v in f[1:3 if tag.startswith("EDGE") else 2]], [float(v) for v in f[3 if tag.startswith("EDGE") else 2:]]
         except ValueError:
-            raise RecordingError(f"{path}:{number}: a field is not a number") from None
+            raise RecordingError(f"{path}:{number}: a field of {tag} is not a number") from None
+        if not all(map(math.isfinite, values)):
+            raise RecordingError(f"{path}:{number}: {tag} has a value that is not finite")
+        if tag == "VERTEX_SE2":
+            poses[ids[0]] = np.array(values)
+        elif tag == "EDGE_SE2":
+            edges.append(Edge2D(ids[0], ids[1], np.array(values[:3]), _upper_to_full(values[3:], 3)))
+        elif tag == "VERTEX_SE3:QUAT":
+            poses[ids[0]] = _pose3(values, path, number)
+        else:
+            edges.append(Edge3D(ids[0], ids[1], _pose3(values[:7], path, number), _upper_to_full(values[7:], 6)))
     if not edges:
-        raise RecordingError(f"{path}: no EDGE_SE2 lines")
-    if not poses:
-        poses = _chain_odometry(edges)
-    return PoseGraph2D(poses, edges)
+        raise RecordingError(f"{path}: no EDGE_SE2 or EDGE_SE3:QUAT lines")
+    if skipped:
+        log.info("%s: lines skipped (not poses or pose edges): %s", path, skipped)
+    graph = (PoseGraph2D if kind == 2 else PoseGraph3D)(poses, edges, skipped)
+    _check_ids(graph, path)
+    return graph
 
 
-def _chain_odometry(edges: list[Edge2D]) -> dict[int, np.ndarray]:
+def read_2d(path: Path | str) -> PoseGraph2D:
+    graph = read(path)
+    if graph.dim != 2:
+        raise RecordingError(f"{path}: a 3D graph (EDGE_SE3:QUAT); read_2d reads 2D graphs")
+    return graph
+
+
+def _check_ids(graph: PoseGraph, path: Path) -> None:
+    """Every edge's ends are vertices: from the file, or chained from the odometry edges."""
+    if not graph.poses:
+        graph.poses, graph.chained = chain_odometry(graph), True
+    missing = sorted({k for e in graph.edges for k in (e.i, e.j)} - set(graph.poses))
+    if missing:
+        raise RecordingError(f"{path}: edges reach vertex {missing[0]} ({len(missing)} such), which has no VERTEX line "
+                             "and no chain of odometry edges (i -> i+1) from the first vertex")
+
+
+def chain_odometry(graph: PoseGraph) -> dict[int, np.ndarray]:
     """Initial poses by composing the edges i -> i+1 from the first vertex."""
-    odometry = {e.i: e for e in edges if e.j == e.i + 1}
-    start = min(min(e.i for e in edges), min(e.j for e in edges))
-    poses = {start: np.zeros(3)}
-    k, T = start, np.eye(3)
+    odometry = {e.i: e for e in graph.edges if e.j == e.i + 1}
+    start = min(min(e.i for e in graph.edges), min(e.j for e in graph.edges))
+    if graph.dim == 2:
+        to, of = se2.from_xytheta, se2.to_xytheta
+        poses, T = {start: np.zeros(3)}, np.eye(3)
+    else:
+        to, of = (lambda m: m), (lambda m: m.copy())
+        poses, T = {start: np.eye(4)}, np.eye(4)
+    k = start
     while k in odometry:
-        T = T @ se2.from_xytheta(*odometry[k].measurement)
+        T = T @ (to(*odometry[k].measurement) if graph.dim == 2 else odometry[k].measurement)
         k += 1
-        poses[k] = se2.to_xytheta(T)
+        poses[k] = of(T)
     return poses
+
+
+def _format_pose3(T: np.ndarray) -> str:
+    q = rotations.to_quaternion(T[:3, :3])  # x, y, z, w
+    return " ".join(f"{v:.9g}" for v in (*T[:3, 3], *q))
+
+
+def _upper(m: np.ndarray) -> str:
+    return " ".join(f"{v:.9g}" for v in m[np.triu_indices(len(m))])
+
+
+def write(path: Path | str, graph: PoseGraph, poses: dict[int, np.ndarray]) -> Path:
+    """The graph with ``poses`` as its vertices (same ids, the edges as read), in g2o's format."""
+    path = Path(path)
+    out = []
+    for k in sorted(poses):
+        if graph.dim == 2:
+            out.append(f"VERTEX_SE2 {k} " + " ".join(f"{v:.9g}" for v in poses[k]))
+        else:
+            out.append(f"VERTEX_SE3:QUAT {k} {_format_pose3(poses[k])}")
+    for e in graph.edges:
+        if graph.dim == 2:
+            out.append(f"EDGE_SE2 {e.i} {e.j} " + " ".join(f"{v:.9g}" for v in e.measurement) + " " + _upper(e.information))
+        else:
+            out.append(f"EDGE_SE3:QUAT {e.i} {e.j} {_format_pose3(e.measurement)} {_upper(e.information)}")
+    path.write_text("\n".join(out) + "\n")
+    return path

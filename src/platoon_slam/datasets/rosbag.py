@@ -188,8 +188,10 @@ def scan_from_msg(msg, tilt: float) -> LaserScan:
                      np.asarray(msg.ranges, dtype=np.float64), tilt)
 
 
-def path_length(xyz: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(xyz, axis=0), axis=1).sum()) if len(xyz) > 1 else 0.0
+def _path_length(xyz: list) -> float:
+    from ..evaluation.metrics import path_lengths
+
+    return float(path_lengths(np.array(xyz).reshape(-1, 3))[-1]) if xyz else 0.0
 
 
 def summarize(path: Path | str) -> dict:
@@ -215,7 +217,7 @@ def summarize(path: Path | str) -> dict:
             "topics": [vars(t) for t in sensor_topics.values()],
             "robots": robots,
             "cycles": len(cycles),
-            "odometry_path_m": {r: path_length(np.array(v)) for r, v in odom_xyz.items()},
+            "odometry_path_m": {r: _path_length(v) for r, v in odom_xyz.items()},
         }
         if gt_topics:
             summary["ground_truth"] = _ground_truth_summary(rec, robots)
@@ -239,7 +241,7 @@ def _ground_truth_summary(rec: Recording, robots: list[str]) -> dict:
             xyz.setdefault(robot, []).append((p.x, p.y, p.z))
     return {
         "world": None if world is None else {"name": world["name"], "length_m": world["length_m"]},
-        "path_m": {r: path_length(np.array(v)) for r, v in xyz.items()},
+        "path_m": {r: _path_length(v) for r, v in xyz.items()},
         "panel_scans": limits[0],
         "panel_scans_outside_limits": limits[1],
     }

@@ -27,6 +27,17 @@ MODULES = {"hallway": "hallway", "sandpit": "sandpit", "error-growth": "error_gr
 RESULTS = "results.json"
 
 
+_on_stage: Optional[Callable[[str], None]] = None  # the caller's listener while seeds run in this process
+
+
+def stage(text: str) -> None:
+    """What the running seed does now: logged, and passed to ``run``'s ``on_stage`` when the
+    seeds run in the caller's process (worker processes only log it)."""
+    log.info(text)
+    if _on_stage is not None:
+        _on_stage(text)
+
+
 def names() -> list[str]:
     return list(MODULES)
 
@@ -59,6 +70,7 @@ def _run_seed(name: str, seed: int, folder: str, fresh: bool, overrides: dict, m
     recording = recording_path(Path(folder), seed) if getattr(module, "NEEDS_RECORDING", True) else None
     if recording is not None and (fresh or not recording.exists()):
         recording.parent.mkdir(parents=True, exist_ok=True)
+        stage(f"seed_{seed}: simulating")
         simulate(validate(sim, f"experiment {name}"), recording)
     started = time.perf_counter()
     # sim: for the experiments that simulate in their own way (the sand pit places the robots).
@@ -68,11 +80,14 @@ def _run_seed(name: str, seed: int, folder: str, fresh: bool, overrides: dict, m
 
 def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, workers: int = 2, fresh: bool = False,
         overrides: Optional[dict] = None, on_seed: Callable[[int], None] = lambda seed: None,
-        mapping: Optional[dict] = None) -> tuple[Path, Path]:
+        mapping: Optional[dict] = None, on_stage: Optional[Callable[[str], None]] = None) -> tuple[Path, Path]:
     """Run experiment ``name`` into ``folder``, with ``overrides`` merged into every seed's
     simulation and ``mapping`` into every method's mapping configuration (a panel error model
     calibrated for the simulated noise, say); returns (report.md, report.html). A kept recording is reused only if it
-    was simulated with the same settings (else it is simulated again)."""
+    was simulated with the same settings (else it is simulated again). ``on_seed`` hears of
+    each finished seed; ``on_stage`` of each step (see ``stage``) where the seeds run in this
+    process (one worker or one seed)."""
+    global _on_stage
     from ..config import validate, validate_mapping
 
     module = get(name)
@@ -96,8 +111,12 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
         on_seed(seed)
 
     if workers <= 1 or len(seeds) == 1:
-        for seed in seeds:
-            finished(seed, lambda seed=seed: _run_seed(name, seed, str(folder), fresh, overrides, mapping))
+        _on_stage = on_stage
+        try:
+            for seed in seeds:
+                finished(seed, lambda seed=seed: _run_seed(name, seed, str(folder), fresh, overrides, mapping))
+        finally:
+            _on_stage = None
     else:
         with ProcessPoolExecutor(min(workers, len(seeds))) as pool:
             jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh, overrides, mapping): seed for seed in seeds}
@@ -112,6 +131,8 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
                                "mapping": mapping, "methods": getattr(module, "METHODS", {})},
              "results": [results[s] for s in done]}
     (folder / RESULTS).write_text(json.dumps(saved, indent=2) + "\n")
+    if on_stage is not None:
+        on_stage("writing the report")
     report = write_report(folder)
     if failed:
         raise PlatoonSlamError(f"experiment {name}: seeds {sorted(failed)} failed (the report has the other seeds, "
@@ -129,7 +150,7 @@ def _settings_changed(folder: Path, overrides: dict) -> bool:
 
 def write_report(folder: Path | str) -> tuple[Path, Path]:
     """report.md and report.html from the saved results (and the seeds' saved outputs)."""
-    from . import plots
+    from .. import figures
     from .document import Code, Document, Heading, Paragraph
 
     folder = Path(folder)
@@ -140,7 +161,7 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
     except json.JSONDecodeError as err:
         raise PlatoonSlamError(f"{folder / RESULTS}: not valid JSON ({err})") from None
     module = get(saved["experiment"])
-    plots.style()
+    figures.style()
     doc = Document(f"{module.TITLE} (paper Sec. {module.SECTION})")
     doc.add(Paragraph(f"{len(saved['seeds'])} seeds ({', '.join(map(str, saved['seeds']))}), "
                       f"{saved['seconds']:.0f} s on {saved['workers']} worker processes, {saved['date']}. "

@@ -10,7 +10,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from . import mean_std, plots, recording_path
+from .. import figures
+from . import mean_std, recording_path
 from .document import Document, Figure, Heading, Paragraph, Table
 
 TITLE = "Error growth in the sand pit"
@@ -26,6 +27,7 @@ def simulation(seed: int) -> dict:
 
 def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict) -> dict:
     from ..config import MappingConfig, merge
+    from ..evaluation import metrics
     from ..io.outputs import write_outputs
     from ..pipeline import map_recording
     from ..platoon.error_model import propagate
@@ -36,7 +38,7 @@ def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict)
     write_outputs(result, folder / "platoon")
     estimate = result.trajectory(cfg.lead)[1][:, :3, 3]
     truth = true_path(recording, folder / "platoon")
-    travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1))])
+    travelled = metrics.path_lengths(truth[:, :2])
     error = np.linalg.norm(estimate[:, :2] - truth[:, :2], axis=1)
     # The prediction follows the same measurements; a cycle without both panels breaks the chain there.
     steps = [(c.T_F_L_1, c.T_F_L_2) for c in result.cycles[1:]]
@@ -79,7 +81,7 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     ax.set_xlabel("distance travelled by the lead (m)")
     ax.set_ylabel("lead position error (mm)")
     ax.legend()
-    path = plots.save(fig, folder / "figures" / "error_growth")
+    path = figures.save(fig, folder / "figures" / "error_growth")
     doc.add(Figure(path, "Actual and predicted error growth against distance travelled, like the paper's Fig. 9."))
     seed = saved["seeds"][0]
     doc.add(Paragraph(f"Seed {seed}'s trajectories: `{(folder / f'seed_{seed}' / 'platoon').relative_to(folder)}`; "

@@ -8,7 +8,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from . import mean_std, plots
+from .. import figures
+from . import mean_std
 from .document import Document, Figure, Heading, Paragraph, Table
 
 TITLE = "The lava tube"
@@ -54,13 +55,13 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     seed0 = folder / f"seed_{saved['seeds'][0]}"
     cloud = pointcloud.read_ply(seed0 / "graph" / "map.ply")
     fig = plt.figure(figsize=(9, 6))
-    plots.isometric(fig.add_subplot(projection="3d"), cloud, f"seed {saved['seeds'][0]}, graph method: the tube from above")
-    iso = plots.save(fig, folder / "figures" / "tube_isometric")
+    figures.isometric(fig.add_subplot(projection="3d"), cloud, f"seed {saved['seeds'][0]}, graph method: the tube from above")
+    iso = figures.save(fig, folder / "figures" / "tube_isometric")
     top = top_views(seed0, {name: name for name in METHODS}, folder / "figures" / "tube_top")
     mesh_rows = [[str(r["seed"]), f"{m['vertices']}", f"{m['on_mapped_surface']:.0%}", "yes" if m["watertight"] else "no",
                   f"{m['median_m']:.3f}", f"{m['p95_m']:.3f}"]
                  for r in results if (m := r["methods"]["graph"].get("mesh")) is not None]
-    sections = plots.cross_section_figure(np.loadtxt(seed0 / "graph" / "cross_sections.csv", delimiter=",", skiprows=1),
+    sections = figures.cross_section_figure(np.loadtxt(seed0 / "graph" / "cross_sections.csv", delimiter=",", skiprows=1),
                                           folder / "figures" / "tube_sections")
     doc.add(Heading("The mesh and the tube's cross-sections"),
             Paragraph("`platoon-slam mesh` on the graph method's map: the space the laser beams crossed, meshed by "

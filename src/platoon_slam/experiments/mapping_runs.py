@@ -20,17 +20,23 @@ def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mapping
     from ..pipeline import map_recording
     from ..viewer import write_viewer
 
+    from . import stage
+
     out = {}
     for name, overrides in methods.items():
+        stage(f"{folder.name}: mapping with {name}")
         result = map_recording(recording, MappingConfig.model_validate(merge(mapping, overrides)))
         write_outputs(result, folder / name)
         if name == mesh:
+            stage(f"{folder.name}: meshing the {name} map")
             write_mesh_outputs(folder / name)
+        stage(f"{folder.name}: evaluating the {name} map")
         report = evaluate(recording, folder / name)
         s = summary(result)
         out[name] = {"scans": s["cycles"], "map_seconds": s["seconds_total"], "loop_closures": s["loop_closures"],
                      **{key: report[key] for key in KEPT if key in report}}
     if view is not None:
+        stage(f"{folder.name}: writing the viewer page")
         write_viewer(folder / view)
     return out
 
@@ -57,11 +63,11 @@ def top_views(seed_dir: Path, titles: dict[str, str], path: Path, truth=None, le
     import matplotlib.pyplot as plt
 
     from ..io import pointcloud, tum
-    from . import plots
+    from .. import figures
 
     fig, axes = plt.subplots(1, len(titles), figsize=(5.5 * len(titles), 5), squeeze=False)
     for ax, (name, title) in zip(axes[0], titles.items()):
         trajectories = {robot: tum.read(seed_dir / name / f"{robot}.tum")[1][:, :3, 3] for robot in ("lead", "follower")}
-        plots.top_view(ax, pointcloud.read_ply(seed_dir / name / "map.ply"), trajectories, title, truth)
+        figures.top_view(ax, pointcloud.read_ply(seed_dir / name / "map.ply"), trajectories, title, truth)
     axes[0][0].legend(loc=legend, fontsize=7)
-    return plots.save(fig, path)
+    return figures.save(fig, path)

@@ -15,7 +15,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from . import plots
+from .. import figures
 from .document import Document, Figure, Heading, Paragraph, Table
 
 TITLE = "The sand pit: the panel measurement's error"
@@ -108,7 +108,7 @@ def _figure(rows: np.ndarray, model, path: Path) -> Path:
     right.set_xlabel("separation (m)")
     right.set_ylabel("relative angle (°)")
     fig.colorbar(cs, ax=right, label="model position RMS (mm)")
-    return plots.save(fig, path)
+    return figures.save(fig, path)
 
 
 def headline(saved: dict) -> list[tuple[str, str, str]]:

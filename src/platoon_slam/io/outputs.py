@@ -112,8 +112,8 @@ def write_mesh_outputs(map_dir: Path | str) -> dict[str, Path]:
     profile = cross_sections(vertices, faces, lead[:, :3, 3] + [0.0, 0.0, 0.5])  # inside, above the floor
     paths["sections_csv"] = map_dir / "cross_sections.csv"
     np.savetxt(paths["sections_csv"], profile, delimiter=",", fmt="%.3f", header="distance_m,width_m,height_m", comments="")
-    from ..experiments import plots
+    from .. import figures
 
-    plots.style()
-    paths["sections_png"] = plots.cross_section_figure(profile, map_dir / "cross_sections")
+    figures.style()
+    paths["sections_png"] = figures.cross_section_figure(profile, map_dir / "cross_sections")
     return paths

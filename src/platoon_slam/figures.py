@@ -1,5 +1,6 @@
-"""The experiments' figures (matplotlib, no display): one style, metres on every axis, each
-figure saved as PNG and SVG (dense point clouds rasterised inside the SVG to keep it small)."""
+"""Figures (matplotlib, no display) for the map outputs and the experiment reports: one style,
+metres on every axis, each figure saved as PNG and SVG (dense point clouds rasterised inside
+the SVG to keep it small)."""
 
 from __future__ import annotations
 
