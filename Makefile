@@ -27,6 +27,7 @@ bench: $(STAMP)  # each prints a table for docs/benchmarks.md; together about an
 	$(BIN)/python benchmarks/bench_methods.py
 	$(BIN)/python benchmarks/bench_long_runs.py
 	$(BIN)/python benchmarks/bench_speed.py
+	$(BIN)/python benchmarks/bench_g2o.py
 
 clean:
 	rm -rf $(VENV) outputs build *.egg-info

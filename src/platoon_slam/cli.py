@@ -323,6 +323,22 @@ def mesh(output: Path = typer.Argument(..., help="The folder `platoon-slam map` 
 
 @app.command()
 @_errors
+def export(
+    output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
+    voxel: float = typer.Option(0.1, "--voxel", min=0.01, help="Occupancy voxel and floor-plan cell (m)."),
+):
+    """Write the map in other tools' formats: LAS/LAZ, ASCII PLY, KITTI, map_server PGM+YAML,
+    OctoMap .bt, and an MCAP (cloud, paths, floor plan) for Foxglove."""
+    from .io.export import write_export_outputs
+
+    with console.status("tracing the beams for the occupancy maps, writing"):
+        paths = write_export_outputs(output, voxel)
+    for key, path in paths.items():
+        console.print(f"{key:>18}: {path}")
+
+
+@app.command()
+@_errors
 def view(
     output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
     page: Optional[Path] = typer.Option(None, "--out", "-o", help="Page to write (default: view.html in the folder)."),

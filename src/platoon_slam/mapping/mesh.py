@@ -24,6 +24,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import PlatoonSlamError
 from ..simulation.worlds.base import resample_polyline
+from .occupancy import carve_beams, grid_for
 
 log = logging.getLogger(__name__)
 MAX_VOXELS = 60_000_000  # ~60 MB per boolean grid; a coarser voxel beyond it
@@ -44,20 +45,12 @@ def tube_mesh(cloud: np.ndarray, sensors: np.ndarray, robots: np.ndarray = np.ze
     width, height) is inside too, though no beam crossed it."""
     if len(cloud) < 100 or len(sensors) < 1:
         raise PlatoonSlamError(f"a mesh needs a map ({len(cloud)} points) and scan positions ({len(sensors)})")
-    lo = np.minimum(cloud.min(axis=0), sensors.min(axis=0)) - 3 * voxel - close
-    hi = np.maximum(cloud.max(axis=0), sensors.max(axis=0)) + 3 * voxel + close
-    shape = np.ceil((hi - lo) / voxel).astype(int) + 1
-    while np.prod(shape) > MAX_VOXELS:  # a long tube: coarser, never out of memory
-        voxel *= 1.25
-        shape = np.ceil((hi - lo) / voxel).astype(int) + 1
-    if voxel > 0.08:
-        log.warning("mesh voxel coarsened to %.2f m to fit a %s grid", voxel, "x".join(map(str, shape)))
+    lo, shape, coarse = grid_for(np.vstack([cloud, sensors]), 3 * voxel + close, voxel, MAX_VOXELS)
+    if coarse > voxel:
+        log.warning("mesh voxel coarsened to %.2f m to fit a %s grid", coarse, "x".join(map(str, shape)))
+    voxel = coarse
     carved = np.zeros(shape, bool)
-    nearest = cKDTree(sensors).query(cloud, k=min(beams_per_point, len(sensors)))[1].reshape(len(cloud), -1)
-    for k in range(nearest.shape[1]):
-        origin = sensors[nearest[:, k]]
-        for chunk in range(0, len(cloud), 200_000):
-            _carve(carved, origin[chunk:chunk + 200_000], cloud[chunk:chunk + 200_000], voxel / 2, lo, voxel)
+    carve_beams(carved, cloud, sensors, lo, voxel, beams_per_point)
     half, height = body
     for base in robots:  # axis-aligned boxes: a little generous when the robot stands askew
         a = np.maximum(((base - [half, half, -voxel] - lo) / voxel).astype(int), 0)
@@ -76,21 +69,6 @@ def tube_mesh(cloud: np.ndarray, sensors: np.ndarray, robots: np.ndarray = np.ze
     pieces = trimesh.Trimesh(vertices, faces, process=False).split(only_watertight=False)
     tube = max(pieces, key=lambda piece: len(piece.faces))
     return np.asarray(tube.vertices), np.asarray(tube.faces, dtype=np.int64)
-
-
-def _carve(carved: np.ndarray, origin: np.ndarray, target: np.ndarray, short: float, lo: np.ndarray,
-           voxel: float) -> None:
-    """Mark the voxels along each beam origin -> target, stopping ``short`` of the target."""
-    ray = target - origin
-    length = np.linalg.norm(ray, axis=1)
-    reach = length - short
-    step = voxel / 2
-    for t in np.arange(0.0, float(reach.max(initial=0.0)), step):
-        live = reach > t
-        if not live.any():
-            break
-        at = origin[live] + ray[live] * (t / length[live])[:, None]
-        carved[tuple(((at - lo) / voxel).astype(int).T)] = True
 
 
 def supported(vertices: np.ndarray, cloud: np.ndarray, distance: float = 0.25) -> np.ndarray:

@@ -1,0 +1,127 @@
+"""`platoon-slam export DIR`: a map folder in the formats other tools open, beside the map.
+
+- map.las / map.laz (ASPRS LAS 1.4, point format 0, millimetre scale; laspy + lazrs),
+  map_ascii.ply (ASCII PLY, for tools without a binary reader);
+- ROBOT.kitti (KITTI odometry: 3 x 4 row-major poses a line) with ROBOT.kitti.times (the
+  recording's stamps, s, microseconds kept);
+- floor.pgm + floor.yaml (ROS map_server occupancy grid) and map.bt (OctoMap binary tree),
+  from mapping/occupancy.py;
+- map.mcap: the map cloud (sensor_msgs/PointCloud2), each robot's path (nav_msgs/Path) and
+  the floor plan (nav_msgs/OccupancyGrid), latched at the start, for Foxglove or Lichtblick.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PlatoonSlamError
+from ..geometry import rotations
+from . import occupancy as occupancy_io
+from . import pointcloud, tum
+from .bag_writer import BagRecorder, T, header, pose_msg
+
+log = logging.getLogger(__name__)
+LAS_SCALE = 0.001  # m per LAS integer unit
+
+
+def write_las(path: Path | str, points: np.ndarray) -> Path:
+    import laspy
+
+    path = Path(path)
+    las = laspy.create(point_format=0, file_version="1.4")
+    las.header.scales = [LAS_SCALE] * 3
+    las.header.offsets = np.floor(points.min(axis=0)) if len(points) else [0.0, 0.0, 0.0]
+    las.x, las.y, las.z = points[:, 0], points[:, 1], points[:, 2]
+    try:
+        las.write(str(path))  # .laz compressed through lazrs
+    except (OSError, laspy.errors.LaspyException) as err:
+        raise PlatoonSlamError(f"{path}: cannot write LAS ({err})") from None
+    return path
+
+
+def write_ply_ascii(path: Path | str, points: np.ndarray) -> Path:
+    path = Path(path)
+    header_text = (f"ply\nformat ascii 1.0\ncomment platoon-slam map\nelement vertex {len(points)}\n"
+                   "property float x\nproperty float y\nproperty float z\nend_header\n")
+    rows = "\n".join(f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in points)
+    path.write_text(header_text + rows + ("\n" if len(points) else ""))
+    return path
+
+
+def write_kitti(path: Path | str, stamps: np.ndarray, poses: np.ndarray) -> tuple[Path, Path]:
+    path = Path(path)
+    np.savetxt(path, poses[:, :3, :4].reshape(len(poses), 12), fmt="%.9e")
+    times = path.with_name(path.name + ".times")
+    np.savetxt(times, stamps, fmt="%.6f")
+    return path, times
+
+
+def _cloud_msg(points: np.ndarray, t: float):
+    field = T["sensor_msgs/msg/PointField"]
+    data = np.ascontiguousarray(points, dtype="<f4")
+    return T["sensor_msgs/msg/PointCloud2"](
+        header=header(t, "map", epoch=0.0), height=1, width=len(points),
+        fields=[field(name=n, offset=4 * k, datatype=field.FLOAT32, count=1) for k, n in enumerate("xyz")],
+        is_bigendian=False, point_step=12, row_step=12 * len(points), data=data.view(np.uint8).reshape(-1),
+        is_dense=True)
+
+
+def _path_msg(stamps: np.ndarray, poses: np.ndarray, t: float):
+    stamped = [T["geometry_msgs/msg/PoseStamped"](header=header(s, "map", epoch=0.0),
+                                                  pose=pose_msg(p[:3, 3], rotations.to_quaternion(p[:3, :3])))
+               for s, p in zip(stamps, poses)]
+    return T["nav_msgs/msg/Path"](header=header(t, "map", epoch=0.0), poses=stamped)
+
+
+def _grid_msg(plan: np.ndarray, origin: np.ndarray, resolution: float, t: float):
+    info = T["nav_msgs/msg/MapMetaData"](
+        map_load_time=header(t, "map", epoch=0.0).stamp, resolution=float(resolution), width=plan.shape[1],
+        height=plan.shape[0], origin=pose_msg([origin[0], origin[1], 0.0], [0.0, 0.0, 0.0, 1.0]))
+    return T["nav_msgs/msg/OccupancyGrid"](header=header(t, "map", epoch=0.0), info=info,
+                                           data=plan.astype(np.int8).reshape(-1))
+
+
+def write_map_mcap(path: Path, cloud: np.ndarray, trajectories: dict, plan: np.ndarray, origin: np.ndarray,
+                   resolution: float) -> Path:
+    t = min(float(s[0]) for s, _ in trajectories.values() if len(s))
+    with BagRecorder(path, epoch=0.0) as rec:
+        rec.write("/platoon_slam/map", "sensor_msgs/msg/PointCloud2", _cloud_msg(cloud, t), t)
+        rec.write("/platoon_slam/floor", "nav_msgs/msg/OccupancyGrid", _grid_msg(plan, origin, resolution, t), t)
+        for robot, (stamps, poses) in trajectories.items():
+            rec.write(f"/platoon_slam/{robot}/path", "nav_msgs/msg/Path", _path_msg(stamps, poses, t), t)
+    return path
+
+
+def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, Path]:
+    """Every format above, from a `platoon-slam map` output folder."""
+    from ..mapping.occupancy import floor_plan, voxel_occupancy
+    from ..mounts import T_base_tilt
+    from .outputs import mapping_config
+
+    map_dir = Path(map_dir)
+    for name in ("map.ply", "config.yaml"):
+        if not (map_dir / name).is_file():
+            raise PlatoonSlamError(f"{map_dir / name}: not found (expected a `platoon-slam map` output folder)")
+    cfg = mapping_config(map_dir)
+    cloud = pointcloud.read_ply(map_dir / "map.ply")
+    trajectories = {}
+    for robot in (cfg.lead, cfg.follower):
+        if not (map_dir / f"{robot}.tum").is_file():
+            raise PlatoonSlamError(f"{map_dir / f'{robot}.tum'}: not found (expected a `platoon-slam map` output folder)")
+        trajectories[robot] = tum.read(map_dir / f"{robot}.tum")
+    paths = {"las": write_las(map_dir / "map.las", cloud), "laz": write_las(map_dir / "map.laz", cloud),
+             "ply_ascii": write_ply_ascii(map_dir / "map_ascii.ply", cloud)}
+    for robot, (stamps, poses) in trajectories.items():
+        paths[f"{robot}_kitti"], paths[f"{robot}_kitti_times"] = write_kitti(map_dir / f"{robot}.kitti", stamps, poses)
+    lead = trajectories[cfg.lead][1]
+    grid = voxel_occupancy(cloud, (lead @ T_base_tilt(cfg.platform))[:, :3, 3], voxel)
+    plan, origin = floor_plan(grid, np.vstack([p[:, :3, 3] for _, p in trajectories.values()]))
+    paths["floor_pgm"], paths["floor_yaml"] = occupancy_io.write_map_server(map_dir / "floor", plan, origin, grid.voxel)
+    paths["octomap"] = occupancy_io.write_octomap(map_dir / "map.bt", grid.centres(grid.occupied),
+                                                  grid.centres(grid.free), grid.voxel)
+    paths["map_mcap"] = write_map_mcap(map_dir / "map.mcap", cloud, trajectories, plan, origin, grid.voxel)
+    log.info("exported %s: %d free and %d occupied voxels of %.2f m", map_dir, grid.free.sum(), grid.occupied.sum(), grid.voxel)
+    return paths
