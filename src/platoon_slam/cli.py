@@ -162,15 +162,23 @@ def map_command(
     method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method) or graph (fused in a factor graph, beyond the paper; the default)."),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
 ):
-    """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), config and summary."""
+    """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), config and summary. A
+    CARMEN or URG-04LX log (recognised by content) is mapped in the single-robot 2D mode."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from . import config as cfgmod
     from .datasets import Recording
     from .io.outputs import write_outputs
     from .pipeline import map_recording
+    from .single_robot import read_log
 
     data = cfgmod.read_yaml(config) if config is not None else {}
+    if recording.is_file() and recording.suffix not in (".mcap", ".bag", ".db3"):
+        single = cfgmod.validate_scan_mapping(data.get("single_robot", {}), f"{config or 'command line'}: single_robot")
+        with console.status(f"reading {recording}"):
+            scan_log = read_log(recording, single)
+        if scan_log is not None:
+            return _map_single_robot(scan_log, out, single)
     if method is not None:
         data["method"] = method.value
     cfg = cfgmod.validate_mapping(data, str(config or "command line"))
@@ -211,6 +219,33 @@ def map_command(
         err_console.print(f"[bold red]error:[/] mapping stopped after {len(result.cycles)} cycles ({result.stopped}); "
                           "the cycles before were written", highlight=False)
         raise typer.Exit(3)
+
+
+def _map_single_robot(scan_log, out: Path, cfg) -> None:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .single_robot import map_scans, summary, write_outputs
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("scans"), TimeElapsedColumn())
+    with Progress(*columns, console=console) as progress:
+        task = progress.add_task(f"registering a {scan_log.kind} log's scans", total=len(scan_log.scans), completed=1)
+
+        def on_scan(k: int) -> None:  # then the loop-closure passes, which take longer on big logs
+            progress.update(task, completed=k + 1,
+                            description="closing loops" if k == len(scan_log.scans) - 1 else progress.tasks[0].description)
+
+        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, on_scan=on_scan)
+    paths = write_outputs(result, scan_log, out)
+    s = summary(result, scan_log)
+    table = Table(title=f"map of {scan_log.path} ({scan_log.kind}, single robot)", show_header=False)
+    table.add_row("scans", f"{s['scans']} ({s['with_odometry']} with wheel odometry)")
+    table.add_row("ICP results used", f"{s['icp_used']} of {s['scans'] - 1}")
+    accepted = sum(lc["accepted"] for lc in s["loop_closures"])
+    table.add_row("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)")
+    table.add_row("path", f"{s['path_m']:.1f} m")
+    table.add_row("time", f"{s['seconds_total']:.1f} s")
+    console.print(table)
+    console.print(f"outputs in {out}: " + ", ".join(p.name for p in paths.values()))
 
 
 @app.command()

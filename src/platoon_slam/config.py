@@ -468,6 +468,35 @@ class GraphConfig(Section):
     loop_max_rmse_3d: Positive = 0.02  # the 3D registration's point-to-plane RMSE (m)
 
 
+def _scan_icp() -> "ICPConfig":
+    # Real wheel odometry between subsampled scans is off by decimetres: ICP may correct more.
+    return ICPConfig(max_distance=1.0, max_correction=1.0, max_correction_deg=20.0, huber=0.05)
+
+
+def _scan_graph() -> "GraphConfig":
+    # Real laser noise (1-3 cm) and long loops: looser RMSE, wider candidates, a wider search.
+    return GraphConfig(loop_radius=6.0, loop_min_separation=30, loop_max_rmse=0.06, loop_min_fitness=0.3,
+                       loop_search_max=3.0, loop_search_step=0.5)
+
+
+class ScanMappingConfig(Section):
+    """The single-robot 2D mode (CARMEN and URG-04LX logs; single_robot.py): wheel odometry is
+    the prior between consecutive scans in place of the panel, then the same ICP, loop closure
+    and back-end as the platoon graph."""
+
+    icp: ICPConfig = Field(default_factory=_scan_icp)
+    graph: GraphConfig = Field(default_factory=_scan_graph)
+    local_map_scans: Annotated[int, Field(ge=1)] = 3  # each scan registers to the last this many
+    odometry_sigma_fraction: Positive = 0.1  # of the step's length, per axis
+    odometry_sigma_m: Positive = 0.05  # ... at least
+    odometry_sigma_deg: Positive = 3.0  # per step, plus 10 % of the turn
+    loop_passes: Annotated[int, Field(ge=0)] = 3  # search, close, optimise, search again
+    # A closure whose ICP pins one direction less than this times the other is refused (a corridor).
+    loop_min_conditioning: Probability = 0.1
+    max_range: Positive = 40.0  # longer returns are too sparse to register (m)
+    map_voxel: Positive = 0.05
+
+
 class MappingConfig(Section):
     """How a recording is mapped; robot names and mounting default to the simulator's."""
 
@@ -486,6 +515,13 @@ class MappingConfig(Section):
     vertical: Literal["imu-pitch", "none"] = "none"
     voxel: Positive = 0.05  # map voxel size (m)
     self_filter_margin: NonNegative = 0.08  # drop returns this close to either robot's body
+
+
+def validate_scan_mapping(data: dict, source: str = "single_robot") -> ScanMappingConfig:
+    try:
+        return ScanMappingConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(err, source)) from None
 
 
 def validate_mapping(data: dict, source: str = "mapping config") -> MappingConfig:

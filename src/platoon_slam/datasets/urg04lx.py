@@ -27,6 +27,19 @@ class UrgLog:
     angles: np.ndarray  # beam angles (rad), REP-103, 240 degrees centred on x
 
 
+def is_urg04lx(path: Path | str) -> bool:
+    """Whether the file's first line has the log's 707 numeric fields."""
+    try:
+        with open(path, encoding="ascii") as f:
+            fields = f.readline().split()
+        if len(fields) != FIELDS:
+            return False
+        [float(v) for v in fields]
+        return True
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+
+
 def read(path: Path | str) -> UrgLog:
     path = Path(path)
     try:

@@ -1,0 +1,60 @@
+"""The single-robot 2D mode on the CARMEN benchmark logs (issue 6): the trajectory against
+the logs' corrected poses (a reference SLAM solution, not ground truth), beside the log's own
+ODOM poses: ATE after an SE(2) alignment, mean translational RPE over 1 m and 10 m of path,
+the loop closures accepted, and the time.
+
+    python benchmarks/bench_carmen.py [LOG ...] [--data ../shared/data/carmen]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+LOGS = ["aces", "csail", "freiburg-079", "freiburg-101", "freiburg-campus", "infinite-corridor", "seattle", "orebro",
+        "belgioioso", "fhw", "edmonton", "acapulco"]
+DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "carmen"
+
+
+def _lift(poses2d: np.ndarray) -> np.ndarray:
+    out = np.tile(np.eye(4), (len(poses2d), 1, 1))
+    out[:, :2, :2], out[:, :2, 3] = poses2d[:, :2, :2], poses2d[:, :2, 2]
+    return out
+
+
+def _row(name: str, label: str, est: np.ndarray, ref: np.ndarray, extra: str) -> str:
+    from platoon_slam.evaluation import metrics
+
+    rpe1, rpe10 = (float(np.mean(metrics.rpe_translation(est, ref, d))) for d in (1.0, 10.0))
+    return f"| {name} | {label} | {metrics.ate_rmse(est, ref):.3f} | {rpe1:.3f} | {rpe10:.3f} | {extra} |"
+
+
+def main() -> None:
+    from platoon_slam.geometry import se2
+    from platoon_slam.single_robot import map_scans, read_log
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("logs", nargs="*", default=LOGS)
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    args = parser.parse_args()
+    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print("| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | scans, ICP used, closures accepted/candidates, seconds |")
+    print("|---|---|---:|---:|---:|---|")
+    for name in args.logs:
+        scan_log = read_log(args.data / f"{name}-corrected.log.gz")
+        ref = _lift(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
+        odom = _lift(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
+        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps)
+        accepted = sum(c.accepted for c in result.closures)
+        print(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
+        print(_row(name, "ours (odometry + ICP + loop closures)", _lift(result.poses), ref,
+                   f"ICP {result.icp_used}, closures {accepted}/{len(result.closures)}, {result.seconds:.0f} s"), flush=True)
+
+
+if __name__ == "__main__":
+    main()

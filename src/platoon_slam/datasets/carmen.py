@@ -1,0 +1,173 @@
+"""CARMEN logs (`.log`, `.clf`, plain or gzip, recognised by content): 2D laser scans with the
+robot's wheel odometry, as the classic SLAM benchmark logs (Radish, Freiburg) are distributed.
+
+Lines read (the rest, PARAM, NEFF, SYNC..., are counted and skipped):
+- ``ODOM x y theta tv rv accel ts host logger_ts``: wheel odometry;
+- ``FLASER n r1..rn x y theta odom_x odom_y odom_theta ts host logger_ts``: a front laser scan
+  over 180 degrees with the robot's pose (in the "corrected" logs, a reference SLAM solution);
+- ``ROBOTLASER1 type start fov resolution max_range accuracy remission_mode n r1..rn m
+  e1..em laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fwd side turn ts host
+  logger_ts``;
+- ``RAWLASER1..4 type start fov resolution max_range accuracy remission_mode n r1..rn m
+  e1..em ts host logger_ts`` (no pose).
+
+Each scan is paired with the latest ODOM line before it in the file (by line, not by time:
+some logs' stamps have six significant digits only).
+"""
+
+from __future__ import annotations
+
+import gzip
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..errors import RecordingError
+
+log = logging.getLogger(__name__)
+TAGS = ("FLASER", "ROBOTLASER1", "RAWLASER1", "RAWLASER2", "RAWLASER3", "RAWLASER4", "ODOM")
+MAX_RANGE_M = 81.0  # a reading this long is a SICK's "no return"; logs in mm are refused below
+
+
+@dataclass
+class CarmenScan:
+    line: int
+    stamp: float
+    ranges: np.ndarray  # m
+    angles: np.ndarray  # rad, counter-clockwise from the robot's x axis
+    max_range: float
+    odometry: Optional[np.ndarray]  # [x, y, theta] of the latest ODOM line before the scan
+    pose: Optional[np.ndarray]  # [x, y, theta] the log gives with the scan (corrected logs: reference)
+
+    def points(self, min_range: float = 0.05) -> np.ndarray:
+        ok = np.isfinite(self.ranges) & (self.ranges > min_range) & (self.ranges < self.max_range - 0.01)
+        r, a = self.ranges[ok], self.angles[ok]
+        return np.column_stack([r * np.cos(a), r * np.sin(a)])
+
+
+@dataclass
+class CarmenLog:
+    path: Path
+    scans: list[CarmenScan]
+    odometry_lines: int
+    skipped: dict[str, int] = field(default_factory=dict)  # tag -> lines not used
+
+
+def is_carmen(path: Path | str) -> bool:
+    """Whether the file's first lines look like a CARMEN log (gzip or plain)."""
+    try:
+        with _open(Path(path)) as f:
+            for _ in range(200):
+                line = f.readline()
+                if not line:
+                    return False
+                tag = line.split(maxsplit=1)[0] if line.strip() else ""
+                if tag in TAGS or tag == "PARAM":
+                    return True
+                if tag and not tag.startswith("#"):
+                    return False
+    except (OSError, UnicodeDecodeError, EOFError, gzip.BadGzipFile):
+        return False
+    return False
+
+
+def _open(path: Path):
+    with open(path, "rb") as raw:
+        magic = raw.read(2)
+    if magic == b"\x1f\x8b":
+        return gzip.open(path, "rt", encoding="ascii", errors="strict")
+    return open(path, encoding="ascii", errors="strict")
+
+
+def _floats(fields: list[str], path: Path, number: int, tag: str) -> list[float]:
+    try:
+        values = [float(v) for v in fields]
+    except ValueError:
+        raise RecordingError(f"{path}:{number}: a field of {tag} is not a number") from None
+    if not all(map(math.isfinite, values)):
+        raise RecordingError(f"{path}:{number}: {tag} has a value that is not finite")
+    return values
+
+
+def _laser(tag: str, f: list[str], path: Path, number: int):
+    """(ranges, angles, max_range, pose, stamp) of one laser line."""
+    if tag == "FLASER":
+        n = _count(f, 1, path, number, tag)
+        _need(f, 2 + n + 9, path, number, tag)
+        values = _floats(f[2:2 + n + 7], path, number, tag)
+        ranges = np.array(values[:n])
+        # CARMEN's carmen_laser_get_fov: 181 or 361 beams span 180 degrees end to end; 180 or
+        # 360 span one step less, centred.
+        angles = -math.pi / 2 + (np.arange(n) * (math.pi / max(n - 1, 1)) if n % 2 else (np.arange(n) + 0.5) * (math.pi / n))
+        return ranges, angles, MAX_RANGE_M, np.array(values[n:n + 3]), values[n + 6]
+    n = _count(f, 8, path, number, tag)
+    head = _floats(f[2:8], path, number, tag)
+    start, fov, _, max_range = head[0], head[1], head[2], head[3]
+    _need(f, 9 + n + 1, path, number, tag)
+    ranges = np.array(_floats(f[9:9 + n], path, number, tag))
+    m = _count(f, 9 + n, path, number, tag)
+    rest = 10 + n + m
+    angles = start + np.arange(n) * (fov / max(n - 1, 1))
+    if tag == "ROBOTLASER1":
+        _need(f, rest + 12, path, number, tag)
+        values = _floats(f[rest:rest + 12], path, number, tag)
+        return ranges, angles, max_range or MAX_RANGE_M, np.array(values[3:6]), values[11]
+    _need(f, rest + 1, path, number, tag)
+    return ranges, angles, max_range or MAX_RANGE_M, None, _floats(f[rest:rest + 1], path, number, tag)[0]
+
+
+def _count(f: list[str], at: int, path: Path, number: int, tag: str) -> int:
+    try:
+        n = int(f[at])
+    except (IndexError, ValueError):
+        raise RecordingError(f"{path}:{number}: {tag} needs a reading count at field {at}") from None
+    if n < 0 or n > 100_000:
+        raise RecordingError(f"{path}:{number}: {tag} reading count {n} is not plausible")
+    return n
+
+
+def _need(f: list[str], count: int, path: Path, number: int, tag: str) -> None:
+    if len(f) < count:
+        raise RecordingError(f"{path}:{number}: {tag} is cut short ({len(f)} fields, at least {count} expected)")
+
+
+def read(path: Path | str) -> CarmenLog:
+    path = Path(path)
+    scans, skipped, odometry, odom_lines = [], {}, None, 0
+    try:
+        with _open(path) as f:
+            for number, line in enumerate(f, start=1):
+                fields = line.split()
+                if not fields or fields[0].startswith("#"):
+                    continue
+                tag = fields[0]
+                if tag == "ODOM":
+                    _need(fields, 4, path, number, tag)
+                    odometry = np.array(_floats(fields[1:4], path, number, tag))
+                    odom_lines += 1
+                elif tag in TAGS:
+                    ranges, angles, max_range, pose, stamp = _laser(tag, fields, path, number)
+                    scans.append(CarmenScan(number, stamp, ranges, angles, max_range,
+                                            None if odometry is None else odometry.copy(), pose))
+                else:
+                    skipped[tag] = skipped.get(tag, 0) + 1
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot read CARMEN log ({err.strerror or err})") from None
+    except (UnicodeDecodeError, EOFError, gzip.BadGzipFile) as err:
+        raise RecordingError(f"{path}: not a CARMEN text log, or a truncated gzip ({type(err).__name__})") from None
+    if not scans:
+        raise RecordingError(f"{path}: no laser lines ({', '.join(TAGS[:-1])})")
+    finite = np.concatenate([s.ranges for s in scans])
+    if np.median(finite) > 200:  # no laser in these logs sees that far: millimetres, not metres
+        raise RecordingError(f"{path}: the median range is {np.median(finite):.0f}; CARMEN logs are in metres "
+                             "(this looks like millimetres)")
+    longest = float(finite.max())
+    for scan in scans:  # the log's longest reading is its laser's "no return" (50, 81.91, 32.77 m...)
+        scan.max_range = min(scan.max_range, longest)
+    if skipped:
+        log.info("%s: lines skipped: %s", path, skipped)
+    return CarmenLog(path, scans, odom_lines, skipped)

@@ -1,0 +1,205 @@
+"""The single-robot 2D mode: one robot's laser scans and wheel odometry (CARMEN or URG-04LX
+logs) mapped with the platoon graph's back-end.
+
+Wheel odometry between consecutive scans takes the place of the panel measurement as the
+prior (a between factor whose sigma grows with the step); each scan is registered by the same
+point-to-line ICP (registration/icp2d.py) to the last few scans, seeded by odometry, and the
+result, if it converged and stayed near its seed, is a robust between factor with ICP's own
+information; loop closures are found and verified as in the platoon graph
+(graph/platoon_graph.py: nearest earlier pose, ICP, search over the estimate's uncertainty,
+Cauchy kernel), in several passes, since each closure tightens the estimate the next search
+starts from.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import gtsam
+import numpy as np
+
+from .config import ScanMappingConfig
+from .geometry import se2
+from .graph import platoon_graph as pg
+from .mapping.point_map import voxel_downsample
+from .registration.icp2d import icp2d
+
+log = logging.getLogger(__name__)
+X = lambda k: gtsam.symbol("x", k)  # noqa: E731  the robot at scan k
+
+
+@dataclass
+class ScanMap:
+    poses: np.ndarray  # (N, 3, 3) SE(2), the first at the first scan's odometry
+    stamps: np.ndarray
+    cloud: np.ndarray  # (M, 3), z = 0
+    icp_used: int
+    closures: list = field(default_factory=list)  # platoon_graph.LoopClosure, accepted or not
+    seconds: float = 0.0
+
+
+def _odometry_noise(delta: np.ndarray, cfg: ScanMappingConfig):
+    x, y, th = se2.to_xytheta(delta)
+    sigma_xy = max(cfg.odometry_sigma_m, cfg.odometry_sigma_fraction * math.hypot(x, y))
+    sigma_th = math.radians(cfg.odometry_sigma_deg) + 0.1 * abs(th)
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_xy, sigma_xy, sigma_th]))
+
+
+def _local_map(scans: list[np.ndarray], poses: list[np.ndarray], k: int, count: int) -> np.ndarray:
+    """The last ``count`` scans before k, in scan k-1's frame."""
+    ref = se2.inverse(poses[k - 1])
+    return np.vstack([se2.transform_points(ref @ poses[j], scans[j]) for j in range(max(0, k - count), k)])
+
+
+def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], stamps: np.ndarray,
+              cfg: ScanMappingConfig = ScanMappingConfig(),
+              on_scan: Callable[[int], None] = lambda k: None) -> ScanMap:
+    """``scans``: points (N_k, 2) in the robot frame; ``odometry``: each scan's wheel-odometry
+    pose [x, y, theta] (None where the log has none: the step is then ICP's alone)."""
+    started = time.perf_counter()
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    first = se2.from_xytheta(*odometry[0]) if odometry[0] is not None else np.eye(3)
+    poses = [first]
+    graph.add(gtsam.PriorFactorPose2(X(0), pg._pose(first), gtsam.noiseModel.Constrained.All(3)))
+    values.insert(X(0), pg._pose(first))
+    icp_used = 0
+    for k in range(1, len(scans)):
+        have_odometry = odometry[k] is not None and odometry[k - 1] is not None
+        delta = se2.inverse(se2.from_xytheta(*odometry[k - 1])) @ se2.from_xytheta(*odometry[k]) if have_odometry else np.eye(3)
+        if have_odometry:
+            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(delta), _odometry_noise(delta, cfg)))
+        res = icp2d(scans[k], _local_map(scans, poses, k, cfg.local_map_scans), delta, cfg.icp)
+        moved = se2.to_xytheta(se2.inverse(delta) @ res.T)
+        used = (res.converged and res.fitness >= cfg.icp.min_fitness and math.hypot(moved[0], moved[1]) <= cfg.icp.max_correction
+                and abs(moved[2]) <= math.radians(cfg.icp.max_correction_deg))
+        if used:
+            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T),
+                                               pg.robust_noise(res.information, cfg.graph.icp_information_scale,
+                                                               cfg.graph.icp_cauchy)))
+            icp_used += 1
+        elif not have_odometry:  # nothing else links this scan: keep the chain connected
+            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T),
+                                               gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+        else:
+            log.info("scan %d: ICP not used (converged=%s, fitness=%.2f, moved %.2f m)", k, res.converged,
+                     res.fitness, math.hypot(moved[0], moved[1]))
+        poses.append(poses[-1] @ (res.T if used else delta))
+        values.insert(X(k), pg._pose(poses[-1]))
+        on_scan(k)
+    result = pg.optimize(graph, values)
+    closures: list = []
+    for _ in range(cfg.loop_passes if cfg.graph.loop_closure else 0):
+        found = _loop_closures(scans, graph, result, cfg, {(c.earlier, c.later) for c in closures})
+        closures += found
+        accepted = [c for c in found if c.accepted]
+        if not accepted:
+            break
+        floor = np.array([cfg.graph.loop_sigma_floor_m] * 2 + [math.radians(cfg.graph.loop_sigma_floor_deg)])
+        result = pg.close_loops(graph, result, accepted, lambda lc: gtsam.BetweenFactorPose2(
+            X(lc.earlier), X(lc.later), pg._pose(lc.T),
+            pg.robust_noise(lc.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy, floor)))
+    final = np.array([pg._matrix(result.atPose2(X(k))) for k in range(len(scans))])
+    cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
+                                        for T, s in zip(final, scans)]), cfg.map_voxel)
+    log.info("%d scans: ICP used on %d steps, %d of %d loop closures accepted", len(scans), icp_used,
+             sum(c.accepted for c in closures), len(closures))
+    return ScanMap(final, np.asarray(stamps), cloud, icp_used, closures, time.perf_counter() - started)
+
+
+def _loop_closures(scans, graph, result, cfg: ScanMappingConfig, tried: set) -> list:
+    poses = [pg._matrix(result.atPose2(X(k))) for k in range(len(scans))]
+    xy = np.array([p[:2, 2] for p in poses])
+    search = pg.lazy_uncertainty(graph, result, slice(0, 2), 2)
+
+    def closure_for(t: int):
+        s = pg.nearest_earlier(xy, t, cfg.graph)
+        if s is None or (s, t) in tried:
+            return None
+        res, ok, reason = pg.verify_slice_closure(scans[t], scans[s], se2.inverse(poses[s]) @ poses[t],
+                                                  cfg.graph, cfg.icp, search(X(t)))
+        conditioning = _conditioning(res.information)
+        if ok and conditioning < cfg.loop_min_conditioning:
+            # A corridor registers anywhere along its axis: the closure would say nothing there
+            # but let a wrong match through (ACES: 28 of 61 closures wrong without this).
+            ok, reason = False, f"degenerate (translation information ratio {conditioning:.3f})"
+        log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
+        return pg.LoopClosure(s, t, ok, reason, res.T, res.information)
+
+    return pg.closures_along(len(scans), closure_for)
+
+
+def _conditioning(information: np.ndarray) -> float:
+    """Weakest over strongest translational information of a registration (0: a corridor)."""
+    w = np.linalg.eigvalsh(information[:2, :2])
+    return float(w[0] / w[1]) if w[1] > 0 else 0.0
+
+
+@dataclass
+class ScanLog:
+    """A single robot's scans as the mapper takes them, whatever log they came from."""
+
+    path: str
+    kind: str  # "CARMEN" or "URG-04LX"
+    scans: list  # (N_k, 2) points, robot frame
+    odometry: list  # [x, y, theta] or None per scan
+    stamps: np.ndarray
+    reference: Optional[np.ndarray] = None  # (N, 3) poses the log gives (CARMEN's corrected logs)
+
+
+def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[ScanLog]:
+    """The scans of a CARMEN or URG-04LX log, recognised by content; None if it is neither."""
+    from .datasets import carmen, urg04lx
+
+    def near(points: np.ndarray) -> np.ndarray:
+        return points[np.linalg.norm(points, axis=1) < cfg.max_range]
+
+    if carmen.is_carmen(path):
+        data = carmen.read(path)
+        poses = [s.pose for s in data.scans]
+        return ScanLog(str(path), "CARMEN", [near(s.points()) for s in data.scans], [s.odometry for s in data.scans],
+                       np.array([s.stamp for s in data.scans]), np.array(poses) if all(p is not None for p in poses) else None)
+    if urg04lx.is_urg04lx(path):
+        data = urg04lx.read(path)
+        scans = [near(np.column_stack([r * np.cos(data.angles), r * np.sin(data.angles)])[np.isfinite(r)]) for r in data.ranges]
+        # The encoders need the robot's wheel geometry, which the log does not give: ICP alone.
+        return ScanLog(str(path), "URG-04LX", scans, [None] * len(scans), data.stamps)
+    return None
+
+
+def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot") -> dict:
+    """The trajectory (TUM, the log's own stamps), the log's reference poses if it has them,
+    the map (PLY, PCD, a top-view PNG) and summary.json."""
+    import json
+    from pathlib import Path
+
+    from .io import pointcloud, tum
+    from .io.png import write_png
+    from .mapping.render import top_view
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"trajectory": out / f"{robot}.tum", "map_ply": out / "map.ply", "map_pcd": out / "map.pcd",
+             "map_png": out / "map_top.png", "summary": out / "summary.json"}
+    tum.write(paths["trajectory"], result.stamps, result.poses)
+    if scan_log.reference is not None:
+        paths["reference"] = out / "reference.tum"
+        tum.write(paths["reference"], result.stamps, np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
+    pointcloud.write_ply(paths["map_ply"], result.cloud)
+    pointcloud.write_pcd(paths["map_pcd"], result.cloud)
+    path_xyz = np.column_stack([result.poses[:, :2, 2], np.zeros(len(result.poses))])
+    write_png(paths["map_png"], top_view(result.cloud, {robot: path_xyz}))
+    paths["summary"].write_text(json.dumps(summary(result, scan_log), indent=2) + "\n")
+    return paths
+
+
+def summary(result: ScanMap, scan_log: ScanLog) -> dict:
+    steps = np.linalg.norm(np.diff(result.poses[:, :2, 2], axis=0), axis=1)
+    return {"mode": "single robot 2D", "log": scan_log.path, "format": scan_log.kind, "scans": len(result.poses),
+            "with_odometry": int(sum(o is not None for o in scan_log.odometry)), "icp_used": result.icp_used,
+            "loop_closures": [{"earlier": c.earlier, "later": c.later, "accepted": c.accepted, "reason": c.reason}
+                              for c in result.closures],
+            "path_m": float(steps.sum()), "seconds_total": result.seconds}

@@ -1,0 +1,159 @@
+"""CARMEN logs read and mapped in the single-robot 2D mode: a synthetic log of a known room
+(analytic ray casting, drifting odometry) against its true path, malformed logs, and the real
+benchmark logs' contents against the data's README."""
+
+import gzip
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from platoon_slam.cli import app
+from platoon_slam.datasets import carmen, urg04lx
+from platoon_slam.errors import RecordingError
+from platoon_slam.evaluation import metrics
+from platoon_slam.geometry import se2
+from platoon_slam.io import tum
+from platoon_slam.single_robot import map_scans, read_log
+
+SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+needs_data = pytest.mark.skipif(not (SHARED / "carmen").is_dir(), reason=f"CARMEN logs not found in {SHARED / 'carmen'}")
+
+# A 12 x 8 m room with two pillars and an alcove: walls as segments (x0, y0, x1, y1).
+WALLS = np.array([[0, 0, 12, 0], [12, 0, 12, 8], [12, 8, 7, 8], [7, 8, 7, 9.5], [7, 9.5, 5, 9.5], [5, 9.5, 5, 8],
+                  [5, 8, 0, 8], [0, 8, 0, 0], [3, 3, 4, 3], [4, 3, 4, 4], [4, 4, 3, 4], [3, 4, 3, 3],
+                  [8, 5, 9.5, 5], [9.5, 5, 9.5, 5.6], [9.5, 5.6, 8, 5.6], [8, 5.6, 8, 5]], float)
+
+
+def _ranges(pose: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Exact distance along each beam to the nearest wall."""
+    x, y, th = pose
+    d = np.stack([np.cos(th + angles), np.sin(th + angles)], 1)[:, None, :]  # (B, 1, 2)
+    a, b = WALLS[None, :, :2], WALLS[None, :, 2:]
+    e = b - a
+    denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
+    w = a - np.array([x, y])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[..., 0] * e[..., 1] - w[..., 1] * e[..., 0]) / denom
+        u = (w[..., 0] * d[..., 1] - w[..., 1] * d[..., 0]) / denom
+    hit = (np.abs(denom) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+    return np.where(hit, t, np.inf).min(axis=1)
+
+
+def _true_path() -> np.ndarray:
+    """Two laps round the room, a scan every 0.4 m."""
+    corners = np.array([[1.5, 1.5], [10.5, 1.5], [10.5, 6.5], [6, 6.8], [1.5, 6.5], [1.5, 1.5]])
+    pts = []
+    for lap in range(2):
+        for p, q in zip(corners[:-1], corners[1:]):
+            n = int(np.linalg.norm(q - p) / 0.4)
+            pts += [p + (q - p) * k / n for k in range(n)]
+    pts = np.array(pts)
+    heading = np.arctan2(*np.roll(pts, -1, 0).T[::-1] - pts.T[::-1])
+    return np.column_stack([pts, np.unwrap(heading)])
+
+
+def _write_log(path: Path, rng, drift_deg_per_m: float = 1.5, scale: float = 1.0, beams: int = 181) -> np.ndarray:
+    truth = _true_path()
+    angles = -math.pi / 2 + np.arange(beams) * (math.pi / (beams - 1))
+    odom, lines = truth[0].copy(), ["# synthetic CARMEN log", "PARAM robot_front_laser_max 81.9 pippo 0"]
+    for k, pose in enumerate(truth):
+        if k:
+            step = se2.to_xytheta(se2.inverse(se2.from_xytheta(*truth[k - 1])) @ se2.from_xytheta(*pose))
+            dist = math.hypot(step[0], step[1])
+            noisy = step * [1.03, 1.0, 1.0] + [0, 0, math.radians(drift_deg_per_m) * dist]  # slip and a turning bias
+            odom = se2.to_xytheta(se2.from_xytheta(*odom) @ se2.from_xytheta(*noisy))
+        lines.append("ODOM " + " ".join(f"{v:.6f}" for v in odom) + f" 0 0 0 {k:.3f} pippo {k:.3f}")
+        r = np.minimum(_ranges(pose, angles) + rng.normal(0, 0.01, beams), 81.91) * scale
+        lines.append(f"FLASER {beams} " + " ".join(f"{v:.3f}" for v in r) + " " + " ".join(f"{v:.6f}" for v in [*pose, *pose])
+                     + f" {k + 0.5:.3f} pippo {k + 0.5:.3f}")
+        lines.append("NEFF 1.0")
+    with gzip.open(path, "wt") as f:
+        f.write("\n".join(lines) + "\n")
+    return truth
+
+
+def _lift(p: np.ndarray) -> np.ndarray:
+    out = np.tile(np.eye(4), (len(p), 1, 1))
+    out[:, :2, :2], out[:, :2, 3] = p[:, :2, :2], p[:, :2, 2]
+    return out
+
+
+def test_a_synthetic_carmen_log_is_read_as_written(tmp_path):
+    truth = _write_log(tmp_path / "room.log.gz", np.random.default_rng(0))
+    assert carmen.is_carmen(tmp_path / "room.log.gz")
+    log = carmen.read(tmp_path / "room.log.gz")
+    assert len(log.scans) == len(truth) and log.odometry_lines == len(truth) and log.skipped == {"PARAM": 1, "NEFF": len(truth)}
+    np.testing.assert_allclose(np.array([s.pose for s in log.scans]), truth, atol=1e-6)
+    scan = log.scans[0]
+    assert scan.angles[0] == pytest.approx(-math.pi / 2) and scan.angles[-1] == pytest.approx(math.pi / 2)
+    np.testing.assert_allclose(scan.ranges, _ranges(truth[0], scan.angles), atol=0.05)
+    assert scan.odometry is not None and scan.stamp == pytest.approx(0.5)
+
+
+def test_single_robot_mode_maps_the_room_far_better_than_its_odometry(tmp_path):
+    truth = _write_log(tmp_path / "room.log.gz", np.random.default_rng(1))
+    scan_log = read_log(tmp_path / "room.log.gz")
+    result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps)
+    gt = _lift(np.array([se2.from_xytheta(*p) for p in truth]))
+    odometry = _lift(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
+    ours, theirs = metrics.ate_rmse(_lift(result.poses), gt), metrics.ate_rmse(odometry, gt)
+    assert theirs > 0.5 and ours < 0.05, (ours, theirs)
+    assert any(c.accepted for c in result.closures)  # the second lap closes on the first
+
+
+def test_map_command_recognises_a_carmen_log_by_content(tmp_path):
+    truth = _write_log(tmp_path / "room.clf", np.random.default_rng(2))  # gzip, whatever the name says
+    result = CliRunner().invoke(app, ["map", str(tmp_path / "room.clf"), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    stamps, poses = tum.read(tmp_path / "out" / "robot.tum")
+    np.testing.assert_allclose(stamps, np.arange(len(truth)) + 0.5)  # the log's own stamps
+    ref_stamps, ref = tum.read(tmp_path / "out" / "reference.tum")
+    np.testing.assert_allclose(ref[:, :2, 3], truth[:, :2], atol=1e-6)
+    assert metrics.ate_rmse(poses, ref) < 0.05
+
+
+@pytest.mark.parametrize("text, message", [
+    ("FLASER 3 1 2\n", r":1: FLASER is cut short"),
+    ("FLASER 3 1 2 x 0 0 0 0 0 0 1 pippo 1\n", r":1: a field of FLASER is not a number"),
+    ("FLASER -4 1 2\n", r":1: FLASER reading count -4 is not plausible"),
+    ("ODOM 1 2\n", r":1: ODOM is cut short"),
+    ("PARAM a b\n", r": no laser lines"),
+    ("FLASER 3 1200 2500 3000 0 0 0 0 0 0 1 pippo 1\n", r": the median range is 2500; .* millimetres"),
+])
+def test_malformed_carmen_logs_name_the_line(tmp_path, text, message):
+    bad = tmp_path / "bad.log"
+    bad.write_text(text)
+    with pytest.raises(RecordingError, match="bad.log" + message):
+        carmen.read(bad)
+
+
+def test_truncated_gzip_log_is_an_error_not_a_short_map(tmp_path):
+    _write_log(tmp_path / "room.log.gz", np.random.default_rng(3))
+    data = (tmp_path / "room.log.gz").read_bytes()
+    (tmp_path / "cut.log.gz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(RecordingError, match="cut.log.gz: not a CARMEN text log, or a truncated gzip"):
+        carmen.read(tmp_path / "cut.log.gz")
+
+
+@needs_data
+def test_the_real_logs_have_the_scans_and_beams_the_data_readme_lists():
+    listed = {"aces": (440, 180), "csail": (406, 361), "freiburg-079": (4791, 360), "freiburg-101": (292, 360),
+              "freiburg-campus": (2008, 360), "infinite-corridor": (1941, 180), "seattle": (241, 361),
+              "orebro": (237, 181), "belgioioso": (395, 361), "fhw": (488, 180), "edmonton": (340, 180),
+              "acapulco": (861, 181)}
+    for name, (scans, beams) in listed.items():
+        log = carmen.read(SHARED / "carmen" / f"{name}-corrected.log.gz")
+        assert (len(log.scans), len(log.scans[0].ranges)) == (scans, beams), name
+        assert all(s.odometry is not None and s.pose is not None for s in log.scans)
+
+
+@needs_data
+def test_urg04lx_logs_are_recognised_and_not_taken_for_carmen():
+    path = SHARED / "urg04lx" / "exp1.dat"
+    assert urg04lx.is_urg04lx(path) and not carmen.is_carmen(path)
+    scan_log = read_log(path)
+    assert scan_log.kind == "URG-04LX" and len(scan_log.scans) == 756
