@@ -299,3 +299,36 @@ def test_online_form_follows_the_batch_optimum(tube):
         assert np.linalg.norm(a.T3_world_lead[:3, 3] - b.T3_world_lead[:3, 3]) < 0.1
     with pytest.raises(ValueError, match="6-DoF"):
         PlatoonMapper(MappingConfig(method="platoon-icp"), online=True)
+
+
+RENAMED = {"/lead/scan": "/husky1/front_laser", "/lead/tilt": "/husky1/joint_states", "/lead/imu": "/husky1/imu/data",
+           "/lead/odom": "/husky1/odometry/filtered", "/follower/scan": "/husky2/front_laser",
+           "/follower/tilt": "/husky2/joint_states", "/follower/imu": "/husky2/imu/data",
+           "/follower/odom": "/husky2/odometry/filtered", "/platoon/phase": "/mission/phase"}
+
+
+def _as_ros1_bag(source, target):
+    """The recording as a real ROS 1 platoon might have recorded it: a .bag, its own topic names."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag1 import Writer as Writer1
+
+    ros1 = get_typestore(Stores.ROS1_NOETIC)
+    with AnyReader([source]) as reader, Writer1(target) as writer:
+        conns = {}
+        for conn, stamp, raw in reader.messages([c for c in reader.connections if c.topic in RENAMED]):
+            if conn.topic not in conns:
+                conns[conn.topic] = writer.add_connection(RENAMED[conn.topic], conn.msgtype, typestore=ros1)
+            writer.write(conns[conn.topic], stamp, reader.typestore.cdr_to_ros1(raw, conn.msgtype))
+
+
+def test_a_ros1_bag_with_its_own_topic_names_maps_with_only_a_topic_map(tube, results, tmp_path):
+    bag = tmp_path / "husky.bag"
+    _as_ros1_bag(tube, bag)
+    with pytest.raises(RecordingError, match="topic /platoon/phase is missing.*needs a topic map"):  # without the map
+        map_recording(bag)
+    result = map_recording(bag, MappingConfig(topics=RENAMED))
+    for a, b in zip(result.cycles, results["graph"][0].cycles, strict=True):
+        np.testing.assert_allclose(a.T_world_lead, b.T_world_lead, atol=1e-9)
+    wrong = {**RENAMED, "/lead/scan": "/husky1/scan"}
+    with pytest.raises(RecordingError, match=r"the topic map names /husky1/scan \(as /lead/scan\), which is not in"):
+        map_recording(bag, MappingConfig(topics=wrong))

@@ -174,7 +174,7 @@ def map_command(
 
     data = cfgmod.read_yaml(config) if config is not None else {}
     if recording.is_file() and recording.suffix not in (".mcap", ".bag", ".db3"):
-        single = cfgmod.validate_scan_mapping(data.get("single_robot", {}), f"{config or 'command line'}: single_robot")
+        single = cfgmod.validate_mapping(data, str(config or "command line")).single_robot
         with console.status(f"reading {recording}"):
             scan_log = read_log(recording, single)
         if scan_log is not None:

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError
 
@@ -515,13 +515,20 @@ class MappingConfig(Section):
     vertical: Literal["imu-pitch", "none"] = "none"
     voxel: Positive = 0.05  # map voxel size (m)
     self_filter_margin: NonNegative = 0.08  # drop returns this close to either robot's body
+    # Our topic names (docs/recording.md) -> the names a real robot recorded them under, e.g.
+    # {/lead/scan: /husky1/front_laser, /platoon/phase: /mission/phase}.
+    topics: dict[str, str] = Field(default_factory=dict)
+    single_robot: ScanMappingConfig = Field(default_factory=ScanMappingConfig)  # CARMEN, URG-04LX logs
 
-
-def validate_scan_mapping(data: dict, source: str = "single_robot") -> ScanMappingConfig:
-    try:
-        return ScanMappingConfig.model_validate(data)
-    except ValidationError as err:
-        raise ConfigError(_format_errors(err, source)) from None
+    @field_validator("topics")
+    @classmethod
+    def _topic_names(cls, topics: dict[str, str]) -> dict[str, str]:
+        for ours, recorded in topics.items():
+            if not ours.startswith("/") or not recorded.startswith("/"):
+                raise ValueError(f"topic names start with '/': {ours}: {recorded}")
+        if len(set(topics.values())) != len(topics):
+            raise ValueError("two of our topics are mapped to the same recorded topic")
+        return topics
 
 
 def validate_mapping(data: dict, source: str = "mapping config") -> MappingConfig:

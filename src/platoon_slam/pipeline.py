@@ -456,7 +456,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     result = MappingResult(cfg)
     skipped = 0  # cycles before the follower first saw the panel
     try:
-        for cycle in read_ahead(path, cfg.lead, cfg.follower):
+        for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics):
             if not cycle.sweep:
                 log.warning("cycle %d has no lead sweep; skipped", cycle.index)
                 continue

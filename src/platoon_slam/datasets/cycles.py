@@ -67,7 +67,8 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
     needed = [topics.PHASE, topics.scan(lead), topics.scan(follower), topics.tilt(lead), topics.imu(lead)]
     for name in needed:
         if name not in available:
-            raise RecordingError(f"{rec.path}: topic {name} is missing; mapping needs {', '.join(needed)}")
+            raise RecordingError(f"{rec.path}: topic {name} is missing; mapping needs {', '.join(needed)} (a recording "
+                                 "that names them otherwise needs a topic map: `topics:` in the mapping configuration)")
     odom_topics = [t for t in (topics.odom(lead), topics.odom(follower)) if t in available]
     imu_topics = [t for t in (topics.imu(lead), topics.imu(follower)) if t in available]
     optional = [t for t in (topics.tilt(follower), topics.imu(follower)) if t in available]
@@ -178,7 +179,8 @@ def prefetched(items: Iterator, depth: int = 2) -> Iterator:
         thread.join()
 
 
-def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int = 4) -> Iterator[Cycle]:
+def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int = 4,
+               topics: Optional[dict[str, str]] = None) -> Iterator[Cycle]:
     """read_cycles of the recording at ``path`` in a child process, up to ``depth`` cycles
     ahead. Reading is pure Python and holds the interpreter lock, so in a thread (prefetched)
     it takes turns with the mapper's own Python; a process has its own lock and core.
@@ -191,7 +193,7 @@ def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int 
     package_root = str(Path(__file__).resolve().parents[2])  # the child runs this very code
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")])))
     level = logging.getLogger("platoon_slam").getEffectiveLevel()
-    args = [str(path), lead, follower, str(depth), str(level)]
+    args = [str(path), lead, follower, str(depth), str(level), json.dumps(topics or {})]
     child = subprocess.Popen([sys.executable, "-c", _CHILD, *args], stdin=subprocess.DEVNULL,
                              stdout=subprocess.PIPE, env=env)
     try:
@@ -220,7 +222,7 @@ def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int 
 _CHILD = "import sys; from platoon_slam.datasets.cycles import _serve_cycles; _serve_cycles(*sys.argv[1:])"
 
 
-def _serve_cycles(path: str, lead: str, follower: str, depth: str, level: str) -> None:
+def _serve_cycles(path: str, lead: str, follower: str, depth: str, level: str, topics: str = "{}") -> None:
     """The child's side of read_ahead: cycles, log records and the error, pickled to stdout."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it ends us
     out = os.fdopen(os.dup(1), "wb")
@@ -232,7 +234,7 @@ def _serve_cycles(path: str, lead: str, follower: str, depth: str, level: str) -
     sender = threading.Thread(target=_send_all, args=(outbox, out), daemon=True)
     sender.start()
     try:
-        with Recording(path) as rec:
+        with Recording(path, json.loads(topics)) as rec:
             for cycle in read_cycles(rec, lead, follower):
                 outbox.put(("cycle", cycle))
         outbox.put(("end", None))

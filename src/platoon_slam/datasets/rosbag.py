@@ -73,13 +73,18 @@ def _cdr_imu_orientation(raw: bytes) -> Optional[np.ndarray]:
 
 
 class Recording:
-    """A recording opened for reading: ``with Recording(path) as rec: ...``."""
+    """A recording opened for reading: ``with Recording(path) as rec: ...``.
 
-    def __init__(self, path: Path | str):
+    ``topics`` maps our topic names (docs/recording.md) to the names a robot recorded them
+    under, e.g. ``{"/lead/scan": "/husky1/front_laser"}``: the recording is then read as if
+    it used ours."""
+
+    def __init__(self, path: Path | str, topics: Optional[dict[str, str]] = None):
         self.path = Path(path)
         if not self.path.exists():
             raise RecordingError(f"{self.path}: recording not found")
         self._reader: Optional[AnyReader] = None
+        self._ours = {recorded: ours for ours, recorded in (topics or {}).items()}  # recorded name -> ours
 
     def __enter__(self) -> "Recording":
         try:
@@ -88,6 +93,13 @@ class Recording:
         except Exception as err:  # rosbags raises several unrelated types for unreadable files
             raise RecordingError(f"{self.path}: not a readable ROS bag or MCAP file ({err})") from None
         self._reader = reader
+        recorded = {c.topic for c in reader.connections}
+        for name, ours in self._ours.items():
+            if name not in recorded:
+                reader.close()
+                self._reader = None
+                raise RecordingError(f"{self.path}: the topic map names {name} (as {ours}), which is not in the "
+                                     f"recording; it has {', '.join(sorted(recorded))}")
         return self
 
     def __exit__(self, *exc) -> None:
@@ -106,9 +118,10 @@ class Recording:
     def _all_topics(self) -> dict[str, TopicInfo]:
         out: dict[str, TopicInfo] = {}
         for conn in self.reader.connections:
-            prev = out.get(conn.topic)
+            topic = self._ours.get(conn.topic, conn.topic)
+            prev = out.get(topic)
             count = conn.msgcount + (prev.count if prev else 0)
-            out[conn.topic] = TopicInfo(conn.topic, conn.msgtype, count)
+            out[topic] = TopicInfo(topic, conn.msgtype, count)
         return dict(sorted(out.items()))
 
     def topics(self) -> dict[str, TopicInfo]:
@@ -152,12 +165,13 @@ class Recording:
         yield from self._read(lambda t: topic_names.is_ground_truth(t) and (wanted is None or t in wanted))
 
     def _read(self, keep, lazy: bool = False) -> Iterator[tuple[str, float, object]]:
-        conns = [c for c in self.reader.connections if keep(c.topic)]
+        ours = self._ours
+        conns = [c for c in self.reader.connections if keep(ours.get(c.topic, c.topic))]
         if not conns:
             return
         for conn, stamp, raw in self.reader.messages(connections=conns):
             msg = LazyMessage(self, conn, raw)
-            yield conn.topic, stamp * 1e-9, (msg if lazy else msg.get())
+            yield ours.get(conn.topic, conn.topic), stamp * 1e-9, (msg if lazy else msg.get())
 
     def decode(self, conn, raw):
         try:
