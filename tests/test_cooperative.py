@@ -1,0 +1,90 @@
+"""Cooperative localisation (robots measuring each other's range and bearing) on a synthetic
+MR.CLAM-format data set with known truth, and the real MR.CLAM data set's contents."""
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from platoon_slam import cooperative as co
+from platoon_slam.datasets import mrclam
+from platoon_slam.errors import RecordingError
+
+SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+needs_data = pytest.mark.skipif(not (SHARED / "mrclam").is_dir(), reason=f"MR.CLAM not found in {SHARED / 'mrclam'}")
+BARCODES = [5, 14, 41, 32, 23]
+
+
+def _write_data_set(folder: Path, seconds: float = 120.0, seed: int = 0) -> None:
+    """Five robots on circles of different radii and speeds; odometry with a scale error and a
+    turn-rate bias per robot (50 Hz); each robot sees the others every 0.5 s (noisy range and
+    bearing); Vicon truth at 50 Hz."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, seconds, 0.02)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "Barcodes.dat").write_text("# Subject Barcode\n" + "".join(f"{k + 1}\t{b}\n" for k, b in enumerate(BARCODES))
+                                         + "6\t18\n")
+    (folder / "Landmark_Groundtruth.dat").write_text("# Subject x y\n6 0.0 0.0 0.001 0.001\n")
+    truth = []
+    for k in range(5):
+        radius, speed = 1.0 + 0.4 * k, 0.15 + 0.02 * k
+        w = speed / radius
+        theta = k * 1.2 + w * t
+        x, y = radius * np.sin(theta) - radius * np.sin(k * 1.2), -radius * np.cos(theta) + radius * np.cos(k * 1.2)
+        truth.append(np.column_stack([t, x + k, y, theta]))
+        v_meas = speed * (1.0 + rng.normal(0, 0.03)) + rng.normal(0, 0.01, len(t))
+        w_meas = w + rng.normal(0, 0.02) + rng.normal(0, 0.05, len(t))
+        np.savetxt(folder / f"newRobot{k + 1}_Odometry.txt", np.column_stack([t, v_meas, w_meas]), fmt="%.6f",
+                   header="Time [s]    Forward Velocity [m/s]    Angular Velocity[rad/s]")
+        np.savetxt(folder / f"newRobot{k + 1}_Groundtruth.txt", truth[-1], fmt="%.6f", header="Time x y theta")
+    for k in range(5):
+        rows = []
+        for i in range(0, len(t), 25):
+            for j in range(5):
+                if j == k:
+                    continue
+                d = truth[j][i, 1:3] - truth[k][i, 1:3]
+                bearing = math.atan2(d[1], d[0]) - truth[k][i, 3]
+                rows.append([t[i], BARCODES[j], np.hypot(*d) + rng.normal(0, 0.03),
+                             math.atan2(math.sin(bearing), math.cos(bearing)) + rng.normal(0, 0.02)])
+        np.savetxt(folder / f"newRobot{k + 1}_Measurement.txt", np.array(rows), fmt="%.6f", header="Time Subject range bearing")
+
+
+def test_robots_that_measure_each_other_are_localised_better_than_by_odometry(tmp_path):
+    _write_data_set(tmp_path)
+    data = mrclam.read(tmp_path)
+    assert [len(r.measurements) for r in data.robots] == [4 * 240] * 5
+    alone = co.errors(co.localise(data, cooperative=False), data)
+    together = co.localise(data)
+    assert together.measurements == 5 * 4 * 240
+    for (a_pos, a_head), (t_pos, t_head) in zip(alone, co.errors(together, data)):
+        assert t_pos < 0.5 * a_pos and t_head < a_head, (alone, co.errors(together, data))
+
+
+def test_dead_reckoning_integrates_a_circle_exactly():
+    t = np.arange(0.0, 10.0, 0.001)
+    odometry = np.column_stack([t, np.full_like(t, 0.5), np.full_like(t, 0.25)])  # radius 2 m
+    path = co.dead_reckoning(odometry, np.array([0.0, 0.0, 0.0]), np.array([0.0, 2 * math.pi]))
+    expected = [2 * math.sin(math.pi / 2), 2 - 2 * math.cos(math.pi / 2), math.pi / 2]
+    np.testing.assert_allclose(path[1], expected, atol=1e-3)
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("newRobot1_Odometry.txt", "0 0 0\n0.02 x 0\n", r"newRobot1_Odometry.txt: a field is not a number"),
+    ("newRobot1_Odometry.txt", "0.04 0 0\n0.02 0 0\n", r"newRobot1_Odometry.txt: time goes backwards at data row 2"),
+    ("newRobot2_Measurement.txt", "1.0 5 2.0\n", r"newRobot2_Measurement.txt: data row 1 has 3 fields, 4 expected"),
+])
+def test_malformed_files_are_named(tmp_path, name, text, message):
+    _write_data_set(tmp_path, seconds=2.0)
+    (tmp_path / name).write_text(text)
+    with pytest.raises(RecordingError, match=message):
+        mrclam.read(tmp_path)
+
+
+@needs_data
+def test_the_real_data_set_has_the_robot_to_robot_measurements_its_readme_counts():
+    data = mrclam.read(SHARED / "mrclam")
+    assert sum(int((r.measurements[:, 1] <= 5).sum()) for r in data.robots) == 9138
+    assert all(abs(r.odometry[-1, 0] - 1899.96) < 0.05 for r in data.robots)
