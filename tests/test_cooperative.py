@@ -42,12 +42,12 @@ def _write_data_set(folder: Path, seconds: float = 120.0, seed: int = 0) -> None
     for k in range(5):
         rows = []
         for i in range(0, len(t), 25):
-            for j in range(5):
+            for j in range(6):  # the other robots, and the landmark at the origin (barcode 18)
                 if j == k:
                     continue
-                d = truth[j][i, 1:3] - truth[k][i, 1:3]
+                d = (truth[j][i, 1:3] if j < 5 else np.zeros(2)) - truth[k][i, 1:3]
                 bearing = math.atan2(d[1], d[0]) - truth[k][i, 3]
-                rows.append([t[i], BARCODES[j], np.hypot(*d) + rng.normal(0, 0.03),
+                rows.append([t[i], BARCODES[j] if j < 5 else 18, np.hypot(*d) + rng.normal(0, 0.03),
                              math.atan2(math.sin(bearing), math.cos(bearing)) + rng.normal(0, 0.02)])
         np.savetxt(folder / f"newRobot{k + 1}_Measurement.txt", np.array(rows), fmt="%.6f", header="Time Subject range bearing")
 
@@ -55,12 +55,16 @@ def _write_data_set(folder: Path, seconds: float = 120.0, seed: int = 0) -> None
 def test_robots_that_measure_each_other_are_localised_better_than_by_odometry(tmp_path):
     _write_data_set(tmp_path)
     data = mrclam.read(tmp_path)
-    assert [len(r.measurements) for r in data.robots] == [4 * 240] * 5
+    assert [len(r.measurements) for r in data.robots] == [5 * 240] * 5
     alone = co.errors(co.localise(data, cooperative=False), data)
-    together = co.localise(data)
+    together = co.localise(data)  # landmarks off by default
     assert together.measurements == 5 * 4 * 240
     for (a_pos, a_head), (t_pos, t_head) in zip(alone, co.errors(together, data)):
         assert t_pos < 0.5 * a_pos and t_head < a_head, (alone, co.errors(together, data))
+    anchored = co.localise(data, co.CooperativeConfig(landmarks=True))
+    assert anchored.measurements == 5 * 5 * 240
+    for (a_pos, _), (l_pos, l_head) in zip(alone, co.errors(anchored, data)):
+        assert l_pos < 0.5 * a_pos and l_head < 2.0, co.errors(anchored, data)
 
 
 def test_dead_reckoning_integrates_a_circle_exactly():

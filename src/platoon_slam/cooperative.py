@@ -81,7 +81,7 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
     isam = gtsam.ISAM2(gtsam.ISAM2Params())
     graph, values, current = gtsam.NonlinearFactorGraph(), gtsam.Values(), None
     tight = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-3]))
-    used = 0
+    used, marks = 0, set()
     for k in range(len(stamps)):
         for r in range(robots):
             if k == 0:
@@ -101,7 +101,8 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
                 used += 1
             elif s > robots and cfg.landmarks and s in data.landmarks:
                 mark = np.asarray(data.landmarks[s], float)
-                if not (current is not None and current.exists(LM(s))) and not values.exists(LM(s)):
+                if s not in marks:
+                    marks.add(s)
                     values.insert(LM(s), mark)
                     graph.add(gtsam.PriorFactorPoint2(LM(s), mark, gtsam.noiseModel.Isotropic.Sigma(2, 0.01)))
                 graph.add(gtsam.BearingRangeFactor2D(P(r, k), LM(s), gtsam.Rot2(bearing), rng, noise))
