@@ -41,7 +41,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("logs", nargs="*", default=LOGS)
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--local-map-scans", type=int, help="override single_robot.local_map_scans")
     args = parser.parse_args()
+    from platoon_slam.config import ScanMappingConfig
+
+    cfg = ScanMappingConfig(**({} if args.local_map_scans is None else {"local_map_scans": args.local_map_scans}))
+    print(f"local_map_scans {cfg.local_map_scans}")
     print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     print("| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | scans, ICP used, closures accepted/candidates, seconds |")
     print("|---|---|---:|---:|---:|---|")
@@ -49,7 +54,7 @@ def main() -> None:
         scan_log = read_log(args.data / f"{name}-corrected.log.gz")
         ref = _lift(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
         odom = _lift(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
-        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps)
+        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg)
         accepted = sum(c.accepted for c in result.closures)
         print(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
         print(_row(name, "ours (odometry + ICP + loop closures)", _lift(result.poses), ref,
