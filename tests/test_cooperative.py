@@ -26,7 +26,7 @@ def _write_data_set(folder: Path, seconds: float = 120.0, seed: int = 0) -> None
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "Barcodes.dat").write_text("# Subject Barcode\n" + "".join(f"{k + 1}\t{b}\n" for k, b in enumerate(BARCODES))
                                          + "6\t18\n")
-    (folder / "Landmark_Groundtruth.dat").write_text("# Subject x y\n6 0.0 0.0 0.001 0.001\n")
+    (folder / "Landmark_Groundtruth.dat").write_text("# Barcode x y\n18 0.0 0.0 0.001 0.001\n")
     truth = []
     for k in range(5):
         radius, speed = 1.0 + 0.4 * k, 0.15 + 0.02 * k
@@ -92,3 +92,7 @@ def test_the_real_data_set_has_the_robot_to_robot_measurements_its_readme_counts
     data = mrclam.read(SHARED / "mrclam")
     assert sum(int((r.measurements[:, 1] <= 5).sum()) for r in data.robots) == 9138
     assert all(abs(r.odometry[-1, 0] - 1899.96) < 0.05 for r in data.robots)
+    # Landmarks are keyed by barcode in the file: barcode 7 is subject 8 (and subject 7 is barcode 45).
+    assert sorted(data.landmarks) == list(range(6, 21))
+    np.testing.assert_allclose(data.landmarks[8], [1.58359641, -4.93831520])
+    np.testing.assert_allclose(data.landmarks[7], [0.17983153, -5.45476423])

@@ -3,7 +3,7 @@ range-bearing measurements of each other and of landmarks, and Vicon ground trut
 
 Files in a data set's folder: ``newRobotK_Odometry.txt`` (t v omega), ``newRobotK_Measurement.txt``
 (t barcode range bearing), ``newRobotK_Groundtruth.txt`` (t x y theta), ``Barcodes.dat``
-(subject -> barcode; subjects 1-5 are the robots), ``Landmark_Groundtruth.dat`` (subject x y
+(subject -> barcode; subjects 1-5 are the robots), ``Landmark_Groundtruth.dat`` (barcode x y
 ...). Comment lines start with '#'.
 """
 
@@ -58,7 +58,10 @@ def _table(path: Path, columns: int, timed: bool = True) -> np.ndarray:
 def read(folder: Path | str) -> DataSet:
     folder = Path(folder)
     barcodes = {int(b): int(s) for s, b in _table(folder / "Barcodes.dat", 2, timed=False)}
-    landmarks = {int(row[0]): row[1:3] for row in _table(folder / "Landmark_Groundtruth.dat", 3, timed=False)}
+    # Keyed by barcode (as the measurements are), which overlaps the subject numbers: 7 is a
+    # barcode of subject 8 and itself a subject.
+    landmarks = {barcodes[int(row[0])]: row[1:3] for row in _table(folder / "Landmark_Groundtruth.dat", 3, timed=False)
+                 if int(row[0]) in barcodes}
     robots = []
     for k in range(1, ROBOTS + 1):
         measured = _table(folder / f"newRobot{k}_Measurement.txt", 4)
