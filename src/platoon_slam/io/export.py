@@ -7,7 +7,7 @@
 - floor.pgm + floor.yaml (ROS map_server occupancy grid) and map.bt (OctoMap binary tree),
   from mapping/occupancy.py;
 - map.mcap: the map cloud (sensor_msgs/PointCloud2), each robot's path (nav_msgs/Path) and
-  the floor plan (nav_msgs/OccupancyGrid), latched at the start, for Foxglove or Lichtblick.
+  the floor plan (nav_msgs/OccupancyGrid), stamped at the run's start, for Foxglove or Lichtblick.
 """
 
 from __future__ import annotations
@@ -112,10 +112,13 @@ def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, P
         if not (map_dir / f"{robot}.tum").is_file():
             raise PlatoonSlamError(f"{map_dir / f'{robot}.tum'}: not found (expected a `platoon-slam map` output folder)")
         trajectories[robot] = tum.read(map_dir / f"{robot}.tum")
-    paths = {"las": write_las(map_dir / "map.las", cloud), "laz": write_las(map_dir / "map.laz", cloud),
-             "ply_ascii": write_ply_ascii(map_dir / "map_ascii.ply", cloud)}
-    for robot, (stamps, poses) in trajectories.items():
-        paths[f"{robot}_kitti"], paths[f"{robot}_kitti_times"] = write_kitti(map_dir / f"{robot}.kitti", stamps, poses)
+    try:
+        paths = {"las": write_las(map_dir / "map.las", cloud), "laz": write_las(map_dir / "map.laz", cloud),
+                 "ply_ascii": write_ply_ascii(map_dir / "map_ascii.ply", cloud)}
+        for robot, (stamps, poses) in trajectories.items():
+            paths[f"{robot}_kitti"], paths[f"{robot}_kitti_times"] = write_kitti(map_dir / f"{robot}.kitti", stamps, poses)
+    except OSError as err:
+        raise PlatoonSlamError(f"{map_dir}: cannot write the exported files ({err.strerror})") from None
     lead = trajectories[cfg.lead][1]
     grid = voxel_occupancy(cloud, (lead @ T_base_tilt(cfg.platform))[:, :3, 3], voxel)
     plan, origin = floor_plan(grid, np.vstack([p[:, :3, 3] for _, p in trajectories.values()]))
