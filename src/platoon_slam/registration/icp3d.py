@@ -133,6 +133,15 @@ def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float
     return e, J, ok
 
 
+def residuals(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float) -> tuple[np.ndarray, np.ndarray]:
+    """Point-to-plane residuals of ``source``'s points moved by T against ``target``'s
+    surfaces, and which source points found a surface within ``gate`` (a consistency measure)."""
+    if target.tree is None or not len(source):
+        return np.zeros(0), np.zeros(len(source), bool)
+    e, _, ok = _point_to_plane(source, target, T, gate, min_cos)
+    return e, ok
+
+
 def _min_cos(cfg: Registration3DConfig) -> float:
     return math.cos(math.radians(cfg.max_normal_angle_deg))
 

@@ -1,0 +1,57 @@
+"""The stop-and-go 3D mode on hannover1 (469 real 3D scans, issue 6): map consistency (each
+scan's point-to-plane residual against the previous scan's surfaces, and the fraction of its
+points within 0.2 m of one) with the file's initial poses and with ours, registrations used,
+time and peak memory.
+
+    python benchmarks/bench_hannover.py [--data ../shared/data/scans3d/hannover1] [--scans N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "scans3d" / "hannover1"
+
+
+def main() -> None:
+    from platoon_slam.datasets import threedtk
+    from platoon_slam.stop_and_go import map_scans
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--scans", type=int, help="the first N scans only")
+    parser.add_argument("--out", type=Path, help="write the map (PLY) and both trajectories (TUM) here")
+    args = parser.parse_args()
+    scans = threedtk.scans(args.data)[: args.scans]
+    started = time.perf_counter()
+    result = map_scans(scans)
+    seconds = time.perf_counter() - started
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    moved = np.linalg.norm(result.poses[:, :3, 3] - result.initial[:, :3, 3], axis=1)
+    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(f"{len(scans)} scans, {result.points:,} points, registrations used {result.used} of {len(scans) - 1}, "
+          f"{seconds:.0f} s ({1000 * seconds / len(scans):.0f} ms a scan), peak {peak:.0f} MB")
+    print("| poses | median abs point-to-plane residual (m) | points within 0.2 m of the previous scan's surface |")
+    print("|---|---:|---:|")
+    for name, (median, matched) in result.consistency.items():
+        print(f"| {name} | {median:.4f} | {100 * matched:.1f} % |")
+    print(f"our poses moved from the initial ones by {np.median(moved):.2f} m (median), {moved.max():.2f} m at most")
+    if args.out is not None:
+        from platoon_slam.io import pointcloud, tum
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        pointcloud.write_ply(args.out / "map.ply", result.cloud)
+        stamps = np.arange(len(scans), dtype=float)
+        tum.write(args.out / "mapped.tum", stamps, result.poses)
+        tum.write(args.out / "initial.tum", stamps, result.initial)
+
+
+if __name__ == "__main__":
+    main()

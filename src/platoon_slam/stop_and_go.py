@@ -1,0 +1,116 @@
+"""The stop-and-go 3D mode: a sequence of whole 3D scans with initial pose estimates (3DTK
+files, e.g. hannover1), registered scan to scan with the 6-DoF graph's point-to-plane ICP
+(registration/icp3d.py) seeded by the initial poses, and the registrations and the initial
+poses' steps fused in a Pose3 graph (GTSAM), the initial steps as weak priors (they are 2D
+odometry-like estimates: the scans decide roll, pitch and height).
+
+Map consistency, without ground truth: each scan's point-to-plane residual against the
+previous scan's surfaces, with the final poses and with the initial ones.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import gtsam
+import numpy as np
+
+from .config import Registration3DConfig
+from .geometry import se3
+from .mapping.point_map import voxel_downsample
+from .registration.icp3d import Cloud3D, register3d, residuals
+
+log = logging.getLogger(__name__)
+X = lambda k: gtsam.symbol("x", k)  # noqa: E731
+
+
+@dataclass(frozen=True)
+class StopAndGoConfig:
+    registration: Registration3DConfig = Registration3DConfig(
+        voxel=0.2, target_voxel=0.1, normal_radius=0.6, max_distance=1.0, inlier_distance=0.15, huber=0.1,
+        min_fitness=0.3, max_correction=1.5, max_correction_deg=15.0)
+    information_scale: float = 0.05  # as the 6-DoF graph's registration_information_scale
+    cauchy: float = 2.0
+    # The initial poses' steps as priors: planar estimates, so loose, and looser out of plane.
+    prior_sigma_m: float = 0.5
+    prior_sigma_z_m: float = 1.0
+    prior_sigma_yaw_deg: float = 5.0
+    prior_sigma_tilt_deg: float = 10.0
+    map_voxel: float = 0.1
+    consistency_gate_m: float = 0.2
+
+
+@dataclass
+class StopAndGoMap:
+    poses: np.ndarray  # (N, 4, 4)
+    initial: np.ndarray  # (N, 4, 4)
+    used: int  # registrations used
+    cloud: np.ndarray
+    points: int  # points read, all scans
+    consistency: dict  # "initial" / "mapped" -> (median |residual| m, matched fraction)
+    seconds: float
+
+
+def _pose3(T: np.ndarray) -> gtsam.Pose3:
+    return gtsam.Pose3(gtsam.Rot3(T[:3, :3]), T[:3, 3])
+
+
+def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
+              on_scan: Callable[[int], None] = lambda k: None) -> StopAndGoMap:
+    """``scans``: objects with ``points()`` ((N, 3), scanner frame, m) and ``initial`` (4, 4)."""
+    started = time.perf_counter()
+    reg = cfg.registration
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    initial = np.array([s.initial for s in scans])
+    prior = gtsam.noiseModel.Diagonal.Sigmas(np.array(
+        [math.radians(cfg.prior_sigma_tilt_deg)] * 2 + [math.radians(cfg.prior_sigma_yaw_deg)]
+        + [cfg.prior_sigma_m] * 2 + [cfg.prior_sigma_z_m]))
+    graph.add(gtsam.PriorFactorPose3(X(0), _pose3(initial[0]), gtsam.noiseModel.Constrained.All(6)))
+    clouds, local, used, total = [], [], 0, 0
+    for k, scan in enumerate(scans):
+        points = scan.points()
+        total += len(points)
+        local.append(voxel_downsample(points, cfg.map_voxel))
+        clouds.append(Cloud3D.prepare(points, reg, workers=-1))
+        values.insert(X(k), _pose3(initial[k]))
+        if k:
+            seed = se3.inverse(initial[k - 1]) @ initial[k]
+            graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(seed), prior))
+            res = register3d(clouds[k], clouds[k - 1], seed, reg)
+            moved_m, moved_deg = res.correction(seed)
+            if (res.settled(reg) and res.fitness >= reg.min_fitness and moved_m <= reg.max_correction
+                    and moved_deg <= reg.max_correction_deg):
+                info = cfg.information_scale * res.information + 1e-9 * np.eye(6)
+                noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
+                                                       gtsam.noiseModel.Gaussian.Information(info))
+                graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(res.T), noise))
+                used += 1
+            else:
+                log.info("scan %d: registration not used (fitness %.2f, correction %.2f m %.1f deg)", k, res.fitness,
+                         moved_m, moved_deg)
+        on_scan(k)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(100)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
+    cloud = voxel_downsample(np.vstack([se3.transform_points(T, p) for T, p in zip(poses, local)]), cfg.map_voxel)
+    consistency = {name: _consistency(clouds, P, reg, cfg.consistency_gate_m) for name, P in (("initial", initial),
+                                                                                                ("mapped", poses))}
+    log.info("%d scans, %d registrations used; residual %s", len(scans), used, consistency)
+    return StopAndGoMap(poses, initial, used, cloud, total, consistency, time.perf_counter() - started)
+
+
+def _consistency(clouds: list, poses: np.ndarray, reg: Registration3DConfig, gate: float) -> tuple[float, float]:
+    """Median |point-to-plane residual| (m) of each scan against the previous one, and the
+    fraction of its points within ``gate`` of a surface there."""
+    errors, matched, total = [], 0, 0
+    for k in range(1, len(clouds)):
+        e, ok = residuals(clouds[k], clouds[k - 1], se3.inverse(poses[k - 1]) @ poses[k], gate,
+                          math.cos(math.radians(reg.max_normal_angle_deg)))
+        errors.append(np.abs(e))
+        matched, total = matched + int(ok.sum()), total + len(ok)
+    return float(np.median(np.concatenate(errors))), matched / max(total, 1)

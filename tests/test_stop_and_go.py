@@ -1,0 +1,107 @@
+"""3DTK scans read into our frame, and the stop-and-go 3D mode on a synthetic scanned yard
+(known poses) and on the real hannover1 scans' contents."""
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from platoon_slam.datasets import threedtk
+from platoon_slam.errors import RecordingError
+from platoon_slam.geometry import rotations, se3
+from platoon_slam.stop_and_go import map_scans
+
+SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+needs_data = pytest.mark.skipif(not (SHARED / "scans3d").is_dir(), reason=f"3D scans not found in {SHARED / 'scans3d'}")
+
+
+def test_3dtk_euler_angles_are_rx_ry_rz_composed_intrinsically():
+    angles = (0.3, -0.5, 0.8)
+    np.testing.assert_allclose(threedtk.euler_to_matrix(*angles), Rotation.from_euler("XYZ", angles).as_matrix(), atol=1e-12)
+
+
+def _yard(rng, n=60_000) -> np.ndarray:
+    """A 30 x 20 m yard in our frame: the ground, four walls 4 m high, two sheds and a mast."""
+    parts = [np.column_stack([rng.uniform(-15, 15, n), rng.uniform(-10, 10, n), np.zeros(n)])]
+    for x0, y0, x1, y1 in [(-15, -10, 15, -10), (15, -10, 15, 10), (15, 10, -15, 10), (-15, 10, -15, -10),
+                           (-5, -3, -2, -3), (-2, -3, -2, 1), (6, 4, 9, 5)]:
+        t, z = rng.uniform(0, 1, n // 4), rng.uniform(0, 4, n // 4)
+        parts.append(np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0), z]))
+    parts.append(np.column_stack([np.full(2000, 3.0) + rng.normal(0, 0.05, 2000), rng.normal(0, 0.05, 2000), rng.uniform(0, 8, 2000)]))
+    return np.vstack(parts)
+
+
+def _write_scans(folder: Path, truth: list[np.ndarray], initial: list[np.ndarray], rng) -> None:
+    """Each scan sees the yard within 12 m, in its own frame, written as 3DTK would (cm, y up,
+    left-handed) with ``initial`` as its .pose."""
+    folder.mkdir(parents=True, exist_ok=True)
+    world = _yard(rng)
+    for k, (T, T0) in enumerate(zip(truth, initial)):
+        local = se3.transform_points(se3.inverse(T), world)
+        local = local[np.linalg.norm(local[:, :2], axis=1) < 12.0]
+        local = local + rng.normal(0, 0.01, local.shape)  # 1 cm range noise
+        np.savetxt(folder / f"scan{k:03d}.3d", local @ threedtk.C * 100.0, fmt="%.2f")  # C^-1 = C^T: p C = C^T p
+        M = threedtk.C.T @ T0[:3, :3] @ threedtk.C
+        angles = np.degrees(Rotation.from_matrix(M).as_euler("XYZ"))
+        t = threedtk.C.T @ T0[:3, 3] * 100.0
+        (folder / f"scan{k:03d}.pose").write_text(" ".join(f"{v:.6f}" for v in t) + "\n" + " ".join(f"{v:.6f}" for v in angles) + "\n")
+
+
+def _path(count=6):
+    return [se3.from_xyz_rpy(2.0 * k - 5, 0.3 * math.sin(k), 0.0, 0.0, 0.0, 0.15 * k) for k in range(count)]
+
+
+def test_3dtk_files_come_back_in_our_frame(tmp_path):
+    rng = np.random.default_rng(0)
+    truth = _path(3)
+    _write_scans(tmp_path, truth, truth, rng)
+    scans = threedtk.scans(tmp_path)
+    assert [s.index for s in scans] == [0, 1, 2]
+    for scan, T in zip(scans, truth):
+        np.testing.assert_allclose(scan.initial, T, atol=1e-6)
+    world = se3.transform_points(scans[1].initial, scans[1].points())
+    ground = world[np.abs(world[:, 2]) < 0.1, 2]
+    assert abs(np.median(ground)) < 0.003 and len(ground) > 0.3 * len(world) and world[:, 2].max() > 7.9  # mast up
+
+
+def test_stop_and_go_mode_recovers_the_true_poses_from_rough_initial_ones(tmp_path):
+    rng = np.random.default_rng(1)
+    truth = _path()
+    initial = [T if k == 0 else T @ se3.from_xyz_rpy(*rng.normal(0, 0.25, 2), 0.0, 0.0, 0.0, rng.normal(0, math.radians(3)))
+               for k, T in enumerate(truth)]
+    _write_scans(tmp_path, truth, initial, rng)
+    result = map_scans(threedtk.scans(tmp_path))
+    assert result.used == len(truth) - 1
+    for T, E, T0 in zip(truth, result.poses, initial):
+        assert np.linalg.norm(E[:3, 3] - T[:3, 3]) < 0.03
+        assert np.degrees(np.linalg.norm(rotations.so3_log(T[:3, :3].T @ E[:3, :3]))) < 0.3
+    (init_median, init_matched), (median, matched) = result.consistency["initial"], result.consistency["mapped"]
+    # The measure without ground truth agrees (the ground matches under any planar error, so it moves less).
+    assert matched > init_matched + 0.03 and median < 0.9 * init_median
+
+
+@pytest.mark.parametrize("files, message", [
+    ({"scan000.3d": "1 2 3\n"}, r"scan000.3d: no scan000.pose beside it"),
+    ({"scan000.3d": "1 2 3\n", "scan000.pose": "0 0 0\n0 0\n"}, r"scan000.pose: expected x y z \(cm\) and rx ry rz"),
+    ({"scan000.3d": "1 2 x\n", "scan000.pose": "0 0 0\n0 0 0\n"}, r"scan000.3d: not x y z numbers"),
+    ({"notes.txt": "hello\n"}, r"no scanNNN.3d or scanNNN.asc files"),
+])
+def test_malformed_3dtk_folders_are_named(tmp_path, files, message):
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    with pytest.raises(RecordingError, match=message):
+        scans = threedtk.scans(tmp_path)
+        scans[0].points()
+
+
+@needs_data
+def test_hannover1_has_its_469_scans_and_942_m_path():
+    scans = threedtk.scans(SHARED / "scans3d" / "hannover1")
+    assert len(scans) == 469
+    xyz = np.array([s.initial[:3, 3] for s in scans])
+    assert np.linalg.norm(np.diff(xyz, axis=0), axis=1).sum() == pytest.approx(942, abs=1.0)
+    np.testing.assert_array_equal(scans[0].points(), scans[1].points())  # the README: scan000 and scan001 are identical
+    assert len(threedtk.scans(SHARED / "scans3d" / "3dtk")[0].points()) == 81_360
