@@ -14,13 +14,13 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Optional
 
 import gtsam
 import numpy as np
 
 from .config import Registration3DConfig
-from .geometry import se3
+from .geometry import rotations, se3
 from .mapping.point_map import voxel_downsample
 from .registration.icp3d import Cloud3D, register3d, residuals
 
@@ -40,6 +40,9 @@ class StopAndGoConfig:
     prior_sigma_z_m: float = 1.0
     prior_sigma_yaw_deg: float = 5.0
     prior_sigma_tilt_deg: float = 10.0
+    # 3DTK files carry no IMU: the scanner's roll and pitch are taken as small (a robot on
+    # roads and paths), this sigma each, absolute; None for rough ground.
+    level_sigma_deg: Optional[float] = 3.0
     map_voxel: float = 0.1
     consistency_gate_m: float = 0.2
 
@@ -53,6 +56,12 @@ class StopAndGoMap:
     points: int  # points read, all scans
     consistency: dict  # "initial" / "mapped" -> (median |residual| m, matched fraction)
     seconds: float
+
+
+def _level(T: np.ndarray) -> np.ndarray:
+    """T with its roll and pitch removed (its heading kept)."""
+    yaw = math.atan2(T[1, 0], T[0, 0])
+    return se3.from_rt(rotations.rot_z(yaw), T[:3, 3])
 
 
 def _pose3(T: np.ndarray) -> gtsam.Pose3:
@@ -70,6 +79,8 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
         [math.radians(cfg.prior_sigma_tilt_deg)] * 2 + [math.radians(cfg.prior_sigma_yaw_deg)]
         + [cfg.prior_sigma_m] * 2 + [cfg.prior_sigma_z_m]))
     graph.add(gtsam.PriorFactorPose3(X(0), _pose3(initial[0]), gtsam.noiseModel.Constrained.All(6)))
+    free = 1e4  # position and heading: the level prior says nothing about them
+    level = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.level_sigma_deg or 1.0)] * 2 + [free] * 4))
     clouds, local, used, total = [], [], 0, 0
     for k, scan in enumerate(scans):
         points = scan.points()
@@ -77,6 +88,8 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
         local.append(voxel_downsample(points, cfg.map_voxel))
         clouds.append(Cloud3D.prepare(points, reg, workers=-1))
         values.insert(X(k), _pose3(initial[k]))
+        if cfg.level_sigma_deg is not None:
+            graph.add(gtsam.PriorFactorPose3(X(k), _pose3(_level(initial[k])), level))
         if k:
             seed = se3.inverse(initial[k - 1]) @ initial[k]
             graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(seed), prior))
