@@ -105,3 +105,20 @@ def test_hannover1_has_its_469_scans_and_942_m_path():
     assert np.linalg.norm(np.diff(xyz, axis=0), axis=1).sum() == pytest.approx(942, abs=1.0)
     np.testing.assert_array_equal(scans[0].points(), scans[1].points())  # the README: scan000 and scan001 are identical
     assert len(threedtk.scans(SHARED / "scans3d" / "3dtk")[0].points()) == 81_360
+
+
+def test_map_command_maps_a_folder_of_3dtk_scans(tmp_path):
+    from typer.testing import CliRunner
+
+    from platoon_slam.cli import app
+    from platoon_slam.io import tum
+
+    truth = _path(3)
+    _write_scans(tmp_path / "scans", truth, truth, np.random.default_rng(2))
+    result = CliRunner().invoke(app, ["map", str(tmp_path / "scans"), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    stamps, poses = tum.read(tmp_path / "out" / "scanner.tum")
+    np.testing.assert_array_equal(stamps, [0, 1, 2])
+    for T, E in zip(truth, poses):
+        assert np.linalg.norm(E[:3, 3] - T[:3, 3]) < 0.03
+    assert (tmp_path / "out" / "map.ply").stat().st_size > 1000

@@ -157,7 +157,7 @@ class Method(str, Enum):
 @app.command("map")
 @_errors
 def map_command(
-    recording: Path = typer.Argument(..., help="A recording (.mcap, rosbag2 folder, .db3, .bag)."),
+    recording: Path = typer.Argument(..., help="A recording (.mcap, rosbag2 folder, .db3, .bag), a CARMEN or URG-04LX log, or a folder of 3DTK scans."),
     out: Path = typer.Option(Path("map_output"), "--out", "-o", help="Output folder."),
     method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method) or graph (fused in a factor graph, beyond the paper; the default)."),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
@@ -173,6 +173,8 @@ def map_command(
     from .single_robot import read_log
 
     data = cfgmod.read_yaml(config) if config is not None else {}
+    if recording.is_dir() and any(recording.glob("scan*.pose")):
+        return _map_stop_and_go(recording, out)
     if recording.is_file() and recording.suffix not in (".mcap", ".bag", ".db3"):
         single = cfgmod.validate_mapping(data, str(config or "command line")).single_robot
         with console.status(f"reading {recording}"):
@@ -219,6 +221,37 @@ def map_command(
         err_console.print(f"[bold red]error:[/] mapping stopped after {len(result.cycles)} cycles ({result.stopped}); "
                           "the cycles before were written", highlight=False)
         raise typer.Exit(3)
+
+
+def _map_stop_and_go(folder: Path, out: Path) -> None:
+    """A folder of 3DTK scans (scanNNN.3d/.asc with .pose): the stop-and-go 3D mode."""
+    import numpy as np
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .datasets import threedtk
+    from .io import pointcloud, tum
+    from .stop_and_go import map_scans
+
+    scans = threedtk.scans(folder)
+    columns = (TextColumn("registering 3DTK scans (stop and go, 6-DoF)"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("scans"), TimeElapsedColumn())
+    with Progress(*columns, console=console) as progress:
+        task = progress.add_task("scans", total=len(scans))
+        result = map_scans(scans, on_scan=lambda k: progress.update(task, completed=k + 1))
+    out.mkdir(parents=True, exist_ok=True)
+    stamps = np.array([s.index for s in scans], float)  # 3DTK scans have no time: their numbers
+    tum.write(out / "scanner.tum", stamps, result.poses)
+    tum.write(out / "initial.tum", stamps, result.initial)
+    pointcloud.write_ply(out / "map.ply", result.cloud)
+    pointcloud.write_pcd(out / "map.pcd", result.cloud)
+    table = Table(title=f"map of {folder} (3DTK, stop and go)", show_header=False)
+    table.add_row("scans", f"{len(scans)} ({result.points:,} points)")
+    table.add_row("registrations used", f"{result.used} of {len(scans) - 1}")
+    for name, (median, matched) in result.consistency.items():
+        table.add_row(f"consistency, {name} poses", f"median residual {median:.3f} m, {100 * matched:.0f} % of points on the previous scan's surface")
+    table.add_row("time", f"{result.seconds:.1f} s")
+    console.print(table)
+    console.print(f"outputs in {out}: scanner.tum, initial.tum, map.ply, map.pcd")
 
 
 def _map_single_robot(scan_log, out: Path, cfg) -> None:
