@@ -80,8 +80,8 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
         + [cfg.prior_sigma_m] * 2 + [cfg.prior_sigma_z_m]))
     graph.add(gtsam.PriorFactorPose3(X(0), _pose3(initial[0]), gtsam.noiseModel.Constrained.All(6)))
     # Position and heading free: the level prior says nothing about them. (Its rotation error is
-    # taken from the initial heading, so a heading far from that one scales the tilt it sees
-    # slightly: by 0.9 at 60 degrees. GTSAM's attitude factor is not in its Python wrapper.)
+    # taken from the initial heading, so a heading far from that one turns and scales the tilt
+    # it sees: by 5 % at 60 degrees. GTSAM's attitude factor is not in its Python wrapper.)
     free = 1e4
     level = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.level_sigma_deg or 1.0)] * 2 + [free] * 4))
     clouds, local, used, total = [], [], 0, 0
