@@ -97,6 +97,14 @@ def test_malformed_3dtk_folders_are_named(tmp_path, files, message):
         scans[0].points()
 
 
+def test_a_3dtk_scan_in_metres_is_refused(tmp_path):
+    rng = np.random.default_rng(3)
+    np.savetxt(tmp_path / "scan000.3d", rng.uniform(-8, 8, (500, 3)), fmt="%.3f")  # metres, not cm
+    (tmp_path / "scan000.pose").write_text("0 0 0\n0 0 0\n")
+    with pytest.raises(RecordingError, match=r"scan000.3d: the median point is .* \(this looks like metres\)"):
+        threedtk.scans(tmp_path)[0].points()
+
+
 @needs_data
 def test_hannover1_has_its_469_scans_and_942_m_path():
     scans = threedtk.scans(SHARED / "scans3d" / "hannover1")

@@ -69,6 +69,10 @@ def read_points(path: Path) -> np.ndarray:
         raise RecordingError(f"{path}: not x y z numbers ({err})") from None
     if not np.isfinite(data).all():
         raise RecordingError(f"{path}: a coordinate is not finite")
+    if len(data) >= 100 and np.median(np.linalg.norm(data, axis=1)) < 20.0:
+        # A scanner's returns lie metres away: a median under 20 "cm" is a file in metres.
+        raise RecordingError(f"{path}: the median point is {np.median(np.linalg.norm(data, axis=1)):.2f} from the "
+                             "scanner; 3DTK scans are in centimetres (this looks like metres)")
     return data
 
 
