@@ -42,6 +42,7 @@ def main() -> None:
     print("|---|---:|---:|")
     for name, (median, matched) in result.consistency.items():
         print(f"| {name} | {median:.4f} | {100 * matched:.1f} % |")
+    print(f"loop closures accepted: {len(result.closures)} of {result.candidates} candidates")
     print(f"our poses moved from the initial ones by {np.median(moved):.2f} m (median), {moved.max():.2f} m at most")
     if args.out is not None:
         from platoon_slam.io import pointcloud, tum

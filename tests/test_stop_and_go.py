@@ -130,3 +130,28 @@ def test_map_command_maps_a_folder_of_3dtk_scans(tmp_path):
     for T, E in zip(truth, poses):
         assert np.linalg.norm(E[:3, 3] - T[:3, 3]) < 0.03
     assert (tmp_path / "out" / "map.ply").stat().st_size > 1000
+
+
+def test_loop_closure_brings_a_returning_path_back_onto_its_start(tmp_path):
+    """A loop round the yard whose initial poses drift (a heading bias each step) and whose
+    registrations are made to err the same way: closing on the first scans must pull the last
+    ones back."""
+    rng = np.random.default_rng(4)
+    count = 30
+    truth = [se3.from_xyz_rpy(6 * math.cos(a), 4 * math.sin(a), 0.0, 0.0, 0.0, a + math.pi / 2)
+             for a in np.linspace(0, 2 * math.pi, count, endpoint=False) + 0.05]  # no heading of exactly 90 deg: Euler angles stay unique
+    drift, initial = se3.from_xyz_rpy(0, 0, 0, 0, 0, math.radians(0.8)), [truth[0]]
+    for k in range(1, count):
+        initial.append(initial[-1] @ se3.inverse(truth[k - 1]) @ truth[k] @ drift)
+    _write_scans(tmp_path, truth, initial, rng)
+    scans = threedtk.scans(tmp_path)
+    # Registrations trusted no more than the initial steps: the drift stays unless a loop closes.
+    from platoon_slam.stop_and_go import StopAndGoConfig
+
+    weak = dict(information_scale=1e-6, prior_sigma_yaw_deg=0.5, loop_min_separation=20, loop_radius_m=3.0)
+    open_loop = map_scans(scans, StopAndGoConfig(loop_closure=False, **weak))
+    closed = map_scans(scans, StopAndGoConfig(**weak))
+    end_open = np.linalg.norm(open_loop.poses[-1][:3, 3] - truth[-1][:3, 3])
+    end_closed = np.linalg.norm(closed.poses[-1][:3, 3] - truth[-1][:3, 3])
+    # The closures are as weak as the registrations here, and still pull the end more than half way back.
+    assert closed.closures and end_open > 1.0 and end_closed < 0.5 * end_open, (end_open, end_closed, closed.closures)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import gtsam
@@ -45,6 +45,17 @@ class StopAndGoConfig:
     level_sigma_deg: Optional[float] = 3.0
     map_voxel: float = 0.1
     consistency_gate_m: float = 0.2
+    # Loop closure: every other scan against the nearest scan at least this many scans earlier
+    # within this radius of it in the estimate; kept if the registration settles, overlaps,
+    # fits tightly, pins every direction (not a corridor) and moves it at most this far.
+    loop_closure: bool = True
+    loop_min_separation: int = 30
+    loop_radius_m: float = 6.0
+    loop_min_fitness: float = 0.5
+    loop_max_rmse_m: float = 0.05
+    loop_max_correction_m: float = 5.0  # the drift a loop may have to undo
+    loop_max_correction_deg: float = 30.0
+    loop_min_conditioning: float = 0.05
 
 
 @dataclass
@@ -56,6 +67,8 @@ class StopAndGoMap:
     points: int  # points read, all scans
     consistency: dict  # "initial" / "mapped" -> (median |residual| m, matched fraction)
     seconds: float
+    closures: list = field(default_factory=list)  # (earlier, later) scan pairs accepted
+    candidates: int = 0
 
 
 def _level(T: np.ndarray) -> np.ndarray:
@@ -113,11 +126,46 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
     params.setMaxIterations(100)
     result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
     poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
+    closures = _loop_closures(clouds, poses, cfg) if cfg.loop_closure else []
+    for j, k, T, info in (c for c in closures if c[2] is not None):
+        noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
+                                               gtsam.noiseModel.Gaussian.Information(cfg.information_scale * info
+                                                                                     + 1e-9 * np.eye(6)))
+        graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), noise))
+    if any(c[2] is not None for c in closures):
+        result = gtsam.LevenbergMarquardtOptimizer(graph, result, params).optimize()
+        poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
     cloud = voxel_downsample(np.vstack([se3.transform_points(T, p) for T, p in zip(poses, local)]), cfg.map_voxel)
     consistency = {name: _consistency(clouds, P, reg, cfg.consistency_gate_m) for name, P in (("initial", initial),
                                                                                                 ("mapped", poses))}
-    log.info("%d scans, %d registrations used; residual %s", len(scans), used, consistency)
-    return StopAndGoMap(poses, initial, used, cloud, total, consistency, time.perf_counter() - started)
+    accepted = sum(c[2] is not None for c in closures)
+    log.info("%d scans, %d registrations used, %d of %d loop closures; residual %s", len(scans), used, accepted,
+             len(closures), consistency)
+    return StopAndGoMap(poses, initial, used, cloud, total, consistency, time.perf_counter() - started,
+                        [(j, k) for j, k, T, _ in closures if T is not None], len(closures))
+
+
+def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig) -> list:
+    """(earlier, later, T_earlier_later or None if refused, information) for each candidate."""
+    reg = cfg.registration.model_copy(update={"max_distance": max(cfg.registration.max_distance, 1.0)})
+    xyz, out = poses[:, :3, 3], []
+    for k in range(cfg.loop_min_separation, len(clouds), 2):
+        earlier = np.arange(k - cfg.loop_min_separation + 1)
+        d = np.linalg.norm(xyz[earlier] - xyz[k], axis=1)
+        if d.min() > cfg.loop_radius_m:
+            continue
+        j = int(earlier[np.argmin(d)])
+        seed = se3.inverse(poses[j]) @ poses[k]
+        res = register3d(clouds[k], clouds[j], seed, reg)
+        moved_m, moved_deg = res.correction(seed)
+        w = np.linalg.eigvalsh(res.information[3:, 3:]) if res.inliers else np.zeros(3)
+        ok = (res.settled(reg) and res.fitness >= cfg.loop_min_fitness and res.rmse <= cfg.loop_max_rmse_m
+              and moved_m <= cfg.loop_max_correction_m and moved_deg <= cfg.loop_max_correction_deg
+              and w[-1] > 0 and w[0] / w[-1] >= cfg.loop_min_conditioning)
+        log.info("loop closure %d -> %d: %s (fitness %.2f, rmse %.3f m, moved %.2f m %.1f deg)", j, k,
+                 "accepted" if ok else "refused", res.fitness, res.rmse, moved_m, moved_deg)
+        out.append((j, k, res.T if ok else None, res.information))
+    return out
 
 
 def _consistency(clouds: list, poses: np.ndarray, reg: Registration3DConfig, gate: float) -> tuple[float, float]:
