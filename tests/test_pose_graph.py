@@ -14,7 +14,7 @@ from platoon_slam.datasets import g2o
 from platoon_slam.datasets.g2o import Edge2D, Edge3D, PoseGraph2D, PoseGraph3D, read_2d
 from platoon_slam.errors import RecordingError
 from platoon_slam.geometry import rotations, se2, se3
-from platoon_slam.graph.pose_graph import g2o_chi2, optimize, optimize_2d, sesync_objective, sesync_objective_2d
+from platoon_slam.graph.pose_graph import g2o_chi2, optimize, sesync_objective
 
 SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 G2O = SHARED / "g2o"
@@ -30,21 +30,21 @@ def test_consistent_loop_is_recovered_exactly():
         edges.append(Edge2D(i, j, rel, np.diag([100.0, 100.0, 400.0])))
     rng = np.random.default_rng(0)
     guess = {k: v + (rng.normal(0, [0.3, 0.3, 0.1]) if k else 0) for k, v in truth.items()}
-    result = optimize_2d(PoseGraph2D(guess, edges))
+    result = optimize(PoseGraph2D(guess, edges)).poses
     for k in truth:
         np.testing.assert_allclose(result[k][:2], truth[k][:2], atol=1e-6)
         assert abs(se2.wrap_angle(result[k][2] - truth[k][2])) < 1e-6
-    assert sesync_objective_2d(PoseGraph2D(guess, edges), result) < 1e-9
+    assert sesync_objective(PoseGraph2D(guess, edges), result) < 1e-9
 
 
 @needs_data
 @pytest.mark.parametrize("name, published", [("CSAIL", 3.170e1), ("manhattan", 6.432e3)])
 def test_reaches_the_published_sesync_optimum(name, published):
     graph = read_2d(G2O / f"{name}.g2o")  # no VERTEX lines: initialised from odometry
-    result = optimize_2d(graph, sesync_weights=True)
+    result = optimize(graph, "sesync").poses
     # Rosen et al. (IJRR 2019) give the optimum to 4 significant digits.
-    assert sesync_objective_2d(graph, result) == pytest.approx(published, rel=1e-3)
-    assert sesync_objective_2d(graph, graph.poses) > 10 * published
+    assert sesync_objective(graph, result) == pytest.approx(published, rel=1e-3)
+    assert sesync_objective(graph, graph.poses) > 10 * published
 
 
 def test_g2o_malformed(tmp_path):

@@ -264,8 +264,7 @@ def _map_single_robot(scan_log, out: Path, cfg) -> None:
         task = progress.add_task(f"registering a {scan_log.kind} log's scans", total=len(scan_log.scans), completed=1)
 
         def on_scan(k: int) -> None:  # then the loop-closure passes, which take longer on big logs
-            progress.update(task, completed=k + 1,
-                            description="closing loops" if k == len(scan_log.scans) - 1 else progress.tasks[0].description)
+            progress.update(task, completed=k + 1, description="closing loops" if k == len(scan_log.scans) - 1 else None)
 
         result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, on_scan=on_scan)
     paths = write_outputs(result, scan_log, out)

@@ -466,6 +466,9 @@ class GraphConfig(Section):
     loop_search_step: Positive = 0.25  # m
     loop_search_max: Positive = 1.5  # m
     loop_max_rmse_3d: Positive = 0.02  # the 3D registration's point-to-plane RMSE (m)
+    # A 2D closure whose ICP pins one direction less than this times the other is refused (a
+    # corridor): off for the platoon, on for real single-robot logs (ScanMappingConfig).
+    loop_min_conditioning: Probability = 0.0
 
 
 def _scan_icp() -> "ICPConfig":
@@ -476,7 +479,7 @@ def _scan_icp() -> "ICPConfig":
 def _scan_graph() -> "GraphConfig":
     # Real laser noise (1-3 cm) and long loops: looser RMSE, wider candidates, a wider search.
     return GraphConfig(loop_radius=6.0, loop_min_separation=30, loop_max_rmse=0.06, loop_min_fitness=0.3,
-                       loop_search_max=3.0, loop_search_step=0.5)
+                       loop_search_max=3.0, loop_search_step=0.5, loop_min_conditioning=0.1)
 
 
 class ScanMappingConfig(Section):
@@ -491,8 +494,6 @@ class ScanMappingConfig(Section):
     odometry_sigma_m: Positive = 0.05  # ... at least
     odometry_sigma_deg: Positive = 3.0  # per step, plus 10 % of the turn
     loop_passes: Annotated[int, Field(ge=0)] = 3  # search, close, optimise, search again
-    # A closure whose ICP pins one direction less than this times the other is refused (a corridor).
-    loop_min_conditioning: Probability = 0.1
     max_range: Positive = 40.0  # longer returns are too sparse to register (m)
     map_voxel: Positive = 0.05
 

@@ -7,8 +7,8 @@ point-to-line ICP (registration/icp2d.py) to the last few scans, seeded by odome
 result, if it converged and stayed near its seed, is a robust between factor with ICP's own
 information; loop closures are found and verified as in the platoon graph
 (graph/platoon_graph.py: nearest earlier pose, ICP, search over the estimate's uncertainty,
-Cauchy kernel), in several passes, since each closure tightens the estimate the next search
-starts from.
+Cauchy kernel, and here the corridor gate ``graph.loop_min_conditioning``), in several
+passes, since each closure tightens the estimate the next search starts from.
 """
 
 from __future__ import annotations
@@ -93,7 +93,8 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     result = pg.optimize(graph, values)
     closures: list = []
     for _ in range(cfg.loop_passes if cfg.graph.loop_closure else 0):
-        found = _loop_closures(scans, graph, result, cfg, {(c.earlier, c.later) for c in closures})
+        found = pg.slice_closures(scans, X, graph, result, cfg.graph, cfg.icp,
+                                  frozenset((c.earlier, c.later) for c in closures))
         closures += found
         accepted = [c for c in found if c.accepted]
         if not accepted:
@@ -108,34 +109,6 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     log.info("%d scans: ICP used on %d steps, %d of %d loop closures accepted", len(scans), icp_used,
              sum(c.accepted for c in closures), len(closures))
     return ScanMap(final, np.asarray(stamps), cloud, icp_used, closures, time.perf_counter() - started)
-
-
-def _loop_closures(scans, graph, result, cfg: ScanMappingConfig, tried: set) -> list:
-    poses = [pg._matrix(result.atPose2(X(k))) for k in range(len(scans))]
-    xy = np.array([p[:2, 2] for p in poses])
-    search = pg.lazy_uncertainty(graph, result, slice(0, 2), 2)
-
-    def closure_for(t: int):
-        s = pg.nearest_earlier(xy, t, cfg.graph)
-        if s is None or (s, t) in tried:
-            return None
-        res, ok, reason = pg.verify_slice_closure(scans[t], scans[s], se2.inverse(poses[s]) @ poses[t],
-                                                  cfg.graph, cfg.icp, search(X(t)))
-        conditioning = _conditioning(res.information)
-        if ok and conditioning < cfg.loop_min_conditioning:
-            # A corridor registers anywhere along its axis: the closure would say nothing there
-            # but let a wrong match through (ACES: 28 of 61 closures wrong without this).
-            ok, reason = False, f"degenerate (translation information ratio {conditioning:.3f})"
-        log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
-        return pg.LoopClosure(s, t, ok, reason, res.T, res.information)
-
-    return pg.closures_along(len(scans), closure_for)
-
-
-def _conditioning(information: np.ndarray) -> float:
-    """Weakest over strongest translational information of a registration (0: a corridor)."""
-    w = np.linalg.eigvalsh(information[:2, :2])
-    return float(w[0] / w[1]) if w[1] > 0 else 0.0
 
 
 @dataclass

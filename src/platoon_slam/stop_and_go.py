@@ -21,6 +21,7 @@ import numpy as np
 
 from .config import Registration3DConfig
 from .geometry import rotations, se3
+from .graph.platoon_graph import conditioning
 from .mapping.point_map import voxel_downsample
 from .registration.icp3d import Cloud3D, register3d, residuals
 
@@ -158,10 +159,9 @@ def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig) -> lis
         seed = se3.inverse(poses[j]) @ poses[k]
         res = register3d(clouds[k], clouds[j], seed, reg)
         moved_m, moved_deg = res.correction(seed)
-        w = np.linalg.eigvalsh(res.information[3:, 3:]) if res.inliers else np.zeros(3)
         ok = (res.settled(reg) and res.fitness >= cfg.loop_min_fitness and res.rmse <= cfg.loop_max_rmse_m
               and moved_m <= cfg.loop_max_correction_m and moved_deg <= cfg.loop_max_correction_deg
-              and w[-1] > 0 and w[0] / w[-1] >= cfg.loop_min_conditioning)
+              and conditioning(res.information[3:, 3:]) >= cfg.loop_min_conditioning)
         log.info("loop closure %d -> %d: %s (fitness %.2f, rmse %.3f m, moved %.2f m %.1f deg)", j, k,
                  "accepted" if ok else "refused", res.fitness, res.rmse, moved_m, moved_deg)
         out.append((j, k, res.T if ok else None, res.information))

@@ -146,16 +146,15 @@ def chain_odometry(graph: PoseGraph) -> dict[int, np.ndarray]:
     odometry = {e.i: e for e in graph.edges if e.j == e.i + 1}
     start = min(min(e.i for e in graph.edges), min(e.j for e in graph.edges))
     if graph.dim == 2:
-        to, of = se2.from_xytheta, se2.to_xytheta
-        poses, T = {start: np.zeros(3)}, np.eye(3)
+        step, pose_of = (lambda e: se2.from_xytheta(*e.measurement)), se2.to_xytheta
     else:
-        to, of = (lambda m: m), (lambda m: m.copy())
-        poses, T = {start: np.eye(4)}, np.eye(4)
-    k = start
+        step, pose_of = (lambda e: e.measurement), np.copy
+    k, T = start, np.eye(graph.dim + 1)
+    poses = {start: pose_of(T)}
     while k in odometry:
-        T = T @ (to(*odometry[k].measurement) if graph.dim == 2 else odometry[k].measurement)
+        T = T @ step(odometry[k])
         k += 1
-        poses[k] = of(T)
+        poses[k] = pose_of(T)
     return poses
 
 

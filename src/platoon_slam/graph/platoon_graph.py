@@ -205,9 +205,27 @@ def nearest_earlier(positions: np.ndarray, t: int, cfg: GraphConfig) -> Optional
 def verify_slice_closure(source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig,
                          search: tuple[float, float] = (0.0, 0.0)):
     """ICP of one horizontal slice to an earlier one, and whether it is a closure: settled,
-    overlapping, tight and consistent with the estimate. ``search`` is the estimate's 3-sigma
-    uncertainty (m, rad): where it is wider than ICP's reach, ICP also starts from a grid over
-    it and the tightest settled result is taken. Returns (result, accepted, reason)."""
+    overlapping, tight, consistent with the estimate and (``loop_min_conditioning``) not
+    degenerate. ``search`` is the estimate's 3-sigma uncertainty (m, rad): where it is wider
+    than ICP's reach, ICP also starts from a grid over it and the tightest settled result is
+    taken. Returns (result, accepted, reason)."""
+    res, ok, reason = _register_closure(source, target, seed, cfg, icp_cfg, search)
+    ratio = conditioning(res.information[:2, :2])
+    if ok and ratio < cfg.loop_min_conditioning:
+        # A corridor registers anywhere along its axis: such a closure says nothing there but
+        # lets a wrong match through (ACES: 28 of 61 closures wrong without this).
+        ok, reason = False, f"degenerate (translation information ratio {ratio:.3f})"
+    return res, ok, reason
+
+
+def conditioning(information: np.ndarray) -> float:
+    """Weakest over strongest eigenvalue of a registration's (translational) information: 0
+    where a direction is not constrained at all (a corridor's axis)."""
+    w = np.linalg.eigvalsh(information)
+    return float(w[0] / w[-1]) if w[-1] > 0 else 0.0
+
+
+def _register_closure(source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig, search: tuple[float, float]):
     reach = (max(2 * icp_cfg.max_correction, min(search[0], cfg.loop_search_max)),
              max(math.radians(icp_cfg.max_correction_deg), search[1]))
     res = icp2d(source, target, seed, icp_cfg)
@@ -269,20 +287,27 @@ def uncertainty(marginals, key, position: slice, heading: int) -> tuple[float, f
 
 
 def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
-    """Each later scan against the nearest earlier one far enough back, verified by ICP."""
-    poses = [_matrix(result.atPose2(L(t))) for t in range(len(cycles))]
+    return slice_closures([c.slice_ for c in cycles], L, graph, result, cfg, icp_cfg)
+
+
+def slice_closures(slices: list, key, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig,
+                   skip: frozenset = frozenset()) -> list[LoopClosure]:
+    """Each later scan against the nearest earlier one far enough back, verified by ICP.
+    ``slices[t]``: pose ``key(t)``'s 2D scan (None: no closure for it); pairs in ``skip``
+    (earlier, later) were tried before."""
+    poses = [_matrix(result.atPose2(key(t))) for t in range(len(slices))]
     xy = np.array([p[:2, 2] for p in poses])
     search = lazy_uncertainty(graph, result, slice(0, 2), 2)
 
     def closure_for(t: int) -> Optional[LoopClosure]:
-        if cycles[t].slice_ is None:
+        if slices[t] is None:
             return None
         s = nearest_earlier(xy, t, cfg)
-        if s is None or cycles[s].slice_ is None:
+        if s is None or slices[s] is None or (s, t) in skip:
             return None
-        res, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, se2.inverse(poses[s]) @ poses[t],
-                                               cfg, icp_cfg, search(L(t)))
+        res, ok, reason = verify_slice_closure(slices[t], slices[s], se2.inverse(poses[s]) @ poses[t],
+                                               cfg, icp_cfg, search(key(t)))
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
         return LoopClosure(s, t, ok, reason, res.T, res.information)
 
-    return closures_along(len(cycles), closure_for)
+    return closures_along(len(slices), closure_for)

@@ -20,7 +20,7 @@ from typing import Literal
 import gtsam
 import numpy as np
 
-from ..datasets.g2o import PoseGraph, PoseGraph2D, chain_odometry
+from ..datasets.g2o import PoseGraph, chain_odometry
 from ..errors import PlatoonSlamError
 from ..geometry import rotations, se2, se3
 
@@ -127,11 +127,6 @@ def optimize(graph: PoseGraph, weights: Weights = "file", start: Start = "file",
     return Solution(poses, optimizer.iterations(), time.perf_counter() - started, start)
 
 
-def optimize_2d(graph: PoseGraph2D, max_iterations: int = 100, sesync_weights: bool = False) -> dict[int, np.ndarray]:
-    """Optimal poses [x, y, theta] from the graph's own initial guess."""
-    return optimize(graph, "sesync" if sesync_weights else "file", "file", max_iterations).poses
-
-
 def _matrix(pose: np.ndarray, dim: int) -> np.ndarray:
     return se2.from_xytheta(*pose) if dim == 2 else pose
 
@@ -147,10 +142,6 @@ def sesync_objective(graph: PoseGraph, poses: dict[int, np.ndarray]) -> float:
         total += kappa * np.sum((Rj - Ri @ Tij[:d, :d]) ** 2)
         total += tau * np.sum((Tj[:d, d] - Ti[:d, d] - Ri @ Tij[:d, d]) ** 2)
     return float(total)
-
-
-def sesync_objective_2d(graph: PoseGraph2D, poses: dict[int, np.ndarray]) -> float:
-    return sesync_objective(graph, poses)
 
 
 def g2o_chi2(graph: PoseGraph, poses: dict[int, np.ndarray]) -> float:
