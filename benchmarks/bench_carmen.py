@@ -21,12 +21,6 @@ LOGS = ["aces", "csail", "freiburg-079", "freiburg-101", "freiburg-campus", "inf
 DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "carmen"
 
 
-def _lift(poses2d: np.ndarray) -> np.ndarray:
-    out = np.tile(np.eye(4), (len(poses2d), 1, 1))
-    out[:, :2, :2], out[:, :2, 3] = poses2d[:, :2, :2], poses2d[:, :2, 2]
-    return out
-
-
 def _row(name: str, label: str, est: np.ndarray, ref: np.ndarray, extra: str) -> str:
     from platoon_slam.evaluation import metrics
 
@@ -35,7 +29,7 @@ def _row(name: str, label: str, est: np.ndarray, ref: np.ndarray, extra: str) ->
 
 
 def main() -> None:
-    from platoon_slam.geometry import se2
+    from platoon_slam.geometry import se2, se3
     from platoon_slam.single_robot import map_scans, read_log
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -52,12 +46,12 @@ def main() -> None:
     print("|---|---|---:|---:|---:|---|")
     for name in args.logs:
         scan_log = read_log(args.data / f"{name}-corrected.log.gz")
-        ref = _lift(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
-        odom = _lift(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
+        ref = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
+        odom = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
         result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg)
         accepted = sum(c.accepted for c in result.closures)
         print(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
-        print(_row(name, "ours (odometry + ICP + loop closures)", _lift(result.poses), ref,
+        print(_row(name, "ours (odometry + ICP + loop closures)", se3.from_se2(result.poses), ref,
                    f"ICP {result.icp_used}, closures {accepted}/{len(result.closures)}, {result.seconds:.0f} s"), flush=True)
 
 

@@ -105,3 +105,10 @@ def test_rep103_conventions():
     np.testing.assert_allclose(rotations.from_rpy(0, 0, np.pi / 2) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
     np.testing.assert_allclose(rotations.from_rpy(0, np.pi / 2, 0) @ [1, 0, 0], [0, 0, -1], atol=1e-12)
     np.testing.assert_allclose(rotations.from_rpy(np.pi / 2, 0, 0) @ [0, 1, 0], [0, 0, 1], atol=1e-12)
+
+
+def test_planar_poses_lift_to_se3_at_zero_height():
+    poses = np.array([se2.from_xytheta(1.0, -2.0, 0.7), se2.from_xytheta(0.0, 3.0, -2.5)])
+    lifted = se3.from_se2(poses)
+    for T, (x, y, th) in zip(lifted, [(1.0, -2.0, 0.7), (0.0, 3.0, -2.5)]):
+        np.testing.assert_allclose(T, se3.from_xyz_rpy(x, y, 0.0, 0.0, 0.0, th), atol=1e-12)

@@ -15,7 +15,7 @@ from platoon_slam.cli import app
 from platoon_slam.datasets import carmen, urg04lx
 from platoon_slam.errors import RecordingError
 from platoon_slam.evaluation import metrics
-from platoon_slam.geometry import se2
+from platoon_slam.geometry import se2, se3
 from platoon_slam.io import tum
 from platoon_slam.single_robot import map_scans, read_log
 
@@ -76,12 +76,6 @@ def _write_log(path: Path, rng, drift_deg_per_m: float = 1.5, scale: float = 1.0
     return truth
 
 
-def _lift(p: np.ndarray) -> np.ndarray:
-    out = np.tile(np.eye(4), (len(p), 1, 1))
-    out[:, :2, :2], out[:, :2, 3] = p[:, :2, :2], p[:, :2, 2]
-    return out
-
-
 def test_a_synthetic_carmen_log_is_read_as_written(tmp_path):
     truth = _write_log(tmp_path / "room.log.gz", np.random.default_rng(0))
     assert carmen.is_carmen(tmp_path / "room.log.gz")
@@ -98,9 +92,9 @@ def test_single_robot_mode_maps_the_room_far_better_than_its_odometry(tmp_path):
     truth = _write_log(tmp_path / "room.log.gz", np.random.default_rng(1))
     scan_log = read_log(tmp_path / "room.log.gz")
     result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps)
-    gt = _lift(np.array([se2.from_xytheta(*p) for p in truth]))
-    odometry = _lift(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
-    ours, theirs = metrics.ate_rmse(_lift(result.poses), gt), metrics.ate_rmse(odometry, gt)
+    gt = se3.from_se2(np.array([se2.from_xytheta(*p) for p in truth]))
+    odometry = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
+    ours, theirs = metrics.ate_rmse(se3.from_se2(result.poses), gt), metrics.ate_rmse(odometry, gt)
     assert theirs > 0.5 and ours < 0.05, (ours, theirs)
     assert any(c.accepted for c in result.closures)  # the second lap closes on the first
 

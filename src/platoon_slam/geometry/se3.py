@@ -18,6 +18,13 @@ def from_xyz_rpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: f
     return from_rt(rotations.from_rpy(roll, pitch, yaw), [x, y, z])
 
 
+def from_se2(poses: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) planar poses as (N, 4, 4), at z = 0."""
+    out = np.tile(np.eye(4), (len(poses), 1, 1))
+    out[:, :2, :2], out[:, :2, 3] = poses[:, :2, :2], poses[:, :2, 2]
+    return out
+
+
 def inverse(pose: np.ndarray) -> np.ndarray:
     rot_t = pose[:3, :3].T
     return from_rt(rot_t, -rot_t @ pose[:3, 3])
