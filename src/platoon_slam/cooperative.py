@@ -21,6 +21,8 @@ import gtsam
 import numpy as np
 
 from .datasets.mrclam import DataSet
+from .geometry import se2
+from .graph.platoon_graph import odometry_noise
 
 log = logging.getLogger(__name__)
 P = lambda robot, k: gtsam.symbol(chr(ord("a") + robot), k)  # noqa: E731  robot r at tick k
@@ -89,10 +91,9 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
                 graph.add(gtsam.PriorFactorPose2(P(r, 0), pose, tight))
             else:
                 step = gtsam.Pose2(*paths[r][k - 1]).between(gtsam.Pose2(*paths[r][k]))
-                sxy = max(cfg.odometry_sigma_m, cfg.odometry_sigma_fraction * math.hypot(step.x(), step.y()))
-                sth = cfg.odometry_sigma_rad + 0.1 * abs(step.theta())
-                graph.add(gtsam.BetweenFactorPose2(P(r, k - 1), P(r, k), step,
-                                                   gtsam.noiseModel.Diagonal.Sigmas(np.array([sxy, sxy, sth]))))
+                graph.add(gtsam.BetweenFactorPose2(P(r, k - 1), P(r, k), step, odometry_noise(
+                    math.hypot(step.x(), step.y()), step.theta(), cfg.odometry_sigma_fraction, cfg.odometry_sigma_m,
+                    cfg.odometry_sigma_rad)))
                 pose = current.atPose2(P(r, k - 1)).compose(step)
             values.insert(P(r, k), pose)
         for r, s, rng, bearing in by_tick.get(k, []):
@@ -133,6 +134,6 @@ def errors(loc: Localisation, data: DataSet) -> list[tuple[float, float]]:
         at = np.clip(np.searchsorted(t, loc.stamps), 0, len(t) - 1)
         truth = robot.truth[at, 1:4]
         d = np.linalg.norm(loc.poses[r][:, :2] - truth[:, :2], axis=1)
-        h = np.angle(np.exp(1j * (loc.poses[r][:, 2] - truth[:, 2])))
+        h = se2.wrap_angle(loc.poses[r][:, 2] - truth[:, 2])
         out.append((float(np.sqrt(np.mean(d**2))), float(np.degrees(np.sqrt(np.mean(h**2))))))
     return out

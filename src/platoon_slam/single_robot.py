@@ -44,9 +44,8 @@ class ScanMap:
 
 def _odometry_noise(delta: np.ndarray, cfg: ScanMappingConfig):
     x, y, th = se2.to_xytheta(delta)
-    sigma_xy = max(cfg.odometry_sigma_m, cfg.odometry_sigma_fraction * math.hypot(x, y))
-    sigma_th = math.radians(cfg.odometry_sigma_deg) + 0.1 * abs(th)
-    return gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_xy, sigma_xy, sigma_th]))
+    return pg.odometry_noise(math.hypot(x, y), th, cfg.odometry_sigma_fraction, cfg.odometry_sigma_m,
+                             math.radians(cfg.odometry_sigma_deg))
 
 
 def _local_map(scans: list[np.ndarray], poses: list[np.ndarray], k: int, count: int) -> np.ndarray:

@@ -102,6 +102,13 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     return closures, None if body is None else R @ body[:2, :2] @ R.T  # tangent: [x, y, theta]
 
 
+def odometry_noise(distance: float, turn: float, fraction: float, floor_m: float, floor_rad: float):
+    """Wheel odometry over one step as a Pose2 between factor's noise: ``fraction`` of the
+    distance per axis (at least ``floor_m``), ``floor_rad`` plus a tenth of the turn."""
+    sigma_xy = max(floor_m, fraction * distance)
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_xy, sigma_xy, floor_rad + 0.1 * abs(turn)]))
+
+
 def robust_noise(information: np.ndarray, scale: float, cauchy: float, floor: Optional[np.ndarray] = None):
     """A registration's information, deflated by ``scale`` (J^T J / sigma^2 treats correlated
     residuals as independent), under a Cauchy kernel so that a wrong match barely pulls.
