@@ -20,7 +20,6 @@ import numpy as np
 from ..errors import PlatoonSlamError
 from ..geometry import rotations
 from . import occupancy as occupancy_io
-from . import pointcloud, tum
 from .bag_writer import BagRecorder, T, header, pose_msg
 
 log = logging.getLogger(__name__)
@@ -98,20 +97,10 @@ def write_map_mcap(path: Path, cloud: np.ndarray, trajectories: dict, plan: np.n
 def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, Path]:
     """Every format above, from a `platoon-slam map` output folder."""
     from ..mapping.occupancy import floor_plan, voxel_occupancy
-    from ..mounts import T_base_tilt
-    from .outputs import mapping_config
+    from .outputs import laser_positions, read_map_folder
 
     map_dir = Path(map_dir)
-    for name in ("map.ply", "config.yaml"):
-        if not (map_dir / name).is_file():
-            raise PlatoonSlamError(f"{map_dir / name}: not found (expected a `platoon-slam map` output folder)")
-    cfg = mapping_config(map_dir)
-    cloud = pointcloud.read_ply(map_dir / "map.ply")
-    trajectories = {}
-    for robot in (cfg.lead, cfg.follower):
-        if not (map_dir / f"{robot}.tum").is_file():
-            raise PlatoonSlamError(f"{map_dir / f'{robot}.tum'}: not found (expected a `platoon-slam map` output folder)")
-        trajectories[robot] = tum.read(map_dir / f"{robot}.tum")
+    cfg, cloud, trajectories = read_map_folder(map_dir)
     try:
         paths = {"las": write_las(map_dir / "map.las", cloud), "laz": write_las(map_dir / "map.laz", cloud),
                  "ply_ascii": write_ply_ascii(map_dir / "map_ascii.ply", cloud)}
@@ -119,8 +108,7 @@ def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, P
             paths[f"{robot}_kitti"], paths[f"{robot}_kitti_times"] = write_kitti(map_dir / f"{robot}.kitti", stamps, poses)
     except OSError as err:
         raise PlatoonSlamError(f"{map_dir}: cannot write the exported files ({err.strerror})") from None
-    lead = trajectories[cfg.lead][1]
-    grid = voxel_occupancy(cloud, (lead @ T_base_tilt(cfg.platform))[:, :3, 3], voxel)
+    grid = voxel_occupancy(cloud, laser_positions(cfg, trajectories[cfg.lead][1]), voxel)
     plan, origin = floor_plan(grid, np.vstack([p[:, :3, 3] for _, p in trajectories.values()]))
     paths["floor_pgm"], paths["floor_yaml"] = occupancy_io.write_map_server(map_dir / "floor", plan, origin, grid.voxel)
     paths["octomap"] = occupancy_io.write_octomap(map_dir / "map.bt", grid.centres(grid.occupied),

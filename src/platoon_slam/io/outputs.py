@@ -84,23 +84,41 @@ def summary(result) -> dict:
     }
 
 
+def read_map_folder(map_dir: Path | str):
+    """(configuration, map cloud, {robot: (stamps, poses)}) of a `platoon-slam map` output
+    folder, for what is made from it afterwards (mesh, export); a missing file is named."""
+    map_dir = Path(map_dir)
+    for name in ("map.ply", "config.yaml"):
+        if not (map_dir / name).is_file():
+            raise PlatoonSlamError(f"{map_dir / name}: not found (expected a `platoon-slam map` output folder)")
+    cfg = mapping_config(map_dir)
+    trajectories = {}
+    for robot in (cfg.lead, cfg.follower):
+        path = map_dir / f"{robot}.tum"
+        if not path.is_file():
+            raise PlatoonSlamError(f"{path}: not found (expected a `platoon-slam map` output folder)")
+        trajectories[robot] = tum.read(path)
+    return cfg, pointcloud.read_ply(map_dir / "map.ply"), trajectories
+
+
+def laser_positions(cfg: "cfgmod.MappingConfig", lead: np.ndarray) -> np.ndarray:
+    """Where the lead's laser was at each of its poses (N, 4, 4): the scans' origins."""
+    from ..mounts import T_base_tilt
+
+    return (lead @ T_base_tilt(cfg.platform))[:, :3, 3]
+
+
 def write_mesh_outputs(map_dir: Path | str) -> dict[str, Path]:
     """The tube's mesh (PLY, OBJ, STL) and its cross-section profile (CSV, PNG) beside the map
     in a `platoon-slam map` output folder."""
     import trimesh
 
     from ..mapping.mesh import cross_sections, tube_mesh
-    from ..mounts import T_base_tilt
 
     map_dir = Path(map_dir)
-    for name in ("map.ply", "lead.tum", "follower.tum", "config.yaml"):
-        if not (map_dir / name).is_file():
-            raise PlatoonSlamError(f"{map_dir / name}: not found (expected a `platoon-slam map` output folder)")
-    cfg = mapping_config(map_dir)
-    cloud = pointcloud.read_ply(map_dir / "map.ply")
-    lead = tum.read(map_dir / f"{cfg.lead}.tum")[1]
-    follower = tum.read(map_dir / f"{cfg.follower}.tum")[1]
-    sensors = (lead @ T_base_tilt(cfg.platform))[:, :3, 3]
+    cfg, cloud, trajectories = read_map_folder(map_dir)
+    lead, follower = trajectories[cfg.lead][1], trajectories[cfg.follower][1]
+    sensors = laser_positions(cfg, lead)
     p = cfg.platform  # the bodies up to the laser: space the robots filled, no beam crossed
     body = (max(p.length, p.width) / 2, p.laser_mount[2])
     vertices, faces = tube_mesh(cloud, sensors, np.vstack([lead[:, :3, 3], follower[:, :3, 3]]), body)
