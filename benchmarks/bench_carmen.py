@@ -36,11 +36,16 @@ def main() -> None:
     parser.add_argument("logs", nargs="*", default=LOGS)
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--local-map-scans", type=int, help="override single_robot.local_map_scans")
+    parser.add_argument("--loop-max-rmse", type=float, help="override single_robot.graph.loop_max_rmse (m)")
     args = parser.parse_args()
     from platoon_slam.config import ScanMappingConfig
 
-    cfg = ScanMappingConfig(**({} if args.local_map_scans is None else {"local_map_scans": args.local_map_scans}))
-    print(f"local_map_scans {cfg.local_map_scans}")
+    cfg = ScanMappingConfig()
+    if args.local_map_scans is not None:
+        cfg = cfg.model_copy(update={"local_map_scans": args.local_map_scans})
+    if args.loop_max_rmse is not None:
+        cfg = cfg.model_copy(update={"graph": cfg.graph.model_copy(update={"loop_max_rmse": args.loop_max_rmse})})
+    print(f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse}, calibrate_odometry {cfg.calibrate_odometry}")
     print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     print("| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | scans, ICP used, closures accepted/candidates, seconds |")
     print("|---|---|---:|---:|---:|---|")

@@ -14,7 +14,7 @@ from platoon_slam.datasets.cycles import read_cycles
 from platoon_slam.errors import RecordingError
 from platoon_slam.evaluation.report import evaluate
 from platoon_slam.io import pointcloud, tum
-from platoon_slam.io.outputs import write_outputs
+from platoon_slam.io.outputs import summary, write_outputs
 from platoon_slam.pipeline import PlatoonMapper, map_recording
 from platoon_slam.platoon.measurement import planar
 from platoon_slam.simulation.run import simulate
@@ -90,6 +90,32 @@ def test_outputs_are_readable(results, tmp_path):
     assert summary["method"] == "platoon-icp" and summary["cycles"] == len(result.cycles)
     with Recording(paths["poses_mcap"]) as rec:
         assert rec.topics()["/platoon_slam/lead/pose"].count == len(result.cycles)
+
+
+def test_the_graph_is_written_as_g2o_that_gtsam_reads(results, tmp_path):
+    import gtsam
+
+    from platoon_slam.datasets import g2o
+    from platoon_slam.platoon.error_model import panel_sigmas
+
+    result, _ = results["graph"]  # the 6-DoF graph
+    paths = write_outputs(result, tmp_path / "out")
+    graph = g2o.read(paths["graph_g2o"])
+    cycles = len(result.cycles)
+    assert sorted(graph.poses) == list(range(2 * cycles))
+    _, lead = tum.read(paths["lead_tum"])
+    np.testing.assert_allclose(np.array([graph.poses[2 * t] for t in range(cycles)]), lead, atol=1e-6)
+    # Cycle 0's step-2 panel factor: follower (1) -> lead (0), the planar measurement, and the
+    # information of the panel's sigmas in g2o's order (translation; quaternion vector = angle / 2).
+    panel = next(e for e in graph.edges if (e.i, e.j) == (1, 0))
+    c, cfg = result.cycles[0], result.config.graph
+    np.testing.assert_allclose(planar(panel.measurement), c.T_F_L_2, atol=1e-9)
+    position, heading = panel_sigmas(cfg, c.T_F_L_2)
+    tilt = np.radians(cfg.panel_sigma_tilt_deg)
+    expected = 1 / np.square([position, position, cfg.panel_sigma_z, tilt / 2, tilt / 2, heading / 2])
+    np.testing.assert_allclose(np.diag(panel.information), expected, rtol=1e-6)
+    factors, values = gtsam.readG2o(str(paths["graph_g2o"]), True)
+    assert values.size() == 2 * cycles and factors.size() == len(graph.edges)
 
 
 def _strip_ground_truth(src, dst):
@@ -215,8 +241,8 @@ def test_recording_without_needed_topics(tmp_path):
         map_recording(path, MappingConfig(follower="nobody"))
 
 
-def _copy_without(src, dst, drop):
-    """A copy of a bag without the messages for which drop(topic, index) is true."""
+def _copy_edited(src, dst, edit):
+    """A copy of a bag with each message as edit(topic, index, message) returns it (None: left out)."""
     store = get_typestore(Stores.ROS2_HUMBLE)
     counts = {}
     with Reader(src) as reader:
@@ -226,23 +252,58 @@ def _copy_without(src, dst, drop):
         for conn, stamp, raw in reader.messages():
             k = counts.get(conn.topic, 0)
             counts[conn.topic] = k + 1
-            if not drop(conn.topic, k):
-                writer.write(conns[conn.id], stamp, raw)
+            msg = edit(conn.topic, k, store.deserialize_cdr(raw, conn.msgtype))
+            if msg is not None:
+                writer.write(conns[conn.id], stamp, store.serialize_cdr(msg, conn.msgtype))
         writer.close()
+
+
+def _copy_without(src, dst, drop):
+    """A copy of a bag without the messages for which drop(topic, index) is true."""
+    _copy_edited(src, dst, lambda topic, k, msg: None if drop(topic, k) else msg)
 
 
 def test_missing_tilt_readings_drop_their_scans(tube, tmp_path, caplog):
     _copy_without(tube, tmp_path / "gaps", lambda topic, k: topic == topics.tilt("lead") and k % 7 == 3)
     with Recording(tmp_path / "gaps") as rec:
         cycles = list(read_cycles(rec))
-    dropped = sum(c.dropped_scans for c in cycles)
+    dropped = sum(c.skipped_scans.get("no tilt reading", 0) for c in cycles)
     assert dropped == len(range(3, 25 * len(cycles), 7))
-    assert all(len(c.sweep) + c.dropped_scans == 25 for c in cycles)
+    assert all(len(c.sweep) + sum(c.skipped_scans.values()) == 25 for c in cycles)
     caplog.clear()
     result = map_recording(tmp_path / "gaps", MappingConfig())  # reads in a child process ...
     assert len(result.cycles) == len(cycles)
     warned = [r for r in caplog.records if "has no tilt reading" in r.getMessage()]
     assert len(warned) == dropped  # ... whose warnings reach this process's logging
+    assert summary(result)["sweep_scans_skipped"] == {"no tilt reading": dropped}
+
+
+def test_scans_stamped_out_of_order_are_left_out_and_counted(tube, tmp_path):
+    def back_in_time(topic, k, msg):
+        if topic == topics.scan("lead") and k % 25 == 10:  # the 11th scan of each sweep: 5 s early
+            msg.header.stamp.sec -= 5
+        return msg
+
+    _copy_edited(tube, tmp_path / "late", back_in_time)
+    with Recording(tube) as rec:
+        clean = list(read_cycles(rec))
+    with Recording(tmp_path / "late") as rec:
+        cycles = list(read_cycles(rec))
+    assert [c.skipped_scans for c in cycles] == [{"out of order": 1}] * len(clean)
+    assert all(len(c.sweep) == len(k.sweep) - 1 for c, k in zip(cycles, clean))
+    result = map_recording(tmp_path / "late", MappingConfig(method="platoon"))
+    assert summary(result)["sweep_scans_skipped"] == {"out of order": len(clean)}
+
+
+def test_cycle_numbers_going_back_are_an_error_naming_the_topic(tube, tmp_path):
+    def repeat_cycle_zero(topic, k, msg):
+        if topic == topics.PHASE and json.loads(msg.data)["cycle"] == 2:
+            msg.data = msg.data.replace('"cycle": 2', '"cycle": 0')
+        return msg
+
+    _copy_edited(tube, tmp_path / "back", repeat_cycle_zero)
+    with Recording(tmp_path / "back") as rec, pytest.raises(RecordingError, match=r"/platoon/phase at .* cycle 0 after cycle 1"):
+        list(read_cycles(rec))
 
 
 def test_unusable_ranges_do_not_break_mapping(tube, tmp_path):

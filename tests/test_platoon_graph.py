@@ -137,7 +137,7 @@ def test_reported_covariance_matches_monte_carlo():
             m2 = noisy(se2.inverse(follower[t]) @ lead[t], panel_sigma)
             icp = ICPResult(noisy(se2.inverse(lead[t - 1]) @ lead[t], icp_sigma), True, 5, 0.003, 500, 0.95, icp_info) if t else None
             cycles.append(CycleEstimate(t, float(t), lead[t].copy(), follower[t].copy(), 0.0, m1, m2, icp, t > 0, 0.0))
-        _, cov = optimize_cycles(cycles, cfg)
+        _, cov, _ = optimize_cycles(cycles, cfg)
         ends.append(cycles[-1].T_world_lead[:2, 2])
         reported.append(cov)
     sample = np.cov(np.array(ends).T)

@@ -170,3 +170,28 @@ def test_reaches_the_published_sesync_optimum_from_the_chordal_start(name, publi
     graph = g2o.read(G2O / f"{name}.g2o")
     result = optimize(graph, "sesync", "chordal")
     assert sesync_objective(graph, result.poses) == pytest.approx(published, rel=1e-3)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_gtsam_graph_converts_back_to_the_g2o_edges_it_was_built_from(dim):
+    from platoon_slam.graph.pose_graph import build, initial_values, to_pose_graph
+
+    rng = np.random.default_rng(dim)
+    if dim == 2:
+        graph = PoseGraph2D({k: rng.normal(0, 1, 3) for k in range(4)},
+                            [Edge2D(i, j, rng.normal(0, 1, 3), _spd(rng, 3)) for i, j in ((0, 1), (1, 2), (2, 3), (3, 0))])
+    else:
+        graph = _torus_like(6)[1]
+        graph.edges = [Edge3D(e.i, e.j, e.measurement, _spd(rng, 6)) for e in graph.edges]
+    factors = build(graph)
+    back = to_pose_graph(factors, initial_values(graph, factors, "file"), {k: k for k in graph.poses})
+    assert back.dim == dim and back.skipped == {f"PriorFactorPose{dim}": 1}  # the gauge is no edge
+    for e, b in zip(graph.edges, back.edges):
+        assert (b.i, b.j) == (e.i, e.j)
+        np.testing.assert_allclose(b.measurement, e.measurement, atol=1e-9)
+        np.testing.assert_allclose(b.information, e.information, rtol=1e-6, atol=1e-6)
+
+
+def _spd(rng, n: int) -> np.ndarray:
+    a = rng.normal(0, 1, (n, n))
+    return a @ a.T + n * np.eye(n)

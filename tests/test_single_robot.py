@@ -97,6 +97,7 @@ def test_single_robot_mode_maps_the_room_far_better_than_its_odometry(tmp_path):
     ours, theirs = metrics.ate_rmse(se3.from_se2(result.poses), gt), metrics.ate_rmse(odometry, gt)
     assert theirs > 0.5 and ours < 0.05, (ours, theirs)
     assert any(c.accepted for c in result.closures)  # the second lap closes on the first
+    assert result.odometry_scale[0] == pytest.approx(1 / 1.03, abs=0.01)  # the log's 3 % slip, found by ICP
 
 
 def test_map_command_recognises_a_carmen_log_by_content(tmp_path):
@@ -151,3 +152,29 @@ def test_urg04lx_logs_are_recognised_and_not_taken_for_carmen():
     assert urg04lx.is_urg04lx(path) and not carmen.is_carmen(path)
     scan_log = read_log(path)
     assert scan_log.kind == "URG-04LX" and len(scan_log.scans) == 756
+
+
+def test_wheel_odometry_integrates_straight_lines_spins_and_circles():
+    r, h, ticks = 0.077, 0.165, 2000
+    straight = urg04lx.wheel_odometry(np.array([[0, 0], [2000, 2000], [4000, 4000]]), r, h, ticks)
+    np.testing.assert_allclose(straight, [[0, 0, 0], [2 * np.pi * r, 0, 0], [4 * np.pi * r, 0, 0]], atol=1e-12)
+    spin = urg04lx.wheel_odometry(np.array([[0, 0], [-1000, 1000]]), r, h, ticks)
+    np.testing.assert_allclose(spin[1], [0, 0, np.pi * r / h], atol=1e-12)  # each wheel pi r along a circle of radius h
+    steps = np.arange(360)[:, None] * np.array([[9.0, 11.0]])  # left and right at a constant ratio: a circle
+    circle = urg04lx.wheel_odometry(steps, r, h, ticks)
+    per_tick = 2 * np.pi * r / ticks
+    radius = h * (9 + 11) / (11 - 9)  # centre (0, radius), left of the start
+    np.testing.assert_allclose(np.hypot(circle[:, 0], circle[:, 1] - radius), radius, rtol=1e-4)
+    np.testing.assert_allclose(circle[-1, 2], 359 * per_tick * 2 / (2 * h), rtol=1e-12)
+
+
+def test_odometry_scale_recovers_a_wrong_wheel_radius_and_axle():
+    from platoon_slam.single_robot import odometry_scale
+
+    rng = np.random.default_rng(0)
+    icp = [se2.from_xytheta(rng.uniform(0.05, 0.3), rng.normal(0, 0.01), rng.normal(0, 0.05)) for _ in range(200)]
+    odometry = [se2.from_xytheta(1.25 * x, 1.25 * y, 1.4 * th) for x, y, th in map(se2.to_xytheta, icp)]
+    odometry[3], icp[7] = None, None  # a step without odometry, a step ICP refused
+    forward, turning = odometry_scale(odometry, icp)
+    assert forward == pytest.approx(1 / 1.25, rel=1e-9) and turning == pytest.approx(1 / 1.4, rel=1e-9)
+    assert odometry_scale(odometry[:10], icp[:10]) == (1.0, 1.0)  # too few steps to tell

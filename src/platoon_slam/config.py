@@ -482,6 +482,17 @@ def _scan_graph() -> "GraphConfig":
                        loop_search_max=3.0, loop_search_step=0.5, loop_min_conditioning=0.1)
 
 
+class WheelOdometryConfig(Section):
+    """Differential-drive geometry that turns a log's encoder ticks into odometry. The defaults
+    are the Mines ParisTech rover's, which recorded the URG-04LX logs, as BreezySLAM publishes
+    them (its Rover and MinesURG04LX classes)."""
+
+    wheel_radius_m: Positive = 0.077
+    half_axle_m: Positive = 0.165
+    ticks_per_revolution: Positive = 2000
+    laser_offset_m: float = 0.145  # the laser ahead of the wheel axle's centre
+
+
 class ScanMappingConfig(Section):
     """The single-robot 2D mode (CARMEN and URG-04LX logs; single_robot.py): wheel odometry is
     the prior between consecutive scans in place of the panel, then the same ICP, loop closure
@@ -493,9 +504,11 @@ class ScanMappingConfig(Section):
     odometry_sigma_fraction: Positive = 0.1  # of the step's length, per axis
     odometry_sigma_m: Positive = 0.05  # ... at least
     odometry_sigma_deg: Positive = 3.0  # per step, plus 10 % of the turn
+    calibrate_odometry: bool = True  # scale odometry's steps onto ICP's (single_robot.odometry_scale)
     loop_passes: Annotated[int, Field(ge=0)] = 3  # search, close, optimise, search again
     max_range: Positive = 40.0  # longer returns are too sparse to register (m)
     map_voxel: Positive = 0.05
+    wheels: WheelOdometryConfig = Field(default_factory=WheelOdometryConfig)  # URG-04LX logs' encoders
 
 
 class MappingConfig(Section):

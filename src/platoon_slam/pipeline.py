@@ -62,6 +62,7 @@ class CycleEstimate:
     T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
     T3_world_follower: Optional[np.ndarray] = None
     panels_refused: int = 0  # panel detections refused because the gyro contradicts them
+    skipped_scans: dict = field(default_factory=dict)  # the cycle's sweep scans left out, by reason
 
     def lifted(self) -> tuple[np.ndarray, np.ndarray]:
         """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
@@ -93,6 +94,7 @@ class MappingResult:
     stopped: Optional[str] = None  # why mapping stopped early; the cycles before are kept
     loop_closures: list = field(default_factory=list)  # graph only: every candidate, judged
     end_position_covariance: Optional[np.ndarray] = None  # graph only: of the last lead position
+    pose_graph: object = None  # graph only: the solved pose-to-pose factors (datasets.g2o.PoseGraph)
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle."""
@@ -240,6 +242,7 @@ class PlatoonMapper:
                                   "follower": cycle.imu_samples.get(cfg.follower, 1)})
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         estimate.panels_refused = refused
+        estimate.skipped_scans = dict(cycle.skipped_scans)
         if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
         if self.online is not None:
@@ -493,7 +496,8 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
                 c.set_pose3(*c.lifted())
         else:
             from .graph.platoon_graph import optimize_cycles
-        result.loop_closures, result.end_position_covariance = optimize_cycles(result.cycles, cfg.graph, cfg.icp)
+        result.loop_closures, result.end_position_covariance, result.pose_graph = optimize_cycles(
+            result.cycles, cfg.graph, cfg.icp)
         result.stage_seconds["graph"] = time.perf_counter() - stage
         stage = time.perf_counter()
         result.cloud = _rebuild_map(result.cycles, cfg.voxel)

@@ -40,6 +40,7 @@ class ScanMap:
     icp_used: int
     closures: list = field(default_factory=list)  # platoon_graph.LoopClosure, accepted or not
     seconds: float = 0.0
+    odometry_scale: tuple = (1.0, 1.0)  # forward, turning (odometry_scale)
 
 
 def _odometry_noise(delta: np.ndarray, cfg: ScanMappingConfig):
@@ -54,6 +55,26 @@ def _local_map(scans: list[np.ndarray], poses: list[np.ndarray], k: int, count: 
     return np.vstack([se2.transform_points(ref @ poses[j], scans[j]) for j in range(max(0, k - count), k)])
 
 
+def odometry_scale(odometry_steps: list, icp_steps: list, min_steps: int = 20) -> tuple[float, float]:
+    """Least-squares factors that scale the odometry's forward and turning steps onto ICP's,
+    over the steps with both (1.0 where fewer than ``min_steps`` moved): wheel radius and
+    effective axle length are rarely what the spec sheet says (skid, tyre wear)."""
+    pairs = [(se2.to_xytheta(o), se2.to_xytheta(i)) for o, i in zip(odometry_steps, icp_steps) if o is not None and i is not None]
+    if not pairs:
+        return 1.0, 1.0
+    odo, icp = (np.array(p) for p in zip(*pairs))
+
+    def fit(a: np.ndarray, b: np.ndarray, moved: np.ndarray) -> float:
+        return float(np.dot(a[moved], b[moved]) / np.dot(a[moved], a[moved])) if moved.sum() >= min_steps else 1.0
+
+    return fit(odo[:, 0], icp[:, 0], np.abs(odo[:, 0]) > 0.01), fit(odo[:, 2], icp[:, 2], np.abs(odo[:, 2]) > math.radians(0.5))
+
+
+def _scaled(delta: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
+    x, y, th = se2.to_xytheta(delta)
+    return se2.from_xytheta(scale[0] * x, scale[0] * y, scale[1] * th)
+
+
 def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], stamps: np.ndarray,
               cfg: ScanMappingConfig = ScanMappingConfig(),
               on_scan: Callable[[int], None] = lambda k: None) -> ScanMap:
@@ -65,21 +86,20 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     poses = [first]
     graph.add(gtsam.PriorFactorPose2(X(0), pg._pose(first), gtsam.noiseModel.Constrained.All(3)))
     values.insert(X(0), pg._pose(first))
-    icp_used = 0
+    odometry_steps, icp_steps = [], []  # per step k-1 -> k; None where absent or refused
     for k in range(1, len(scans)):
         have_odometry = odometry[k] is not None and odometry[k - 1] is not None
         delta = se2.inverse(se2.from_xytheta(*odometry[k - 1])) @ se2.from_xytheta(*odometry[k]) if have_odometry else np.eye(3)
-        if have_odometry:
-            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(delta), _odometry_noise(delta, cfg)))
+        odometry_steps.append(delta if have_odometry else None)
         res = icp2d(scans[k], _local_map(scans, poses, k, cfg.local_map_scans), delta, cfg.icp)
         moved = se2.to_xytheta(se2.inverse(delta) @ res.T)
         used = (res.converged and res.fitness >= cfg.icp.min_fitness and math.hypot(moved[0], moved[1]) <= cfg.icp.max_correction
                 and abs(moved[2]) <= math.radians(cfg.icp.max_correction_deg))
+        icp_steps.append(res.T if used else None)
         if used:
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T),
                                                pg.robust_noise(res.information, cfg.graph.icp_information_scale,
                                                                cfg.graph.icp_cauchy)))
-            icp_used += 1
         elif not have_odometry:  # nothing else links this scan: keep the chain connected
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T),
                                                gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
@@ -89,6 +109,12 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
         poses.append(poses[-1] @ (res.T if used else delta))
         values.insert(X(k), pg._pose(poses[-1]))
         on_scan(k)
+    scale = odometry_scale(odometry_steps, icp_steps) if cfg.calibrate_odometry else (1.0, 1.0)
+    log.info("odometry scaled by %.3f forward, %.3f turning to agree with ICP", *scale)
+    for k, delta in enumerate(odometry_steps, start=1):
+        if delta is not None:
+            delta = _scaled(delta, scale)
+            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(delta), _odometry_noise(delta, cfg)))
     result = pg.optimize(graph, values)
     closures: list = []
     for _ in range(cfg.loop_passes if cfg.graph.loop_closure else 0):
@@ -105,9 +131,10 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     final = np.array([pg._matrix(result.atPose2(X(k))) for k in range(len(scans))])
     cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
                                         for T, s in zip(final, scans)]), cfg.map_voxel)
-    log.info("%d scans: ICP used on %d steps, %d of %d loop closures accepted", len(scans), icp_used,
+    log.info("%d scans: ICP used on %d steps, %d of %d loop closures accepted", len(scans), sum(t is not None for t in icp_steps),
              sum(c.accepted for c in closures), len(closures))
-    return ScanMap(final, np.asarray(stamps), cloud, icp_used, closures, time.perf_counter() - started)
+    return ScanMap(final, np.asarray(stamps), cloud, sum(t is not None for t in icp_steps), closures,
+                   time.perf_counter() - started, scale)
 
 
 @dataclass
@@ -136,9 +163,11 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
                        np.array([s.stamp for s in data.scans]), np.array(poses) if all(p is not None for p in poses) else None)
     if urg04lx.is_urg04lx(path):
         data = urg04lx.read(path)
-        scans = [near(np.column_stack([r * np.cos(data.angles), r * np.sin(data.angles)])[np.isfinite(r)]) for r in data.ranges]
-        # The encoders need the robot's wheel geometry, which the log does not give: ICP alone.
-        return ScanLog(str(path), "URG-04LX", scans, [None] * len(scans), data.stamps)
+        wheels = cfg.wheels
+        scans = [near(np.column_stack([r * np.cos(data.angles) + wheels.laser_offset_m, r * np.sin(data.angles)])[np.isfinite(r)])
+                 for r in data.ranges]
+        odometry = urg04lx.wheel_odometry(data.encoders, wheels.wheel_radius_m, wheels.half_axle_m, wheels.ticks_per_revolution)
+        return ScanLog(str(path), "URG-04LX", scans, list(odometry), data.stamps)
     return None
 
 
@@ -172,6 +201,7 @@ def summary(result: ScanMap, scan_log: ScanLog) -> dict:
     steps = np.linalg.norm(np.diff(result.poses[:, :2, 2], axis=0), axis=1)
     return {"mode": "single robot 2D", "log": scan_log.path, "format": scan_log.kind, "scans": len(result.poses),
             "with_odometry": int(sum(o is not None for o in scan_log.odometry)), "icp_used": result.icp_used,
+            "odometry_scale": {"forward": result.odometry_scale[0], "turning": result.odometry_scale[1]},
             "loop_closures": [{"earlier": c.earlier, "later": c.later, "accepted": c.accepted, "reason": c.reason}
                               for c in result.closures],
             "path_m": float(steps.sum()), "seconds_total": result.seconds}

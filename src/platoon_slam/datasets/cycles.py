@@ -47,7 +47,11 @@ class Cycle:
     imu_yaw: dict[str, float] = field(default_factory=dict)  # each robot's IMU yaw (drifts)
     imu_roll_pitch: dict[str, tuple[float, float]] = field(default_factory=dict)  # when the sweep starts
     stamp: float = 0.0  # start of the lead's sweep
-    dropped_scans: int = 0  # sweep scans left out for want of a tilt reading
+    # Sweep scans left out, by reason ("no tilt reading", "out of order"); summary.json counts them.
+    skipped_scans: dict[str, int] = field(default_factory=dict)
+
+    def skip(self, reason: str) -> None:
+        self.skipped_scans[reason] = self.skipped_scans.get(reason, 0) + 1
 
 
 def _odom_xytheta(msg) -> np.ndarray:
@@ -90,6 +94,9 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
         msg = lazy.get()
         if topic == topics.PHASE:
             event = json.loads(msg.data)
+            if cycle is not None and event["cycle"] < cycle.index:
+                raise RecordingError(f"{rec.path}: {topics.PHASE} at {t:.6f} s announces cycle {event['cycle']} after "
+                                     f"cycle {cycle.index}; expected cycle numbers that never go back")
             if event["event"] == "start":
                 if cycle is None or event["cycle"] != cycle.index:
                     cycle = Cycle(event["cycle"])
@@ -121,10 +128,15 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
         elif topic == topics.scan(lead) and phase == "lead_3d_scan":
             tilt_stamp, angle = tilt[lead]
             scan = scan_from_msg(msg, angle)
+            if cycle.sweep and scan.stamp <= cycle.sweep[-1].stamp:
+                log.warning("cycle %d: %s stamped %.6f s, not after the previous scan's %.6f s; left out",
+                            cycle.index, topics.scan(lead), scan.stamp, cycle.sweep[-1].stamp)
+                cycle.skip("out of order")
+                continue
             if abs(tilt_stamp - scan.stamp) > TILT_MATCH:
                 # Without its own servo angle a sweep scan would be placed at the wrong tilt.
                 log.warning("cycle %d: lead scan at %.3f has no tilt reading; left out", cycle.index, scan.stamp)
-                cycle.dropped_scans += 1
+                cycle.skip("no tilt reading")
                 continue
             if not cycle.sweep:
                 cycle.stamp = scan.stamp

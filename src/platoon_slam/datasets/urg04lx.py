@@ -65,3 +65,17 @@ def read(path: Path | str) -> UrgLog:
     step = 2 * np.pi / 1024
     angles = (np.arange(BEAMS) - (BEAMS - 1) / 2) * step
     return UrgLog(data[:, 0] * 1e-6, data[:, 2:4], ranges, angles)
+
+
+def wheel_odometry(encoders: np.ndarray, wheel_radius: float, half_axle: float,
+                   ticks_per_revolution: float) -> np.ndarray:
+    """(N, 3) poses [x, y, theta] integrated from (N, 2) cumulative left and right ticks, the
+    first at the origin (midpoint rule: each step moves along the mean of its two headings)."""
+    metres = np.diff(np.asarray(encoders, float), axis=0) * (2 * np.pi * wheel_radius / ticks_per_revolution)
+    forward = metres.mean(axis=1)
+    turn = (metres[:, 1] - metres[:, 0]) / (2 * half_axle)
+    theta = np.concatenate([[0.0], np.cumsum(turn)])
+    heading = theta[:-1] + turn / 2
+    x = np.concatenate([[0.0], np.cumsum(forward * np.cos(heading))])
+    y = np.concatenate([[0.0], np.cumsum(forward * np.sin(heading))])
+    return np.column_stack([x, y, theta])

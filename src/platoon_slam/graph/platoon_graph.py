@@ -21,10 +21,16 @@ from ..config import GraphConfig, ICPConfig
 from ..geometry import se2
 from ..platoon.error_model import panel_sigmas
 from ..registration.icp2d import icp2d
+from .pose_graph import to_pose_graph
 from .solver import levenberg_marquardt
 
 log = logging.getLogger(__name__)
 L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))  # lead, follower at cycle t
+
+
+def vertex_ids(cycles: int) -> dict[int, int]:
+    """The platoon graph's keys as g2o vertex ids: the lead at cycle t is 2t, the follower 2t + 1."""
+    return {key: 2 * t + robot for t in range(cycles) for robot, key in enumerate((L(t), F(t)))}
 CLOSURE_SPACING = 3  # after an accepted loop closure, the next candidate at least this many cycles on
 
 
@@ -48,10 +54,11 @@ class LoopClosure:
 
 
 def optimize_cycles(cycles: list, cfg: GraphConfig,
-                    icp_cfg: ICPConfig = ICPConfig()) -> tuple[list[LoopClosure], np.ndarray]:
+                    icp_cfg: ICPConfig = ICPConfig()) -> tuple[list[LoopClosure], np.ndarray, object]:
     """Replace each cycle's lead and follower poses by the graph's optimum (in place); with
     loop closure, optimise, look for closures near the optimum, and optimise again. Returns
-    the loop closures and the (2,2) covariance of the last lead position (world axes)."""
+    the loop closures, the (2,2) covariance of the last lead position (world axes) and the
+    solved graph as a g2o pose graph (vertex_ids)."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
 
     def panel_noise(T_follower_lead):
@@ -99,7 +106,8 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
     last = len(cycles) - 1
     body = end_covariance(graph, result, L(last))
     R = cycles[last].T_world_lead[:2, :2]
-    return closures, None if body is None else R @ body[:2, :2] @ R.T  # tangent: [x, y, theta]
+    solved = to_pose_graph(graph, result, vertex_ids(len(cycles)))
+    return closures, None if body is None else R @ body[:2, :2] @ R.T, solved  # tangent: [x, y, theta]
 
 
 def odometry_noise(distance: float, turn: float, fraction: float, floor_m: float, floor_rad: float):

@@ -28,7 +28,8 @@ from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
 from .platoon_graph import (CLOSURE_SPACING, F, L, LoopClosure, close_loops, closures_along, end_covariance,
                             lazy_uncertainty, nearest_earlier, optimize, robust_noise, uncertainty,
-                            verify_slice_closure)
+                            verify_slice_closure, vertex_ids)
+from .pose_graph import to_pose_graph
 
 log = logging.getLogger(__name__)
 BIAS = {"lead": gtsam.symbol("b", 0), "follower": gtsam.symbol("b", 1)}  # each robot's IMU
@@ -198,9 +199,10 @@ class OnlineGraph3D:
 
 
 def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
-                       icp_cfg: ICPConfig = ICPConfig()) -> tuple[list[LoopClosure], np.ndarray]:
+                       icp_cfg: ICPConfig = ICPConfig()) -> tuple[list[LoopClosure], np.ndarray, object]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place).
-    Returns the loop closures and the (3,3) covariance of the last lead position (world axes)."""
+    Returns the loop closures, the (3,3) covariance of the last lead position (world axes) and
+    the solved pose-to-pose factors as a g2o pose graph (IMU and level factors left out)."""
     graph, values = build_graph(cycles, cfg)
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
@@ -214,7 +216,8 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
     last = len(cycles) - 1
     R = result.atPose3(L(last)).rotation().matrix()
     body = end_covariance(graph, result, L(last))
-    return closures, None if body is None else R @ body[3:, 3:] @ R.T  # tangent: [rot, trans]
+    solved = to_pose_graph(graph, result, vertex_ids(len(cycles)))
+    return closures, None if body is None else R @ body[3:, 3:] @ R.T, solved  # tangent: [rot, trans]
 
 
 def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:

@@ -20,7 +20,7 @@ from typing import Literal
 import gtsam
 import numpy as np
 
-from ..datasets.g2o import PoseGraph, chain_odometry
+from ..datasets.g2o import Edge2D, Edge3D, PoseGraph, PoseGraph2D, PoseGraph3D, chain_odometry
 from ..errors import PlatoonSlamError
 from ..geometry import rotations, se2, se3
 
@@ -87,6 +87,36 @@ def build(graph: PoseGraph, weights: Weights = "file") -> gtsam.NonlinearFactorG
         else:
             factors.add(gtsam.BetweenFactorPose3(e.i, e.j, gtsam.Pose3(e.measurement), noise))
     return factors
+
+
+def to_pose_graph(factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, ids: dict[int, int]) -> PoseGraph:
+    """The between factors of a GTSAM graph as a g2o pose graph with ``values`` as its
+    vertices (``ids``: GTSAM key -> vertex id), the inverse of ``build``. A robust kernel is
+    dropped (g2o keeps it outside the file); other factors (priors, IMU, custom) are counted in
+    ``skipped`` by type."""
+    edges, skipped, dim = [], {}, None
+    for i in range(factors.size()):
+        f = factors.at(i)
+        kind = type(f).__name__
+        if kind not in ("BetweenFactorPose2", "BetweenFactorPose3"):
+            skipped[kind] = skipped.get(kind, 0) + 1
+            continue
+        dim = 2 if kind.endswith("2") else 3
+        noise = f.noiseModel()
+        noise = noise.noise() if isinstance(noise, gtsam.noiseModel.Robust) else noise
+        info = noise.R().T @ noise.R()
+        a, b = (ids[k] for k in f.keys())
+        if dim == 2:
+            m = f.measured()
+            edges.append(Edge2D(a, b, np.array([m.x(), m.y(), m.theta()]), info))
+        else:
+            order = [3, 4, 5, 0, 1, 2]  # GTSAM's [rotation, translation] -> g2o's [translation, q_vec]
+            inverse_half = np.linalg.inv(HALF_ANGLE)
+            edges.append(Edge3D(a, b, f.measured().matrix(), inverse_half @ info[np.ix_(order, order)] @ inverse_half))
+    if dim is None:
+        raise PlatoonSlamError("the graph has no pose-to-pose factors to write")
+    poses = {v: _pose(values, k, dim) for k, v in ids.items()}
+    return (PoseGraph2D if dim == 2 else PoseGraph3D)(poses, edges, skipped)
 
 
 def initial_values(graph: PoseGraph, factors: gtsam.NonlinearFactorGraph, start: Start) -> gtsam.Values:

@@ -15,7 +15,8 @@ from .bag_writer import BagRecorder, T, header, pose_msg
 
 
 def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
-    """Trajectories (TUM + PoseStamped MCAP), map (PLY, PCD), resolved config, summary."""
+    """Trajectories (TUM + PoseStamped MCAP), map (PLY, PCD), the graph (g2o), resolved config,
+    summary."""
     out_dir = Path(out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -42,6 +43,10 @@ def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
 
     paths["map_png"] = out_dir / "map_top.png"
     write_png(paths["map_png"], top_view(result.cloud, {r: p[:, :3, 3] for r, (_, p) in trajectories.items()}))
+    if result.pose_graph is not None:  # the graph method's solved pose graph, for g2o's own tools
+        from ..datasets import g2o
+
+        paths["graph_g2o"] = g2o.write(out_dir / "graph.g2o", result.pose_graph, result.pose_graph.poses)
     paths["config"] = out_dir / "config.yaml"
     paths["config"].write_text(cfgmod.dump(cfg))
     paths["summary"] = out_dir / "summary.json"
@@ -53,6 +58,14 @@ def mapping_config(out_dir: Path | str) -> "cfgmod.MappingConfig":
     """The configuration a map in ``out_dir`` was made with (its config.yaml), else the default."""
     path = Path(out_dir) / "config.yaml"
     return cfgmod.validate_mapping(cfgmod.read_yaml(path), str(path)) if path.is_file() else cfgmod.MappingConfig()
+
+
+def _count_skipped(cycles) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for c in cycles:
+        for reason, n in c.skipped_scans.items():
+            counts[reason] = counts.get(reason, 0) + n
+    return counts
 
 
 def summary(result) -> dict:
@@ -67,6 +80,7 @@ def summary(result) -> dict:
         "panel_found_step1": int(sum(c.panel_1 for c in cycles[1:])),
         "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
         "panel_refused_by_gyro": int(sum(c.panels_refused for c in cycles)),
+        "sweep_scans_skipped": _count_skipped(cycles),
         "dof": result.config.graph.dof if result.config.method == "graph" else 3,
         "icp_used": int(sum(c.icp_used for c in cycles)),  # 2D slice ICP
         "registration3d_used": int(sum(c.reg3d_used for c in cycles)),  # 6-DoF graph

@@ -1,0 +1,100 @@
+"""The single-robot 2D mode on the two BreezySLAM / CoreSLAM URG-04LX logs (issue 6). They have
+no ground truth, so the figure is loop consistency where the path returns: for every pair of
+scans at least 30 s apart whose mapped poses (ours, full mode) are within 1 m and 60 degrees,
+the fraction of the later scan's points within 0.1 m of the earlier scan's, both placed by the
+trajectory being assessed. The same pairs score wheel odometry alone, ICP alone and ours.
+
+    python benchmarks/bench_urg.py [--data ../shared/data/urg04lx] [--images docs/images]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "urg04lx"
+GATE_M, APART_S, NEAR_M, NEAR_DEG = 0.1, 30.0, 1.0, 60.0
+
+
+def revisits(poses: np.ndarray, stamps: np.ndarray) -> list[tuple[int, int]]:
+    heading = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
+    pairs = []
+    for k in range(len(poses)):
+        earlier = np.nonzero(stamps <= stamps[k] - APART_S)[0]
+        near = np.linalg.norm(poses[earlier, :2, 2] - poses[k, :2, 2], axis=1) < NEAR_M
+        turn = np.degrees(np.abs(np.angle(np.exp(1j * (heading[earlier] - heading[k])))))
+        pairs += [(int(j), k) for j in earlier[near & (turn < NEAR_DEG)]]
+    return pairs
+
+
+def consistency(scans: list, poses: np.ndarray, pairs: list[tuple[int, int]]) -> float:
+    from scipy.spatial import cKDTree
+
+    from platoon_slam.geometry import se2
+
+    matched = total = 0
+    for j, k in pairs:
+        later = se2.transform_points(se2.inverse(poses[j]) @ poses[k], scans[k])
+        d, _ = cKDTree(scans[j]).query(later, distance_upper_bound=GATE_M)
+        matched, total = matched + int(np.isfinite(d).sum()), total + len(d)
+    return matched / max(total, 1)
+
+
+def main() -> None:
+    from platoon_slam.geometry import se2
+    from platoon_slam.single_robot import map_scans, read_log
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("logs", nargs="*", default=["exp1", "exp2"])
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--images", type=Path, help="write each log's map beside its wheel-odometry map here")
+    args = parser.parse_args()
+    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print("| log | poses | points within 0.1 m on revisits | path (m) | end gap to start (m) | closures accepted / candidates | seconds |")
+    print("|---|---|---:|---:|---:|---|---:|")
+    for name in args.logs:
+        scan_log = read_log(args.data / f"{name}.dat")
+        ours = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps)
+        icp_only = map_scans(scan_log.scans, [None] * len(scan_log.scans), scan_log.stamps)
+        wheels = np.array([se2.from_xytheta(*p) for p in scan_log.odometry])
+        pairs = revisits(ours.poses, scan_log.stamps)
+        print(f"{name}: {len(scan_log.scans)} scans, {len(pairs)} revisit pairs")
+        for label, poses, result in (("wheel odometry", wheels, None), ("ICP alone", icp_only.poses, icp_only),
+                                     ("ours (odometry + ICP + loop closures)", ours.poses, ours)):
+            path = float(np.linalg.norm(np.diff(poses[:, :2, 2], axis=0), axis=1).sum())
+            gap = float(np.linalg.norm(poses[-1, :2, 2] - poses[0, :2, 2]))
+            closures = "-" if result is None else f"{sum(c.accepted for c in result.closures)} / {len(result.closures)}"
+            seconds = "-" if result is None else f"{result.seconds:.0f}"
+            print(f"| {name} | {label} | {consistency(scan_log.scans, poses, pairs):.1%} | {path:.1f} | {gap:.2f} | {closures} | {seconds} |",
+                  flush=True)
+        if args.images:
+            _image(args.images / f"urg04lx_{name}.png", name, scan_log.scans, wheels, ours.poses)
+
+
+def _image(path: Path, name: str, scans: list, wheels: np.ndarray, ours: np.ndarray) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from platoon_slam import figures
+    from platoon_slam.geometry import se2
+    from platoon_slam.mapping.point_map import voxel_downsample
+
+    figures.style()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6))
+    for ax, poses, title in zip(axes, (wheels, ours), ("wheel odometry (BreezySLAM's geometry)", "ours")):
+        cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
+                                            for T, s in zip(poses, scans)]), 0.05)
+        figures.top_view(ax, cloud, {"robot": np.column_stack([poses[:, :2, 2], np.zeros(len(poses))])}, f"{name}: {title}")
+    figures.save(fig, path)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
