@@ -80,6 +80,8 @@ def test_outputs_are_readable(results, tmp_path):
     result, report = results["platoon-icp"]
     folder = tmp_path / "out"
     paths = write_outputs(result, folder)
+    assert all(p.resolve().parent == folder.resolve() for p in paths.values())
+    assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p in paths.values())  # no partial files left
     stamps, poses = tum.read(paths["lead_tum"])
     assert len(stamps) == len(result.cycles)
     np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-9)  # the map frame is the lead's start

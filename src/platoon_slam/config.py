@@ -493,6 +493,9 @@ class WheelOdometryConfig(Section):
     laser_offset_m: float = 0.145  # the laser ahead of the wheel axle's centre
 
 
+RobotName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+
 class ScanMappingConfig(Section):
     """The single-robot 2D mode (CARMEN and URG-04LX logs; single_robot.py): wheel odometry is
     the prior between consecutive scans in place of the panel, then the same ICP, loop closure
@@ -515,8 +518,10 @@ class MappingConfig(Section):
     """How a recording is mapped; robot names and mounting default to the simulator's."""
 
     method: Literal["odometry", "platoon", "platoon-icp", "graph"] = "graph"
-    lead: str = "lead"
-    follower: str = "follower"
+    # Robot names become topic and file names (lead.tum): letters, digits, _ and - only, so a
+    # configuration from elsewhere cannot point an output outside the output folder.
+    lead: RobotName = "lead"
+    follower: RobotName = "follower"
     platform: PlatformConfig = Field(default_factory=PlatformConfig)
     panel: PanelConfig = Field(default_factory=PanelConfig)
     detector: PanelDetectorConfig = Field(default_factory=PanelDetectorConfig)

@@ -13,6 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .io import atomic  # noqa: E402
+
 COLOURS = {"lead": "#d6402a", "follower": "#2b73d6", "truth": "#222222"}
 METHOD_COLOURS = {"odometry": "#999999", "platoon": "#e08a1e", "platoon-icp": "#2b73d6", "graph": "#1f9e55"}
 MAX_POINTS = 60_000  # drawn per panel: enough to show walls, fast to draw
@@ -28,8 +30,9 @@ def save(fig, path: Path) -> Path:
     """``path``.png and ``path``.svg; returns the PNG."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path.with_suffix(".png"), bbox_inches="tight")
-    fig.savefig(path.with_suffix(".svg"), bbox_inches="tight")
+    for suffix in (".png", ".svg"):
+        with atomic.replacing(path.with_suffix(suffix)) as tmp:
+            fig.savefig(tmp, bbox_inches="tight")
     plt.close(fig)
     return path.with_suffix(".png")
 

@@ -151,11 +151,16 @@ class ScanLog:
 
 def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[ScanLog]:
     """The scans of a CARMEN or URG-04LX log, recognised by content; None if it is neither."""
+    from pathlib import Path
+
     from .datasets import carmen, urg04lx
+    from .errors import RecordingError
 
     def near(points: np.ndarray) -> np.ndarray:
         return points[np.linalg.norm(points, axis=1) < cfg.max_range]
 
+    if not Path(path).is_file():
+        raise RecordingError(f"{path}: no such file")
     if carmen.is_carmen(path):
         data = carmen.read(path)
         poses = [s.pose for s in data.scans]
@@ -177,7 +182,7 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot")
     import json
     from pathlib import Path
 
-    from .io import pointcloud, tum
+    from .io import atomic, pointcloud, tum
     from .io.png import write_png
     from .mapping.render import top_view
 
@@ -193,7 +198,7 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot")
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
     path_xyz = np.column_stack([result.poses[:, :2, 2], np.zeros(len(result.poses))])
     write_png(paths["map_png"], top_view(result.cloud, {robot: path_xyz}))
-    paths["summary"].write_text(json.dumps(summary(result, scan_log), indent=2) + "\n")
+    atomic.write_text(paths["summary"], json.dumps(summary(result, scan_log), indent=2) + "\n")
     return paths
 
 

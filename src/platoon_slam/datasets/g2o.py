@@ -18,6 +18,7 @@ from typing import Union
 import numpy as np
 
 from ..errors import RecordingError
+from ..io import atomic
 from ..geometry import rotations, se2, se3
 
 log = logging.getLogger(__name__)
@@ -181,5 +182,5 @@ def write(path: Path | str, graph: PoseGraph, poses: dict[int, np.ndarray]) -> P
             out.append(f"EDGE_SE2 {e.i} {e.j} " + " ".join(f"{v:.9g}" for v in e.measurement) + " " + _upper(e.information))
         else:
             out.append(f"EDGE_SE3:QUAT {e.i} {e.j} {_format_pose3(e.measurement)} {_upper(e.information)}")
-    path.write_text("\n".join(out) + "\n")
+    atomic.write_text(path, "\n".join(out) + "\n")
     return path

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import mounts, topics
+from ..io import atomic
 from ..config import MappingConfig
 from ..datasets import Recording
 from ..datasets.cycles import read_cycles
@@ -90,7 +91,7 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
                                          "reference_m": reference, "error_vs_reference_m": mapped - reference}
         elif world is not None:
             report["world"] = {"name": world.name, "centreline_m": world.length}
-    (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n")
+    atomic.write_text(out_dir / "evaluation.json", json.dumps(report, indent=2) + "\n")
     return report
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from ..errors import PlatoonSlamError
+from ..io import atomic
 
 log = logging.getLogger(__name__)
 # Experiment name -> module in this package, in the paper's order.
@@ -130,7 +131,7 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
              "configuration": {"simulation": simulation(module, done[0], overrides), "overrides": overrides,
                                "mapping": mapping, "methods": getattr(module, "METHODS", {})},
              "results": [results[s] for s in done]}
-    (folder / RESULTS).write_text(json.dumps(saved, indent=2) + "\n")
+    atomic.write_text(folder / RESULTS, json.dumps(saved, indent=2) + "\n")
     if on_stage is not None:
         on_stage("writing the report")
     report = write_report(folder)

@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Union
 
+from ..io import atomic
+
 
 @dataclass
 class Heading:
@@ -95,8 +97,8 @@ class Document:
     def write(self, folder: Path, stem: str = "report") -> tuple[Path, Path]:
         folder = Path(folder)
         md, page = folder / f"{stem}.md", folder / f"{stem}.html"
-        md.write_text(self.markdown(folder), encoding="utf-8")
-        page.write_text(self.html(), encoding="utf-8")
+        atomic.write_text(md, self.markdown(folder))
+        atomic.write_text(page, self.html())
         return md, page
 
 

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from .. import figures
+from ..io import atomic
 from .document import Document, Figure, Heading, Paragraph, Table
 
 TITLE = "The sand pit: the panel measurement's error"
@@ -36,8 +37,9 @@ def run_seed(seed: int, recording, folder: Path, mapping: dict, sim: dict) -> di
 
     rows = sand_pit_errors(validate(sim), PLACEMENTS, seed, MappingConfig.model_validate(mapping))
     folder.mkdir(parents=True, exist_ok=True)
-    np.savetxt(folder / "errors.csv", rows, delimiter=",", fmt="%.6f",
-               header="separation_m,abs_relative_heading_rad,position_error_m,heading_error_rad", comments="")
+    with atomic.replacing(folder / "errors.csv") as tmp:
+        np.savetxt(tmp, rows, delimiter=",", fmt="%.6f",
+                   header="separation_m,abs_relative_heading_rad,position_error_m,heading_error_rad", comments="")
     return {"rows": rows.tolist(), **region_errors(rows)}
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PlatoonSlamError
+from . import atomic
 from ..geometry import rotations
 from . import occupancy as occupancy_io
 from .bag_writer import BagRecorder, T, header, pose_msg
@@ -35,7 +36,8 @@ def write_las(path: Path | str, points: np.ndarray) -> Path:
     las.header.offsets = np.floor(points.min(axis=0)) if len(points) else [0.0, 0.0, 0.0]
     las.x, las.y, las.z = points[:, 0], points[:, 1], points[:, 2]
     try:
-        las.write(str(path))  # .laz compressed through lazrs
+        with atomic.replacing(path) as tmp:
+            las.write(str(tmp))  # .laz compressed through lazrs
     except (OSError, laspy.errors.LaspyException) as err:
         raise PlatoonSlamError(f"{path}: cannot write LAS ({err})") from None
     return path
@@ -46,15 +48,16 @@ def write_ply_ascii(path: Path | str, points: np.ndarray) -> Path:
     header_text = (f"ply\nformat ascii 1.0\ncomment platoon-slam map\nelement vertex {len(points)}\n"
                    "property float x\nproperty float y\nproperty float z\nend_header\n")
     rows = "\n".join(f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in points)
-    path.write_text(header_text + rows + ("\n" if len(points) else ""))
+    atomic.write_text(path, header_text + rows + ("\n" if len(points) else ""))
     return path
 
 
 def write_kitti(path: Path | str, stamps: np.ndarray, poses: np.ndarray) -> tuple[Path, Path]:
     path = Path(path)
-    np.savetxt(path, poses[:, :3, :4].reshape(len(poses), 12), fmt="%.9e")
     times = path.with_name(path.name + ".times")
-    np.savetxt(times, stamps, fmt="%.6f")
+    with atomic.replacing(path) as tmp, atomic.replacing(times) as tmp_times:
+        np.savetxt(tmp, poses[:, :3, :4].reshape(len(poses), 12), fmt="%.9e")
+        np.savetxt(tmp_times, stamps, fmt="%.6f")
     return path, times
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PlatoonSlamError
+from . import atomic
 
 DEPTH = 16
 FREE, OCCUPIED, INNER = 1, 2, 3
@@ -31,10 +32,10 @@ def write_map_server(stem: Path | str, plan: np.ndarray, origin: np.ndarray, res
     pgm, yaml_path = stem.with_suffix(".pgm"), stem.with_suffix(".yaml")
     height, width = plan.shape
     try:
-        pgm.write_bytes(f"P5\n# platoon-slam floor plan\n{width} {height}\n255\n".encode() + image[::-1].tobytes())
-        yaml_path.write_text(f"image: {pgm.name}\nresolution: {resolution:.6f}\n"
-                             f"origin: [{origin[0]:.6f}, {origin[1]:.6f}, 0.0]\nnegate: 0\n"
-                             "occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")
+        atomic.write_bytes(pgm, f"P5\n# platoon-slam floor plan\n{width} {height}\n255\n".encode() + image[::-1].tobytes())
+        atomic.write_text(yaml_path, f"image: {pgm.name}\nresolution: {resolution:.6f}\n"
+                          f"origin: [{origin[0]:.6f}, {origin[1]:.6f}, 0.0]\nnegate: 0\n"
+                          "occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")
     except OSError as err:
         raise PlatoonSlamError(f"{stem}: cannot write the occupancy grid ({err.strerror})") from None
     return pgm, yaml_path
@@ -105,7 +106,7 @@ def write_octomap(path: Path | str, occupied: np.ndarray, free: np.ndarray, reso
     data = np.empty(2 * len(words), np.uint8)
     data[0::2], data[1::2] = words & 0xFF, words >> 8
     try:
-        path.write_bytes(header.encode() + data.tobytes())
+        atomic.write_bytes(path, header.encode() + data.tobytes())
     except OSError as err:
         raise PlatoonSlamError(f"{path}: cannot write the octree ({err.strerror})") from None
     return path

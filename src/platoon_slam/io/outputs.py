@@ -10,7 +10,7 @@ import numpy as np
 from .. import config as cfgmod
 from ..errors import PlatoonSlamError
 from ..geometry import rotations
-from . import pointcloud, tum
+from . import atomic, pointcloud, tum
 from .bag_writer import BagRecorder, T, header, pose_msg
 
 
@@ -48,9 +48,9 @@ def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
 
         paths["graph_g2o"] = g2o.write(out_dir / "graph.g2o", result.pose_graph, result.pose_graph.poses)
     paths["config"] = out_dir / "config.yaml"
-    paths["config"].write_text(cfgmod.dump(cfg))
+    atomic.write_text(paths["config"], cfgmod.dump(cfg))
     paths["summary"] = out_dir / "summary.json"
-    paths["summary"].write_text(json.dumps(summary(result), indent=2) + "\n")
+    atomic.write_text(paths["summary"], json.dumps(summary(result), indent=2) + "\n")
     return paths
 
 
@@ -140,10 +140,12 @@ def write_mesh_outputs(map_dir: Path | str) -> dict[str, Path]:
     paths = {}
     for ext in ("ply", "obj", "stl"):
         paths[f"mesh_{ext}"] = map_dir / f"mesh.{ext}"
-        mesh.export(paths[f"mesh_{ext}"])
+        with atomic.replacing(paths[f"mesh_{ext}"]) as tmp:
+            mesh.export(tmp)
     profile = cross_sections(vertices, faces, lead[:, :3, 3] + [0.0, 0.0, 0.5])  # inside, above the floor
     paths["sections_csv"] = map_dir / "cross_sections.csv"
-    np.savetxt(paths["sections_csv"], profile, delimiter=",", fmt="%.3f", header="distance_m,width_m,height_m", comments="")
+    with atomic.replacing(paths["sections_csv"]) as tmp:
+        np.savetxt(tmp, profile, delimiter=",", fmt="%.3f", header="distance_m,width_m,height_m", comments="")
     from .. import figures
 
     figures.style()

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PlatoonSlamError
+from . import atomic
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
@@ -23,6 +24,6 @@ def write_png(path: Path | str, rgb: np.ndarray) -> None:
     data = (b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
             + _chunk(b"IDAT", zlib.compress(raw, 6)) + _chunk(b"IEND", b""))
     try:
-        Path(path).write_bytes(data)
+        atomic.write_bytes(path, data)
     except OSError as err:
         raise PlatoonSlamError(f"{path}: cannot write image ({err.strerror})") from None

@@ -10,13 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PlatoonSlamError
+from . import atomic
 
 
 def _write_bytes(path: Path, header: str, points: np.ndarray) -> None:
     try:
-        with open(path, "wb") as fh:
-            fh.write(header.encode("ascii"))
-            fh.write(np.ascontiguousarray(points, dtype="<f4").tobytes())
+        atomic.write_bytes(path, header.encode("ascii") + np.ascontiguousarray(points, dtype="<f4").tobytes())
     except OSError as err:
         raise PlatoonSlamError(f"{path}: cannot write point cloud ({err.strerror})") from None
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PlatoonSlamError
+from . import atomic
 from ..geometry import rotations
 
 
@@ -22,7 +23,7 @@ def write(path: Path | str, stamps: np.ndarray, poses: np.ndarray) -> None:
         q = rotations.to_quaternion(rot)
         rows.append(f"{t:.9f} {trans[0]:.6f} {trans[1]:.6f} {trans[2]:.6f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}")
     try:
-        Path(path).write_text("# timestamp tx ty tz qx qy qz qw\n" + "\n".join(rows) + "\n")
+        atomic.write_text(path, "# timestamp tx ty tz qx qy qz qw\n" + "\n".join(rows) + "\n")
     except OSError as err:
         raise PlatoonSlamError(f"{path}: cannot write trajectory ({err.strerror})") from None
 

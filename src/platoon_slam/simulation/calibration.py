@@ -13,6 +13,7 @@ import numpy as np
 
 from ..config import MappingConfig, PanelErrorModel, SimulationConfig
 from ..geometry import se2
+from ..io import atomic
 from ..io.bag_writer import BagRecorder
 from ..platoon import error_model
 from .simulator import PlatoonSimulator
@@ -87,5 +88,5 @@ def write_model(path: Path, model: PanelErrorModel, made_by: str) -> None:
     """The model as a mapping configuration file (for `platoon-slam map --config`)."""
     import yaml
 
-    path.write_text(f"# panel error model: {made_by}\n"
-                    + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False))
+    atomic.write_text(path, f"# panel error model: {made_by}\n"
+                      + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False))

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import PlatoonSlamError
-from ..io import pointcloud, tum
+from ..io import atomic, pointcloud, tum
 from ..io.outputs import mapping_config
 
 log = logging.getLogger(__name__)
@@ -128,7 +128,7 @@ def write_viewer(map_dir: Path | str, out: Optional[Path | str] = None, point_bu
         mesh = (np.asarray(loaded.vertices), np.asarray(loaded.faces))
     html = render_page(page_data(map_dir, point_budget, mesh), title or f"platoon-slam map: {map_dir.resolve().name}")
     try:
-        out.write_text(html, encoding="utf-8")
+        atomic.write_text(out, html)
     except OSError as err:
         raise PlatoonSlamError(f"{out}: cannot write the viewer page ({err.strerror})") from None
     return out

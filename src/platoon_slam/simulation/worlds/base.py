@@ -11,6 +11,7 @@ import numpy as np
 import trimesh
 
 from ...errors import WorldError
+from ...io import atomic
 from ..raycast import RayCaster
 
 
@@ -78,12 +79,13 @@ class World:
                 "centreline": out_dir / "centreline.csv",
                 "summary": out_dir / "world.json",
             }
-            self.mesh.export(paths["mesh"])
-            np.savetxt(paths["centreline"], self.centreline, delimiter=",", fmt="%.4f",
-                       header="x_m,y_m,z_m", comments="")
+            with atomic.replacing(paths["mesh"]) as tmp:
+                self.mesh.export(tmp)
+            with atomic.replacing(paths["centreline"]) as tmp:
+                np.savetxt(tmp, self.centreline, delimiter=",", fmt="%.4f", header="x_m,y_m,z_m", comments="")
             summary = {"name": self.name, "spec": self.spec, "length_m": self.length,
                        "closed": self.closed, **self.facts}
-            paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
+            atomic.write_text(paths["summary"], json.dumps(summary, indent=2) + "\n")
         except OSError as err:
             raise WorldError(f"{out_dir}: cannot write the world export ({err.strerror})") from None
         return paths
