@@ -37,6 +37,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--local-map-scans", type=int, help="override single_robot.local_map_scans")
     parser.add_argument("--loop-max-rmse", type=float, help="override single_robot.graph.loop_max_rmse (m)")
+    parser.add_argument("--calibrate", action="store_true", help="scale ODOM onto ICP's steps first (as for URG encoder ticks)")
     args = parser.parse_args()
     from platoon_slam.config import ScanMappingConfig
 
@@ -45,7 +46,7 @@ def main() -> None:
         cfg = cfg.model_copy(update={"local_map_scans": args.local_map_scans})
     if args.loop_max_rmse is not None:
         cfg = cfg.model_copy(update={"graph": cfg.graph.model_copy(update={"loop_max_rmse": args.loop_max_rmse})})
-    print(f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse}, calibrate_odometry {cfg.calibrate_odometry}")
+    print(f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse}, odometry scaled onto ICP: {args.calibrate}")
     print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     print("| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | scans, ICP used, closures accepted/candidates, seconds |")
     print("|---|---|---:|---:|---:|---|")
@@ -53,7 +54,7 @@ def main() -> None:
         scan_log = read_log(args.data / f"{name}-corrected.log.gz")
         ref = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
         odom = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
-        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg)
+        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, calibrate=args.calibrate)
         accepted = sum(c.accepted for c in result.closures)
         print(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
         print(_row(name, "ours (odometry + ICP + loop closures)", se3.from_se2(result.poses), ref,

@@ -59,7 +59,7 @@ def main() -> None:
     print("|---|---|---:|---:|---:|---|---:|")
     for name in args.logs:
         scan_log = read_log(args.data / f"{name}.dat")
-        ours = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps)
+        ours = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, calibrate=True)
         icp_only = map_scans(scan_log.scans, [None] * len(scan_log.scans), scan_log.stamps)
         wheels = np.array([se2.from_xytheta(*p) for p in scan_log.odometry])
         pairs = revisits(ours.poses, scan_log.stamps)

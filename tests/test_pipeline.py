@@ -395,3 +395,21 @@ def test_a_ros1_bag_with_its_own_topic_names_maps_with_only_a_topic_map(tube, re
     wrong = {**RENAMED, "/lead/scan": "/husky1/scan"}
     with pytest.raises(RecordingError, match=r"the topic map names /husky1/scan \(as /lead/scan\), which is not in"):
         map_recording(bag, MappingConfig(topics=wrong))
+
+
+def test_the_same_recording_and_configuration_give_the_same_files_bit_for_bit(tube, tmp_path):
+    # The graph method registers sweeps on background threads and reads in a child process:
+    # neither may change a single byte. Only summary.json's timings differ between runs.
+    runs = []
+    for k in range(2):
+        folder = tmp_path / f"run{k}"
+        write_outputs(map_recording(tube, MappingConfig()), folder)
+        summary_json = json.loads((folder / "summary.json").read_text())
+        timings = [key for key in summary_json if key.startswith("seconds")]
+        assert timings, "summary.json has timings to leave out"
+        runs.append(({p.name: p.read_bytes() for p in folder.iterdir() if p.name != "summary.json"},
+                     {key: v for key, v in summary_json.items() if key not in timings}))
+    assert runs[0][0].keys() == runs[1][0].keys() and len(runs[0][0]) >= 8
+    for name in runs[0][0]:
+        assert runs[0][0][name] == runs[1][0][name], name
+    assert runs[0][1] == runs[1][1]

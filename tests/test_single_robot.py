@@ -91,7 +91,7 @@ def test_a_synthetic_carmen_log_is_read_as_written(tmp_path):
 def test_single_robot_mode_maps_the_room_far_better_than_its_odometry(tmp_path):
     truth = _write_log(tmp_path / "room.log.gz", np.random.default_rng(1))
     scan_log = read_log(tmp_path / "room.log.gz")
-    result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps)
+    result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, calibrate=True)
     gt = se3.from_se2(np.array([se2.from_xytheta(*p) for p in truth]))
     odometry = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
     ours, theirs = metrics.ate_rmse(se3.from_se2(result.poses), gt), metrics.ate_rmse(odometry, gt)
@@ -130,7 +130,7 @@ def test_truncated_gzip_log_is_an_error_not_a_short_map(tmp_path):
     _write_log(tmp_path / "room.log.gz", np.random.default_rng(3))
     data = (tmp_path / "room.log.gz").read_bytes()
     (tmp_path / "cut.log.gz").write_bytes(data[: len(data) // 2])
-    with pytest.raises(RecordingError, match="cut.log.gz: not a CARMEN text log, or a truncated gzip"):
+    with pytest.raises(RecordingError, match="cut.log.gz: not a CARMEN text log, or a truncated or damaged gzip"):
         carmen.read(tmp_path / "cut.log.gz")
 
 

@@ -266,7 +266,8 @@ def _map_single_robot(scan_log, out: Path, cfg) -> None:
         def on_scan(k: int) -> None:  # then the loop-closure passes, which take longer on big logs
             progress.update(task, completed=k + 1, description="closing loops" if k == len(scan_log.scans) - 1 else None)
 
-        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, on_scan=on_scan)
+        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, on_scan=on_scan,
+                           calibrate=scan_log.nominal_odometry)
     paths = write_outputs(result, scan_log, out)
     s = summary(result, scan_log)
     table = Table(title=f"map of {scan_log.path} ({scan_log.kind}, single robot)", show_header=False)

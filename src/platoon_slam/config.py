@@ -507,7 +507,10 @@ class ScanMappingConfig(Section):
     odometry_sigma_fraction: Positive = 0.1  # of the step's length, per axis
     odometry_sigma_m: Positive = 0.05  # ... at least
     odometry_sigma_deg: Positive = 3.0  # per step, plus 10 % of the turn
-    calibrate_odometry: bool = True  # scale odometry's steps onto ICP's (single_robot.odometry_scale)
+    # Scale odometry made from encoder ticks through a nominal geometry (URG-04LX logs) onto
+    # ICP's steps (single_robot.odometry_scale). Not CARMEN's ODOM, which its robot calibrated:
+    # there it moved ATE by -8 % to +8 % on four logs, RPE over 10 m up to +60 % (aces).
+    calibrate_odometry: bool = True
     loop_passes: Annotated[int, Field(ge=0)] = 3  # search, close, optimise, search again
     max_range: Positive = 40.0  # longer returns are too sparse to register (m)
     map_voxel: Positive = 0.05
@@ -589,10 +592,10 @@ def load(path: Path) -> SimulationConfig:
 
 def read_yaml(path: Path) -> dict:
     """The raw mapping of a YAML configuration file (validated by the caller)."""
+    from .io.text import read_text
+
     try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read configuration ({err.strerror})") from None
+        data = yaml.safe_load(read_text(path, "configuration", ConfigError)) or {}
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML ({err})") from None
     if not isinstance(data, dict):

@@ -77,9 +77,10 @@ def _scaled(delta: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
 
 def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], stamps: np.ndarray,
               cfg: ScanMappingConfig = ScanMappingConfig(),
-              on_scan: Callable[[int], None] = lambda k: None) -> ScanMap:
+              on_scan: Callable[[int], None] = lambda k: None, calibrate: bool = False) -> ScanMap:
     """``scans``: points (N_k, 2) in the robot frame; ``odometry``: each scan's wheel-odometry
-    pose [x, y, theta] (None where the log has none: the step is then ICP's alone)."""
+    pose [x, y, theta] (None where the log has none: the step is then ICP's alone);
+    ``calibrate``: scale the odometry onto ICP first (ScanLog.nominal_odometry)."""
     started = time.perf_counter()
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     first = se2.from_xytheta(*odometry[0]) if odometry[0] is not None else np.eye(3)
@@ -109,7 +110,7 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
         poses.append(poses[-1] @ (res.T if used else delta))
         values.insert(X(k), pg._pose(poses[-1]))
         on_scan(k)
-    scale = odometry_scale(odometry_steps, icp_steps) if cfg.calibrate_odometry else (1.0, 1.0)
+    scale = odometry_scale(odometry_steps, icp_steps) if calibrate and cfg.calibrate_odometry else (1.0, 1.0)
     log.info("odometry scaled by %.3f forward, %.3f turning to agree with ICP", *scale)
     for k, delta in enumerate(odometry_steps, start=1):
         if delta is not None:
@@ -147,6 +148,7 @@ class ScanLog:
     odometry: list  # [x, y, theta] or None per scan
     stamps: np.ndarray
     reference: Optional[np.ndarray] = None  # (N, 3) poses the log gives (CARMEN's corrected logs)
+    nominal_odometry: bool = False  # odometry from encoder ticks through a spec-sheet geometry
 
 
 def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[ScanLog]:
@@ -172,7 +174,7 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
         scans = [near(np.column_stack([r * np.cos(data.angles) + wheels.laser_offset_m, r * np.sin(data.angles)])[np.isfinite(r)])
                  for r in data.ranges]
         odometry = urg04lx.wheel_odometry(data.encoders, wheels.wheel_radius_m, wheels.half_axle_m, wheels.ticks_per_revolution)
-        return ScanLog(str(path), "URG-04LX", scans, list(odometry), data.stamps)
+        return ScanLog(str(path), "URG-04LX", scans, list(odometry), data.stamps, nominal_odometry=True)
     return None
 
 

@@ -18,6 +18,7 @@ some logs' stamps have six significant digits only).
 from __future__ import annotations
 
 import gzip
+import zlib
 import logging
 import math
 from dataclasses import dataclass, field
@@ -157,8 +158,8 @@ def read(path: Path | str) -> CarmenLog:
                     skipped[tag] = skipped.get(tag, 0) + 1
     except OSError as err:
         raise RecordingError(f"{path}: cannot read CARMEN log ({err.strerror or err})") from None
-    except (UnicodeDecodeError, EOFError, gzip.BadGzipFile) as err:
-        raise RecordingError(f"{path}: not a CARMEN text log, or a truncated gzip ({type(err).__name__})") from None
+    except (UnicodeDecodeError, EOFError, gzip.BadGzipFile, zlib.error) as err:
+        raise RecordingError(f"{path}: not a CARMEN text log, or a truncated or damaged gzip ({type(err).__name__})") from None
     if not scans:
         raise RecordingError(f"{path}: no laser lines ({', '.join(TAGS[:-1])})")
     finite = np.concatenate([s.ranges for s in scans])

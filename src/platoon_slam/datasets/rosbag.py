@@ -169,9 +169,19 @@ class Recording:
         conns = [c for c in self.reader.connections if keep(ours.get(c.topic, c.topic))]
         if not conns:
             return
-        for conn, stamp, raw in self.reader.messages(connections=conns):
+        count, last = 0, None
+        messages = self.reader.messages(connections=conns)
+        while True:
+            try:
+                conn, stamp, raw = next(messages)
+            except StopIteration:
+                return
+            except Exception as err:  # a damaged chunk or record, whatever rosbags calls it
+                after = "at the start" if last is None else f"after {count} messages (the last at {last:.6f} s)"
+                raise RecordingError(f"{self.path}: damaged {after}: {type(err).__name__}: {err}") from None
+            count, last = count + 1, stamp * 1e-9
             msg = LazyMessage(self, conn, raw)
-            yield ours.get(conn.topic, conn.topic), stamp * 1e-9, (msg if lazy else msg.get())
+            yield ours.get(conn.topic, conn.topic), last, (msg if lazy else msg.get())
 
     def decode(self, conn, raw):
         try:

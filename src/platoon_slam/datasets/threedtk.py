@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import warnings
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RecordingError
+from ..io.text import read_text
 
 C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 CM = 0.01
@@ -62,11 +64,15 @@ def read_points(path: Path) -> np.ndarray:
     """The x y z columns of a 3DTK scan file (3DTK's frame, cm)."""
     try:
         with _open(path) as f:
-            data = np.loadtxt(f, usecols=(0, 1, 2), ndmin=2, comments="#")
+            with warnings.catch_warnings():  # an empty file is refused below, by name
+                warnings.simplefilter("ignore", UserWarning)
+                data = np.loadtxt(f, usecols=(0, 1, 2), ndmin=2, comments="#")
     except (OSError, EOFError, gzip.BadGzipFile, UnicodeDecodeError) as err:
         raise RecordingError(f"{path}: cannot read 3DTK scan ({type(err).__name__}: {err})") from None
     except ValueError as err:
         raise RecordingError(f"{path}: not x y z numbers ({err})") from None
+    if not len(data):
+        raise RecordingError(f"{path}: no points")
     if not np.isfinite(data).all():
         raise RecordingError(f"{path}: a coordinate is not finite")
     if len(data) >= 100 and np.median(np.linalg.norm(data, axis=1)) < 20.0:
@@ -78,9 +84,7 @@ def read_points(path: Path) -> np.ndarray:
 
 def read_pose(path: Path) -> np.ndarray:
     try:
-        values = [float(v) for v in path.read_text().split()]
-    except OSError as err:
-        raise RecordingError(f"{path}: cannot read pose ({err.strerror})") from None
+        values = [float(v) for v in read_text(path, "3DTK pose", RecordingError).split()]
     except ValueError:
         raise RecordingError(f"{path}: a field is not a number") from None
     if len(values) != 6 or not all(map(math.isfinite, values)):

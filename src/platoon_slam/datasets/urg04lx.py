@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RecordingError
+from ..io.text import read_text
 
 FIELDS = 707
 FIRST_RANGE, BEAMS = 24, 682
@@ -42,10 +43,7 @@ def is_urg04lx(path: Path | str) -> bool:
 
 def read(path: Path | str) -> UrgLog:
     path = Path(path)
-    try:
-        lines = path.read_text().split("\n")
-    except OSError as err:
-        raise RecordingError(f"{path}: cannot read URG-04LX log ({err.strerror})") from None
+    lines = read_text(path, "URG-04LX log", RecordingError).split("\n")
     rows = []
     for number, line in enumerate(lines, start=1):
         fields = line.split()

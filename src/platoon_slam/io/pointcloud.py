@@ -45,6 +45,13 @@ def _split_header(path: Path, end_marker: bytes) -> tuple[list[str], bytes]:
     return raw[:cut].decode("ascii", "replace").splitlines(), raw[cut:]
 
 
+def _count(path, text, field: str) -> int:
+    """The header's point count: a whole number, at least 0."""
+    if text is None or not text.isdigit() or len(text) > 12:
+        raise PlatoonSlamError(f"{path}: the header's {field} is {text!r}; expected the number of points")
+    return int(text)
+
+
 def _points(path, body: bytes, n: int) -> np.ndarray:
     if len(body) < n * 12:
         raise PlatoonSlamError(f"{path}: header promises {n} points, data holds {len(body) // 12}")
@@ -59,13 +66,13 @@ def read_ply(path: Path | str) -> np.ndarray:
     props = [ln.split()[-1] for ln in lines if ln.startswith("property")]
     if props != ["x", "y", "z"] or not all("float" in ln for ln in lines if ln.startswith("property")):
         raise PlatoonSlamError(f"{path}: expected float x, y, z vertex properties, found {props}")
-    n = next(int(ln.split()[-1]) for ln in lines if ln.startswith("element vertex"))
-    return _points(path, body, n)
+    counts = [ln.split()[-1] for ln in lines if ln.startswith("element vertex")]
+    return _points(path, body, _count(path, counts[0] if counts else None, "element vertex"))
 
 
 def read_pcd(path: Path | str) -> np.ndarray:
     lines, body = _split_header(Path(path), b"DATA binary\n")
-    fields = dict(ln.split(maxsplit=1) for ln in lines if ln and not ln.startswith("#"))
+    fields = dict((ln.split(maxsplit=1) + [""])[:2] for ln in lines if ln.strip() and not ln.startswith("#"))
     if fields.get("FIELDS") != "x y z" or fields.get("TYPE") != "F F F":
         raise PlatoonSlamError(f"{path}: expected binary PCD with float fields x y z")
-    return _points(path, body, int(fields["POINTS"]))
+    return _points(path, body, _count(path, fields.get("POINTS"), "POINTS"))

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..errors import PlatoonSlamError
 from . import atomic
+from .text import read_text
 from ..geometry import rotations
 
 
@@ -31,10 +32,7 @@ def write(path: Path | str, stamps: np.ndarray, poses: np.ndarray) -> None:
 def read(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
     """(stamps (N,), poses (N,4,4)) from a TUM file; comments and blank lines skipped."""
     stamps, poses = [], []
-    try:
-        lines = Path(path).read_text().splitlines()
-    except OSError as err:
-        raise PlatoonSlamError(f"{path}: cannot read trajectory ({err.strerror})") from None
+    lines = read_text(path, "TUM trajectory").splitlines()
     for number, line in enumerate(lines, start=1):
         line = line.strip()
         if not line or line.startswith("#"):
