@@ -37,6 +37,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--local-map-scans", type=int, help="override single_robot.local_map_scans")
     parser.add_argument("--loop-max-rmse", type=float, help="override single_robot.graph.loop_max_rmse (m)")
+    parser.add_argument("--images", type=Path, help="write each log's map beside the map at its corrected poses here")
     parser.add_argument("--calibrate", action="store_true", help="scale ODOM onto ICP's steps first (as for URG encoder ticks)")
     args = parser.parse_args()
     from platoon_slam.config import ScanMappingConfig
@@ -59,6 +60,12 @@ def main() -> None:
         print(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
         print(_row(name, "ours (odometry + ICP + loop closures)", se3.from_se2(result.poses), ref,
                    f"ICP {result.icp_used}, closures {accepted}/{len(result.closures)}, {result.seconds:.0f} s"), flush=True)
+        if args.images:
+            from platoon_slam.figures import scan_maps
+
+            corrected = np.array([se2.from_xytheta(*p) for p in scan_log.reference])
+            print("wrote", scan_maps(args.images / f"carmen_{name}", name, scan_log.scans,
+                                     {"the log's corrected poses": corrected, "ours": result.poses}))
 
 
 if __name__ == "__main__":

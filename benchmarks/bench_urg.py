@@ -73,27 +73,10 @@ def main() -> None:
             print(f"| {name} | {label} | {consistency(scan_log.scans, poses, pairs):.1%} | {path:.1f} | {gap:.2f} | {closures} | {seconds} |",
                   flush=True)
         if args.images:
-            _image(args.images / f"urg04lx_{name}.png", name, scan_log.scans, wheels, ours.poses)
+            from platoon_slam.figures import scan_maps
 
-
-def _image(path: Path, name: str, scans: list, wheels: np.ndarray, ours: np.ndarray) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from platoon_slam import figures
-    from platoon_slam.geometry import se2
-    from platoon_slam.mapping.point_map import voxel_downsample
-
-    figures.style()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 6))
-    for ax, poses, title in zip(axes, (wheels, ours), ("wheel odometry (BreezySLAM's geometry)", "ours")):
-        cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
-                                            for T, s in zip(poses, scans)]), 0.05)
-        figures.top_view(ax, cloud, {"robot": np.column_stack([poses[:, :2, 2], np.zeros(len(poses))])}, f"{name}: {title}")
-    figures.save(fig, path)
-    print(f"wrote {path}")
+            print("wrote", scan_maps(args.images / f"urg04lx_{name}", name, scan_log.scans,
+                                     {"wheel odometry (BreezySLAM's geometry)": wheels, "ours": ours.poses}))
 
 
 if __name__ == "__main__":

@@ -56,7 +56,9 @@ def test_every_output_file_goes_through_the_atomic_writer():
             code = line.split("#", 1)[0]
             if WRITE_CALLS.search(code) and "tmp" not in code and "atomic." not in code:
                 offenders.append(f"{path.relative_to(SRC)}:{number}: {line.strip()}")
-    allowed = {"cli.py"}  # w.export(out): the export command's own call into io/export.py
+    # cli.py: w.export(out), the export command's call into io/export.py; io/checkpoint.py:
+    # np.savez into memory, written with atomic.write_bytes.
+    allowed = {"cli.py", "io/checkpoint.py"}
     assert [o for o in offenders if o.split(":")[0] not in allowed] == []
 
 
@@ -74,11 +76,18 @@ def test_no_module_evaluates_or_unpickles_anything_an_input_file_holds():
         tree = ast.parse(path.read_text())
         calls = _calls(tree)
         assert "eval" not in calls and "exec" not in calls, path
-        if "pickle" in path.read_text() and path.name != "cycles.py":
-            assert "load" not in calls and "loads" not in calls, f"{path}: unpickles"
         for node in ast.walk(tree):
-            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "yaml":
-                assert node.attr in ("safe_load", "safe_dump", "YAMLError"), f"{path}: yaml.{node.attr}"
+            if not isinstance(node, ast.Attribute) or not isinstance(node.value, ast.Name):
+                continue
+            owner, attr = node.value.id, node.attr
+            if owner == "yaml":
+                assert attr in ("safe_load", "safe_dump", "YAMLError"), f"{path}: yaml.{attr}"
+            if owner == "pickle" and attr in ("load", "loads", "Unpickler"):
+                assert path.name == "cycles.py", f"{path}: unpickles"
+        for node in ast.walk(tree):  # NumPy files: never with pickled objects inside
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "load" \
+                    and getattr(node.func.value, "id", "") == "np":
+                assert any(k.arg == "allow_pickle" and getattr(k.value, "value", None) is False for k in node.keywords), path
 
 
 def test_the_only_unpickling_reads_our_own_child_process():
@@ -95,3 +104,57 @@ def test_robot_names_that_would_write_outside_the_output_folder_are_refused(name
 
     with pytest.raises(ConfigError, match="lead"):
         validate_mapping({"lead": name}, "field.yaml")
+
+
+def _outputs(folder: Path) -> dict:
+    """Every output file's bytes; summary.json without its timings."""
+    import json
+
+    files = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file() and p.name != "summary.json"}
+    summary = {k: v for k, v in json.loads((folder / "summary.json").read_text()).items() if not k.startswith("seconds")}
+    return {**files, "summary": summary}
+
+
+@pytest.mark.parametrize("method", ["graph", "platoon-icp"])
+def test_killed_mid_run_and_resumed_gives_the_same_outputs(tmp_path, method):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from platoon_slam.config import validate
+    from platoon_slam.simulation.run import simulate
+
+    recording = tmp_path / "tube.mcap"
+    simulate(validate({"seed": 3, "world": {"type": "lava-tube", "length": 60.0}}), recording)
+    (tmp_path / "cfg.yaml").write_text(f"method: {method}\ncheckpoint_every: 3\n")
+    command = [sys.executable, "-m", "platoon_slam.cli", "map", str(recording), "--config", str(tmp_path / "cfg.yaml")]
+    subprocess.run(command + ["--out", str(tmp_path / "whole")], check=True, capture_output=True)
+
+    run = subprocess.Popen(command + ["--out", str(tmp_path / "killed")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           start_new_session=True)
+    state = tmp_path / "killed" / "checkpoint" / "state.npz"
+    deadline = time.time() + 300
+    while not state.exists() and run.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(float(np.random.default_rng().uniform(0.0, 1.5)))  # somewhere after the first checkpoint
+    os.killpg(run.pid, signal.SIGKILL)  # the mapper and its reading child, as a flat battery would
+    run.wait()
+    assert state.exists(), "the run left no checkpoint"
+    assert not (tmp_path / "killed" / "lead.tum").exists(), "the run finished before it was killed"
+    subprocess.run(command + ["--out", str(tmp_path / "killed"), "--resume"], check=True, capture_output=True)
+    assert not (tmp_path / "killed" / "checkpoint").exists()
+    whole, resumed = _outputs(tmp_path / "whole"), _outputs(tmp_path / "killed")
+    assert whole.keys() == resumed.keys()
+    for name in whole:
+        assert whole[name] == resumed[name], name
+
+
+def test_a_checkpoint_of_another_run_is_refused(tmp_path):
+    from platoon_slam.errors import PlatoonSlamError
+    from platoon_slam.io.checkpoint import Checkpointer
+
+    Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 10, "config": "x"}).save([], [], {"z": 0.0})
+    with pytest.raises(PlatoonSlamError, match="another run .*bytes"):
+        Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 11, "config": "x"}).load()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import shutil
 from enum import Enum
 from pathlib import Path
 from typing import Optional
@@ -161,9 +162,13 @@ def map_command(
     out: Path = typer.Option(Path("map_output"), "--out", "-o", help="Output folder."),
     method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method) or graph (fused in a factor graph, beyond the paper; the default)."),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
+    resume: bool = typer.Option(False, "--resume", help="Carry on from the checkpoint a stopped run left in OUT/checkpoint."),
 ):
-    """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), config and summary. A
-    CARMEN or URG-04LX log (recognised by content) is mapped in the single-robot 2D mode."""
+    """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), graph (g2o), config and
+    summary. A CARMEN or URG-04LX log (recognised by content) is mapped in the single-robot 2D
+    mode. A platoon recording is checkpointed as it goes (OUT/checkpoint, removed when the
+    outputs are written): after a crash, the same command with --resume ends with the same
+    outputs as a run that never stopped."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from . import config as cfgmod
@@ -194,9 +199,10 @@ def map_command(
     with Progress(*columns, console=console) as progress:
         task = progress.add_task("cycles", total=span, cycles=0)
         result = map_recording(recording, cfg, on_cycle=lambda c: progress.update(
-            task, completed=min(c.stamp - start, span), cycles=c.index + 1))
+            task, completed=min(c.stamp - start, span), cycles=c.index + 1), checkpoints=out / "checkpoint", resume=resume)
         progress.update(task, completed=span)
     paths = write_outputs(result, out)
+    shutil.rmtree(out / "checkpoint", ignore_errors=True)  # the outputs are complete: nothing to resume
     from .io.outputs import summary as summarize_run
 
     s = summarize_run(result)

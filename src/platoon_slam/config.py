@@ -541,6 +541,7 @@ class MappingConfig(Section):
     # {/lead/scan: /husky1/front_laser, /platoon/phase: /mission/phase}.
     topics: dict[str, str] = Field(default_factory=dict)
     single_robot: ScanMappingConfig = Field(default_factory=ScanMappingConfig)  # CARMEN, URG-04LX logs
+    checkpoint_every: Annotated[int, Field(ge=1)] = 50  # cycles between checkpoints (`map --resume`)
 
     @field_validator("topics")
     @classmethod

@@ -88,3 +88,18 @@ def cross_section_figure(profile: np.ndarray, path: Path) -> Path:
     axes[1].set_xlabel("distance along the lead's path (m)")
     axes[0].set_title("cross-section profile of the tube (from the map)")
     return save(fig, path)
+
+
+def scan_maps(path: Path, title: str, scans: list, trajectories: dict[str, np.ndarray], voxel: float = 0.05) -> Path:
+    """One panel per trajectory: the 2D scans (robot frame) placed by its (N,3,3) poses, so
+    maps made from different poses stand side by side (the single-robot benchmarks)."""
+    from .geometry import se2
+    from .mapping.point_map import voxel_downsample
+
+    style()
+    fig, axes = plt.subplots(1, len(trajectories), figsize=(6 * len(trajectories), 6), squeeze=False)
+    for ax, (label, poses) in zip(axes[0], trajectories.items()):
+        cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
+                                            for T, s in zip(poses, scans)]), voxel)
+        top_view(ax, cloud, {"robot": np.column_stack([poses[:, :2, 2], np.zeros(len(poses))])}, f"{title}: {label}")
+    return save(fig, path)

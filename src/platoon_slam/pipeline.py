@@ -276,6 +276,23 @@ class PlatoonMapper:
         ``background``); cycles processed after it are registered in turn."""
         self._registrar.finish()
 
+    # What the next cycle takes from the ones before: a checkpoint's mapper state.
+    _CARRIED = ("T_world_lead", "T_world_follower", "z", "_prev_slice", "_prev_T3", "_prev_pitch", "_prev_odom",
+                "_prev_yaw", "_T_F_L_prime", "_last_T_F_L2")
+
+    def state(self) -> dict:
+        """The carried state (io/checkpoint.py), once the background registrations so far are
+        done (their results are in the estimates a checkpoint stores)."""
+        self._registrar.settle()
+        return {**{name: getattr(self, name) for name in self._CARRIED}, "last_sweep": self._registrar.last_sweep}
+
+    def restore(self, state: dict, map_parts: list) -> None:
+        """Carry on from a checkpoint: the next cycle is processed as if none had stopped."""
+        for name in self._CARRIED:
+            setattr(self, name, state[name])
+        self.map.restore(map_parts)
+        self._registrar.restore(state["last_sweep"])
+
     def _odometry_update(self, cycle: Cycle, first: bool) -> None:
         if first:
             T_F_L = self.measure(cycle.panel_scan_2, None)
@@ -397,8 +414,10 @@ class _Registrar:
         self.pool = ThreadPoolExecutor(2, thread_name_prefix="register3d") if background else None
         self._prev: Optional[Future] = None  # the previous sweep, prepared
         self._pending: deque[Future] = deque()
+        self.last_sweep: Optional[np.ndarray] = None  # the previous sweep's points (checkpoints)
 
     def add(self, estimate: CycleEstimate, points_base: np.ndarray, seed: Optional[np.ndarray]) -> None:
+        self.last_sweep = points_base
         # One task per cycle, preparing its sweep and then registering it to the previous one,
         # which the other worker began a cycle earlier. (Preparing and registering as separate
         # tasks kept one worker waiting on the other's preparation: benchmarks/bench_speed.py.)
@@ -410,9 +429,19 @@ class _Registrar:
         while len(self._pending) > (self.AHEAD if self.pool else 0):
             self._pending.popleft().result()
 
-    def finish(self) -> None:
+    def settle(self) -> None:
         while self._pending:
             self._pending.popleft().result()
+
+    def restore(self, last_sweep: Optional[np.ndarray]) -> None:
+        """The previous sweep as a checkpoint kept it, prepared again (deterministic)."""
+        self.last_sweep = last_sweep
+        if last_sweep is not None:
+            self._prev = Future()
+            self._prev.set_result(Cloud3D.prepare(last_sweep, self.cfg, 1 if self.pool else -1))
+
+    def finish(self) -> None:
+        self.settle()
         if self.pool is not None:
             self.pool.shutdown()
             self.pool = None
@@ -452,14 +481,31 @@ def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, s
 
 
 def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
-                  on_cycle: Callable[[CycleEstimate], None] = lambda c: None) -> MappingResult:
-    """Map a recording with the configured method (sensor topics only, never ground truth)."""
+                  on_cycle: Callable[[CycleEstimate], None] = lambda c: None,
+                  checkpoints: Optional[Path] = None, resume: bool = False) -> MappingResult:
+    """Map a recording with the configured method (sensor topics only, never ground truth).
+    With ``checkpoints`` (a folder), the run is saved there every ``cfg.checkpoint_every``
+    cycles; with ``resume`` as well, it carries on from the last save (io/checkpoint.py)."""
+    from . import config as cfgmod
+    from .io.checkpoint import Checkpointer, identity
+
     started = time.perf_counter()
     mapper = PlatoonMapper(cfg, background=True)
     result = MappingResult(cfg)
     skipped = 0  # cycles before the follower first saw the panel
+    saver = None if checkpoints is None else Checkpointer(checkpoints, identity(Path(path), cfgmod.dump(cfg)))
+    if saver is not None and resume:
+        result.cycles, parts, state = saver.load()
+        mapper.restore(state, parts)
+        skipped = state["skipped"]
+        log.info("resuming after cycle %d (%d cycles from %s)", result.cycles[-1].index, len(result.cycles), checkpoints)
+        for estimate in result.cycles:
+            on_cycle(estimate)
+    done = result.cycles[-1].index if result.cycles else -1
     try:
         for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics):
+            if cycle.index <= done:  # mapped before the checkpoint
+                continue
             if not cycle.sweep:
                 log.warning("cycle %d has no lead sweep; skipped", cycle.index)
                 continue
@@ -474,6 +520,8 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
                 continue
             result.cycles.append(estimate)
             on_cycle(estimate)
+            if saver is not None and len(result.cycles) % cfg.checkpoint_every == 0:
+                saver.save(result.cycles, mapper.map.parts, {**mapper.state(), "skipped": skipped})
     except RecordingError as err:
         if not result.cycles:
             raise

@@ -29,6 +29,14 @@ class PointMap:
     def add(self, points_world: np.ndarray) -> None:
         self._parts.append(voxel_downsample(points_world, self.voxel))
 
+    @property
+    def parts(self) -> list[np.ndarray]:
+        """Each scan as added (voxelled): what a checkpoint keeps."""
+        return self._parts
+
+    def restore(self, parts: list[np.ndarray]) -> None:
+        self._parts = list(parts)
+
     def points(self) -> np.ndarray:
         if not self._parts:
             return np.zeros((0, 3))
