@@ -355,8 +355,9 @@ def test_online_form_follows_the_batch_optimum(tube):
         for i, cycle in enumerate(read_cycles(rec)):
             returned.append(mapper.process(cycle))
             if i == 3:
-                cycles, cloud = mapper.snapshot()
-                assert len(cycles) == 4 and len(cloud) > 1000
+                snap = mapper.snapshot()
+                assert len(snap.lead) == len(snap.follower) == len(snap.stamps) == 4 and len(snap.cloud) > 1000
+                np.testing.assert_array_equal(snap.lead[-1], returned[-1].T3_world_lead)
     batch = map_recording(tube, MappingConfig())
     for a, b in zip(returned, batch.cycles):  # the returned estimates were updated in place
         assert np.linalg.norm(a.T3_world_lead[:3, 3] - b.T3_world_lead[:3, 3]) < 0.1
@@ -413,3 +414,28 @@ def test_the_same_recording_and_configuration_give_the_same_files_bit_for_bit(tu
     for name in runs[0][0]:
         assert runs[0][0][name] == runs[1][0][name], name
     assert runs[0][1] == runs[1][1]
+
+
+def test_snapshots_from_another_thread_while_mapping_online(tube):
+    import threading
+
+    mapper = PlatoonMapper(MappingConfig(), online=True)
+    snaps, done = [], threading.Event()
+
+    def watch():
+        while not done.is_set():
+            snaps.append(mapper.snapshot())
+
+    watcher = threading.Thread(target=watch)
+    with Recording(tube) as rec:
+        cycles = read_cycles(rec)
+        mapper.process(next(cycles))
+        watcher.start()
+        returned = [mapper.process(cycle) for cycle in cycles]
+    done.set()
+    watcher.join()
+    sizes = [len(s.lead) for s in snaps]
+    assert len(set(sizes)) >= 3 and sizes == sorted(sizes)  # taken all along, never going back
+    assert all(np.isfinite(s.lead).all() and len(s.cloud) for s in snaps)
+    final = mapper.snapshot()
+    np.testing.assert_array_equal(final.lead[-1], returned[-1].T3_world_lead)

@@ -512,6 +512,7 @@ class ScanMappingConfig(Section):
     # there it moved ATE by -8 % to +8 % on four logs, RPE over 10 m up to +60 % (aces).
     calibrate_odometry: bool = True
     loop_passes: Annotated[int, Field(ge=0)] = 3  # search, close, optimise, search again
+    loop_rmse_factor: Positive = 4.0  # closure RMSE gate: this times consecutive scans' median (closure_rmse)
     max_range: Positive = 40.0  # longer returns are too sparse to register (m)
     map_voxel: Positive = 0.05
     wheels: WheelOdometryConfig = Field(default_factory=WheelOdometryConfig)  # URG-04LX logs' encoders

@@ -85,6 +85,16 @@ class CycleEstimate:
 
 
 @dataclass
+class Snapshot:
+    """The online mapper's state at one moment: poses (N,4,4) per cycle and the map."""
+
+    stamps: np.ndarray
+    lead: np.ndarray
+    follower: np.ndarray
+    cloud: np.ndarray
+
+
+@dataclass
 class MappingResult:
     config: MappingConfig
     cycles: list[CycleEstimate] = field(default_factory=list)
@@ -258,11 +268,22 @@ class PlatoonMapper:
         self.z = estimate.z_lead
         self._prev_T3 = estimate.T3_world_lead
 
-    def snapshot(self) -> tuple[list[CycleEstimate], np.ndarray]:
-        """The cycles so far (current poses) and the map rebuilt from them (online form)."""
+    def snapshot(self) -> "Snapshot":
+        """The poses so far and the map rebuilt from them (online form). It may be called from
+        another thread while ``process`` runs: the poses are copied under the graph's lock, as
+        one optimum, and the map is built from the copies without holding up the mapper."""
         if self.online is None:
             raise ValueError("snapshot() needs the online form (PlatoonMapper(cfg, online=True))")
-        return list(self.online.cycles), _rebuild_map(self.online.cycles, self.cfg.voxel)
+        with self.online.lock:
+            cycles = self.online.cycles
+            lead = np.array([c.T3_world_lead for c in cycles]).reshape(-1, 4, 4)
+            follower = np.array([c.T3_world_follower for c in cycles]).reshape(-1, 4, 4)
+            stamps = np.array([c.stamp for c in cycles])
+            clouds = [c.local_cloud for c in cycles]
+        point_map = PointMap(self.cfg.voxel)
+        for T, cloud in zip(lead, clouds):
+            point_map.add(se3.transform_points(T, cloud))
+        return Snapshot(stamps, lead, follower, point_map.points())
 
     def _register3d(self, estimate: CycleEstimate, points_base: np.ndarray) -> None:
         """6-DoF: 3D registration of this sweep to the previous one, seeded with the platoon estimate."""

@@ -41,6 +41,7 @@ class ScanMap:
     closures: list = field(default_factory=list)  # platoon_graph.LoopClosure, accepted or not
     seconds: float = 0.0
     odometry_scale: tuple = (1.0, 1.0)  # forward, turning (odometry_scale)
+    loop_max_rmse: float = 0.0  # the closures' RMSE gate this log got (closure_rmse)
 
 
 def _odometry_noise(delta: np.ndarray, cfg: ScanMappingConfig):
@@ -70,6 +71,17 @@ def odometry_scale(odometry_steps: list, icp_steps: list, min_steps: int = 20) -
     return fit(odo[:, 0], icp[:, 0], np.abs(odo[:, 0]) > 0.01), fit(odo[:, 2], icp[:, 2], np.abs(odo[:, 2]) > math.radians(0.5))
 
 
+def closure_rmse(step_rmse: list[float], cfg: ScanMappingConfig) -> float:
+    """The loop closures' RMSE gate: ``loop_rmse_factor`` times the median RMSE of consecutive
+    scans' registrations — a closure should fit nearly as well as neighbours do, which depends
+    on the laser and the place (URG-04LX logs 1.0 cm, seattle 0.9 cm, edmonton 4.9 cm) — and
+    never looser than ``graph.loop_max_rmse``. On URG-04LX exp1 the fixed 6 cm let a second
+    minimum through (5.1 cm against the true match's 2.8 cm)."""
+    if not step_rmse:
+        return cfg.graph.loop_max_rmse
+    return min(cfg.graph.loop_max_rmse, cfg.loop_rmse_factor * float(np.median(step_rmse)))
+
+
 def _scaled(delta: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
     x, y, th = se2.to_xytheta(delta)
     return se2.from_xytheta(scale[0] * x, scale[0] * y, scale[1] * th)
@@ -88,6 +100,7 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     graph.add(gtsam.PriorFactorPose2(X(0), pg._pose(first), gtsam.noiseModel.Constrained.All(3)))
     values.insert(X(0), pg._pose(first))
     odometry_steps, icp_steps = [], []  # per step k-1 -> k; None where absent or refused
+    step_rmse: list[float] = []  # of the ICP steps used
     for k in range(1, len(scans)):
         have_odometry = odometry[k] is not None and odometry[k - 1] is not None
         delta = se2.inverse(se2.from_xytheta(*odometry[k - 1])) @ se2.from_xytheta(*odometry[k]) if have_odometry else np.eye(3)
@@ -98,6 +111,7 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
                 and abs(moved[2]) <= math.radians(cfg.icp.max_correction_deg))
         icp_steps.append(res.T if used else None)
         if used:
+            step_rmse.append(res.rmse)
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T),
                                                pg.robust_noise(res.information, cfg.graph.icp_information_scale,
                                                                cfg.graph.icp_cauchy)))
@@ -118,8 +132,9 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(delta), _odometry_noise(delta, cfg)))
     result = pg.optimize(graph, values)
     closures: list = []
+    closure_cfg = cfg.graph.model_copy(update={"loop_max_rmse": closure_rmse(step_rmse, cfg)})
     for _ in range(cfg.loop_passes if cfg.graph.loop_closure else 0):
-        found = pg.slice_closures(scans, X, graph, result, cfg.graph, cfg.icp,
+        found = pg.slice_closures(scans, X, graph, result, closure_cfg, cfg.icp,
                                   frozenset((c.earlier, c.later) for c in closures))
         closures += found
         accepted = [c for c in found if c.accepted]
@@ -135,7 +150,7 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     log.info("%d scans: ICP used on %d steps, %d of %d loop closures accepted", len(scans), sum(t is not None for t in icp_steps),
              sum(c.accepted for c in closures), len(closures))
     return ScanMap(final, np.asarray(stamps), cloud, sum(t is not None for t in icp_steps), closures,
-                   time.perf_counter() - started, scale)
+                   time.perf_counter() - started, scale, closure_cfg.loop_max_rmse)
 
 
 @dataclass
@@ -209,6 +224,7 @@ def summary(result: ScanMap, scan_log: ScanLog) -> dict:
     return {"mode": "single robot 2D", "log": scan_log.path, "format": scan_log.kind, "scans": len(result.poses),
             "with_odometry": int(sum(o is not None for o in scan_log.odometry)), "icp_used": result.icp_used,
             "odometry_scale": {"forward": result.odometry_scale[0], "turning": result.odometry_scale[1]},
+            "loop_max_rmse_m": result.loop_max_rmse,
             "loop_closures": [{"earlier": c.earlier, "later": c.later, "accepted": c.accepted, "reason": c.reason}
                               for c in result.closures],
             "path_m": float(steps.sum()), "seconds_total": result.seconds}

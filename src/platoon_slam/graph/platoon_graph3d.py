@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 
 import gtsam
 import numpy as np
@@ -170,21 +171,22 @@ class OnlineGraph3D:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(0.01)
         self.isam = gtsam.ISAM2(params)
+        self.lock = threading.Lock()  # held while the poses change: snapshots see one optimum
         self.cycles: list = []
         self.closures: list[LoopClosure] = []
         self._last_closed = -np.inf
 
     def add(self, cycle) -> None:
         """Add a cycle (its 3D estimates set) and update every pose so far in place."""
-        self.cycles.append(cycle)
-        t = len(self.cycles) - 1
+        cycles = self.cycles + [cycle]  # published under the lock, with the poses
+        t = len(cycles) - 1
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        add_cycle(graph, values, self.cycles, t, self.cfg)
+        add_cycle(graph, values, cycles, t, self.cfg)
         self.isam.update(graph, values)
         estimate = self.isam.calculateEstimate()
         if self.cfg.loop_closure and t - self._last_closed >= CLOSURE_SPACING:
             poses = [estimate.atPose3(L(k)).matrix() for k in range(t + 1)]
-            lc = _closure_for(self.cycles, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg, self.icp_cfg,
+            lc = _closure_for(cycles, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg, self.icp_cfg,
                               lambda key: uncertainty(self.isam, key, slice(3, 6), 2))
             if lc is not None:
                 self.closures.append(lc)
@@ -194,8 +196,10 @@ class OnlineGraph3D:
                     closure.add(_closure_factor(lc, self.cfg))
                     self.isam.update(closure, gtsam.Values())
                     estimate = self.isam.calculateEstimate()
-        for k, c in enumerate(self.cycles):
-            c.set_pose3(estimate.atPose3(L(k)).matrix(), estimate.atPose3(F(k)).matrix())
+        with self.lock:
+            for k, c in enumerate(cycles):
+                c.set_pose3(estimate.atPose3(L(k)).matrix(), estimate.atPose3(F(k)).matrix())
+            self.cycles = cycles
 
 
 def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
