@@ -1,0 +1,67 @@
+"""A soak run (issue 7): a long simulated tube (2 km by default) mapped with the default graph
+method, sampling the mapper's resident memory and its time per cycle as it goes, to show
+whether either grows with the distance. Prints a row per tenth of the run.
+
+    python benchmarks/bench_soak.py [--length 2000] [--recording FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
+
+
+def main() -> None:
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.run import simulate
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--length", type=float, default=2000.0)
+    parser.add_argument("--recording", type=Path)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        recording = args.recording
+        if recording is None:
+            recording = Path(tmp) / "tube.mcap"
+            started = time.perf_counter()
+            simulate(validate({"world": {"type": "lava-tube", "length": args.length}}), recording)
+            print(f"simulated {args.length:.0f} m in {time.perf_counter() - started:.0f} s")
+        samples = []  # (cycle, lead path so far, seconds this cycle, RSS)
+        path = [0.0]
+        last = [None]
+
+        def on_cycle(c):
+            if last[0] is not None:
+                path[0] += float(np.linalg.norm(c.T_world_lead[:2, 2] - last[0]))
+            last[0] = c.T_world_lead[:2, 2].copy()
+            samples.append((c.index, path[0], c.seconds, rss_mb()))
+
+        started = time.perf_counter()
+        result = map_recording(recording, MappingConfig(), on_cycle=on_cycle)
+        wall = time.perf_counter() - started
+        after = rss_mb()
+    s = np.array(samples)
+    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({result.stage_seconds}), {len(result.cloud):,} map points, "
+          f"RSS after the graph and map {after:.0f} MB")
+    print("| tenth | cycles | lead path (m) | ms per cycle (median) | RSS at its end (MB) |")
+    print("|---:|---:|---:|---:|---:|")
+    for k, part in enumerate(np.array_split(s, 10), start=1):
+        print(f"| {k} | {int(part[-1, 0]) + 1} | {part[-1, 1]:.0f} | {1000 * np.median(part[:, 2]):.0f} | {part[-1, 3]:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
