@@ -152,6 +152,7 @@ def test_urg04lx_logs_are_recognised_and_not_taken_for_carmen():
     assert urg04lx.is_urg04lx(path) and not carmen.is_carmen(path)
     scan_log = read_log(path)
     assert scan_log.kind == "URG-04LX" and len(scan_log.scans) == 756
+    assert scan_log.nominal_odometry and all(o is not None for o in scan_log.odometry)  # from the encoder ticks
 
 
 def test_wheel_odometry_integrates_straight_lines_spins_and_circles():
