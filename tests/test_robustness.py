@@ -158,3 +158,33 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path):
     Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 10, "config": "x"}).save([], [], {"z": 0.0})
     with pytest.raises(PlatoonSlamError, match="another run .*bytes"):
         Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 11, "config": "x"}).load()
+
+
+def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels(tmp_path):
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.datasets import Recording
+    from platoon_slam.datasets.cycles import read_cycles
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.faults import FaultPlan, inject
+    from platoon_slam.simulation.run import simulate
+
+    clean, faulty = tmp_path / "tube.mcap", tmp_path / "faulty.mcap"
+    simulate(validate({"seed": 2, "world": {"type": "lava-tube", "length": 30.0}}), clean)
+    where = inject(clean, faulty, FaultPlan(seed=4, panel_dropout=0.15, corrupt_scan=0.1, slip_bursts=0))
+    assert where["panel_dropout"] and where["corrupt_scan"] and 0 not in where["panel_dropout"]
+    with Recording(clean) as a, Recording(faulty) as b:
+        before, after = list(read_cycles(a)), list(read_cycles(b))
+    assert [c.index for c in before] == [c.index for c in after]
+    for c0, c1 in zip(before, after):
+        changed = [np.mean(s0.ranges != s1.ranges) for s0, s1 in zip(c0.sweep, c1.sweep)]
+        if c0.index in where["corrupt_scan"]:
+            assert all(0.3 < f < 0.5 for f in changed)  # 40 % garbage
+        else:
+            assert not any(changed)
+        for scan in (c1.panel_scan_1, c1.panel_scan_2):
+            if scan is not None:  # cycle 0 has no step 1
+                blind = bool(np.isnan(scan.ranges[np.abs(scan.angles) < np.radians(30)]).all())
+                assert blind == (c0.index in where["panel_dropout"])
+    mapped = map_recording(faulty, MappingConfig())
+    missing = {c.index for c in mapped.cycles if c.T_F_L_1 is None and c.index > 0}
+    assert missing == set(where["panel_dropout"])

@@ -1,0 +1,171 @@
+"""Fault injection into a platoon recording (issue 7), simulated or real: a copy of the bag
+with sensor faults put in at chosen cycles, and a list of what was put where, so a benchmark
+can score the mapper against the clean run and check what it noticed.
+
+The faults, per cycle (cycle numbers from /platoon/phase):
+- ``panel_dropout``: the follower's panel scans in that cycle see nothing ahead (the forward
+  60 degrees return nothing: dust, a rock in the way, the panel turned away);
+- ``false_panel``: the follower's step-1 panel scan is the one of the cycle before (a panel
+  where there is none: a stale or mistaken detection);
+- ``corrupt_scan``: lead sweep scans with 40 % of their ranges replaced by uniform garbage;
+- ``dropped_scans``: lead sweep scans lost (every third in the sweep);
+- ``stuck_servo``: the tilt readings frozen at the sweep's first angle for the whole sweep;
+- ``slip_burst``: both robots' wheel odometry reports 3 times the step it made (tracks
+  spinning in place);
+- ``imu_spike``: the lead's IMU readings during the sweep with 20 degrees of roll added.
+Ground truth topics are copied untouched.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import topics
+from ..config import Section
+from ..errors import RecordingError
+from ..geometry import rotations
+
+log = logging.getLogger(__name__)
+KINDS = ("panel_dropout", "false_panel", "corrupt_scan", "dropped_scans", "stuck_servo", "slip_burst", "imu_spike")
+
+
+class FaultPlan(Section):
+    """Which fraction of the cycles gets each fault (drawn without overlap where possible)."""
+
+    panel_dropout: float = 0.10
+    false_panel: float = 0.0
+    corrupt_scan: float = 0.05
+    dropped_scans: float = 0.0
+    stuck_servo: float = 0.0
+    slip_bursts: int = 2  # bursts of three cycles
+    imu_spike: float = 0.0
+    seed: int = 0
+
+
+def plan_cycles(plan: FaultPlan, cycles: int) -> dict[str, list[int]]:
+    """The cycles each fault goes to; cycle 0 is left clean (the start must be seen)."""
+    rng = np.random.default_rng(plan.seed)
+    candidates = np.arange(1, cycles)
+    chosen: dict[str, list[int]] = {}
+    for kind in KINDS:
+        if kind == "slip_burst":
+            starts = rng.choice(np.arange(1, max(2, cycles - 3)), min(plan.slip_bursts, max(0, cycles - 4)), replace=False)
+            chosen[kind] = sorted(int(s) + k for s in starts for k in range(3))
+            continue
+        n = int(round(getattr(plan, kind) * len(candidates)))
+        chosen[kind] = sorted(int(c) for c in rng.choice(candidates, min(n, len(candidates)), replace=False))
+    return chosen
+
+
+def _cycle_count(src: Path) -> int:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([src]) as reader:
+        conns = [c for c in reader.connections if c.topic == topics.PHASE]
+        return 1 + max((json.loads(reader.deserialize(raw, c.msgtype).data)["cycle"]
+                        for c, _, raw in reader.messages(connections=conns)), default=-1)
+
+
+def inject(src: Path | str, dst: Path | str, plan: FaultPlan, lead: str = "lead", follower: str = "follower") -> dict:
+    """Write ``src`` with faults to ``dst`` (an .mcap file); returns {fault: [cycles]} (also
+    written beside ``dst`` as ``dst``.faults.json)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from ..io import atomic
+
+    src, dst = Path(src), Path(dst)
+    where = plan_cycles(plan, _cycle_count(src))
+    at = {kind: set(cs) for kind, cs in where.items()}
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    try:
+        reader = AnyReader([src], default_typestore=store)
+        reader.open()
+    except Exception as err:  # noqa: BLE001 - rosbags' several types
+        raise RecordingError(f"{src}: not a readable recording ({err})") from None
+    try:
+        _copy_with_faults(reader, dst, at, lead, follower, np.random.default_rng(plan.seed + 1))
+    finally:
+        reader.close()
+    atomic.write_text(dst.with_name(dst.name + ".faults.json"), json.dumps(where, indent=1) + "\n")
+    log.info("%s: faults at %s", dst, {k: len(v) for k, v in where.items()})
+    return where
+
+
+def _copy_with_faults(reader, dst: Path, at: dict[str, set], lead: str, follower: str, rng) -> None:
+    from ..io.bag_writer import BagRecorder
+
+    cycle, phase, sweep_k = -1, None, 0
+    frozen_tilt = None
+    last_panel_scan, previous_cycle_panel = None, None
+    odom_last: dict[str, tuple] = {}  # topic -> (true last, reported last) positions
+    with BagRecorder(dst, epoch=0.0) as out:
+        for conn, stamp, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            topic, t = conn.topic, stamp * 1e-9
+            if topic == topics.PHASE:
+                event = json.loads(msg.data)
+                if event["event"] == "start":
+                    if event["cycle"] != cycle:
+                        previous_cycle_panel, cycle = last_panel_scan, event["cycle"]
+                    phase, sweep_k, frozen_tilt = event["phase"], 0, None
+                else:
+                    phase = None
+            elif topic == topics.scan(follower) and phase in ("follower_scan_1", "follower_scan_2"):
+                if phase == "follower_scan_1":
+                    last_panel_scan = msg
+                if cycle in at["false_panel"] and phase == "follower_scan_1" and previous_cycle_panel is not None:
+                    msg = _restamped(previous_cycle_panel, msg.header.stamp)
+                elif cycle in at["panel_dropout"]:
+                    msg.ranges = _blind_ahead(msg)
+            elif topic == topics.scan(lead) and phase == "lead_3d_scan":
+                sweep_k += 1
+                if cycle in at["dropped_scans"] and sweep_k % 3 == 0:
+                    continue
+                if cycle in at["corrupt_scan"]:
+                    msg.ranges = _garbage(msg, rng)
+            elif topic == topics.tilt(lead) and phase == "lead_3d_scan" and cycle in at["stuck_servo"]:
+                frozen_tilt = msg.position.copy() if frozen_tilt is None else frozen_tilt
+                msg.position = frozen_tilt
+            elif topic == topics.imu(lead) and phase == "lead_3d_scan" and cycle in at["imu_spike"]:
+                q = rotations.to_quaternion(rotations.from_quaternion(
+                    [msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w]) @ rotations.rot_x(math.radians(20)))
+                msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = (float(v) for v in q)
+            elif topic in (topics.odom(lead), topics.odom(follower)):
+                _slip(msg, topic, odom_last, cycle in at["slip_burst"])
+            out.write(topic, conn.msgtype, msg, t)
+
+
+def _restamped(msg, stamp):
+    msg.header.stamp = stamp
+    return msg
+
+
+def _blind_ahead(msg) -> np.ndarray:
+    angles = msg.angle_min + msg.angle_increment * np.arange(len(msg.ranges))
+    ranges = np.array(msg.ranges, np.float32)
+    ranges[np.abs(angles) < math.radians(30)] = np.nan
+    return ranges
+
+
+def _garbage(msg, rng) -> np.ndarray:
+    ranges = np.array(msg.ranges, np.float32)
+    hit = rng.random(len(ranges)) < 0.4
+    ranges[hit] = rng.uniform(msg.range_min, msg.range_max, hit.sum()).astype(np.float32)
+    return ranges
+
+
+def _slip(msg, topic: str, last: dict, slipping: bool) -> None:
+    """Wheel odometry that reports three times its true step while ``slipping`` (the error
+    accumulates: after a burst the reported pose stays off, as a real one would)."""
+    p = msg.pose.pose.position
+    true = np.array([p.x, p.y])
+    true_last, reported_last = last.get(topic, (true, true))
+    reported = reported_last + (3.0 if slipping else 1.0) * (true - true_last)
+    last[topic] = (true, reported)
+    p.x, p.y = float(reported[0]), float(reported[1])
