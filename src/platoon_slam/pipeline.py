@@ -63,6 +63,9 @@ class CycleEstimate:
     T3_world_follower: Optional[np.ndarray] = None
     panels_refused: int = 0  # panel detections refused because the gyro contradicts them
     skipped_scans: dict = field(default_factory=dict)  # the cycle's sweep scans left out, by reason
+    # The platoon estimate (the registration's seed) rests on dead reckoning: no step-1 panel,
+    # or a follower that had no step-2 panel the cycle before.
+    seed_dead_reckoned: bool = False
 
     def lifted(self) -> tuple[np.ndarray, np.ndarray]:
         """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
@@ -173,6 +176,10 @@ class PlatoonMapper:
             # The prediction is a hint (wheel odometry on sand is poor): look again, wider.
             wide = det.model_copy(update={"gate": det.wide_gate})
             obs = panel.detect(scan.ranges, scan.angles, self.cfg.panel.width, wide, predicted)
+            if obs is None:
+                # Wheels that spun (a slip burst) can put the prediction metres off: the best
+                # panel-shaped face anywhere, which the gyro check then has to agree with.
+                obs = panel.detect(scan.ranges, scan.angles, self.cfg.panel.width, det, None)
             if obs is not None:
                 log.info("panel found %.2f m from its predicted position", float(np.linalg.norm(obs.centre - predicted)))
         if obs is None:
@@ -202,6 +209,7 @@ class PlatoonMapper:
         started = time.perf_counter()
         cfg = self.cfg
         first = self.T_world_follower is None
+        follower_guessed = not first and self._last_T_F_L2 is None  # it moved by dead reckoning last cycle
         T_lead_prev = self.T_world_lead.copy()
         m1 = m2 = None
         refused = 0
@@ -253,6 +261,7 @@ class PlatoonMapper:
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         estimate.panels_refused = refused
         estimate.skipped_scans = dict(cycle.skipped_scans)
+        estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
         if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
         if self.online is not None:
@@ -491,8 +500,9 @@ def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, s
                    cfg: Registration3DConfig) -> None:
     reg = register3d(cloud, previous, seed, cfg)
     moved_m, moved_deg = reg.correction(seed)
-    # A seed from dead reckoning (no step-1 panel) may be far off: allow a larger correction.
-    allow = cfg.dead_reckoning_factor if estimate.T_F_L_1 is None else 1.0
+    # A seed from dead reckoning (a panel missed this cycle or the last) may be far off: allow
+    # a larger correction.
+    allow = cfg.dead_reckoning_factor if estimate.seed_dead_reckoned else 1.0
     estimate.reg3d = reg
     estimate.reg3d_used = (reg.settled(cfg) and reg.fitness >= cfg.min_fitness
                            and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg)
