@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install bench clean
+.PHONY: demo test install bench bench-real bench-long clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,17 @@ bench: $(STAMP)  # each prints a table for docs/benchmarks.md; together about an
 	$(BIN)/python benchmarks/bench_long_runs.py
 	$(BIN)/python benchmarks/bench_speed.py
 	$(BIN)/python benchmarks/bench_g2o.py
+	$(BIN)/python benchmarks/bench_faults.py
+
+bench-real: $(STAMP)  # the real data sets in ../shared/data (docs/real-data.md); about two hours
+	$(BIN)/python benchmarks/bench_carmen.py
+	$(BIN)/python benchmarks/bench_urg.py
+	$(BIN)/python benchmarks/bench_mrclam.py
+	$(BIN)/python benchmarks/bench_hannover.py
+
+bench-long: $(STAMP)  # the 2 km soak and the online form on 1 km; about half an hour
+	$(BIN)/python benchmarks/bench_soak.py
+	$(BIN)/python benchmarks/bench_online.py
 
 clean:
 	rm -rf $(VENV) outputs build *.egg-info

@@ -170,6 +170,9 @@ class OnlineGraph3D:
         self.cfg, self.icp_cfg = cfg, icp_cfg
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(0.01)
+        # QR, not Cholesky: on the 1 km tube Cholesky met a nearly singular system at cycle 540
+        # (a follower pose after missed panels) and iSAM2 threw; batch LM's damping hides that.
+        params.setFactorization("QR")
         self.isam = gtsam.ISAM2(params)
         self.lock = threading.Lock()  # held while the poses change: snapshots see one optimum
         self.cycles: list = []
