@@ -147,10 +147,11 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     final = np.array([pg._matrix(result.atPose2(X(k))) for k in range(len(scans))])
     cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
                                         for T, s in zip(final, scans)]), cfg.map_voxel)
-    log.info("%d scans: ICP used on %d steps, %d of %d loop closures accepted", len(scans), sum(t is not None for t in icp_steps),
+    icp_used = sum(t is not None for t in icp_steps)
+    log.info("%d scans: ICP used on %d steps, %d of %d loop closures accepted", len(scans), icp_used,
              sum(c.accepted for c in closures), len(closures))
-    return ScanMap(final, np.asarray(stamps), cloud, sum(t is not None for t in icp_steps), closures,
-                   time.perf_counter() - started, scale, closure_cfg.loop_max_rmse)
+    return ScanMap(final, np.asarray(stamps), cloud, icp_used, closures, time.perf_counter() - started, scale,
+                   closure_cfg.loop_max_rmse)
 
 
 @dataclass
