@@ -185,6 +185,7 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
             if scan is not None:  # cycle 0 has no step 1
                 blind = bool(np.isnan(scan.ranges[np.abs(scan.angles) < np.radians(30)]).all())
                 assert blind == (c0.index in where["panel_dropout"])
-    mapped = map_recording(faulty, MappingConfig())
-    missing = {c.index for c in mapped.cycles if c.T_F_L_1 is None and c.index > 0}
-    assert missing == set(where["panel_dropout"])
+    from platoon_slam.io.outputs import summary
+
+    mapped = summary(map_recording(faulty, MappingConfig()))
+    assert mapped["cycles_without_step1_panel"] == mapped["cycles_without_step2_panel"] == where["panel_dropout"]

@@ -81,6 +81,9 @@ def summary(result) -> dict:
         "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
         "panel_refused_by_gyro": int(sum(c.panels_refused for c in cycles)),
         "sweep_scans_skipped": _count_skipped(cycles),
+        # Where a robot moved by dead reckoning for want of a panel (missed, or refused).
+        "cycles_without_step1_panel": [c.index for c in cycles[1:] if c.T_F_L_1 is None],
+        "cycles_without_step2_panel": [c.index for c in cycles if c.T_F_L_2 is None],
         "dof": result.config.graph.dof if result.config.method == "graph" else 3,
         "icp_used": int(sum(c.icp_used for c in cycles)),  # 2D slice ICP
         "registration3d_used": int(sum(c.reg3d_used for c in cycles)),  # 6-DoF graph
