@@ -11,7 +11,6 @@ import signal
 from pathlib import Path
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -72,7 +71,7 @@ def _seeds(folder: Path) -> list[tuple[str, Path, object]]:
     pointcloud.write_pcd(folder / "map.pcd", rng.normal(0, 1, (40, 3)))
     add("map.pcd", pointcloud.read_pcd)
     g2o.write(folder / "graph2d.g2o", PoseGraph2D({k: np.array([k, 0.0, 0.0]) for k in range(4)},
-                                                 [Edge2D(k, k + 1, np.array([1.0, 0, 0]), np.eye(3)) for k in range(3)]), 
+                                                 [Edge2D(k, k + 1, np.array([1.0, 0, 0]), np.eye(3)) for k in range(3)]),
               {k: np.array([k, 0.0, 0.0]) for k in range(4)})
     add("graph2d.g2o", g2o.read)
     T = {k: se3.from_rt(np.eye(3), (k, 0.0, 0.0)) for k in range(3)}
