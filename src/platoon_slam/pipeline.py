@@ -529,7 +529,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
         result.cycles, parts, state = saver.load()
         mapper.restore(state, parts)
         skipped = state["skipped"]
-        log.info("resuming after cycle %d (%d cycles from %s)", result.cycles[-1].index, len(result.cycles), checkpoints)
+        log.info("resuming with %d cycles from %s", len(result.cycles), checkpoints)
         for estimate in result.cycles:
             on_cycle(estimate)
     done = result.cycles[-1].index if result.cycles else -1
