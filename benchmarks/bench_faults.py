@@ -9,15 +9,13 @@ faulty within +25 %).
 
 from __future__ import annotations
 
-import argparse
 import platform
 import statistics
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from bench_methods import mean_std
+from bench_methods import mean_std, rows_of, seeded_parser
 
 WORLDS = {"hallway": {"world": {"type": "hallway"}}, "tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}}}
 MIX = {"panel_dropout": 0.10, "corrupt_scan": 0.05, "slip_bursts": 2}
@@ -50,14 +48,10 @@ def run(args) -> list[dict]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--workers", type=int, default=2)
-    args = parser.parse_args()
+    args = seeded_parser(__doc__.split("\n\n")[0]).parse_args()
     started = time.perf_counter()
     jobs = [(w, s) for w in WORLDS for s in range(args.seeds)]
-    with ProcessPoolExecutor(args.workers) as pool:
-        rows = [r for rs in pool.map(run, jobs) for r in rs]
+    rows = rows_of(run, jobs, args.workers)
     print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
           f"{time.perf_counter() - started:.0f} s")
     print("| world | seed | clean end error (m) | faulty end error (m) | faults injected | cycles without a step-1 panel |")

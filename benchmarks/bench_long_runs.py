@@ -11,17 +11,15 @@
 
 from __future__ import annotations
 
-import argparse
 import platform
 import statistics
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from scipy.stats import chi2
 
-from bench_methods import mean_std
+from bench_methods import mean_std, rows_of, seeded_parser
 
 WORLDS = {
     "featureless 100 m": {"world": {"type": "lava-tube", "length": 110.0,
@@ -70,13 +68,9 @@ def run(args) -> list[dict]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--workers", type=int, default=2)
-    args = parser.parse_args()
+    args = seeded_parser(__doc__).parse_args()
     jobs = [(w, s) for w in WORLDS for s in range(args.seeds)]
-    with ProcessPoolExecutor(args.workers) as pool:
-        rows = [r for batch in pool.map(run, jobs) for r in batch]
+    rows = rows_of(run, jobs, args.workers)
     print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
           f"seeds 0..{args.seeds - 1}, mean ± std (lead robot)")
     print("\n| world | method | end error (m) | growth (mm/m) | length error vs same scans at true poses (%) | "

@@ -144,10 +144,22 @@ def mean_std(values) -> str:
     return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+def seeded_parser(description: str) -> argparse.ArgumentParser:
+    """The options every seeded benchmark takes: --seeds and --workers."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
+    return parser
+
+
+def rows_of(run, jobs: list, workers: int) -> list[dict]:
+    """Every job's rows (``run(job)`` returns a list), in job order, over ``workers`` processes."""
+    with ProcessPoolExecutor(workers) as pool:
+        return [row for batch in pool.map(run, jobs) for row in batch]
+
+
+def main() -> None:
+    parser = seeded_parser(__doc__)
     parser.add_argument("--profile", type=Path, help="YAML merged into every simulation (e.g. configs/paper.yaml)")
     parser.add_argument("--mapping", type=Path, help="YAML merged into every method's mapping configuration "
                         "(e.g. configs/paper-mapping.yaml, the panel error model calibrated for the paper profile)")
@@ -159,8 +171,7 @@ def main() -> None:
     profile = yaml.safe_load(args.profile.read_text()) if args.profile else {}
     mapping = yaml.safe_load(args.mapping.read_text()) if args.mapping else {}
     jobs = [(w, s, profile, mapping) for w in args.worlds for s in range(args.seeds)]
-    with ProcessPoolExecutor(args.workers) as pool:
-        rows = [r for batch in pool.map(run_seed, jobs) for r in batch]
+    rows = rows_of(run_seed, jobs, args.workers)
     if args.rows:
         import json
 
