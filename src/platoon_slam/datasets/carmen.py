@@ -18,9 +18,9 @@ some logs' stamps have six significant digits only).
 from __future__ import annotations
 
 import gzip
-import zlib
 import logging
 import math
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional

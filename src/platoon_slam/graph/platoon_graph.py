@@ -31,6 +31,8 @@ L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))  # lea
 def vertex_ids(cycles: int) -> dict[int, int]:
     """The platoon graph's keys as g2o vertex ids: the lead at cycle t is 2t, the follower 2t + 1."""
     return {key: 2 * t + robot for t in range(cycles) for robot, key in enumerate((L(t), F(t)))}
+
+
 CLOSURE_SPACING = 3  # after an accepted loop closure, the next candidate at least this many cycles on
 
 

@@ -28,6 +28,7 @@ log = logging.getLogger(__name__)
 Weights = Literal["file", "sesync"]
 Start = Literal["file", "odometry", "chordal"]
 HALF_ANGLE = np.diag([1.0, 1.0, 1.0, 0.5, 0.5, 0.5])  # g2o's [t, q_vec] ~ this times [t, theta]
+SWAP_HALVES = [3, 4, 5, 0, 1, 2]  # g2o's [translation, rotation] <-> GTSAM's [rotation, translation]
 
 
 @dataclass
@@ -56,8 +57,13 @@ def _information(information: np.ndarray, dim: int, weights: Weights) -> np.ndar
     if dim == 2:
         return information
     info = HALF_ANGLE @ information @ HALF_ANGLE
-    order = [3, 4, 5, 0, 1, 2]
-    return info[np.ix_(order, order)]
+    return info[np.ix_(SWAP_HALVES, SWAP_HALVES)]
+
+
+def _g2o_information_3d(information: np.ndarray) -> np.ndarray:
+    """The inverse of ``_information`` for a 3D edge: GTSAM's tangent order back to g2o's."""
+    inverse_half = np.linalg.inv(HALF_ANGLE)
+    return inverse_half @ information[np.ix_(SWAP_HALVES, SWAP_HALVES)] @ inverse_half
 
 
 def _value(pose: np.ndarray, dim: int):
@@ -110,9 +116,7 @@ def to_pose_graph(factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, ids
             m = f.measured()
             edges.append(Edge2D(a, b, np.array([m.x(), m.y(), m.theta()]), info))
         else:
-            order = [3, 4, 5, 0, 1, 2]  # GTSAM's [rotation, translation] -> g2o's [translation, q_vec]
-            inverse_half = np.linalg.inv(HALF_ANGLE)
-            edges.append(Edge3D(a, b, f.measured().matrix(), inverse_half @ info[np.ix_(order, order)] @ inverse_half))
+            edges.append(Edge3D(a, b, f.measured().matrix(), _g2o_information_3d(info)))
     if dim is None:
         raise PlatoonSlamError("the graph has no pose-to-pose factors to write")
     poses = {v: _pose(values, k, dim) for k, v in ids.items()}

@@ -55,7 +55,7 @@ def plan_cycles(plan: FaultPlan, cycles: int) -> dict[str, list[int]]:
     for kind in KINDS:
         if kind == "slip_burst":
             starts = rng.choice(np.arange(1, max(2, cycles - 3)), min(plan.slip_bursts, max(0, cycles - 4)), replace=False)
-            chosen[kind] = sorted(int(s) + k for s in starts for k in range(3))
+            chosen[kind] = sorted({int(s) + k for s in starts for k in range(3)})  # bursts may overlap
             continue
         n = int(round(getattr(plan, kind) * len(candidates)))
         chosen[kind] = sorted(int(c) for c in rng.choice(candidates, min(n, len(candidates)), replace=False))
