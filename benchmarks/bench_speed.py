@@ -28,14 +28,14 @@ import time
 from pathlib import Path
 
 
-def _add_as_two_tasks(self, estimate, points_base, seed) -> None:
+def _add_as_two_tasks(self, estimate, points_base, seeds) -> None:
     """The background registrar's scheduling before the sixth session: a sweep's preparation
     and its registration as separate tasks (the registration waits on the other worker)."""
     from platoon_slam.pipeline import Cloud3D, _register_pair
 
     cloud, previous = self._run(Cloud3D.prepare, points_base, self.cfg, 1), self._prev
     if previous is not None:
-        self._pending.append(self._run(lambda: _register_pair(estimate, cloud.result(), previous.result(), seed,
+        self._pending.append(self._run(lambda: _register_pair(estimate, cloud.result(), previous.result(), seeds,
                                                               self.cfg)))
     self._prev = cloud
     while len(self._pending) > self.AHEAD:

@@ -538,6 +538,11 @@ class MappingConfig(Section):
     vertical: Literal["imu-pitch", "none"] = "none"
     voxel: Positive = 0.05  # map voxel size (m)
     self_filter_margin: NonNegative = 0.08  # drop returns this close to either robot's body
+    # A sweep return whose range agrees with neither neighbour ray's to within (m, fraction of
+    # the range) stands alone; a sweep with more than garbage_fraction of those has garbage in
+    # it, and they are dropped (a clean simulated sweep has 0.1 %, one 40 % garbage 48 %).
+    lone_tolerance: tuple[NonNegative, NonNegative] = (0.02, 0.02)
+    garbage_fraction: Probability = 0.10
     # Our topic names (docs/recording.md) -> the names a real robot recorded them under, e.g.
     # {/lead/scan: /husky1/front_laser, /platoon/phase: /mission/phase}.
     topics: dict[str, str] = Field(default_factory=dict)

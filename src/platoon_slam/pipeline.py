@@ -63,6 +63,7 @@ class CycleEstimate:
     T3_world_follower: Optional[np.ndarray] = None
     panels_refused: int = 0  # panel detections refused because the gyro contradicts them
     skipped_scans: dict = field(default_factory=dict)  # the cycle's sweep scans left out, by reason
+    garbage_returns: int = 0  # sweep returns dropped as garbage (isolated, in a sweep full of them)
     # The platoon estimate (the registration's seed) rests on dead reckoning: no step-1 panel,
     # or a follower that had no step-2 panel the cycle before.
     seed_dead_reckoned: bool = False
@@ -85,6 +86,17 @@ class CycleEstimate:
     @property
     def panel_2(self) -> bool:
         return self.T_F_L_2 is not None
+
+
+@dataclass
+class _HeadingReference:
+    """The last accepted panel measurement, both robots' gyro yaws when it was taken, and how
+    many robot steps (each robot's move is one) were made since."""
+
+    T_F_L: Optional[np.ndarray] = None
+    yaw_lead: Optional[float] = None
+    yaw_follower: Optional[float] = None
+    motions: int = 0
 
 
 @dataclass
@@ -159,6 +171,8 @@ class PlatoonMapper:
         self._prev_yaw: dict[str, float] = {}
         self._T_F_L_prime: Optional[np.ndarray] = None  # the latest step-2 measurement
         self._last_T_F_L2: Optional[np.ndarray] = None  # the previous cycle's, None if it had none
+        self._heading_ref = _HeadingReference()  # the last accepted panel measurement (gyro check)
+        self._last_measured_step: Optional[np.ndarray] = None  # the lead's last step both panels measured
 
     # ------------------------------------------------------------------ measurements
 
@@ -222,10 +236,11 @@ class PlatoonMapper:
                                         "the follower's start pose cannot be known")
             m2 = T_F_L
             self._T_F_L_prime = self._last_T_F_L2 = T_F_L
+            self._heading_ref = _HeadingReference(T_F_L, *self._yaws_at(cycle, 2))
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
         else:
             m1, m2, refused = self._platoon_update(cycle)
-        points_base = tilt_scan.sweep_to_base(cycle.sweep, self.T_base_tilt)
+        points_base, garbage = self._drop_garbage(cycle)
         points_base = self._self_filter(points_base)
         roll, pitch = cycle.lead_roll_pitch or (0.0, 0.0)
         level = tilt_scan.level(points_base, roll, pitch)
@@ -261,6 +276,7 @@ class PlatoonMapper:
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         estimate.panels_refused = refused
         estimate.skipped_scans = dict(cycle.skipped_scans)
+        estimate.garbage_returns = garbage
         estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
         if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
@@ -295,10 +311,18 @@ class PlatoonMapper:
         return Snapshot(stamps, lead, follower, point_map.points())
 
     def _register3d(self, estimate: CycleEstimate, points_base: np.ndarray) -> None:
-        """6-DoF: 3D registration of this sweep to the previous one, seeded with the platoon estimate."""
+        """6-DoF: 3D registration of this sweep to the previous one, seeded with the platoon
+        estimate. A dead-reckoned estimate (no panel) may be metres off where the tracks
+        slipped, so the last step the panels measured is tried as a second seed."""
         T3 = estimate.lifted()[0]
-        seed = None if self._prev_T3 is None else se3.inverse(self._prev_T3) @ T3
-        self._registrar.add(estimate, points_base, seed)
+        seeds = []
+        if self._prev_T3 is not None:
+            seeds.append(se3.inverse(self._prev_T3) @ T3)
+            if estimate.seed_dead_reckoned and self._last_measured_step is not None:
+                seeds.append(self._last_measured_step)
+            elif not estimate.seed_dead_reckoned:
+                self._last_measured_step = seeds[0]
+        self._registrar.add(estimate, points_base, seeds)
         self._prev_T3 = T3
 
     def finish(self) -> None:
@@ -308,7 +332,8 @@ class PlatoonMapper:
 
     # What the next cycle takes from the ones before: a checkpoint's mapper state.
     _CARRIED = ("T_world_lead", "T_world_follower", "z", "_prev_slice", "_prev_T3", "_prev_pitch", "_prev_odom",
-                "_prev_yaw", "_T_F_L_prime", "_last_T_F_L2")
+                "_prev_yaw", "_T_F_L_prime", "_last_T_F_L2", "_heading_ref",
+                "_last_measured_step")
 
     def state(self) -> dict:
         """The carried state (io/checkpoint.py), once the background registrations so far are
@@ -351,20 +376,19 @@ class PlatoonMapper:
             predicted_1 = self._T_F_L_prime @ lead_delta
         refused = 0
         T_F_L = self.measure(cycle.panel_scan_1, predicted_1)
-        if T_F_L is not None and self._last_T_F_L2 is not None:  # the lead turned by the heading change
-            if not self._turn_agrees(cycle, self.cfg.lead, 1, T_F_L, self._last_T_F_L2):
-                T_F_L, refused = None, refused + 1
+        if T_F_L is not None and not self._heading_agrees(cycle, 1, T_F_L):
+            T_F_L, refused = None, refused + 1
         if T_F_L is not None:
             self.T_world_lead = estimator.step1_lead(self.T_world_follower, T_F_L)
         else:
             log.warning("cycle %d: no panel measurement in step 1; lead moved by dead reckoning", cycle.index)
             fallback = self._dead_reckoning(cycle, self.cfg.lead)
             self.T_world_lead = self.T_world_lead @ (fallback if fallback is not None else np.eye(3))
+        self._heading_ref.motions += 1
         predicted_2 = self._T_F_L_prime
         T_F_L2 = self.measure(cycle.panel_scan_2, predicted_2)
-        if T_F_L2 is not None and T_F_L is not None:  # the follower turned by minus the heading change
-            if not self._turn_agrees(cycle, self.cfg.follower, 2, T_F_L2, T_F_L):
-                T_F_L2, refused = None, refused + 1
+        if T_F_L2 is not None and not self._heading_agrees(cycle, 2, T_F_L2):
+            T_F_L2, refused = None, refused + 1
         if T_F_L2 is not None:
             self._T_F_L_prime = T_F_L2
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L2)
@@ -372,28 +396,41 @@ class PlatoonMapper:
             log.warning("cycle %d: no panel measurement in step 2; follower moved by dead reckoning", cycle.index)
             delta = self._dead_reckoning(cycle, self.cfg.follower)
             self.T_world_follower = self.T_world_follower @ (delta if delta is not None else np.eye(3))
+        self._heading_ref.motions += 1
         self._last_T_F_L2 = T_F_L2
         return T_F_L, T_F_L2, refused
 
-    def _turn_agrees(self, cycle: Cycle, robot: str, step: int, after: np.ndarray, before: np.ndarray) -> bool:
-        """Whether the turn that the panel measurements ``before`` and ``after`` the robot's own
-        step imply agrees with its gyro, within ``detector.max_turn_sigmas`` of their combined
-        sigma (panel error model, gyro per cycle). A false detection (another flat surface taken
-        for the panel, or a line fitted across its corner) is off by tens of degrees. Without
-        gyro readings everything agrees."""
-        now, then = cycle.imu_yaw.get(robot), self._prev_yaw.get(robot)
-        if now is None or then is None:
+    def _yaws_at(self, cycle: Cycle, step: int) -> tuple[Optional[float], Optional[float]]:
+        """The lead's and follower's gyro yaw when the step's panel scan is taken: in step 1
+        the lead has moved and the follower not yet."""
+        follower = (cycle.imu_yaw if step == 2 else self._prev_yaw).get(self.cfg.follower)
+        return cycle.imu_yaw.get(self.cfg.lead), follower
+
+    def _heading_agrees(self, cycle: Cycle, step: int, T_F_L: np.ndarray) -> bool:
+        """Whether a panel measurement's relative heading agrees with the last accepted one
+        and the turns both robots' gyros made since, within ``detector.max_turn_sigmas`` of
+        their combined sigma (panel error model; gyro per robot step). A false detection (a
+        wall face taken for the panel, a line fitted across its corner) is off by tens of
+        degrees. Measuring against the last *accepted* one, however many steps back, keeps a
+        false detection after a missed panel from becoming the reference. Without gyro
+        readings everything agrees. An accepted measurement becomes the reference."""
+        ref = self._heading_ref
+        yaw_lead, yaw_follower = self._yaws_at(cycle, step)
+        if ref.T_F_L is None or None in (yaw_lead, yaw_follower, ref.yaw_lead, ref.yaw_follower):
+            self._heading_ref = _HeadingReference(T_F_L, yaw_lead, yaw_follower)
             return True
-        change = se2.to_xytheta(after)[2] - se2.to_xytheta(before)[2]  # of the lead seen from the follower
-        implied = change if step == 1 else -change
-        off = abs(float(se2.wrap_angle(implied - (now - then))))
+        gyro = (yaw_lead - ref.yaw_lead) - (yaw_follower - ref.yaw_follower)
+        change = se2.to_xytheta(T_F_L)[2] - se2.to_xytheta(ref.T_F_L)[2]  # of the lead seen from the follower
+        off = abs(float(se2.wrap_angle(change - gyro)))
         graph = self.cfg.graph
-        sigma = math.hypot(panel_sigmas(graph, after)[1], panel_sigmas(graph, before)[1],
-                           math.radians(graph.gyro_sigma_deg))
+        sigma = math.hypot(panel_sigmas(graph, T_F_L)[1], panel_sigmas(graph, ref.T_F_L)[1],
+                           math.radians(graph.gyro_sigma_deg) * math.sqrt(max(ref.motions, 1)))
         if off <= self.cfg.detector.max_turn_sigmas * sigma:
+            self._heading_ref = _HeadingReference(T_F_L, yaw_lead, yaw_follower)
             return True
-        log.warning("cycle %d: step-%d panel measurement refused: the %s's turn it implies is %.1f deg off "
-                    "its gyro's (%.0f sigma)", cycle.index, step, robot, math.degrees(off), off / sigma)
+        log.warning("cycle %d: step-%d panel measurement refused: the turn it implies is %.1f deg off the gyros' "
+                    "(%.0f sigma; against the panel %d robot steps before)", cycle.index, step, math.degrees(off),
+                    off / sigma, ref.motions)
         return False
 
     def _icp_update(self, slice_: np.ndarray, T_lead_prev: np.ndarray) -> tuple[ICPResult, bool]:
@@ -427,6 +464,20 @@ class PlatoonMapper:
             points_base = tilt_scan.crop_box(points_base, se3.from_xyz_rpy(x, y, 0.0, 0.0, 0.0, th), half)
         return points_base
 
+    def _drop_garbage(self, cycle: Cycle) -> tuple[np.ndarray, int]:
+        """The lead's sweep in its base frame, and how many returns were dropped as garbage:
+        if more than ``garbage_fraction`` of them agree with neither neighbour in their scan
+        line (a clean sweep has about 0.1 %), those are dropped, logged. Below it the sweep is
+        kept whole; the robust registration copes."""
+        points = tilt_scan.sweep_to_base(cycle.sweep, self.T_base_tilt)
+        tol = self.cfg.lone_tolerance
+        lone = np.concatenate([tilt_scan.lone_returns(s, *tol) for s in cycle.sweep] or [np.zeros(0, bool)])
+        if len(points) == 0 or lone.mean() <= self.cfg.garbage_fraction:
+            return points, 0
+        log.warning("cycle %d: %.0f %% of the lead sweep's returns agree with neither neighbour (garbage: dust, "
+                    "a failing laser); dropped", cycle.index, 100 * lone.mean())
+        return points[~lone], int(lone.sum())
+
     def _to_world(self, level: np.ndarray) -> np.ndarray:
         x, y, th = se2.to_xytheta(self.T_world_lead)
         return se3.transform_points(se3.from_xyz_rpy(x, y, self.z, 0.0, 0.0, th), level)
@@ -446,14 +497,14 @@ class _Registrar:
         self._pending: deque[Future] = deque()
         self.last_sweep: Optional[np.ndarray] = None  # the previous sweep's points (checkpoints)
 
-    def add(self, estimate: CycleEstimate, points_base: np.ndarray, seed: Optional[np.ndarray]) -> None:
+    def add(self, estimate: CycleEstimate, points_base: np.ndarray, seeds: list[np.ndarray]) -> None:
         self.last_sweep = points_base
         # One task per cycle, preparing its sweep and then registering it to the previous one,
         # which the other worker began a cycle earlier. (Preparing and registering as separate
         # tasks kept one worker waiting on the other's preparation: benchmarks/bench_speed.py.)
         # In the background the two workers are the parallelism: their k-NN is single-threaded.
         cloud: Future = Future()
-        self._pending.append(self._run(_prepare_and_register, estimate, points_base, cloud, self._prev, seed,
+        self._pending.append(self._run(_prepare_and_register, estimate, points_base, cloud, self._prev, seeds,
                                        self.cfg, 1 if self.pool else -1))
         self._prev = cloud
         while len(self._pending) > (self.AHEAD if self.pool else 0):
@@ -485,7 +536,7 @@ class _Registrar:
 
 
 def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, cloud: Future,
-                          previous: Optional[Future], seed: Optional[np.ndarray], cfg: Registration3DConfig,
+                          previous: Optional[Future], seeds: list[np.ndarray], cfg: Registration3DConfig,
                           workers: int) -> None:
     try:
         cloud.set_result(Cloud3D.prepare(points_base, cfg, workers))
@@ -493,22 +544,34 @@ def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, clou
         cloud.set_exception(err)
         raise
     if previous is not None:
-        _register_pair(estimate, cloud.result(), previous.result(), seed, cfg)
+        _register_pair(estimate, cloud.result(), previous.result(), seeds, cfg)
 
 
-def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, seed: np.ndarray,
+def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, seeds: list[np.ndarray],
                    cfg: Registration3DConfig) -> None:
-    reg = register3d(cloud, previous, seed, cfg)
-    moved_m, moved_deg = reg.correction(seed)
+    """Register from each seed; the best usable result (settled, fit, and near its own seed)
+    is used, else the first seed's is kept, unused, for the record."""
     # A seed from dead reckoning (a panel missed this cycle or the last) may be far off: allow
     # a larger correction.
     allow = cfg.dead_reckoning_factor if estimate.seed_dead_reckoned else 1.0
-    estimate.reg3d = reg
-    estimate.reg3d_used = (reg.settled(cfg) and reg.fitness >= cfg.min_fitness
-                           and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg)
-    if not estimate.reg3d_used:
+    results = []
+    for k, seed in enumerate(seeds):
+        reg = register3d(cloud, previous, seed, cfg)
+        moved_m, moved_deg = reg.correction(seed)
+        usable = (reg.settled(cfg) and reg.fitness >= cfg.min_fitness
+                  and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg)
+        results.append((usable, reg.fitness, -k, reg, moved_m, moved_deg))
+        if usable and k == 0:  # the platoon's seed worked: no need for another
+            break
+    best = max(results, key=lambda r: r[:3]) if any(r[0] for r in results) else results[0]
+    usable, _, k, reg, moved_m, moved_deg = best
+    estimate.reg3d, estimate.reg3d_used = reg, usable
+    if not usable:
         log.info("cycle %d: 3D registration not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
                  estimate.index, reg.converged, reg.fitness, moved_m, moved_deg)
+    elif k != 0:
+        log.warning("cycle %d: registered from the last step the panels measured, %.2f m from the dead-reckoned "
+                    "step (wheel slip?)", estimate.index, float(np.linalg.norm((se3.inverse(seeds[0]) @ reg.T)[:3, 3])))
 
 
 def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),

@@ -31,11 +31,11 @@ FORMAT = 1
 
 
 def _record_types() -> dict[str, type]:
-    from ..pipeline import CycleEstimate
+    from ..pipeline import CycleEstimate, _HeadingReference
     from ..registration.icp2d import ICPResult
     from ..registration.icp3d import Registration3D
 
-    return {t.__name__: t for t in (CycleEstimate, ICPResult, Registration3D)}
+    return {t.__name__: t for t in (CycleEstimate, ICPResult, Registration3D, _HeadingReference)}
 
 
 class _Packer:

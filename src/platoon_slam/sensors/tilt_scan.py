@@ -26,6 +26,22 @@ def scan_points(scan: LaserScan) -> np.ndarray:
     return np.column_stack([r[ok] * np.cos(a), r[ok] * np.sin(a), np.zeros(ok.sum())])
 
 
+def lone_returns(scan: LaserScan, tolerance_m: float, tolerance_fraction: float) -> np.ndarray:
+    """Which of the scan's valid returns (in scan_points' order) agree with neither neighbour
+    ray to within tolerance_m + tolerance_fraction * range. A surface is sampled by runs of
+    rays with smoothly changing ranges (an edge still has one side); a garbage return (dust, a
+    failing laser) is a range drawn from anywhere."""
+    r = np.asarray(scan.ranges, float)
+    ok = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)
+    r = np.where(ok, r, np.nan)
+    tol = tolerance_m + tolerance_fraction * r
+    with np.errstate(invalid="ignore"):  # NaN neighbours agree with nothing
+        agrees = np.zeros(len(r), bool)
+        agrees[1:] |= np.abs(r[1:] - r[:-1]) <= tol[1:]
+        agrees[:-1] |= np.abs(r[:-1] - r[1:]) <= tol[:-1]
+    return ~agrees[ok]
+
+
 def sweep_to_base(scans: Sequence[LaserScan], T_base_tilt: np.ndarray) -> np.ndarray:
     """All scans of one sweep in the robot's base frame."""
     parts = [se3.transform_points(T_base_tilt @ T_tilt_laser(s.tilt), scan_points(s)) for s in scans]
