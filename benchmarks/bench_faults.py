@@ -1,8 +1,9 @@
 """Fault injection (issue 7): the hallway loop and a 200 m tube, each seed mapped clean and
-with a mix of faults put into the same recording (10 % of cycles with the panel blinded, 5 %
-with corrupted sweep scans, 2 slip bursts of 3 cycles; simulation/faults.py). The default
-6-DoF graph's end error clean and faulty, per seed and the ratio of the means (target: the
-faulty within +25 %).
+with the issue's mix of faults put into the same recording (10 % of cycles with the panel
+blinded, 5 % with corrupted sweep scans, 2 slip bursts of 3 cycles, 2 false loop-closure
+candidates proposed to the mapper; simulation/faults.py). The default 6-DoF graph's end error
+clean and faulty, per seed and the ratio of the means (target: the faulty within +25 %), and
+how many false candidates (truly more than 3 m apart) were accepted.
 
     python benchmarks/bench_faults.py [--seeds 5] [--workers 2]
 """
@@ -15,16 +16,19 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from bench_methods import mean_std, rows_of, seeded_parser
 
 WORLDS = {"hallway": {"world": {"type": "hallway"}}, "tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}}}
-MIX = {"panel_dropout": 0.10, "corrupt_scan": 0.05, "slip_bursts": 2}
+MIX = {"panel_dropout": 0.10, "corrupt_scan": 0.05, "slip_bursts": 2, "false_closures": 2}
+FALSE_APART_M = 3.0  # a proposed pair truly this far apart is a false candidate
 
 
 def run(args) -> list[dict]:
     world_name, seed = args
-    from platoon_slam.config import MappingConfig, validate
-    from platoon_slam.evaluation.report import evaluate
+    from platoon_slam.config import GraphConfig, MappingConfig, validate
+    from platoon_slam.datasets import Recording
+    from platoon_slam.evaluation.report import associate, evaluate, ground_truth_poses
     from platoon_slam.io.outputs import write_outputs
     from platoon_slam.pipeline import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
@@ -35,15 +39,22 @@ def run(args) -> list[dict]:
         clean, faulty = Path(tmp) / "clean.mcap", Path(tmp) / "faulty.mcap"
         simulate(validate({"seed": seed, **WORLDS[world_name]}), clean)
         where = inject(clean, faulty, FaultPlan(seed=seed, **MIX))
+        with Recording(clean) as rec:
+            truth = ground_truth_poses(rec, "lead")
         for label, bag in (("clean", clean), ("faulty", faulty)):
             out = Path(tmp) / label
-            result = map_recording(bag, MappingConfig())
+            proposed = [tuple(pair) for pair in where["false_closure"]] if label == "faulty" else []
+            result = map_recording(bag, MappingConfig(graph=GraphConfig(loop_candidates=proposed)))
             write_outputs(result, out)
             lead = evaluate(clean, out)["lead"]  # ground truth from the clean copy (the same)
+            at = associate(np.array([c.stamp for c in result.cycles]), *truth)[:, :3, 3]
+            false = [lc for lc in result.loop_closures if lc.reason.startswith("proposed")
+                     and np.linalg.norm(at[lc.earlier] - at[lc.later]) > FALSE_APART_M]
             missing = sorted(c.index for c in result.cycles if c.T_F_L_1 is None and c.index > 0)
             rows.append({"world": world_name, "seed": seed, "run": label, "end_error_m": lead["end_error_m"],
-                         "path_m": lead["true_path_m"], "faults": sum(len(v) for v in where.values()) if label == "faulty" else 0,
-                         "no_step1_panel": len(missing)})
+                         "path_m": lead["true_path_m"], "no_step1_panel": len(missing),
+                         "faults": sum(len(v) for v in where.values()) if label == "faulty" else 0,
+                         "false_closures": len(false), "false_accepted": sum(lc.accepted for lc in false)})
     return rows
 
 
@@ -54,13 +65,15 @@ def main() -> None:
     rows = rows_of(run, jobs, args.workers)
     print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
           f"{time.perf_counter() - started:.0f} s")
-    print("| world | seed | clean end error (m) | faulty end error (m) | faults injected | cycles without a step-1 panel |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| world | seed | clean end error (m) | faulty end error (m) | faults injected | cycles without a step-1 panel "
+          "| false closures accepted |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for w, s in jobs:
         clean = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "clean"))
         faulty = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "faulty"))
         print(f"| {w} | {s} | {clean['end_error_m']:.3f} | {faulty['end_error_m']:.3f} | {faulty['faults']} | "
-              f"{clean['no_step1_panel']} → {faulty['no_step1_panel']} |")
+              f"{clean['no_step1_panel']} → {faulty['no_step1_panel']} | {faulty['false_accepted']} of "
+              f"{faulty['false_closures']} |")
     print("| world | clean (mean ± sd) | faulty | faulty / clean |")
     print("|---|---:|---:|---:|")
     for w in WORLDS:

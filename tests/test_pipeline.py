@@ -365,6 +365,28 @@ def test_online_form_follows_the_batch_optimum(tube):
         PlatoonMapper(MappingConfig(method="platoon-icp"), online=True)
 
 
+def test_the_online_window_freezes_poses_that_leave_it_and_stays_near_the_batch_optimum(tube):
+    """A fixed-lag window of 4 cycles: a cycle's pose no longer changes once 4 newer ones are
+    in, and the run still ends near the batch graph's poses (which see every measurement)."""
+    from platoon_slam.config import GraphConfig
+
+    mapper = PlatoonMapper(MappingConfig(graph=GraphConfig(online_window=4)), online=True)
+    returned, left_at = [], {}
+    with Recording(tube) as rec:
+        for cycle in read_cycles(rec):
+            returned.append(mapper.process(cycle))
+            if len(returned) > 5:
+                old = returned[-6]  # out of the window after this cycle
+                left_at.setdefault(old.index, old.T3_world_lead.copy())
+    assert len(left_at) >= 5
+    for c in returned:
+        if c.index in left_at:
+            np.testing.assert_array_equal(c.T3_world_lead, left_at[c.index])
+    batch = map_recording(tube, MappingConfig())
+    worst = max(np.linalg.norm(a.T3_world_lead[:3, 3] - b.T3_world_lead[:3, 3]) for a, b in zip(returned, batch.cycles))
+    assert worst < 0.1
+
+
 RENAMED = {"/lead/scan": "/husky1/front_laser", "/lead/tilt": "/husky1/joint_states", "/lead/imu": "/husky1/imu/data",
            "/lead/odom": "/husky1/odometry/filtered", "/follower/scan": "/husky2/front_laser",
            "/follower/tilt": "/husky2/joint_states", "/follower/imu": "/husky2/imu/data",

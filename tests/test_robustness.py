@@ -189,3 +189,54 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
 
     mapped = summary(map_recording(faulty, MappingConfig()))
     assert mapped["cycles_without_step1_panel"] == mapped["cycles_without_step2_panel"] == where["panel_dropout"]
+    assert mapped["faults_noticed"]["garbage_sweep"] == where["corrupt_scan"]
+
+
+def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(tmp_path):
+    """The injection plan is the truth: each fault is found where it was put, by consistency
+    alone (repeated IMU readings; wheels against panels; proposed closures the sweeps refute)."""
+    from platoon_slam.config import GraphConfig, MappingConfig, validate
+    from platoon_slam.io.outputs import summary
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.faults import FaultPlan, inject
+    from platoon_slam.simulation.run import simulate
+
+    clean, faulty = tmp_path / "tube.mcap", tmp_path / "faulty.mcap"
+    simulate(validate({"seed": 3, "world": {"type": "lava-tube", "length": 30.0}}), clean)
+    where = inject(clean, faulty, FaultPlan(seed=5, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=1,
+                                            stuck_imu=0.1, false_closures=2))
+    assert len(where["false_closure"]) == 2 and where["stuck_imu"] and len(where["slip_burst"]) == 3
+    assert all(later - earlier >= 15 for earlier, later in where["false_closure"])  # > 10 m apart in a straight tube
+    cfg = MappingConfig(graph=GraphConfig(loop_candidates=[tuple(p) for p in where["false_closure"]]))
+    mapped = summary(map_recording(faulty, cfg))
+    noticed = mapped["faults_noticed"]
+    assert noticed["imu_stuck"] == where["stuck_imu"]
+    assert noticed["wheel_slip"] == where["slip_burst"]
+    proposed = [lc for lc in mapped["loop_closures"] if lc["reason"].startswith("proposed")]
+    assert [[lc["earlier"], lc["later"]] for lc in proposed] == where["false_closure"]
+    assert not any(lc["accepted"] for lc in proposed)
+    clean_run = summary(map_recording(clean, MappingConfig()))
+    assert "imu_stuck" not in clean_run["faults_noticed"] and "wheel_slip" not in clean_run["faults_noticed"]
+
+
+def _heading_check(step: int, measured_deg: float) -> bool:
+    from platoon_slam.config import MappingConfig
+    from platoon_slam.datasets.cycles import Cycle
+    from platoon_slam.geometry import se2
+    from platoon_slam.pipeline import PlatoonMapper, _HeadingReference
+
+    mapper = PlatoonMapper(MappingConfig())
+    # Three robot steps ago the lead was seen straight ahead; since then (gyros) the lead turned
+    # 60 degrees left and the follower 20 degrees left by the end of step 2, 0 by step 1.
+    mapper._heading_ref = _HeadingReference(se2.from_xytheta(1.0, 0.0, 0.0), 0.0, 0.0, 3)
+    mapper._prev_yaw = {"lead": 0.0, "follower": 0.0}
+    cycle = Cycle(7, imu_yaw={"lead": np.radians(60), "follower": np.radians(20)})
+    return mapper._heading_agrees(cycle, step, se2.from_xytheta(1.0, 0.0, np.radians(measured_deg)))
+
+
+def test_a_panel_heading_is_checked_against_the_last_accepted_one_and_both_gyros():
+    # Relative heading = lead's minus follower's: after step 2, 60 - 20 = 40 degrees.
+    assert _heading_check(2, 40.0) and _heading_check(2, 41.0)
+    assert not _heading_check(2, 40.0 + 90.0) and not _heading_check(2, 40.0 - 30.0)
+    # In step 1 the follower has not moved yet: 60 - 0.
+    assert _heading_check(1, 60.0) and not _heading_check(1, 40.0)

@@ -218,6 +218,9 @@ def map_command(
     if s["loop_closures"]:
         accepted = sum(lc["accepted"] for lc in s["loop_closures"])
         table.add_row("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)")
+    if s["faults_noticed"]:
+        table.add_row("faults noticed (cycles)", ", ".join(f"{kind.replace('_', ' ')} {len(found)}"
+                                                            for kind, found in s["faults_noticed"].items()))
     table.add_row("lead path", f"{s['lead_path_m']:.2f} m")
     table.add_row("map points", str(s["map_points"]))
     table.add_row("time", f"{s['seconds_total']:.1f} s ({1000 * s['seconds_per_cycle_median']:.0f} ms per cycle)")

@@ -17,6 +17,7 @@ from .errors import ConfigError
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
+NonNegativeInt = Annotated[int, Field(ge=0)]
 Probability = Annotated[float, Field(ge=0, le=1)]
 Material = Literal["sand", "rock", "concrete"]
 
@@ -450,11 +451,18 @@ class GraphConfig(Section):
     gyro_sigma_deg: Positive = 0.5  # per cycle (the simulated yaw drift is 1 degree a minute)
     panel_sigma_z: Positive = 0.10  # the planar panel measurement says little about height (m)
     panel_sigma_tilt_deg: Positive = 5.0  # ... or about the robots' relative roll and pitch
+    # The online form (PlatoonMapper(online=True)) smooths over this many cycles, so a cycle's
+    # cost stays bounded; null: iSAM2 over every pose so far, at a cost growing with the run.
+    online_window: Optional[Annotated[int, Field(ge=2)]] = 50
     # Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one).
     loop_closure: bool = True
     loop_radius: Positive = 2.0  # candidates: earlier lead poses this close in the estimate (m)
     loop_min_separation: Annotated[int, Field(ge=2)] = 15  # ... and at least this many cycles back
     loop_min_fitness: Probability = 0.2  # the two scans may overlap only in part
+    # Candidate pairs (earlier, later: positions in the mapped cycles, as summary.json's
+    # loop_closures number them) proposed from elsewhere (place recognition, an operator);
+    # each is verified like the graph's own, seeded with the estimate, and refused if wrong.
+    loop_candidates: list[tuple[NonNegativeInt, NonNegativeInt]] = Field(default_factory=list)
     # Added to a closure's covariance: its registration's own bias, which no residual shows
     # (accepted hallway closures were off by 2-22 mm and up to 0.18 degrees over 5 seeds).
     loop_sigma_floor_m: Positive = 0.01

@@ -37,6 +37,10 @@ from .registration.icp2d import ICPResult, icp2d
 from .sensors import tilt_scan
 
 log = logging.getLogger(__name__)
+# Wheels saying a step was more than this many times (plus 0.1 m) what the panels measured, or
+# less than a this-th, is logged as slip or a robot that did not move: on simulated sand the
+# ordinary slip reaches twice the step now and then (tracks slip 25 +- 10 %, more on a turn).
+SLIP_RATIO, SLIP_TOLERANCE_M = 2.5, 0.10
 
 
 @dataclass
@@ -64,6 +68,10 @@ class CycleEstimate:
     panels_refused: int = 0  # panel detections refused because the gyro contradicts them
     skipped_scans: dict = field(default_factory=dict)  # the cycle's sweep scans left out, by reason
     garbage_returns: int = 0  # sweep returns dropped as garbage (isolated, in a sweep full of them)
+    imu_stuck: list = field(default_factory=list)  # robots whose IMU was stuck (left out this cycle)
+    # "lead"/"follower" -> (wheel odometry's, panels' step in m) where the two disagree
+    wheel_slip: dict = field(default_factory=dict)
+    reg3d_reseeded: bool = False  # registered from the last panel-measured step (dead reckoning was off)
     # The platoon estimate (the registration's seed) rests on dead reckoning: no step-1 panel,
     # or a follower that had no step-2 panel the cycle before.
     seed_dead_reckoned: bool = False
@@ -224,9 +232,9 @@ class PlatoonMapper:
         cfg = self.cfg
         first = self.T_world_follower is None
         follower_guessed = not first and self._last_T_F_L2 is None  # it moved by dead reckoning last cycle
-        T_lead_prev = self.T_world_lead.copy()
+        T_lead_prev, T_follower_prev = self.T_world_lead.copy(), self.T_world_follower
         m1 = m2 = None
-        refused = 0
+        refused, slip = 0, {}
         if cfg.method == "odometry":
             self._odometry_update(cycle, first)
         elif first:
@@ -240,6 +248,8 @@ class PlatoonMapper:
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
         else:
             m1, m2, refused = self._platoon_update(cycle)
+            slip = self._wheel_slip(cycle, T_lead_prev if m1 is not None and not follower_guessed else None,
+                                    T_follower_prev if m1 is not None and m2 is not None else None)
         points_base, garbage = self._drop_garbage(cycle)
         points_base = self._self_filter(points_base)
         roll, pitch = cycle.lead_roll_pitch or (0.0, 0.0)
@@ -277,6 +287,8 @@ class PlatoonMapper:
         estimate.panels_refused = refused
         estimate.skipped_scans = dict(cycle.skipped_scans)
         estimate.garbage_returns = garbage
+        estimate.imu_stuck = list(cycle.imu_stuck)
+        estimate.wheel_slip = slip
         estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
         if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
@@ -286,8 +298,13 @@ class PlatoonMapper:
         return estimate
 
     def _update_online(self, estimate: CycleEstimate) -> None:
-        """iSAM2 with this cycle; the platoon chain then continues from the optimum."""
-        estimate.set_pose3(*estimate.lifted())
+        """iSAM2 with this cycle; the platoon chain then continues from the optimum. A
+        dead-reckoned cycle starts where its registration puts it (see _follow_registrations)."""
+        lead, follower = estimate.lifted()
+        if estimate.seed_dead_reckoned and estimate.reg3d_used and self.online.cycles:
+            placed = self.online.cycles[-1].T3_world_lead @ estimate.reg3d.T
+            lead, follower = placed, placed @ se3.inverse(lead) @ follower
+        estimate.set_pose3(lead, follower)
         self.online.add(estimate)
         self.T_world_lead, self.T_world_follower = estimate.T_world_lead.copy(), estimate.T_world_follower.copy()
         self.z = estimate.z_lead
@@ -399,6 +416,26 @@ class PlatoonMapper:
         self._heading_ref.motions += 1
         self._last_T_F_L2 = T_F_L2
         return T_F_L, T_F_L2, refused
+
+    def _wheel_slip(self, cycle: Cycle, T_lead_prev: Optional[np.ndarray],
+                    T_follower_prev: Optional[np.ndarray]) -> dict:
+        """Each robot whose wheel odometry disagrees with the step the panels measured (given
+        where both panels pin it: the robot's pose before the cycle): tracks spinning in sand,
+        or a robot that did not move when told to. Logged; the panels' step is the one used."""
+        slip = {}
+        for robot, before, after in (("lead", T_lead_prev, self.T_world_lead),
+                                     ("follower", T_follower_prev, self.T_world_follower)):
+            name = self.cfg.lead if robot == "lead" else self.cfg.follower
+            odometry = self._odom_delta(cycle, name)
+            if before is None or odometry is None:
+                continue
+            wheels = float(np.hypot(*odometry[:2, 2]))
+            panels = float(np.hypot(*(se2.inverse(before) @ after)[:2, 2]))
+            if wheels > SLIP_RATIO * panels + SLIP_TOLERANCE_M or SLIP_RATIO * wheels + SLIP_TOLERANCE_M < panels:
+                log.warning("cycle %d: the %s's wheels say it moved %.2f m, the panels %.2f m (slip, or it did not "
+                            "move when told)", cycle.index, robot, wheels, panels)
+                slip[robot] = (wheels, panels)
+        return slip
 
     def _yaws_at(self, cycle: Cycle, step: int) -> tuple[Optional[float], Optional[float]]:
         """The lead's and follower's gyro yaw when the step's panel scan is taken: in step 1
@@ -565,7 +602,7 @@ def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, s
             break
     best = max(results, key=lambda r: r[:3]) if any(r[0] for r in results) else results[0]
     usable, _, k, reg, moved_m, moved_deg = best
-    estimate.reg3d, estimate.reg3d_used = reg, usable
+    estimate.reg3d, estimate.reg3d_used, estimate.reg3d_reseeded = reg, usable, usable and k != 0
     if not usable:
         log.info("cycle %d: 3D registration not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
                  estimate.index, reg.converged, reg.fitness, moved_m, moved_deg)
@@ -636,6 +673,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
 
             for c in result.cycles:
                 c.set_pose3(*c.lifted())
+            _follow_registrations(result.cycles)
         else:
             from .graph.platoon_graph import optimize_cycles
         result.loop_closures, result.end_position_covariance, result.pose_graph = optimize_cycles(
@@ -650,6 +688,27 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     log.info("mapped in %.1f s (%s)", result.seconds,
              ", ".join(f"{name} {seconds:.1f} s" for name, seconds in result.stage_seconds.items()))
     return result
+
+
+def _follow_registrations(cycles: list[CycleEstimate]) -> None:
+    """The graph's initial values: where a cycle's platoon estimate was dead-reckoned (no
+    panel), the used 3D registration places it instead, and every later cycle moves with it.
+    From a dead-reckoned start metres off (wheels spinning in a slip burst) the graph's robust
+    kernel would let the right registration go and keep the wrong step (a 200 m tube with
+    faults ended 23 m off, its registrations all within 3 cm of the truth)."""
+    # Re-chained step by step (never a product of corrections, whose rounding compounds).
+    placed, was = cycles[0].T3_world_lead, cycles[0].T3_world_lead
+    moved = False  # nothing to change until the first such cycle
+    for c in cycles[1:]:
+        old_lead = c.T3_world_lead
+        if c.seed_dead_reckoned and c.reg3d_used:
+            step, moved = c.reg3d.T, True
+        else:
+            step = se3.inverse(was) @ old_lead
+        if moved:
+            lead = placed @ step
+            c.set_pose3(lead, lead @ se3.inverse(old_lead) @ c.T3_world_follower)
+        placed, was = c.T3_world_lead, old_lead
 
 
 def _rebuild_map(cycles: list[CycleEstimate], voxel: float) -> np.ndarray:

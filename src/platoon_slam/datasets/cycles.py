@@ -32,6 +32,7 @@ from .rosbag import Recording, scan_from_msg, stamp_seconds
 log = logging.getLogger(__name__)
 TILT_MATCH = 0.01  # a tilt reading belongs to the scan stamped within this many seconds
 MAX_AGE = 1.0  # odometry or IMU older than this (s) when a sweep starts counts as missing
+STUCK_READINGS = 5  # this many identical IMU readings in a sweep: the IMU is stuck
 
 
 @dataclass
@@ -49,6 +50,7 @@ class Cycle:
     stamp: float = 0.0  # start of the lead's sweep
     # Sweep scans left out, by reason ("no tilt reading", "out of order"); summary.json counts them.
     skipped_scans: dict[str, int] = field(default_factory=dict)
+    imu_stuck: list[str] = field(default_factory=list)  # robots whose IMU was stuck (left out)
 
     def skip(self, reason: str) -> None:
         self.skipped_scans[reason] = self.skipped_scans.get(reason, 0) + 1
@@ -58,6 +60,12 @@ def _odom_xytheta(msg) -> np.ndarray:
     q = msg.pose.pose.orientation
     yaw = rotations.to_rpy(rotations.from_quaternion([q.x, q.y, q.z, q.w]))[2]
     return np.array([msg.pose.pose.position.x, msg.pose.pose.position.y, yaw])
+
+
+def _stuck(samples: dict[str, list]) -> list[str]:
+    """The robots whose IMU gave one reading, bit for bit, all through the sweep: a working
+    one's noise never repeats (a driver that stopped updating, a frozen filter)."""
+    return [name for name, q in samples.items() if len(q) >= STUCK_READINGS and not np.ptp(np.array(q), axis=0).any()]
 
 
 def _median_roll_pitch(quaternions: list) -> tuple[float, float]:
@@ -109,6 +117,13 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                     cycle.imu_roll_pitch = {name: (float(rpy[0]), float(rpy[1])) for name, rpy in fresh.items()}
                     rp = {lead: [], follower: []}
             elif event["phase"] == "lead_3d_scan" and cycle is not None:
+                for name in _stuck(rp):
+                    log.warning("cycle %d: %s's IMU repeated one reading through the sweep (stuck); its attitude "
+                                "and yaw are left out of this cycle", cycle.index, name)
+                    cycle.imu_stuck.append(name)
+                    rp[name] = []
+                    cycle.imu_yaw.pop(name, None)
+                    cycle.imu_roll_pitch.pop(name, None)
                 cycle.imu_samples = {name: len(r) for name, r in rp.items() if r}
                 if rp[lead]:
                     cycle.lead_roll_pitch = _median_roll_pitch(rp[lead])

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
-from typing import Optional
+from dataclasses import dataclass, replace
+from typing import Optional, Sequence
 
 import gtsam
 import numpy as np
@@ -140,17 +140,27 @@ def close_loops(graph, result, closures: list[LoopClosure], factor):
     return optimize(graph, result) if accepted else result
 
 
-def closures_along(count: int, closure_for) -> list[LoopClosure]:
-    """``closure_for(t)`` (a judged LoopClosure, or None without a candidate) for each cycle t,
-    skipping the cycles just after an accepted one."""
+def closures_along(count: int, closure_for, proposed: Sequence[tuple[int, int]] = ()) -> list[LoopClosure]:
+    """``closure_for(t, None)`` (a judged LoopClosure, or None without a candidate) for each
+    cycle t, skipping the cycles just after an accepted one; then ``closure_for(t, s)`` for
+    each proposed pair (s, t) (``loop_candidates``: from place recognition or an operator,
+    which may be wrong), verified the same way."""
     out, last_closed = [], -np.inf
     for t in range(count):
         if t - last_closed < CLOSURE_SPACING:
             continue
-        lc = closure_for(t)
+        lc = closure_for(t, None)
         if lc is not None:
             out.append(lc)
             last_closed = t if lc.accepted else last_closed
+    for s, t in proposed:
+        if not (0 <= s < t < count):
+            log.warning("loop candidate %d -> %d ignored: expected two mapped cycles, the earlier first (0 to %d)",
+                        s, t, count - 1)
+            continue
+        lc = closure_for(t, s)
+        if lc is not None:
+            out.append(replace(lc, reason=f"proposed: {lc.reason}"))
     return out
 
 
@@ -316,10 +326,10 @@ def slice_closures(slices: list, key, graph, result, cfg: GraphConfig, icp_cfg: 
     xy = np.array([p[:2, 2] for p in poses])
     search = lazy_uncertainty(graph, result, slice(0, 2), 2)
 
-    def closure_for(t: int) -> Optional[LoopClosure]:
+    def closure_for(t: int, s: Optional[int]) -> Optional[LoopClosure]:
         if slices[t] is None:
             return None
-        s = nearest_earlier(xy, t, cfg)
+        s = nearest_earlier(xy, t, cfg) if s is None else s
         if s is None or slices[s] is None or (s, t) in skip:
             return None
         res, ok, reason = verify_slice_closure(slices[t], slices[s], se2.inverse(poses[s]) @ poses[t],
@@ -327,4 +337,4 @@ def slice_closures(slices: list, key, graph, result, cfg: GraphConfig, icp_cfg: 
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
         return LoopClosure(s, t, ok, reason, res.T, res.information)
 
-    return closures_along(len(slices), closure_for)
+    return closures_along(len(slices), closure_for, cfg.loop_candidates)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from typing import Optional
 
 import gtsam
 import numpy as np
@@ -162,9 +163,12 @@ def _closure_factor(lc: LoopClosure, cfg: GraphConfig):
 
 
 class OnlineGraph3D:
-    """The 6-DoF graph kept up to date one cycle at a time with iSAM2 (the online form): after
-    each cycle every pose so far is the current optimum, and loop closures are tried as the
-    cycles come."""
+    """The 6-DoF graph kept up to date one cycle at a time (the online form). With
+    ``online_window`` (the default) it is a fixed-lag smoother over that many cycles: each
+    cycle's cost is bounded, and a pose leaving the window keeps its estimate from then on
+    (the old ones are marginalised into a prior). Without it (null), iSAM2 over every pose so
+    far: after each cycle all are the current optimum, at a cost growing with the run.
+    Loop closures are tried as the cycles come (with a window: to sweeps still in it)."""
 
     def __init__(self, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig()):
         self.cfg, self.icp_cfg = cfg, icp_cfg
@@ -173,36 +177,52 @@ class OnlineGraph3D:
         # QR, not Cholesky: on the 1 km tube Cholesky met a nearly singular system at cycle 540
         # (a follower pose after missed panels) and iSAM2 threw; batch LM's damping hides that.
         params.setFactorization("QR")
-        self.isam = gtsam.ISAM2(params)
+        self.window = cfg.online_window
+        self.smoother = None if self.window is None else gtsam.IncrementalFixedLagSmoother(float(self.window), params)
+        self.isam = gtsam.ISAM2(params) if self.smoother is None else None
+        self.marginals = self.smoother or self.isam  # marginalCovariance(key), either way
         self.lock = threading.Lock()  # held while the poses change: snapshots see one optimum
         self.cycles: list = []
         self.closures: list[LoopClosure] = []
         self._last_closed = -np.inf
 
     def add(self, cycle) -> None:
-        """Add a cycle (its 3D estimates set) and update every pose so far in place."""
+        """Add a cycle (its 3D estimates set) and update the poses it changes in place."""
         cycles = self.cycles + [cycle]  # published under the lock, with the poses
         t = len(cycles) - 1
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         add_cycle(graph, values, cycles, t, self.cfg)
-        self.isam.update(graph, values)
-        estimate = self.isam.calculateEstimate()
+        estimate = self._update(graph, values, t)
+        first = 0 if self.window is None else max(0, t - self.window)  # the poses the update may change
         if self.cfg.loop_closure and t - self._last_closed >= CLOSURE_SPACING:
-            poses = [estimate.atPose3(L(k)).matrix() for k in range(t + 1)]
+            poses = [c.T3_world_lead for c in cycles[:first]] + [estimate.atPose3(L(k)).matrix()
+                                                                   for k in range(first, t + 1)]
             lc = _closure_for(cycles, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg, self.icp_cfg,
-                              lambda key: uncertainty(self.isam, key, slice(3, 6), 2))
+                              lambda key: uncertainty(self.marginals, key, slice(3, 6), 2))
+            if lc is not None and lc.earlier < first:
+                log.debug("loop closure %d -> %d not tried online: %d is out of the window", lc.earlier, t, lc.earlier)
+                lc = None
             if lc is not None:
                 self.closures.append(lc)
                 if lc.accepted:
                     self._last_closed = t
                     closure = gtsam.NonlinearFactorGraph()
                     closure.add(_closure_factor(lc, self.cfg))
-                    self.isam.update(closure, gtsam.Values())
-                    estimate = self.isam.calculateEstimate()
+                    estimate = self._update(closure, gtsam.Values(), t)
         with self.lock:
-            for k, c in enumerate(cycles):
-                c.set_pose3(estimate.atPose3(L(k)).matrix(), estimate.atPose3(F(k)).matrix())
+            for k in range(first, t + 1):
+                if estimate.exists(L(k)):
+                    cycles[k].set_pose3(estimate.atPose3(L(k)).matrix(), estimate.atPose3(F(k)).matrix())
             self.cycles = cycles
+
+    def _update(self, graph, values, t: int) -> gtsam.Values:
+        if self.smoother is None:
+            self.isam.update(graph, values)
+            return self.isam.calculateEstimate()
+        stamps = {key: float(t) for key in values.keys()}
+        stamps.update({key: float(t) for key in BIAS.values()})  # the IMU biases stay in the window
+        self.smoother.update(graph, values, stamps)
+        return self.smoother.calculateEstimate()
 
 
 def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
@@ -232,11 +252,14 @@ def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) 
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
     positions = np.array([p[:3, 3] for p in poses])
     search = lazy_uncertainty(graph, result, slice(3, 6), 2)
-    return closures_along(len(cycles), lambda t: _closure_for(cycles, poses, positions, t, cfg, icp_cfg, search))
+    return closures_along(len(cycles), lambda t, s: _closure_for(cycles, poses, positions, t, cfg, icp_cfg, search, s),
+                          cfg.loop_candidates)
 
 
-def _closure_for(cycles, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search):
-    """The loop-closure candidate of cycle t, judged, or None when it has none. The horizontal
+def _closure_for(cycles, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search,
+                 s: Optional[int] = None):
+    """The loop-closure candidate of cycle t (with sweep s, else the nearest earlier one),
+    judged, or None when it has none. The horizontal
     slices are registered first, as in the 3-DoF graph: drift along a corridor is larger than
     the 3D registration's reach, and the dense slice sees the door frames and pillars that fix
     it; the 3D registration, seeded with that, then adds height, roll and pitch. ``search(key)``
@@ -244,7 +267,7 @@ def _closure_for(cycles, poses, positions, t: int, cfg: GraphConfig, icp_cfg: IC
     reg = cfg.registration
     if cycles[t].slice_ is None:
         return None
-    s = nearest_earlier(positions, t, cfg)
+    s = nearest_earlier(positions, t, cfg) if s is None else s
     if s is None or cycles[s].slice_ is None:
         return None
     level_s, level_t = _heading_frame(poses[s]), _heading_frame(poses[t])

@@ -68,6 +68,22 @@ def _count_skipped(cycles) -> dict[str, int]:
     return counts
 
 
+def faults_noticed(result) -> dict[str, list]:
+    """What the mapper noticed, from consistency between the measurements, by cycle number."""
+    cycles = result.cycles
+    by_cycle = {
+        "panel_refused": [c.index for c in cycles if c.panels_refused],
+        "garbage_sweep": [c.index for c in cycles if c.garbage_returns],
+        "sweep_scans_skipped": [c.index for c in cycles if c.skipped_scans],
+        "imu_stuck": [c.index for c in cycles if c.imu_stuck],
+        "wheel_slip": [c.index for c in cycles if c.wheel_slip or c.reg3d_reseeded],
+        "registration_refused": [c.index for c in cycles[1:] if (c.reg3d is not None and not c.reg3d_used)
+                                 or (c.icp is not None and not c.icp_used)],
+        "loop_closure_refused": [cycles[lc.later].index for lc in result.loop_closures if not lc.accepted],
+    }
+    return {kind: found for kind, found in by_cycle.items() if found}
+
+
 def summary(result) -> dict:
     cycles = result.cycles
     seconds = np.array([c.seconds for c in cycles])
@@ -84,6 +100,7 @@ def summary(result) -> dict:
         # Where a robot moved by dead reckoning for want of a panel (missed, or refused).
         "cycles_without_step1_panel": [c.index for c in cycles[1:] if c.T_F_L_1 is None],
         "cycles_without_step2_panel": [c.index for c in cycles if c.T_F_L_2 is None],
+        "faults_noticed": faults_noticed(result),
         "dof": result.config.graph.dof if result.config.method == "graph" else 3,
         "icp_used": int(sum(c.icp_used for c in cycles)),  # 2D slice ICP
         "registration3d_used": int(sum(c.reg3d_used for c in cycles)),  # 6-DoF graph

@@ -12,7 +12,13 @@ The faults, per cycle (cycle numbers from /platoon/phase):
 - ``stuck_servo``: the tilt readings frozen at the sweep's first angle for the whole sweep;
 - ``slip_burst``: both robots' wheel odometry reports 3 times the step it made (tracks
   spinning in place);
-- ``imu_spike``: the lead's IMU readings during the sweep with 20 degrees of roll added.
+- ``imu_spike``: the lead's IMU readings during the sweep with 20 degrees of roll added;
+- ``stuck_imu``: the lead's IMU orientation frozen at its reading when the cycle starts, for
+  the whole cycle (a driver that stopped updating);
+- ``false_closure``: pairs of cycles (earlier, later) 15 cycles or more apart proposed to the
+  mapper as loop-closure candidates (``graph.loop_candidates``); nothing in the bag changes.
+  They are drawn blind: on a loop, a pair may by chance be the same place, which a benchmark
+  checks against ground truth.
 Ground truth topics are copied untouched.
 """
 
@@ -31,7 +37,9 @@ from ..errors import RecordingError
 from ..geometry import rotations
 
 log = logging.getLogger(__name__)
-KINDS = ("panel_dropout", "false_panel", "corrupt_scan", "dropped_scans", "stuck_servo", "slip_burst", "imu_spike")
+KINDS = ("panel_dropout", "false_panel", "corrupt_scan", "dropped_scans", "stuck_servo", "slip_burst", "imu_spike",
+         "stuck_imu", "false_closure")
+CLOSURE_GAP = 15  # false closures pair cycles at least this far apart (graph.loop_min_separation)
 
 
 class FaultPlan(Section):
@@ -44,6 +52,8 @@ class FaultPlan(Section):
     stuck_servo: float = 0.0
     slip_bursts: int = 2  # bursts of three cycles
     imu_spike: float = 0.0
+    stuck_imu: float = 0.0
+    false_closures: int = 0  # candidate pairs
     seed: int = 0
 
 
@@ -57,9 +67,23 @@ def plan_cycles(plan: FaultPlan, cycles: int) -> dict[str, list[int]]:
             starts = rng.choice(np.arange(1, max(2, cycles - 3)), min(plan.slip_bursts, max(0, cycles - 4)), replace=False)
             chosen[kind] = sorted({int(s) + k for s in starts for k in range(3)})  # bursts may overlap
             continue
+        if kind == "false_closure":
+            chosen[kind] = _false_closures(rng, plan.false_closures, cycles)
+            continue
         n = int(round(getattr(plan, kind) * len(candidates)))
         chosen[kind] = sorted(int(c) for c in rng.choice(candidates, min(n, len(candidates)), replace=False))
     return chosen
+
+
+def _false_closures(rng, count: int, cycles: int) -> list[list[int]]:
+    pairs: list[list[int]] = []
+    while len(pairs) < count and cycles > CLOSURE_GAP:
+        later = int(rng.integers(CLOSURE_GAP, cycles))
+        pair = [int(rng.integers(0, later - CLOSURE_GAP + 1)), later]
+        pairs += [pair] if pair not in pairs else []
+        if len(pairs) >= (cycles - CLOSURE_GAP) * (cycles - CLOSURE_GAP + 1) // 2:
+            break  # every possible pair drawn
+    return sorted(pairs)
 
 
 def _cycle_count(src: Path) -> int:
@@ -81,7 +105,7 @@ def inject(src: Path | str, dst: Path | str, plan: FaultPlan, lead: str = "lead"
 
     src, dst = Path(src), Path(dst)
     where = plan_cycles(plan, _cycle_count(src))
-    at = {kind: set(cs) for kind, cs in where.items()}
+    at = {kind: set(cs) for kind, cs in where.items() if kind != "false_closure"}  # pairs: for the mapper
     store = get_typestore(Stores.ROS2_HUMBLE)
     try:
         reader = AnyReader([src], default_typestore=store)
@@ -102,6 +126,7 @@ def _copy_with_faults(reader, dst: Path, at: dict[str, set], lead: str, follower
 
     cycle, phase, sweep_k = -1, None, 0
     frozen_tilt = None
+    frozen_imu = None  # (cycle, the lead IMU's orientation when that cycle began)
     last_panel_scan, previous_cycle_panel = None, None
     odom_last: dict[str, tuple] = {}  # topic -> (true last, reported last) positions
     with BagRecorder(dst, epoch=0.0) as out:
@@ -132,6 +157,9 @@ def _copy_with_faults(reader, dst: Path, at: dict[str, set], lead: str, follower
             elif topic == topics.tilt(lead) and phase == "lead_3d_scan" and cycle in at["stuck_servo"]:
                 frozen_tilt = msg.position.copy() if frozen_tilt is None else frozen_tilt
                 msg.position = frozen_tilt
+            elif topic == topics.imu(lead) and cycle in at["stuck_imu"]:
+                frozen_imu = frozen_imu if frozen_imu is not None and frozen_imu[0] == cycle else (cycle, msg.orientation)
+                msg.orientation = frozen_imu[1]
             elif topic == topics.imu(lead) and phase == "lead_3d_scan" and cycle in at["imu_spike"]:
                 q = rotations.to_quaternion(rotations.from_quaternion(
                     [msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w]) @ rotations.rot_x(math.radians(20)))
