@@ -545,6 +545,9 @@ class MappingConfig(Section):
     # lifts an 80 m loop's end by 0.7 m, so it is not the default.
     vertical: Literal["imu-pitch", "none"] = "none"
     voxel: Positive = 0.05  # map voxel size (m)
+    # The graph's map keeps every this many consecutive sweeps merged in one voxel cloud
+    # (mapping/blocks.py): memory grows with the surface mapped, not with the sweeps.
+    block_cycles: Annotated[int, Field(ge=1)] = 5
     self_filter_margin: NonNegative = 0.08  # drop returns this close to either robot's body
     # A sweep return whose range agrees with neither neighbour ray's to within (m, fraction of
     # the range) stands alone; a sweep with more than garbage_fraction of those has garbage in

@@ -16,6 +16,7 @@ import logging
 import math
 import time
 from collections import deque
+from contextlib import nullcontext
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,7 @@ from .config import MappingConfig, Registration3DConfig
 from .datasets.cycles import Cycle, read_ahead
 from .errors import RecordingError, StartPanelMissing
 from .geometry import se2, se3
+from .mapping.blocks import BlockMap
 from .mapping.point_map import PointMap, voxel_downsample
 from .platoon import estimator, panel
 from .platoon.error_model import panel_sigmas
@@ -55,7 +57,6 @@ class CycleEstimate:
     icp: Optional[ICPResult]
     icp_used: bool  # the ICP result passed its checks
     seconds: float  # the mapper's wall time on this cycle (with background registration: its pace)
-    local_cloud: Optional[np.ndarray] = None  # graph only: the sweep in the lead's base frame (voxelled)
     slice_: Optional[np.ndarray] = None  # graph only: the horizontal slice in the lead's levelled frame
     roll_pitch: Optional[tuple[float, float]] = None  # the lead's IMU during the sweep
     follower_roll_pitch: Optional[tuple[float, float]] = None
@@ -157,12 +158,18 @@ class PlatoonMapper:
     def __init__(self, cfg: MappingConfig, online: bool = False, background: bool = False):
         self.cfg = cfg
         self.online = None
+        # The graph's map, in blocks of sweeps (the other methods place each scan as it comes).
+        self.blocks = BlockMap(cfg.voxel, cfg.block_cycles)
+        self._open_estimates: list[CycleEstimate] = []  # the open block's
+        self._position = 0  # the next cycle's position among the mapped ones
         if online:
             if not (cfg.method == "graph" and cfg.graph.dof == 6):
                 raise ValueError("the online form is the 6-DoF graph's (method: graph, graph.dof: 6)")
             from .graph.platoon_graph3d import OnlineGraph3D
 
-            self.online = OnlineGraph3D(cfg.graph, cfg.icp)
+            self.online = OnlineGraph3D(cfg.graph, cfg.icp, self.blocks.cloud_in)
+        # Snapshots read the blocks from another thread: they change under the graph's lock.
+        self._blocks_lock = self.online.lock if self.online is not None else nullcontext()
         p = cfg.platform
         self.T_base_tilt = mounts.T_base_tilt(p)
         self.T_base_laser2d = planar(self.T_base_tilt)  # the panel scans are taken at tilt 0
@@ -278,8 +285,7 @@ class PlatoonMapper:
             self.map.add(self._to_world(level))
         estimate = CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
                                  self.z, m1, m2, icp_result, used, 0.0,
-                                 voxel_downsample(points_base, cfg.voxel) if graph else None,
-                                 slice_ if graph else None, cycle.lead_roll_pitch,  # None: no IMU, no factor
+                                 slice_.astype(np.float32) if graph else None, cycle.lead_roll_pitch,  # None: no IMU, no factor
                                  cycle.follower_roll_pitch,
                                  {"lead": cycle.imu_samples.get(cfg.lead, 1),
                                   "follower": cycle.imu_samples.get(cfg.follower, 1)})
@@ -290,12 +296,26 @@ class PlatoonMapper:
         estimate.imu_stuck = list(cycle.imu_stuck)
         estimate.wheel_slip = slip
         estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
+        if graph:
+            with self._blocks_lock:
+                self.blocks.add(self._position, voxel_downsample(points_base, cfg.voxel))
+                self._open_estimates.append(estimate)
         if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
         if self.online is not None:
             self._update_online(estimate)
+        if self.blocks.ready():
+            self._close_block()
+        self._position += 1
         estimate.seconds = time.perf_counter() - started
         return estimate
+
+    def _close_block(self) -> None:
+        """The open block merged, once its registrations are done."""
+        self._registrar.settle()
+        with self._blocks_lock:
+            self.blocks.close(self._open_estimates)
+            self._open_estimates = []
 
     def _update_online(self, estimate: CycleEstimate) -> None:
         """iSAM2 with this cycle; the platoon chain then continues from the optimum. A
@@ -321,11 +341,8 @@ class PlatoonMapper:
             lead = np.array([c.T3_world_lead for c in cycles]).reshape(-1, 4, 4)
             follower = np.array([c.T3_world_follower for c in cycles]).reshape(-1, 4, 4)
             stamps = np.array([c.stamp for c in cycles])
-            clouds = [c.local_cloud for c in cycles]
-        point_map = PointMap(self.cfg.voxel)
-        for T, cloud in zip(lead, clouds):
-            point_map.add(se3.transform_points(T, cloud))
-        return Snapshot(stamps, lead, follower, point_map.points())
+            blocks = BlockMap(self.blocks.voxel, self.blocks.size, list(self.blocks.blocks), list(self.blocks.open))
+        return Snapshot(stamps, lead, follower, blocks.map(lead))
 
     def _register3d(self, estimate: CycleEstimate, points_base: np.ndarray) -> None:
         """6-DoF: 3D registration of this sweep to the previous one, seeded with the platoon
@@ -343,9 +360,10 @@ class PlatoonMapper:
         self._prev_T3 = T3
 
     def finish(self) -> None:
-        """Wait for the background registrations and end their threads (a no-op without
-        ``background``); cycles processed after it are registered in turn."""
+        """Wait for the background registrations, end their threads and close the last
+        block; cycles processed after it are registered in turn."""
         self._registrar.finish()
+        self._close_block()
 
     # What the next cycle takes from the ones before: a checkpoint's mapper state.
     _CARRIED = ("T_world_lead", "T_world_follower", "z", "_prev_slice", "_prev_T3", "_prev_pitch", "_prev_odom",
@@ -356,14 +374,27 @@ class PlatoonMapper:
         """The carried state (io/checkpoint.py), once the background registrations so far are
         done (their results are in the estimates a checkpoint stores)."""
         self._registrar.settle()
-        return {**{name: getattr(self, name) for name in self._CARRIED}, "last_sweep": self._registrar.last_sweep}
+        return {**{name: getattr(self, name) for name in self._CARRIED}, "last_sweep": self._registrar.last_sweep,
+                "open_block": list(self.blocks.open)}
 
-    def restore(self, state: dict, map_parts: list) -> None:
-        """Carry on from a checkpoint: the next cycle is processed as if none had stopped."""
+    @property
+    def map_parts(self) -> list:
+        """What the map is made of so far, in order (a checkpoint writes each once): the
+        graph's closed blocks, else each placed scan."""
+        return self.blocks.blocks if self.cfg.method == "graph" else self.map.parts
+
+    def restore(self, state: dict, map_parts: list, cycles: list[CycleEstimate]) -> None:
+        """Carry on from a checkpoint (``cycles``: the estimates it kept): the next cycle is
+        processed as if none had stopped."""
         for name in self._CARRIED:
             setattr(self, name, state[name])
-        self.map.restore(map_parts)
+        if self.cfg.method == "graph":
+            self.blocks.restore(map_parts, state["open_block"])
+        else:
+            self.map.restore(map_parts)
         self._registrar.restore(state["last_sweep"])
+        self._open_estimates = [cycles[position] for position, _ in self.blocks.open]
+        self._position = len(cycles)
 
     def _odometry_update(self, cycle: Cycle, first: bool) -> None:
         if first:
@@ -627,7 +658,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     saver = None if checkpoints is None else Checkpointer(checkpoints, identity(Path(path), cfgmod.dump(cfg)))
     if saver is not None and resume:
         result.cycles, parts, state = saver.load()
-        mapper.restore(state, parts)
+        mapper.restore(state, parts, result.cycles)
         skipped = state["skipped"]
         log.info("resuming with %d cycles from %s", len(result.cycles), checkpoints)
         for estimate in result.cycles:
@@ -652,7 +683,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
             result.cycles.append(estimate)
             on_cycle(estimate)
             if saver is not None and len(result.cycles) % cfg.checkpoint_every == 0:
-                saver.save(result.cycles, mapper.map.parts, {**mapper.state(), "skipped": skipped})
+                saver.save(result.cycles, mapper.map_parts, {**mapper.state(), "skipped": skipped})
     except RecordingError as err:
         if not result.cycles:
             raise
@@ -669,18 +700,21 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     result.stage_seconds["cycles"] = stage - started
     if cfg.method == "graph":
         if cfg.graph.dof == 6:
-            from .graph.platoon_graph3d import optimize_cycles_3d as optimize_cycles
+            from .graph.platoon_graph3d import optimize_cycles_3d
 
             for c in result.cycles:
                 c.set_pose3(*c.lifted())
             _follow_registrations(result.cycles)
+            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, mapper.blocks.cloud_in)
         else:
             from .graph.platoon_graph import optimize_cycles
-        result.loop_closures, result.end_position_covariance, result.pose_graph = optimize_cycles(
-            result.cycles, cfg.graph, cfg.icp)
+
+            solved = optimize_cycles(result.cycles, cfg.graph, cfg.icp)
+        result.loop_closures, result.end_position_covariance, result.pose_graph = solved
         result.stage_seconds["graph"] = time.perf_counter() - stage
         stage = time.perf_counter()
-        result.cloud = _rebuild_map(result.cycles, cfg.voxel)
+        result.cloud = mapper.blocks.map([c.T3_world_lead if c.T3_world_lead is not None else c.lifted()[0]
+                                          for c in result.cycles])
     else:
         result.cloud = mapper.map.points()
     result.stage_seconds["map"] = time.perf_counter() - stage
@@ -709,13 +743,3 @@ def _follow_registrations(cycles: list[CycleEstimate]) -> None:
             lead = placed @ step
             c.set_pose3(lead, lead @ se3.inverse(old_lead) @ c.T3_world_follower)
         placed, was = c.T3_world_lead, old_lead
-
-
-def _rebuild_map(cycles: list[CycleEstimate], voxel: float) -> np.ndarray:
-    """The map again from each cycle's local cloud at its (optimised) lead pose."""
-    point_map = PointMap(voxel)
-    for c in cycles:
-        T = c.T3_world_lead if c.T3_world_lead is not None else c.lifted()[0]
-        point_map.add(se3.transform_points(T, c.local_cloud))
-    return point_map.points()
-

@@ -170,8 +170,9 @@ class OnlineGraph3D:
     far: after each cycle all are the current optimum, at a cost growing with the run.
     Loop closures are tried as the cycles come (with a window: to sweeps still in it)."""
 
-    def __init__(self, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig()):
-        self.cfg, self.icp_cfg = cfg, icp_cfg
+    def __init__(self, cfg: GraphConfig, icp_cfg: ICPConfig, clouds):
+        """``clouds(position)``: a cycle's sweep (or its block) in its lead frame, for closures."""
+        self.cfg, self.icp_cfg, self.clouds = cfg, icp_cfg, clouds
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(0.01)
         # QR, not Cholesky: on the 1 km tube Cholesky met a nearly singular system at cycle 540
@@ -197,8 +198,8 @@ class OnlineGraph3D:
         if self.cfg.loop_closure and t - self._last_closed >= CLOSURE_SPACING:
             poses = [c.T3_world_lead for c in cycles[:first]] + [estimate.atPose3(L(k)).matrix()
                                                                    for k in range(first, t + 1)]
-            lc = _closure_for(cycles, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg, self.icp_cfg,
-                              lambda key: uncertainty(self.marginals, key, slice(3, 6), 2))
+            lc = _closure_for(cycles, self.clouds, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg,
+                              self.icp_cfg, lambda key: uncertainty(self.marginals, key, slice(3, 6), 2))
             if lc is not None and lc.earlier < first:
                 log.debug("loop closure %d -> %d not tried online: %d is out of the window", lc.earlier, t, lc.earlier)
                 lc = None
@@ -225,16 +226,17 @@ class OnlineGraph3D:
         return self.smoother.calculateEstimate()
 
 
-def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
-                       icp_cfg: ICPConfig = ICPConfig()) -> tuple[list[LoopClosure], np.ndarray, object]:
-    """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place).
+def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig,
+                       clouds) -> tuple[list[LoopClosure], np.ndarray, object]:
+    """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place);
+    ``clouds(position)`` gives a cycle's sweep (its block) in its lead frame, for closures.
     Returns the loop closures, the (3,3) covariance of the last lead position (world axes) and
     the solved pose-to-pose factors as a g2o pose graph (IMU and level factors left out)."""
     graph, values = build_graph(cycles, cfg)
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
-        closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
+        closures = _loop_closures(cycles, clouds, graph, result, cfg, icp_cfg)
         result = close_loops(graph, result, closures, lambda lc: _closure_factor(lc, cfg))
     log.info("6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
              len(cycles), graph.size(), sum(lc.accepted for lc in closures), len(closures))
@@ -247,16 +249,16 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig,
     return closures, None if body is None else R @ body[3:, 3:] @ R.T, solved  # tangent: [rot, trans]
 
 
-def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
+def _loop_closures(cycles, clouds, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
     positions = np.array([p[:3, 3] for p in poses])
     search = lazy_uncertainty(graph, result, slice(3, 6), 2)
-    return closures_along(len(cycles), lambda t, s: _closure_for(cycles, poses, positions, t, cfg, icp_cfg, search, s),
-                          cfg.loop_candidates)
+    return closures_along(len(cycles), lambda t, s: _closure_for(cycles, clouds, poses, positions, t, cfg, icp_cfg,
+                                                                 search, s), cfg.loop_candidates)
 
 
-def _closure_for(cycles, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search,
+def _closure_for(cycles, clouds, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search,
                  s: Optional[int] = None):
     """The loop-closure candidate of cycle t (with sweep s, else the nearest earlier one),
     judged, or None when it has none. The horizontal
@@ -277,8 +279,7 @@ def _closure_for(cycles, poses, positions, t: int, cfg: GraphConfig, icp_cfg: IC
     if ok:
         corrected_t = level_s @ lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
         seed3 = se3.inverse(poses[s]) @ corrected_t @ se3.inverse(level_t) @ poses[t]
-        res = register3d(Cloud3D.prepare(cycles[t].local_cloud, reg), Cloud3D.prepare(cycles[s].local_cloud, reg),
-                         seed3, reg)
+        res = register3d(Cloud3D.prepare(clouds(t), reg), Cloud3D.prepare(clouds(s), reg), seed3, reg)
         T, information = res.T, res.information
         moved_m, moved_deg = res.correction(seed3)
         if not res.settled(reg):

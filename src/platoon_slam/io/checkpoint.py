@@ -3,7 +3,8 @@ where it stopped and ends with the same map and trajectories, bit for bit, as a 
 never interrupted.
 
 A checkpoint folder holds chunks (``cycles_FIRST_LAST.npz``: the cycle estimates, and the
-map parts of the methods that build their map as they go, made since the previous chunk) and
+map parts made since the previous chunk: the graph's closed blocks of sweeps, or the scans the
+other methods place as they go) and
 ``state.npz`` (the mapper's carry-over state, the chunks written so far, and what the run was:
 the recording's size and the configuration). Each file is written atomically and the state
 only after its chunk, so a kill at any moment leaves the previous consistent checkpoint.
@@ -31,11 +32,12 @@ FORMAT = 1
 
 
 def _record_types() -> dict[str, type]:
+    from ..mapping.blocks import Block
     from ..pipeline import CycleEstimate, _HeadingReference
     from ..registration.icp2d import ICPResult
     from ..registration.icp3d import Registration3D
 
-    return {t.__name__: t for t in (CycleEstimate, ICPResult, Registration3D, _HeadingReference)}
+    return {t.__name__: t for t in (CycleEstimate, ICPResult, Registration3D, _HeadingReference, Block)}
 
 
 class _Packer:
