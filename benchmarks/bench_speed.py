@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 
-def _add_as_two_tasks(self, estimate, points_base, seeds) -> None:
+def _add_as_two_tasks(self, estimate, points_base, seeds, skip=None) -> None:
     """The background registrar's scheduling before the sixth session: a sweep's preparation
     and its registration as separate tasks (the registration waits on the other worker)."""
     from platoon_slam.pipeline import Cloud3D, _register_pair

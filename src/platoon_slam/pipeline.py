@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 # less than a this-th, is logged as slip or a robot that did not move: on simulated sand the
 # ordinary slip reaches twice the step now and then (tracks slip 25 +- 10 %, more on a turn).
 SLIP_RATIO, SLIP_TOLERANCE_M = 2.5, 0.10
+GYRO_SAMPLES = 100  # the gyro drift is the mean of this many panel-measured turns, at most
+LEAD_CLEARANCE_M = 1.0  # the follower's scan odometry leaves out this radius around the lead
 
 
 @dataclass
@@ -63,6 +65,7 @@ class CycleEstimate:
     imu_samples: dict = field(default_factory=dict)  # "lead"/"follower" -> IMU readings behind its roll/pitch
     reg3d: Optional[Registration3D] = None  # 6-DoF graph: 3D registration to the previous sweep
     reg3d_used: bool = False
+    reg3d_skip: Optional[Registration3D] = None  # dead-reckoned cycles: registered to the sweep two back too
     dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
     T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
     T3_world_follower: Optional[np.ndarray] = None
@@ -73,6 +76,8 @@ class CycleEstimate:
     # "lead"/"follower" -> (wheel odometry's, panels' step in m) where the two disagree
     wheel_slip: dict = field(default_factory=dict)
     reg3d_reseeded: bool = False  # registered from the last panel-measured step (dead reckoning was off)
+    # Where the step-2 panel was missed: the follower's step from ICP of its own step-2 scans
+    follower_icp: Optional[ICPResult] = None
     # The platoon estimate (the registration's seed) rests on dead reckoning: no step-1 panel,
     # or a follower that had no step-2 panel the cycle before.
     seed_dead_reckoned: bool = False
@@ -188,6 +193,11 @@ class PlatoonMapper:
         self._last_T_F_L2: Optional[np.ndarray] = None  # the previous cycle's, None if it had none
         self._heading_ref = _HeadingReference()  # the last accepted panel measurement (gyro check)
         self._last_measured_step: Optional[np.ndarray] = None  # the lead's last step both panels measured
+        self._prev2_T3: Optional[np.ndarray] = None  # the lead's pose two cycles back
+        self._prev_stamp = 0.0
+        self._gyro_drift: dict[str, float] = {}  # robot -> its gyro's yaw drift (rad/s), from the panels
+        self._gyro_samples: dict[str, int] = {}
+        self._prev_follower_scan: Optional[np.ndarray] = None  # its step-2 scan, (N,2) in its base frame
 
     # ------------------------------------------------------------------ measurements
 
@@ -228,7 +238,7 @@ class PlatoonMapper:
         now, before = cycle.imu_yaw.get(robot), self._prev_yaw.get(robot)
         if now is None or before is None:
             return delta
-        turn = float(se2.wrap_angle(now - before))
+        turn = float(se2.wrap_angle(now - before)) - self._gyro_drift.get(robot, 0.0) * (cycle.stamp - self._prev_stamp)
         dist = float(np.hypot(*delta[:2, 2])) if delta is not None else 0.0
         return se2.from_xytheta(dist * math.cos(turn / 2), dist * math.sin(turn / 2), turn)
 
@@ -241,7 +251,7 @@ class PlatoonMapper:
         follower_guessed = not first and self._last_T_F_L2 is None  # it moved by dead reckoning last cycle
         T_lead_prev, T_follower_prev = self.T_world_lead.copy(), self.T_world_follower
         m1 = m2 = None
-        refused, slip = 0, {}
+        refused, slip, follower_icp = 0, {}, None
         if cfg.method == "odometry":
             self._odometry_update(cycle, first)
         elif first:
@@ -255,8 +265,12 @@ class PlatoonMapper:
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
         else:
             m1, m2, refused = self._platoon_update(cycle)
-            slip = self._wheel_slip(cycle, T_lead_prev if m1 is not None and not follower_guessed else None,
-                                    T_follower_prev if m1 is not None and m2 is not None else None)
+            measured = self._measured_steps(T_lead_prev if m1 is not None and not follower_guessed else None,
+                                            T_follower_prev if m1 is not None and m2 is not None else None)
+            slip = self._wheel_slip(cycle, measured)
+            self._calibrate_gyros(cycle, measured)
+            if m2 is None and cfg.method == "graph":
+                follower_icp = self._follower_scan_odometry(cycle, T_follower_prev)
         points_base, garbage = self._drop_garbage(cycle)
         points_base = self._self_filter(points_base)
         roll, pitch = cycle.lead_roll_pitch or (0.0, 0.0)
@@ -280,6 +294,7 @@ class PlatoonMapper:
                              "follower": self._dead_reckoning(cycle, cfg.follower)}
         self._prev_odom = dict(cycle.odometry)
         self._prev_yaw = dict(cycle.imu_yaw)
+        self._prev_stamp = cycle.stamp
         graph = cfg.method == "graph"
         if not graph:  # the graph's map is built after optimisation, from the local clouds
             self.map.add(self._to_world(level))
@@ -295,6 +310,8 @@ class PlatoonMapper:
         estimate.garbage_returns = garbage
         estimate.imu_stuck = list(cycle.imu_stuck)
         estimate.wheel_slip = slip
+        estimate.follower_icp = follower_icp
+        self._prev_follower_scan = self._follower_scan_points(cycle.panel_scan_2, estimate.T_F_L_2)
         estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
         if graph:
             with self._blocks_lock:
@@ -349,15 +366,17 @@ class PlatoonMapper:
         estimate. A dead-reckoned estimate (no panel) may be metres off where the tracks
         slipped, so the last step the panels measured is tried as a second seed."""
         T3 = estimate.lifted()[0]
-        seeds = []
+        seeds, skip = [], None
+        if estimate.seed_dead_reckoned and self._prev2_T3 is not None:
+            skip = se3.inverse(self._prev2_T3) @ self._prev_T3
         if self._prev_T3 is not None:
             seeds.append(se3.inverse(self._prev_T3) @ T3)
             if estimate.seed_dead_reckoned and self._last_measured_step is not None:
                 seeds.append(self._last_measured_step)
             elif not estimate.seed_dead_reckoned:
                 self._last_measured_step = seeds[0]
-        self._registrar.add(estimate, points_base, seeds)
-        self._prev_T3 = T3
+        self._registrar.add(estimate, points_base, seeds, skip)
+        self._prev2_T3, self._prev_T3 = self._prev_T3, T3
 
     def finish(self) -> None:
         """Wait for the background registrations, end their threads and close the last
@@ -368,13 +387,14 @@ class PlatoonMapper:
     # What the next cycle takes from the ones before: a checkpoint's mapper state.
     _CARRIED = ("T_world_lead", "T_world_follower", "z", "_prev_slice", "_prev_T3", "_prev_pitch", "_prev_odom",
                 "_prev_yaw", "_T_F_L_prime", "_last_T_F_L2", "_heading_ref",
-                "_last_measured_step")
+                "_last_measured_step", "_prev2_T3", "_prev_stamp", "_gyro_drift", "_gyro_samples",
+                "_prev_follower_scan")
 
     def state(self) -> dict:
         """The carried state (io/checkpoint.py), once the background registrations so far are
         done (their results are in the estimates a checkpoint stores)."""
         self._registrar.settle()
-        return {**{name: getattr(self, name) for name in self._CARRIED}, "last_sweep": self._registrar.last_sweep,
+        return {**{name: getattr(self, name) for name in self._CARRIED}, "last_sweeps": self._registrar.last_sweeps,
                 "open_block": list(self.blocks.open)}
 
     @property
@@ -392,7 +412,7 @@ class PlatoonMapper:
             self.blocks.restore(map_parts, state["open_block"])
         else:
             self.map.restore(map_parts)
-        self._registrar.restore(state["last_sweep"])
+        self._registrar.restore(state["last_sweeps"])
         self._open_estimates = [cycles[position] for position, _ in self.blocks.open]
         self._position = len(cycles)
 
@@ -448,20 +468,70 @@ class PlatoonMapper:
         self._last_T_F_L2 = T_F_L2
         return T_F_L, T_F_L2, refused
 
-    def _wheel_slip(self, cycle: Cycle, T_lead_prev: Optional[np.ndarray],
-                    T_follower_prev: Optional[np.ndarray]) -> dict:
-        """Each robot whose wheel odometry disagrees with the step the panels measured (given
-        where both panels pin it: the robot's pose before the cycle): tracks spinning in sand,
-        or a robot that did not move when told to. Logged; the panels' step is the one used."""
+    def _follower_scan_points(self, scan, T_F_L: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        """The follower's step-2 scan as (N,2) points in its base frame, without the lead (a
+        disc around where the panel saw it, else where it was last seen): what the
+        follower's own scan odometry matches."""
+        if scan is None:
+            return None
+        points = (se2.transform_points(self.T_base_laser2d, tilt_scan.scan_points(scan)[:, :2]))
+        where = T_F_L if T_F_L is not None else self._T_F_L_prime
+        if where is not None:
+            points = points[np.linalg.norm(points - where[:2, 2], axis=1) > LEAD_CLEARANCE_M]
+        return points
+
+    def _follower_scan_odometry(self, cycle: Cycle, T_follower_prev: np.ndarray) -> Optional[ICPResult]:
+        """The follower's step with no step-2 panel: its step-2 scan (the walls around it;
+        the panel's sector may be blind) registered to the previous cycle's, seeded with dead
+        reckoning. Used, and logged, where it settles with enough overlap near the seed."""
+        points = self._follower_scan_points(cycle.panel_scan_2, None)
+        if points is None or self._prev_follower_scan is None:
+            return None
+        seed = se2.inverse(T_follower_prev) @ self.T_world_follower
+        icp = self.cfg.icp
+        result = icp2d(points, self._prev_follower_scan, seed, icp)
+        jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
+        allow = self.cfg.graph.registration.dead_reckoning_factor
+        if (not result.converged or result.fitness < icp.min_fitness or np.hypot(jump[0], jump[1]) > allow * icp.max_correction
+                or abs(jump[2]) > math.radians(allow * icp.max_correction_deg)):
+            return None
+        log.info("cycle %d: the follower's step from its own scans (%.2f m from dead reckoning)", cycle.index,
+                 float(np.hypot(jump[0], jump[1])))
+        self.T_world_follower = T_follower_prev @ result.T
+        return result
+
+    def _measured_steps(self, T_lead_prev: Optional[np.ndarray], T_follower_prev: Optional[np.ndarray]) -> list:
+        """(role, robot, SE(2) step) of each robot whose step this cycle the panels pinned at
+        both ends (given its pose before the cycle where they did)."""
+        return [(role, name, se2.inverse(before) @ after) for role, name, before, after in
+                (("lead", self.cfg.lead, T_lead_prev, self.T_world_lead),
+                 ("follower", self.cfg.follower, T_follower_prev, self.T_world_follower)) if before is not None]
+
+    def _calibrate_gyros(self, cycle: Cycle, measured: list) -> None:
+        """Each gyro's yaw drift rate (rad/s), as the running mean of its turn minus the panels'
+        over the steps they measured: an AHRS yaw underground drifts at a near-constant rate
+        (simulated: 1 degree a minute, 1 sigma), which dead reckoning then takes out."""
+        dt = cycle.stamp - self._prev_stamp
+        for _, name, step in measured:
+            now, before = cycle.imu_yaw.get(name), self._prev_yaw.get(name)
+            if now is None or before is None or dt <= 0:
+                continue
+            rate = float(se2.wrap_angle(now - before - se2.to_xytheta(step)[2])) / dt
+            n = min(self._gyro_samples.get(name, 0), GYRO_SAMPLES - 1)
+            self._gyro_drift[name] = (n * self._gyro_drift.get(name, 0.0) + rate) / (n + 1)
+            self._gyro_samples[name] = n + 1
+
+    def _wheel_slip(self, cycle: Cycle, measured: list) -> dict:
+        """Each robot whose wheel odometry disagrees with the step the panels measured: tracks
+        spinning in sand, or a robot that did not move when told to. Logged; the panels' step
+        is the one used."""
         slip = {}
-        for robot, before, after in (("lead", T_lead_prev, self.T_world_lead),
-                                     ("follower", T_follower_prev, self.T_world_follower)):
-            name = self.cfg.lead if robot == "lead" else self.cfg.follower
+        for robot, name, step in measured:
             odometry = self._odom_delta(cycle, name)
-            if before is None or odometry is None:
+            if odometry is None:
                 continue
             wheels = float(np.hypot(*odometry[:2, 2]))
-            panels = float(np.hypot(*(se2.inverse(before) @ after)[:2, 2]))
+            panels = float(np.hypot(*step[:2, 2]))
             if wheels > SLIP_RATIO * panels + SLIP_TOLERANCE_M or SLIP_RATIO * wheels + SLIP_TOLERANCE_M < panels:
                 log.warning("cycle %d: the %s's wheels say it moved %.2f m, the panels %.2f m (slip, or it did not "
                             "move when told)", cycle.index, robot, wheels, panels)
@@ -562,19 +632,24 @@ class _Registrar:
         self.cfg = cfg
         self.pool = ThreadPoolExecutor(2, thread_name_prefix="register3d") if background else None
         self._prev: Optional[Future] = None  # the previous sweep, prepared
+        self._earlier: Optional[Future] = None  # the one before it
         self._pending: deque[Future] = deque()
-        self.last_sweep: Optional[np.ndarray] = None  # the previous sweep's points (checkpoints)
+        self.last_sweeps: list[np.ndarray] = []  # the last two sweeps' points (checkpoints)
 
-    def add(self, estimate: CycleEstimate, points_base: np.ndarray, seeds: list[np.ndarray]) -> None:
-        self.last_sweep = points_base
+    def add(self, estimate: CycleEstimate, points_base: np.ndarray, seeds: list[np.ndarray],
+            skip: Optional[np.ndarray] = None) -> None:
+        """Register the sweep to the previous one from ``seeds``; with ``skip`` (the previous
+        lead pose seen from the one before it) also to the sweep before, past the previous."""
+        self.last_sweeps = (self.last_sweeps + [points_base])[-2:]
         # One task per cycle, preparing its sweep and then registering it to the previous one,
         # which the other worker began a cycle earlier. (Preparing and registering as separate
         # tasks kept one worker waiting on the other's preparation: benchmarks/bench_speed.py.)
         # In the background the two workers are the parallelism: their k-NN is single-threaded.
         cloud: Future = Future()
+        earlier = self._earlier if skip is not None else None
         self._pending.append(self._run(_prepare_and_register, estimate, points_base, cloud, self._prev, seeds,
-                                       self.cfg, 1 if self.pool else -1))
-        self._prev = cloud
+                                       self.cfg, 1 if self.pool else -1, earlier, skip))
+        self._earlier, self._prev = self._prev, cloud
         while len(self._pending) > (self.AHEAD if self.pool else 0):
             self._pending.popleft().result()
 
@@ -582,12 +657,14 @@ class _Registrar:
         while self._pending:
             self._pending.popleft().result()
 
-    def restore(self, last_sweep: Optional[np.ndarray]) -> None:
-        """The previous sweep as a checkpoint kept it, prepared again (deterministic)."""
-        self.last_sweep = last_sweep
-        if last_sweep is not None:
-            self._prev = Future()
-            self._prev.set_result(Cloud3D.prepare(last_sweep, self.cfg, 1 if self.pool else -1))
+    def restore(self, last_sweeps: list[np.ndarray]) -> None:
+        """The last two sweeps as a checkpoint kept them, prepared again (deterministic)."""
+        self.last_sweeps = list(last_sweeps)
+        prepared = []
+        for points in self.last_sweeps:
+            prepared.append(Future())
+            prepared[-1].set_result(Cloud3D.prepare(points, self.cfg, 1 if self.pool else -1))
+        self._earlier, self._prev = ([None, None] + prepared)[-2:]
 
     def finish(self) -> None:
         self.settle()
@@ -605,7 +682,7 @@ class _Registrar:
 
 def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, cloud: Future,
                           previous: Optional[Future], seeds: list[np.ndarray], cfg: Registration3DConfig,
-                          workers: int) -> None:
+                          workers: int, earlier: Optional[Future] = None, skip: Optional[np.ndarray] = None) -> None:
     try:
         cloud.set_result(Cloud3D.prepare(points_base, cfg, workers))
     except BaseException as err:  # the next cycle's task waits on this cloud: it must not wait forever
@@ -613,6 +690,23 @@ def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, clou
         raise
     if previous is not None:
         _register_pair(estimate, cloud.result(), previous.result(), seeds, cfg)
+    if earlier is not None:
+        _register_skip(estimate, cloud.result(), earlier.result(), skip, seeds[0], cfg)
+
+
+def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, skip: np.ndarray,
+                   seed: np.ndarray, cfg: Registration3DConfig) -> None:
+    """Where the panels missed, one registration is all that ties the lead's step: a second,
+    to the sweep two back, is an independent measurement of it (their errors average in the
+    graph). Seeded through the previous pose and the first registration (or the platoon seed)."""
+    step = estimate.reg3d.T if estimate.reg3d_used else seed
+    start = skip @ step
+    reg = register3d(cloud, earlier, start, cfg)
+    moved_m, moved_deg = reg.correction(start)
+    allow = 1.0 if estimate.reg3d_used else cfg.dead_reckoning_factor
+    if (reg.settled(cfg) and reg.fitness >= cfg.min_fitness
+            and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg):
+        estimate.reg3d_skip = reg
 
 
 def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, seeds: list[np.ndarray],

@@ -104,6 +104,12 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel(c.T_F_L_1)))
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
+    if c.follower_icp is not None:  # no step-2 panel: the follower's own scans measured its step
+        graph.add(gtsam.BetweenFactorPose3(F(t - 1), F(t), gtsam.Pose3(lift(c.follower_icp.T, 0.0, None)),
+                                           _planar_icp_noise(cfg, c.follower_icp.information)))
+    if c.reg3d_skip is not None and t >= 2:
+        graph.add(gtsam.BetweenFactorPose3(L(t - 2), L(t), gtsam.Pose3(c.reg3d_skip.T),
+                                           _robust(cfg, c.reg3d_skip.information)))
     for key in (L, F):
         graph.add(_ground_contact(key(t - 1), key(t), cfg.ground_sigma_m))
     if cfg.odometry_factors:
@@ -117,6 +123,16 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
         # robust kernel may let go: keep the dead-reckoned step too, loosely.
         step = se3.inverse(cycles[t - 1].T3_world_lead) @ c.T3_world_lead
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), loose))
+
+
+def _planar_icp_noise(cfg: GraphConfig, information: np.ndarray):
+    """A planar ICP's (x, y, heading) information in a Pose3 factor, roll, pitch and height as
+    loose as the panel's (the IMU and the ground contact hold those)."""
+    info = np.diag(np.square(1.0 / np.array([math.radians(cfg.panel_sigma_tilt_deg)] * 2 + [1.0, 1.0, 1.0,
+                                                                                               cfg.panel_sigma_z])))
+    axes = [3, 4, 2]  # GTSAM's tangent: rotation (roll, pitch, yaw), translation (x, y, z)
+    info[np.ix_(axes, axes)] = information
+    return robust_noise(info, cfg.icp_information_scale, cfg.icp_cauchy)
 
 
 def _odometry_noise(cfg: GraphConfig, step: np.ndarray):
