@@ -187,9 +187,22 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
                 assert blind == (c0.index in where["panel_dropout"])
     from platoon_slam.io.outputs import summary
 
-    mapped = summary(map_recording(faulty, MappingConfig()))
+    result = map_recording(faulty, MappingConfig())
+    mapped = summary(result)
     assert mapped["cycles_without_step1_panel"] == mapped["cycles_without_step2_panel"] == where["panel_dropout"]
     assert mapped["faults_noticed"]["garbage_sweep"] == where["corrupt_scan"]
+    # Blind, the follower's step came from its own scans, to within 5 cm and 0.5 degrees of the truth.
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+    from platoon_slam.geometry import se2
+    from platoon_slam.platoon.measurement import planar
+
+    with Recording(clean) as rec:
+        truth = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "follower"))
+    bridged = [t for t, c in enumerate(result.cycles) if c.follower_icp is not None]
+    assert [result.cycles[t].index for t in bridged] == where["panel_dropout"]
+    for t in bridged:
+        error = se2.to_xytheta(se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t])) @ result.cycles[t].follower_icp.T)
+        assert np.hypot(*error[:2]) < 0.05 and abs(np.degrees(error[2])) < 0.5
 
 
 def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(tmp_path):

@@ -492,7 +492,8 @@ class PlatoonMapper:
         result = icp2d(points, self._prev_follower_scan, seed, icp)
         jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
         allow = self.cfg.graph.registration.dead_reckoning_factor
-        if (not result.converged or result.fitness < icp.min_fitness or np.hypot(jump[0], jump[1]) > allow * icp.max_correction
+        settled = result.converged or result.last_step < self.cfg.graph.loop_max_step  # creeping along a tube
+        if (not settled or result.fitness < icp.min_fitness or np.hypot(jump[0], jump[1]) > allow * icp.max_correction
                 or abs(jump[2]) > math.radians(allow * icp.max_correction_deg)):
             return None
         log.info("cycle %d: the follower's step from its own scans (%.2f m from dead reckoning)", cycle.index,
