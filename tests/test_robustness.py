@@ -203,6 +203,15 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
     for t in bridged:
         error = se2.to_xytheta(se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t])) @ result.cycles[t].follower_icp.T)
         assert np.hypot(*error[:2]) < 0.05 and abs(np.degrees(error[2])) < 0.5
+    # ... and the lead's dead-reckoned steps were registered past the previous sweep too, as truly.
+    with Recording(clean) as rec:
+        lead = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "lead"))
+    skipped = [t for t, c in enumerate(result.cycles) if c.reg3d_skip is not None]
+    dead_reckoned = [t for t, c in enumerate(result.cycles) if c.seed_dead_reckoned]
+    assert set(skipped) <= set(dead_reckoned) and len(skipped) >= len(dead_reckoned) / 2  # some overlap too little
+    for t in skipped:
+        error = np.linalg.inv(np.linalg.inv(lead[t - 2]) @ lead[t]) @ result.cycles[t].reg3d_skip.T
+        assert np.linalg.norm(error[:3, 3]) < 0.03
 
 
 def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(tmp_path):
@@ -230,6 +239,36 @@ def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(
     assert not any(lc["accepted"] for lc in proposed)
     clean_run = summary(map_recording(clean, MappingConfig()))
     assert "imu_stuck" not in clean_run["faults_noticed"] and "wheel_slip" not in clean_run["faults_noticed"]
+
+
+def test_the_gyro_drift_is_learnt_from_the_panels(tmp_path):
+    """The estimated yaw drift matches the gyro's against the ground truth (simulated: a
+    constant rate per run, here 0.5 degrees a cycle)."""
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.datasets import Recording
+    from platoon_slam.datasets.cycles import read_cycles
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+    from platoon_slam.geometry import rotations
+    from platoon_slam.pipeline import PlatoonMapper
+    from platoon_slam.simulation.run import simulate
+
+    path = tmp_path / "tube.mcap"
+    simulate(validate({"seed": 6, "world": {"type": "lava-tube", "length": 60.0},
+                       "imu": {"yaw_drift_deg_per_min": 5.0}}), path)  # a worse AHRS than the default's
+    mapper = PlatoonMapper(MappingConfig())
+    with Recording(path) as rec:
+        cycles = list(read_cycles(rec))
+        truth = associate(np.array([c.stamp for c in cycles]), *ground_truth_poses(rec, "lead"))
+    for cycle in cycles:
+        mapper.process(cycle)
+    mapper.finish()
+    true_yaw = np.array([rotations.to_rpy(T[:3, :3])[2] for T in truth])
+    gyro = np.array([c.imu_yaw["lead"] for c in cycles])
+    seconds = np.diff([c.stamp for c in cycles])
+    true_rate = np.mean(np.angle(np.exp(1j * (np.diff(gyro) - np.diff(true_yaw)))) / seconds)
+    per_cycle = np.degrees(np.median(seconds))
+    assert abs(true_rate) * per_cycle > 0.3  # a drift worth learning
+    assert abs(mapper._gyro_drift["lead"] - true_rate) * per_cycle < 0.2
 
 
 def _heading_check(step: int, measured_deg: float) -> bool:

@@ -704,7 +704,7 @@ def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, sk
     start = skip @ step
     reg = register3d(cloud, earlier, start, cfg)
     moved_m, moved_deg = reg.correction(start)
-    allow = 1.0 if estimate.reg3d_used else cfg.dead_reckoning_factor
+    allow = cfg.dead_reckoning_factor  # ``skip`` is the platoon's estimate, dead-reckoned itself after a missed panel
     if (reg.settled(cfg) and reg.fitness >= cfg.min_fitness
             and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg):
         estimate.reg3d_skip = reg
