@@ -296,7 +296,7 @@ class PlatoonMapper:
         self._prev_yaw = dict(cycle.imu_yaw)
         self._prev_stamp = cycle.stamp
         graph = cfg.method == "graph"
-        if not graph:  # the graph's map is built after optimisation, from the local clouds
+        if not graph:  # the graph's map is built after optimisation, from its blocks
             self.map.add(self._to_world(level))
         estimate = CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
                                  self.z, m1, m2, icp_result, used, 0.0,
@@ -311,7 +311,8 @@ class PlatoonMapper:
         estimate.imu_stuck = list(cycle.imu_stuck)
         estimate.wheel_slip = slip
         estimate.follower_icp = follower_icp
-        self._prev_follower_scan = self._follower_scan_points(cycle.panel_scan_2, estimate.T_F_L_2)
+        if graph:
+            self._prev_follower_scan = self._follower_scan_points(cycle.panel_scan_2, estimate.T_F_L_2)
         estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
         if graph:
             with self._blocks_lock:

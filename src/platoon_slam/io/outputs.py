@@ -72,6 +72,7 @@ def faults_noticed(result) -> dict[str, list]:
     """What the mapper noticed, from consistency between the measurements, by cycle number."""
     cycles = result.cycles
     by_cycle = {
+        "panel_missed": [c.index for t, c in enumerate(cycles) if c.T_F_L_2 is None or (t and c.T_F_L_1 is None)],
         "panel_refused": [c.index for c in cycles if c.panels_refused],
         "garbage_sweep": [c.index for c in cycles if c.garbage_returns],
         "sweep_scans_skipped": [c.index for c in cycles if c.skipped_scans],
