@@ -345,8 +345,8 @@ class PanelDetectorConfig(Section):
     max_range: Positive = 4.0
     gate: Positive = 0.5  # candidates further than this from the predicted position are refused
     wide_gate: Positive = 1.2  # ... unless none is nearer: then this far, and no further
-    # A detection is refused when the turn it implies (with the measurement before the robot's
-    # step) is off the robot's gyro by more than this many of their combined sigmas.
+    # A detection is refused when the turn it implies (against the last accepted measurement)
+    # is off the two gyros' by more than this many of their combined sigmas.
     max_turn_sigmas: Positive = 5.0
 
 
