@@ -300,7 +300,8 @@ class PlatoonMapper:
             self.map.add(self._to_world(level))
         estimate = CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
                                  self.z, m1, m2, icp_result, used, 0.0,
-                                 slice_.astype(np.float32) if graph else None, cycle.lead_roll_pitch,  # None: no IMU, no factor
+                                 slice_.astype(np.float32) if graph else None,
+                                 cycle.lead_roll_pitch,  # None: no IMU, no factor
                                  cycle.follower_roll_pitch,
                                  {"lead": cycle.imu_samples.get(cfg.lead, 1),
                                   "follower": cycle.imu_samples.get(cfg.follower, 1)})

@@ -277,8 +277,8 @@ def _loop_closures(cycles, clouds, graph, result, cfg: GraphConfig, icp_cfg: ICP
 def _closure_for(cycles, clouds, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search,
                  s: Optional[int] = None):
     """The loop-closure candidate of cycle t (with sweep s, else the nearest earlier one),
-    judged, or None when it has none. The horizontal
-    slices are registered first, as in the 3-DoF graph: drift along a corridor is larger than
+    judged, or None when it has none; ``clouds(k)`` gives a sweep's block in its lead frame.
+    The horizontal slices are registered first, as in the 3-DoF graph: drift along a corridor is larger than
     the 3D registration's reach, and the dense slice sees the door frames and pillars that fix
     it; the 3D registration, seeded with that, then adds height, roll and pitch. ``search(key)``
     gives the estimate's 3-sigma uncertainty of a pose (m, rad)."""
