@@ -341,8 +341,7 @@ class PlatoonMapper:
         dead-reckoned cycle starts where its registration puts it (see _follow_registrations)."""
         lead, follower = estimate.lifted()
         if estimate.seed_dead_reckoned and estimate.reg3d_used and self.online.cycles:
-            placed = self.online.cycles[-1].T3_world_lead @ estimate.reg3d.T
-            lead, follower = placed, placed @ se3.inverse(lead) @ follower
+            lead, follower = _stepped(self.online.cycles[-1].T3_world_lead, estimate.reg3d.T, lead, follower)
         estimate.set_pose3(lead, follower)
         self.online.add(estimate)
         self.T_world_lead, self.T_world_follower = estimate.T_world_lead.copy(), estimate.T_world_follower.copy()
@@ -476,7 +475,7 @@ class PlatoonMapper:
         follower's own scan odometry matches."""
         if scan is None:
             return None
-        points = (se2.transform_points(self.T_base_laser2d, tilt_scan.scan_points(scan)[:, :2]))
+        points = se2.transform_points(self.T_base_laser2d, tilt_scan.scan_points(scan)[:, :2])
         where = T_F_L if T_F_L is not None else self._T_F_L_prime
         if where is not None:
             points = points[np.linalg.norm(points - where[:2, 2], axis=1) > LEAD_CLEARANCE_M]
@@ -613,10 +612,11 @@ class PlatoonMapper:
         points = tilt_scan.sweep_to_base(cycle.sweep, self.T_base_tilt)
         tol = self.cfg.lone_tolerance
         lone = np.concatenate([tilt_scan.lone_returns(s, *tol) for s in cycle.sweep] or [np.zeros(0, bool)])
-        if len(points) == 0 or lone.mean() <= self.cfg.garbage_fraction:
+        fraction = lone.mean() if len(points) else 0.0
+        if fraction <= self.cfg.garbage_fraction:
             return points, 0
         log.warning("cycle %d: %.0f %% of the lead sweep's returns agree with neither neighbour (garbage: dust, "
-                    "a failing laser); dropped", cycle.index, 100 * lone.mean())
+                    "a failing laser); dropped", cycle.index, 100 * fraction)
         return points[~lone], int(lone.sum())
 
     def _to_world(self, level: np.ndarray) -> np.ndarray:
@@ -821,6 +821,13 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     return result
 
 
+def _stepped(before: np.ndarray, step: np.ndarray, lead: np.ndarray, follower: np.ndarray) -> tuple:
+    """The lead placed ``step`` after the pose ``before``, and the follower moved with it
+    (its pose relative to the lead kept)."""
+    placed = before @ step
+    return placed, placed @ se3.inverse(lead) @ follower
+
+
 def _follow_registrations(cycles: list[CycleEstimate]) -> None:
     """The graph's initial values: where a cycle's platoon estimate was dead-reckoned (no
     panel), the used 3D registration places it instead, and every later cycle moves with it.
@@ -837,6 +844,5 @@ def _follow_registrations(cycles: list[CycleEstimate]) -> None:
         else:
             step = se3.inverse(was) @ old_lead
         if moved:
-            lead = placed @ step
-            c.set_pose3(lead, lead @ se3.inverse(old_lead) @ c.T3_world_follower)
+            c.set_pose3(*_stepped(placed, step, old_lead, c.T3_world_follower))
         placed, was = c.T3_world_lead, old_lead
