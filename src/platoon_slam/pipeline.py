@@ -59,7 +59,6 @@ class CycleEstimate:
     icp: Optional[ICPResult]
     icp_used: bool  # the ICP result passed its checks
     seconds: float  # the mapper's wall time on this cycle (with background registration: its pace)
-    slice_: Optional[np.ndarray] = None  # graph only: the horizontal slice in the lead's levelled frame
     roll_pitch: Optional[tuple[float, float]] = None  # the lead's IMU during the sweep
     follower_roll_pitch: Optional[tuple[float, float]] = None
     imu_samples: dict = field(default_factory=dict)  # "lead"/"follower" -> IMU readings behind its roll/pitch
@@ -172,7 +171,7 @@ class PlatoonMapper:
                 raise ValueError("the online form is the 6-DoF graph's (method: graph, graph.dof: 6)")
             from .graph.platoon_graph3d import OnlineGraph3D
 
-            self.online = OnlineGraph3D(cfg.graph, cfg.icp, self.blocks.cloud_in)
+            self.online = OnlineGraph3D(cfg.graph, cfg.icp, self.blocks)
         # Snapshots read the blocks from another thread: they change under the graph's lock.
         self._blocks_lock = self.online.lock if self.online is not None else nullcontext()
         p = cfg.platform
@@ -300,11 +299,10 @@ class PlatoonMapper:
             self.map.add(self._to_world(level))
         estimate = CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
                                  self.z, m1, m2, icp_result, used, 0.0,
-                                 slice_.astype(np.float32) if graph else None,
-                                 cycle.lead_roll_pitch,  # None: no IMU, no factor
-                                 cycle.follower_roll_pitch,
-                                 {"lead": cycle.imu_samples.get(cfg.lead, 1),
-                                  "follower": cycle.imu_samples.get(cfg.follower, 1)})
+                                 roll_pitch=cycle.lead_roll_pitch,  # None: no IMU, no factor
+                                 follower_roll_pitch=cycle.follower_roll_pitch,
+                                 imu_samples={"lead": cycle.imu_samples.get(cfg.lead, 1),
+                                              "follower": cycle.imu_samples.get(cfg.follower, 1)})
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         estimate.panels_refused = refused
         estimate.skipped_scans = dict(cycle.skipped_scans)
@@ -317,7 +315,7 @@ class PlatoonMapper:
         estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
         if graph:
             with self._blocks_lock:
-                self.blocks.add(self._position, voxel_downsample(points_base, cfg.voxel))
+                self.blocks.add(self._position, voxel_downsample(points_base, cfg.voxel), slice_.astype(np.float32))
                 self._open_estimates.append(estimate)
         if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
@@ -414,7 +412,7 @@ class PlatoonMapper:
         else:
             self.map.restore(map_parts)
         self._registrar.restore(state["last_sweeps"])
-        self._open_estimates = [cycles[position] for position, _ in self.blocks.open]
+        self._open_estimates = [cycles[position] for position, _, _ in self.blocks.open]
         self._position = len(cycles)
 
     def _odometry_update(self, cycle: Cycle, first: bool) -> None:
@@ -802,11 +800,11 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
             for c in result.cycles:
                 c.set_pose3(*c.lifted())
             _follow_registrations(result.cycles)
-            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, mapper.blocks.cloud_in)
+            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, mapper.blocks)
         else:
             from .graph.platoon_graph import optimize_cycles
 
-            solved = optimize_cycles(result.cycles, cfg.graph, cfg.icp)
+            solved = optimize_cycles(result.cycles, cfg.graph, cfg.icp, mapper.blocks.slice_in)
         result.loop_closures, result.end_position_covariance, result.pose_graph = solved
         result.stage_seconds["graph"] = time.perf_counter() - stage
         stage = time.perf_counter()

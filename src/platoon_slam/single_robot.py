@@ -134,7 +134,7 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     closures: list = []
     closure_cfg = cfg.graph.model_copy(update={"loop_max_rmse": closure_rmse(step_rmse, cfg)})
     for _ in range(cfg.loop_passes if cfg.graph.loop_closure else 0):
-        found = pg.slice_closures(scans, X, graph, result, closure_cfg, cfg.icp,
+        found = pg.slice_closures(scans.__getitem__, len(scans), X, graph, result, closure_cfg, cfg.icp,
                                   frozenset((c.earlier, c.later) for c in closures))
         closures += found
         accepted = [c for c in found if c.accepted]

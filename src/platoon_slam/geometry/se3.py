@@ -25,6 +25,11 @@ def from_se2(poses: np.ndarray) -> np.ndarray:
     return out
 
 
+def heading_frame(pose: np.ndarray) -> np.ndarray:
+    """The pose's position with its heading (yaw) only: the frame its levelled scans are in."""
+    return from_xyz_rpy(*pose[:3, 3], 0.0, 0.0, np.arctan2(pose[1, 0], pose[0, 0]))
+
+
 def inverse(pose: np.ndarray) -> np.ndarray:
     rot_t = pose[:3, :3].T
     return from_rt(rot_t, -rot_t @ pose[:3, 3])

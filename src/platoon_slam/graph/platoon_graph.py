@@ -55,10 +55,11 @@ class LoopClosure:
     information: np.ndarray  # ICP's (3,3)
 
 
-def optimize_cycles(cycles: list, cfg: GraphConfig,
-                    icp_cfg: ICPConfig = ICPConfig()) -> tuple[list[LoopClosure], np.ndarray, object]:
+def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig(),
+                    slices=None) -> tuple[list[LoopClosure], np.ndarray, object]:
     """Replace each cycle's lead and follower poses by the graph's optimum (in place); with
-    loop closure, optimise, look for closures near the optimum, and optimise again. Returns
+    loop closure and ``slices(position)`` (a cycle's horizontal slice, or its block's, in its
+    heading frame), optimise, look for closures near the optimum, and optimise again. Returns
     the loop closures, the (2,2) covariance of the last lead position (world axes) and the
     solved graph as a g2o pose graph (vertex_ids)."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
@@ -94,8 +95,8 @@ def optimize_cycles(cycles: list, cfg: GraphConfig,
                                                gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
-    if cfg.loop_closure:
-        closures = _loop_closures(cycles, graph, result, cfg, icp_cfg)
+    if cfg.loop_closure and slices is not None:
+        closures = slice_closures(slices, len(cycles), L, graph, result, cfg, icp_cfg)
         floor = np.array([cfg.loop_sigma_floor_m, cfg.loop_sigma_floor_m, math.radians(cfg.loop_sigma_floor_deg)])
         result = close_loops(graph, result, closures, lambda lc: gtsam.BetweenFactorPose2(
             L(lc.earlier), L(lc.later), _pose(lc.T),
@@ -313,28 +314,26 @@ def uncertainty(marginals, key, position: slice, heading: int) -> tuple[float, f
     return 3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[position, position])[-1], 0.0)), 3.0 * math.sqrt(cov[heading, heading])
 
 
-def _loop_closures(cycles, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
-    return slice_closures([c.slice_ for c in cycles], L, graph, result, cfg, icp_cfg)
-
-
-def slice_closures(slices: list, key, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig,
+def slice_closures(slices, count: int, key, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig,
                    skip: frozenset = frozenset()) -> list[LoopClosure]:
-    """Each later scan against the nearest earlier one far enough back, verified by ICP.
-    ``slices[t]``: pose ``key(t)``'s 2D scan (None: no closure for it); pairs in ``skip``
-    (earlier, later) were tried before."""
-    poses = [_matrix(result.atPose2(key(t))) for t in range(len(slices))]
+    """Each later scan of ``count`` against the nearest earlier one far enough back, verified
+    by ICP. ``slices(t)``: pose ``key(t)``'s 2D scan (None: no closure for it); pairs in
+    ``skip`` (earlier, later) were tried before."""
+    poses = [_matrix(result.atPose2(key(t))) for t in range(count)]
     xy = np.array([p[:2, 2] for p in poses])
     search = lazy_uncertainty(graph, result, slice(0, 2), 2)
 
     def closure_for(t: int, s: Optional[int]) -> Optional[LoopClosure]:
-        if slices[t] is None:
+        scan = slices(t)
+        if scan is None:
             return None
         s = nearest_earlier(xy, t, cfg) if s is None else s
-        if s is None or slices[s] is None or (s, t) in skip:
+        earlier = None if s is None or (s, t) in skip else slices(s)
+        if earlier is None:
             return None
-        res, ok, reason = verify_slice_closure(slices[t], slices[s], se2.inverse(poses[s]) @ poses[t],
+        res, ok, reason = verify_slice_closure(scan, earlier, se2.inverse(poses[s]) @ poses[t],
                                                cfg, icp_cfg, search(key(t)))
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
         return LoopClosure(s, t, ok, reason, res.T, res.information)
 
-    return closures_along(len(slices), closure_for, cfg.loop_candidates)
+    return closures_along(count, closure_for, cfg.loop_candidates)

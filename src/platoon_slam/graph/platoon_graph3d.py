@@ -186,9 +186,9 @@ class OnlineGraph3D:
     far: after each cycle all are the current optimum, at a cost growing with the run.
     Loop closures are tried as the cycles come (with a window: to sweeps still in it)."""
 
-    def __init__(self, cfg: GraphConfig, icp_cfg: ICPConfig, clouds):
-        """``clouds(position)``: a cycle's sweep (or its block) in its lead frame, for closures."""
-        self.cfg, self.icp_cfg, self.clouds = cfg, icp_cfg, clouds
+    def __init__(self, cfg: GraphConfig, icp_cfg: ICPConfig, blocks):
+        """``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register."""
+        self.cfg, self.icp_cfg, self.blocks = cfg, icp_cfg, blocks
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(0.01)
         # QR, not Cholesky: on the 1 km tube Cholesky met a nearly singular system at cycle 540
@@ -214,7 +214,7 @@ class OnlineGraph3D:
         if self.cfg.loop_closure and t - self._last_closed >= CLOSURE_SPACING:
             poses = [c.T3_world_lead for c in cycles[:first]] + [estimate.atPose3(L(k)).matrix()
                                                                    for k in range(first, t + 1)]
-            lc = _closure_for(cycles, self.clouds, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg,
+            lc = _closure_for(self.blocks, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg,
                               self.icp_cfg, lambda key: uncertainty(self.marginals, key, slice(3, 6), 2))
             if lc is not None and lc.earlier < first:
                 log.debug("loop closure %d -> %d not tried online: %d is out of the window", lc.earlier, t, lc.earlier)
@@ -243,16 +243,16 @@ class OnlineGraph3D:
 
 
 def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig,
-                       clouds) -> tuple[list[LoopClosure], np.ndarray, object]:
+                       blocks) -> tuple[list[LoopClosure], np.ndarray, object]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place);
-    ``clouds(position)`` gives a cycle's sweep (its block) in its lead frame, for closures.
+    ``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register.
     Returns the loop closures, the (3,3) covariance of the last lead position (world axes) and
     the solved pose-to-pose factors as a g2o pose graph (IMU and level factors left out)."""
     graph, values = build_graph(cycles, cfg)
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
-        closures = _loop_closures(cycles, clouds, graph, result, cfg, icp_cfg)
+        closures = _loop_closures(cycles, blocks, graph, result, cfg, icp_cfg)
         result = close_loops(graph, result, closures, lambda lc: _closure_factor(lc, cfg))
     log.info("6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
              len(cycles), graph.size(), sum(lc.accepted for lc in closures), len(closures))
@@ -265,37 +265,36 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig,
     return closures, None if body is None else R @ body[3:, 3:] @ R.T, solved  # tangent: [rot, trans]
 
 
-def _loop_closures(cycles, clouds, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
+def _loop_closures(cycles, blocks, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
     """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
     positions = np.array([p[:3, 3] for p in poses])
     search = lazy_uncertainty(graph, result, slice(3, 6), 2)
-    return closures_along(len(cycles), lambda t, s: _closure_for(cycles, clouds, poses, positions, t, cfg, icp_cfg,
+    return closures_along(len(cycles), lambda t, s: _closure_for(blocks, poses, positions, t, cfg, icp_cfg,
                                                                  search, s), cfg.loop_candidates)
 
 
-def _closure_for(cycles, clouds, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search,
+def _closure_for(blocks, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search,
                  s: Optional[int] = None):
     """The loop-closure candidate of cycle t (with sweep s, else the nearest earlier one),
-    judged, or None when it has none; ``clouds(k)`` gives a sweep's block in its lead frame.
+    judged, or None when it has none; ``blocks`` gives each cycle's block (its sweeps and
+    slices) in its frames.
     The horizontal slices are registered first, as in the 3-DoF graph: drift along a corridor is larger than
     the 3D registration's reach, and the dense slice sees the door frames and pillars that fix
     it; the 3D registration, seeded with that, then adds height, roll and pitch. ``search(key)``
     gives the estimate's 3-sigma uncertainty of a pose (m, rad)."""
     reg = cfg.registration
-    if cycles[t].slice_ is None:
-        return None
     s = nearest_earlier(positions, t, cfg) if s is None else s
-    if s is None or cycles[s].slice_ is None:
+    if s is None:
         return None
-    level_s, level_t = _heading_frame(poses[s]), _heading_frame(poses[t])
+    level_s, level_t = se3.heading_frame(poses[s]), se3.heading_frame(poses[t])
     seed2 = planar(se3.inverse(level_s) @ level_t)
-    res2, ok, reason = verify_slice_closure(cycles[t].slice_, cycles[s].slice_, seed2, cfg, icp_cfg, search(L(t)))
+    res2, ok, reason = verify_slice_closure(blocks.slice_in(t), blocks.slice_in(s), seed2, cfg, icp_cfg, search(L(t)))
     T, information = lift(res2.T, 0.0, None), np.zeros((6, 6))
     if ok:
         corrected_t = level_s @ lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
         seed3 = se3.inverse(poses[s]) @ corrected_t @ se3.inverse(level_t) @ poses[t]
-        res = register3d(Cloud3D.prepare(clouds(t), reg), Cloud3D.prepare(clouds(s), reg), seed3, reg)
+        res = register3d(Cloud3D.prepare(blocks.cloud_in(t), reg), Cloud3D.prepare(blocks.cloud_in(s), reg), seed3, reg)
         T, information = res.T, res.information
         moved_m, moved_deg = res.correction(seed3)
         if not res.settled(reg):
@@ -315,8 +314,8 @@ def _slices_and_sweeps(sweeps, slices, pose_s: np.ndarray, pose_t: np.ndarray) -
     horizontal slices, height, roll and pitch from the whole sweeps. Along a corridor the
     sweeps' scan lines, 5 degrees apart, barely sample the door frames that fix the axis: on a
     simulated hallway the 3D optimum lay 7 cm along it where the slices' was within 2 mm."""
-    tilt_s = se3.inverse(_heading_frame(pose_s)) @ pose_s  # each pose's roll and pitch
-    tilt_t = se3.inverse(_heading_frame(pose_t)) @ pose_t
+    tilt_s = se3.inverse(se3.heading_frame(pose_s)) @ pose_s  # each pose's roll and pitch
+    tilt_t = se3.inverse(se3.heading_frame(pose_t)) @ pose_t
     between_headings = tilt_s @ sweeps.T @ se3.inverse(tilt_t)
     x, y, yaw = se2.to_xytheta(slices.T)
     roll, pitch, _ = rotations.to_rpy(between_headings[:3, :3])
@@ -327,7 +326,3 @@ def _slices_and_sweeps(sweeps, slices, pose_s: np.ndarray, pose_t: np.ndarray) -
     information[np.ix_(slice_axes, slice_axes)] = slices.information
     return se3.inverse(tilt_s) @ between_headings @ tilt_t, information
 
-
-def _heading_frame(pose: np.ndarray) -> np.ndarray:
-    """The pose's position with its heading only: the frame its levelled slice is in."""
-    return se3.from_xyz_rpy(*pose[:3, 3], 0.0, 0.0, rotations.to_rpy(pose[:3, :3])[2])

@@ -28,7 +28,7 @@ from ..errors import PlatoonSlamError
 from . import atomic
 
 log = logging.getLogger(__name__)
-FORMAT = 1
+FORMAT = 2  # 2: blocks keep their horizontal slices
 
 
 def _record_types() -> dict[str, type]:

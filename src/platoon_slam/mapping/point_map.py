@@ -6,16 +6,19 @@ import numpy as np
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """One point per occupied voxel: the mean of the points inside it."""
+    """One point per occupied voxel (a square cell for 2D points): the mean of the points inside it."""
     if len(points) == 0:
-        return points.reshape(0, 3)
+        return points.reshape(0, points.shape[1] if points.ndim == 2 else 3)
     cells = np.floor(points / voxel).astype(np.int64)
     cells -= cells.min(axis=0)
     span = cells.max(axis=0) + 1
     # One integer per voxel (row-major index): a 1D unique is far faster than unique rows.
-    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    keys = cells[:, 0]
+    for axis in range(1, cells.shape[1]):
+        keys = keys * span[axis] + cells[:, axis]
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sums = np.column_stack([np.bincount(inverse, weights=points[:, i], minlength=len(counts)) for i in range(3)])
+    sums = np.column_stack([np.bincount(inverse, weights=points[:, i], minlength=len(counts))
+                            for i in range(points.shape[1])])
     return sums / counts[:, None]
 
 
