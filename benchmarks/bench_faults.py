@@ -3,9 +3,11 @@ with the issue's mix of faults put into the same recording (10 % of cycles with 
 blinded, 5 % with corrupted sweep scans, 2 slip bursts of 3 cycles, 2 false loop-closure
 candidates proposed to the mapper; simulation/faults.py). The default 6-DoF graph's end error
 clean and faulty, per seed and the ratio of the means (target: the faulty within +25 %), and
-how many false candidates (truly more than 3 m apart) were accepted.
+how many false candidates (truly more than 3 m apart) were accepted. ``--mix others`` puts in
+the faults the issue lists outside its mix instead (false panel detections, dropped scans, a
+stuck tilt servo, IMU spikes, a stuck IMU; 5 % of the cycles each).
 
-    python benchmarks/bench_faults.py [--seeds 5] [--workers 2]
+    python benchmarks/bench_faults.py [--seeds 5] [--workers 2] [--mix issue|others]
 """
 
 from __future__ import annotations
@@ -20,12 +22,15 @@ import numpy as np
 from bench_methods import mean_std, rows_of, seeded_parser
 
 WORLDS = {"hallway": {"world": {"type": "hallway"}}, "tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}}}
-MIX = {"panel_dropout": 0.10, "corrupt_scan": 0.05, "slip_bursts": 2, "false_closures": 2}
+NOTHING = {"panel_dropout": 0.0, "corrupt_scan": 0.0, "slip_bursts": 0}  # FaultPlan's defaults off
+MIXES = {"issue": {"panel_dropout": 0.10, "corrupt_scan": 0.05, "slip_bursts": 2, "false_closures": 2},
+         "others": {**NOTHING, "false_panel": 0.05, "dropped_scans": 0.05, "stuck_servo": 0.05, "imu_spike": 0.05,
+                    "stuck_imu": 0.05}}
 FALSE_APART_M = 3.0  # a proposed pair truly this far apart is a false candidate
 
 
 def run(args) -> list[dict]:
-    world_name, seed = args
+    world_name, seed, mix = args
     from platoon_slam.config import GraphConfig, MappingConfig, validate
     from platoon_slam.datasets import Recording
     from platoon_slam.evaluation.report import associate, evaluate, ground_truth_poses
@@ -38,7 +43,7 @@ def run(args) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         clean, faulty = Path(tmp) / "clean.mcap", Path(tmp) / "faulty.mcap"
         simulate(validate({"seed": seed, **WORLDS[world_name]}), clean)
-        where = inject(clean, faulty, FaultPlan(seed=seed, **MIX))
+        where = inject(clean, faulty, FaultPlan(seed=seed, **MIXES[mix]))
         with Recording(clean) as rec:
             truth = ground_truth_poses(rec, "lead")
         for label, bag in (("clean", clean), ("faulty", faulty)):
@@ -59,16 +64,18 @@ def run(args) -> list[dict]:
 
 
 def main() -> None:
-    args = seeded_parser(__doc__.split("\n\n")[0]).parse_args()
+    parser = seeded_parser(__doc__.split("\n\n")[0])
+    parser.add_argument("--mix", choices=sorted(MIXES), default="issue")
+    args = parser.parse_args()
     started = time.perf_counter()
-    jobs = [(w, s) for w in WORLDS for s in range(args.seeds)]
+    jobs = [(w, s, args.mix) for w in WORLDS for s in range(args.seeds)]
     rows = rows_of(run, jobs, args.workers)
     print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-          f"{time.perf_counter() - started:.0f} s")
+          f"{time.perf_counter() - started:.0f} s, mix {args.mix}: {MIXES[args.mix]}")
     print("| world | seed | clean end error (m) | faulty end error (m) | faults injected | cycles without a step-1 panel "
           "| false closures accepted |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    for w, s in jobs:
+    for w, s, _ in jobs:
         clean = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "clean"))
         faulty = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "faulty"))
         print(f"| {w} | {s} | {clean['end_error_m']:.3f} | {faulty['end_error_m']:.3f} | {faulty['faults']} | "

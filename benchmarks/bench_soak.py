@@ -8,6 +8,7 @@ whether either grows with the distance. Prints a row per tenth of the run.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import tempfile
 import time
@@ -21,6 +22,19 @@ def rss_mb() -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
     return 0.0
+
+
+def array_bytes(value) -> int:
+    """The bytes of the arrays a value holds (through records, dicts, lists and tuples)."""
+    if isinstance(value, np.ndarray):
+        return value.nbytes
+    if dataclasses.is_dataclass(value):
+        return sum(array_bytes(getattr(value, f.name)) for f in dataclasses.fields(value))
+    if isinstance(value, dict):
+        return sum(array_bytes(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return sum(array_bytes(v) for v in value)
+    return 0
 
 
 def main() -> None:
@@ -57,6 +71,7 @@ def main() -> None:
     print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     print(f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({result.stage_seconds}), {len(result.cloud):,} map points, "
           f"RSS after the graph and map {after:.0f} MB")
+    print(f"per cycle the estimates keep {array_bytes(result.cycles) / len(result.cycles) / 1024:.1f} kB of arrays")
     print("| tenth | cycles | lead path (m) | ms per cycle (median) | RSS at its end (MB) |")
     print("|---:|---:|---:|---:|---:|")
     for k, part in enumerate(np.array_split(s, 10), start=1):
