@@ -18,7 +18,7 @@ import time
 from collections import deque
 from contextlib import nullcontext
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -35,7 +35,7 @@ from .platoon import estimator, panel
 from .platoon.error_model import panel_sigmas
 from .platoon.measurement import lift, planar, relative_pose
 from .registration.icp3d import Cloud3D, Registration3D, register3d
-from .registration.icp2d import ICPResult, icp2d
+from .registration.icp2d import ICPResult, icp2d, usable
 from .sensors import tilt_scan
 
 log = logging.getLogger(__name__)
@@ -315,7 +315,7 @@ class PlatoonMapper:
         estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
         if graph:
             with self._blocks_lock:
-                self.blocks.add(self._position, voxel_downsample(points_base, cfg.voxel), slice_.astype(np.float32))
+                self.blocks.add(self._position, voxel_downsample(points_base, cfg.voxel), slice_)
                 self._open_estimates.append(estimate)
         if six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             self._register3d(estimate, points_base)
@@ -357,7 +357,7 @@ class PlatoonMapper:
             lead = np.array([c.T3_world_lead for c in cycles]).reshape(-1, 4, 4)
             follower = np.array([c.T3_world_follower for c in cycles]).reshape(-1, 4, 4)
             stamps = np.array([c.stamp for c in cycles])
-            blocks = BlockMap(self.blocks.voxel, self.blocks.size, list(self.blocks.blocks), list(self.blocks.open))
+            blocks = replace(self.blocks, blocks=list(self.blocks.blocks), open=list(self.blocks.open))
         return Snapshot(stamps, lead, follower, blocks.map(lead))
 
     def _register3d(self, estimate: CycleEstimate, points_base: np.ndarray) -> None:
@@ -487,14 +487,11 @@ class PlatoonMapper:
         if points is None or self._prev_follower_scan is None:
             return None
         seed = se2.inverse(T_follower_prev) @ self.T_world_follower
-        icp = self.cfg.icp
-        result = icp2d(points, self._prev_follower_scan, seed, icp)
-        jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
-        allow = self.cfg.graph.registration.dead_reckoning_factor
+        result = icp2d(points, self._prev_follower_scan, seed, self.cfg.icp)
         settled = result.converged or result.last_step < self.cfg.graph.loop_max_step  # creeping along a tube
-        if (not settled or result.fitness < icp.min_fitness or np.hypot(jump[0], jump[1]) > allow * icp.max_correction
-                or abs(jump[2]) > math.radians(allow * icp.max_correction_deg)):
+        if not usable(result, seed, self.cfg.icp, self.cfg.graph.registration.dead_reckoning_factor, settled):
             return None
+        jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
         log.info("cycle %d: the follower's step from its own scans (%.2f m from dead reckoning)", cycle.index,
                  float(np.hypot(jump[0], jump[1])))
         self.T_world_follower = T_follower_prev @ result.T
@@ -575,12 +572,10 @@ class PlatoonMapper:
         """Sec. 3.3-3.4: ICP seeded with the platoon estimate; both robots follow its result."""
         seed = se2.inverse(T_lead_prev) @ self.T_world_lead
         result = icp2d(slice_, self._prev_slice, seed, self.cfg.icp)
-        jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
-        icp = self.cfg.icp
-        far = np.hypot(jump[0], jump[1]) > icp.max_correction or abs(jump[2]) > math.radians(icp.max_correction_deg)
-        if not result.converged or result.fitness < icp.min_fitness or far:
+        if not usable(result, seed, self.cfg.icp):
+            jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
             log.info("ICP not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
-                        result.converged, result.fitness, np.hypot(jump[0], jump[1]), math.degrees(jump[2]))
+                     result.converged, result.fitness, np.hypot(jump[0], jump[1]), math.degrees(jump[2]))
             return result, False
         correction = T_lead_prev @ result.T @ se2.inverse(self.T_world_lead)
         self.T_world_lead = T_lead_prev @ result.T

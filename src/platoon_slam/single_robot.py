@@ -26,7 +26,7 @@ from .config import ScanMappingConfig
 from .geometry import se2
 from .graph import platoon_graph as pg
 from .mapping.point_map import voxel_downsample
-from .registration.icp2d import icp2d
+from .registration.icp2d import icp2d, usable
 
 log = logging.getLogger(__name__)
 X = lambda k: gtsam.symbol("x", k)  # noqa: E731  the robot at scan k
@@ -107,8 +107,7 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
         odometry_steps.append(delta if have_odometry else None)
         res = icp2d(scans[k], _local_map(scans, poses, k, cfg.local_map_scans), delta, cfg.icp)
         moved = se2.to_xytheta(se2.inverse(delta) @ res.T)
-        used = (res.converged and res.fitness >= cfg.icp.min_fitness and math.hypot(moved[0], moved[1]) <= cfg.icp.max_correction
-                and abs(moved[2]) <= math.radians(cfg.icp.max_correction_deg))
+        used = usable(res, delta, cfg.icp)
         icp_steps.append(res.T if used else None)
         if used:
             step_rmse.append(res.rmse)

@@ -2,8 +2,12 @@
 the frame of the block's first lead pose, so memory grows with the surface mapped, not with
 the sweeps taken (consecutive sweeps overlap by most of their points). After optimisation each
 block is placed at its first cycle's optimised pose; loop closures register block to block.
-The horizontal slices that loop closures register first are merged the same way, in the
-anchor's heading frame (its position and heading, levelled).
+Each member's horizontal slice (which loop closures register first) is kept too, thinned to
+one point per 2 cm cell in its own heading frame, but not merged: along a corridor the 3D
+registration's steps are centimetres off on the axis, and slices merged at those steps blurred
+the door frames that fix a closure there (a simulated hallway's closure 2.6 cm off and refused
+on its RMSE); aligning them to the anchor's by ICP failed where a member's match slid (8 cm
+RMSE at the hallway's last corner). A thinned slice is a tenth of a whole one (about 3 kB).
 
 Inside a block the sweeps keep the relative poses they had when it closed: the 3D
 registration's step where it was used, else the platoon estimate's (a block spans a few
@@ -16,11 +20,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import se2, se3
-from ..platoon.measurement import planar
+from ..geometry import se3
 from .point_map import PointMap, voxel_downsample
 
-SLICE_VOXEL = 0.02  # m: merged slices keep about the density of one (rays ~2 cm apart at 4 m)
+# m: a slice holds several near-level scan lines hitting the same wall (~4,400 returns on the
+# hallway); one per 2 cm cell (~420) keeps its shape (ICP's RMSE to it 3.7 mm, to the whole 4.0)
+SLICE_VOXEL = 0.02
 
 
 @dataclass
@@ -29,8 +34,7 @@ class Block:
     members: list  # positions of its cycles, in order
     T_anchor_member: np.ndarray  # (K,4,4): each member's lead pose in the anchor's frame
     points: np.ndarray  # (N,3) float32 in the anchor's lead frame, voxelled
-    T2_anchor_member: np.ndarray  # (K,3,3): each member's heading frame in the anchor's
-    slice_points: np.ndarray  # (M,2) float32: the members' horizontal slices in the anchor's heading frame
+    slices: list  # each member's horizontal slice, (M,2) float32 in its heading frame, thinned
 
 
 @dataclass
@@ -43,8 +47,8 @@ class BlockMap:
 
     def add(self, position: int, cloud: np.ndarray, slice_: np.ndarray) -> None:
         """One cycle's sweep, in its lead's base frame (voxelled), and its horizontal slice,
-        (M,2) in its lead's heading frame."""
-        self.open.append((position, cloud, slice_))
+        (M,2) in its lead's heading frame (thinned here)."""
+        self.open.append((position, cloud, voxel_downsample(slice_, SLICE_VOXEL).astype(np.float32)))
 
     def ready(self) -> bool:
         return len(self.open) >= self.size
@@ -59,15 +63,10 @@ class BlockMap:
             step = e.reg3d.T if e.reg3d_used else se3.inverse(_lead_pose(before)) @ _lead_pose(e)
             poses.append(poses[-1] @ step)
         points = np.vstack([se3.transform_points(P, cloud) for P, (_, cloud, _) in zip(poses, self.open)])
-        # The members' heading frames seen from the anchor's, levelled by the anchor's tilt
-        anchor = _lead_pose(estimates[0])
-        tilt = se3.inverse(se3.heading_frame(anchor)) @ anchor
-        headings = np.array([planar(tilt @ P) for P in poses])
-        slices = np.vstack([se2.transform_points(H, slice_) for H, (_, _, slice_) in zip(headings, self.open)])
         members = [position for position, _, _ in self.open]
         self.blocks.append(Block(members[0], members, np.array(poses),
-                                 voxel_downsample(points, self.voxel).astype(np.float32), headings,
-                                 voxel_downsample(slices, SLICE_VOXEL).astype(np.float32)))
+                                 voxel_downsample(points, self.voxel).astype(np.float32),
+                                 [slice_ for _, _, slice_ in self.open]))
         for position in members:
             self._of[position] = len(self.blocks) - 1
         self.open = []
@@ -81,13 +80,11 @@ class BlockMap:
         return se3.transform_points(T, block.points.astype(np.float64))
 
     def slice_in(self, position: int) -> np.ndarray:
-        """A cycle's block's horizontal slice, (M,2) in that cycle's heading frame; its own
-        slice while the block is open."""
+        """A cycle's horizontal slice (thinned), (M,2) in its heading frame."""
         if position not in self._of:
             return next(slice_ for p, _, slice_ in self.open if p == position).astype(np.float64)
         block = self.blocks[self._of[position]]
-        H = se2.inverse(block.T2_anchor_member[block.members.index(position)])
-        return se2.transform_points(H, block.slice_points.astype(np.float64))
+        return block.slices[block.members.index(position)].astype(np.float64)
 
     def map(self, T_world_lead) -> np.ndarray:
         """The map with each block at its first cycle's pose (``T_world_lead[position]``) and

@@ -9,7 +9,9 @@ its smallest eigenvalue lies along the axis.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -90,3 +92,13 @@ def icp2d(source: np.ndarray, target: np.ndarray, init: np.ndarray, cfg: ICPConf
     sigma2 = max(float(np.sum(e**2) / max(len(e) - 3, 1)), 1e-8)
     info = J.T @ J / sigma2
     return ICPResult(T, converged, it, float(np.sqrt(np.mean(e**2))), int(ok.sum()), float(ok.mean()), info, step)
+
+
+def usable(result: ICPResult, seed: np.ndarray, cfg: ICPConfig, allow: float = 1.0,
+           settled: Optional[bool] = None) -> bool:
+    """The result settled (``settled``, else converged), matched enough of the source
+    (``min_fitness``) and lies within ``allow`` times ``max_correction`` (m, deg) of ``seed``."""
+    jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
+    return bool((result.converged if settled is None else settled) and result.fitness >= cfg.min_fitness
+                and math.hypot(jump[0], jump[1]) <= allow * cfg.max_correction
+                and abs(jump[2]) <= math.radians(allow * cfg.max_correction_deg))
