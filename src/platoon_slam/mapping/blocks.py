@@ -105,4 +105,3 @@ class BlockMap:
 
 def _lead_pose(estimate) -> np.ndarray:
     return estimate.T3_world_lead if estimate.T3_world_lead is not None else estimate.lifted()[0]
-
