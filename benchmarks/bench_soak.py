@@ -38,6 +38,7 @@ def array_bytes(value) -> int:
 
 
 def main() -> None:
+    from platoon_slam import pipeline
     from platoon_slam.config import MappingConfig, validate
     from platoon_slam.pipeline import map_recording
     from platoon_slam.simulation.run import simulate
@@ -63,6 +64,9 @@ def main() -> None:
             last[0] = c.T_world_lead[:2, 2].copy()
             samples.append((c.index, path[0], c.seconds, rss_mb()))
 
+        made = []  # the mapper's block map, kept to say what its memory holds at the end
+        block_map = pipeline.BlockMap
+        pipeline.BlockMap = lambda *a, **k: made.append(block_map(*a, **k)) or made[-1]
         started = time.perf_counter()
         result = map_recording(recording, MappingConfig(), on_cycle=on_cycle)
         wall = time.perf_counter() - started
@@ -72,6 +76,10 @@ def main() -> None:
     print(f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({result.stage_seconds}), {len(result.cloud):,} map points, "
           f"RSS after the graph and map {after:.0f} MB")
     print(f"per cycle the estimates keep {array_bytes(result.cycles) / len(result.cycles) / 1024:.1f} kB of arrays")
+    blocks = made[-1].blocks
+    points = sum(b.points.nbytes for b in blocks) / 2**20
+    slices = sum(s.nbytes for b in blocks for s in b.slices) / 2**20
+    print(f"the block map: {len(blocks)} blocks, points {points:.1f} MB, slices {slices:.1f} MB")
     print("| tenth | cycles | lead path (m) | ms per cycle (median) | RSS at its end (MB) |")
     print("|---:|---:|---:|---:|---:|")
     for k, part in enumerate(np.array_split(s, 10), start=1):
