@@ -7,7 +7,7 @@ one point per 2 cm cell in its own heading frame, but not merged: along a corrid
 registration's steps are centimetres off on the axis, and slices merged at those steps blurred
 the door frames that fix a closure there (a simulated hallway's closure 2.6 cm off and refused
 on its RMSE); aligning them to the anchor's by ICP failed where a member's match slid (8 cm
-RMSE at the hallway's last corner). A thinned slice is a tenth of a whole one (about 3 kB).
+RMSE at the hallway's last corner). A thinned slice is a tenth of a whole one (3–4.5 kB).
 
 Inside a block the sweeps keep the relative poses they had when it closed: the 3D
 registration's step where it was used, else the platoon estimate's (a block spans a few
