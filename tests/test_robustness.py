@@ -214,6 +214,43 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
         assert np.linalg.norm(error[:3, 3]) < 0.03
 
 
+def test_garbage_returns_are_found_in_a_corrupted_sweep_and_none_in_a_clean_one(tmp_path):
+    """The truth is the corruption itself: 40 % of each scan's ranges redrawn uniformly, as a
+    failing laser or dust would. A true return is lost where both neighbouring rays are
+    garbage (0.4^2 = 16 %); of the garbage, under 1 % may stay (the line test alone: ~3 %)."""
+    import dataclasses
+
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.datasets import Recording
+    from platoon_slam.datasets.cycles import read_cycles
+    from platoon_slam.pipeline import PlatoonMapper
+    from platoon_slam.sensors import tilt_scan
+    from platoon_slam.simulation.run import simulate
+
+    simulate(validate({"seed": 1, "world": {"type": "lava-tube", "length": 6.0}}), tmp_path / "tube.mcap")
+    with Recording(tmp_path / "tube.mcap") as rec:
+        cycles = list(read_cycles(rec))[1:4]
+    cfg, T_base_tilt = MappingConfig(), PlatoonMapper(MappingConfig()).T_base_tilt
+    rng = np.random.default_rng(7)
+    for cycle in cycles:
+        clean = tilt_scan.sweep_to_base(cycle.sweep, T_base_tilt)
+        assert not tilt_scan.garbage_returns(cycle.sweep, clean, cfg.lone_tolerance, cfg.garbage_fraction).any()
+        corrupted, is_garbage = [], []
+        for scan in cycle.sweep:
+            ranges = np.array(scan.ranges, float)
+            hit = rng.random(len(ranges)) < 0.4
+            ranges[hit] = rng.uniform(scan.range_min, scan.range_max, hit.sum())
+            valid = np.isfinite(ranges) & (ranges >= scan.range_min) & (ranges <= scan.range_max)
+            with np.errstate(invalid="ignore"):  # rays that returned nothing
+                is_garbage.append(~(np.abs(ranges - scan.ranges) <= 0.05)[valid])  # off the surface
+            corrupted.append(dataclasses.replace(scan, ranges=ranges))
+        is_garbage = np.concatenate(is_garbage)
+        points = tilt_scan.sweep_to_base(corrupted, T_base_tilt)
+        found = tilt_scan.garbage_returns(corrupted, points, cfg.lone_tolerance, cfg.garbage_fraction)
+        assert np.mean(~found[is_garbage]) < 0.01
+        assert np.mean(~found[~is_garbage]) > 0.80
+
+
 def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(tmp_path):
     """The injection plan is the truth: each fault is found where it was put, by consistency
     alone (repeated IMU readings; wheels against panels; proposed closures the sweeps refute)."""

@@ -598,19 +598,16 @@ class PlatoonMapper:
         return points_base
 
     def _drop_garbage(self, cycle: Cycle) -> tuple[np.ndarray, int]:
-        """The lead's sweep in its base frame, and how many returns were dropped as garbage:
-        if more than ``garbage_fraction`` of them agree with neither neighbour in their scan
-        line (a clean sweep has about 0.1 %), those are dropped, logged. Below it the sweep is
-        kept whole; the robust registration copes."""
+        """The lead's sweep in its base frame, and how many returns were dropped as garbage
+        (tilt_scan.garbage_returns; below ``garbage_fraction`` of lone returns the sweep is
+        kept whole and the robust registration copes)."""
         points = tilt_scan.sweep_to_base(cycle.sweep, self.T_base_tilt)
-        tol = self.cfg.lone_tolerance
-        lone = np.concatenate([tilt_scan.lone_returns(s, *tol) for s in cycle.sweep] or [np.zeros(0, bool)])
-        fraction = lone.mean() if len(points) else 0.0
-        if fraction <= self.cfg.garbage_fraction:
+        garbage = tilt_scan.garbage_returns(cycle.sweep, points, self.cfg.lone_tolerance, self.cfg.garbage_fraction)
+        if not garbage.any():
             return points, 0
-        log.warning("cycle %d: %.0f %% of the lead sweep's returns agree with neither neighbour (garbage: dust, "
-                    "a failing laser); dropped", cycle.index, 100 * fraction)
-        return points[~lone], int(lone.sum())
+        log.warning("cycle %d: %.0f %% of the lead sweep's returns are garbage (dust, a failing laser: they agree "
+                    "with neither neighbour, or with nothing else nearby); dropped", cycle.index, 100 * garbage.mean())
+        return points[~garbage], int(garbage.sum())
 
     def _to_world(self, level: np.ndarray) -> np.ndarray:
         x, y, th = se2.to_xytheta(self.T_world_lead)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..geometry import rotations, se3
 from ..mounts import T_tilt_laser
@@ -40,6 +41,28 @@ def lone_returns(scan: LaserScan, tolerance_m: float, tolerance_fraction: float)
         agrees[1:] |= np.abs(r[1:] - r[:-1]) <= tol[1:]
         agrees[:-1] |= np.abs(r[:-1] - r[1:]) <= tol[:-1]
     return ~agrees[ok]
+
+
+# m, returns: in a sweep with garbage, a return kept by its scan line must also have this many
+# others within this radius. Two garbage returns side by side can agree with each other (about
+# 3 % of a 40 % garbage sweep's garbage survives the line test alone; 0.4 % this one too), but
+# not with a surface: its returns lie 2.4 cm apart along a line at the laser's 4 m.
+SUPPORT_RADIUS, SUPPORT = 0.10, 2
+
+
+def garbage_returns(scans: Sequence[LaserScan], points_base: np.ndarray, tolerance: tuple[float, float],
+                    fraction: float) -> np.ndarray:
+    """Which of a sweep's returns (``points_base``, sweep_to_base's order) are garbage: none if
+    at most ``fraction`` of them stand alone in their scan line (lone_returns; a clean sweep
+    has about 0.1 %), else the lone ones and those left without SUPPORT others nearby."""
+    lone = np.concatenate([lone_returns(s, *tolerance) for s in scans] or [np.zeros(0, bool)])
+    if not len(lone) or lone.mean() <= fraction:
+        return np.zeros(len(lone), bool)
+    kept = points_base[~lone]
+    neighbours = cKDTree(kept).query_ball_point(kept, SUPPORT_RADIUS, return_length=True) - 1
+    garbage = lone.copy()
+    garbage[~lone] = neighbours < SUPPORT
+    return garbage
 
 
 def sweep_to_base(scans: Sequence[LaserScan], T_base_tilt: np.ndarray) -> np.ndarray:
