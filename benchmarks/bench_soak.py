@@ -79,7 +79,7 @@ def main() -> None:
     blocks = made[-1].blocks
     points = sum(b.points.nbytes for b in blocks) / 2**20
     slices = sum(s.nbytes for b in blocks for s in b.slices) / 2**20
-    print(f"the block map: {len(blocks)} blocks, points {points:.1f} MB, slices {slices:.1f} MB")
+    print(f"the block map: {len(blocks)} blocks, points {points:.1f} MiB, slices {slices:.1f} MiB")
     print("| tenth | cycles | lead path (m) | ms per cycle (median) | RSS at its end (MB) |")
     print("|---:|---:|---:|---:|---:|")
     for k, part in enumerate(np.array_split(s, 10), start=1):
