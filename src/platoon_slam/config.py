@@ -385,6 +385,9 @@ class Registration3DConfig(Section):
     max_correction: Positive = 0.3  # a result further than this (m) from its seed is refused
     max_correction_deg: Positive = 10.0
     dead_reckoning_factor: Positive = 3.0  # ... times this when the seed was dead-reckoned (no panel)
+    # A sweep registered to the one two back overlaps it less (fitness 0.44-0.6 where
+    # consecutive sweeps give 0.7 in the simulated tube)
+    skip_min_fitness: Probability = 0.35
     # Directions with less information than this times the strongest keep the seed's value.
     weak_ratio: Positive = 1e-4
 

@@ -72,6 +72,7 @@ class CycleEstimate:
     skipped_scans: dict = field(default_factory=dict)  # the cycle's sweep scans left out, by reason
     garbage_returns: int = 0  # sweep returns dropped as garbage (isolated, in a sweep full of them)
     imu_stuck: list = field(default_factory=list)  # robots whose IMU was stuck (left out this cycle)
+    imu_jumped: list = field(default_factory=list)  # robots whose attitude jumped in the sweep (left out)
     # "lead"/"follower" -> (wheel odometry's, panels' step in m) where the two disagree
     wheel_slip: dict = field(default_factory=dict)
     reg3d_reseeded: bool = False  # registered from the last panel-measured step (dead reckoning was off)
@@ -272,7 +273,8 @@ class PlatoonMapper:
                 follower_icp = self._follower_scan_odometry(cycle, T_follower_prev)
         points_base, garbage = self._drop_garbage(cycle)
         points_base = self._self_filter(points_base)
-        roll, pitch = cycle.lead_roll_pitch or (0.0, 0.0)
+        # Without the sweep's attitude (a spike), the reading when it began levels it.
+        roll, pitch = cycle.lead_roll_pitch or cycle.imu_roll_pitch.get(cfg.lead) or (0.0, 0.0)
         level = tilt_scan.level(points_base, roll, pitch)
         sensor_height = (tilt_scan.levelling(roll, pitch) @ self.T_base_tilt[:3, 3])[2]
         slice_ = tilt_scan.horizontal_slice(level, sensor_height, cfg.slice_band)
@@ -308,6 +310,7 @@ class PlatoonMapper:
         estimate.skipped_scans = dict(cycle.skipped_scans)
         estimate.garbage_returns = garbage
         estimate.imu_stuck = list(cycle.imu_stuck)
+        estimate.imu_jumped = list(cycle.imu_jumped)
         estimate.wheel_slip = slip
         estimate.follower_icp = follower_icp
         if graph:
@@ -366,7 +369,9 @@ class PlatoonMapper:
         slipped, so the last step the panels measured is tried as a second seed."""
         T3 = estimate.lifted()[0]
         seeds, skip = [], None
-        if estimate.seed_dead_reckoned and self._prev2_T3 is not None:
+        # The previous cycle had no sweep (its servo stuck): this one registers past it too.
+        previous_missing = bool(self._registrar.last_sweeps) and not len(self._registrar.last_sweeps[-1])
+        if (estimate.seed_dead_reckoned or previous_missing) and self._prev2_T3 is not None:
             skip = se3.inverse(self._prev2_T3) @ self._prev_T3
         if self._prev_T3 is not None:
             seeds.append(se3.inverse(self._prev_T3) @ T3)
@@ -691,13 +696,14 @@ def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, sk
                    seed: np.ndarray, cfg: Registration3DConfig) -> None:
     """Where the panels missed, one registration is all that ties the lead's step: a second,
     to the sweep two back, is an independent measurement of it (their errors average in the
-    graph). Seeded through the previous pose and the first registration (or the platoon seed)."""
+    graph); where the previous sweep is missing (its servo stuck), it is the only one. Seeded
+    through the previous pose and the first registration (or the platoon seed)."""
     step = estimate.reg3d.T if estimate.reg3d_used else seed
     start = skip @ step
     reg = register3d(cloud, earlier, start, cfg)
     moved_m, moved_deg = reg.correction(start)
     allow = cfg.dead_reckoning_factor  # ``skip`` is the platoon's estimate, dead-reckoned itself after a missed panel
-    if (reg.settled(cfg) and reg.fitness >= cfg.min_fitness
+    if (reg.settled(cfg) and reg.fitness >= cfg.skip_min_fitness
             and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg):
         estimate.reg3d_skip = reg
 
@@ -755,7 +761,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
         for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics):
             if cycle.index <= done:  # mapped before the checkpoint
                 continue
-            if not cycle.sweep:
+            if not cycle.sweep and not result.cycles:  # the map starts with a sweep
                 log.warning("cycle %d has no lead sweep; skipped", cycle.index)
                 continue
             try:

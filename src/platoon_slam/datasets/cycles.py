@@ -33,6 +33,12 @@ log = logging.getLogger(__name__)
 TILT_MATCH = 0.01  # a tilt reading belongs to the scan stamped within this many seconds
 MAX_AGE = 1.0  # odometry or IMU older than this (s) when a sweep starts counts as missing
 STUCK_READINGS = 5  # this many identical IMU readings in a sweep: the IMU is stuck
+# rad: a sweep whose tilt readings span less than this is not a sweep (the servo's reading is
+# stuck: the scans' angles are unknown); a sweep spans tens of degrees in steps of a few
+STUCK_TILT_SPAN = np.radians(0.5)
+# rad: the lead stands still through its sweep, so the IMU's attitude over the sweep must match
+# the one when it starts (noise: a tenth of a degree); beyond this it jumped (a spike)
+ATTITUDE_JUMP = np.radians(3.0)
 
 
 @dataclass
@@ -51,6 +57,7 @@ class Cycle:
     # Sweep scans left out, by reason ("no tilt reading", "out of order"); summary.json counts them.
     skipped_scans: dict[str, int] = field(default_factory=dict)
     imu_stuck: list[str] = field(default_factory=list)  # robots whose IMU was stuck (left out)
+    imu_jumped: list[str] = field(default_factory=list)  # robots whose attitude jumped in the sweep (left out)
 
     def skip(self, reason: str) -> None:
         self.skipped_scans[reason] = self.skipped_scans.get(reason, 0) + 1
@@ -71,6 +78,34 @@ def _stuck(samples: dict[str, list]) -> list[str]:
 def _median_roll_pitch(quaternions: list) -> tuple[float, float]:
     roll, pitch = np.median(rotations.rpy_of_quaternions(np.array(quaternions))[:, :2], axis=0)
     return float(roll), float(pitch)
+
+
+def _check_attitude(cycle: Cycle, robot: str) -> None:
+    """The lead's attitude over its sweep against the one when the sweep started: standing
+    still, they agree. If not, which is right is unknown, so no attitude measurement is kept
+    for the cycle; the sweep is levelled with the reading at its start, which one reading's
+    spike is less likely to have hit than the sweep's readings, all of which the median used."""
+    start = cycle.imu_roll_pitch.get(robot)
+    if start is None or max(abs(a - b) for a, b in zip(cycle.lead_roll_pitch, start)) <= ATTITUDE_JUMP:
+        return
+    jump = np.degrees(max(abs(a - b) for a, b in zip(cycle.lead_roll_pitch, start)))
+    log.warning("cycle %d: %s's IMU attitude moved %.1f deg during the sweep while it stood still (a spike); its "
+                "attitude is left out of this cycle", cycle.index, robot, jump)
+    cycle.imu_jumped.append(robot)
+    cycle.lead_roll_pitch = None
+
+
+def _check_servo(cycle: Cycle) -> None:
+    """A sweep whose tilt readings do not move has scans at unknown angles: left out whole
+    (the platoon's panels and IMU still place the lead)."""
+    tilts = [s.tilt for s in cycle.sweep]
+    if len(tilts) < STUCK_READINGS or np.ptp(tilts) >= STUCK_TILT_SPAN:
+        return
+    log.warning("cycle %d: the lead's tilt readings spanned %.2f deg over its %d sweep scans (servo stuck); the "
+                "sweep is left out", cycle.index, np.degrees(np.ptp(tilts)), len(tilts))
+    for _ in tilts:
+        cycle.skip("servo stuck")
+    cycle.sweep = []
 
 
 def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") -> Iterator[Cycle]:
@@ -127,6 +162,8 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 cycle.imu_samples = {name: len(r) for name, r in rp.items() if r}
                 if rp[lead]:
                     cycle.lead_roll_pitch = _median_roll_pitch(rp[lead])
+                    _check_attitude(cycle, lead)
+                _check_servo(cycle)
                 if rp[follower]:
                     cycle.follower_roll_pitch = _median_roll_pitch(rp[follower])
                 elif follower in cycle.imu_roll_pitch:

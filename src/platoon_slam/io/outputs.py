@@ -77,6 +77,7 @@ def faults_noticed(result) -> dict[str, list]:
         "garbage_sweep": [c.index for c in cycles if c.garbage_returns],
         "sweep_scans_skipped": [c.index for c in cycles if c.skipped_scans],
         "imu_stuck": [c.index for c in cycles if c.imu_stuck],
+        "imu_jumped": [c.index for c in cycles if c.imu_jumped],
         "wheel_slip": [c.index for c in cycles if c.wheel_slip or c.reg3d_reseeded],
         "registration_refused": [c.index for c in cycles[1:] if (c.reg3d is not None and not c.reg3d_used)
                                  or (c.icp is not None and not c.icp_used)],
