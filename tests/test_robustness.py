@@ -278,6 +278,45 @@ def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(
     assert "imu_stuck" not in clean_run["faults_noticed"] and "wheel_slip" not in clean_run["faults_noticed"]
 
 
+def test_a_stuck_servo_and_an_imu_spike_are_noticed_by_cycle_and_bridged(tmp_path):
+    """Against the injection plan: a sweep whose tilt readings froze is left out, its cycle
+    kept, and the next sweep registered past it as truly as the truth allows; an attitude
+    that moved while the lead stood still is left out. The faulty run ends near the clean one."""
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.datasets import Recording
+    from platoon_slam.evaluation import metrics
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+    from platoon_slam.io.outputs import summary
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.simulation.faults import FaultPlan, inject
+    from platoon_slam.simulation.run import simulate
+
+    clean, faulty = tmp_path / "tube.mcap", tmp_path / "faulty.mcap"
+    simulate(validate({"seed": 1, "world": {"type": "lava-tube", "length": 40.0}}), clean)
+    where = inject(clean, faulty, FaultPlan(seed=6, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0,
+                                            stuck_servo=0.1, imu_spike=0.1))
+    assert where["stuck_servo"] and where["imu_spike"]
+    result = map_recording(faulty, MappingConfig())
+    noticed = summary(result)["faults_noticed"]
+    assert noticed["imu_jumped"] == where["imu_spike"]
+    assert [c.index for c in result.cycles if "servo stuck" in c.skipped_scans] == where["stuck_servo"]
+    assert [c.index for c in result.cycles] == list(range(len(result.cycles)))  # no cycle lost
+    with Recording(clean) as rec:
+        truth = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "lead"))
+    for t, c in enumerate(result.cycles):
+        if c.index in where["imu_spike"]:
+            assert c.roll_pitch is None
+        if c.index - 1 in where["stuck_servo"] and not {c.index, c.index - 2} & set(where["stuck_servo"]):
+            assert c.reg3d_skip is not None  # the only registration that ties this step
+            error = np.linalg.inv(np.linalg.inv(truth[t - 2]) @ truth[t]) @ c.reg3d_skip.T
+            assert np.linalg.norm(error[:3, 3]) < 0.03
+    clean_result = map_recording(clean, MappingConfig())
+    assert "imu_jumped" not in summary(clean_result)["faults_noticed"]
+    assert not any("servo stuck" in c.skipped_scans for c in clean_result.cycles)
+    ends = [metrics.end_error(r.trajectory("lead")[1], truth) for r in (clean_result, result)]
+    assert ends[1] < ends[0] + 0.10
+
+
 def test_the_gyro_drift_is_learnt_from_the_panels(tmp_path):
     """The estimated yaw drift matches the gyro's against the ground truth (simulated: a
     constant rate per run, here 0.5 degrees a cycle)."""
