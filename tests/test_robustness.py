@@ -278,12 +278,14 @@ def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(
     assert "imu_stuck" not in clean_run["faults_noticed"] and "wheel_slip" not in clean_run["faults_noticed"]
 
 
-def test_a_stuck_servo_and_an_imu_spike_are_noticed_by_cycle_and_bridged(tmp_path):
+def test_a_stuck_servo_an_imu_spike_and_lost_sweep_scans_are_noticed_by_cycle_and_bridged(tmp_path):
     """Against the injection plan: a sweep whose tilt readings froze is left out, its cycle
     kept, and the next sweep registered past it as truly as the truth allows; an attitude
-    that moved while the lead stood still is left out. The faulty run ends near the clean one."""
+    that moved while the lead stood still is left out; scans lost from a sweep are counted.
+    The faulty run ends near the clean one."""
     from platoon_slam.config import MappingConfig, validate
     from platoon_slam.datasets import Recording
+    from platoon_slam.datasets.cycles import read_cycles
     from platoon_slam.evaluation import metrics
     from platoon_slam.evaluation.report import associate, ground_truth_poses
     from platoon_slam.io.outputs import summary
@@ -293,6 +295,14 @@ def test_a_stuck_servo_and_an_imu_spike_are_noticed_by_cycle_and_bridged(tmp_pat
 
     clean, faulty = tmp_path / "tube.mcap", tmp_path / "faulty.mcap"
     simulate(validate({"seed": 1, "world": {"type": "lava-tube", "length": 40.0}}), clean)
+    dropped = tmp_path / "dropped.mcap"
+    lost_at = inject(clean, dropped, FaultPlan(seed=6, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0,
+                                               dropped_scans=0.1))["dropped_scans"]
+    with Recording(clean) as a, Recording(dropped) as b:
+        pairs = list(zip(read_cycles(a), read_cycles(b)))
+    lost = {c0.index: len(c0.sweep) - len(c1.sweep) for c0, c1 in pairs if len(c0.sweep) > len(c1.sweep)}
+    assert sorted(lost) == lost_at
+    assert {c.index: c.skipped_scans["missing from the sweep"] for _, c in pairs if c.skipped_scans} == lost
     where = inject(clean, faulty, FaultPlan(seed=6, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0,
                                             stuck_servo=0.1, imu_spike=0.1))
     assert where["stuck_servo"] and where["imu_spike"]
@@ -312,7 +322,7 @@ def test_a_stuck_servo_and_an_imu_spike_are_noticed_by_cycle_and_bridged(tmp_pat
             assert np.linalg.norm(error[:3, 3]) < 0.03
     clean_result = map_recording(clean, MappingConfig())
     assert "imu_jumped" not in summary(clean_result)["faults_noticed"]
-    assert not any("servo stuck" in c.skipped_scans for c in clean_result.cycles)
+    assert not any(c.skipped_scans for c in clean_result.cycles)
     ends = [metrics.end_error(r.trajectory("lead")[1], truth) for r in (clean_result, result)]
     assert ends[1] < ends[0] + 0.10
 

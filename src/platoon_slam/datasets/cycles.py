@@ -108,6 +108,22 @@ def _check_servo(cycle: Cycle) -> None:
     cycle.sweep = []
 
 
+def _check_gaps(cycle: Cycle) -> None:
+    """Scans lost from a sweep (a dropped message) leave gaps in its tilt steps, which are
+    otherwise even: each gap's missing scans are counted; the sweep is used with the rest."""
+    steps = np.diff(np.sort([s.tilt for s in cycle.sweep]))
+    if len(steps) < STUCK_READINGS:
+        return
+    typical = np.percentile(steps, 25)  # still the servo's step with a third of the scans lost
+    gaps = steps[steps > 1.5 * typical]
+    missing = int(np.round(gaps / typical).sum() - len(gaps)) if typical > 0 else 0
+    if missing:
+        log.warning("cycle %d: %d scans missing from the lead's sweep (tilt gaps up to %.1f deg where it steps %.1f "
+                    "deg); mapped with the rest", cycle.index, missing, np.degrees(gaps.max()), np.degrees(typical))
+        for _ in range(missing):
+            cycle.skip("missing from the sweep")
+
+
 def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") -> Iterator[Cycle]:
     """Cycles in order, each yielded when its lead sweep ends."""
     available = rec.topics()
@@ -164,6 +180,7 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                     cycle.lead_roll_pitch = _median_roll_pitch(rp[lead])
                     _check_attitude(cycle, lead)
                 _check_servo(cycle)
+                _check_gaps(cycle)
                 if rp[follower]:
                     cycle.follower_roll_pitch = _median_roll_pitch(rp[follower])
                 elif follower in cycle.imu_roll_pitch:
