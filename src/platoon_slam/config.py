@@ -385,8 +385,10 @@ class Registration3DConfig(Section):
     max_correction: Positive = 0.3  # a result further than this (m) from its seed is refused
     max_correction_deg: Positive = 10.0
     dead_reckoning_factor: Positive = 3.0  # ... times this when the seed was dead-reckoned (no panel)
-    # A sweep registered to the one two back overlaps it less (fitness 0.44-0.6 where
-    # consecutive sweeps give 0.7 in the simulated tube)
+    # Where the previous sweep is missing (its servo stuck), the registration to the one two back
+    # is the step's only one, and overlaps less (fitness 0.44-0.6 where consecutive sweeps give
+    # 0.7 in the simulated tube). Alongside a first registration it keeps min_fitness: at 0.35
+    # there too, a 200 m tube's faulty runs ended 1.16 m off on average instead of 1.09.
     skip_min_fitness: Probability = 0.35
     # Directions with less information than this times the strongest keep the seed's value.
     weak_ratio: Positive = 1e-4

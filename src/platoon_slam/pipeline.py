@@ -689,11 +689,13 @@ def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, clou
     if previous is not None:
         _register_pair(estimate, cloud.result(), previous.result(), seeds, cfg)
     if earlier is not None:
-        _register_skip(estimate, cloud.result(), earlier.result(), skip, seeds[0], cfg)
+        alone = previous is None or not len(previous.result())  # the previous sweep is missing
+        _register_skip(estimate, cloud.result(), earlier.result(), skip, seeds[0], cfg,
+                       cfg.skip_min_fitness if alone else cfg.min_fitness)
 
 
 def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, skip: np.ndarray,
-                   seed: np.ndarray, cfg: Registration3DConfig) -> None:
+                   seed: np.ndarray, cfg: Registration3DConfig, min_fitness: float) -> None:
     """Where the panels missed, one registration is all that ties the lead's step: a second,
     to the sweep two back, is an independent measurement of it (their errors average in the
     graph); where the previous sweep is missing (its servo stuck), it is the only one. Seeded
@@ -703,7 +705,7 @@ def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, sk
     reg = register3d(cloud, earlier, start, cfg)
     moved_m, moved_deg = reg.correction(start)
     allow = cfg.dead_reckoning_factor  # ``skip`` is the platoon's estimate, dead-reckoned itself after a missed panel
-    if (reg.settled(cfg) and reg.fitness >= cfg.skip_min_fitness
+    if (reg.settled(cfg) and reg.fitness >= min_fitness
             and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg):
         estimate.reg3d_skip = reg
 
