@@ -110,14 +110,16 @@ def _check_servo(cycle: Cycle) -> None:
 
 def _check_gaps(cycle: Cycle) -> None:
     """Scans lost from a sweep (a dropped message) leave gaps in its tilt steps, which are
-    otherwise even: each gap's missing scans are counted; the sweep is used with the rest."""
+    otherwise even: the missing scans not left out here already are counted; the sweep is used
+    with the rest."""
     steps = np.diff(np.sort([s.tilt for s in cycle.sweep]))
     if len(steps) < STUCK_READINGS:
         return
     typical = np.percentile(steps, 25)  # still the servo's step with a third of the scans lost
     gaps = steps[steps > 1.5 * typical]
     missing = int(np.round(gaps / typical).sum() - len(gaps)) if typical > 0 else 0
-    if missing:
+    missing -= sum(cycle.skipped_scans.values())  # the reader's own leaving out made gaps too
+    if missing > 0:
         log.warning("cycle %d: %d scans missing from the lead's sweep (tilt gaps up to %.1f deg where it steps %.1f "
                     "deg); mapped with the rest", cycle.index, missing, np.degrees(gaps.max()), np.degrees(typical))
         for _ in range(missing):
