@@ -54,7 +54,8 @@ class Cycle:
     imu_yaw: dict[str, float] = field(default_factory=dict)  # each robot's IMU yaw (drifts)
     imu_roll_pitch: dict[str, tuple[float, float]] = field(default_factory=dict)  # when the sweep starts
     stamp: float = 0.0  # start of the lead's sweep
-    # Sweep scans left out, by reason ("no tilt reading", "out of order"); summary.json counts them.
+    # Sweep scans left out or lost, by reason ("no tilt reading", "out of order", "servo stuck",
+    # "missing from the sweep"); summary.json counts them.
     skipped_scans: dict[str, int] = field(default_factory=dict)
     imu_stuck: list[str] = field(default_factory=list)  # robots whose IMU was stuck (left out)
     imu_jumped: list[str] = field(default_factory=list)  # robots whose attitude jumped in the sweep (left out)
@@ -83,14 +84,13 @@ def _median_roll_pitch(quaternions: list) -> tuple[float, float]:
 def _check_attitude(cycle: Cycle, robot: str) -> None:
     """The lead's attitude over its sweep against the one when the sweep started: standing
     still, they agree. If not, which is right is unknown, so no attitude measurement is kept
-    for the cycle; the sweep is levelled with the reading at its start, which one reading's
-    spike is less likely to have hit than the sweep's readings, all of which the median used."""
+    for the cycle (the mapper levels the sweep with the reading at its start)."""
     start = cycle.imu_roll_pitch.get(robot)
-    if start is None or max(abs(a - b) for a, b in zip(cycle.lead_roll_pitch, start)) <= ATTITUDE_JUMP:
+    jump = 0.0 if start is None else max(abs(a - b) for a, b in zip(cycle.lead_roll_pitch, start))
+    if jump <= ATTITUDE_JUMP:
         return
-    jump = np.degrees(max(abs(a - b) for a, b in zip(cycle.lead_roll_pitch, start)))
     log.warning("cycle %d: %s's IMU attitude moved %.1f deg during the sweep while it stood still (a spike); its "
-                "attitude is left out of this cycle", cycle.index, robot, jump)
+                "attitude is left out of this cycle", cycle.index, robot, np.degrees(jump))
     cycle.imu_jumped.append(robot)
     cycle.lead_roll_pitch = None
 
