@@ -379,7 +379,7 @@ class PlatoonMapper:
                 seeds.append(self._last_measured_step)
             elif not estimate.seed_dead_reckoned:
                 self._last_measured_step = seeds[0]
-        self._registrar.add(estimate, points_base, seeds, skip)
+        self._registrar.add(estimate, points_base, seeds, skip, alone=previous_missing)
         self._prev2_T3, self._prev_T3 = self._prev_T3, T3
 
     def finish(self) -> None:
@@ -635,9 +635,11 @@ class _Registrar:
         self.last_sweeps: list[np.ndarray] = []  # the last two sweeps' points (checkpoints)
 
     def add(self, estimate: CycleEstimate, points_base: np.ndarray, seeds: list[np.ndarray],
-            skip: Optional[np.ndarray] = None) -> None:
+            skip: Optional[np.ndarray] = None, alone: bool = False) -> None:
         """Register the sweep to the previous one from ``seeds``; with ``skip`` (the previous
-        lead pose seen from the one before it) also to the sweep before, past the previous."""
+        lead pose seen from the one before it) also to the sweep before, past the previous:
+        ``alone`` where the previous sweep is missing, so that is the step's only registration
+        (held to ``skip_min_fitness``: two sweeps apart overlap less)."""
         self.last_sweeps = (self.last_sweeps + [points_base])[-2:]
         # One task per cycle, preparing its sweep and then registering it to the previous one,
         # which the other worker began a cycle earlier. (Preparing and registering as separate
@@ -646,7 +648,8 @@ class _Registrar:
         cloud: Future = Future()
         earlier = self._earlier if skip is not None else None
         self._pending.append(self._run(_prepare_and_register, estimate, points_base, cloud, self._prev, seeds,
-                                       self.cfg, 1 if self.pool else -1, earlier, skip))
+                                       self.cfg, 1 if self.pool else -1, earlier, skip,
+                                       self.cfg.skip_min_fitness if alone else self.cfg.min_fitness))
         self._earlier, self._prev = self._prev, cloud
         while len(self._pending) > (self.AHEAD if self.pool else 0):
             self._pending.popleft().result()
@@ -680,7 +683,8 @@ class _Registrar:
 
 def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, cloud: Future,
                           previous: Optional[Future], seeds: list[np.ndarray], cfg: Registration3DConfig,
-                          workers: int, earlier: Optional[Future] = None, skip: Optional[np.ndarray] = None) -> None:
+                          workers: int, earlier: Optional[Future], skip: Optional[np.ndarray],
+                          skip_min_fitness: float) -> None:
     try:
         cloud.set_result(Cloud3D.prepare(points_base, cfg, workers))
     except BaseException as err:  # the next cycle's task waits on this cloud: it must not wait forever
@@ -689,9 +693,7 @@ def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, clou
     if previous is not None:
         _register_pair(estimate, cloud.result(), previous.result(), seeds, cfg)
     if earlier is not None:
-        alone = previous is None or not len(previous.result())  # the previous sweep is missing
-        _register_skip(estimate, cloud.result(), earlier.result(), skip, seeds[0], cfg,
-                       cfg.skip_min_fitness if alone else cfg.min_fitness)
+        _register_skip(estimate, cloud.result(), earlier.result(), skip, seeds[0], cfg, skip_min_fitness)
 
 
 def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, skip: np.ndarray,

@@ -32,7 +32,7 @@ from .rosbag import Recording, scan_from_msg, stamp_seconds
 log = logging.getLogger(__name__)
 TILT_MATCH = 0.01  # a tilt reading belongs to the scan stamped within this many seconds
 MAX_AGE = 1.0  # odometry or IMU older than this (s) when a sweep starts counts as missing
-STUCK_READINGS = 5  # this many identical IMU readings in a sweep: the IMU is stuck
+STUCK_READINGS = 5  # this many readings in a sweep that do not change (IMU, tilt): stuck
 # rad: a sweep whose tilt readings span less than this is not a sweep (the servo's reading is
 # stuck: the scans' angles are unknown); a sweep spans tens of degrees in steps of a few
 STUCK_TILT_SPAN = np.radians(0.5)
