@@ -327,6 +327,77 @@ def test_a_stuck_servo_an_imu_spike_and_lost_sweep_scans_are_noticed_by_cycle_an
     assert ends[1] < ends[0] + 0.10
 
 
+def test_a_stale_follower_scan_is_noticed_its_panel_left_out_and_the_step_bridged(tmp_path):
+    """Against the recording itself (the cycles whose step-1 scan the injection replaced with
+    the cycle before's): a stale follower scan, whose panel is where the lead was then (the gyro
+    check lets most through), is noticed, as a repeat of one sent before or, back to back (the
+    first one's original, never sent), by its walls, seen from where the follower stood a step
+    before. Its panel is left out and the lead's step comes from the follower's own scans and
+    its step-2 panel, to within 3 cm and 0.3 degrees of the truth."""
+    from platoon_slam.config import MappingConfig, validate
+    from platoon_slam.datasets import Recording
+    from platoon_slam.datasets.cycles import read_cycles
+    from platoon_slam.evaluation import metrics
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+    from platoon_slam.geometry import se2
+    from platoon_slam.io.outputs import summary
+    from platoon_slam.pipeline import map_recording
+    from platoon_slam.platoon.measurement import planar
+    from platoon_slam.simulation.faults import FaultPlan, inject
+    from platoon_slam.simulation.run import simulate
+
+    clean, faulty = tmp_path / "tube.mcap", tmp_path / "faulty.mcap"
+    simulate(validate({"seed": 1, "world": {"type": "lava-tube", "length": 40.0}}), clean)
+    inject(clean, faulty, FaultPlan(seed=7, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0, false_panel=0.15))
+    with Recording(clean) as a, Recording(faulty) as b:
+        pairs = list(zip(read_cycles(a), read_cycles(b)))
+    stale = [c1.index for c0, c1 in pairs if c0.panel_scan_1 is not None
+             and not np.array_equal(c0.panel_scan_1.ranges, c1.panel_scan_1.ranges, equal_nan=True)]
+    repeats, sent = [], []  # the step-1 scans equal to one sent before; every scan so far
+    for _, c1 in pairs:
+        if c1.panel_scan_1 is not None and any(np.array_equal(c1.panel_scan_1.ranges, r, equal_nan=True) for r in sent):
+            repeats.append(c1.index)
+        sent += [scan.ranges for scan in (c1.panel_scan_1, c1.panel_scan_2) if scan is not None]
+    assert len(repeats) >= 3 and set(repeats) < set(stale)  # back-to-back ones are not repeats
+    result, clean_result = map_recording(faulty, MappingConfig()), map_recording(clean, MappingConfig())
+    assert summary(result)["faults_noticed"]["panel_scan_stale"] == stale
+    assert "panel_scan_stale" not in summary(clean_result)["faults_noticed"]
+    with Recording(clean) as rec:
+        truth = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "lead"))
+    for t, c in enumerate(result.cycles):
+        if c.index in stale:
+            assert c.T_F_L_1 is None and c.stale_scans == [1] and c.follower_icp is not None
+            error = se2.to_xytheta(se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t]))
+                                   @ planar(np.linalg.inv(result.cycles[t - 1].T3_world_lead) @ c.T3_world_lead))
+            assert np.hypot(*error[:2]) < 0.03 and abs(np.degrees(error[2])) < 0.3
+    ends = [metrics.end_error(r.trajectory("lead")[1], truth) for r in (clean_result, result)]
+    assert ends[1] < ends[0] + 0.05
+
+
+def test_a_follower_scan_sent_again_is_a_repeat_and_a_fresh_one_is_not():
+    """A scan's ranges sent again (restamped) are a repeat for the last REPEAT_MEMORY scans;
+    another scan of the same scene, with the laser's noise, never is."""
+    from dataclasses import replace
+
+    from platoon_slam.config import MappingConfig
+    from platoon_slam.pipeline import REPEAT_MEMORY, PlatoonMapper
+    from platoon_slam.types import LaserScan
+
+    rng = np.random.default_rng(0)
+    scene = np.linspace(1.0, 4.0, 681)
+
+    def scan(stamp):
+        return LaserScan(stamp, "follower/laser", -2.0, 0.006, 0.02, 5.6, scene + rng.normal(0, 0.01, 681))
+
+    mapper, first = PlatoonMapper(MappingConfig()), scan(0.0)
+    assert not mapper._repeated(first)
+    assert not mapper._repeated(scan(1.0))
+    assert mapper._repeated(replace(first, stamp=2.0))
+    for k in range(REPEAT_MEMORY):
+        assert not mapper._repeated(scan(3.0 + k))
+    assert not mapper._repeated(replace(first, stamp=30.0))  # forgotten by now
+
+
 def test_the_gyro_drift_is_learnt_from_the_panels(tmp_path):
     """The estimated yaw drift matches the gyro's against the ground truth (simulated: a
     constant rate per run, here 0.5 degrees a cycle)."""

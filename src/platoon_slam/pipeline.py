@@ -12,6 +12,7 @@ Per cycle (paper Sec. 3.2-3.4):
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import time
@@ -44,7 +45,11 @@ log = logging.getLogger(__name__)
 # ordinary slip reaches twice the step now and then (tracks slip 25 +- 10 %, more on a turn).
 SLIP_RATIO, SLIP_TOLERANCE_M = 2.5, 0.10
 GYRO_SAMPLES = 100  # the gyro drift is the mean of this many panel-measured turns, at most
-LEAD_CLEARANCE_M = 1.0  # the follower's scan odometry leaves out this radius around the lead
+REPEAT_MEMORY = 20  # follower scans remembered to notice one sent again
+LEAD_CLEARANCE_M = 1.0
+# A standing follower's consecutive scans register within 5 cm and 0.2 degrees of each other
+# (simulated hallway and tube); a stale scan a cycle old, 0.07-2.3 m and up to 6.5 degrees.
+STILL_M, STILL_RAD = 0.15, math.radians(1.0)  # the follower's scan odometry leaves out this radius around the lead
 
 
 @dataclass
@@ -65,10 +70,14 @@ class CycleEstimate:
     reg3d: Optional[Registration3D] = None  # 6-DoF graph: 3D registration to the previous sweep
     reg3d_used: bool = False
     reg3d_skip: Optional[Registration3D] = None  # dead-reckoned cycles: registered to the sweep two back too
+    level_roll_pitch: Optional[tuple[float, float]] = None  # the lead's attitude its sweep was levelled with
     dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
     T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
     T3_world_follower: Optional[np.ndarray] = None
     panels_refused: int = 0  # panel detections refused because the gyro contradicts them
+    # Steps whose follower scan was stale: a repeat of an earlier one, or seeing the walls from
+    # elsewhere than where the follower stood (its panel left out).
+    stale_scans: list = field(default_factory=list)
     skipped_scans: dict = field(default_factory=dict)  # the cycle's sweep scans left out, by reason
     garbage_returns: int = 0  # sweep returns dropped as garbage (isolated, in a sweep full of them)
     imu_stuck: list = field(default_factory=list)  # robots whose IMU was stuck (left out this cycle)
@@ -84,7 +93,9 @@ class CycleEstimate:
 
     def lifted(self) -> tuple[np.ndarray, np.ndarray]:
         """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
-        return (lift(self.T_world_lead, self.z_lead, self.roll_pitch),
+        # Where the IMU's attitude was left out (a spike), the reading the sweep was levelled with.
+        lead = self.roll_pitch if self.roll_pitch is not None else self.level_roll_pitch
+        return (lift(self.T_world_lead, self.z_lead, lead),
                 lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch))
 
     def set_pose3(self, lead: np.ndarray, follower: np.ndarray) -> None:
@@ -198,6 +209,7 @@ class PlatoonMapper:
         self._gyro_drift: dict[str, float] = {}  # robot -> its gyro's yaw drift (rad/s), from the panels
         self._gyro_samples: dict[str, int] = {}
         self._prev_follower_scan: Optional[np.ndarray] = None  # its step-2 scan, (N,2) in its base frame
+        self._recent_scans: list[str] = []  # digests of the follower's last REPEAT_MEMORY panel scans
 
     # ------------------------------------------------------------------ measurements
 
@@ -251,10 +263,12 @@ class PlatoonMapper:
         follower_guessed = not first and self._last_T_F_L2 is None  # it moved by dead reckoning last cycle
         T_lead_prev, T_follower_prev = self.T_world_lead.copy(), self.T_world_follower
         m1 = m2 = None
-        refused, slip, follower_icp = 0, {}, None
+        refused, stale, slip, follower_icp = 0, [], {}, None
         if cfg.method == "odometry":
             self._odometry_update(cycle, first)
         elif first:
+            for scan in (cycle.panel_scan_1, cycle.panel_scan_2):
+                self._repeated(scan)  # remembered
             T_F_L = self.measure(cycle.panel_scan_2, None)
             if T_F_L is None:
                 raise StartPanelMissing(f"cycle {cycle.index}: the panel is not in the follower's first scan; "
@@ -264,13 +278,16 @@ class PlatoonMapper:
             self._heading_ref = _HeadingReference(T_F_L, *self._yaws_at(cycle, 2))
             self.T_world_follower = estimator.step2_follower(self.T_world_lead, T_F_L)
         else:
-            m1, m2, refused = self._platoon_update(cycle)
+            m1, m2, refused, stale = self._platoon_update(cycle)
             measured = self._measured_steps(T_lead_prev if m1 is not None and not follower_guessed else None,
                                             T_follower_prev if m1 is not None and m2 is not None else None)
             slip = self._wheel_slip(cycle, measured)
             self._calibrate_gyros(cycle, measured)
-            if m2 is None and cfg.method == "graph":
+            if (m1 is None or m2 is None) and cfg.method == "graph":
                 follower_icp = self._follower_scan_odometry(cycle, T_follower_prev)
+            if follower_icp is not None and m1 is None and m2 is not None:
+                # No step-1 panel: the follower's own step, and the lead seen from where it ended.
+                self.T_world_lead = self.T_world_follower @ m2
         points_base, garbage = self._drop_garbage(cycle)
         points_base = self._self_filter(points_base)
         # Without the sweep's attitude (a spike), the reading when it began levels it.
@@ -302,11 +319,13 @@ class PlatoonMapper:
         estimate = CycleEstimate(cycle.index, cycle.stamp, self.T_world_lead.copy(), self.T_world_follower.copy(),
                                  self.z, m1, m2, icp_result, used, 0.0,
                                  roll_pitch=cycle.lead_roll_pitch,  # None: no IMU, no factor
+                                 level_roll_pitch=(roll, pitch),
                                  follower_roll_pitch=cycle.follower_roll_pitch,
                                  imu_samples={"lead": cycle.imu_samples.get(cfg.lead, 1),
                                               "follower": cycle.imu_samples.get(cfg.follower, 1)})
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         estimate.panels_refused = refused
+        estimate.stale_scans = stale
         estimate.skipped_scans = dict(cycle.skipped_scans)
         estimate.garbage_returns = garbage
         estimate.imu_stuck = list(cycle.imu_stuck)
@@ -392,7 +411,7 @@ class PlatoonMapper:
     _CARRIED = ("T_world_lead", "T_world_follower", "z", "_prev_slice", "_prev_T3", "_prev_pitch", "_prev_odom",
                 "_prev_yaw", "_T_F_L_prime", "_last_T_F_L2", "_heading_ref",
                 "_last_measured_step", "_prev2_T3", "_prev_stamp", "_gyro_drift", "_gyro_samples",
-                "_prev_follower_scan")
+                "_prev_follower_scan", "_recent_scans")
 
     def state(self) -> dict:
         """The carried state (io/checkpoint.py), once the background registrations so far are
@@ -439,15 +458,22 @@ class PlatoonMapper:
             else:
                 self.T_world_follower = self.T_world_follower @ delta
 
-    def _platoon_update(self, cycle: Cycle) -> tuple[Optional[np.ndarray], Optional[np.ndarray], int]:
+    def _platoon_update(self, cycle: Cycle) -> tuple[Optional[np.ndarray], Optional[np.ndarray], int, list]:
         """Eqs. (1)-(4), falling back to dead reckoning (logged) where a panel is missing or
-        refused; also how many detections were refused."""
+        refused; also how many detections the gyro refused, and the steps whose scan was stale."""
+        stale = [step for step, scan in ((1, cycle.panel_scan_1), (2, cycle.panel_scan_2)) if self._repeated(scan)]
+        for step in stale:
+            log.warning("cycle %d: the follower's step-%d scan repeats one of its last %d exactly (a stale scan sent "
+                        "again: its panel is where the lead was then); left out", cycle.index, step, REPEAT_MEMORY)
         predicted_1 = None
         lead_delta = self._odom_delta(cycle, self.cfg.lead)
         if lead_delta is not None and self._T_F_L_prime is not None:
             predicted_1 = self._T_F_L_prime @ lead_delta
         refused = 0
-        T_F_L = self.measure(cycle.panel_scan_1, predicted_1)
+        T_F_L = self.measure(None if 1 in stale else cycle.panel_scan_1, predicted_1)
+        if T_F_L is not None and not self._follower_stood_still(cycle, T_F_L):
+            T_F_L = None
+            stale.append(1)
         if T_F_L is not None and not self._heading_agrees(cycle, 1, T_F_L):
             T_F_L, refused = None, refused + 1
         if T_F_L is not None:
@@ -458,7 +484,7 @@ class PlatoonMapper:
             self.T_world_lead = self.T_world_lead @ (fallback if fallback is not None else np.eye(3))
         self._heading_ref.motions += 1
         predicted_2 = self._T_F_L_prime
-        T_F_L2 = self.measure(cycle.panel_scan_2, predicted_2)
+        T_F_L2 = self.measure(None if 2 in stale else cycle.panel_scan_2, predicted_2)
         if T_F_L2 is not None and not self._heading_agrees(cycle, 2, T_F_L2):
             T_F_L2, refused = None, refused + 1
         if T_F_L2 is not None:
@@ -470,7 +496,20 @@ class PlatoonMapper:
             self.T_world_follower = self.T_world_follower @ (delta if delta is not None else np.eye(3))
         self._heading_ref.motions += 1
         self._last_T_F_L2 = T_F_L2
-        return T_F_L, T_F_L2, refused
+        return T_F_L, T_F_L2, refused, sorted(stale)
+
+    def _repeated(self, scan) -> bool:
+        """Whether a follower scan's ranges are exactly those of one of its recent scans (then
+        remembered): a laser's noise never returns the same ranges twice, so it is a stale scan
+        sent again (a driver's buffer, a relay), whose panel is where the lead was then. Such a
+        panel passes the gyro check (the platoon's gait repeats) but is a step off: on a
+        simulated hallway five of them cost the loop closure (0.79 m against 0.003 m)."""
+        if scan is None:
+            return False
+        digest = hashlib.blake2b(np.ascontiguousarray(scan.ranges).tobytes(), digest_size=16).hexdigest()
+        seen = digest in self._recent_scans
+        self._recent_scans = (self._recent_scans + [digest])[-REPEAT_MEMORY:]
+        return seen
 
     def _follower_scan_points(self, scan, T_F_L: Optional[np.ndarray]) -> Optional[np.ndarray]:
         """The follower's step-2 scan as (N,2) points in its base frame, without the lead (a
@@ -484,8 +523,27 @@ class PlatoonMapper:
             points = points[np.linalg.norm(points - where[:2, 2], axis=1) > LEAD_CLEARANCE_M]
         return points
 
+    def _follower_stood_still(self, cycle: Cycle, T_F_L: np.ndarray) -> bool:
+        """Whether the follower's step-1 scan sees the walls where its step-2 scan of the cycle
+        before did, as it must: the follower stood still in between, only the lead moved. A
+        scan from elsewhere (stale: its panel is where the lead was then) registers away from
+        where it stands. Without enough wall in common (or a scan before) it cannot tell."""
+        points = self._follower_scan_points(cycle.panel_scan_1, T_F_L)
+        if points is None or self._prev_follower_scan is None:
+            return True
+        if self._T_F_L_prime is not None:  # where the lead stood in the scan before
+            points = points[np.linalg.norm(points - self._T_F_L_prime[:2, 2], axis=1) > LEAD_CLEARANCE_M]
+        result = icp2d(points, self._prev_follower_scan, np.eye(3), self.cfg.icp)
+        x, y, th = se2.to_xytheta(result.T)
+        if result.fitness < self.cfg.icp.min_fitness or (math.hypot(x, y) <= STILL_M and abs(th) <= STILL_RAD):
+            return True
+        log.warning("cycle %d: the follower's step-1 scan sees the walls %.2f m, %.1f deg from where its scan before "
+                    "did, though it stood still (a stale or misplaced scan); its panel is left out", cycle.index,
+                    math.hypot(x, y), math.degrees(th))
+        return False
+
     def _follower_scan_odometry(self, cycle: Cycle, T_follower_prev: np.ndarray) -> Optional[ICPResult]:
-        """The follower's step with no step-2 panel: its step-2 scan (the walls around it;
+        """The follower's step where a panel was missed: its step-2 scan (the walls around it;
         the panel's sector may be blind) registered to the previous cycle's, seeded with dead
         reckoning. Used, and logged, where it settles with enough overlap near the seed."""
         points = self._follower_scan_points(cycle.panel_scan_2, None)

@@ -104,7 +104,7 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel(c.T_F_L_1)))
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
-    if c.follower_icp is not None:  # no step-2 panel: the follower's own scans measured its step
+    if c.follower_icp is not None:  # a panel missed: the follower's own scans measured its step
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), F(t), gtsam.Pose3(lift(c.follower_icp.T, 0.0, None)),
                                            _planar_icp_noise(cfg, c.follower_icp.information)))
     if c.reg3d_skip is not None and t >= 2:

@@ -74,6 +74,7 @@ def faults_noticed(result) -> dict[str, list]:
     by_cycle = {
         "panel_missed": [c.index for t, c in enumerate(cycles) if c.T_F_L_2 is None or (t and c.T_F_L_1 is None)],
         "panel_refused": [c.index for c in cycles if c.panels_refused],
+        "panel_scan_stale": [c.index for c in cycles if c.stale_scans],
         "garbage_sweep": [c.index for c in cycles if c.garbage_returns],
         "sweep_scans_skipped": [c.index for c in cycles if c.skipped_scans],
         "imu_stuck": [c.index for c in cycles if c.imu_stuck],
