@@ -360,8 +360,11 @@ class PlatoonMapper:
         """iSAM2 with this cycle; the platoon chain then continues from the optimum. A
         dead-reckoned cycle starts where its registration puts it (see _follow_registrations)."""
         lead, follower = estimate.lifted()
-        if estimate.seed_dead_reckoned and estimate.reg3d_used and self.online.cycles:
-            lead, follower = _stepped(self.online.cycles[-1].T3_world_lead, estimate.reg3d.T, lead, follower)
+        placed = self.online.cycles
+        if estimate.seed_dead_reckoned and estimate.reg3d_used and placed:
+            lead, follower = _stepped(placed[-1].T3_world_lead, estimate.reg3d.T, lead, follower)
+        elif estimate.seed_dead_reckoned and estimate.reg3d_skip is not None and len(placed) >= 2:
+            lead, follower = _stepped(placed[-2].T3_world_lead, estimate.reg3d_skip.T, lead, follower)
         estimate.set_pose3(lead, follower)
         self.online.add(estimate)
         self.T_world_lead, self.T_world_follower = estimate.T_world_lead.copy(), estimate.T_world_follower.copy()
@@ -888,19 +891,23 @@ def _stepped(before: np.ndarray, step: np.ndarray, lead: np.ndarray, follower: n
 
 def _follow_registrations(cycles: list[CycleEstimate]) -> None:
     """The graph's initial values: where a cycle's platoon estimate was dead-reckoned (no
-    panel), the used 3D registration places it instead, and every later cycle moves with it.
+    panel), the used 3D registration places it instead (or, without one, the registration to
+    the sweep two back), and every later cycle moves with it.
     From a dead-reckoned start metres off (wheels spinning in a slip burst) the graph's robust
     kernel would let the right registration go and keep the wrong step (a 200 m tube with
-    faults ended 23 m off, its registrations all within 3 cm of the truth)."""
+    faults ended 23 m off, its registrations all within 3 cm of the truth; a hallway's step
+    after a left-out sweep kept 0.8 m of wheel slip, its registration past it within 1 cm)."""
     # Re-chained step by step (never a product of corrections, whose rounding compounds).
-    placed, was = cycles[0].T3_world_lead, cycles[0].T3_world_lead
+    placed, was, placed_before = cycles[0].T3_world_lead, cycles[0].T3_world_lead, None
     moved = False  # nothing to change until the first such cycle
     for c in cycles[1:]:
         old_lead = c.T3_world_lead
         if c.seed_dead_reckoned and c.reg3d_used:
             step, moved = c.reg3d.T, True
+        elif c.seed_dead_reckoned and c.reg3d_skip is not None and placed_before is not None:
+            step, moved = se3.inverse(placed) @ placed_before @ c.reg3d_skip.T, True
         else:
             step = se3.inverse(was) @ old_lead
         if moved:
             c.set_pose3(*_stepped(placed, step, old_lead, c.T3_world_follower))
-        placed, was = c.T3_world_lead, old_lead
+        placed_before, placed, was = placed, c.T3_world_lead, old_lead
