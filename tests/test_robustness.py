@@ -398,6 +398,32 @@ def test_a_follower_scan_sent_again_is_a_repeat_and_a_fresh_one_is_not():
     assert not mapper._repeated(replace(first, stamp=30.0))  # forgotten by now
 
 
+def test_a_dead_reckoned_step_without_a_registration_starts_where_the_one_two_back_puts_it():
+    """The graph's initial values (pipeline._follow_registrations): cycle 3's lead was
+    dead-reckoned 0.8 m off (wheel slip), its sweep could not register to the previous one (left
+    out) but did to the one two back; cycles 3-5 start at the true poses, each follower kept
+    where it was relative to its lead."""
+    from platoon_slam.geometry import se3
+    from platoon_slam.pipeline import CycleEstimate, _follow_registrations
+    from platoon_slam.registration.icp3d import Registration3D
+
+    truth = [se3.from_xyz_rpy(1.0 * k, 0.1 * k * k, 0.02 * k, 0.0, 0.01, 0.05 * k) for k in range(6)]
+    behind = se3.from_xyz_rpy(-1.0, 0.1, 0.0, 0.0, 0.0, 0.02)  # each follower, seen from its lead
+    slipped = se3.from_xyz_rpy(0.8, 0.0, 0.0, 0.0, 0.0, 0.0)
+    cycles = []
+    for k, lead in enumerate(truth):
+        estimated = lead if k < 3 else truth[2] @ slipped @ se3.inverse(truth[2]) @ lead  # 3-5 chained from it
+        c = CycleEstimate(k, float(k), np.eye(3), np.eye(3), 0.0, None, None, None, False, 0.0)
+        c.set_pose3(estimated, estimated @ behind)
+        cycles.append(c)
+    cycles[3].seed_dead_reckoned = True
+    cycles[3].reg3d_skip = Registration3D(se3.inverse(truth[1]) @ truth[3], True, 5, 0.01, 500, 0.45, np.eye(6))
+    _follow_registrations(cycles)
+    for c, lead in zip(cycles, truth):
+        np.testing.assert_allclose(c.T3_world_lead, lead, atol=1e-9)
+        np.testing.assert_allclose(se3.inverse(c.T3_world_lead) @ c.T3_world_follower, behind, atol=1e-9)
+
+
 def test_the_gyro_drift_is_learnt_from_the_panels(tmp_path):
     """The estimated yaw drift matches the gyro's against the ground truth (simulated: a
     constant rate per run, here 0.5 degrees a cycle)."""

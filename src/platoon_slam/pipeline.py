@@ -46,10 +46,10 @@ log = logging.getLogger(__name__)
 SLIP_RATIO, SLIP_TOLERANCE_M = 2.5, 0.10
 GYRO_SAMPLES = 100  # the gyro drift is the mean of this many panel-measured turns, at most
 REPEAT_MEMORY = 20  # follower scans remembered to notice one sent again
-LEAD_CLEARANCE_M = 1.0
+LEAD_CLEARANCE_M = 1.0  # the follower's scan odometry leaves out this radius around the lead
 # A standing follower's consecutive scans register within 5 cm and 0.2 degrees of each other
 # (simulated hallway and tube); a stale scan a cycle old, 0.07-2.3 m and up to 6.5 degrees.
-STILL_M, STILL_RAD = 0.15, math.radians(1.0)  # the follower's scan odometry leaves out this radius around the lead
+STILL_M, STILL_RAD = 0.15, math.radians(1.0)
 
 
 @dataclass
