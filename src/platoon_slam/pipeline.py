@@ -48,8 +48,9 @@ GYRO_SAMPLES = 100  # the gyro drift is the mean of this many panel-measured tur
 REPEAT_MEMORY = 20  # follower scans remembered to notice one sent again
 LEAD_CLEARANCE_M = 1.0  # the follower's scan odometry leaves out this radius around the lead
 # A standing follower's consecutive scans register within 5 cm and 0.2 degrees of each other
-# (simulated hallway and tube); a stale scan a cycle old, 0.07-2.3 m and up to 6.5 degrees.
-STILL_M, STILL_RAD = 0.15, math.radians(1.0)
+# (simulated hallway and tube); a stale scan a cycle old, 0.07-2.3 m and up to 6.5 degrees
+# (0.56 m or more but for the 0.07, a repeat, after 15 iterations, as after 60: 4 x cheaper).
+STILL_M, STILL_RAD, STILL_ITERATIONS = 0.15, math.radians(1.0), 15
 
 
 @dataclass
@@ -536,7 +537,8 @@ class PlatoonMapper:
             return True
         if self._T_F_L_prime is not None:  # where the lead stood in the scan before
             points = points[np.linalg.norm(points - self._T_F_L_prime[:2, 2], axis=1) > LEAD_CLEARANCE_M]
-        result = icp2d(points, self._prev_follower_scan, np.eye(3), self.cfg.icp)
+        cfg = self.cfg.icp.model_copy(update={"iterations": min(STILL_ITERATIONS, self.cfg.icp.iterations)})
+        result = icp2d(points, self._prev_follower_scan, np.eye(3), cfg)
         x, y, th = se2.to_xytheta(result.T)
         if result.fitness < self.cfg.icp.min_fitness or (math.hypot(x, y) <= STILL_M and abs(th) <= STILL_RAD):
             return True
