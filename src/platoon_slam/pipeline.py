@@ -211,6 +211,7 @@ class PlatoonMapper:
         self._gyro_samples: dict[str, int] = {}
         self._prev_follower_scan: Optional[np.ndarray] = None  # its step-2 scan, (N,2) in its base frame
         self._recent_scans: list[str] = []  # digests of the follower's last REPEAT_MEMORY panel scans
+        self._still_icp = cfg.icp.model_copy(update={"iterations": min(STILL_ITERATIONS, cfg.icp.iterations)})
 
     # ------------------------------------------------------------------ measurements
 
@@ -334,7 +335,7 @@ class PlatoonMapper:
         estimate.wheel_slip = slip
         estimate.follower_icp = follower_icp
         if graph:
-            self._prev_follower_scan = self._follower_scan_points(cycle.panel_scan_2, estimate.T_F_L_2)
+            self._prev_follower_scan = self._follower_scan_points(cycle.panel_scan_2, self._T_F_L_prime)
         estimate.seed_dead_reckoned = not first and (m1 is None or follower_guessed)
         if graph:
             with self._blocks_lock:
@@ -515,16 +516,16 @@ class PlatoonMapper:
         self._recent_scans = (self._recent_scans + [digest])[-REPEAT_MEMORY:]
         return seen
 
-    def _follower_scan_points(self, scan, T_F_L: Optional[np.ndarray]) -> Optional[np.ndarray]:
-        """The follower's step-2 scan as (N,2) points in its base frame, without the lead (a
-        disc around where the panel saw it, else where it was last seen): what the
-        follower's own scan odometry matches."""
+    def _follower_scan_points(self, scan, *leads: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        """A follower scan as (N,2) points in its base frame without the lead: a disc around
+        each of ``leads`` (T_follower_lead; None ones skipped). What the follower's own scan
+        odometry and the stood-still check match."""
         if scan is None:
             return None
         points = se2.transform_points(self.T_base_laser2d, tilt_scan.scan_points(scan)[:, :2])
-        where = T_F_L if T_F_L is not None else self._T_F_L_prime
-        if where is not None:
-            points = points[np.linalg.norm(points - where[:2, 2], axis=1) > LEAD_CLEARANCE_M]
+        for where in leads:
+            if where is not None:
+                points = points[np.linalg.norm(points - where[:2, 2], axis=1) > LEAD_CLEARANCE_M]
         return points
 
     def _follower_stood_still(self, cycle: Cycle, T_F_L: np.ndarray) -> bool:
@@ -532,13 +533,11 @@ class PlatoonMapper:
         before did, as it must: the follower stood still in between, only the lead moved. A
         scan from elsewhere (stale: its panel is where the lead was then) registers away from
         where it stands. Without enough wall in common (or a scan before) it cannot tell."""
-        points = self._follower_scan_points(cycle.panel_scan_1, T_F_L)
+        # Without the lead where it is now and where it stood in the scan before.
+        points = self._follower_scan_points(cycle.panel_scan_1, T_F_L, self._T_F_L_prime)
         if points is None or self._prev_follower_scan is None:
             return True
-        if self._T_F_L_prime is not None:  # where the lead stood in the scan before
-            points = points[np.linalg.norm(points - self._T_F_L_prime[:2, 2], axis=1) > LEAD_CLEARANCE_M]
-        cfg = self.cfg.icp.model_copy(update={"iterations": min(STILL_ITERATIONS, self.cfg.icp.iterations)})
-        result = icp2d(points, self._prev_follower_scan, np.eye(3), cfg)
+        result = icp2d(points, self._prev_follower_scan, np.eye(3), self._still_icp)
         x, y, th = se2.to_xytheta(result.T)
         if result.fitness < self.cfg.icp.min_fitness or (math.hypot(x, y) <= STILL_M and abs(th) <= STILL_RAD):
             return True
@@ -551,7 +550,7 @@ class PlatoonMapper:
         """The follower's step where a panel was missed: its step-2 scan (the walls around it;
         the panel's sector may be blind) registered to the previous cycle's, seeded with dead
         reckoning. Used, and logged, where it settles with enough overlap near the seed."""
-        points = self._follower_scan_points(cycle.panel_scan_2, None)
+        points = self._follower_scan_points(cycle.panel_scan_2, self._T_F_L_prime)
         if points is None or self._prev_follower_scan is None:
             return None
         seed = se2.inverse(T_follower_prev) @ self.T_world_follower
@@ -768,10 +767,8 @@ def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, sk
     step = estimate.reg3d.T if estimate.reg3d_used else seed
     start = skip @ step
     reg = register3d(cloud, earlier, start, cfg)
-    moved_m, moved_deg = reg.correction(start)
-    allow = cfg.dead_reckoning_factor  # ``skip`` is the platoon's estimate, dead-reckoned itself after a missed panel
-    if (reg.settled(cfg) and reg.fitness >= min_fitness
-            and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg):
+    # ``skip`` is the platoon's estimate, dead-reckoned itself after a missed panel.
+    if reg.usable(start, cfg, cfg.dead_reckoning_factor, min_fitness):
         estimate.reg3d_skip = reg
 
 
@@ -786,8 +783,7 @@ def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, s
     for k, seed in enumerate(seeds):
         reg = register3d(cloud, previous, seed, cfg)
         moved_m, moved_deg = reg.correction(seed)
-        usable = (reg.settled(cfg) and reg.fitness >= cfg.min_fitness
-                  and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg)
+        usable = reg.usable(seed, cfg, allow)
         results.append((usable, reg.fitness, -k, reg, moved_m, moved_deg))
         if usable and k == 0:  # the platoon's seed worked: no need for another
             break

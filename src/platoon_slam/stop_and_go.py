@@ -111,9 +111,8 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
             seed = se3.inverse(initial[k - 1]) @ initial[k]
             graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(seed), prior))
             res = register3d(clouds[k], clouds[k - 1], seed, reg)
-            moved_m, moved_deg = res.correction(seed)
-            if (res.settled(reg) and res.fitness >= reg.min_fitness and moved_m <= reg.max_correction
-                    and moved_deg <= reg.max_correction_deg):
+            moved_m, moved_deg = res.correction(seed)  # for the log
+            if res.usable(seed, reg):
                 info = cfg.information_scale * res.information + 1e-9 * np.eye(6)
                 noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
                                                        gtsam.noiseModel.Gaussian.Information(info))

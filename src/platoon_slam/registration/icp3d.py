@@ -114,6 +114,14 @@ class Registration3D:
         d = se3.inverse(seed) @ self.T
         return float(np.linalg.norm(d[:3, 3])), float(np.degrees(np.linalg.norm(rotations.so3_log(d[:3, :3]))))
 
+    def usable(self, seed: np.ndarray, cfg: Registration3DConfig, allow: float = 1.0,
+               min_fitness: Optional[float] = None) -> bool:
+        """Settled, matched enough of the source (``min_fitness``, else the config's) and
+        within ``allow`` times ``max_correction`` (m, deg) of ``seed``."""
+        moved_m, moved_deg = self.correction(seed)
+        return bool(self.settled(cfg) and self.fitness >= (cfg.min_fitness if min_fitness is None else min_fitness)
+                    and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg)
+
 
 def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
     """Residuals n.(T p - q), their Jacobians (N,6) and the mask of matched source points. A
