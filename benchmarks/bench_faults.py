@@ -50,7 +50,7 @@ def run(args) -> list[dict]:
             out = Path(tmp) / label
             proposed = [tuple(pair) for pair in where["false_closure"]] if label == "faulty" else []
             result = map_recording(bag, MappingConfig(graph=GraphConfig(loop_candidates=proposed)))
-            write_outputs(result, out)
+            write_outputs(result, out, overwrite=True)
             lead = evaluate(clean, out)["lead"]  # ground truth from the clean copy (the same)
             at = associate(np.array([c.stamp for c in result.cycles]), *truth)[:, :3, 3]
             false = [lc for lc in result.loop_closures if lc.reason.startswith("proposed")

@@ -54,7 +54,7 @@ def run(args) -> list[dict]:
                 continue
             seconds = time.perf_counter() - t
             out = Path(tmp) / name.replace(" ", "_")
-            write_outputs(result, out)
+            write_outputs(result, out, overwrite=True)
             report = evaluate(bag, out)
             lead, length = report["lead"], report["tube_length"]
             rows.append({

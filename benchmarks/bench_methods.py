@@ -66,7 +66,7 @@ def run_seed(args) -> list[dict]:
                 continue
             seconds = time.perf_counter() - t
             out = Path(tmp) / name.replace(" ", "_")
-            write_outputs(result, out)
+            write_outputs(result, out, overwrite=True)
             report = evaluate(bag, out)
             s = summary(result)
             rows.append(_row(world_name, seed, name, report["lead"], report, seconds,

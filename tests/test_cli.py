@@ -99,3 +99,107 @@ def test_mapping_config_dump_round_trips(tmp_path):
     bad.write_text("icp:\n  huber_: 1\n")
     res = runner.invoke(app, ["map", "x.mcap", "--config", str(bad)])
     assert res.exit_code == 2 and "unknown key 'icp.huber_'" in res.stderr
+
+
+def test_version_is_the_package_version_and_in_the_summary(tmp_path):
+    from importlib.metadata import version
+
+    import platoon_slam
+
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.stdout.strip() == f"platoon-slam {platoon_slam.__version__}"
+    assert platoon_slam.__version__ == version("platoon-slam")  # one home: pyproject reads it from the package
+    bag = tmp_path / "pit.mcap"
+    assert runner.invoke(app, ["simulate", "sandpit", "--cycles", "2", "--out", str(bag)]).exit_code == 0
+    assert runner.invoke(app, ["map", str(bag), "--out", str(tmp_path / "m"), "--method", "platoon"]).exit_code == 0
+    assert json.loads((tmp_path / "m" / "summary.json").read_text())["version"] == platoon_slam.__version__
+
+
+def _cli(*args, env=None, **kwargs):
+    import os
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "platoon_slam.cli", *map(str, args)], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})}, **kwargs)
+
+
+def test_results_go_to_stdout_progress_and_logs_to_stderr(tmp_path):
+    bag = tmp_path / "tube.mcap"
+    res = _cli("simulate", "lava-tube", "--length", "8", "--out", bag)
+    assert res.returncode == 0 and "simulating" in res.stderr and "━" not in res.stdout and "lead 3D scans" in res.stdout
+    res = _cli("map", bag, "--out", tmp_path / "m")
+    assert res.returncode == 0, res.stderr
+    assert "map of" in res.stdout and "━" not in res.stdout and "mapping" not in res.stdout.split("map of")[0]
+    for phase in ("mapping (seconds of the recording)", "optimising the graph", "closing loops", "building the map"):
+        assert phase in res.stderr
+    res = _cli("--quiet", "map", bag, "--out", tmp_path / "m2", "--json")
+    assert res.returncode == 0 and res.stderr == ""  # --quiet: no bars, no logs
+    data = json.loads(res.stdout)  # --json: the result alone, machine-readable
+    assert data["summary"]["cycles"] == json.loads((tmp_path / "m2" / "summary.json").read_text())["cycles"]
+    assert set(data["written"]) >= {"lead_tum", "map_ply", "summary", "manifest"}
+    res = _cli("--log-level", "info", "map", bag, "--out", tmp_path / "m3", "--method", "platoon", "--json")
+    assert json.loads(res.stdout)["summary"]["cycles"] > 0 and "INFO" in res.stderr and "mapped in" in res.stderr
+
+
+def test_view_open_without_a_browser_says_so(tmp_path):
+    bag = tmp_path / "pit.mcap"
+    assert runner.invoke(app, ["simulate", "sandpit", "--cycles", "2", "--out", str(bag)]).exit_code == 0
+    assert runner.invoke(app, ["map", str(bag), "--out", str(tmp_path / "m"), "--method", "platoon"]).exit_code == 0
+    res = _cli("view", tmp_path / "m", "--open", "--points", "2000", env={"BROWSER": str(tmp_path / "no-such-browser"),
+                                                                           "DISPLAY": "", "WAYLAND_DISPLAY": ""})
+    assert res.returncode == 0 and (tmp_path / "m" / "view.html").is_file()
+    assert "warning: no browser was found" in res.stderr and str(tmp_path / "m" / "view.html") in res.stderr
+
+
+def test_ctrl_c_says_the_run_can_be_resumed_and_how(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from platoon_slam.config import validate
+    from platoon_slam.simulation.run import simulate
+
+    recording = tmp_path / "tube.mcap"
+    simulate(validate({"seed": 3, "world": {"type": "lava-tube", "length": 60.0}}), recording)
+    (tmp_path / "cfg.yaml").write_text("checkpoint_every: 3\n")
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "platoon_slam.cli", "map", str(recording), "--out", str(out), "--config", str(tmp_path / "cfg.yaml")]
+    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 300
+    while not (out / "checkpoint" / "state.npz").exists() and run.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    os.killpg(run.pid, signal.SIGINT)  # Ctrl-C reaches the terminal's whole process group
+    stdout, stderr = run.communicate(timeout=120)
+    assert run.returncode == 130 and "Traceback" not in stderr, stderr
+    message = stderr.strip().splitlines()[-1]
+    assert message.startswith("error: interrupted; no outputs were written") and str(out / "checkpoint") in message
+    again = message.split("carry on with `")[1].rstrip("`")
+    assert again.startswith("platoon-slam map") and again.endswith("--resume") and "--config" in again
+    res = subprocess.run([sys.executable, "-m", "platoon_slam.cli", *again.split()[1:]], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr  # the command it gives carries the run on to its end
+    assert (out / "lead.tum").is_file() and not (out / "checkpoint").exists()
+
+
+def test_a_folder_never_mixes_two_runs(tmp_path):
+    bag = tmp_path / "pit.mcap"
+    assert runner.invoke(app, ["simulate", "sandpit", "--cycles", "3", "--out", str(bag)]).exit_code == 0
+    out = tmp_path / "m"
+    assert runner.invoke(app, ["map", str(bag), "--out", str(out)]).exit_code == 0
+    for command in (["mesh", str(out)], ["view", str(out), "--points", "2000"], ["evaluate", str(bag), str(out)]):
+        assert runner.invoke(app, command).exit_code == 0
+    (out / "my notes.txt").write_text("the user's own file")
+    listed = json.loads((out / "manifest.json").read_text())["files"]
+    assert {"graph.g2o", "mesh.ply", "cross_sections.svg", "view.html", "evaluation.json"} <= set(listed)
+    assert listed["mesh.ply"]["by"] == "mesh" and listed["graph.g2o"]["by"] == "map"
+    assert set(listed) == {p.name for p in out.iterdir()} - {"my notes.txt", "manifest.json"}
+    res = runner.invoke(app, ["map", str(bag), "--out", str(out), "--method", "platoon"])
+    assert res.exit_code == 2 and "--overwrite" in res.stderr and (out / "graph.g2o").is_file()  # refused, nothing lost
+    res = runner.invoke(app, ["map", str(bag), "--out", str(out), "--method", "platoon", "--overwrite"])
+    assert res.exit_code == 0
+    left = {p.name for p in out.iterdir()}
+    assert not left & {"graph.g2o", "mesh.ply", "mesh.obj", "cross_sections.svg", "view.html", "evaluation.json"}
+    assert "my notes.txt" in left  # not ours: left alone
+    assert set(json.loads((out / "manifest.json").read_text())["files"]) == left - {"my notes.txt", "manifest.json"}

@@ -56,9 +56,9 @@ def test_every_output_file_goes_through_the_atomic_writer():
             code = line.split("#", 1)[0]
             if WRITE_CALLS.search(code) and "tmp" not in code and "atomic." not in code:
                 offenders.append(f"{path.relative_to(SRC)}:{number}: {line.strip()}")
-    # cli.py: w.export(out), the export command's call into io/export.py; io/checkpoint.py:
+    # cli/simulation.py: w.export(out), the world's own writer (simulation/worlds); io/checkpoint.py:
     # np.savez into memory, written with atomic.write_bytes.
-    allowed = {"cli.py", "io/checkpoint.py"}
+    allowed = {"cli/simulation.py", "io/checkpoint.py"}
     assert [o for o in offenders if o.split(":")[0] not in allowed] == []
 
 

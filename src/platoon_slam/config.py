@@ -6,9 +6,10 @@ rather than a silently ignored value.
 
 from __future__ import annotations
 
+import difflib
 import functools
 from pathlib import Path
-from typing import Annotated, Literal, Optional, Union
+from typing import Annotated, Literal, Optional, Union, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -76,7 +77,7 @@ class LavaTubeWorld(Section):
     """A procedural lava tube like Pisgah's (paper Sec. 4.3)."""
 
     type: Literal["lava-tube"] = "lava-tube"
-    seed: Optional[int] = None  # defaults to the run's seed
+    seed: Optional[NonNegativeInt] = None  # defaults to the run's seed
     length: Positive = 32.0
     width_range: tuple[float, float] = (2.0, 4.0)
     # Floor-to-roof height anywhere in a cross-section; the roof curves down to the walls,
@@ -126,7 +127,7 @@ class HallwayWorld(Section):
     """The paper's rectangular hallway loop (Sec. 4.1), measured along the corridor centreline."""
 
     type: Literal["hallway"] = "hallway"
-    seed: Optional[int] = None
+    seed: Optional[NonNegativeInt] = None
     size_x: Positive = 21.96
     size_y: Positive = 17.86
     width: Positive = 2.0
@@ -145,7 +146,7 @@ class SandpitWorld(Section):
     """An open, flat sand area for calibration experiments (Sec. 4.2)."""
 
     type: Literal["sandpit"] = "sandpit"
-    seed: Optional[int] = None
+    seed: Optional[NonNegativeInt] = None
     size: Positive = 20.0
     ripple_amplitude: NonNegative = 0.005
     path_length: Positive = 10.0  # a straight run along +x through the middle ...
@@ -163,7 +164,7 @@ class MeshWorld(Section):
     """A user's own mesh (PLY/OBJ/STL) as a world."""
 
     type: Literal["mesh"] = "mesh"
-    seed: Optional[int] = None
+    seed: Optional[NonNegativeInt] = None
     path: Optional[Path] = None
     scale: Positive = 1.0  # multiply vertex coordinates (e.g. 0.01 for a mesh in cm)
     start: Optional[tuple[float, float, float]] = None  # x, y, initial yaw (rad); default: computed
@@ -315,7 +316,7 @@ class PlatoonConfig(Section):
 
 
 class SimulationConfig(Section):
-    seed: int = 0
+    seed: NonNegativeInt = 0
     world: WorldConfig = Field(default_factory=LavaTubeWorld)
     platform: PlatformConfig = Field(default_factory=PlatformConfig)
     laser: LaserConfig = Field(default_factory=LaserConfig)
@@ -324,6 +325,16 @@ class SimulationConfig(Section):
     slip: dict[Material, SlipConfig] = Field(default_factory=_default_slip)
     panel: PanelConfig = Field(default_factory=PanelConfig)
     platoon: PlatoonConfig = Field(default_factory=PlatoonConfig)
+
+    @field_validator("slip", mode="before")
+    @classmethod
+    def _slip_over_defaults(cls, slip):
+        """A material's entry need only hold the values it changes."""
+        if not isinstance(slip, dict):
+            return slip
+        defaults = {name: entry.model_dump() for name, entry in _default_slip().items()}
+        return {name: {**defaults.get(name, {}), **entry} if isinstance(entry, dict) else entry
+                for name, entry in {**defaults, **slip}.items()}
 
     @property
     def world_seed(self) -> int:
@@ -580,13 +591,13 @@ def validate_mapping(data: dict, source: str = "mapping config") -> MappingConfi
     try:
         return MappingConfig.model_validate(data)
     except ValidationError as err:
-        raise ConfigError(_format_errors(err, source)) from None
+        raise ConfigError(_format_errors(err, source, MappingConfig)) from None
 
 
 # ----------------------------------------------------------------------------- YAML in / out
 
 
-def _format_errors(err: ValidationError, source: str) -> str:
+def _format_errors(err: ValidationError, source: str, model: type[BaseModel]) -> str:
     parts = []
     for e in err.errors():
         # Drop the discriminator tag pydantic inserts after "world" (e.g. world.lava-tube.x).
@@ -594,10 +605,65 @@ def _format_errors(err: ValidationError, source: str) -> str:
         key = ".".join(loc)
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
-            parts.append(f"unknown key '{key}'")
+            parts.append(f"unknown key '{key}'" + _did_you_mean(model, e["loc"]))
         else:
             parts.append(f"'{key}': {msg}" if key else msg)
-    return f"{source}: " + "; ".join(parts)
+    return f"{source}: " + "; ".join(parts) + _other_kind(err, model)
+
+
+def _keys_at(model: type[BaseModel], loc: tuple) -> list[str]:
+    """The keys the section at ``loc`` (a pydantic error location, its last part the key) takes."""
+    annotation: object = model
+    for part in loc[:-1]:
+        annotation = _section_type(annotation, part)
+        if annotation is None:
+            return []
+    annotation = _section_type(annotation, None)
+    return list(annotation.model_fields) if isinstance(annotation, type) and issubclass(annotation, BaseModel) else []
+
+
+def _section_type(annotation, part):
+    """What ``part`` of a value of type ``annotation`` is (None: ``annotation`` itself, unwrapped)."""
+    while True:
+        origin, args = get_origin(annotation), get_args(annotation)
+        if origin is Annotated:
+            annotation = args[0]
+        elif origin is Union:
+            options = [a for a in args if a is not type(None)]
+            tagged = [a for a in options if isinstance(a, type) and issubclass(a, BaseModel)
+                      and "type" in a.model_fields and a.model_fields["type"].default == part]
+            if tagged:  # a discriminated union: its tag is this part of the location
+                return tagged[0]
+            annotation = options[0]
+        else:
+            break
+    if part is None:
+        return annotation
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        field = annotation.model_fields.get(str(part))
+        return None if field is None else field.annotation
+    if get_origin(annotation) is dict:
+        return get_args(annotation)[1]
+    return None
+
+
+def _did_you_mean(model: type[BaseModel], loc: tuple) -> str:
+    close = difflib.get_close_matches(str(loc[-1]), _keys_at(model, loc), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def _other_kind(err: ValidationError, model: type[BaseModel]) -> str:
+    """A hint where the unknown top-level keys are the other configuration's: a simulation
+    configuration given to `map`, or a mapping configuration to `simulate`."""
+    unknown = {str(e["loc"][0]) for e in err.errors() if e["type"] == "extra_forbidden" and len(e["loc"]) == 1}
+    other = MappingConfig if model is SimulationConfig else SimulationConfig
+    if not unknown or not unknown <= set(other.model_fields):
+        return ""
+    if model is MappingConfig:
+        return (" — this looks like a simulation configuration; `map` takes a mapping configuration "
+                "(see `platoon-slam config dump --mapping`)")
+    return (" — this looks like a mapping configuration (give it to `map --config`); `simulate` takes a "
+            "simulation configuration (see `platoon-slam config dump`)")
 
 
 def validate(data: dict, source: str = "config") -> SimulationConfig:
@@ -605,7 +671,7 @@ def validate(data: dict, source: str = "config") -> SimulationConfig:
     try:
         return SimulationConfig.model_validate(data)
     except ValidationError as err:
-        raise ConfigError(_format_errors(err, source)) from None
+        raise ConfigError(_format_errors(err, source, SimulationConfig)) from None
 
 
 def load(path: Path) -> SimulationConfig:

@@ -27,6 +27,7 @@ import numpy as np
 
 from . import mounts
 from .config import MappingConfig, Registration3DConfig
+from .datasets import Recording
 from .datasets.cycles import Cycle, read_ahead
 from .errors import RecordingError, StartPanelMissing
 from .geometry import se2, se3
@@ -35,6 +36,7 @@ from .mapping.point_map import PointMap, voxel_downsample
 from .platoon import estimator, panel
 from .platoon.error_model import panel_sigmas
 from .platoon.measurement import lift, planar, relative_pose
+from .progress import Progress, silent
 from .registration.icp3d import Cloud3D, Registration3D, register3d
 from .registration.icp2d import ICPResult, icp2d, usable
 from .sensors import tilt_scan
@@ -146,6 +148,7 @@ class MappingResult:
     loop_closures: list = field(default_factory=list)  # graph only: every candidate, judged
     end_position_covariance: Optional[np.ndarray] = None  # graph only: of the last lead position
     pose_graph: object = None  # graph only: the solved pose-to-pose factors (datasets.g2o.PoseGraph)
+    recovered: object = None  # a recording cut short: what it kept (datasets.recovery.Recovery)
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle."""
@@ -800,16 +803,28 @@ def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, s
 
 def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
                   on_cycle: Callable[[CycleEstimate], None] = lambda c: None,
-                  checkpoints: Optional[Path] = None, resume: bool = False) -> MappingResult:
+                  checkpoints: Optional[Path] = None, resume: bool = False,
+                  progress: Progress = silent) -> MappingResult:
     """Map a recording with the configured method (sensor topics only, never ground truth).
     With ``checkpoints`` (a folder), the run is saved there every ``cfg.checkpoint_every``
-    cycles; with ``resume`` as well, it carries on from the last save (io/checkpoint.py)."""
+    cycles; with ``resume`` as well, it carries on from the last save (io/checkpoint.py).
+    ``progress`` hears of each phase: the cycles by the recording's seconds mapped (its span is
+    in its summary; counting cycles first would read it all once more), then the graph's."""
     from . import config as cfgmod
     from .io.checkpoint import Checkpointer, identity
 
     started = time.perf_counter()
-    mapper = PlatoonMapper(cfg, background=True)
     result = MappingResult(cfg)
+    with Recording(path) as rec:
+        first, span = rec.start_time, max(rec.end_time - rec.start_time, 1e-9)
+        result.recovered = rec.recovered
+
+    def mapped(estimate: CycleEstimate) -> None:
+        on_cycle(estimate)
+        progress("mapping (seconds of the recording)", min(estimate.stamp - first, span), span,
+                 f"{len(result.cycles)} cycles")
+
+    mapper = PlatoonMapper(cfg, background=True)
     skipped = 0  # cycles before the follower first saw the panel
     saver = None if checkpoints is None else Checkpointer(checkpoints, identity(Path(path), cfgmod.dump(cfg)))
     if saver is not None and resume:
@@ -818,7 +833,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
         skipped = state["skipped"]
         log.info("resuming with %d cycles from %s", len(result.cycles), checkpoints)
         for estimate in result.cycles:
-            on_cycle(estimate)
+            mapped(estimate)
     done = result.cycles[-1].index if result.cycles else -1
     try:
         for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics):
@@ -837,7 +852,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
                 skipped += 1
                 continue
             result.cycles.append(estimate)
-            on_cycle(estimate)
+            mapped(estimate)
             if saver is not None and len(result.cycles) % cfg.checkpoint_every == 0:
                 saver.save(result.cycles, mapper.map_parts, {**mapper.state(), "skipped": skipped})
     except RecordingError as err:
@@ -861,14 +876,15 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
             for c in result.cycles:
                 c.set_pose3(*c.lifted())
             _follow_registrations(result.cycles)
-            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, mapper.blocks)
+            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, mapper.blocks, progress)
         else:
             from .graph.platoon_graph import optimize_cycles
 
-            solved = optimize_cycles(result.cycles, cfg.graph, cfg.icp, mapper.blocks.slice_in)
+            solved = optimize_cycles(result.cycles, cfg.graph, cfg.icp, mapper.blocks.slice_in, progress)
         result.loop_closures, result.end_position_covariance, result.pose_graph = solved
         result.stage_seconds["graph"] = time.perf_counter() - stage
         stage = time.perf_counter()
+        progress("building the map", 0, None)
         result.cloud = mapper.blocks.map([c.T3_world_lead if c.T3_world_lead is not None else c.lifted()[0]
                                           for c in result.cycles])
     else:

@@ -17,7 +17,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 import gtsam
 import numpy as np
@@ -26,9 +26,11 @@ from .config import ScanMappingConfig
 from .geometry import se2
 from .graph import platoon_graph as pg
 from .mapping.point_map import voxel_downsample
+from .progress import Progress, silent
 from .registration.icp2d import icp2d, usable
 
 log = logging.getLogger(__name__)
+MODE = "single robot 2D"  # summary.json's and the manifest's name for this mode's map folder
 X = lambda k: gtsam.symbol("x", k)  # noqa: E731  the robot at scan k
 
 
@@ -89,10 +91,11 @@ def _scaled(delta: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
 
 def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], stamps: np.ndarray,
               cfg: ScanMappingConfig = ScanMappingConfig(),
-              on_scan: Callable[[int], None] = lambda k: None, calibrate: bool = False) -> ScanMap:
+              progress: Progress = silent, calibrate: bool = False) -> ScanMap:
     """``scans``: points (N_k, 2) in the robot frame; ``odometry``: each scan's wheel-odometry
     pose [x, y, theta] (None where the log has none: the step is then ICP's alone);
-    ``calibrate``: scale the odometry onto ICP first (ScanLog.nominal_odometry)."""
+    ``calibrate``: scale the odometry onto ICP first (ScanLog.nominal_odometry); ``progress``
+    hears of each phase: the scans registered, each loop-closure pass, the optimisations."""
     started = time.perf_counter()
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     first = se2.from_xytheta(*odometry[0]) if odometry[0] is not None else np.eye(3)
@@ -122,27 +125,32 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
                      res.fitness, math.hypot(moved[0], moved[1]))
         poses.append(poses[-1] @ (res.T if used else delta))
         values.insert(X(k), pg._pose(poses[-1]))
-        on_scan(k)
+        progress("registering scans", k + 1, len(scans))
     scale = odometry_scale(odometry_steps, icp_steps) if calibrate and cfg.calibrate_odometry else (1.0, 1.0)
     log.info("odometry scaled by %.3f forward, %.3f turning to agree with ICP", *scale)
     for k, delta in enumerate(odometry_steps, start=1):
         if delta is not None:
             delta = _scaled(delta, scale)
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(delta), _odometry_noise(delta, cfg)))
+    progress("optimising the graph", 0, None)
     result = pg.optimize(graph, values)
     closures: list = []
     closure_cfg = cfg.graph.model_copy(update={"loop_max_rmse": closure_rmse(step_rmse, cfg)})
-    for _ in range(cfg.loop_passes if cfg.graph.loop_closure else 0):
+    passes = cfg.loop_passes if cfg.graph.loop_closure else 0
+    for number in range(1, passes + 1):
         found = pg.slice_closures(scans.__getitem__, len(scans), X, graph, result, closure_cfg, cfg.icp,
-                                  frozenset((c.earlier, c.later) for c in closures))
+                                  frozenset((c.earlier, c.later) for c in closures), progress,
+                                  f"closing loops, pass {number} of at most {passes} (scans checked)")
         closures += found
         accepted = [c for c in found if c.accepted]
         if not accepted:
             break
         floor = np.array([cfg.graph.loop_sigma_floor_m] * 2 + [math.radians(cfg.graph.loop_sigma_floor_deg)])
+        progress(f"optimising with pass {number}'s loop closures", 0, None)
         result = pg.close_loops(graph, result, accepted, lambda lc: gtsam.BetweenFactorPose2(
             X(lc.earlier), X(lc.later), pg._pose(lc.T),
             pg.robust_noise(lc.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy, floor)))
+    progress("building the map", 0, None)
     final = np.array([pg._matrix(result.atPose2(X(k))) for k in range(len(scans))])
     cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
                                         for T, s in zip(final, scans)]), cfg.map_voxel)
@@ -193,18 +201,19 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
     return None
 
 
-def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot") -> dict:
+def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot", overwrite: bool = False) -> dict:
     """The trajectory (TUM, the log's own stamps), the log's reference poses if it has them,
-    the map (PLY, PCD, a top-view PNG) and summary.json."""
+    the map (PLY, PCD, a top-view PNG), summary.json and the manifest; another run's outputs
+    in ``out`` are refused, or replaced with ``overwrite``."""
     import json
     from pathlib import Path
 
-    from .io import atomic, pointcloud, tum
+    from .io import atomic, manifest, pointcloud, tum
     from .io.png import write_png
     from .mapping.render import top_view
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    manifest.prepare(out, overwrite)
     paths = {"trajectory": out / f"{robot}.tum", "map_ply": out / "map.ply", "map_pcd": out / "map.pcd",
              "map_png": out / "map_top.png", "summary": out / "summary.json"}
     tum.write(paths["trajectory"], result.stamps, result.poses)
@@ -216,12 +225,15 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot")
     path_xyz = np.column_stack([result.poses[:, :2, 2], np.zeros(len(result.poses))])
     write_png(paths["map_png"], top_view(result.cloud, {robot: path_xyz}))
     atomic.write_text(paths["summary"], json.dumps(summary(result, scan_log), indent=2) + "\n")
+    paths["manifest"] = manifest.start(out, paths, MODE, scan_log.path)
     return paths
 
 
 def summary(result: ScanMap, scan_log: ScanLog) -> dict:
     steps = np.linalg.norm(np.diff(result.poses[:, :2, 2], axis=0), axis=1)
-    return {"mode": "single robot 2D", "log": scan_log.path, "format": scan_log.kind, "scans": len(result.poses),
+    from . import __version__
+
+    return {"mode": MODE, "version": __version__, "log": scan_log.path, "format": scan_log.kind, "scans": len(result.poses),
             "with_odometry": int(sum(o is not None for o in scan_log.odometry)), "icp_used": result.icp_used,
             "odometry_scale": {"forward": result.odometry_scale[0], "turning": result.odometry_scale[1]},
             "loop_max_rmse_m": result.loop_max_rmse,

@@ -14,7 +14,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 import gtsam
 import numpy as np
@@ -23,10 +23,12 @@ from .config import Registration3DConfig
 from .geometry import rotations, se3
 from .graph.platoon_graph import conditioning
 from .mapping.point_map import voxel_downsample
+from .progress import Progress, silent
 from .registration.icp3d import Cloud3D, register3d, residuals
 
 log = logging.getLogger(__name__)
 X = lambda k: gtsam.symbol("x", k)  # noqa: E731
+MODE = "stop and go 3D"  # summary.json's and the manifest's name for this mode's map folder
 
 
 @dataclass(frozen=True)
@@ -82,9 +84,9 @@ def _pose3(T: np.ndarray) -> gtsam.Pose3:
     return gtsam.Pose3(gtsam.Rot3(T[:3, :3]), T[:3, 3])
 
 
-def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
-              on_scan: Callable[[int], None] = lambda k: None) -> StopAndGoMap:
-    """``scans``: objects with ``points()`` ((N, 3), scanner frame, m) and ``initial`` (4, 4)."""
+def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: Progress = silent) -> StopAndGoMap:
+    """``scans``: objects with ``points()`` ((N, 3), scanner frame, m) and ``initial`` (4, 4);
+    ``progress`` hears of each phase (scans registered, loop candidates, consistency)."""
     started = time.perf_counter()
     reg = cfg.registration
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
@@ -121,23 +123,25 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
             else:
                 log.info("scan %d: registration not used (fitness %.2f, correction %.2f m %.1f deg)", k, res.fitness,
                          moved_m, moved_deg)
-        on_scan(k)
+        progress("registering scans", k + 1, len(scans))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(100)
+    progress("optimising the graph", 0, None)
     result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
     poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
-    closures = _loop_closures(clouds, poses, cfg) if cfg.loop_closure else []
+    closures = _loop_closures(clouds, poses, cfg, progress) if cfg.loop_closure else []
     for j, k, T, info in (c for c in closures if c[2] is not None):
         noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
                                                gtsam.noiseModel.Gaussian.Information(cfg.information_scale * info
                                                                                      + 1e-9 * np.eye(6)))
         graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), noise))
     if any(c[2] is not None for c in closures):
+        progress("optimising with the loop closures", 0, None)
         result = gtsam.LevenbergMarquardtOptimizer(graph, result, params).optimize()
         poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
     cloud = voxel_downsample(np.vstack([se3.transform_points(T, p) for T, p in zip(poses, local)]), cfg.map_voxel)
-    consistency = {name: _consistency(clouds, P, reg, cfg.consistency_gate_m) for name, P in (("initial", initial),
-                                                                                                ("mapped", poses))}
+    consistency = {name: _consistency(clouds, P, reg, cfg.consistency_gate_m, progress, f"consistency of the {name} poses")
+                   for name, P in (("initial", initial), ("mapped", poses))}
     accepted = sum(c[2] is not None for c in closures)
     log.info("%d scans, %d registrations used, %d of %d loop closures; residual %s", len(scans), used, accepted,
              len(closures), consistency)
@@ -145,11 +149,13 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(),
                         [(j, k) for j, k, T, _ in closures if T is not None], len(closures))
 
 
-def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig) -> list:
+def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig, progress: Progress = silent) -> list:
     """(earlier, later, T_earlier_later or None if refused, information) for each candidate."""
     reg = cfg.registration.model_copy(update={"max_distance": max(cfg.registration.max_distance, 1.0)})
     xyz, out = poses[:, :3, 3], []
     for k in range(cfg.loop_min_separation, len(clouds), 2):
+        progress("closing loops (scans checked)", k - cfg.loop_min_separation, len(clouds) - cfg.loop_min_separation,
+                 f"{sum(c[2] is not None for c in out)} closed")
         earlier = np.arange(k - cfg.loop_min_separation + 1)
         d = np.linalg.norm(xyz[earlier] - xyz[k], axis=1)
         if d.min() > cfg.loop_radius_m:
@@ -167,13 +173,53 @@ def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig) -> lis
     return out
 
 
-def _consistency(clouds: list, poses: np.ndarray, reg: Registration3DConfig, gate: float) -> tuple[float, float]:
+def _consistency(clouds: list, poses: np.ndarray, reg: Registration3DConfig, gate: float,
+                 progress: Progress = silent, phase: str = "consistency") -> tuple[float, float]:
     """Median |point-to-plane residual| (m) of each scan against the previous one, and the
     fraction of its points within ``gate`` of a surface there."""
     errors, matched, total = [], 0, 0
     for k in range(1, len(clouds)):
+        progress(phase, k, len(clouds) - 1)
         e, ok = residuals(clouds[k], clouds[k - 1], se3.inverse(poses[k - 1]) @ poses[k], gate,
                           math.cos(math.radians(reg.max_normal_angle_deg)))
         errors.append(np.abs(e))
         matched, total = matched + int(ok.sum()), total + len(ok)
     return float(np.median(np.concatenate(errors))), matched / max(total, 1)
+
+
+def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: bool = False) -> dict:
+    """The scanner's trajectory (TUM, stamped with the scan numbers: 3DTK scans have no time),
+    the initial poses (TUM), the map (PLY, PCD, a top-view PNG), summary.json and the manifest;
+    another run's outputs in ``out`` are refused, or replaced with ``overwrite``."""
+    import json
+    from pathlib import Path
+
+    from .io import atomic, manifest, pointcloud, tum
+    from .io.png import write_png
+    from .mapping.render import top_view
+
+    out = Path(out)
+    manifest.prepare(out, overwrite)
+    stamps = np.array([s.index for s in scans], float)
+    paths = {"trajectory": out / "scanner.tum", "initial": out / "initial.tum", "map_ply": out / "map.ply",
+             "map_pcd": out / "map.pcd", "map_png": out / "map_top.png", "summary": out / "summary.json"}
+    tum.write(paths["trajectory"], stamps, result.poses)
+    tum.write(paths["initial"], stamps, result.initial)
+    pointcloud.write_ply(paths["map_ply"], result.cloud)
+    pointcloud.write_pcd(paths["map_pcd"], result.cloud)
+    write_png(paths["map_png"], top_view(result.cloud, {"scanner": result.poses[:, :3, 3]}))
+    atomic.write_text(paths["summary"], json.dumps(summary(result, source), indent=2) + "\n")
+    paths["manifest"] = manifest.start(out, paths, MODE, str(source))
+    return paths
+
+
+def summary(result: StopAndGoMap, source) -> dict:
+    from . import __version__
+
+    steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
+    return {"mode": MODE, "version": __version__, "scans_folder": str(source), "scans": len(result.poses),
+            "points_read": result.points, "registrations_used": result.used,
+            "loop_closures": {"accepted": [list(c) for c in result.closures], "candidates": result.candidates},
+            "consistency": {name: {"median_residual_m": median, "matched_fraction": matched}
+                            for name, (median, matched) in result.consistency.items()},
+            "map_points": int(len(result.cloud)), "path_m": float(steps.sum()), "seconds_total": result.seconds}

@@ -84,11 +84,20 @@ class Recording:
         if not self.path.exists():
             raise RecordingError(f"{self.path}: recording not found")
         self._reader: Optional[AnyReader] = None
+        self.recovered = None  # what a file cut short kept (datasets/recovery.py), once open
         self._ours = {recorded: ours for ours, recorded in (topics or {}).items()}  # recorded name -> ours
 
     def __enter__(self) -> "Recording":
+        from .formats import Kind, identify
+
+        from .recovery import readable_copy
+
+        kind = identify(self.path)  # names what the path is not, where it is no recording at all
+        if kind is not Kind.bag:
+            raise RecordingError(f"{self.path}: a {kind.value}, not a ROS bag (`platoon-slam map` maps it in its own mode)")
+        source, self.recovered = readable_copy(self.path) if self.path.is_file() else (self.path, None)
         try:
-            reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            reader = AnyReader([source], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
             reader.open()
         except Exception as err:  # rosbags raises several unrelated types for unreadable files
             raise RecordingError(f"{self.path}: not a readable ROS bag or MCAP file ({err})") from None
@@ -243,6 +252,8 @@ def summarize(path: Path | str) -> dict:
             "cycles": len(cycles),
             "odometry_path_m": {r: _path_length(v) for r, v in odom_xyz.items()},
         }
+        if rec.recovered is not None:
+            summary["recovered"] = rec.recovered.as_dict()
         if gt_topics:
             summary["ground_truth"] = _ground_truth_summary(rec, robots)
     return summary

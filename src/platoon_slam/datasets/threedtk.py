@@ -92,6 +92,11 @@ def read_pose(path: Path) -> np.ndarray:
     return pose_from_3dtk(values)
 
 
+def has_scans(folder: Path | str) -> bool:
+    """Whether ``folder`` holds scanNNN.3d or .asc files."""
+    return any(_NAME.match(p.name) for p in Path(folder).iterdir())
+
+
 def scans(folder: Path | str) -> list[Scan3D]:
     """Every scanNNN file in ``folder`` with its pose, in index order."""
     folder = Path(folder)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import mounts, topics
-from ..io import atomic
+from ..io import atomic, manifest
 from ..config import MappingConfig
 from ..datasets import Recording
 from ..datasets.cycles import read_cycles
@@ -59,7 +59,7 @@ def world_of(rec: Recording):
 
 def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", follower: str = "follower") -> dict:
     out_dir = Path(out_dir)
-    report: dict = {"recording": str(recording), "output": str(out_dir)}
+    report: dict = {"recording": str(recording), "output": str(out_dir), "truth": "ground truth", "robots": [lead, follower]}
     pairs = {}  # robot -> (estimate, ground truth at its stamps)
     with Recording(recording) as rec:
         for robot in (lead, follower):
@@ -91,7 +91,8 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
                                          "reference_m": reference, "error_vs_reference_m": mapped - reference}
         elif world is not None:
             report["world"] = {"name": world.name, "centreline_m": world.length}
-    atomic.write_text(out_dir / "evaluation.json", json.dumps(report, indent=2) + "\n")
+    manifest.add(out_dir, {"evaluation": atomic.write_text(out_dir / "evaluation.json", json.dumps(report, indent=2) + "\n")},
+                 "evaluate")
     return report
 
 

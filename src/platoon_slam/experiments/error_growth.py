@@ -35,7 +35,7 @@ def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict)
 
     cfg = MappingConfig.model_validate(merge(mapping, {"method": "platoon"}))
     result = map_recording(recording, cfg)
-    write_outputs(result, folder / "platoon")
+    write_outputs(result, folder / "platoon", overwrite=True, source=str(recording))
     estimate = result.trajectory(cfg.lead)[1][:, :3, 3]
     truth = true_path(recording, folder / "platoon")
     travelled = metrics.path_lengths(truth[:, :2])

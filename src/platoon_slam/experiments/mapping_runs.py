@@ -26,7 +26,7 @@ def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mapping
     for name, overrides in methods.items():
         stage(f"{folder.name}: mapping with {name}")
         result = map_recording(recording, MappingConfig.model_validate(merge(mapping, overrides)))
-        write_outputs(result, folder / name)
+        write_outputs(result, folder / name, overwrite=True, source=str(recording))
         if name == mesh:
             stage(f"{folder.name}: meshing the {name} map")
             write_mesh_outputs(folder / name)

@@ -20,6 +20,7 @@ import numpy as np
 from ..config import GraphConfig, ICPConfig
 from ..geometry import se2
 from ..platoon.error_model import panel_sigmas
+from ..progress import Progress, silent
 from ..registration.icp2d import icp2d
 from .pose_graph import to_pose_graph
 from .solver import levenberg_marquardt
@@ -56,7 +57,7 @@ class LoopClosure:
 
 
 def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig(),
-                    slices=None) -> tuple[list[LoopClosure], np.ndarray, object]:
+                    slices=None, progress: Progress = silent) -> tuple[list[LoopClosure], np.ndarray, object]:
     """Replace each cycle's lead and follower poses by the graph's optimum (in place); with
     loop closure and ``slices(position)`` (a cycle's horizontal slice, or its block's, in its
     heading frame), optimise, look for closures near the optimum, and optimise again. Returns
@@ -93,10 +94,12 @@ def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConf
         if c.T_F_L_2 is None and (t + 1 >= len(cycles) or cycles[t + 1].T_F_L_1 is None):
             graph.add(gtsam.BetweenFactorPose2(L(t), F(t), _pose(se2.inverse(c.T_world_lead) @ c.T_world_follower),
                                                gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+    progress("optimising the graph", 0, None)
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure and slices is not None:
-        closures = slice_closures(slices, len(cycles), L, graph, result, cfg, icp_cfg)
+        closures = slice_closures(slices, len(cycles), L, graph, result, cfg, icp_cfg, progress=progress)
+        progress("optimising with the loop closures", 0, None)
         floor = np.array([cfg.loop_sigma_floor_m, cfg.loop_sigma_floor_m, math.radians(cfg.loop_sigma_floor_deg)])
         result = close_loops(graph, result, closures, lambda lc: gtsam.BetweenFactorPose2(
             L(lc.earlier), L(lc.later), _pose(lc.T),
@@ -107,6 +110,7 @@ def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConf
         c.T_world_lead = _matrix(result.atPose2(L(t)))
         c.T_world_follower = _matrix(result.atPose2(F(t)))
     last = len(cycles) - 1
+    progress("the end pose's covariance", 0, None)
     body = end_covariance(graph, result, L(last))
     R = cycles[last].T_world_lead[:2, :2]
     solved = to_pose_graph(graph, result, vertex_ids(len(cycles)))
@@ -141,20 +145,25 @@ def close_loops(graph, result, closures: list[LoopClosure], factor):
     return optimize(graph, result) if accepted else result
 
 
-def closures_along(count: int, closure_for, proposed: Sequence[tuple[int, int]] = ()) -> list[LoopClosure]:
+def closures_along(count: int, closure_for, proposed: Sequence[tuple[int, int]] = (),
+                   progress: Progress = silent, phase: str = "closing loops (poses checked)") -> list[LoopClosure]:
     """``closure_for(t, None)`` (a judged LoopClosure, or None without a candidate) for each
     cycle t, skipping the cycles just after an accepted one; then ``closure_for(t, s)`` for
     each proposed pair (s, t) (``loop_candidates``: from place recognition or an operator,
-    which may be wrong), verified the same way."""
-    out, last_closed = [], -np.inf
+    which may be wrong), verified the same way. ``progress`` hears of each pose checked."""
+    out, last_closed, closed = [], -np.inf, 0
+    total = count + len(proposed)
     for t in range(count):
+        progress(phase, t, total, f"{closed} closed")
         if t - last_closed < CLOSURE_SPACING:
             continue
         lc = closure_for(t, None)
         if lc is not None:
             out.append(lc)
+            closed += lc.accepted
             last_closed = t if lc.accepted else last_closed
-    for s, t in proposed:
+    for k, (s, t) in enumerate(proposed):
+        progress(phase, count + k, total, f"{closed} closed")
         if not (0 <= s < t < count):
             log.warning("loop candidate %d -> %d ignored: expected two mapped cycles, the earlier first (0 to %d)",
                         s, t, count - 1)
@@ -162,6 +171,8 @@ def closures_along(count: int, closure_for, proposed: Sequence[tuple[int, int]] 
         lc = closure_for(t, s)
         if lc is not None:
             out.append(replace(lc, reason=f"proposed: {lc.reason}"))
+            closed += lc.accepted
+    progress(phase, total, total, f"{closed} closed")
     return out
 
 
@@ -315,7 +326,8 @@ def uncertainty(marginals, key, position: slice, heading: int) -> tuple[float, f
 
 
 def slice_closures(slices, count: int, key, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig,
-                   skip: frozenset = frozenset()) -> list[LoopClosure]:
+                   skip: frozenset = frozenset(), progress: Progress = silent,
+                   phase: str = "closing loops (poses checked)") -> list[LoopClosure]:
     """Each later scan of ``count`` against the nearest earlier one far enough back, verified
     by ICP. ``slices(t)``: pose ``key(t)``'s 2D scan (None: no closure for it); pairs in
     ``skip`` (earlier, later) were tried before."""
@@ -336,4 +348,4 @@ def slice_closures(slices, count: int, key, graph, result, cfg: GraphConfig, icp
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
         return LoopClosure(s, t, ok, reason, res.T, res.information)
 
-    return closures_along(count, closure_for, cfg.loop_candidates)
+    return closures_along(count, closure_for, cfg.loop_candidates, progress, phase)

@@ -28,6 +28,7 @@ from ..geometry import rotations, se2, se3
 from ..platoon.error_model import panel_sigmas
 from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
+from ..progress import Progress, silent
 from .platoon_graph import (CLOSURE_SPACING, F, L, LoopClosure, close_loops, closures_along, end_covariance,
                             lazy_uncertainty, nearest_earlier, optimize, robust_noise, uncertainty,
                             verify_slice_closure, vertex_ids)
@@ -242,17 +243,19 @@ class OnlineGraph3D:
         return self.smoother.calculateEstimate()
 
 
-def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig,
-                       blocks) -> tuple[list[LoopClosure], np.ndarray, object]:
+def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig, blocks,
+                       progress: Progress = silent) -> tuple[list[LoopClosure], np.ndarray, object]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place);
     ``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register.
     Returns the loop closures, the (3,3) covariance of the last lead position (world axes) and
     the solved pose-to-pose factors as a g2o pose graph (IMU and level factors left out)."""
+    progress("optimising the graph", 0, None)
     graph, values = build_graph(cycles, cfg)
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
     if cfg.loop_closure:
-        closures = _loop_closures(cycles, blocks, graph, result, cfg, icp_cfg)
+        closures = _loop_closures(cycles, blocks, graph, result, cfg, icp_cfg, progress)
+        progress("optimising with the loop closures", 0, None)
         result = close_loops(graph, result, closures, lambda lc: _closure_factor(lc, cfg))
     log.info("6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
              len(cycles), graph.size(), sum(lc.accepted for lc in closures), len(closures))
@@ -260,18 +263,20 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig,
         c.set_pose3(result.atPose3(L(t)).matrix(), result.atPose3(F(t)).matrix())
     last = len(cycles) - 1
     R = result.atPose3(L(last)).rotation().matrix()
+    progress("the end pose's covariance", 0, None)
     body = end_covariance(graph, result, L(last))
     solved = to_pose_graph(graph, result, vertex_ids(len(cycles)))
     return closures, None if body is None else R @ body[3:, 3:] @ R.T, solved  # tangent: [rot, trans]
 
 
-def _loop_closures(cycles, blocks, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig) -> list[LoopClosure]:
+def _loop_closures(cycles, blocks, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig,
+                   progress: Progress = silent) -> list[LoopClosure]:
     """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
     positions = np.array([p[:3, 3] for p in poses])
     search = lazy_uncertainty(graph, result, slice(3, 6), 2)
     return closures_along(len(cycles), lambda t, s: _closure_for(blocks, poses, positions, t, cfg, icp_cfg,
-                                                                 search, s), cfg.loop_candidates)
+                                                                 search, s), cfg.loop_candidates, progress)
 
 
 def _closure_for(blocks, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search,

@@ -95,6 +95,31 @@ def build(graph: PoseGraph, weights: Weights = "file") -> gtsam.NonlinearFactorG
     return factors
 
 
+def _is_diagonal(matrix: np.ndarray) -> bool:
+    return not np.any(matrix - np.diag(np.diag(matrix)))
+
+
+def _diagonal_copy(graph: PoseGraph, weights: Weights) -> gtsam.NonlinearFactorGraph:
+    """The graph with each edge's noise reduced to its marginal sigmas, for the chordal
+    relaxations: GTSAM's LAGO assumes diagonal noise and refuses full information matrices (the
+    Intel Research Lab graph as commonly distributed has them). Only the starting point is
+    approximate; the optimisation from it weighs each edge by its full information."""
+    factors = gtsam.NonlinearFactorGraph()
+    first = min(graph.poses)
+    dim = graph.dim
+    prior = gtsam.PriorFactorPose2 if dim == 2 else gtsam.PriorFactorPose3
+    factors.add(prior(first, _value(graph.poses[first], dim), gtsam.noiseModel.Constrained.All(3 if dim == 2 else 6)))
+    for e in graph.edges:
+        info = _information(e.information, dim, weights)
+        sigmas = np.sqrt(np.clip(np.diag(np.linalg.pinv(info)), 1e-12, None))
+        noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+        if dim == 2:
+            factors.add(gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.measurement), noise))
+        else:
+            factors.add(gtsam.BetweenFactorPose3(e.i, e.j, gtsam.Pose3(e.measurement), noise))
+    return factors
+
+
 def to_pose_graph(factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, ids: dict[int, int]) -> PoseGraph:
     """The between factors of a GTSAM graph as a g2o pose graph with ``values`` as its
     vertices (``ids``: GTSAM key -> vertex id), the inverse of ``build``. A robust kernel is
@@ -123,15 +148,17 @@ def to_pose_graph(factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, ids
     return (PoseGraph2D if dim == 2 else PoseGraph3D)(poses, edges, skipped)
 
 
-def initial_values(graph: PoseGraph, factors: gtsam.NonlinearFactorGraph, start: Start) -> gtsam.Values:
+def initial_values(graph: PoseGraph, factors: gtsam.NonlinearFactorGraph, start: Start,
+                   weights: Weights = "file") -> gtsam.Values:
     if start == "chordal":
+        diagonal = factors if all(_is_diagonal(e.information) for e in graph.edges) else _diagonal_copy(graph, weights)
         if graph.dim == 2:
             # LAGO's spanning tree is the odometry chain where it reaches every pose (faster),
             # else a minimum spanning tree (ais2klinik's chain has a gap).
             chain = {e.i for e in graph.edges if e.j == e.i + 1}
             complete = all(k in chain for k in sorted(graph.poses)[:-1])
-            return gtsam.lago.initialize(factors, useOdometricPath=complete)
-        return gtsam.InitializePose3.initialize(factors)
+            return gtsam.lago.initialize(diagonal, useOdometricPath=complete)
+        return gtsam.InitializePose3.initialize(diagonal)
     poses = graph.poses if start == "file" else chain_odometry(graph)
     missing = set(k for e in graph.edges for k in (e.i, e.j)) - set(poses)
     if missing:
@@ -148,7 +175,7 @@ def optimize(graph: PoseGraph, weights: Weights = "file", start: Start = "file",
     """The optimum of the graph (first vertex fixed) by Levenberg-Marquardt from ``start``."""
     started = time.perf_counter()
     factors = build(graph, weights)
-    values = initial_values(graph, factors, start)
+    values = initial_values(graph, factors, start, weights)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     params.setRelativeErrorTol(1e-10)

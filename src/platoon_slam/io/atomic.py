@@ -39,3 +39,31 @@ def write_bytes(path: Path | str, data: bytes) -> Path:
 
 def write_text(path: Path | str, text: str) -> Path:
     return write_bytes(path, text.encode("utf-8"))
+
+
+def check_writable(path: Path | str) -> None:
+    """Refuse an output file whose folder does not exist or cannot be written, before the work
+    that makes it (a solve, a calibration) rather than after."""
+    from ..errors import PlatoonSlamError
+
+    path = Path(path)
+    folder = path.parent
+    if path.is_dir():
+        raise PlatoonSlamError(f"{path}: is a folder; expected a file name")
+    if not folder.is_dir():
+        raise PlatoonSlamError(f"{path}: cannot write here: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise PlatoonSlamError(f"{path}: cannot write here: the folder {folder} is not writable")
+
+
+def make_folder(path: Path | str) -> Path:
+    """The output folder ``path``, created with its parents if need be; an error that names it if
+    it cannot be (a file in the way, no permission)."""
+    from ..errors import PlatoonSlamError
+
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise PlatoonSlamError(f"{path}: cannot create the output folder ({err.strerror})") from None
+    return path

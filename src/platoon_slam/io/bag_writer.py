@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from ..errors import RecordingError
@@ -20,6 +20,7 @@ from ..errors import RecordingError
 log = logging.getLogger(__name__)
 EPOCH = 1_767_225_600.0  # 2026-01-01T00:00:00Z: simulated time starts here, for every run
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
+COMPRESSIONS = ("zstd", "none")
 T = TYPESTORE.types
 
 
@@ -53,11 +54,16 @@ class BagRecorder:
 
     ``path`` ending in ``.mcap`` gives a single MCAP file; any other path a rosbag2 folder.
     Times passed to ``write`` are seconds after ``epoch`` (0 for absolute Unix times).
+    ``compression``: "zstd" compresses the MCAP's chunks (as `ros2 bag record` does with its
+    zstd storage presets; rosbags, the mcap library and Foxglove read them), "none" does not.
     """
 
-    def __init__(self, path: Path, epoch: float = EPOCH):
+    def __init__(self, path: Path, epoch: float = EPOCH, compression: str = "zstd"):
+        if compression not in COMPRESSIONS:
+            raise RecordingError(f"{path}: unknown compression '{compression}'; expected one of {', '.join(COMPRESSIONS)}")
         self.path = Path(path)
         self.epoch = epoch
+        self.compression = compression
         self.counts: dict[str, int] = {}
         self._connections = {}
         self._tmp: Path | None = None
@@ -72,6 +78,8 @@ class BagRecorder:
             raise RecordingError(f"{self.path}: cannot write here ({err.strerror})") from None
         bag_dir = self._tmp / (self.path.stem if self.path.suffix == ".mcap" else self.path.name)
         self._writer = Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP)
+        if self.compression == "zstd":
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         self._bag_dir = bag_dir
         return self

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PlatoonSlamError
-from . import atomic
+from . import atomic, manifest
 from ..geometry import rotations
 from . import occupancy as occupancy_io
 from .bag_writer import BagRecorder, T, header, pose_msg
@@ -118,4 +118,5 @@ def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, P
                                                   grid.centres(grid.free), grid.voxel)
     paths["map_mcap"] = write_map_mcap(map_dir / "map.mcap", cloud, trajectories, plan, origin, grid.voxel)
     log.info("exported %s: %d free and %d occupied voxels of %.2f m", map_dir, grid.free.sum(), grid.occupied.sum(), grid.voxel)
+    manifest.add(map_dir, paths, "export")
     return paths

@@ -10,18 +10,19 @@ import numpy as np
 from .. import config as cfgmod
 from ..errors import PlatoonSlamError
 from ..geometry import rotations
-from . import atomic, pointcloud, tum
+from .. import __version__
+from . import atomic, manifest, pointcloud, tum
 from .bag_writer import BagRecorder, T, header, pose_msg
 
+MODE = "platoon"  # summary.json's and the manifest's name for a platoon map folder
 
-def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
+
+def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: str = "") -> dict[str, Path]:
     """Trajectories (TUM + PoseStamped MCAP), map (PLY, PCD), the graph (g2o), resolved config,
-    summary."""
+    summary, and the folder's manifest; another run's outputs in ``out_dir`` are refused, or
+    replaced with ``overwrite`` (io/manifest.py). ``source``: the recording mapped."""
     out_dir = Path(out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise PlatoonSlamError(f"{out_dir}: cannot create the output folder ({err.strerror})") from None
+    manifest.prepare(out_dir, overwrite)
     cfg = result.config
     paths = {}
     trajectories = {robot: result.trajectory(robot) for robot in (cfg.lead, cfg.follower)}
@@ -51,6 +52,7 @@ def write_outputs(result, out_dir: Path | str) -> dict[str, Path]:
     atomic.write_text(paths["config"], cfgmod.dump(cfg))
     paths["summary"] = out_dir / "summary.json"
     atomic.write_text(paths["summary"], json.dumps(summary(result), indent=2) + "\n")
+    paths["manifest"] = manifest.start(out_dir, paths, MODE, source)
     return paths
 
 
@@ -93,9 +95,12 @@ def summary(result) -> dict:
     tenth = max(10, len(cycles) // 10)  # time per cycle at the start and the end of the run
     lead = result.trajectory(result.config.lead)[1]
     return {
+        "mode": MODE,
+        "version": __version__,
         "method": result.config.method,
         "cycles": len(cycles),
         "stopped": result.stopped,
+        "recording_cut_short": None if result.recovered is None else result.recovered.as_dict(),
         "panel_found_step1": int(sum(c.panel_1 for c in cycles[1:])),
         "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
         "panel_refused_by_gyro": int(sum(c.panels_refused for c in cycles)),
@@ -173,4 +178,6 @@ def write_mesh_outputs(map_dir: Path | str) -> dict[str, Path]:
 
     figures.style()
     paths["sections_png"] = figures.cross_section_figure(profile, map_dir / "cross_sections")
+    paths["sections_svg"] = paths["sections_png"].with_suffix(".svg")
+    manifest.add(map_dir, paths, "mesh")
     return paths

@@ -53,12 +53,14 @@ def simulate(
     out: Path,
     world: Optional[World] = None,
     on_cycle: Callable[[int], None] = lambda cycle: None,
+    compression: Optional[str] = None,
 ) -> SimulationResult:
-    """Simulate the platoon procedure in the configured world and record it to ``out``."""
+    """Simulate the platoon procedure in the configured world and record it to ``out``
+    (``compression``: the MCAP's chunks, "zstd" by default or "none")."""
     started = time.perf_counter()
     world = world or build_world(cfg.world, cfg.world_seed)
     seeds = np.random.SeedSequence([cfg.seed, 0x51A7])
-    with BagRecorder(out) as rec:
+    with BagRecorder(out, compression=compression or "zstd") as rec:
         sim = PlatoonSimulator(cfg, world, rec, seeds)
         try:
             guide = CentrelineGuide(world.centreline, world.closed, cfg.platoon, sim.true_pose2d)

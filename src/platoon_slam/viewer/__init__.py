@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import PlatoonSlamError
-from ..io import atomic, pointcloud, tum
+from ..io import atomic, manifest, pointcloud, tum
 from ..io.outputs import mapping_config
 
 log = logging.getLogger(__name__)
@@ -131,4 +131,5 @@ def write_viewer(map_dir: Path | str, out: Optional[Path | str] = None, point_bu
         atomic.write_text(out, html)
     except OSError as err:
         raise PlatoonSlamError(f"{out}: cannot write the viewer page ({err.strerror})") from None
+    manifest.add(map_dir, {"view": out}, "view")  # a page written elsewhere is not the folder's
     return out

@@ -201,6 +201,20 @@ class _Tube:
         return np.array([xy[0], xy[1], self.z[i] + v])
 
 
+def _steep_floor_remedies(cfg: LavaTubeWorld, where: float) -> str:
+    """What would lower the floor's pitch, naming only the settings this tube has."""
+    c = cfg.collapse
+    if c is not None and c.at <= where <= c.at + c.length:
+        return f"the collapse pile at {c.at:g} m is too steep: lengthen collapse.length or lower collapse.height"
+    remedies = []
+    if cfg.floor_elevation_change > 0:
+        remedies.append(f"lower floor_elevation_change ({cfg.floor_elevation_change:g} m over a "
+                        f"{cfg.length:g} m tube) or lengthen the tube (world.length)")
+    if cfg.slope_deg:
+        remedies.append(f"lower slope_deg ({cfg.slope_deg:g})")
+    return "; ".join(remedies) or "raise max_pitch_deg"
+
+
 def generate(cfg: LavaTubeWorld, seed: int) -> World:
     rng = np.random.default_rng([seed, 0x7AB])
     tube = _Tube(cfg, rng, cfg.length, cfg.station_spacing, cfg.width_range, cfg.height_range,
@@ -225,10 +239,8 @@ def generate(cfg: LavaTubeWorld, seed: int) -> World:
     path_z = tube.z + mound
     pitch = np.degrees(np.arctan(np.abs(np.gradient(path_z, ds))))
     if pitch.max() > cfg.max_pitch_deg:
-        raise WorldError(
-            f"floor pitch reaches {pitch.max():.1f} deg, above max_pitch_deg {cfg.max_pitch_deg}: "
-            "lengthen collapse.length, lower collapse.height, floor_elevation_change or slope_deg"
-        )
+        raise WorldError(f"floor pitch reaches {pitch.max():.1f} deg, above max_pitch_deg {cfg.max_pitch_deg}: "
+                         + _steep_floor_remedies(cfg, s[np.argmax(pitch)]))
 
     parts = [tube.mesh(tube.floor_v(rng, mound=mound))]
     if cfg.branch is not None:

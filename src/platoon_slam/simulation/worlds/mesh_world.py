@@ -9,6 +9,7 @@ holds the start, with edge costs that keep it away from the walls.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -36,17 +37,41 @@ def load_mesh(path: Path, scale: float = 1.0) -> trimesh.Trimesh:
     path = Path(path)
     if not path.is_file():
         raise WorldError(f"{path}: mesh file not found")
-    if path.suffix.lower() not in (".ply", ".obj", ".stl", ".off", ".glb"):
+    kind = path.suffix.lower()
+    if kind not in (".ply", ".obj", ".stl", ".off", ".glb"):
         raise WorldError(f"{path}: expected a PLY, OBJ or STL mesh, got '{path.suffix}'")
     try:
-        mesh = trimesh.load(path, force="mesh")
+        mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as err:  # trimesh raises many types for corrupt files
-        raise WorldError(f"{path}: cannot read mesh ({err})") from None
+        raise WorldError(f"{path}: cannot read the mesh: not a valid {kind[1:].upper()} file, or cut short "
+                         f"({type(err).__name__}: {err})") from None
+    _check_complete(path, mesh)
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise WorldError(f"{path}: the file holds no triangles")
+    mesh.process()  # merge duplicate vertices, as trimesh does by default
     if scale != 1.0:
         mesh.apply_scale(scale)
     return mesh
+
+
+def _check_complete(path: Path, mesh) -> None:
+    """A PLY or binary STL that holds fewer vertices or triangles than its header declares was cut
+    short (trimesh reads a truncated ASCII PLY's remainder without a word)."""
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+    if head.startswith(b"ply"):
+        declared = dict(re.findall(rb"^element (\w+) (\d+)", head.split(b"end_header")[0], re.MULTILINE))
+        counts = {b"vertex": len(getattr(mesh, "vertices", ())), b"face": len(getattr(mesh, "faces", ()))}
+        for element, found in counts.items():
+            if element in declared and found < int(declared[element]):
+                raise WorldError(f"{path}: the PLY header declares {int(declared[element])} {element.decode()} "
+                                 f"elements but the file holds {found}: it was cut short")
+    elif path.suffix.lower() == ".stl" and not head[:5].lower().startswith(b"solid") and len(head) >= 84:
+        triangles = int.from_bytes(head[80:84], "little")
+        size = path.stat().st_size
+        if size < 84 + 50 * triangles:
+            raise WorldError(f"{path}: the binary STL declares {triangles} triangles ({84 + 50 * triangles} bytes) "
+                             f"but the file has {size} bytes: it was cut short")
 
 
 def generate(cfg: MeshWorld, seed: int) -> World:
