@@ -203,3 +203,22 @@ def test_a_folder_never_mixes_two_runs(tmp_path):
     assert not left & {"graph.g2o", "mesh.ply", "mesh.obj", "cross_sections.svg", "view.html", "evaluation.json"}
     assert "my notes.txt" in left  # not ours: left alone
     assert set(json.loads((out / "manifest.json").read_text())["files"]) == left - {"my notes.txt", "manifest.json"}
+
+
+def test_unknown_keys_get_the_nearest_known_key_at_their_place():
+    import pytest
+
+    from platoon_slam.errors import ConfigError
+
+    for data, where, suggestion in [({"platoon": {"lead_stepp": 1}}, "platoon.lead_stepp", "lead_step"),
+                                    ({"world": {"type": "mesh", "path": "a.ply", "strat": [0, 0, 0]}}, "world.strat", "start"),
+                                    ({"slip": {"sand": {"slip_meen": 0.2}}}, "slip.sand.slip_meen", "slip_mean")]:
+        with pytest.raises(ConfigError, match=f"unknown key '{where}' \\(did you mean '{suggestion}'\\?\\)"):
+            cfgmod.validate(data)
+    with pytest.raises(ConfigError, match=r"unknown key 'single_robot.graph.loop_radiuss' \(did you mean 'loop_radius'\?\)"):
+        cfgmod.validate_mapping({"single_robot": {"graph": {"loop_radiuss": 3}}})
+    with pytest.raises(ConfigError) as err:
+        cfgmod.validate({"zzz": 1})
+    assert "did you mean" not in str(err.value)  # nothing near: no guess
+    # A material's slip entry holds only what it changes; the rest keeps its defaults.
+    assert cfgmod.validate({"slip": {"sand": {"slip_mean": 0.4}}}).slip["sand"].slip_sigma == 0.10

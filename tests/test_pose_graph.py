@@ -195,3 +195,23 @@ def test_a_gtsam_graph_converts_back_to_the_g2o_edges_it_was_built_from(dim):
 def _spd(rng, n: int) -> np.ndarray:
     a = rng.normal(0, 1, (n, n))
     return a @ a.T + n * np.eye(n)
+
+
+def test_chordal_start_takes_full_information_matrices(tmp_path):
+    # The Intel Research Lab graph as commonly distributed carries full (non-diagonal)
+    # information matrices; GTSAM's LAGO refuses them ("assumes diagonal noise model").
+    rng = np.random.default_rng(3)
+    truth = {k: np.array([4 * np.cos(k * np.pi / 10), 4 * np.sin(k * np.pi / 10), k * np.pi / 10 + np.pi / 2]) for k in range(20)}
+    edges = []
+    for i, j in [(k, k + 1) for k in range(19)] + [(19, 0), (0, 10), (5, 15)]:
+        rel = se2.to_xytheta(se2.inverse(se2.from_xytheta(*truth[i])) @ se2.from_xytheta(*truth[j]))
+        a = rng.normal(size=(3, 3))
+        info = a @ a.T + np.diag([50.0, 50.0, 200.0])  # symmetric, positive definite, off-diagonal terms
+        edges.append(Edge2D(i, j, rel + rng.normal(0, [0.02, 0.02, 0.01]), info))
+    guess = {k: v + (rng.normal(0, [0.5, 0.5, 0.2]) if k else 0) for k, v in truth.items()}
+    graph = PoseGraph2D(guess, edges)
+    chordal, start = optimize(graph, start="chordal"), optimize(PoseGraph2D(truth, edges), start="file")
+    assert g2o_chi2(graph, chordal.poses) == pytest.approx(g2o_chi2(graph, start.poses), rel=1e-6)
+    g2o.write(tmp_path / "full.g2o", graph, graph.poses)
+    res = CliRunner().invoke(app, ["optimize", str(tmp_path / "full.g2o"), "--start", "chordal", "--out", str(tmp_path / "x.g2o")])
+    assert res.exit_code == 0, res.output

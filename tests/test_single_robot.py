@@ -179,3 +179,27 @@ def test_odometry_scale_recovers_a_wrong_wheel_radius_and_axle():
     forward, turning = odometry_scale(odometry, icp)
     assert forward == pytest.approx(1 / 1.25, rel=1e-9) and turning == pytest.approx(1 / 1.4, rel=1e-9)
     assert odometry_scale(odometry[:10], icp[:10]) == (1.0, 1.0)  # too few steps to tell
+
+
+def test_progress_counts_the_work_of_every_phase_in_order(tmp_path):
+    _write_log(tmp_path / "room.log.gz", np.random.default_rng(4))
+    scan_log = read_log(tmp_path / "room.log.gz")
+    heard = []
+    map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, calibrate=True,
+              progress=lambda phase, done, total, detail="": heard.append((phase, done, total)))
+    phases = list(dict.fromkeys(p for p, _, _ in heard))
+    n = len(scan_log.scans)
+    assert phases[0] == "registering scans" and phases[-1] == "building the map"
+    passes = [p for p in phases if p.startswith("closing loops")]
+    assert passes and phases.index(passes[0]) > phases.index("optimising the graph")
+    for phase in phases:  # each phase appears once, its count only grows, and a counted one ends full
+        calls = [(d, t) for p, d, t in heard if p == phase]
+        assert heard.index((phase, *calls[0])) == min(k for k, h in enumerate(heard) if h[0] == phase)
+        assert all(b[0] >= a[0] for a, b in zip(calls, calls[1:]))
+        if calls[0][1] is not None:
+            assert calls[-1][0] == calls[-1][1]
+    assert [(d, t) for p, d, t in heard if p == "registering scans"][-1] == (n, n)
+    # The closing passes check every scan: the work that once ran behind a full bar.
+    assert all(max(d for p, d, _ in heard if p == phase) == n for phase in passes)
+    contiguous = [p for k, (p, _, _) in enumerate(heard) if k == 0 or heard[k - 1][0] != p]
+    assert contiguous == phases  # no phase comes back after another began

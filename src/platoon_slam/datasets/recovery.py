@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import struct
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional
@@ -112,7 +113,7 @@ def recover(source: Path, target: Path) -> Recovery:
                 elif isinstance(record, Metadata):
                     writer.add_metadata(record.name, record.metadata)
                 read_to = f.tell()
-        except EndOfFile:
+        except (EndOfFile, struct.error):
             damage = "it ends part-way through a record"
         except Exception as err:  # whatever the damaged bytes make the reader raise
             damage = f"damaged record: {type(err).__name__}: {err}"
