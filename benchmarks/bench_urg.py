@@ -62,7 +62,7 @@ def main() -> None:
         ours = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, calibrate=True)
         icp_only = map_scans(scan_log.scans, [None] * len(scan_log.scans), scan_log.stamps)
         wheels = np.array([se2.from_xytheta(*p) for p in scan_log.odometry])
-        pairs = revisits(ours.poses, scan_log.stamps)
+        pairs = revisits(ours.poses, scan_log.stamps * 1e-9)
         print(f"{name}: {len(scan_log.scans)} scans, {len(pairs)} revisit pairs")
         for label, poses, result in (("wheel odometry", wheels, None), ("ICP alone", icp_only.poses, icp_only),
                                      ("ours (odometry + ICP + loop closures)", ours.poses, ours)):

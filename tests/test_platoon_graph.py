@@ -84,7 +84,7 @@ def test_hallway_loop_closes(hallway_bag, dof):
     accepted = [lc for lc in result.loop_closures if lc.accepted]
     assert accepted and all(lc.later - lc.earlier > 70 for lc in accepted)
     stamps, est = result.trajectory("lead")
-    gt = _true_lead_poses(bag, stamps)
+    gt = _true_lead_poses(bag, stamps * 1e-9)
     # Issue 4's target for the hallway: end-position error <= 0.10 m (paper 0.63 m).
     assert metrics.end_error(est, gt) < 0.10
 

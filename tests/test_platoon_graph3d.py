@@ -114,7 +114,7 @@ def test_a_sloping_tube_in_6dof_where_the_planar_mode_cannot(tmp_path):
         result = map_recording(bag, MappingConfig.model_validate(cfg))
         stamps, est = result.trajectory("lead")
         with Recording(bag) as rec:
-            gt = associate(stamps, *ground_truth_poses(rec, "lead"))
+            gt = associate(stamps * 1e-9, *ground_truth_poses(rec, "lead"))
         assert gt[-1][2, 3] - gt[0][2, 3] > 6.0  # it really climbs
         errors[name] = (np.abs(metrics.vertical_errors(est, gt)).max(), metrics.end_error(est, gt))
     assert errors["6-DoF"][0] < 0.15 and errors["6-DoF"][1] < 0.3

@@ -93,6 +93,7 @@ class CycleEstimate:
     # The platoon estimate (the registration's seed) rests on dead reckoning: no step-1 panel,
     # or a follower that had no step-2 panel the cycle before.
     seed_dead_reckoned: bool = False
+    stamp_ns: int = 0  # ``stamp`` exactly, as the recording has it (stamps.py)
 
     def lifted(self) -> tuple[np.ndarray, np.ndarray]:
         """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
@@ -151,7 +152,8 @@ class MappingResult:
     recovered: object = None  # a recording cut short: what it kept (datasets.recovery.Recovery)
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
-        """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle."""
+        """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle; the stamps are the
+        recording's, as integer nanoseconds (stamps.seconds gives float seconds)."""
         poses = []
         lead = robot == self.config.lead
         for c in self.cycles:
@@ -160,7 +162,7 @@ class MappingResult:
                 continue
             T2 = c.T_world_lead if lead else c.T_world_follower
             poses.append(se3.from_xyz_rpy(T2[0, 2], T2[1, 2], c.z_lead, 0.0, 0.0, math.atan2(T2[1, 0], T2[0, 0])))
-        return np.array([c.stamp for c in self.cycles]), np.array(poses).reshape(-1, 4, 4)
+        return np.array([c.stamp_ns for c in self.cycles], dtype=np.int64), np.array(poses).reshape(-1, 4, 4)
 
 
 class PlatoonMapper:
@@ -327,7 +329,8 @@ class PlatoonMapper:
                                  level_roll_pitch=(roll, pitch),
                                  follower_roll_pitch=cycle.follower_roll_pitch,
                                  imu_samples={"lead": cycle.imu_samples.get(cfg.lead, 1),
-                                              "follower": cycle.imu_samples.get(cfg.follower, 1)})
+                                              "follower": cycle.imu_samples.get(cfg.follower, 1)},
+                                 stamp_ns=cycle.stamp_ns)
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         estimate.panels_refused = refused
         estimate.stale_scans = stale

@@ -37,7 +37,7 @@ X = lambda k: gtsam.symbol("x", k)  # noqa: E731  the robot at scan k
 @dataclass
 class ScanMap:
     poses: np.ndarray  # (N, 3, 3) SE(2), the first at the first scan's odometry
-    stamps: np.ndarray
+    stamps: np.ndarray  # the scans', as the log gives them (nanoseconds for CARMEN and URG-04LX logs)
     cloud: np.ndarray  # (M, 3), z = 0
     icp_used: int
     closures: list = field(default_factory=list)  # platoon_graph.LoopClosure, accepted or not
@@ -169,7 +169,7 @@ class ScanLog:
     kind: str  # "CARMEN" or "URG-04LX"
     scans: list  # (N_k, 2) points, robot frame
     odometry: list  # [x, y, theta] or None per scan
-    stamps: np.ndarray
+    stamps: np.ndarray  # the log's, in nanoseconds (stamps.py)
     reference: Optional[np.ndarray] = None  # (N, 3) poses the log gives (CARMEN's corrected logs)
     nominal_odometry: bool = False  # odometry from encoder ticks through a spec-sheet geometry
 
@@ -190,14 +190,15 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
         data = carmen.read(path)
         poses = [s.pose for s in data.scans]
         return ScanLog(str(path), "CARMEN", [near(s.points()) for s in data.scans], [s.odometry for s in data.scans],
-                       np.array([s.stamp for s in data.scans]), np.array(poses) if all(p is not None for p in poses) else None)
+                       np.array([s.stamp_ns for s in data.scans], dtype=np.int64),
+                       np.array(poses) if all(p is not None for p in poses) else None)
     if urg04lx.is_urg04lx(path):
         data = urg04lx.read(path)
         wheels = cfg.wheels
         scans = [near(np.column_stack([r * np.cos(data.angles) + wheels.laser_offset_m, r * np.sin(data.angles)])[np.isfinite(r)])
                  for r in data.ranges]
         odometry = urg04lx.wheel_odometry(data.encoders, wheels.wheel_radius_m, wheels.half_axle_m, wheels.ticks_per_revolution)
-        return ScanLog(str(path), "URG-04LX", scans, list(odometry), data.stamps, nominal_odometry=True)
+        return ScanLog(str(path), "URG-04LX", scans, list(odometry), data.stamps_ns, nominal_odometry=True)
     return None
 
 

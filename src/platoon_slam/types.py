@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -19,6 +20,7 @@ class LaserScan:
     range_max: float
     ranges: np.ndarray
     tilt: float = 0.0  # servo angle reported with the scan (rad, positive raises the scan plane)
+    stamp_ns: Optional[int] = None  # the stamp exactly, as the message carried it (stamps.py)
 
     @property
     def angles(self) -> np.ndarray:

@@ -27,6 +27,7 @@ from typing import Optional
 
 import numpy as np
 
+from .. import stamps as timestamps
 from ..errors import RecordingError
 
 log = logging.getLogger(__name__)
@@ -43,6 +44,7 @@ class CarmenScan:
     max_range: float
     odometry: Optional[np.ndarray]  # [x, y, theta] of the latest ODOM line before the scan
     pose: Optional[np.ndarray]  # [x, y, theta] the log gives with the scan (corrected logs: reference)
+    stamp_ns: int = 0  # ``stamp`` exactly as the log writes it (stamps.py)
 
     def points(self, min_range: float = 0.05) -> np.ndarray:
         ok = np.isfinite(self.ranges) & (self.ranges > min_range) & (self.ranges < self.max_range - 0.01)
@@ -95,7 +97,7 @@ def _floats(fields: list[str], path: Path, number: int, tag: str) -> list[float]
 
 
 def _laser(tag: str, f: list[str], path: Path, number: int):
-    """(ranges, angles, max_range, pose, stamp) of one laser line."""
+    """(ranges, angles, max_range, pose, stamp's text) of one laser line."""
     if tag == "FLASER":
         n = _count(f, 1, path, number, tag)
         _need(f, 2 + n + 9, path, number, tag)
@@ -104,7 +106,7 @@ def _laser(tag: str, f: list[str], path: Path, number: int):
         # CARMEN's carmen_laser_get_fov: 181 or 361 beams span 180 degrees end to end; 180 or
         # 360 span one step less, centred.
         angles = -math.pi / 2 + (np.arange(n) * (math.pi / max(n - 1, 1)) if n % 2 else (np.arange(n) + 0.5) * (math.pi / n))
-        return ranges, angles, MAX_RANGE_M, np.array(values[n:n + 3]), values[n + 6]
+        return ranges, angles, MAX_RANGE_M, np.array(values[n:n + 3]), f[2 + n + 6]
     n = _count(f, 8, path, number, tag)
     head = _floats(f[2:8], path, number, tag)
     start, fov, _, max_range = head[0], head[1], head[2], head[3]
@@ -116,9 +118,10 @@ def _laser(tag: str, f: list[str], path: Path, number: int):
     if tag == "ROBOTLASER1":
         _need(f, rest + 12, path, number, tag)
         values = _floats(f[rest:rest + 12], path, number, tag)
-        return ranges, angles, max_range or MAX_RANGE_M, np.array(values[3:6]), values[11]
+        return ranges, angles, max_range or MAX_RANGE_M, np.array(values[3:6]), f[rest + 11]
     _need(f, rest + 1, path, number, tag)
-    return ranges, angles, max_range or MAX_RANGE_M, None, _floats(f[rest:rest + 1], path, number, tag)[0]
+    _floats(f[rest:rest + 1], path, number, tag)
+    return ranges, angles, max_range or MAX_RANGE_M, None, f[rest]
 
 
 def _count(f: list[str], at: int, path: Path, number: int, tag: str) -> int:
@@ -152,8 +155,9 @@ def read(path: Path | str) -> CarmenLog:
                     odom_lines += 1
                 elif tag in TAGS:
                     ranges, angles, max_range, pose, stamp = _laser(tag, fields, path, number)
-                    scans.append(CarmenScan(number, stamp, ranges, angles, max_range,
-                                            None if odometry is None else odometry.copy(), pose))
+                    scans.append(CarmenScan(number, float(stamp), ranges, angles, max_range,
+                                            None if odometry is None else odometry.copy(), pose,
+                                            timestamps.from_text(stamp)))
                 else:
                     skipped[tag] = skipped.get(tag, 0) + 1
     except OSError as err:

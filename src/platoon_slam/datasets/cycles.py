@@ -53,7 +53,8 @@ class Cycle:
     odometry: dict[str, np.ndarray] = field(default_factory=dict)  # [x, y, theta] per robot
     imu_yaw: dict[str, float] = field(default_factory=dict)  # each robot's IMU yaw (drifts)
     imu_roll_pitch: dict[str, tuple[float, float]] = field(default_factory=dict)  # when the sweep starts
-    stamp: float = 0.0  # start of the lead's sweep
+    stamp: float = 0.0  # start of the lead's sweep (s)
+    stamp_ns: int = 0  # ... exactly (stamps.py)
     # Sweep scans left out or lost, by reason ("no tilt reading", "out of order", "servo stuck",
     # "missing from the sweep"); summary.json counts them.
     skipped_scans: dict[str, int] = field(default_factory=dict)
@@ -210,7 +211,7 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 cycle.skip("no tilt reading")
                 continue
             if not cycle.sweep:
-                cycle.stamp = scan.stamp
+                cycle.stamp, cycle.stamp_ns = scan.stamp, scan.stamp_ns
             cycle.sweep.append(scan)
         elif topic == topics.scan(follower) and phase in ("follower_scan_1", "follower_scan_2"):
             scan = scan_from_msg(msg, tilt[follower][1])

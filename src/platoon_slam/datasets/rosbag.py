@@ -17,6 +17,7 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from .. import stamps
 from .. import topics as topic_names
 from ..errors import RecordingError
 from ..types import LaserScan
@@ -218,7 +219,7 @@ def scan_from_msg(msg, tilt: float) -> LaserScan:
     """A sensor_msgs/LaserScan as a LaserScan record, with the servo angle that goes with it."""
     return LaserScan(stamp_seconds(msg.header), msg.header.frame_id, float(msg.angle_min),
                      float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
-                     np.asarray(msg.ranges, dtype=np.float64), tilt)
+                     np.asarray(msg.ranges, dtype=np.float64), tilt, stamps.from_msg(msg.header.stamp))
 
 
 def _path_length(xyz: list) -> float:

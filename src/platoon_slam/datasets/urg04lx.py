@@ -26,6 +26,7 @@ class UrgLog:
     encoders: np.ndarray  # (N, 2) ticks, left and right
     ranges: np.ndarray  # (N, 682) m; NaN for no return or an error code
     angles: np.ndarray  # beam angles (rad), REP-103, 240 degrees centred on x
+    stamps_ns: np.ndarray  # the log's whole microseconds, exactly, as nanoseconds
 
 
 def is_urg04lx(path: Path | str) -> bool:
@@ -62,7 +63,7 @@ def read(path: Path | str) -> UrgLog:
     ranges = np.where(mm >= ERROR_CODE_LIMIT_MM, mm / 1000.0, np.nan)
     step = 2 * np.pi / 1024
     angles = (np.arange(BEAMS) - (BEAMS - 1) / 2) * step
-    return UrgLog(data[:, 0] * 1e-6, data[:, 2:4], ranges, angles)
+    return UrgLog(data[:, 0] * 1e-6, data[:, 2:4], ranges, angles, data[:, 0].astype(np.int64) * 1000)
 
 
 def wheel_odometry(encoders: np.ndarray, wheel_radius: float, half_axle: float,

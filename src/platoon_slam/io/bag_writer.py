@@ -33,6 +33,13 @@ def header(t: float, frame_id: str, epoch: float = EPOCH):
     return T["std_msgs/msg/Header"](stamp=ros_time(t, epoch), frame_id=frame_id)
 
 
+def header_ns(ns: int, frame_id: str):
+    """A header stamped at ``ns`` nanoseconds since the Unix epoch, exactly."""
+    ns = int(ns)
+    return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
+                                    frame_id=frame_id)
+
+
 def pose_msg(position, quat):
     return T["geometry_msgs/msg/Pose"](
         position=T["geometry_msgs/msg/Point"](x=float(position[0]), y=float(position[1]), z=float(position[2])),
@@ -85,12 +92,15 @@ class BagRecorder:
         return self
 
     def write(self, topic: str, msgtype: str, msg, t: float) -> None:
+        self.write_at(topic, msgtype, msg, int(round((self.epoch + t) * 1e9)))
+
+    def write_at(self, topic: str, msgtype: str, msg, ns: int) -> None:
+        """As ``write``, logged at ``ns`` nanoseconds since the Unix epoch (a recording's own stamps)."""
         conn = self._connections.get(topic)
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
             self._connections[topic] = conn
-        stamp = int(round((self.epoch + t) * 1e9))
-        self._writer.write(conn, stamp, TYPESTORE.serialize_cdr(msg, msgtype))
+        self._writer.write(conn, int(ns), TYPESTORE.serialize_cdr(msg, msgtype))
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -28,7 +28,7 @@ from ..errors import PlatoonSlamError
 from . import atomic
 
 log = logging.getLogger(__name__)
-FORMAT = 2  # 2: blocks keep their horizontal slices
+FORMAT = 3  # 2: blocks keep their horizontal slices; 3: cycles keep their stamps in nanoseconds
 
 
 def _record_types() -> dict[str, type]:

@@ -3,7 +3,7 @@
 - map.las / map.laz (ASPRS LAS 1.4, point format 0, millimetre scale; laspy + lazrs),
   map_ascii.ply (ASCII PLY, for tools without a binary reader);
 - ROBOT.kitti (KITTI odometry: 3 x 4 row-major poses a line) with ROBOT.kitti.times (the
-  recording's stamps, s, microseconds kept);
+  recording's stamps in seconds, every nanosecond kept);
 - floor.pgm + floor.yaml (ROS map_server occupancy grid) and map.bt (OctoMap binary tree),
   from mapping/occupancy.py;
 - map.mcap: the map cloud (sensor_msgs/PointCloud2), each robot's path (nav_msgs/Path) and
@@ -17,11 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import stamps as timestamps
 from ..errors import PlatoonSlamError
 from . import atomic, manifest
 from ..geometry import rotations
 from . import occupancy as occupancy_io
-from .bag_writer import BagRecorder, T, header, pose_msg
+from .bag_writer import BagRecorder, T, header_ns, pose_msg
 
 log = logging.getLogger(__name__)
 LAS_SCALE = 0.001  # m per LAS integer unit
@@ -52,48 +53,49 @@ def write_ply_ascii(path: Path | str, points: np.ndarray) -> Path:
     return path
 
 
-def write_kitti(path: Path | str, stamps: np.ndarray, poses: np.ndarray) -> tuple[Path, Path]:
+def write_kitti(path: Path | str, stamps_ns: np.ndarray, poses: np.ndarray) -> tuple[Path, Path]:
     path = Path(path)
     times = path.with_name(path.name + ".times")
-    with atomic.replacing(path) as tmp, atomic.replacing(times) as tmp_times:
+    with atomic.replacing(path) as tmp:
         np.savetxt(tmp, poses[:, :3, :4].reshape(len(poses), 12), fmt="%.9e")
-        np.savetxt(tmp_times, stamps, fmt="%.6f")
+    atomic.write_text(times, "".join(timestamps.to_text(ns) + "\n" for ns in stamps_ns))
     return path, times
 
 
-def _cloud_msg(points: np.ndarray, t: float):
+def _cloud_msg(points: np.ndarray, ns: int):
     field = T["sensor_msgs/msg/PointField"]
     data = np.ascontiguousarray(points, dtype="<f4")
     return T["sensor_msgs/msg/PointCloud2"](
-        header=header(t, "map", epoch=0.0), height=1, width=len(points),
+        header=header_ns(ns, "map"), height=1, width=len(points),
         fields=[field(name=n, offset=4 * k, datatype=field.FLOAT32, count=1) for k, n in enumerate("xyz")],
         is_bigendian=False, point_step=12, row_step=12 * len(points), data=data.view(np.uint8).reshape(-1),
         is_dense=True)
 
 
-def _path_msg(stamps: np.ndarray, poses: np.ndarray, t: float):
-    stamped = [T["geometry_msgs/msg/PoseStamped"](header=header(s, "map", epoch=0.0),
+def _path_msg(stamps_ns: np.ndarray, poses: np.ndarray, ns: int):
+    stamped = [T["geometry_msgs/msg/PoseStamped"](header=header_ns(s, "map"),
                                                   pose=pose_msg(p[:3, 3], rotations.to_quaternion(p[:3, :3])))
-               for s, p in zip(stamps, poses)]
-    return T["nav_msgs/msg/Path"](header=header(t, "map", epoch=0.0), poses=stamped)
+               for s, p in zip(stamps_ns, poses)]
+    return T["nav_msgs/msg/Path"](header=header_ns(ns, "map"), poses=stamped)
 
 
-def _grid_msg(plan: np.ndarray, origin: np.ndarray, resolution: float, t: float):
+def _grid_msg(plan: np.ndarray, origin: np.ndarray, resolution: float, ns: int):
     info = T["nav_msgs/msg/MapMetaData"](
-        map_load_time=header(t, "map", epoch=0.0).stamp, resolution=float(resolution), width=plan.shape[1],
+        map_load_time=header_ns(ns, "map").stamp, resolution=float(resolution), width=plan.shape[1],
         height=plan.shape[0], origin=pose_msg([origin[0], origin[1], 0.0], [0.0, 0.0, 0.0, 1.0]))
-    return T["nav_msgs/msg/OccupancyGrid"](header=header(t, "map", epoch=0.0), info=info,
+    return T["nav_msgs/msg/OccupancyGrid"](header=header_ns(ns, "map"), info=info,
                                            data=plan.astype(np.int8).reshape(-1))
 
 
 def write_map_mcap(path: Path, cloud: np.ndarray, trajectories: dict, plan: np.ndarray, origin: np.ndarray,
                    resolution: float) -> Path:
-    t = min(float(s[0]) for s, _ in trajectories.values() if len(s))
+    """``trajectories``: robot -> (stamps in nanoseconds, poses)."""
+    ns = min(int(s[0]) for s, _ in trajectories.values() if len(s))
     with BagRecorder(path, epoch=0.0) as rec:
-        rec.write("/platoon_slam/map", "sensor_msgs/msg/PointCloud2", _cloud_msg(cloud, t), t)
-        rec.write("/platoon_slam/floor", "nav_msgs/msg/OccupancyGrid", _grid_msg(plan, origin, resolution, t), t)
+        rec.write_at("/platoon_slam/map", "sensor_msgs/msg/PointCloud2", _cloud_msg(cloud, ns), ns)
+        rec.write_at("/platoon_slam/floor", "nav_msgs/msg/OccupancyGrid", _grid_msg(plan, origin, resolution, ns), ns)
         for robot, (stamps, poses) in trajectories.items():
-            rec.write(f"/platoon_slam/{robot}/path", "nav_msgs/msg/Path", _path_msg(stamps, poses, t), t)
+            rec.write_at(f"/platoon_slam/{robot}/path", "nav_msgs/msg/Path", _path_msg(stamps, poses, ns), ns)
     return path
 
 

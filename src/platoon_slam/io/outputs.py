@@ -12,7 +12,7 @@ from ..errors import PlatoonSlamError
 from ..geometry import rotations
 from .. import __version__
 from . import atomic, manifest, pointcloud, tum
-from .bag_writer import BagRecorder, T, header, pose_msg
+from .bag_writer import BagRecorder, T, header_ns, pose_msg
 
 MODE = "platoon"  # summary.json's and the manifest's name for a platoon map folder
 
@@ -32,10 +32,10 @@ def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: 
     paths["poses_mcap"] = out_dir / "poses.mcap"
     with BagRecorder(paths["poses_mcap"], epoch=0.0) as rec:  # stamps are the recording's own
         for robot, (stamps, poses) in trajectories.items():
-            for t, pose in zip(stamps, poses):
+            for ns, pose in zip(stamps, poses):
                 q = rotations.to_quaternion(pose[:3, :3])
-                msg = T["geometry_msgs/msg/PoseStamped"](header=header(t, "map", epoch=0.0), pose=pose_msg(pose[:3, 3], q))
-                rec.write(f"/platoon_slam/{robot}/pose", "geometry_msgs/msg/PoseStamped", msg, t)
+                msg = T["geometry_msgs/msg/PoseStamped"](header=header_ns(ns, "map"), pose=pose_msg(pose[:3, 3], q))
+                rec.write_at(f"/platoon_slam/{robot}/pose", "geometry_msgs/msg/PoseStamped", msg, ns)
     paths["map_ply"], paths["map_pcd"] = out_dir / "map.ply", out_dir / "map.pcd"
     pointcloud.write_ply(paths["map_ply"], result.cloud)
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
@@ -127,7 +127,7 @@ def summary(result) -> dict:
 
 
 def read_map_folder(map_dir: Path | str):
-    """(configuration, map cloud, {robot: (stamps, poses)}) of a `platoon-slam map` output
+    """(configuration, map cloud, {robot: (stamps in nanoseconds, poses)}) of a `platoon-slam map` output
     folder, for what is made from it afterwards (mesh, export); a missing file is named."""
     map_dir = Path(map_dir)
     for name in ("map.ply", "config.yaml"):
@@ -139,7 +139,7 @@ def read_map_folder(map_dir: Path | str):
         path = map_dir / f"{robot}.tum"
         if not path.is_file():
             raise PlatoonSlamError(f"{path}: not found (expected a `platoon-slam map` output folder)")
-        trajectories[robot] = tum.read(path)
+        trajectories[robot] = tum.read(path, nanoseconds=True)
     return cfg, pointcloud.read_ply(map_dir / "map.ply"), trajectories
 
 
