@@ -99,3 +99,70 @@ def test_a_recording_cut_before_its_first_chunk_says_so(tube, tmp_path, monkeypa
     with pytest.raises(RecordingError, match="cut.mcap: cut short before its first whole chunk"):
         with Recording(cut):
             pass
+
+
+def _transforms(path):
+    """(parent, child, stamp ns, (4, 4)) of every transform on /tf and /tf_static, and which are static."""
+    from rosbags.highlevel import AnyReader
+
+    from platoon_slam.geometry import rotations, se3
+
+    out = []
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/tf", "/tf_static")]
+        for conn, _, raw in reader.messages(connections=conns):
+            for t in reader.deserialize(raw, conn.msgtype).transforms:
+                r, p = t.transform.rotation, t.transform.translation
+                pose = se3.from_rt(rotations.from_quaternion([r.x, r.y, r.z, r.w]), np.array([p.x, p.y, p.z]))
+                out.append((t.header.frame_id, t.child_frame_id, t.header.stamp.sec * 10**9 + t.header.stamp.nanosec,
+                            pose, conn.topic == "/tf_static"))
+    return out
+
+
+def _lookup(transforms, target, source, ns):
+    """target <- source at ``ns``, from the latest transform of each link at or before it (static
+    ones at any time), walking from the source up its parents as tf2 does."""
+    pose, frame = np.eye(4), source
+    while frame != target:
+        links = [t for t in transforms if t[1] == frame and (t[4] or t[2] <= ns)]
+        assert links, f"no transform to {frame} at {ns}"
+        parent, _, _, link, _ = max(links, key=lambda t: (t[4], t[2]))
+        pose, frame = link @ pose, parent
+    return pose
+
+
+def test_scans_fall_into_the_map_through_the_recorded_transforms_alone(tube, tmp_path):
+    from scipy.spatial import cKDTree
+
+    from platoon_slam import stamps
+    from platoon_slam.io import pointcloud, tum
+    from platoon_slam.io.outputs import write_outputs
+    from platoon_slam.pipeline import map_recording
+
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([tube]) as reader:  # /tf_static is offered latched, as `ros2 bag record` keeps it
+        static = [c for c in reader.connections if c.topic == "/tf_static"]
+        assert static and static[0].ext.offered_qos_profiles[0].durability.name == "TRANSIENT_LOCAL"
+    out = tmp_path / "m"
+    write_outputs(map_recording(tube, MappingConfig()), out)
+    transforms = _transforms(tube) + _transforms(out / "poses.mcap")
+    lead_stamps, lead_poses = tum.read(out / "lead.tum", nanoseconds=True)
+    cloud = cKDTree(pointcloud.read_ply(out / "map.ply"))
+    with Recording(tube) as rec:
+        scans = [(stamps.from_msg(m.header.stamp), m) for _, _, m in rec.messages(["/lead/scan"])]
+    for ns, pose in zip(lead_stamps[::3], lead_poses[::3]):  # the base, at each cycle: the map's pose
+        np.testing.assert_allclose(_lookup(transforms, "map", "lead/base_link", ns), pose, atol=1e-6)
+    distances = []
+    for ns, msg in scans[::7]:
+        if ns < lead_stamps[0]:
+            continue
+        r = np.asarray(msg.ranges, float)
+        a = msg.angle_min + msg.angle_increment * np.arange(len(r))
+        ok = np.isfinite(r) & (r > 0.3)
+        local = np.column_stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok]), np.zeros(ok.sum()), np.ones(ok.sum())])
+        in_map = (_lookup(transforms, "map", msg.header.frame_id, ns) @ local.T).T[:, :3]
+        distances.append(cloud.query(in_map)[0])
+    # The scans resolved through /tf_static, /tf (odometry, the tilt joint) and map -> odom lie on the
+    # map the mapper built from them: within its 5 cm voxels.
+    assert len(distances) > 20 and np.median(np.concatenate(distances)) < 0.03

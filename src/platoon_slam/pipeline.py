@@ -94,6 +94,7 @@ class CycleEstimate:
     # or a follower that had no step-2 panel the cycle before.
     seed_dead_reckoned: bool = False
     stamp_ns: int = 0  # ``stamp`` exactly, as the recording has it (stamps.py)
+    odometry: dict = field(default_factory=dict)  # robot -> its odometry pose (4, 4) as the sweep starts
 
     def lifted(self) -> tuple[np.ndarray, np.ndarray]:
         """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
@@ -150,6 +151,8 @@ class MappingResult:
     end_position_covariance: Optional[np.ndarray] = None  # graph only: of the last lead position
     pose_graph: object = None  # graph only: the solved pose-to-pose factors (datasets.g2o.PoseGraph)
     recovered: object = None  # a recording cut short: what it kept (datasets.recovery.Recovery)
+    # robot -> (odometry frame, base frame) as the recording's odometry names them (for map -> odom)
+    odometry_frames: dict = field(default_factory=dict)
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
         """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle; the stamps are the
@@ -330,7 +333,7 @@ class PlatoonMapper:
                                  follower_roll_pitch=cycle.follower_roll_pitch,
                                  imu_samples={"lead": cycle.imu_samples.get(cfg.lead, 1),
                                               "follower": cycle.imu_samples.get(cfg.follower, 1)},
-                                 stamp_ns=cycle.stamp_ns)
+                                 stamp_ns=cycle.stamp_ns, odometry=dict(cycle.odometry_poses))
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         estimate.panels_refused = refused
         estimate.stale_scans = stale
@@ -840,6 +843,7 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     done = result.cycles[-1].index if result.cycles else -1
     try:
         for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics):
+            result.odometry_frames.update(cycle.odometry_frames)
             if cycle.index <= done:  # mapped before the checkpoint
                 continue
             if not cycle.sweep and not result.cycles:  # the map starts with a sweep

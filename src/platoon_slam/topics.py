@@ -6,6 +6,7 @@ side later, these are the defaults.
 
 GROUND_TRUTH_PREFIX = "/ground_truth/"
 PHASE = "/platoon/phase"
+TF = "/tf"
 TF_STATIC = "/tf_static"
 GT_WORLD = "/ground_truth/world"
 GT_CENTRELINE = "/ground_truth/centreline"

@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import topics
 from ..errors import RecordingError
-from ..geometry import rotations
+from ..geometry import rotations, se3
 from ..types import LaserScan
 from .rosbag import Recording, scan_from_msg, stamp_seconds
 
@@ -51,6 +51,8 @@ class Cycle:
     follower_roll_pitch: Optional[tuple[float, float]] = None  # median over the lead's sweep (it stands still)
     imu_samples: dict[str, int] = field(default_factory=dict)  # IMU readings behind each median
     odometry: dict[str, np.ndarray] = field(default_factory=dict)  # [x, y, theta] per robot
+    odometry_frames: dict[str, tuple[str, str]] = field(default_factory=dict)  # its (frame_id, child_frame_id)
+    odometry_poses: dict[str, np.ndarray] = field(default_factory=dict)  # its whole pose (4, 4), for map -> odom
     imu_yaw: dict[str, float] = field(default_factory=dict)  # each robot's IMU yaw (drifts)
     imu_roll_pitch: dict[str, tuple[float, float]] = field(default_factory=dict)  # when the sweep starts
     stamp: float = 0.0  # start of the lead's sweep (s)
@@ -63,6 +65,11 @@ class Cycle:
 
     def skip(self, reason: str) -> None:
         self.skipped_scans[reason] = self.skipped_scans.get(reason, 0) + 1
+
+
+def _odom_pose(msg) -> np.ndarray:
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    return se3.from_rt(rotations.from_quaternion([q.x, q.y, q.z, q.w]), np.array([p.x, p.y, p.z]))
 
 
 def _odom_xytheta(msg) -> np.ndarray:
@@ -164,7 +171,10 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                     cycle = Cycle(event["cycle"])
                 phase = event["phase"]
                 if phase == "lead_3d_scan":  # the state when the sweep starts, if it is fresh
-                    cycle.odometry = {name: _odom_xytheta(m.get()) for name, (tm, m) in odom.items() if t - tm < MAX_AGE}
+                    fresh_odom = {name: m.get() for name, (tm, m) in odom.items() if t - tm < MAX_AGE}
+                    cycle.odometry = {name: _odom_xytheta(m) for name, m in fresh_odom.items()}
+                    cycle.odometry_frames = {name: (m.header.frame_id, m.child_frame_id) for name, m in fresh_odom.items()}
+                    cycle.odometry_poses = {name: _odom_pose(m) for name, m in fresh_odom.items()}
                     fresh = {name: rotations.rpy_of_quaternions(m.imu_orientation())[0]
                              for name, (tm, m) in imu.items() if t - tm < MAX_AGE}
                     cycle.imu_yaw = {name: float(rpy[2]) for name, rpy in fresh.items()}

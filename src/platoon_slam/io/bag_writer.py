@@ -12,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -45,6 +46,28 @@ def pose_msg(position, quat):
         position=T["geometry_msgs/msg/Point"](x=float(position[0]), y=float(position[1]), z=float(position[2])),
         orientation=T["geometry_msgs/msg/Quaternion"](x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3])),
     )
+
+
+def transform_msg(header_msg, child: str, pose: np.ndarray):
+    """A geometry_msgs/TransformStamped: ``pose`` (4, 4) is the child frame in the header's."""
+    from ..geometry import rotations
+
+    q = rotations.to_quaternion(pose[:3, :3])
+    return T["geometry_msgs/msg/TransformStamped"](
+        header=header_msg, child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=vector3(pose[:3, 3]),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))))
+
+
+def tf_message(transforms: list):
+    return T["tf2_msgs/msg/TFMessage"](transforms=transforms)
+
+
+# What tf2's static broadcaster offers and `ros2 bag record` records for /tf_static, so that a
+# player republishes it latched: late subscribers (RViz, Foxglove's bridge) still get the mounts.
+LATCHED = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, QosTime(0, 0),
+              QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
 
 
 def vector3(v):
@@ -91,14 +114,16 @@ class BagRecorder:
         self._bag_dir = bag_dir
         return self
 
-    def write(self, topic: str, msgtype: str, msg, t: float) -> None:
-        self.write_at(topic, msgtype, msg, int(round((self.epoch + t) * 1e9)))
+    def write(self, topic: str, msgtype: str, msg, t: float, latched: bool = False) -> None:
+        """``latched``: the topic is offered transient-local (as /tf_static is), recorded in its QoS."""
+        self.write_at(topic, msgtype, msg, int(round((self.epoch + t) * 1e9)), latched)
 
-    def write_at(self, topic: str, msgtype: str, msg, ns: int) -> None:
+    def write_at(self, topic: str, msgtype: str, msg, ns: int, latched: bool = False) -> None:
         """As ``write``, logged at ``ns`` nanoseconds since the Unix epoch (a recording's own stamps)."""
         conn = self._connections.get(topic)
         if conn is None:
-            conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
+            conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE,
+                                               offered_qos_profiles=[LATCHED] if latched else ())
             self._connections[topic] = conn
         self._writer.write(conn, int(ns), TYPESTORE.serialize_cdr(msg, msgtype))
         self.counts[topic] = self.counts.get(topic, 0) + 1

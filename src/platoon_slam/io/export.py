@@ -7,7 +7,9 @@
 - floor.pgm + floor.yaml (ROS map_server occupancy grid) and map.bt (OctoMap binary tree),
   from mapping/occupancy.py;
 - map.mcap: the map cloud (sensor_msgs/PointCloud2), each robot's path (nav_msgs/Path) and
-  the floor plan (nav_msgs/OccupancyGrid), stamped at the run's start, for Foxglove or Lichtblick.
+  the floor plan (nav_msgs/OccupancyGrid), stamped at the run's start, and the map -> odometry
+  transforms of poses.mcap (/tf), for Foxglove or Lichtblick: opened beside the recording, its
+  scans fall into the map.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import stamps as timestamps
+from .. import topics
 from ..errors import PlatoonSlamError
 from . import atomic, manifest
 from ..geometry import rotations
@@ -88,15 +91,29 @@ def _grid_msg(plan: np.ndarray, origin: np.ndarray, resolution: float, ns: int):
 
 
 def write_map_mcap(path: Path, cloud: np.ndarray, trajectories: dict, plan: np.ndarray, origin: np.ndarray,
-                   resolution: float) -> Path:
-    """``trajectories``: robot -> (stamps in nanoseconds, poses)."""
+                   resolution: float, transforms: list = ()) -> Path:
+    """``trajectories``: robot -> (stamps in nanoseconds, poses); ``transforms``: (ns,
+    tf2_msgs/TFMessage) to write on /tf."""
     ns = min(int(s[0]) for s, _ in trajectories.values() if len(s))
     with BagRecorder(path, epoch=0.0) as rec:
+        for stamp, message in transforms:
+            rec.write_at(topics.TF, "tf2_msgs/msg/TFMessage", message, stamp)
         rec.write_at("/platoon_slam/map", "sensor_msgs/msg/PointCloud2", _cloud_msg(cloud, ns), ns)
         rec.write_at("/platoon_slam/floor", "nav_msgs/msg/OccupancyGrid", _grid_msg(plan, origin, resolution, ns), ns)
         for robot, (stamps, poses) in trajectories.items():
             rec.write_at(f"/platoon_slam/{robot}/path", "nav_msgs/msg/Path", _path_msg(stamps, poses, ns), ns)
     return path
+
+
+def read_transforms(path: Path) -> list:
+    """The (ns, TFMessage) messages on /tf of an MCAP file we wrote (none if it is not there)."""
+    if not path.is_file():
+        return []
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic == topics.TF]
+        return [(stamp, reader.deserialize(raw, c.msgtype)) for c, stamp, raw in reader.messages(connections=conns)]
 
 
 def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, Path]:
@@ -118,7 +135,8 @@ def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, P
     paths["floor_pgm"], paths["floor_yaml"] = occupancy_io.write_map_server(map_dir / "floor", plan, origin, grid.voxel)
     paths["octomap"] = occupancy_io.write_octomap(map_dir / "map.bt", grid.centres(grid.occupied),
                                                   grid.centres(grid.free), grid.voxel)
-    paths["map_mcap"] = write_map_mcap(map_dir / "map.mcap", cloud, trajectories, plan, origin, grid.voxel)
+    paths["map_mcap"] = write_map_mcap(map_dir / "map.mcap", cloud, trajectories, plan, origin, grid.voxel,
+                                       read_transforms(map_dir / "poses.mcap"))
     log.info("exported %s: %d free and %d occupied voxels of %.2f m", map_dir, grid.free.sum(), grid.occupied.sum(), grid.voxel)
     manifest.add(map_dir, paths, "export")
     return paths

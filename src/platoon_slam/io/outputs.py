@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import __version__, topics
 from .. import config as cfgmod
 from ..errors import PlatoonSlamError
-from ..geometry import rotations
-from .. import __version__
+from ..geometry import rotations, se3
 from . import atomic, manifest, pointcloud, tum
-from .bag_writer import BagRecorder, T, header_ns, pose_msg
+from .bag_writer import BagRecorder, T, header_ns, pose_msg, tf_message, transform_msg
 
 MODE = "platoon"  # summary.json's and the manifest's name for a platoon map folder
 
@@ -36,6 +36,8 @@ def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: 
                 q = rotations.to_quaternion(pose[:3, :3])
                 msg = T["geometry_msgs/msg/PoseStamped"](header=header_ns(ns, "map"), pose=pose_msg(pose[:3, 3], q))
                 rec.write_at(f"/platoon_slam/{robot}/pose", "geometry_msgs/msg/PoseStamped", msg, ns)
+        for ns, transform in map_transforms(result):
+            rec.write_at(topics.TF, "tf2_msgs/msg/TFMessage", tf_message([transform]), ns)
     paths["map_ply"], paths["map_pcd"] = out_dir / "map.ply", out_dir / "map.pcd"
     pointcloud.write_ply(paths["map_ply"], result.cloud)
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
@@ -54,6 +56,22 @@ def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: 
     atomic.write_text(paths["summary"], json.dumps(summary(result), indent=2) + "\n")
     paths["manifest"] = manifest.start(out_dir, paths, MODE, source)
     return paths
+
+
+def map_transforms(result):
+    """(stamp in ns, TransformStamped) of each robot at each cycle: map -> its odometry frame,
+    the correction REP-105 puts above the odometry (``T_map_base T_odom_base^-1``), so that the
+    recording's own /tf (odom -> base_link -> laser) places its scans in the map; map ->
+    base_link for a robot whose odometry is not in every cycle (a frame has one parent)."""
+    for robot in (result.config.lead, result.config.follower):
+        stamps, poses = result.trajectory(robot)
+        frames = result.odometry_frames.get(robot)
+        with_odometry = frames is not None and all(robot in c.odometry for c in result.cycles)
+        for ns, pose, cycle in zip(stamps, poses, result.cycles):
+            if with_odometry:
+                yield ns, transform_msg(header_ns(ns, "map"), frames[0], pose @ se3.inverse(cycle.odometry[robot]))
+            else:
+                yield ns, transform_msg(header_ns(ns, "map"), f"{robot}/base_link", pose)
 
 
 def mapping_config(out_dir: Path | str) -> "cfgmod.MappingConfig":

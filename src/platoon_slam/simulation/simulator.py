@@ -16,7 +16,7 @@ import numpy as np
 from .. import mounts, topics
 from ..config import SimulationConfig
 from ..geometry import rotations, se2, se3
-from ..io.bag_writer import BagRecorder, T, covariance, header, pose_msg, vector3
+from ..io.bag_writer import BagRecorder, T, covariance, header, pose_msg, tf_message, transform_msg, vector3
 from ..platoon.procedure import Phase
 from ..types import EncoderReading, ImuSample, LaserScan
 from . import bodies
@@ -161,6 +161,9 @@ class PlatoonSimulator:
             position=np.array([left, right]), velocity=np.array([dl, dr]) / p.sprocket_radius / self.dt,
             effort=np.zeros(0)), t)
         Twist = T["geometry_msgs/msg/Twist"]
+        odom_base = se3.from_xyz_rpy(robot.odom[0], robot.odom[1], 0.0, 0.0, 0.0, robot.odom[2])
+        self.rec.write(topics.TF, "tf2_msgs/msg/TFMessage",
+                       tf_message([transform_msg(header(t, f"{name}/odom"), f"{name}/base_link", odom_base)]), t)
         self.rec.write(topics.odom(name), "nav_msgs/msg/Odometry", T["nav_msgs/msg/Odometry"](
             header=header(t, f"{name}/odom"), child_frame_id=f"{name}/base_link",
             pose=T["geometry_msgs/msg/PoseWithCovariance"](
@@ -242,6 +245,9 @@ class PlatoonSimulator:
         self.rec.write(topics.tilt(name), "sensor_msgs/msg/JointState", T["sensor_msgs/msg/JointState"](
             header=header(t, f"{name}/tilt_base"), name=[f"{name}/tilt_joint"],
             position=np.array([reported]), velocity=np.zeros(0), effort=np.zeros(0)), t)
+        self.rec.write(topics.TF, "tf2_msgs/msg/TFMessage",  # the tilt joint, as robot_state_publisher would
+                       tf_message([transform_msg(header(t, f"{name}/tilt_base"), f"{name}/laser",
+                                                 mounts.T_tilt_laser(reported))]), t)
         self.rec.write(topics.scan(name), "sensor_msgs/msg/LaserScan", T["sensor_msgs/msg/LaserScan"](
             header=header(t, f"{name}/laser"), angle_min=scan.angle_min,
             angle_max=scan.angle_min + scan.angle_increment * (lc.beams - 1),
@@ -293,12 +299,9 @@ class PlatoonSimulator:
             frames = [("tilt_base", mounts.T_base_tilt(p)), ("imu_link", mounts.T_base_imu(p))]
             if robot.carries_panel:
                 frames.append(("panel", mounts.T_base_panel(self.cfg.panel)))
-            for child, pose in frames:
-                transforms.append(T["geometry_msgs/msg/TransformStamped"](
-                    header=header(0.0, f"{robot.name}/base_link"), child_frame_id=f"{robot.name}/{child}",
-                    transform=T["geometry_msgs/msg/Transform"](
-                        translation=vector3(pose[:3, 3]), rotation=pose_msg((0, 0, 0), rotations.to_quaternion(pose[:3, :3])).orientation)))
-        self.rec.write(topics.TF_STATIC, "tf2_msgs/msg/TFMessage", T["tf2_msgs/msg/TFMessage"](transforms=transforms), 0.0)
+            transforms += [transform_msg(header(0.0, f"{robot.name}/base_link"), f"{robot.name}/{child}", pose)
+                           for child, pose in frames]
+        self.rec.write(topics.TF_STATIC, "tf2_msgs/msg/TFMessage", tf_message(transforms), 0.0, latched=True)
         world = {"name": self.world.name, "spec": self.world.spec, "length_m": self.world.length,
                  "closed": self.world.closed, **self.world.facts}
         self.rec.write(topics.GT_WORLD, "std_msgs/msg/String", T["std_msgs/msg/String"](data=json.dumps(world)), 0.0)
