@@ -142,3 +142,17 @@ def test_overrides_reach_the_sand_pit_which_simulates_on_its_own(tmp_path):
     experiments.run("sandpit", tmp_path, [0], workers=1, overrides=swaying)
     near = json.loads((tmp_path / "results.json").read_text())["results"][0]["near"]["position_rms_m"]
     assert 0.012 < near < 0.04
+
+
+def test_a_one_seed_report_says_what_it_is(tmp_path):
+    # `experiment sandpit --seeds 1` once said "1 seeds ... on 2 worker processes", gave "± 0.0000"
+    # and pointed to a recordings/ folder the sand pit never writes.
+    md, _ = experiments.run("sandpit", tmp_path, [0], workers=2)
+    text = md.read_text()
+    first = text.splitlines()[2]
+    assert first.startswith("1 seed (0), ") and "in one process" in first and "no spread" in first
+    assert "recordings/" not in text and not (tmp_path / "recordings").exists()
+    assert "± 0.0" not in text and "1 seeds" not in text
+    md, _ = experiments.run("sandpit", tmp_path / "two", [0, 1], workers=2)
+    first = md.read_text().splitlines()[2]
+    assert first.startswith("2 seeds (0, 1), ") and "on 2 worker processes" in first and "Mean ± standard" in first

@@ -34,12 +34,22 @@ def _distance_to_corridor(p):
     return np.abs(np.min(np.column_stack([p[:, 2], H - p[:, 2], W / 2 - p[:, 1], p[:, 1] + W / 2]), axis=1))
 
 
+def _passes_open3d(mesh: trimesh.Trimesh) -> None:
+    """A second implementation's verdict: Open3D's watertightness also needs no triangle to
+    cross another (marching cubes' slivers at grid corners once did, unseen by trimesh)."""
+    o3d = pytest.importorskip("open3d")
+    other = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces))
+    assert len(np.asarray(other.get_self_intersecting_triangles())) == 0
+    assert other.is_edge_manifold() and other.is_vertex_manifold() and other.is_watertight()
+
+
 def test_box_corridor_mesh_is_closed_on_the_walls_and_sections_give_its_size():
     cloud = _corridor_points()
     stations = np.column_stack([np.arange(1.0, 9.5, 1.0), np.zeros(9), np.zeros(9)])
     vertices, faces = tube_mesh(cloud, stations + [0.12, 0.0, 0.28], stations)
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     assert mesh.is_watertight and mesh.volume > 0  # closed, normals out of the corridor
+    _passes_open3d(mesh)
     on_walls = supported(vertices, cloud)
     assert on_walls.mean() > 0.8  # the rest: caps where the beams end
     middle = on_walls & (vertices[:, 0] > 2) & (vertices[:, 0] < 8)  # away from the caps
@@ -72,10 +82,11 @@ def test_simulated_tube_mesh_against_the_true_surface(tmp_path):
     out = tmp_path / "map"
     write_outputs(map_recording(bag, MappingConfig()), out)
     paths = write_mesh_outputs(out)
-    for name in ("mesh.ply", "mesh.obj", "mesh.stl", "cross_sections.csv", "cross_sections.png"):
-        assert (out / name).is_file(), name
+    for name in ("mesh.ply", "mesh.obj", "mesh.stl", "cross_sections.csv", "cross_sections.png", "cross_sections.svg"):
+        assert (out / name).is_file() and name in {p.name for p in paths.values()}, name  # written and listed
     mesh = trimesh.load(out / "mesh.ply", process=False)
     assert mesh.is_watertight
+    _passes_open3d(mesh)
     stamps, est = tum.read(out / "lead.tum")
     with Recording(bag) as rec:
         world = world_of(rec)

@@ -126,7 +126,8 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
     if not results:
         raise PlatoonSlamError(f"experiment {name}: every seed failed; " + "; ".join(f"seed {s}: {e}" for s, e in failed.items()))
     done = [s for s in seeds if s in results]
-    saved = {"experiment": name, "seeds": done, "failed": failed, "workers": workers, "seconds": time.perf_counter() - started,
+    used = 1 if workers <= 1 or len(seeds) == 1 else min(workers, len(seeds))  # processes the seeds ran in
+    saved = {"experiment": name, "seeds": done, "failed": failed, "workers": used, "seconds": time.perf_counter() - started,
              "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "versions": versions(),
              "configuration": {"simulation": simulation(module, done[0], overrides), "overrides": overrides,
                                "mapping": mapping, "methods": getattr(module, "METHODS", {})},
@@ -164,9 +165,7 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
     module = get(saved["experiment"])
     figures.style()
     doc = Document(f"{module.TITLE} (paper Sec. {module.SECTION})")
-    doc.add(Paragraph(f"{len(saved['seeds'])} seeds ({', '.join(map(str, saved['seeds']))}), "
-                      f"{saved['seconds']:.0f} s on {saved['workers']} worker processes, {saved['date']}. "
-                      "Mean ± standard deviation over the seeds; each seed's recording is in `recordings/`."))
+    doc.add(Paragraph(_provenance(saved, (folder / "recordings").is_dir())))
     if saved.get("failed"):
         doc.add(Paragraph("**Failed seeds, left out of every figure below:** "
                           + "; ".join(f"seed {s}: {e}" for s, e in saved["failed"].items())))
@@ -177,6 +176,16 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
             Code(json.dumps(saved["configuration"], indent=2), "json"),
             Code("\n".join(f"{k}: {v}" for k, v in saved["versions"].items())))
     return doc.write(folder)
+
+
+def _provenance(saved: dict, kept_recordings: bool) -> str:
+    """The report's first line: which seeds, how long, where, and what the numbers below are."""
+    n, workers = len(saved["seeds"]), saved["workers"]
+    where = "in one process" if workers <= 1 else f"on {workers} worker processes"
+    spread = "Mean ± standard deviation over the seeds." if n > 1 else "One seed: each figure is its value, with no spread."
+    kept = " Each seed's recording is in `recordings/`." if kept_recordings else ""
+    return (f"{n} seed{'' if n == 1 else 's'} ({', '.join(map(str, saved['seeds']))}), {saved['seconds']:.0f} s "
+            f"{where}, {saved['date']}. {spread}{kept}")
 
 
 def write_index(folder: Path | str, names: list[str]) -> tuple[Path, Path]:
@@ -206,11 +215,14 @@ def versions() -> dict:
 
 
 def mean_std(values, digits: int = 3) -> str:
-    """'mean ± std' of the finite values, '—' if none."""
+    """'mean ± std' of the finite values, the value alone if there is one (one seed has no
+    spread to show), '—' if none."""
     import numpy as np
 
     v = np.asarray([x for x in values if x is not None], dtype=float)
     v = v[np.isfinite(v)]
     if not len(v):
         return "—"
+    if len(v) == 1:
+        return f"{v[0]:.{digits}f}"
     return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"

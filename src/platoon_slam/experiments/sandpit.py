@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from .. import figures
+from . import mean_std
 from ..io import atomic
 from .document import Document, Figure, Heading, Paragraph, Table
 
@@ -57,8 +58,7 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     for region, label in (("near", f"< {NEAR[0]} m and < {math.degrees(NEAR[1]):.0f}°"), ("all", "all 49 positions")):
         stats = [r[region] for r in results]
         rows.append([label, f"{np.mean([s['found'] for s in stats]):.0%}",
-                     f"{np.mean([s['position_rms_m'] for s in stats]):.4f} ± {np.std([s['position_rms_m'] for s in stats]):.4f}",
-                     f"{np.mean([s['heading_rms_deg'] for s in stats]):.2f} ± {np.std([s['heading_rms_deg'] for s in stats]):.2f}",
+                     mean_std((s["position_rms_m"] for s in stats), 4), mean_std((s["heading_rms_deg"] for s in stats), 2),
                      f"≈ {PAPER['position_m']}" if region == "near" else "—"])
     doc.add(Heading("Error of the relative pose"),
             Paragraph(f"The follower at 7 separations (0.8–3.2 m) × 7 bearings (±45°) from the lead's rear, "
@@ -115,4 +115,4 @@ def _figure(rows: np.ndarray, model, path: Path) -> Path:
 
 def headline(saved: dict) -> list[tuple[str, str, str]]:
     values = [r["near"]["position_rms_m"] for r in saved["results"]]
-    return [("panel position error, < 2.5 m and < 30° (m)", f"{np.mean(values):.4f} ± {np.std(values):.4f}", "≈ 0.02")]
+    return [("panel position error, < 2.5 m and < 30° (m)", mean_std(values, 4), "≈ 0.02")]
