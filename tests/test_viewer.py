@@ -90,7 +90,10 @@ def test_page_in_a_headless_browser(map_dir):
             page.goto(page_path.as_uri())
             page.wait_for_function("window.platoonViewer && window.platoonViewer.ready", timeout=30000)
             shot = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int)
-            # The measuring tool: click A, then B, where the page itself projects them.
+            # The measuring tool: zoomed onto A and B, as one does to pick points, click A, then
+            # B, where the page itself projects them.
+            page.evaluate("o => { const c = window.platoonViewer.camera; c.target = o; c.distance = 8; "
+                          "window.platoonViewer.redraw(); }", ((A + B) / 2 - page_data(map_dir)["origin"]).tolist())
             page.click("#measure")
             for point in (A, B):
                 x, y = page.evaluate("p => window.platoonViewer.project(p)", point.tolist())
@@ -104,3 +107,51 @@ def test_page_in_a_headless_browser(map_dir):
     assert drawn.mean() > 0.05  # the corridor covers a good part of the view
     assert len(np.unique(shot[60:560][drawn], axis=0)) > 50  # coloured by height, not one flat colour
     assert distance == pytest.approx(5.0, abs=1e-3)
+
+
+def test_roof_cut_starts_where_the_map_has_a_roof(map_dir):
+    data = page_data(map_dir)  # the corridor has a ceiling 2.2 m above the robots' path
+    assert data["roof_cut"]["default"] == pytest.approx(1.2) and data["roof_cut"]["max"] == pytest.approx(2.2, abs=1e-6)
+    above = np.frombuffer(base64.b64decode(data["above"]), "<f4")
+    points = _floats(data["points"]) + data["origin"]
+    np.testing.assert_allclose(above, points[:, 2] - 0.3, atol=1e-5)  # the path runs 0.3 m above the floor
+    floor = pointcloud.read_ply(map_dir / "map.ply")
+    pointcloud.write_ply(map_dir / "map.ply", floor[floor[:, 2] < 1.0])  # no roof: nothing hidden at first
+    assert page_data(map_dir)["roof_cut"]["default"] is None and not page_data(map_dir)["flat"]
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (apt-get install chromium)")
+def test_the_page_frames_the_whole_map_with_a_legend_and_a_true_scale_bar(map_dir):
+    playwright = pytest.importorskip("playwright.sync_api", reason="playwright is in the test extras")
+
+    page_path = write_viewer(map_dir)
+    cloud = pointcloud.read_ply(map_dir / "map.ply")
+    extremes = cloud[np.unique(np.concatenate([np.argmin(cloud, axis=0), np.argmax(cloud, axis=0)]))]
+    with playwright.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"])
+        try:
+            for width, height in ((900, 600), (500, 900)):  # wide and tall windows alike
+                page = browser.new_page(viewport={"width": width, "height": height})
+                page.goto(page_path.as_uri())
+                page.wait_for_function("window.platoonViewer && window.platoonViewer.ready", timeout=30000)
+                for p in extremes:
+                    x, y = page.evaluate("p => window.platoonViewer.project(p)", p.tolist())
+                    assert 0 <= x <= width and 0 <= y <= height, (p, x, y)
+                legend = [page.text_content(f"#legend-{k}") for k in ("what", "low", "high")]
+                assert legend == ["height", "0.00 m", "2.50 m"]
+                page.select_option("#colour", "scan")
+                assert [page.text_content(f"#legend-{k}") for k in ("what", "low", "high")] == ["scan", "0", "10"]
+                assert page.text_content("#cut-value") == "above 1.20 m hidden"
+                # Seen from straight above, A and B (5 m apart, at the target's height) give the
+                # pixels per metre the scale bar must show.
+                page.evaluate("() => { const c = window.platoonViewer.camera; c.pitch = 1.5707; c.target[2] = 0.4 - "
+                              f"{page_data(map_dir)['origin'][2]}; window.platoonViewer.redraw(); }}")
+                a, b = (np.array(page.evaluate("p => window.platoonViewer.project(p)", q.tolist())) for q in (A, B))
+                scale = page.evaluate("() => window.platoonViewer.scale")
+                bar = page.evaluate("() => document.getElementById('scale-bar').getBoundingClientRect().width")
+                assert scale["pixels"] / scale["metres"] == pytest.approx(np.linalg.norm(b - a) / 5.0, rel=0.01)
+                assert bar == pytest.approx(scale["pixels"], abs=3)  # its border included
+                assert page.text_content("#scale-label") == f"{scale['metres']:g} m"
+                page.close()
+        finally:
+            browser.close()

@@ -44,25 +44,63 @@ def thin(points: np.ndarray, n: int = MAX_POINTS, seed: int = 0) -> np.ndarray:
 
 
 def top_view(ax, cloud: np.ndarray, trajectories: dict[str, np.ndarray], title: str,
-             truth: Optional[np.ndarray] = None) -> None:
+             truth: Optional[np.ndarray] = None, cmap: str = "Greys_r", size: float = 0.3):
     """The map from above, shaded by height, with trajectories, start (blue star) and end
-    (red star) as in the paper's Fig. 7."""
+    (red star) as in the paper's Fig. 7, and a scale bar; returns the points' artist (for a
+    colour bar), None without points."""
     pts = thin(cloud)
+    shade = None
     if len(pts):
         order = np.argsort(-pts[:, 2])  # high points first: floor and walls stay visible
-        ax.scatter(pts[order, 0], pts[order, 1], c=pts[order, 2], s=0.3, cmap="Greys_r", rasterized=True, linewidths=0)
+        flat = np.ptp(pts[:, 2]) < 1e-6  # a 2D map: one colour, not a height scale
+        shade = ax.scatter(pts[order, 0], pts[order, 1], c="#555555" if flat else pts[order, 2], s=size, cmap=None if flat else cmap,
+                           rasterized=True, linewidths=0)
+        shade = None if flat else shade
     if truth is not None:
         ax.plot(truth[:, 0], truth[:, 1], color=COLOURS["truth"], lw=0.8, ls="--", label="true lead path")
     for name, xyz in reversed(list(trajectories.items())):  # the first (the lead) on top
         ax.plot(xyz[:, 0], xyz[:, 1], color=COLOURS.get(name, "#1f9e55"), lw=1.2, label=name)
-    lead = trajectories.get("lead")
-    if lead is not None and len(lead):
-        ax.plot(*lead[0, :2], marker="*", ms=12, color="#2b73d6", mec="k", ls="", label="start")
-        ax.plot(*lead[-1, :2], marker="*", ms=12, color="#d6402a", mec="k", ls="", label="end")
+    first = next(iter(trajectories.values()), None)  # the lead's, or the one robot's
+    if first is not None and len(first):
+        ax.plot(*first[0, :2], marker="*", ms=12, color="#2b73d6", mec="k", ls="", label="start")
+        ax.plot(*first[-1, :2], marker="*", ms=12, color="#d6402a", mec="k", ls="", label="end")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title)
+    scale_bar(ax)
+    return shade
+
+
+def scale_bar(ax) -> None:
+    """A bar of a round length (1, 2 or 5 times a power of ten metres), about a fifth of the
+    view's width, in the lower right corner."""
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    ax.autoscale_view()
+    width = abs(np.diff(ax.get_xlim())[0])
+    target = width / 5 if width > 0 else 1.0
+    power = 10.0 ** np.floor(np.log10(target))
+    length = max(m * power for m in (1, 2, 5) if m * power <= target)
+    label = f"{length:g} m" if length >= 1 else f"{100 * length:g} cm"
+    ax.add_artist(AnchoredSizeBar(ax.transData, length, label, "lower right", pad=0.4, sep=3, frameon=True,
+                                  size_vertical=width / 300, color="black"))
+
+
+def map_top(path: Path, cloud: np.ndarray, trajectories: dict[str, np.ndarray], title: str) -> Path:
+    """A map folder's map_top.png (and .svg): the map from above coloured by height with its
+    colour bar, axes in metres, a scale bar, every robot's path and a legend."""
+    style()
+    pts = cloud if len(cloud) else np.zeros((1, 3))
+    span = np.ptp(np.vstack([pts[:, :2]] + [t[:, :2] for t in trajectories.values() if len(t)]), axis=0) + 1.0
+    width = 9.0
+    height = float(np.clip(width * span[1] / span[0], 3.5, 11.0))
+    fig, ax = plt.subplots(figsize=(width, height))
+    shade = top_view(ax, cloud, trajectories, title, cmap="viridis", size=1.0)
+    if shade is not None:
+        fig.colorbar(shade, ax=ax, label="height (m)", shrink=0.8, pad=0.02)
+    ax.legend(loc="upper left", fontsize=8, frameon=True, framealpha=0.8)
+    return save(fig, path)
 
 
 def isometric(ax, cloud: np.ndarray, title: str, elev: float = 55.0, azim: float = -60.0) -> None:

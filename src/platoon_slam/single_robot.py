@@ -210,8 +210,7 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot",
     from pathlib import Path
 
     from .io import atomic, manifest, pointcloud, tum
-    from .io.png import write_png
-    from .mapping.render import top_view
+    from . import figures
 
     out = Path(out)
     manifest.prepare(out, overwrite)
@@ -224,7 +223,8 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot",
     pointcloud.write_ply(paths["map_ply"], result.cloud)
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
     path_xyz = np.column_stack([result.poses[:, :2, 2], np.zeros(len(result.poses))])
-    write_png(paths["map_png"], top_view(result.cloud, {robot: path_xyz}))
+    figures.map_top(out / "map_top", result.cloud, {robot: path_xyz}, f"map of {Path(scan_log.path).name}, from above")
+    paths["map_svg"] = out / "map_top.svg"
     atomic.write_text(paths["summary"], json.dumps(summary(result, scan_log), indent=2) + "\n")
     paths["manifest"] = manifest.start(out, paths, MODE, scan_log.path)
     return paths

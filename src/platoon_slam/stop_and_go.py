@@ -195,8 +195,7 @@ def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: boo
     from pathlib import Path
 
     from .io import atomic, manifest, pointcloud, tum
-    from .io.png import write_png
-    from .mapping.render import top_view
+    from . import figures
 
     out = Path(out)
     manifest.prepare(out, overwrite)
@@ -207,7 +206,8 @@ def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: boo
     tum.write(paths["initial"], stamps, result.initial)
     pointcloud.write_ply(paths["map_ply"], result.cloud)
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
-    write_png(paths["map_png"], top_view(result.cloud, {"scanner": result.poses[:, :3, 3]}))
+    figures.map_top(out / "map_top", result.cloud, {"scanner": result.poses[:, :3, 3]}, f"map of {Path(source).name}, from above")
+    paths["map_svg"] = out / "map_top.svg"
     atomic.write_text(paths["summary"], json.dumps(summary(result, source), indent=2) + "\n")
     paths["manifest"] = manifest.start(out, paths, MODE, str(source))
     return paths

@@ -41,11 +41,11 @@ def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: 
     paths["map_ply"], paths["map_pcd"] = out_dir / "map.ply", out_dir / "map.pcd"
     pointcloud.write_ply(paths["map_ply"], result.cloud)
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
-    from ..mapping.render import top_view
-    from .png import write_png
+    from .. import figures
 
-    paths["map_png"] = out_dir / "map_top.png"
-    write_png(paths["map_png"], top_view(result.cloud, {r: p[:, :3, 3] for r, (_, p) in trajectories.items()}))
+    paths["map_png"] = figures.map_top(out_dir / "map_top", result.cloud, {r: p[:, :3, 3] for r, (_, p) in trajectories.items()},
+                                       f"map ({cfg.method}), from above")
+    paths["map_svg"] = paths["map_png"].with_suffix(".svg")
     if result.pose_graph is not None:  # the graph method's solved pose graph, for g2o's own tools
         from ..datasets import g2o
 

@@ -26,6 +26,7 @@ from ..io.outputs import mapping_config
 
 log = logging.getLogger(__name__)
 POINT_BUDGET = 1_500_000  # WebGL draws this many points smoothly on a laptop's integrated GPU
+ROOF_CUT_M = 1.2  # above the robots' base: the robots (0.18 m) and the laser (0.28 m) well below it
 
 
 def _b64(array: np.ndarray, dtype: str) -> str:
@@ -65,9 +66,11 @@ def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tu
     # scans in voxels, so this is where it was most likely seen from, not a stored label).
     scan = (cKDTree(lead).query(cloud, workers=-1)[1] if lead is not None and len(lead) and len(cloud)
             else np.zeros(len(cloud), int))
+    above = _above_path(cloud, lead)
     data = {
         "origin": origin.tolist(), "extent": [*lo.tolist(), *hi.tolist()],
         "points": _b64(cloud - origin, "<f4"), "scan": _b64(np.minimum(scan, 65535), "<u2"),
+        "above": _b64(above, "<f4"), "roof_cut": _roof_cut(above), "flat": bool(len(cloud) and np.ptp(cloud[:, 2]) < 1e-6),
         "scans": int(len(lead)) if lead is not None else 0,
         "total_points": int(total), "decimated": bool(total > point_budget),
         "lines": [], "markers": [], "mesh": None,
@@ -92,8 +95,26 @@ def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tu
     if mesh is not None:
         vertices, faces = mesh
         data["mesh"] = {"xyz": _b64(vertices - origin, "<f4"), "normals": _b64(_vertex_normals(vertices, faces), "<f4"),
-                        "index": _b64(faces.ravel(), "<u4")}
+                        "index": _b64(faces.ravel(), "<u4"), "above": _b64(_above_path(vertices, lead), "<f4")}
     return data
+
+
+def _above_path(xyz: np.ndarray, path: Optional[np.ndarray]) -> np.ndarray:
+    """Each point's height above the nearest pose of ``path`` (the robots' base, on the floor):
+    the roof cut hides what is high above the robots, on a sloping tube as on a flat one."""
+    if path is None or not len(path) or not len(xyz):
+        return np.zeros(len(xyz))
+    return xyz[:, 2] - path[cKDTree(path[:, :2]).query(xyz[:, :2], workers=-1)[1], 2]
+
+
+def _roof_cut(above: np.ndarray) -> dict:
+    """The roof cut's range and where it starts: where the map has a roof over the robots (a
+    tenth of its points more than 1.5 m above their path), it starts hiding what is more than
+    ROOF_CUT_M above them, so that the default view looks onto the floor and the paths, not
+    onto the ceiling; else it starts hiding nothing."""
+    top = float(above.max()) if len(above) else 0.0
+    roofed = len(above) and np.mean(above > 1.5) > 0.1
+    return {"max": top, "default": min(ROOF_CUT_M, top) if roofed else None}
 
 
 def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

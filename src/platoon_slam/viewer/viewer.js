@@ -20,11 +20,12 @@
   // ---------------------------------------------------------------- data
   const points = decode(data.points, Float32Array); // x y z, relative to data.origin
   const scanOf = decode(data.scan, Uint16Array); // the scan each point came from
+  const above = decode(data.above, Float32Array); // height above the robots' path (the roof cut)
   const nPoints = points.length / 3;
   const lines = data.lines.map((l) => ({ ...l, xyz: decode(l.xyz, Float32Array) }));
   const markers = data.markers.map((m) => ({ ...m, xyz: decode(m.xyz, Float32Array) }));
   const mesh = data.mesh ? { xyz: decode(data.mesh.xyz, Float32Array), normals: decode(data.mesh.normals, Float32Array),
-                             index: decode(data.mesh.index, Uint32Array) } : null;
+                             index: decode(data.mesh.index, Uint32Array), above: decode(data.mesh.above, Float32Array) } : null;
   let zMin = Infinity, zMax = -Infinity;
   for (let i = 2; i < points.length; i += 3) { zMin = Math.min(zMin, points[i]); zMax = Math.max(zMax, points[i]); }
   if (!isFinite(zMin)) { zMin = 0; zMax = 1; }
@@ -44,6 +45,16 @@
     return p;
   }
   // A perceptual rainbow (turbo, polynomial fit) over 0..1.
+  const TURBO_COEFFS = {  // the same polynomial in JavaScript, for the colour legend
+    r: [0.13572138, 4.61539260, -42.66032258, 132.13108234, -152.94239396, 59.28637943],
+    g: [0.09140261, 2.19418839, 4.84296658, -14.18503333, 4.27729857, 2.82956604],
+    b: [0.10667330, 12.64194608, -60.58204836, 110.36276771, -89.90310912, 27.34824973],
+  };
+  function turbo(t) {
+    t = Math.min(1, Math.max(0, t));
+    const c = (k) => Math.round(255 * Math.min(1, Math.max(0, k.reduce((s, a, i) => s + a * t ** i, 0))));
+    return `rgb(${c(TURBO_COEFFS.r)}, ${c(TURBO_COEFFS.g)}, ${c(TURBO_COEFFS.b)})`;
+  }
   const TURBO = `vec3 turbo(float t) {
     t = clamp(t, 0.0, 1.0);
     const vec4 kr = vec4(0.13572138, 4.61539260, -42.66032258, 132.13108234);
@@ -57,15 +68,15 @@
     return vec3(dot(v4, kr) + dot(v2, kr2), dot(v4, kg) + dot(v2, kg2), dot(v4, kb) + dot(v2, kb2));
   }`;
   const pointProg = program(`#version 300 es
-    in vec3 position; in float value;
+    in vec3 position; in float value; in float above;
     uniform mat4 mvp; uniform float size;
-    out float v; out float z;
-    void main() { gl_Position = mvp * vec4(position, 1.0); gl_PointSize = size; v = value; z = position.z; }`,
+    out float v; out float a;
+    void main() { gl_Position = mvp * vec4(position, 1.0); gl_PointSize = size; v = value; a = above; }`,
   `#version 300 es
     precision highp float;
-    in float v; in float z; uniform float zCut; out vec4 colour;
+    in float v; in float a; uniform float cut; out vec4 colour;
     ${TURBO}
-    void main() { if (z > zCut) discard; colour = vec4(turbo(v), 1.0); }`);
+    void main() { if (a > cut) discard; colour = vec4(turbo(v), 1.0); }`);
   const flatProg = program(`#version 300 es
     in vec3 position; uniform mat4 mvp; uniform float size;
     void main() { gl_Position = mvp * vec4(position, 1.0); gl_PointSize = size; }`,
@@ -73,14 +84,14 @@
     precision highp float; uniform vec4 rgba; out vec4 colour;
     void main() { colour = rgba; }`);
   const meshProg = program(`#version 300 es
-    in vec3 position; in vec3 normal; uniform mat4 mvp; out vec3 n; out float h; out float z;
+    in vec3 position; in vec3 normal; in float above; uniform mat4 mvp; out vec3 n; out float h; out float a;
     uniform vec2 zRange;
-    void main() { gl_Position = mvp * vec4(position, 1.0); n = normal; z = position.z;
+    void main() { gl_Position = mvp * vec4(position, 1.0); n = normal; a = above;
                   h = (position.z - zRange.x) / (zRange.y - zRange.x); }`,
   `#version 300 es
-    precision highp float; in vec3 n; in float h; in float z; uniform float zCut; out vec4 colour;
+    precision highp float; in vec3 n; in float h; in float a; uniform float cut; out vec4 colour;
     ${TURBO}
-    void main() { if (z > zCut) discard;
+    void main() { if (a > cut) discard;
                   float l = 0.35 + 0.65 * abs(dot(normalize(n), normalize(vec3(0.3, 0.5, 0.8))));
                   colour = vec4(mix(vec3(0.8), turbo(h), 0.35) * l, 1.0); }`);
 
@@ -97,10 +108,13 @@
     heightValue[i] = (points[3 * i + 2] - zMin) / Math.max(zMax - zMin, 1e-6);
     scanValue[i] = scanOf[i] / nScans;
   }
-  const heightBuf = buffer(heightValue), scanBuf = buffer(scanValue);
+  const heightBuf = buffer(heightValue), scanBuf = buffer(scanValue), aboveBuf = buffer(above);
   for (const l of lines) l.buf = buffer(l.xyz);
   for (const m of markers) m.buf = buffer(m.xyz);
-  if (mesh) { mesh.buf = buffer(mesh.xyz); mesh.nbuf = buffer(mesh.normals); mesh.ibuf = buffer(mesh.index, gl.ELEMENT_ARRAY_BUFFER); }
+  if (mesh) {
+    mesh.buf = buffer(mesh.xyz); mesh.nbuf = buffer(mesh.normals); mesh.abuf = buffer(mesh.above);
+    mesh.ibuf = buffer(mesh.index, gl.ELEMENT_ARRAY_BUFFER);
+  }
   const pickBuf = gl.createBuffer();
 
   function attribute(prog, name, buf, size) {
@@ -113,14 +127,22 @@
 
   // ---------------------------------------------------------------- camera
   const extent = data.extent; // [xmin, ymin, zmin, xmax, ymax, zmax] relative to origin
-  const cam = {
-    target: [(extent[0] + extent[3]) / 2, (extent[1] + extent[4]) / 2, (extent[2] + extent[5]) / 2],
-    distance: 0.9 * Math.max(extent[3] - extent[0], extent[4] - extent[1], 2.0) + 1.0,
-    yaw: -Math.PI / 2, pitch: 1.2, fov: Math.PI / 4,
-  };
-  // zCut: points above it are hidden (and cannot be picked), to look into a tube from above.
-  const state = { colour: "height", size: 2.0, showPoints: true, showMesh: !!mesh, measuring: false, picked: [], zCut: Infinity,
-                  moving: false };
+  const cam = { target: [0, 0, 0], distance: 10, yaw: -Math.PI / 2, pitch: 1.2, fov: Math.PI / 4 };
+  // The whole map in view: the sphere round its extent fits the narrower of the two fields of
+  // view, from the default direction (from the south, 69 degrees up).
+  function fit() {
+    cam.target = [(extent[0] + extent[3]) / 2, (extent[1] + extent[4]) / 2, (extent[2] + extent[5]) / 2];
+    cam.yaw = -Math.PI / 2; cam.pitch = 1.2;
+    const r = canvas.getBoundingClientRect(), aspect = r.width / Math.max(r.height, 1);
+    const radius = 0.5 * Math.max(Math.hypot(extent[3] - extent[0], extent[4] - extent[1], extent[5] - extent[2]), 1.0);
+    const half = Math.min(cam.fov / 2, Math.atan(aspect * Math.tan(cam.fov / 2)));
+    cam.distance = 1.02 * radius / Math.sin(half);
+  }
+  // cut: points more than this above the robots' path are hidden (and cannot be picked), to
+  // look into a tube from above; where the map has a roof it starts hiding it.
+  const roofCut = data.roof_cut.default === null ? Infinity : data.roof_cut.default;
+  const state = { colour: data.flat ? "scan" : "height", size: 2.0, showPoints: true, showMesh: !!mesh, measuring: false,
+                  picked: [], cut: roofCut, moving: false };
   // While the view moves, only the first LOD_POINTS are drawn (the page's points are in random
   // order, so they are a uniform sample); all of them once it rests.
   const LOD_POINTS = 250000;
@@ -193,9 +215,10 @@
       gl.useProgram(meshProg);
       attribute(meshProg, "position", mesh.buf, 3);
       attribute(meshProg, "normal", mesh.nbuf, 3);
+      attribute(meshProg, "above", mesh.abuf, 1);
       gl.uniformMatrix4fv(gl.getUniformLocation(meshProg, "mvp"), false, m);
       gl.uniform2f(gl.getUniformLocation(meshProg, "zRange"), zMin, zMax);
-      gl.uniform1f(gl.getUniformLocation(meshProg, "zCut"), Math.min(state.zCut, 3.0e38));
+      gl.uniform1f(gl.getUniformLocation(meshProg, "cut"), Math.min(state.cut, 3.0e38));
       gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, mesh.ibuf);
       gl.drawElements(gl.TRIANGLES, mesh.index.length, gl.UNSIGNED_INT, 0);
     }
@@ -203,9 +226,10 @@
       gl.useProgram(pointProg);
       attribute(pointProg, "position", pointBuf, 3);
       attribute(pointProg, "value", state.colour === "height" ? heightBuf : scanBuf, 1);
+      attribute(pointProg, "above", aboveBuf, 1);
       gl.uniformMatrix4fv(gl.getUniformLocation(pointProg, "mvp"), false, m);
       gl.uniform1f(gl.getUniformLocation(pointProg, "size"), state.size * dpr);
-      gl.uniform1f(gl.getUniformLocation(pointProg, "zCut"), Math.min(state.zCut, 3.0e38));
+      gl.uniform1f(gl.getUniformLocation(pointProg, "cut"), Math.min(state.cut, 3.0e38));
       gl.drawArrays(gl.POINTS, 0, state.moving ? Math.min(nPoints, LOD_POINTS) : nPoints);
     }
     gl.useProgram(flatProg);
@@ -234,6 +258,38 @@
       gl.drawArrays(gl.POINTS, 0, state.picked.length);
       if (state.picked.length === 2) gl.drawArrays(gl.LINES, 0, 2);
     }
+    showScale(m);
+  }
+
+  // ---------------------------------------------------------------- scale bar and colour legend
+  // A bar of a round length (1, 2 or 5 times a power of ten) about 120 px long at the depth of
+  // the camera's target, where the view is focused.
+  const scale = { metres: 0, pixels: 0 };
+  function showScale(m) {
+    const r = canvas.getBoundingClientRect(), [tx, ty, tz] = cam.target;
+    const e = eye(), f = norm(sub(cam.target, e)), s = norm(cross(f, [0, 0, 1]));
+    const a = project(m, tx, ty, tz, r), b = project(m, tx + s[0], ty + s[1], tz + s[2], r);
+    if (!a || !b) return;
+    const perMetre = Math.hypot(b[0] - a[0], b[1] - a[1]);
+    const target = 120 / perMetre, power = 10 ** Math.floor(Math.log10(target));
+    const metres = [5, 2, 1].map((k) => k * power).find((v) => v <= target) || power;
+    scale.metres = metres; scale.pixels = metres * perMetre;
+    document.getElementById("scale-bar").style.width = scale.pixels.toFixed(1) + "px";
+    document.getElementById("scale-label").textContent = metres >= 1 ? `${metres} m` : `${Math.round(metres * 100)} cm`;
+  }
+  function showLegend() {
+    const stops = Array.from({ length: 11 }, (_, k) => `${turbo(k / 10)} ${k * 10}%`).join(", ");
+    document.getElementById("legend-ramp").style.background = `linear-gradient(to right, ${stops})`;
+    const [lo, hi, what] = state.colour === "height"
+      ? [(zMin + data.origin[2]).toFixed(2) + " m", (zMax + data.origin[2]).toFixed(2) + " m", "height"]
+      : ["0", String(Math.max(0, data.scans - 1)), "scan"];
+    document.getElementById("legend-low").textContent = lo;
+    document.getElementById("legend-high").textContent = hi;
+    document.getElementById("legend-what").textContent = what;
+  }
+  function showCut() {
+    const label = document.getElementById("cut-value");
+    label.textContent = isFinite(state.cut) ? `above ${state.cut.toFixed(2)} m hidden` : "nothing hidden";
   }
 
   // ---------------------------------------------------------------- picking and measuring
@@ -245,7 +301,7 @@
     let dMin = Infinity;
     for (let i = 0; i < nPoints; i++) {  // inlined projection: this loop runs over every point
       const x = points[3 * i], y = points[3 * i + 1], z = points[3 * i + 2];
-      if (z > state.zCut) continue;
+      if (above[i] > state.cut) continue;
       const cw = m[3] * x + m[7] * y + m[11] * z + m[15];
       if (cw <= 0) continue;
       const dx = ((m[0] * x + m[4] * y + m[8] * z + m[12]) / cw + 1) * hw - px;
@@ -314,12 +370,17 @@
   window.addEventListener("resize", redraw);
 
   function control(id, event, fn) { document.getElementById(id).addEventListener(event, (e) => { fn(e.target); redraw(); }); }
-  control("colour", "change", (t) => { state.colour = t.value; });
+  control("colour", "change", (t) => { state.colour = t.value; showLegend(); });
   control("size", "input", (t) => { state.size = Number(t.value); });
   control("show-points", "change", (t) => { state.showPoints = t.checked; });
+  const cutTop = Math.max(data.roof_cut.max, 0.01);
   control("cut", "input", (t) => {  // 100: nothing hidden
-    state.zCut = Number(t.value) >= 100 ? Infinity : zMin + (zMax - zMin) * Number(t.value) / 100;
+    state.cut = Number(t.value) >= 100 ? Infinity : cutTop * Number(t.value) / 100;
+    showCut();
   });
+  control("fit", "click", () => fit());
+  document.getElementById("cut").value = isFinite(state.cut) ? String(Math.round(100 * state.cut / cutTop)) : "100";
+  document.getElementById("colour").value = state.colour;
   control("show-mesh", "change", (t) => { state.showMesh = t.checked; });
   for (const g of ["trajectories", "scans", "closures"]) control("show-" + g, "change", () => {});
   control("measure", "click", (t) => {
@@ -336,11 +397,14 @@
     `, ${data.scans} scans; drag to orbit, right-drag or shift-drag to pan, wheel to zoom`;
   // For scripted checks (the project's browser test) and for users' own scripting.
   window.platoonViewer = {
-    ready: true, nPoints, camera: cam, state,
+    ready: true, nPoints, camera: cam, state, scale, fit,
     project: (xyz) => { const p = project(mvp(), xyz[0] - data.origin[0], xyz[1] - data.origin[1], xyz[2] - data.origin[2]);
                         return p && [p[0], p[1]]; },
     // Draw now; with `sync`, wait until the GPU has finished (for timing it).
     redraw: (sync = false) => { draw(); if (sync) gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4)); },
   };
+  fit();
+  showLegend();
+  showCut();
   draw();
 })();
