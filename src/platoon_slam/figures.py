@@ -23,7 +23,7 @@ MAX_POINTS = 60_000  # drawn per panel: enough to show walls, fast to draw
 def style() -> None:
     plt.rcParams.update({"figure.dpi": 110, "savefig.dpi": 150, "font.size": 9, "axes.grid": True,
                          "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False,
-                         "legend.frameon": False, "svg.fonttype": "none"})
+                         "legend.frameon": False, "svg.fonttype": "none", "svg.hashsalt": "platoon-slam"})
 
 
 def save(fig, path: Path) -> Path:
@@ -32,7 +32,8 @@ def save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     for suffix in (".png", ".svg"):
         with atomic.replacing(path.with_suffix(suffix)) as tmp:
-            fig.savefig(tmp, bbox_inches="tight")
+            # No date in the SVG (and svg.hashsalt in style): the same figure, the same bytes.
+            fig.savefig(tmp, bbox_inches="tight", metadata={"Date": None} if suffix == ".svg" else None)
     plt.close(fig)
     return path.with_suffix(".png")
 
