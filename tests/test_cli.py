@@ -82,13 +82,13 @@ def test_map_and_evaluate_commands(tmp_path):
     report = json.loads((out / "evaluation.json").read_text())
     assert report["lead"]["poses"] == json.loads((out / "summary.json").read_text())["cycles"]
     res = runner.invoke(app, ["evaluate", str(bag), str(tmp_path / "nothing")])
-    assert res.exit_code == 2 and "lead.tum" in res.stderr
+    assert res.exit_code == 2 and "no such map folder" in res.stderr
     res = runner.invoke(app, ["view", str(out), "--points", "5000"])
     assert res.exit_code == 0, res.output
     html = (out / "view.html").read_text()
     assert html.startswith("<!DOCTYPE html>") and '"total_points":%d' % report["map"]["points"] in html
     res = runner.invoke(app, ["view", str(tmp_path / "nothing")])
-    assert res.exit_code == 2 and "no map.ply" in res.stderr
+    assert res.exit_code == 2 and "no such map folder" in res.stderr
 
 
 def test_mapping_config_dump_round_trips(tmp_path):

@@ -136,4 +136,7 @@ def test_exported_mcap_holds_the_cloud_paths_and_floor_plan(exported):
 
 def test_export_of_a_folder_without_a_map_names_the_file(tmp_path):
     result = CliRunner().invoke(app, ["export", str(tmp_path)])
+    assert result.exit_code == 2 and "not a map folder" in result.output
+    (tmp_path / "lead.tum").write_text("")
+    result = CliRunner().invoke(app, ["export", str(tmp_path)])
     assert result.exit_code == 2 and "map.ply: not found" in result.output

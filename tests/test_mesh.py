@@ -37,10 +37,14 @@ def _distance_to_corridor(p):
 def _passes_open3d(mesh: trimesh.Trimesh) -> None:
     """A second implementation's verdict: Open3D's watertightness also needs no triangle to
     cross another (marching cubes' slivers at grid corners once did, unseen by trimesh)."""
-    o3d = pytest.importorskip("open3d")
+    try:
+        import open3d as o3d
+    except ImportError as err:  # its wheel needs the system's libusb-1.0 (.ci/run installs it)
+        pytest.skip(f"open3d cannot be loaded: {err}")
     other = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces))
+    # Open3D's is_watertight() is these three; its self-intersection search is the slow part, run once.
     assert len(np.asarray(other.get_self_intersecting_triangles())) == 0
-    assert other.is_edge_manifold() and other.is_vertex_manifold() and other.is_watertight()
+    assert other.is_edge_manifold(allow_boundary_edges=False) and other.is_vertex_manifold()
 
 
 def test_box_corridor_mesh_is_closed_on_the_walls_and_sections_give_its_size():

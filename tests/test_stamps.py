@@ -45,8 +45,10 @@ def test_every_written_stamp_is_the_recordings(tmp_path):
         assert times == written
     with open(out / "poses.mcap", "rb") as f:
         for schema, channel, message, decoded in _decoded(f):
-            ns = decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec
-            assert ns == message.log_time and ns in recorded
+            headers = [t.header for t in decoded.transforms] if channel.topic == "/tf" else [decoded.header]
+            for header in headers:  # a /tf message's transforms carry the stamps
+                ns = header.stamp.sec * 10**9 + header.stamp.nanosec
+                assert ns == message.log_time and ns in recorded
 
 
 def _decoded(f):

@@ -64,7 +64,7 @@ def test_page_never_ends_its_data_script_early(map_dir):
 
 
 def test_missing_map_names_the_folder(tmp_path):
-    with pytest.raises(PlatoonSlamError, match="no map.ply"):
+    with pytest.raises(PlatoonSlamError, match="not a map folder"):
         page_data(tmp_path)
 
 

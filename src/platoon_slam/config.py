@@ -171,6 +171,10 @@ class MeshWorld(Section):
     waypoints: Optional[list[tuple[float, float]]] = None  # default: computed along free space
     floor_material: Material = "rock"
     grid_resolution: Annotated[float, Field(gt=0.02, le=1.0)] = 0.2
+    # The floor-to-roof room and the half width a robot needs to pass (m); default: the
+    # platform's (`robot_passage`), so a lower robot passes a lower crawlway.
+    passage_height: Optional[Positive] = None
+    passage_half_width: Optional[Positive] = None
 
     @model_validator(mode="after")
     def _check(self) -> "MeshWorld":
@@ -201,6 +205,17 @@ class PlatformConfig(Section):
     turn_rate: Positive = 0.5  # rad/s
     laser_mount: tuple[float, float, float] = (0.12, 0.0, 0.28)  # tilt axis in base_link
     imu_mount: tuple[float, float, float] = (0.0, 0.0, 0.10)
+
+
+LASER_HEAD_M = 0.05  # a URG-04LX class head reaches this far above (and round) its tilt axis
+PASSAGE_MARGIN_M = 0.08  # room left above and beside a robot for bumps, pitch and steering
+
+
+def robot_passage(platform: "PlatformConfig", panel: "PanelConfig") -> tuple[float, float]:
+    """(floor-to-roof height, half width) a robot needs to pass: the highest of its body, its
+    laser on the tilt mount and the lead's panel, and half its width, each with a margin."""
+    top = max(platform.body_height, platform.laser_mount[2] + LASER_HEAD_M, panel.centre_height + panel.height / 2)
+    return top + PASSAGE_MARGIN_M, platform.width / 2 + PASSAGE_MARGIN_M
 
 
 class LaserConfig(Section):
@@ -335,6 +350,17 @@ class SimulationConfig(Section):
         defaults = {name: entry.model_dump() for name, entry in _default_slip().items()}
         return {name: {**defaults.get(name, {}), **entry} if isinstance(entry, dict) else entry
                 for name, entry in {**defaults, **slip}.items()}
+
+    @model_validator(mode="after")
+    def _passage_from_platform(self) -> "SimulationConfig":
+        """A mesh world's free space is sought for these robots (the spec written records it)."""
+        w = self.world
+        if isinstance(w, MeshWorld) and (w.passage_height is None or w.passage_half_width is None):
+            height, half_width = robot_passage(self.platform, self.panel)
+            filled = w.model_copy(update={"passage_height": w.passage_height or height,
+                                          "passage_half_width": w.passage_half_width or half_width})
+            object.__setattr__(self, "world", filled)  # sections are frozen once validated
+        return self
 
     @property
     def world_seed(self) -> int:

@@ -55,16 +55,18 @@ def _print_summary(summary: dict) -> None:
 @app.command()
 @errors
 def evaluate(
-    recording: Path = typer.Argument(..., help="The recording or log that was mapped (with ground truth or reference poses)."),
+    recording: Path = typer.Argument(..., help="What was mapped: a simulated recording (its ground truth), a log (its reference poses) or a scans folder."),
     output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
+    reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference poses (TUM, stamped as the map's trajectory) to compare with instead."),
     as_json: bool = JSON,
 ):
-    """Compare a map's trajectories and points with the recording's ground truth (or a log's
-    reference poses)."""
+    """Compare a map folder with the truth: a simulated recording's ground truth (trajectories,
+    the map against the true surface), or reference poses (a CARMEN log's corrected poses, or
+    --reference) for the folder's scanning trajectory."""
     from ..evaluation.report import evaluate as run_evaluation
 
     with status("evaluating"):
-        report = run_evaluation(recording, output)
+        report = run_evaluation(recording, output, reference)
     path = output / "evaluation.json"
     emit(report, as_json, lambda: _print_evaluation(report, path))
 
@@ -99,12 +101,17 @@ def _print_evaluation(report: dict, path: Path) -> None:
 
 @app.command()
 @errors
-def mesh(output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."), as_json: bool = JSON):
+def mesh(
+    output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
+    voxel: float = typer.Option(0.08, "--voxel", min=0.02, help="Mesh voxel (m): coarser for wide outdoor scans."),
+    wall_height: float = typer.Option(2.0, "--wall-height", min=0.1, help="A 2D map's walls are raised this high (m)."),
+    as_json: bool = JSON,
+):
     """The tube's surface mesh (PLY, OBJ, STL) and its cross-section profile (CSV, PNG, SVG) from a map."""
     from ..io.outputs import write_mesh_outputs
 
     with status("meshing the map"):
-        paths = write_mesh_outputs(output)
+        paths = write_mesh_outputs(output, wall_height, voxel)
     _print_written(output, paths, as_json)
 
 

@@ -1,10 +1,12 @@
-"""`platoon-slam evaluate`: a mapping output folder against the recording's ground truth."""
+"""`platoon-slam evaluate`: a map folder against the recording's ground truth, or against
+reference poses (a log's own, or a TUM file)."""
 
 from __future__ import annotations
 
 import json
 import logging
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -17,8 +19,9 @@ from ..mapping.point_map import PointMap
 from ..sensors import tilt_scan
 from ..errors import PlatoonSlamError
 from ..geometry import rotations, se3
-from ..io import pointcloud, tum
-from ..io.outputs import mapping_config
+from ..io import tum
+from ..io.map_folder import PLATOON, SINGLE_ROBOT
+from ..io.map_folder import read as read_map_folder
 from . import metrics
 
 log = logging.getLogger(__name__)
@@ -57,25 +60,66 @@ def world_of(rec: Recording):
     return None
 
 
-def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", follower: str = "follower") -> dict:
-    out_dir = Path(out_dir)
+def evaluate(source: Path | str, out_dir: Path | str, reference: Optional[Path | str] = None) -> dict:
+    """A map folder against the truth (written to its evaluation.json): a platoon's against its
+    recording's ground truth (``source``); any folder's scanning trajectory against reference
+    poses, ``reference`` (a TUM file) or a log's own (a CARMEN log's corrected poses)."""
+    folder = read_map_folder(out_dir)
+    if folder.mode == PLATOON and reference is None:
+        report = _against_ground_truth(Path(source), folder)
+    else:
+        report = _against_reference(Path(source), folder, reference)
+    manifest.add(folder.path, {"evaluation": atomic.write_text(folder.path / "evaluation.json",
+                                                                json.dumps(report, indent=2) + "\n")}, "evaluate")
+    return report
+
+
+def _against_reference(source: Path, folder, reference: Optional[Path | str]) -> dict:
+    """The folder's scanning trajectory against reference poses, associated by stamp."""
+    name = folder.scanner
+    stamps, est = folder.trajectories[name]
+    ref_stamps, ref_poses, what = _reference_poses(source, folder, reference)
+    gt = associate(stamps * 1e-9, ref_stamps * 1e-9, ref_poses)
+    return {"recording": str(source), "output": str(folder.path), "truth": what, "robots": [name],
+            name: trajectory_metrics(est, gt)}
+
+
+def _reference_poses(source: Path, folder, reference: Optional[Path | str]) -> tuple[np.ndarray, np.ndarray, str]:
+    """(stamps in ns, poses, what they are) to evaluate ``folder`` against."""
+    if reference is not None:
+        stamps, poses = tum.read(reference, nanoseconds=True)
+        return stamps, poses, f"the reference poses of {Path(reference).name}"
+    if folder.mode == SINGLE_ROBOT and source.is_file():
+        from ..datasets.formats import Kind, identify
+        from ..geometry import se2
+        from ..single_robot import read_log
+
+        if identify(source) in (Kind.carmen, Kind.urg04lx):
+            scan_log = read_log(source)
+            if scan_log.reference is not None:
+                poses = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
+                return scan_log.stamps, poses, f"the poses {source.name} gives with its scans (a reference solution)"
+    raise PlatoonSlamError(f"{source}: nothing to compare {folder.path} with: a {folder.mode} map is evaluated against "
+                           "reference poses: a log that holds them (CARMEN's corrected logs do), or --reference REF.tum "
+                           "(TUM, stamped as the map's trajectory)")
+
+
+def _against_ground_truth(recording: Path, folder) -> dict:
+    out_dir, cfg = folder.path, folder.config
+    lead, follower = cfg.lead, cfg.follower
     report: dict = {"recording": str(recording), "output": str(out_dir), "truth": "ground truth", "robots": [lead, follower]}
     pairs = {}  # robot -> (estimate, ground truth at its stamps)
     with Recording(recording) as rec:
         for robot in (lead, follower):
-            path = out_dir / f"{robot}.tum"
-            if not path.is_file():
-                raise PlatoonSlamError(f"{path}: trajectory not found (run `platoon-slam map` first)")
-            stamps, est = tum.read(path)
-            pairs[robot] = (est, associate(stamps, *ground_truth_poses(rec, robot)))
+            stamps, est = folder.trajectories[robot]
+            pairs[robot] = (est, associate(stamps * 1e-9, *ground_truth_poses(rec, robot)))
             report[robot] = trajectory_metrics(*pairs[robot])
         report[lead].update(_end_consistency(out_dir, *pairs[lead]))
         world = world_of(rec)
-        cloud_path = out_dir / "map.ply"
-        if world is not None and cloud_path.is_file():
+        if world is not None:
             report["world"] = {"name": world.name, "centreline_m": world.length}
             est, gt = pairs[lead]
-            cloud = pointcloud.read_ply(cloud_path)
+            cloud = folder.cloud
             report.update(map_accuracy(cloud, est, gt, world))
             if (out_dir / "mesh.ply").is_file():
                 report["mesh"] = mesh_accuracy(out_dir / "mesh.ply", cloud, est, gt, world)
@@ -86,13 +130,9 @@ def evaluate(recording: Path | str, out_dir: Path | str, lead: str = "lead", fol
                                        "error_m": [a - b for a, b in zip(sides, true_sides)]}
             if not world.closed:  # the paper's tube length: measured on the map, end to end
                 mapped = metrics.length_along_path(cloud, est[:, :3, 3])
-                reference = reference_length(rec, mapping_config(out_dir), lead, follower)
+                reference = reference_length(rec, cfg, lead, follower)
                 report["tube_length"] = {"mapped_m": mapped, "true_m": world.length, "error_m": mapped - world.length,
                                          "reference_m": reference, "error_vs_reference_m": mapped - reference}
-        elif world is not None:
-            report["world"] = {"name": world.name, "centreline_m": world.length}
-    manifest.add(out_dir, {"evaluation": atomic.write_text(out_dir / "evaluation.json", json.dumps(report, indent=2) + "\n")},
-                 "evaluate")
     return report
 
 

@@ -117,25 +117,29 @@ def read_transforms(path: Path) -> list:
 
 
 def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, Path]:
-    """Every format above, from a `platoon-slam map` output folder."""
-    from ..mapping.occupancy import floor_plan, voxel_occupancy
-    from .outputs import laser_positions, read_map_folder
+    """Every format above, from any map folder (io/map_folder.py); a 2D map's floor plan is its
+    beams traced in the plane."""
+    from ..mapping.occupancy import floor_plan, plane_plan, voxel_occupancy
+    from .map_folder import read
 
-    map_dir = Path(map_dir)
-    cfg, cloud, trajectories = read_map_folder(map_dir)
+    folder = read(map_dir)
+    map_dir, cloud = folder.path, folder.cloud
     try:
         paths = {"las": write_las(map_dir / "map.las", cloud), "laz": write_las(map_dir / "map.laz", cloud),
                  "ply_ascii": write_ply_ascii(map_dir / "map_ascii.ply", cloud)}
-        for robot, (stamps, poses) in trajectories.items():
+        for robot, (stamps, poses) in folder.trajectories.items():
             paths[f"{robot}_kitti"], paths[f"{robot}_kitti_times"] = write_kitti(map_dir / f"{robot}.kitti", stamps, poses)
     except OSError as err:
         raise PlatoonSlamError(f"{map_dir}: cannot write the exported files ({err.strerror})") from None
-    grid = voxel_occupancy(cloud, laser_positions(cfg, trajectories[cfg.lead][1]), voxel)
-    plan, origin = floor_plan(grid, np.vstack([p[:, :3, 3] for _, p in trajectories.values()]))
-    paths["floor_pgm"], paths["floor_yaml"] = occupancy_io.write_map_server(map_dir / "floor", plan, origin, grid.voxel)
+    grid = voxel_occupancy(cloud, folder.sensors, voxel)
+    if folder.flat:
+        plan, origin, cell = plane_plan(cloud, folder.sensors, voxel)
+    else:
+        (plan, origin), cell = floor_plan(grid, folder.floor, folder.band), grid.voxel
+    paths["floor_pgm"], paths["floor_yaml"] = occupancy_io.write_map_server(map_dir / "floor", plan, origin, cell)
     paths["octomap"] = occupancy_io.write_octomap(map_dir / "map.bt", grid.centres(grid.occupied),
                                                   grid.centres(grid.free), grid.voxel)
-    paths["map_mcap"] = write_map_mcap(map_dir / "map.mcap", cloud, trajectories, plan, origin, grid.voxel,
+    paths["map_mcap"] = write_map_mcap(map_dir / "map.mcap", cloud, folder.trajectories, plan, origin, cell,
                                        read_transforms(map_dir / "poses.mcap"))
     log.info("exported %s: %d free and %d occupied voxels of %.2f m", map_dir, grid.free.sum(), grid.occupied.sum(), grid.voxel)
     manifest.add(map_dir, paths, "export")

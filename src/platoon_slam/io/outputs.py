@@ -9,7 +9,6 @@ import numpy as np
 
 from .. import __version__, topics
 from .. import config as cfgmod
-from ..errors import PlatoonSlamError
 from ..geometry import rotations, se3
 from . import atomic, manifest, pointcloud, tum
 from .bag_writer import BagRecorder, T, header_ns, pose_msg, tf_message, transform_msg
@@ -72,12 +71,6 @@ def map_transforms(result):
                 yield ns, transform_msg(header_ns(ns, "map"), frames[0], pose @ se3.inverse(cycle.odometry[robot]))
             else:
                 yield ns, transform_msg(header_ns(ns, "map"), f"{robot}/base_link", pose)
-
-
-def mapping_config(out_dir: Path | str) -> "cfgmod.MappingConfig":
-    """The configuration a map in ``out_dir`` was made with (its config.yaml), else the default."""
-    path = Path(out_dir) / "config.yaml"
-    return cfgmod.validate_mapping(cfgmod.read_yaml(path), str(path)) if path.is_file() else cfgmod.MappingConfig()
 
 
 def _count_skipped(cycles) -> dict[str, int]:
@@ -144,51 +137,33 @@ def summary(result) -> dict:
     }
 
 
-def read_map_folder(map_dir: Path | str):
-    """(configuration, map cloud, {robot: (stamps in nanoseconds, poses)}) of a `platoon-slam map` output
-    folder, for what is made from it afterwards (mesh, export); a missing file is named."""
-    map_dir = Path(map_dir)
-    for name in ("map.ply", "config.yaml"):
-        if not (map_dir / name).is_file():
-            raise PlatoonSlamError(f"{map_dir / name}: not found (expected a `platoon-slam map` output folder)")
-    cfg = mapping_config(map_dir)
-    trajectories = {}
-    for robot in (cfg.lead, cfg.follower):
-        path = map_dir / f"{robot}.tum"
-        if not path.is_file():
-            raise PlatoonSlamError(f"{path}: not found (expected a `platoon-slam map` output folder)")
-        trajectories[robot] = tum.read(path, nanoseconds=True)
-    return cfg, pointcloud.read_ply(map_dir / "map.ply"), trajectories
-
-
-def laser_positions(cfg: "cfgmod.MappingConfig", lead: np.ndarray) -> np.ndarray:
-    """Where the lead's laser was at each of its poses (N, 4, 4): the scans' origins."""
-    from ..mounts import T_base_tilt
-
-    return (lead @ T_base_tilt(cfg.platform))[:, :3, 3]
-
-
-def write_mesh_outputs(map_dir: Path | str) -> dict[str, Path]:
-    """The tube's mesh (PLY, OBJ, STL) and its cross-section profile (CSV, PNG) beside the map
-    in a `platoon-slam map` output folder."""
+def write_mesh_outputs(map_dir: Path | str, wall_height: float = 2.0, voxel: float = 0.08) -> dict[str, Path]:
+    """The mapped space's mesh (PLY, OBJ, STL) and its cross-section profile along the path
+    (CSV, PNG, SVG) beside the map, in any map folder (io/map_folder.py). A 2D map has no
+    heights: its free space is raised to walls ``wall_height`` high, and its profile gives
+    widths alone."""
     import trimesh
 
-    from ..mapping.mesh import cross_sections, tube_mesh
+    from ..mapping.mesh import cross_sections, extruded_mesh, tube_mesh
+    from .map_folder import read
 
-    map_dir = Path(map_dir)
-    cfg, cloud, trajectories = read_map_folder(map_dir)
-    lead, follower = trajectories[cfg.lead][1], trajectories[cfg.follower][1]
-    sensors = laser_positions(cfg, lead)
-    p = cfg.platform  # the bodies up to the laser: space the robots filled, no beam crossed
-    body = (max(p.length, p.width) / 2, p.laser_mount[2])
-    vertices, faces = tube_mesh(cloud, sensors, np.vstack([lead[:, :3, 3], follower[:, :3, 3]]), body)
+    folder = read(map_dir)
+    map_dir = folder.path
+    if folder.flat:
+        vertices, faces = extruded_mesh(folder.cloud, folder.sensors, wall_height, voxel)
+    else:
+        robots = folder.floor if folder.body is not None else np.zeros((0, 3))  # a bare scanner has no body
+        vertices, faces = tube_mesh(folder.cloud, folder.sensors, robots, folder.body or (0.0, 0.0), voxel)
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     paths = {}
     for ext in ("ply", "obj", "stl"):
         paths[f"mesh_{ext}"] = map_dir / f"mesh.{ext}"
         with atomic.replacing(paths[f"mesh_{ext}"]) as tmp:
             mesh.export(tmp)
-    profile = cross_sections(vertices, faces, lead[:, :3, 3] + [0.0, 0.0, 0.5])  # inside, above the floor
+    path = folder.trajectories[folder.scanner][1][:, :3, 3]
+    profile = cross_sections(vertices, faces, path + [0.0, 0.0, 0.5])  # inside, above the floor
+    if folder.flat:
+        profile[:, 2] = np.nan  # the walls' height is the one given, not measured
     paths["sections_csv"] = map_dir / "cross_sections.csv"
     with atomic.replacing(paths["sections_csv"]) as tmp:
         np.savetxt(tmp, profile, delimiter=",", fmt="%.3f", header="distance_m,width_m,height_m", comments="")

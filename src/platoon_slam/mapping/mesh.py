@@ -10,7 +10,8 @@ without moving the boundary off the points (a dilation alone would push it throu
 wherever the beams graze it); marching cubes on the (lightly smoothed) indicator gives the
 surface. Space no beam crossed stays solid, so a hole in the map cannot flood the
 inside: the mesh is closed (watertight), with caps where the map ends; `supported` tells
-which vertices lie on mapped surface.
+which vertices lie on mapped surface. A 2D map (a single robot's log) has no heights: its free
+space is carved in the plane and raised to walls of a given height (`extruded_mesh`).
 """
 
 from __future__ import annotations
@@ -31,9 +32,9 @@ MAX_VOXELS = 60_000_000  # ~60 MB per boolean grid; a coarser voxel beyond it
 SNAP = 0.01  # of the indicator's 0..1 range: grid values this near the surface's level are moved off it
 
 
-def _ball(radius_voxels: float) -> np.ndarray:
+def _ball(radius_voxels: float, dims: int = 3) -> np.ndarray:
     r = int(np.ceil(radius_voxels))
-    g = np.mgrid[-r:r + 1, -r:r + 1, -r:r + 1]
+    g = np.mgrid[(slice(-r, r + 1),) * dims]
     return (g**2).sum(axis=0) <= radius_voxels**2
 
 
@@ -46,6 +47,7 @@ def tube_mesh(cloud: np.ndarray, sensors: np.ndarray, robots: np.ndarray = np.ze
     width, height) is inside too, though no beam crossed it."""
     if len(cloud) < 100 or len(sensors) < 1:
         raise PlatoonSlamError(f"a mesh needs a map ({len(cloud)} points) and scan positions ({len(sensors)})")
+    close = max(close, 2 * voxel)  # a closing under two voxels fills no wedge
     lo, shape, coarse = grid_for(np.vstack([cloud, sensors]), 3 * voxel + close, voxel, MAX_VOXELS)
     if coarse > voxel:
         log.warning("mesh voxel coarsened to %.2f m to fit a %s grid", coarse, "x".join(map(str, shape)))
@@ -57,7 +59,31 @@ def tube_mesh(cloud: np.ndarray, sensors: np.ndarray, robots: np.ndarray = np.ze
         a = np.maximum(((base - [half, half, -voxel] - lo) / voxel).astype(int), 0)
         b = ((base + [half, half, height] - lo) / voxel).astype(int) + 1
         carved[a[0]:b[0], a[1]:b[1], a[2]:b[2]] = True
-    inside = ndimage.binary_closing(carved, structure=_ball(close / voxel))
+    return _surface(ndimage.binary_closing(carved, structure=_ball(close / voxel)), lo, voxel)
+
+
+def extruded_mesh(cloud: np.ndarray, sensors: np.ndarray, height: float, voxel: float = 0.08,
+                  close: float = 0.16) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, triangles) of a 2D map's free space (its ``cloud`` on the plane, scanned from
+    ``sensors``) raised to walls ``height`` high: the floor plan as a closed 2.5D model. The
+    free space is carved and closed as the tube's is, in the plane."""
+    if len(cloud) < 100 or len(sensors) < 1:
+        raise PlatoonSlamError(f"a mesh needs a map ({len(cloud)} points) and scan positions ({len(sensors)})")
+    close = max(close, 2 * voxel)
+    flat = np.vstack([cloud[:, :2], sensors[:, :2]])
+    lo, shape, coarse = grid_for(flat, 3 * voxel + close, voxel, MAX_VOXELS // max(int(height / voxel) + 1, 1))
+    if coarse > voxel:
+        log.warning("mesh voxel coarsened to %.2f m to fit a %s grid", coarse, "x".join(map(str, shape)))
+    carved = np.zeros(shape, bool)
+    carve_beams(carved, cloud[:, :2], sensors[:, :2], lo, coarse)
+    free = ndimage.binary_closing(carved, structure=_ball(close / coarse, dims=2))
+    layers = max(int(round(height / coarse)), 1)
+    return _surface(np.repeat(free[:, :, None], layers, axis=2), np.array([*lo, 0.0]), coarse)
+
+
+def _surface(inside: np.ndarray, lo: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+    """The closed surface round the ``inside`` voxels of a grid whose voxel (0, 0, 0) starts at
+    ``lo``: the largest piece, normals pointing out of the inside."""
     # Zeros all round, so the surface closes even where the inside reaches the grid's edge.
     field = np.pad(ndimage.gaussian_filter(inside.astype(np.float32), sigma=0.8), 1)
     # A grid value at (or next to) the level puts a vertex on a grid corner, where the

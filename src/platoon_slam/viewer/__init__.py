@@ -1,6 +1,8 @@
 """A self-contained HTML page to look around a map: the point cloud (and mesh, where there is
-one), both robots' trajectories, the scan positions and the loop closures, with orbit, pan,
-zoom, colour by height or by scan, and a tool that measures between two picked points.
+one), every robot's trajectory, the scan positions and the loop closures, with orbit, pan,
+zoom, colour by height or by scan (a 2D map's default), a colour legend, a scale bar, a roof
+cut, and a tool that measures between two picked points. Any map folder: the platoon's, a
+single robot's 2D map, the stop-and-go mode's.
 
 The page needs no network and no libraries: its WebGL2 code (viewer.js, ours) and its data
 (base64 float32 arrays) are inside it. Maps larger than the point budget are decimated
@@ -21,11 +23,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import PlatoonSlamError
-from ..io import atomic, manifest, pointcloud, tum
-from ..io.outputs import mapping_config
+from ..io import atomic, manifest
+from ..io.map_folder import read as read_map_folder
 
 log = logging.getLogger(__name__)
 POINT_BUDGET = 1_500_000  # WebGL draws this many points smoothly on a laptop's integrated GPU
+COLOURS = {"lead": [0.90, 0.24, 0.16, 1.0], "follower": [0.16, 0.47, 0.90, 1.0], "robot": [0.15, 0.75, 0.35, 1.0]}
 ROOF_CUT_M = 1.2  # above the robots' base: the robots (0.18 m) and the laser (0.28 m) well below it
 
 
@@ -33,22 +36,14 @@ def _b64(array: np.ndarray, dtype: str) -> str:
     return base64.b64encode(np.ascontiguousarray(array, dtype=dtype).tobytes()).decode("ascii")
 
 
-def _read_trajectory(path: Path) -> Optional[np.ndarray]:
-    return tum.read(path)[1][:, :3, 3] if path.exists() else None
-
-
 def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tuple[np.ndarray, np.ndarray]] = None,
               seed: int = 0) -> dict:
-    """What the page shows, from a `platoon-slam map` output folder (map.ply, lead.tum,
-    follower.tum, summary.json) and an optional mesh (vertices, triangles)."""
-    map_dir = Path(map_dir)
-    if not (map_dir / "map.ply").exists():
-        raise PlatoonSlamError(f"{map_dir}: no map.ply here (expected a `platoon-slam map` output folder)")
-    cloud = pointcloud.read_ply(map_dir / "map.ply")
-    summary = json.loads((map_dir / "summary.json").read_text()) if (map_dir / "summary.json").exists() else {}
-    cfg = mapping_config(map_dir)
-    paths = {role: _read_trajectory(map_dir / f"{name}.tum") for role, name in (("lead", cfg.lead), ("follower", cfg.follower))}
-    lead = paths["lead"]
+    """What the page shows, from any map folder (io/map_folder.py: the map, every trajectory,
+    the loop closures) and an optional mesh (vertices, triangles)."""
+    folder = read_map_folder(map_dir)
+    cloud = folder.cloud
+    paths = {name: poses[:, :3, 3] for name, (_, poses) in folder.trajectories.items()}
+    lead = paths[folder.scanner]  # the poses the scans were taken at
     total = len(cloud)
     # In random order (seeded), so that any first n points are a uniform sample: the page
     # draws only the first LOD_POINTS while the view moves, all of them when it rests.
@@ -56,38 +51,36 @@ def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tu
     cloud = cloud[order]
     if total > point_budget:
         log.info("map decimated to %d of %d points for the viewer", point_budget, total)
-    everything = [cloud] + [p for p in paths.values() if p is not None]
+    everything = [cloud, *paths.values()]
     if mesh is not None:
         everything.append(mesh[0])
     stacked = np.vstack([a for a in everything if len(a)]) if any(len(a) for a in everything) else np.zeros((1, 3))
     origin = np.round(stacked.mean(axis=0), 1)
     lo, hi = stacked.min(axis=0) - origin, stacked.max(axis=0) - origin
-    # Each point's scan: the lead scan position nearest to it (map points are merged across
-    # scans in voxels, so this is where it was most likely seen from, not a stored label).
-    scan = (cKDTree(lead).query(cloud, workers=-1)[1] if lead is not None and len(lead) and len(cloud)
-            else np.zeros(len(cloud), int))
+    # Each point's scan: the scan position nearest to it (map points are merged across scans in
+    # voxels, so this is where it was most likely seen from, not a stored label).
+    scan = cKDTree(lead).query(cloud, workers=-1)[1] if len(lead) and len(cloud) else np.zeros(len(cloud), int)
     above = _above_path(cloud, lead)
     data = {
         "origin": origin.tolist(), "extent": [*lo.tolist(), *hi.tolist()],
         "points": _b64(cloud - origin, "<f4"), "scan": _b64(np.minimum(scan, 65535), "<u2"),
-        "above": _b64(above, "<f4"), "roof_cut": _roof_cut(above), "flat": bool(len(cloud) and np.ptp(cloud[:, 2]) < 1e-6),
-        "scans": int(len(lead)) if lead is not None else 0,
+        "above": _b64(above, "<f4"), "roof_cut": _roof_cut(above), "flat": folder.flat,
+        "scans": int(len(lead)), "mode": folder.mode,
         "total_points": int(total), "decimated": bool(total > point_budget),
         "lines": [], "markers": [], "mesh": None,
     }
-    colours = {"lead": [0.90, 0.24, 0.16, 1.0], "follower": [0.16, 0.47, 0.90, 1.0]}
-    for role, path in paths.items():
-        if path is not None and len(path) > 1:
-            data["lines"].append({"group": "trajectories", "name": role, "rgba": colours[role], "xyz": _b64(path - origin, "<f4")})
-    if lead is not None and len(lead):
+    for name, path in paths.items():
+        if len(path) > 1:
+            data["lines"].append({"group": "trajectories", "name": name, "rgba": COLOURS.get(name, COLOURS["robot"]),
+                                  "xyz": _b64(path - origin, "<f4")})
+    if len(lead):
         data["markers"] += [
             {"group": "scans", "name": "scan positions", "rgba": [1.0, 0.85, 0.3, 1.0], "size": 4.0, "xyz": _b64(lead - origin, "<f4")},
             {"group": "scans", "name": "start", "rgba": [0.2, 0.8, 0.2, 1.0], "size": 11.0, "xyz": _b64(lead[:1] - origin, "<f4")},
             {"group": "scans", "name": "end", "rgba": [1.0, 0.27, 1.0, 1.0], "size": 11.0, "xyz": _b64(lead[-1:] - origin, "<f4")},
         ]
         for accepted, rgba in ((True, [0.2, 0.93, 0.5, 1.0]), (False, [0.55, 0.55, 0.55, 1.0])):
-            pairs = [(lc["earlier"], lc["later"]) for lc in summary.get("loop_closures", [])
-                     if lc["accepted"] == accepted and max(lc["earlier"], lc["later"]) < len(lead)]
+            pairs = [(a, b) for a, b, ok in folder.closures if ok == accepted and max(a, b) < len(lead)]
             if pairs:
                 xyz = lead[np.array(pairs).ravel()] - origin
                 data["lines"].append({"group": "closures", "name": "accepted" if accepted else "rejected",

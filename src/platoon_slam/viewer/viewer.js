@@ -390,6 +390,13 @@
     canvas.style.cursor = state.measuring ? "crosshair" : "grab";
     showMeasurement();
   });
+  const keys = document.getElementById("trajectory-keys");
+  for (const l of lines.filter((l) => l.group === "trajectories")) {
+    const key = document.createElement("span");
+    key.className = "key";
+    key.style.background = `rgb(${l.rgba.slice(0, 3).map((c) => Math.round(255 * c)).join(", ")})`;
+    keys.append(key, `${l.name} `);
+  }
   document.getElementById("show-mesh").disabled = !mesh;
   document.getElementById("show-mesh").checked = !!mesh;
 

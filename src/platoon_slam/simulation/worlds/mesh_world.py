@@ -1,10 +1,14 @@
 """A user's mesh (PLY, OBJ, STL) as a world, with a path given or computed along free space.
 
-Free space is found on a grid: a ray cast up from below the mesh meets the floor first and the
-roof next; a cell is free where that gap lets a robot pass and the floor is not too steep.
-Cells closer to a wall than half the robot's width are dropped. The path runs between the two
-ends of the longest geodesic (a double Dijkstra sweep) through the connected free space that
-holds the start, with edge costs that keep it away from the walls.
+Free space is found on a grid: rays cast up from below the mesh meet it at a column's
+surfaces; the lowest gap between them with the room the robots need (their passage: height and
+half width, from the platform) is a floor. Above the last surface is the sky only in a mesh
+without a roof: over a cave's outer roof it is outside (whichever way the normals face). A floor
+is grown from such a seed cell by cell where the step is not too steep and no wall stands
+between; cells closer to a wall than the half width are dropped. Without a start, floors are
+grown from the tallest seeds over the whole mesh first, and the widest wins. The path runs between the two ends of the longest
+geodesic (a double Dijkstra sweep) through that free space, with edge costs that keep it away
+from the walls.
 """
 
 from __future__ import annotations
@@ -23,14 +27,14 @@ from scipy.ndimage import (
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ...config import MeshWorld
+from ...config import MeshWorld, PanelConfig, PlatformConfig, robot_passage
 from ...errors import WorldError
 from ..raycast import RayCaster
 from .base import World, resample_polyline
 
-MIN_GAP = 0.6  # floor-to-roof room a robot needs (m)
 MAX_STEP_SLOPE = np.tan(np.radians(25.0))
-ROBOT_HALF_WIDTH = 0.35
+SEED_COLUMNS = 4000  # columns sampled over the mesh for the floors' seeds
+MAX_FLOORS = 24  # floors grown from seeds before the widest is taken
 
 
 def load_mesh(path: Path, scale: float = 1.0) -> trimesh.Trimesh:
@@ -77,7 +81,9 @@ def _check_complete(path: Path, mesh) -> None:
 def generate(cfg: MeshWorld, seed: int) -> World:
     mesh = load_mesh(cfg.path, cfg.scale)
     caster = RayCaster(mesh)
-    grid = _free_space_grid(mesh, caster, cfg.grid_resolution, None if cfg.start is None else cfg.start[:2])
+    passage = robot_passage(PlatformConfig(), PanelConfig())  # the default robots', unless the config says
+    passage = (cfg.passage_height or passage[0], cfg.passage_half_width or passage[1])
+    grid = _free_space_grid(mesh, caster, cfg.grid_resolution, passage, None if cfg.start is None else cfg.start[:2])
     if cfg.waypoints:
         start = np.array(cfg.start[:2]) if cfg.start else np.asarray(cfg.waypoints[0], float)
         xy = np.vstack([start, np.asarray(cfg.waypoints, float)])
@@ -97,6 +103,10 @@ def generate(cfg: MeshWorld, seed: int) -> World:
 class _FreeGrid:
     def __init__(self, origin, res, floor, free):
         self.origin, self.res, self.floor, self.free = origin, res, floor, free
+
+    @classmethod
+    def of(cls, xs, ys, res, floor, free) -> "_FreeGrid":
+        return cls(np.array([xs[0], ys[0]]), res, np.where(np.isfinite(floor), floor, 0.0), free)
 
     def cell(self, x, y):
         return (int(round((x - self.origin[0]) / self.res)), int(round((y - self.origin[1]) / self.res)))
@@ -161,53 +171,107 @@ class _FreeGrid:
         return graph + graph.T, index, clearance
 
 
-def _column_floor(caster: RayCaster, x: float, y: float, z_below: float) -> float | None:
-    """Lowest floor in a column under at least MIN_GAP of room, from hits cast up from below."""
-    z = z_below
-    hits = []
-    for _ in range(32):
-        d = caster.distances(np.array([[x, y, z]]), np.array([[0.0, 0.0, 1.0]]))[0]
-        if not np.isfinite(d):
-            break
-        z += d + 1e-4
-        hits.append(z)
-    hits.append(np.inf)
-    for lower, upper in zip(hits[:-1], hits[1:]):
-        if upper - lower >= MIN_GAP:
-            return lower
-    return None
-
-
-def _seed_cell(mesh, caster, xs, ys, start_xy):
-    """The start's column, or the column nearest the mesh centre that has room above a floor."""
-    lo = mesh.bounds[0][2] - 1.0
-    if start_xy is not None:
-        z = _column_floor(caster, *start_xy, lo)
-        if z is None:
-            raise WorldError(f"world.start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) has no floor with room above it")
-        return np.argmin(np.abs(xs - start_xy[0])), np.argmin(np.abs(ys - start_xy[1])), z
-    centre = mesh.bounds.mean(axis=0)
-    order = sorted(((i, j) for i in range(0, len(xs), 2) for j in range(0, len(ys), 2)),
-                   key=lambda ij: (xs[ij[0]] - centre[0]) ** 2 + (ys[ij[1]] - centre[1]) ** 2)
-    for i, j in order[:4000]:
-        z = _column_floor(caster, xs[i], ys[j], lo)
-        if z is not None:
-            return i, j, z
-    raise WorldError("no free space found in the mesh: give world.start (x, y, yaw) inside it")
-
-
 def _unit(n: int, direction) -> np.ndarray:
     return np.tile(np.asarray(direction, float), (n, 1))
 
 
-def _free_space_grid(mesh, caster: RayCaster, res: float, start_xy=None) -> _FreeGrid:
-    """Grow the drivable floor from a seed cell, one ring of neighbours per wave."""
+def _column_hits(caster: RayCaster, xy: np.ndarray, z_below: float, max_hits: int = 32) -> list[list[float]]:
+    """Heights, going up, where vertical rays from ``z_below`` at each of ``xy`` meet the mesh."""
+    hits: list[list[float]] = [[] for _ in range(len(xy))]
+    active = np.arange(len(xy))
+    z = np.full(len(xy), float(z_below))
+    for _ in range(max_hits):
+        d = caster.distances(np.column_stack([xy[active], z[active]]), _unit(len(active), [0.0, 0.0, 1.0]))
+        met = np.isfinite(d)
+        active, d = active[met], d[met]
+        if not len(active):
+            break
+        z[active] += d + 1e-4
+        for k in active:
+            hits[k].append(z[k])
+    return hits
+
+
+def _floor_with_room(hits: list[float], height: float, open_above: bool = True) -> tuple[float, float] | None:
+    """(floor, room above it) of the lowest gap between a column's hits at least ``height``
+    high, or None. The gap above the last hit counts only where ``open_above``: over a floor
+    without a roof it is the sky, over a roofed cave's outer roof it is outside."""
+    bounds = list(hits) + ([np.inf] if open_above else [])
+    for lower, upper in zip(bounds[:-1], bounds[1:]):
+        if upper - lower >= height:
+            return lower, upper - lower
+    return None
+
+
+def _seeds(mesh, caster, xs, ys, height: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Grid cells ((K, 2) indices) over the whole mesh with room for the robots above a floor,
+    the tallest first (a passage's middle before its edges, a boulder's top or a crawlway), their
+    floors (K,), and the area each stands for."""
+    stride = max(1, int(np.ceil(np.sqrt(len(xs) * len(ys) / SEED_COLUMNS))))
+    ii, jj = np.meshgrid(np.arange(0, len(xs), stride), np.arange(0, len(ys), stride), indexing="ij")
+    cells = np.column_stack([ii.ravel(), jj.ravel()])
+    hits = _column_hits(caster, np.column_stack([xs[cells[:, 0]], ys[cells[:, 1]]]), mesh.bounds[0][2] - 1.0)
+    roofed = sum(len(h) > 1 for h in hits) > sum(len(h) == 1 for h in hits)  # most columns meet a roof
+    found = [_floor_with_room(h, height, open_above=not roofed) for h in hits]
+    keep = [k for k, f in enumerate(found) if f is not None]
+    keep.sort(key=lambda k: -min(found[k][1], 1e3))  # stable: ties stay in grid order
+    floors = np.array([found[k][0] for k in keep])
+    return cells[keep], floors, (stride * (xs[1] - xs[0] if len(xs) > 1 else 1.0)) ** 2
+
+
+def _start_seed(mesh, caster, xs, ys, start_xy, height: float) -> tuple[int, int, float]:
+    i, j = int(np.argmin(np.abs(xs - start_xy[0]))), int(np.argmin(np.abs(ys - start_xy[1])))
+    hits = _column_hits(caster, np.array([[xs[i], ys[j]]]), mesh.bounds[0][2] - 1.0)[0]
+    found = _floor_with_room(hits, height)
+    if found is None:
+        raise WorldError(f"world.start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) has no floor with {height:.2f} m "
+                         "of room above it (world.passage_height)")
+    return i, j, found[0]
+
+
+def _free_space_grid(mesh, caster: RayCaster, res: float, passage: tuple[float, float], start_xy=None) -> _FreeGrid:
+    """The drivable floor, grown from the start or, without one, the widest grown from the seeds."""
+    height, half_width = passage
     lo, hi = mesh.bounds
     xs = np.arange(lo[0], hi[0] + res, res)
     ys = np.arange(lo[1], hi[1] + res, res)
+    if start_xy is not None:
+        floor = _grow(caster, xs, ys, res, _start_seed(mesh, caster, xs, ys, start_xy, height), height)
+        return _FreeGrid.of(xs, ys, res, floor, _wide_enough(floor, res, half_width))
+    cells, seed_floors, seed_area = _seeds(mesh, caster, xs, ys, height)
+    if not len(cells):
+        raise WorldError(f"no floor with {height:.2f} m of room above it found in the mesh (world.passage_height): "
+                         "give world.start (x, y, yaw) inside it, or check world.scale")
+    covered = np.zeros(len(cells), bool)
+    best = None
+    for grown in range(MAX_FLOORS):
+        # The seeds no floor holds yet stand for an area; once it is smaller than the widest
+        # floor's, no floor grown from them could be wider.
+        if covered.all() or (best is not None and (~covered).sum() * seed_area < best[1].sum() * res**2):
+            break
+        k = int(np.argmax(~covered))  # the tallest seed left
+        floor = _grow(caster, xs, ys, res, (*cells[k], seed_floors[k]), height)
+        at = floor[cells[:, 0], cells[:, 1]]
+        covered |= np.isfinite(at) & (np.abs(at - seed_floors) < 0.5 * height)
+        covered[k] = True
+        free = _wide_enough(floor, res, half_width)
+        if best is None or free.sum() > best[1].sum():
+            best = (floor, free)
+    return _FreeGrid.of(xs, ys, res, *best)
+
+
+def _wide_enough(floor: np.ndarray, res: float, half_width: float) -> np.ndarray:
+    """Floor cells at least ``half_width`` from any cell that is not floor."""
+    drivable = np.isfinite(floor)
+    return drivable & (distance_transform_edt(drivable) * res >= half_width)
+
+
+def _grow(caster: RayCaster, xs, ys, res: float, seed: tuple[int, int, float], height: float) -> np.ndarray:
+    """Floor heights grown from ``seed``, one ring of neighbours per wave: NaN never reached,
+    inf reached but not drivable (too steep, too low, or behind a wall)."""
     shape = (len(xs), len(ys))
     floor = np.full(shape, np.nan)
-    i0, j0, z0 = _seed_cell(mesh, caster, xs, ys, start_xy)
+    i0, j0, z0 = seed
     floor[i0, j0] = z0
     frontier = np.array([[i0, j0]])
     offsets = np.array([(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj])
@@ -226,18 +290,16 @@ def _free_space_grid(mesh, caster: RayCaster, res: float, start_xy=None) -> _Fre
         parent_z = floor[parent[:, 0], parent[:, 1]]
         xy = np.column_stack([xs[cand[:, 0]], ys[cand[:, 1]]])
         parent_xy = np.column_stack([xs[parent[:, 0]], ys[parent[:, 1]]])
-        top = parent_z + 0.5 * MIN_GAP
-        down = caster.distances(np.column_stack([xy, top]), _unit(len(cand), [0.0, 0.0, -1.0]), 0.5 * MIN_GAP + max_rise)
+        top = parent_z + 0.5 * height
+        down = caster.distances(np.column_stack([xy, top]), _unit(len(cand), [0.0, 0.0, -1.0]), 0.5 * height + max_rise)
         z = top - down
-        roof = caster.distances(np.column_stack([xy, z + 0.02]), _unit(len(cand), [0.0, 0.0, 1.0]), MIN_GAP)
+        roof = caster.distances(np.column_stack([xy, z + 0.02]), _unit(len(cand), [0.0, 0.0, 1.0]), height)
         # A wall between the cells blocks the step even where both cells have a floor.
         step = xy - parent_xy
         length = np.linalg.norm(step, axis=1)
         across = caster.distances(np.column_stack([parent_xy, top]), np.column_stack([step / length[:, None], np.zeros(len(cand))]), 1.0)
-        good = np.isfinite(down) & (np.abs(z - parent_z) <= max_rise) & (roof + 0.02 >= MIN_GAP) & (across > length)
+        good = np.isfinite(down) & (np.abs(z - parent_z) <= max_rise) & (roof + 0.02 >= height) & (across > length)
         floor[cand[good, 0], cand[good, 1]] = z[good]
-        floor[cand[~good, 0], cand[~good, 1]] = np.inf  # visited, not drivable
+        floor[cand[~good, 0], cand[~good, 1]] = np.inf
         frontier = cand[good]
-    free = np.isfinite(floor)
-    free &= distance_transform_edt(free) * res >= ROBOT_HALF_WIDTH
-    return _FreeGrid(np.array([xs[0], ys[0]]), res, np.where(np.isfinite(floor), floor, 0.0), free)
+    return floor
