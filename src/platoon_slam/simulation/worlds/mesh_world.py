@@ -203,10 +203,10 @@ def _floor_with_room(hits: list[float], height: float, open_above: bool = True) 
     return None
 
 
-def _seeds(mesh, caster, xs, ys, height: float) -> tuple[np.ndarray, np.ndarray, float]:
+def _seeds(mesh, caster, xs, ys, height: float) -> tuple[np.ndarray, np.ndarray, int]:
     """Grid cells ((K, 2) indices) over the whole mesh with room for the robots above a floor,
     the tallest first (a passage's middle before its edges, a boulder's top or a crawlway), their
-    floors (K,), and the area each stands for."""
+    floors (K,), and the stride between them (cells)."""
     stride = max(1, int(np.ceil(np.sqrt(len(xs) * len(ys) / SEED_COLUMNS))))
     ii, jj = np.meshgrid(np.arange(0, len(xs), stride), np.arange(0, len(ys), stride), indexing="ij")
     cells = np.column_stack([ii.ravel(), jj.ravel()])
@@ -216,7 +216,7 @@ def _seeds(mesh, caster, xs, ys, height: float) -> tuple[np.ndarray, np.ndarray,
     keep = [k for k, f in enumerate(found) if f is not None]
     keep.sort(key=lambda k: -min(found[k][1], 1e3))  # stable: ties stay in grid order
     floors = np.array([found[k][0] for k in keep])
-    return cells[keep], floors, (stride * (xs[1] - xs[0] if len(xs) > 1 else 1.0)) ** 2
+    return cells[keep], floors, stride
 
 
 def _start_seed(mesh, caster, xs, ys, start_xy, height: float) -> tuple[int, int, float]:
@@ -238,13 +238,14 @@ def _free_space_grid(mesh, caster: RayCaster, res: float, passage: tuple[float, 
     if start_xy is not None:
         floor = _grow(caster, xs, ys, res, _start_seed(mesh, caster, xs, ys, start_xy, height), height)
         return _FreeGrid.of(xs, ys, res, floor, _wide_enough(floor, res, half_width))
-    cells, seed_floors, seed_area = _seeds(mesh, caster, xs, ys, height)
+    cells, seed_floors, stride = _seeds(mesh, caster, xs, ys, height)
     if not len(cells):
         raise WorldError(f"no floor with {height:.2f} m of room above it found in the mesh (world.passage_height): "
                          "give world.start (x, y, yaw) inside it, or check world.scale")
     covered = np.zeros(len(cells), bool)
+    seed_area = (stride * res) ** 2
     best = None
-    for grown in range(MAX_FLOORS):
+    for _ in range(MAX_FLOORS):
         # The seeds no floor holds yet stand for an area; once it is smaller than the widest
         # floor's, no floor grown from them could be wider.
         if covered.all() or (best is not None and (~covered).sum() * seed_area < best[1].sum() * res**2):
