@@ -86,3 +86,16 @@ def test_a_lower_robot_passes_a_lower_crawlway(tmp_path):
     assert default.length < 15.0  # the crawlway stops the default robots (0.51 m of room): one side
     low = build_world(validate(_low_robot({"type": "mesh", "path": str(path)})).world, seed=0)
     assert low.length > 0.85 * 30.0 and np.ptp(low.centreline[:, 0]) > 25.0  # through it
+
+
+def test_a_loop_corridor_of_solid_boxes_beats_the_wider_room_it_encloses(tmp_path):
+    # The hallway exported: floor and ceiling slabs and wall boxes. The room inside the loop is
+    # wider (19 x 15 m) than the 2 m corridor round it, but the corridor is the longer drive.
+    from platoon_slam.config import HallwayWorld
+
+    hall = build_world(HallwayWorld(), seed=0)
+    hall.mesh.export(tmp_path / "hall.stl")
+    world = build_world(MeshWorld(path=tmp_path / "hall.stl"), seed=0)
+    assert world.length > 0.45 * hall.length  # half the loop: its longest geodesic
+    dist, _ = cKDTree(hall.centreline[:, :2]).query(world.centreline[:, :2])
+    assert np.percentile(dist, 95) < 0.5

@@ -6,7 +6,7 @@ half width, from the platform) is a floor. Above the last surface is the sky onl
 without a roof: over a cave's outer roof it is outside (whichever way the normals face). A floor
 is grown from such a seed cell by cell where the step is not too steep and no wall stands
 between; cells closer to a wall than the half width are dropped. Without a start, floors are
-grown from the tallest seeds over the whole mesh first, and the widest wins. The path runs between the two ends of the longest
+grown from the tallest seeds over the whole mesh first, and the one with the longest route wins. The path runs between the two ends of the longest
 geodesic (a double Dijkstra sweep) through that free space, with edge costs that keep it away
 from the walls.
 """
@@ -230,7 +230,8 @@ def _start_seed(mesh, caster, xs, ys, start_xy, height: float) -> tuple[int, int
 
 
 def _free_space_grid(mesh, caster: RayCaster, res: float, passage: tuple[float, float], start_xy=None) -> _FreeGrid:
-    """The drivable floor, grown from the start or, without one, the widest grown from the seeds."""
+    """The drivable floor, grown from the start or, without one, the one with the longest route
+    of those grown from the seeds."""
     height, half_width = passage
     lo, hi = mesh.bounds
     xs = np.arange(lo[0], hi[0] + res, res)
@@ -244,11 +245,11 @@ def _free_space_grid(mesh, caster: RayCaster, res: float, passage: tuple[float, 
                          "give world.start (x, y, yaw) inside it, or check world.scale")
     covered = np.zeros(len(cells), bool)
     seed_area = (stride * res) ** 2
-    best = None
+    best, best_route = None, 0.0
     for _ in range(MAX_FLOORS):
-        # The seeds no floor holds yet stand for an area; once it is smaller than the widest
-        # floor's, no floor grown from them could be wider.
-        if covered.all() or (best is not None and (~covered).sum() * seed_area < best[1].sum() * res**2):
+        # The seeds no floor holds yet stand for an area; a floor grown from them could not
+        # have a route longer than that area one cell wide.
+        if covered.all() or (best is not None and (~covered).sum() * seed_area / res < best_route):
             break
         k = int(np.argmax(~covered))  # the tallest seed left
         floor = _grow(caster, xs, ys, res, (*cells[k], seed_floors[k]), height)
@@ -256,9 +257,19 @@ def _free_space_grid(mesh, caster: RayCaster, res: float, passage: tuple[float, 
         covered |= np.isfinite(at) & (np.abs(at - seed_floors) < 0.5 * height)
         covered[k] = True
         free = _wide_enough(floor, res, half_width)
-        if best is None or free.sum() > best[1].sum():
-            best = (floor, free)
+        route = _route_length(free, res)
+        if best is None or route > best_route:
+            best, best_route = (floor, free), route
     return _FreeGrid.of(xs, ys, res, *best)
+
+
+def _route_length(free: np.ndarray, res: float) -> float:
+    """How far the robots could drive in ``free``: its area over its width. A strip W wide has
+    a mean distance to its edge of W / 4, so area / (4 mean distance) is its length (a square
+    room scores 1.5 sides): a long corridor beats a wider room beside it."""
+    if not free.any():
+        return 0.0
+    return float(free.sum() * res**2 / (4.0 * (distance_transform_edt(free)[free] * res).mean()))
 
 
 def _wide_enough(floor: np.ndarray, res: float, half_width: float) -> np.ndarray:
