@@ -9,7 +9,8 @@ graphs and MR.CLAM — with every method, runs mesh, export, view and evaluate o
 kind, and hashes (sha256) every file written. summary.json is hashed without its timings (the
 keys ``seconds_total``, ``seconds_by_stage`` and ``seconds_per_cycle_*``). Embree, BLAS and GTSAM
 may round differently on another CPU, so the list is compared on the machine that wrote it
-(its header names the machine and commit). The data come from ../shared/data (or
+(its header names the machine and commit), and in the same work folder (outputs name their
+inputs' paths: manifest.json, evaluation.json). The data come from ../shared/data (or
 $PLATOON_SLAM_SHARED_DATA); cases whose data are missing are skipped, and said to be.
 Exit status 1 when anything differs. About 15 minutes on 2 cores.
 """
@@ -30,6 +31,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 STORED = HERE / "golden.sha256"
+WORK = Path(tempfile.gettempdir()) / "platoon-golden"  # fixed: the outputs hold their inputs' paths
+MARKER = ".golden-work"  # a work folder this script made (and may empty)
 DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", HERE.parents[1] / "shared" / "data"))
 METHODS = ("odometry", "platoon", "platoon-icp", "graph")
 TIMINGS = ("seconds_total", "seconds_by_stage", "seconds_per_cycle_")
@@ -145,46 +148,66 @@ def digest(path: Path) -> str:
 
 
 def hashes(work: Path) -> dict[str, str]:
-    return {p.relative_to(work).as_posix(): digest(p) for p in sorted(work.rglob("*")) if p.is_file()}
+    return {p.relative_to(work).as_posix(): digest(p) for p in sorted(work.rglob("*")) if p.is_file() and p.name != MARKER}
 
 
-def read_stored() -> dict[str, str]:
-    found = {}
+def read_stored() -> tuple[dict[str, str], Path]:
+    """The stored hashes and the work folder they were made in."""
+    found, work = {}, WORK
     for line in STORED.read_text().splitlines():
-        if line and not line.startswith("#"):
+        if line.startswith("# work "):
+            work = Path(line[len("# work "):])
+        elif line and not line.startswith("#"):
             value, name = line.split(maxsplit=1)
             found[name] = value
-    return found
+    return found, work
+
+
+def cpu() -> str:
+    """The processor's model name (the list holds for it alone)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return f"{platform.machine()} {line.split(':', 1)[1].strip()}"
+    except OSError:
+        pass
+    return platform.machine()
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--write", action="store_true", help=f"store the hashes in {STORED.name} instead of comparing")
-    parser.add_argument("--work", type=Path, help="keep the outputs here (default: a temporary folder)")
+    parser.add_argument("--work", type=Path, help=f"the work folder, emptied first (default {WORK}; when comparing, "
+                        "the one the list was written in)")
+    parser.add_argument("--keep", action="store_true", help="keep the outputs")
     args = parser.parse_args()
     if not args.write and not STORED.is_file():
         parser.error(f"{STORED} not found: run with --write first")
-    work = args.work or Path(tempfile.mkdtemp(prefix="platoon-golden-"))
-    if work.exists() and any(work.iterdir()):
-        parser.error(f"{work} is not empty")
-    work.mkdir(parents=True, exist_ok=True)
+    stored, stored_work = read_stored() if not args.write else ({}, WORK)
+    work = (args.work or stored_work).resolve()
+    if not args.write and work != stored_work:
+        parser.error(f"the list was written in {stored_work}: compare there (outputs hold their inputs' paths)")
+    if work.is_dir() and any(work.iterdir()) and not (work / MARKER).is_file():
+        parser.error(f"{work} holds files this script did not write: give another --work")
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    (work / MARKER).touch()
     started = time.perf_counter()
     platoon_cases(work)
     skipped = real_cases(work)
     found = hashes(work)
-    if args.work is None:
+    if not args.keep:
         shutil.rmtree(work)
     for name in skipped:
         print(f"skipped: {name}", file=sys.stderr)
     minutes = (time.perf_counter() - started) / 60
     if args.write:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=HERE).stdout.strip()
-        header = (f"# benchmarks/golden.py at {commit}, {time.strftime('%Y-%m-%d')}, {platform.machine()} "
-                  f"{platform.processor() or ''}, Python {platform.python_version()}; {len(found)} files\n")
+        header = (f"# benchmarks/golden.py at {commit}, {time.strftime('%Y-%m-%d')}, {cpu()}, "
+                  f"Python {platform.python_version()}; {len(found)} files\n# work {work}\n")
         STORED.write_text(header + "".join(f"{value}  {name}\n" for name, value in found.items()))
         print(f"{len(found)} hashes written to {STORED} ({minutes:.1f} min)")
         return 0
-    stored = read_stored()
     changed = sorted(n for n in found if n in stored and stored[n] != found[n])
     missing, new = sorted(set(stored) - set(found)), sorted(set(found) - set(stored))
     for label, names in (("differs", changed), ("missing", missing), ("new", new)):
