@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install bench bench-real bench-long clean
+.PHONY: demo test install bench bench-real bench-long golden clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -40,6 +40,9 @@ bench-real: $(STAMP)  # the real data sets in ../shared/data (docs/real-data.md)
 bench-long: $(STAMP)  # the 2 km soak and the online form on 1 km; about half an hour
 	$(BIN)/python benchmarks/bench_soak.py
 	$(BIN)/python benchmarks/bench_online.py
+
+golden: $(STAMP)  # every output of every mode against benchmarks/golden.sha256, byte for byte; about 20 min
+	$(BIN)/python benchmarks/golden.py
 
 clean:
 	rm -rf $(VENV) outputs build *.egg-info
