@@ -83,20 +83,11 @@ def voxel_occupancy(cloud: np.ndarray, sensors: np.ndarray, voxel: float = 0.1) 
 
 def plane_plan(cloud: np.ndarray, sensors: np.ndarray, cell: float = 0.1) -> tuple[np.ndarray, np.ndarray, float]:
     """A 2D map's occupancy grid (values as ``floor_plan``'s; row 0 at the lowest y), its
-    origin (x, y) and its cell: the beams from the scan positions traced in the plane."""
-    points, origins = cloud[:, :2], sensors[:, :2]
-    if len(points) == 0 or len(origins) == 0:
-        raise PlatoonSlamError(f"a floor plan needs a map ({len(points)} points) and scan positions ({len(origins)})")
-    lo, shape, cell = grid_for(np.vstack([points, origins]), 2 * cell, cell)
-    lo = np.floor(lo / cell) * cell
-    shape = tuple(s + 1 for s in shape)
-    free = np.zeros(shape, bool)
-    carve_beams(free, points, origins, lo, cell)
-    occupied = np.zeros(shape, bool)
-    occupied[tuple(((points - lo) / cell).astype(int).T)] = True
-    plan = np.full(shape, -1, np.int8)
-    plan[free & ~occupied], plan[occupied] = 0, 100
-    return plan.T, lo, cell
+    origin (x, y) and its cell: the occupancy of the plane, its beams traced in 2D."""
+    grid = voxel_occupancy(cloud[:, :2], sensors[:, :2], cell)
+    plan = np.full(grid.free.shape, -1, np.int8)
+    plan[grid.free], plan[grid.occupied] = 0, 100
+    return plan.T, grid.lo, grid.voxel
 
 
 def floor_plan(grid: VoxelGrid, path: np.ndarray, band: tuple[float, float] = (0.15, 1.0)) -> tuple[np.ndarray, np.ndarray]:
