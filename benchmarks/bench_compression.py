@@ -30,7 +30,7 @@ COMPRESSIONS = ("zstd", "none")
 def _child(name: str, compression: str) -> None:
     """In a subprocess: simulate and map once, print the size and the two times as JSON."""
     from platoon_slam.config import MappingConfig, validate
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.run import simulate
     from platoon_slam.simulation.worlds import build_world
 

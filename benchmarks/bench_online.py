@@ -23,7 +23,7 @@ def main() -> None:
     from platoon_slam.config import MappingConfig, validate
     from platoon_slam.datasets import Recording
     from platoon_slam.datasets.cycles import read_cycles
-    from platoon_slam.pipeline import PlatoonMapper
+    from platoon_slam.mapper import PlatoonMapper
     from platoon_slam.simulation.run import simulate
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

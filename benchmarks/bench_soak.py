@@ -38,9 +38,9 @@ def array_bytes(value) -> int:
 
 
 def main() -> None:
-    from platoon_slam import pipeline
+    from platoon_slam.mapper import cycle as mapper_cycle
     from platoon_slam.config import MappingConfig, validate
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.run import simulate
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -65,8 +65,8 @@ def main() -> None:
             samples.append((c.index, path[0], c.seconds, rss_mb()))
 
         made = []  # the mapper's block map, kept to say what its memory holds at the end
-        block_map = pipeline.BlockMap
-        pipeline.BlockMap = lambda *a, **k: made.append(block_map(*a, **k)) or made[-1]
+        block_map = mapper_cycle.BlockMap
+        mapper_cycle.BlockMap = lambda *a, **k: made.append(block_map(*a, **k)) or made[-1]
         started = time.perf_counter()
         result = map_recording(recording, MappingConfig(), on_cycle=on_cycle)
         wall = time.perf_counter() - started

@@ -31,7 +31,8 @@ from pathlib import Path
 def _add_as_two_tasks(self, estimate, points_base, seeds, skip=None) -> None:
     """The background registrar's scheduling before the sixth session: a sweep's preparation
     and its registration as separate tasks (the registration waits on the other worker)."""
-    from platoon_slam.pipeline import Cloud3D, _register_pair
+    from platoon_slam.mapper.registrar import _register_pair
+    from platoon_slam.registration.icp3d import Cloud3D
 
     cloud, previous = self._run(Cloud3D.prepare, points_base, self.cfg, 1), self._prev
     if previous is not None:
@@ -46,7 +47,7 @@ def time_cycles(recording: Path, background: bool, reader: str, two_tasks: bool 
     from platoon_slam.config import MappingConfig
     from platoon_slam.datasets import Recording
     from platoon_slam.datasets.cycles import prefetched, read_ahead, read_cycles
-    from platoon_slam.pipeline import PlatoonMapper
+    from platoon_slam.mapper import PlatoonMapper
 
     mapper, cycles = PlatoonMapper(MappingConfig(), background=background), []
     if two_tasks:

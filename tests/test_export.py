@@ -16,7 +16,7 @@ from platoon_slam.io import pointcloud, tum
 from platoon_slam.io.occupancy import octree_nodes, write_map_server, write_octomap
 from platoon_slam.io.outputs import write_outputs
 from platoon_slam.mapping.occupancy import floor_plan, voxel_occupancy
-from platoon_slam.pipeline import map_recording
+from platoon_slam.mapper import map_recording
 from platoon_slam.simulation.run import simulate
 
 from test_mesh import H, W, _corridor_points

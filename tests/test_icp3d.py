@@ -86,7 +86,7 @@ def test_consecutive_simulated_sweeps_register_without_the_scan_line_bias(tmp_pa
     from platoon_slam.config import MappingConfig, validate
     from platoon_slam.datasets import Recording
     from platoon_slam.evaluation.report import associate, ground_truth_poses
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.run import simulate
 
     bag = tmp_path / "tube.mcap"

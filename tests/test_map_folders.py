@@ -11,7 +11,6 @@ import yaml
 from typer.testing import CliRunner
 
 from platoon_slam.cli import app
-from platoon_slam.geometry import se2, se3
 from platoon_slam.io import tum
 from platoon_slam.viewer import page_data
 from test_mesh import _passes_open3d

@@ -14,7 +14,7 @@ from platoon_slam.geometry import se3
 from platoon_slam.io import pointcloud, tum
 from platoon_slam.io.outputs import write_mesh_outputs, write_outputs
 from platoon_slam.mapping.mesh import cross_sections, supported, tube_mesh
-from platoon_slam.pipeline import map_recording
+from platoon_slam.mapper import map_recording
 from platoon_slam.simulation.run import simulate
 
 W, H, L = 2.0, 2.5, 10.0  # corridor width, height, length: x along it, floor at z = 0

@@ -143,15 +143,15 @@ def test_imu_roll_pitch_accurate_and_yaw_drifts(tmp_path):
 def test_panel_sway_has_the_configured_spread(tmp_path):
     from platoon_slam.config import MappingConfig, PanelConfig
     from platoon_slam.geometry import se2
-    from platoon_slam.pipeline import PlatoonMapper
+    from platoon_slam.platoon.meter import PanelMeter
 
     sim, rec = _sim(tmp_path, plane_world(), panel=PanelConfig(sway_m=0.02, sway_deg=2.0))
     sim.place(0, 1.6, 0.0, 0.0, 0.0)
     sim.place(1, 0.0, 0.0, 0.0, 0.0)
-    mapper = PlatoonMapper(MappingConfig())
+    meter = PanelMeter(MappingConfig())
     errors = []
     for _ in range(150):  # each scan sees the panel somewhere else
-        T = mapper.measure(sim.scan(1, 0.0), None)
+        T = meter.measure(sim.scan(1, 0.0), None)
         true = se2.inverse(se2.from_xytheta(*sim.true_pose2d(1))) @ se2.from_xytheta(*sim.true_pose2d(0))
         errors.append(se2.to_xytheta(se2.inverse(true) @ T))
     errors = np.array(errors)

@@ -15,7 +15,7 @@ from platoon_slam.errors import RecordingError
 from platoon_slam.evaluation.report import evaluate
 from platoon_slam.io import pointcloud, tum
 from platoon_slam.io.outputs import summary, write_outputs
-from platoon_slam.pipeline import PlatoonMapper, map_recording
+from platoon_slam.mapper import PlatoonMapper, map_recording
 from platoon_slam.platoon.measurement import planar
 from platoon_slam.simulation.run import simulate
 
@@ -199,7 +199,8 @@ def _lead_steps(tube, cfg, falsify=None):
     from platoon_slam.evaluation.report import associate, ground_truth_poses
 
     mapper = PlatoonMapper(cfg)
-    measure = mapper.measure
+    meter = mapper.steps.meter  # the follower's panel measurements
+    measure = meter.measure
     estimates, errors = [], []
     with Recording(tube) as rec:
         truth = ground_truth_poses(rec, "lead")
@@ -209,9 +210,9 @@ def _lead_steps(tube, cfg, falsify=None):
             def wrong(scan, predicted, cycle=cycle):
                 T = measure(scan, predicted)
                 return T @ falsify[1] if scan is cycle.panel_scan_1 and T is not None else T
-            mapper.measure = wrong
+            meter.measure = wrong
         estimates.append(mapper.process(cycle))
-        mapper.measure = measure
+        meter.measure = measure
     for a, b in zip(estimates, estimates[1:]):
         true = planar(np.linalg.inv(associate(np.array([a.stamp]), *truth)[0]) @ associate(np.array([b.stamp]), *truth)[0])
         errors.append(float(np.hypot(*(np.linalg.inv(a.T_world_lead) @ b.T_world_lead - true)[:2, 2])))

@@ -8,7 +8,7 @@ import pytest
 from platoon_slam.config import GraphConfig, ICPConfig
 from platoon_slam.geometry import se2
 from platoon_slam.graph.platoon_graph import optimize_cycles
-from platoon_slam.pipeline import CycleEstimate
+from platoon_slam.mapper import CycleEstimate
 from platoon_slam.platoon.measurement import planar
 from platoon_slam.registration.icp2d import ICPResult
 
@@ -77,7 +77,7 @@ def hallway_bag(tmp_path_factory):
 def test_hallway_loop_closes(hallway_bag, dof):
     from platoon_slam.config import MappingConfig
     from platoon_slam.evaluation import metrics
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
 
     bag = hallway_bag
     result = map_recording(bag, MappingConfig.model_validate({"method": "graph", "graph": {"dof": dof}}))
@@ -92,7 +92,7 @@ def test_hallway_loop_closes(hallway_bag, dof):
 @pytest.mark.parametrize("dof", [3, 6])
 def test_false_loop_closure_candidates_are_rejected(tmp_path, dof):
     from platoon_slam.config import GraphConfig, MappingConfig, validate
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.run import simulate
 
     bag = tmp_path / "tube.mcap"

@@ -9,7 +9,7 @@ import pytest
 from platoon_slam.config import GraphConfig
 from platoon_slam.geometry import rotations, se3
 from platoon_slam.graph import platoon_graph3d as g3
-from platoon_slam.pipeline import CycleEstimate
+from platoon_slam.mapper import CycleEstimate
 from platoon_slam.platoon.measurement import planar
 from platoon_slam.registration.icp3d import Registration3D
 
@@ -103,7 +103,7 @@ def test_a_sloping_tube_in_6dof_where_the_planar_mode_cannot(tmp_path):
     from platoon_slam.evaluation import metrics
     from platoon_slam.evaluation.report import associate, ground_truth_poses
     from platoon_slam.datasets import Recording
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.run import simulate
 
     bag = tmp_path / "slope.mcap"

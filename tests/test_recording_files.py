@@ -62,7 +62,7 @@ def test_a_recording_cut_short_is_read_up_to_its_damage(tube, tmp_path, fraction
 
 
 def test_a_cut_recording_is_mapped_and_its_maps_cycles_are_the_whole_runs(tube, tmp_path, monkeypatch):
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     data = tube.read_bytes()
@@ -137,7 +137,7 @@ def test_scans_fall_into_the_map_through_the_recorded_transforms_alone(tube, tmp
     from platoon_slam import stamps
     from platoon_slam.io import pointcloud, tum
     from platoon_slam.io.outputs import write_outputs
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
 
     from rosbags.highlevel import AnyReader
 

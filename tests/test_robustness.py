@@ -155,16 +155,16 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path):
     from platoon_slam.errors import PlatoonSlamError
     from platoon_slam.io.checkpoint import Checkpointer
 
-    Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 10, "config": "x"}).save([], [], {"z": 0.0})
+    Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 10, "config": "x"}, []).save([], [], {"z": 0.0})
     with pytest.raises(PlatoonSlamError, match="another run .*bytes"):
-        Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 11, "config": "x"}).load()
+        Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 11, "config": "x"}, []).load()
 
 
 def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels(tmp_path):
     from platoon_slam.config import MappingConfig, validate
     from platoon_slam.datasets import Recording
     from platoon_slam.datasets.cycles import read_cycles
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
 
@@ -223,7 +223,7 @@ def test_garbage_returns_are_found_in_a_corrupted_sweep_and_none_in_a_clean_one(
     from platoon_slam.config import MappingConfig, validate
     from platoon_slam.datasets import Recording
     from platoon_slam.datasets.cycles import read_cycles
-    from platoon_slam.pipeline import PlatoonMapper
+    from platoon_slam.mapper import PlatoonMapper
     from platoon_slam.sensors import tilt_scan
     from platoon_slam.simulation.run import simulate
 
@@ -256,7 +256,7 @@ def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(
     alone (repeated IMU readings; wheels against panels; proposed closures the sweeps refute)."""
     from platoon_slam.config import GraphConfig, MappingConfig, validate
     from platoon_slam.io.outputs import summary
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
 
@@ -289,7 +289,7 @@ def test_a_stuck_servo_an_imu_spike_and_lost_sweep_scans_are_noticed_by_cycle_an
     from platoon_slam.evaluation import metrics
     from platoon_slam.evaluation.report import associate, ground_truth_poses
     from platoon_slam.io.outputs import summary
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
 
@@ -341,7 +341,7 @@ def test_a_stale_follower_scan_is_noticed_its_panel_left_out_and_the_step_bridge
     from platoon_slam.evaluation.report import associate, ground_truth_poses
     from platoon_slam.geometry import se2
     from platoon_slam.io.outputs import summary
-    from platoon_slam.pipeline import map_recording
+    from platoon_slam.mapper import map_recording
     from platoon_slam.platoon.measurement import planar
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
@@ -379,8 +379,7 @@ def test_a_follower_scan_sent_again_is_a_repeat_and_a_fresh_one_is_not():
     another scan of the same scene, with the laser's noise, never is."""
     from dataclasses import replace
 
-    from platoon_slam.config import MappingConfig
-    from platoon_slam.pipeline import REPEAT_MEMORY, PlatoonMapper
+    from platoon_slam.mapper.checks import REPEAT_MEMORY, RepeatedScans
     from platoon_slam.types import LaserScan
 
     rng = np.random.default_rng(0)
@@ -389,22 +388,23 @@ def test_a_follower_scan_sent_again_is_a_repeat_and_a_fresh_one_is_not():
     def scan(stamp):
         return LaserScan(stamp, "follower/laser", -2.0, 0.006, 0.02, 5.6, scene + rng.normal(0, 0.01, 681))
 
-    mapper, first = PlatoonMapper(MappingConfig()), scan(0.0)
-    assert not mapper._repeated(first)
-    assert not mapper._repeated(scan(1.0))
-    assert mapper._repeated(replace(first, stamp=2.0))
+    repeats, first = RepeatedScans(), scan(0.0)
+    assert not repeats.seen(first)
+    assert not repeats.seen(scan(1.0))
+    assert repeats.seen(replace(first, stamp=2.0))
     for k in range(REPEAT_MEMORY):
-        assert not mapper._repeated(scan(3.0 + k))
-    assert not mapper._repeated(replace(first, stamp=30.0))  # forgotten by now
+        assert not repeats.seen(scan(3.0 + k))
+    assert not repeats.seen(replace(first, stamp=30.0))  # forgotten by now
 
 
 def test_a_dead_reckoned_step_without_a_registration_starts_where_the_one_two_back_puts_it():
-    """The graph's initial values (pipeline._follow_registrations): cycle 3's lead was
+    """The graph's initial values (mapper.initial_values.follow_registrations): cycle 3's lead was
     dead-reckoned 0.8 m off (wheel slip), its sweep could not register to the previous one (left
     out) but did to the one two back; cycles 3-5 start at the true poses, each follower kept
     where it was relative to its lead."""
     from platoon_slam.geometry import se3
-    from platoon_slam.pipeline import CycleEstimate, _follow_registrations
+    from platoon_slam.mapper import CycleEstimate
+    from platoon_slam.mapper.initial_values import follow_registrations
     from platoon_slam.registration.icp3d import Registration3D
 
     truth = [se3.from_xyz_rpy(1.0 * k, 0.1 * k * k, 0.02 * k, 0.0, 0.01, 0.05 * k) for k in range(6)]
@@ -418,7 +418,7 @@ def test_a_dead_reckoned_step_without_a_registration_starts_where_the_one_two_ba
         cycles.append(c)
     cycles[3].seed_dead_reckoned = True
     cycles[3].reg3d_skip = Registration3D(se3.inverse(truth[1]) @ truth[3], True, 5, 0.01, 500, 0.45, np.eye(6))
-    _follow_registrations(cycles)
+    follow_registrations(cycles)
     for c, lead in zip(cycles, truth):
         np.testing.assert_allclose(c.T3_world_lead, lead, atol=1e-9)
         np.testing.assert_allclose(se3.inverse(c.T3_world_lead) @ c.T3_world_follower, behind, atol=1e-9)
@@ -432,7 +432,7 @@ def test_the_gyro_drift_is_learnt_from_the_panels(tmp_path):
     from platoon_slam.datasets.cycles import read_cycles
     from platoon_slam.evaluation.report import associate, ground_truth_poses
     from platoon_slam.geometry import rotations
-    from platoon_slam.pipeline import PlatoonMapper
+    from platoon_slam.mapper import PlatoonMapper
     from platoon_slam.simulation.run import simulate
 
     path = tmp_path / "tube.mcap"
@@ -451,22 +451,26 @@ def test_the_gyro_drift_is_learnt_from_the_panels(tmp_path):
     true_rate = np.mean(np.angle(np.exp(1j * (np.diff(gyro) - np.diff(true_yaw)))) / seconds)
     per_cycle = np.degrees(np.median(seconds))
     assert abs(true_rate) * per_cycle > 0.3  # a drift worth learning
-    assert abs(mapper._gyro_drift["lead"] - true_rate) * per_cycle < 0.2
+    assert abs(mapper.state.gyro.rate["lead"] - true_rate) * per_cycle < 0.2
 
 
 def _heading_check(step: int, measured_deg: float) -> bool:
     from platoon_slam.config import MappingConfig
     from platoon_slam.datasets.cycles import Cycle
     from platoon_slam.geometry import se2
-    from platoon_slam.pipeline import PlatoonMapper, _HeadingReference
+    from platoon_slam.mapper.checks import HeadingGate
+    from platoon_slam.mapper.state import MapperState
+    from platoon_slam.mapper.steps import PanelSteps
+    from platoon_slam.platoon.meter import PanelMeter
 
-    mapper = PlatoonMapper(MappingConfig())
+    cfg = MappingConfig()
     # Three robot steps ago the lead was seen straight ahead; since then (gyros) the lead turned
     # 60 degrees left and the follower 20 degrees left by the end of step 2, 0 by step 1.
-    mapper._heading_ref = _HeadingReference(se2.from_xytheta(1.0, 0.0, 0.0), 0.0, 0.0, 3)
-    mapper._prev_yaw = {"lead": 0.0, "follower": 0.0}
+    state = MapperState(prev_yaw={"lead": 0.0, "follower": 0.0},
+                        heading=HeadingGate(se2.from_xytheta(1.0, 0.0, 0.0), 0.0, 0.0, 3))
     cycle = Cycle(7, imu_yaw={"lead": np.radians(60), "follower": np.radians(20)})
-    return mapper._heading_agrees(cycle, step, se2.from_xytheta(1.0, 0.0, np.radians(measured_deg)))
+    yaws = PanelSteps(cfg, PanelMeter(cfg), follower_scans=False).yaws_at(cycle, state, step)
+    return state.heading.refusal(se2.from_xytheta(1.0, 0.0, np.radians(measured_deg)), *yaws, cfg) is None
 
 
 def test_a_panel_heading_is_checked_against_the_last_accepted_one_and_both_gyros():

@@ -60,7 +60,7 @@ def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool,
     from ..io import manifest
     from ..io.outputs import summary as summarize_run
     from ..io.outputs import write_outputs
-    from ..pipeline import map_recording
+    from ..mapper import map_recording
 
     checkpoints = out / manifest.CHECKPOINT
     try:

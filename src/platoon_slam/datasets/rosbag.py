@@ -20,6 +20,7 @@ from rosbags.typesys import Stores, get_typestore
 from .. import stamps
 from .. import topics as topic_names
 from ..errors import RecordingError
+from ..geometry.polyline import path_lengths
 from ..types import LaserScan
 
 
@@ -223,8 +224,6 @@ def scan_from_msg(msg, tilt: float) -> LaserScan:
 
 
 def _path_length(xyz: list) -> float:
-    from ..evaluation.metrics import path_lengths
-
     return float(path_lengths(np.array(xyz).reshape(-1, 3))[-1]) if xyz else 0.0
 
 

@@ -35,13 +35,6 @@ def ate_rmse(est: np.ndarray, gt: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
-def path_lengths(path: np.ndarray) -> np.ndarray:
-    """Distance travelled up to each point of a path of positions (N, d) or poses (N, 4, 4)."""
-    points = path[:, :3, 3] if path.ndim == 3 else path
-    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    return np.concatenate([[0.0], np.cumsum(steps)])
-
-
 def rpe_pairs(gt: np.ndarray, delta: float) -> list[tuple[int, int]]:
     """evo's consecutive pairs for a delta in metres: from the first pose, each next pose
     after at least ``delta`` of true path, and so on from there."""

@@ -19,6 +19,7 @@ from ..mapping.point_map import PointMap
 from ..sensors import tilt_scan
 from ..errors import PlatoonSlamError
 from ..geometry import rotations, se3
+from ..geometry.polyline import path_lengths
 from ..io import tum
 from ..io.map_folder import PLATOON, SINGLE_ROBOT
 from ..io.map_folder import read as read_map_folder
@@ -203,7 +204,7 @@ def reference_length(rec: Recording, cfg: MappingConfig, lead: str, follower: st
 
 
 def trajectory_metrics(est: np.ndarray, gt: np.ndarray) -> dict:
-    length_gt = float(metrics.path_lengths(gt)[-1])
+    length_gt = float(path_lengths(gt)[-1])
     rpe = metrics.rpe_translation(est, gt, 1.0)
     end = metrics.end_error(est, gt)
     return {
@@ -213,7 +214,7 @@ def trajectory_metrics(est: np.ndarray, gt: np.ndarray) -> dict:
         "vertical_error_max_m": float(np.abs(metrics.vertical_errors(est, gt)).max()),
         "ate_rmse_m": metrics.ate_rmse(est, gt),
         "rpe_1m_rmse_m": float(np.sqrt(np.mean(rpe**2))) if len(rpe) else float("nan"),
-        "path_m": float(metrics.path_lengths(est)[-1]),
+        "path_m": float(path_lengths(est)[-1]),
         "true_path_m": length_gt,
-        "path_error_m": float(metrics.path_lengths(est)[-1]) - length_gt,
+        "path_error_m": float(path_lengths(est)[-1]) - length_gt,
     }

@@ -27,9 +27,9 @@ def simulation(seed: int) -> dict:
 
 def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict) -> dict:
     from ..config import MappingConfig, merge
-    from ..evaluation import metrics
+    from ..geometry.polyline import path_lengths
     from ..io.outputs import write_outputs
-    from ..pipeline import map_recording
+    from ..mapper import map_recording
     from ..platoon.error_model import propagate
     from .mapping_runs import true_path
 
@@ -38,7 +38,7 @@ def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict)
     write_outputs(result, folder / "platoon", overwrite=True, source=str(recording))
     estimate = result.trajectory(cfg.lead)[1][:, :3, 3]
     truth = true_path(recording, folder / "platoon")
-    travelled = metrics.path_lengths(truth[:, :2])
+    travelled = path_lengths(truth[:, :2])
     error = np.linalg.norm(estimate[:, :2] - truth[:, :2], axis=1)
     # The prediction follows the same measurements; a cycle without both panels breaks the chain there.
     steps = [(c.T_F_L_1, c.T_F_L_2) for c in result.cycles[1:]]

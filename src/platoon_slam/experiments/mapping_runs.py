@@ -17,7 +17,7 @@ def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mapping
     from ..config import MappingConfig, merge
     from ..evaluation.report import evaluate
     from ..io.outputs import summary, write_mesh_outputs, write_outputs
-    from ..pipeline import map_recording
+    from ..mapper import map_recording
     from ..viewer import write_viewer
 
     from . import stage

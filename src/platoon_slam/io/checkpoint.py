@@ -20,7 +20,7 @@ import io
 import json
 import logging
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -28,16 +28,7 @@ from ..errors import PlatoonSlamError
 from . import atomic
 
 log = logging.getLogger(__name__)
-FORMAT = 3  # 2: blocks keep their horizontal slices; 3: cycles keep their stamps in nanoseconds
-
-
-def _record_types() -> dict[str, type]:
-    from ..mapping.blocks import Block
-    from ..pipeline import CycleEstimate, _HeadingReference
-    from ..registration.icp2d import ICPResult
-    from ..registration.icp3d import Registration3D
-
-    return {t.__name__: t for t in (CycleEstimate, ICPResult, Registration3D, _HeadingReference, Block)}
+FORMAT = 4  # 3: cycles keep their stamps in nanoseconds; 4: the mapper's state is one record
 
 
 class _Packer:
@@ -92,11 +83,11 @@ def _write(path: Path, value: Any) -> None:
     atomic.write_bytes(path, buffer.getvalue())
 
 
-def _read(path: Path) -> Any:
+def _read(path: Path, types: dict[str, type]) -> Any:
     try:
         with np.load(path, allow_pickle=False) as stored:
             arrays = dict(stored)
-        return _unpack(json.loads(arrays.pop("json").tobytes().decode("utf-8")), arrays, _record_types())
+        return _unpack(json.loads(arrays.pop("json").tobytes().decode("utf-8")), arrays, types)
     except (OSError, ValueError, KeyError, TypeError, EOFError) as err:
         raise PlatoonSlamError(f"{path}: damaged checkpoint ({type(err).__name__}: {err})") from None
 
@@ -109,10 +100,12 @@ def identity(recording: Path, config_text: str) -> dict:
 
 
 class Checkpointer:
-    """Writes a run's checkpoints to ``folder`` (see the module's text)."""
+    """Writes a run's checkpoints to ``folder`` (see the module's text); ``types`` are the
+    record types (dataclasses) its values may hold, the only ones it rebuilds."""
 
-    def __init__(self, folder: Path, run: dict):
+    def __init__(self, folder: Path, run: dict, types: Iterable[type]):
         self.folder, self.run = Path(folder), run
+        self.types = {t.__name__: t for t in types}
         self.chunks: list[str] = []
         self.saved = self.saved_parts = 0  # cycles and map parts in the chunks
 
@@ -133,12 +126,12 @@ class Checkpointer:
         another run's."""
         if not (self.folder / "state.npz").is_file():
             raise PlatoonSlamError(f"{self.folder}: no checkpoint to resume from")
-        state = _read(self.folder / "state.npz")
+        state = _read(self.folder / "state.npz", self.types)
         if state.get("run") != self.run:
             differs = sorted(k for k in self.run if state.get("run", {}).get(k) != self.run[k])
             raise PlatoonSlamError(f"{self.folder}: the checkpoint is of another run ({', '.join(differs)} differ); "
                                    "map without --resume, or into another folder")
-        chunks = [_read(self.folder / name) for name in state["chunks"]]
+        chunks = [_read(self.folder / name, self.types) for name in state["chunks"]]
         cycles = [c for chunk in chunks for c in chunk["cycles"]]
         parts = [p for chunk in chunks for p in chunk["map_parts"]]
         self.chunks, self.saved, self.saved_parts = list(state["chunks"]), len(cycles), len(parts)

@@ -24,7 +24,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from ..errors import PlatoonSlamError
-from ..simulation.worlds.base import resample_polyline
+from ..geometry.polyline import resample_polyline
 from .occupancy import carve_beams, grid_for
 
 log = logging.getLogger(__name__)

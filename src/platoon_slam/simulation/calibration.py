@@ -16,6 +16,7 @@ from ..geometry import se2
 from ..io import atomic
 from ..io.bag_writer import BagRecorder
 from ..platoon import error_model
+from ..platoon.meter import PanelMeter
 from .simulator import PlatoonSimulator
 from .worlds import build_world
 
@@ -30,11 +31,9 @@ def sand_pit_errors(cfg: SimulationConfig, placements: int, seed: int = 0,
     """Rows (separation m, |relative heading| rad, position error m, heading error rad) over
     7 separations x 7 bearings x ``placements`` (random heading, 5 degrees); NaN errors where
     the panel was not found."""
-    from ..pipeline import PlatoonMapper
-
     world = build_world(cfg.world, seed)
     rng = np.random.default_rng(seed)
-    mapper = PlatoonMapper(mapping)
+    meter = PanelMeter(mapping)
     rows = []
     with tempfile.TemporaryDirectory() as tmp, BagRecorder(Path(tmp) / "pit.mcap") as rec:
         sim = PlatoonSimulator(cfg, world, rec, np.random.SeedSequence(seed))
@@ -44,7 +43,7 @@ def sand_pit_errors(cfg: SimulationConfig, placements: int, seed: int = 0,
                 for _ in range(placements):
                     x, y = -sep * math.cos(bearing), -sep * math.sin(bearing)
                     sim.place(1, x, y, math.atan2(-y, -x) + math.radians(rng.normal(0, 5)), 0.0)
-                    T = mapper.measure(sim.scan(1, 0.0), None)
+                    T = meter.measure(sim.scan(1, 0.0), None)
                     true = se2.inverse(se2.from_xytheta(*sim.true_pose2d(1))) @ se2.from_xytheta(*sim.true_pose2d(0))
                     rho, theta = float(np.hypot(*true[:2, 2])), abs(float(se2.to_xytheta(true)[2]))
                     if T is None:

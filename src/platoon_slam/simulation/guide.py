@@ -14,7 +14,7 @@ import numpy as np
 from ..config import PlatoonConfig
 from ..geometry import se2
 from ..platoon.procedure import Motion
-from .worlds.base import resample_polyline
+from ..geometry.polyline import resample_polyline
 
 END_MARGIN = 0.4  # keep the platoon this far from the ends of an open path (m)
 

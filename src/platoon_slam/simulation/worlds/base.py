@@ -89,16 +89,3 @@ class World:
         except OSError as err:
             raise WorldError(f"{out_dir}: cannot write the world export ({err.strerror})") from None
         return paths
-
-
-def resample_polyline(points: np.ndarray, spacing: float, closed: bool = False) -> np.ndarray:
-    """Densify a polyline to at most ``spacing`` between points, keeping every vertex (so the
-    length is unchanged). A closed polyline does not repeat its first point at the end."""
-    pts = np.vstack([points, points[:1]]) if closed else np.asarray(points, float)
-    out = []
-    for a, b in zip(pts[:-1], pts[1:]):
-        n = max(int(np.ceil(np.linalg.norm(b - a) / spacing)), 1)
-        out.append(a + (b - a) * (np.arange(n)[:, None] / n))
-    if not closed:
-        out.append(pts[-1:])
-    return np.vstack(out)

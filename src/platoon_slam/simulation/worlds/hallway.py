@@ -13,7 +13,8 @@ import numpy as np
 import trimesh
 
 from ...config import HallwayWorld
-from .base import World, resample_polyline
+from ...geometry.polyline import resample_polyline
+from .base import World
 
 WALL = 0.25  # wall thickness
 DOOR_WIDTH = 0.9

@@ -30,7 +30,8 @@ from scipy.sparse.csgraph import dijkstra
 from ...config import MeshWorld, PanelConfig, PlatformConfig, robot_passage
 from ...errors import WorldError
 from ..raycast import RayCaster
-from .base import World, resample_polyline
+from ...geometry.polyline import resample_polyline
+from .base import World
 
 MAX_STEP_SLOPE = np.tan(np.radians(25.0))
 SEED_COLUMNS = 4000  # columns sampled over the mesh for the floors' seeds

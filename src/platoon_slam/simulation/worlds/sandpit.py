@@ -6,7 +6,8 @@ import numpy as np
 import trimesh
 
 from ...config import SandpitWorld
-from .base import World, resample_polyline
+from ...geometry.polyline import resample_polyline
+from .base import World
 
 GRID = 0.25
 

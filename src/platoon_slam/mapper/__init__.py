@@ -1,0 +1,8 @@
+"""The platoon's mapper (paper Sec. 3): ``map_recording`` maps a recording, ``PlatoonMapper``
+takes one cycle at a time (cycle.py reads as the paper's steps)."""
+
+from .cycle import PlatoonMapper
+from .estimate import CycleEstimate, MappingResult, Snapshot
+from .run import map_recording
+
+__all__ = ["CycleEstimate", "MappingResult", "PlatoonMapper", "Snapshot", "map_recording"]

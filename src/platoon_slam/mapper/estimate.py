@@ -1,0 +1,117 @@
+"""What the mapper gives: each cycle's estimate, a snapshot of the online form, a run's result."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from ..config import MappingConfig
+from ..geometry import se3
+from ..platoon.measurement import lift, planar
+from ..registration.icp2d import ICPResult
+from ..registration.icp3d import Registration3D
+
+
+@dataclass
+class CycleEstimate:
+    index: int
+    stamp: float
+    T_world_lead: np.ndarray  # SE(2)
+    T_world_follower: np.ndarray
+    z_lead: float
+    T_F_L_1: Optional[np.ndarray]  # step-1 panel measurement (None: not found)
+    T_F_L_2: Optional[np.ndarray]  # step-2 panel measurement
+    icp: Optional[ICPResult]
+    icp_used: bool  # the ICP result passed its checks
+    seconds: float  # the mapper's wall time on this cycle (with background registration: its pace)
+    roll_pitch: Optional[tuple[float, float]] = None  # the lead's IMU during the sweep
+    follower_roll_pitch: Optional[tuple[float, float]] = None
+    imu_samples: dict = field(default_factory=dict)  # "lead"/"follower" -> IMU readings behind its roll/pitch
+    reg3d: Optional[Registration3D] = None  # 6-DoF graph: 3D registration to the previous sweep
+    reg3d_used: bool = False
+    reg3d_skip: Optional[Registration3D] = None  # dead-reckoned cycles: registered to the sweep two back too
+    level_roll_pitch: Optional[tuple[float, float]] = None  # the lead's attitude its sweep was levelled with
+    dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
+    T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
+    T3_world_follower: Optional[np.ndarray] = None
+    panels_refused: int = 0  # panel detections refused because the gyro contradicts them
+    # Steps whose follower scan was stale: a repeat of an earlier one, or seeing the walls from
+    # elsewhere than where the follower stood (its panel left out).
+    stale_scans: list = field(default_factory=list)
+    skipped_scans: dict = field(default_factory=dict)  # the cycle's sweep scans left out, by reason
+    garbage_returns: int = 0  # sweep returns dropped as garbage (isolated, in a sweep full of them)
+    imu_stuck: list = field(default_factory=list)  # robots whose IMU was stuck (left out this cycle)
+    imu_jumped: list = field(default_factory=list)  # robots whose attitude jumped in the sweep (left out)
+    # "lead"/"follower" -> (wheel odometry's, panels' step in m) where the two disagree
+    wheel_slip: dict = field(default_factory=dict)
+    reg3d_reseeded: bool = False  # registered from the last panel-measured step (dead reckoning was off)
+    # Where the step-2 panel was missed: the follower's step from ICP of its own step-2 scans
+    follower_icp: Optional[ICPResult] = None
+    # The platoon estimate (the registration's seed) rests on dead reckoning: no step-1 panel,
+    # or a follower that had no step-2 panel the cycle before.
+    seed_dead_reckoned: bool = False
+    stamp_ns: int = 0  # ``stamp`` exactly, as the recording has it (stamps.py)
+    odometry: dict = field(default_factory=dict)  # robot -> its odometry pose (4, 4) as the sweep starts
+
+    def lifted(self) -> tuple[np.ndarray, np.ndarray]:
+        """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
+        # Where the IMU's attitude was left out (a spike), the reading the sweep was levelled with.
+        lead = self.roll_pitch if self.roll_pitch is not None else self.level_roll_pitch
+        return (lift(self.T_world_lead, self.z_lead, lead),
+                lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch))
+
+    def set_pose3(self, lead: np.ndarray, follower: np.ndarray) -> None:
+        """Set the SE(3) poses and their planar projections (x, y, heading; z)."""
+        self.T3_world_lead, self.T3_world_follower = lead, follower
+        self.T_world_lead, self.T_world_follower = planar(lead), planar(follower)
+        self.z_lead = float(lead[2, 3])
+
+    @property
+    def panel_1(self) -> bool:
+        return self.T_F_L_1 is not None
+
+    @property
+    def panel_2(self) -> bool:
+        return self.T_F_L_2 is not None
+
+
+@dataclass
+class Snapshot:
+    """The online mapper's state at one moment: poses (N,4,4) per cycle and the map."""
+
+    stamps: np.ndarray
+    lead: np.ndarray
+    follower: np.ndarray
+    cloud: np.ndarray
+
+
+@dataclass
+class MappingResult:
+    config: MappingConfig
+    cycles: list[CycleEstimate] = field(default_factory=list)
+    cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    seconds: float = 0.0
+    stage_seconds: dict = field(default_factory=dict)  # "cycles", "graph", "map": where the time went
+    stopped: Optional[str] = None  # why mapping stopped early; the cycles before are kept
+    loop_closures: list = field(default_factory=list)  # graph only: every candidate, judged
+    end_position_covariance: Optional[np.ndarray] = None  # graph only: of the last lead position
+    pose_graph: object = None  # graph only: the solved pose-to-pose factors (datasets.g2o.PoseGraph)
+    recovered: object = None  # a recording cut short: what it kept (datasets.recovery.Recovery)
+    # robot -> (odometry frame, base frame) as the recording's odometry names them (for map -> odom)
+    odometry_frames: dict = field(default_factory=dict)
+
+    def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle; the stamps are the
+        recording's, as integer nanoseconds (stamps.seconds gives float seconds)."""
+        poses = []
+        lead = robot == self.config.lead
+        for c in self.cycles:
+            if c.T3_world_lead is not None:
+                poses.append(c.T3_world_lead if lead else c.T3_world_follower)
+                continue
+            T2 = c.T_world_lead if lead else c.T_world_follower
+            poses.append(se3.from_xyz_rpy(T2[0, 2], T2[1, 2], c.z_lead, 0.0, 0.0, math.atan2(T2[1, 0], T2[0, 0])))
+        return np.array([c.stamp_ns for c in self.cycles], dtype=np.int64), np.array(poses).reshape(-1, 4, 4)

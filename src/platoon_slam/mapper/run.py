@@ -1,0 +1,145 @@
+"""Mapping a recording: map_recording(path, config) -> MappingResult."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+from .. import config as cfgmod
+from ..config import MappingConfig
+from ..datasets import Recording
+from ..datasets.cycles import read_ahead
+from ..errors import RecordingError, StartPanelMissing
+from ..io.checkpoint import Checkpointer, identity
+from ..mapping.blocks import Block
+from ..progress import Progress, silent
+from ..registration.icp2d import ICPResult
+from ..registration.icp3d import Registration3D
+from .checks import GyroDrift, HeadingGate, RepeatedScans
+from .cycle import PlatoonMapper
+from .estimate import CycleEstimate, MappingResult
+from .initial_values import follow_registrations
+from .state import MapperState
+
+log = logging.getLogger(__name__)
+
+
+# The record types a checkpoint holds (it rebuilds no other).
+RECORD_TYPES = (CycleEstimate, ICPResult, Registration3D, Block, MapperState, HeadingGate, GyroDrift, RepeatedScans)
+
+
+def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
+                  on_cycle: Callable[[CycleEstimate], None] = lambda c: None,
+                  checkpoints: Optional[Path] = None, resume: bool = False,
+                  progress: Progress = silent) -> MappingResult:
+    """Map a recording with the configured method (sensor topics only, never ground truth).
+    With ``checkpoints`` (a folder), the run is saved there every ``cfg.checkpoint_every``
+    cycles; with ``resume`` as well, it carries on from the last save (io/checkpoint.py).
+    ``progress`` hears of each phase: the cycles by the recording's seconds mapped (its span is
+    in its summary; counting cycles first would read it all once more), then the graph's."""
+    started = time.perf_counter()
+    result = MappingResult(cfg)
+    with Recording(path) as rec:
+        first, span = rec.start_time, max(rec.end_time - rec.start_time, 1e-9)
+        result.recovered = rec.recovered
+
+    def mapped(estimate: CycleEstimate) -> None:
+        on_cycle(estimate)
+        progress("mapping (seconds of the recording)", min(estimate.stamp - first, span), span,
+                 f"{len(result.cycles)} cycles")
+
+    mapper = PlatoonMapper(cfg, background=True)
+    saver = None
+    if checkpoints is not None:
+        saver = Checkpointer(checkpoints, identity(Path(path), cfgmod.dump(cfg)), RECORD_TYPES)
+    skipped = _resume(saver, mapper, result, mapped) if saver is not None and resume else 0
+    skipped = _map_cycles(Path(path), mapper, result, mapped, saver, skipped)
+    mapper.finish()
+    if not result.cycles and skipped:
+        raise RecordingError(f"{path}: the panel is not in the follower's first scan of any of {skipped} cycles; "
+                             "the follower's start pose cannot be known")
+    if not result.cycles:
+        raise RecordingError(f"{path}: no complete platoon cycle found")
+    result.stage_seconds["cycles"] = time.perf_counter() - started
+    _solve_and_build_map(result, mapper, progress)
+    result.seconds = time.perf_counter() - started
+    log.info("mapped in %.1f s (%s)", result.seconds,
+             ", ".join(f"{name} {seconds:.1f} s" for name, seconds in result.stage_seconds.items()))
+    return result
+
+
+def _resume(saver: Checkpointer, mapper: PlatoonMapper, result: MappingResult,
+            mapped: Callable[[CycleEstimate], None]) -> int:
+    """The run so far from the last checkpoint; how many cycles it skipped at the start."""
+    result.cycles, parts, carried = saver.load()
+    mapper.restore(carried, parts, result.cycles)
+    log.info("resuming with %d cycles from %s", len(result.cycles), saver.folder)
+    for estimate in result.cycles:
+        mapped(estimate)
+    return carried["skipped"]
+
+
+def _map_cycles(path: Path, mapper: PlatoonMapper, result: MappingResult, mapped: Callable[[CycleEstimate], None],
+                saver: Optional[Checkpointer], skipped: int) -> int:
+    """Every cycle after the checkpoint's (if any) through the mapper, checkpointed as it goes;
+    how many cycles before the follower first saw the panel were skipped. A recording that
+    breaks off ends the run with what was mapped (``result.stopped`` says why)."""
+    cfg = mapper.cfg
+    done = result.cycles[-1].index if result.cycles else -1
+    try:
+        for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics):
+            result.odometry_frames.update(cycle.odometry_frames)
+            if cycle.index <= done:  # mapped before the checkpoint
+                continue
+            if not cycle.sweep and not result.cycles:  # the map starts with a sweep
+                log.warning("cycle %d has no lead sweep; skipped", cycle.index)
+                continue
+            try:
+                estimate = mapper.process(cycle)
+            except StartPanelMissing as err:
+                if result.cycles:
+                    raise
+                # Documented fallback: the map starts at the first cycle the panel is seen.
+                log.warning("%s; the map starts at a later cycle", err)
+                skipped += 1
+                continue
+            result.cycles.append(estimate)
+            mapped(estimate)
+            if saver is not None and len(result.cycles) % cfg.checkpoint_every == 0:
+                saver.save(result.cycles, mapper.map_parts, {**mapper.checkpoint(), "skipped": skipped})
+    except RecordingError as err:
+        if not result.cycles:
+            raise
+        # Keep what was mapped: the caller writes it and reports why the run stopped.
+        result.stopped = str(err)
+        log.error("mapping stopped after %d cycles: %s", len(result.cycles), err)
+    return skipped
+
+
+def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress: Progress) -> None:
+    """The graph solved (its methods) and the map built from the final poses."""
+    stage = time.perf_counter()
+    cfg, method = mapper.cfg, mapper.method
+    if method.graph:
+        if method.six_dof:
+            from ..graph.platoon_graph3d import optimize_cycles_3d
+
+            for c in result.cycles:
+                c.set_pose3(*c.lifted())
+            follow_registrations(result.cycles)
+            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, mapper.blocks, progress)
+        else:
+            from ..graph.platoon_graph import optimize_cycles
+
+            solved = optimize_cycles(result.cycles, cfg.graph, cfg.icp, mapper.blocks.slice_in, progress)
+        result.loop_closures, result.end_position_covariance, result.pose_graph = solved
+        result.stage_seconds["graph"] = time.perf_counter() - stage
+        stage = time.perf_counter()
+        progress("building the map", 0, None)
+        result.cloud = mapper.blocks.map([c.T3_world_lead if c.T3_world_lead is not None else c.lifted()[0]
+                                          for c in result.cycles])
+    else:
+        result.cloud = mapper.map.points()
+    result.stage_seconds["map"] = time.perf_counter() - stage
