@@ -16,9 +16,23 @@ from pathlib import Path
 
 import numpy as np
 
-LOGS = ["aces", "csail", "freiburg-079", "freiburg-101", "freiburg-campus", "infinite-corridor", "seattle", "orebro",
-        "belgioioso", "fhw", "edmonton", "acapulco"]
-DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "carmen"
+LOGS = [
+    "aces",
+    "csail",
+    "freiburg-079",
+    "freiburg-101",
+    "freiburg-campus",
+    "infinite-corridor",
+    "seattle",
+    "orebro",
+    "belgioioso",
+    "fhw",
+    "edmonton",
+    "acapulco",
+]
+DEFAULT_DATA = (
+    Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "carmen"
+)
 
 
 def _row(name: str, label: str, est: np.ndarray, ref: np.ndarray, extra: str) -> str:
@@ -38,7 +52,9 @@ def main() -> None:
     parser.add_argument("--local-map-scans", type=int, help="override single_robot.local_map_scans")
     parser.add_argument("--loop-max-rmse", type=float, help="override single_robot.graph.loop_max_rmse (m)")
     parser.add_argument("--images", type=Path, help="write each log's map beside the map at its corrected poses here")
-    parser.add_argument("--calibrate", action="store_true", help="scale ODOM onto ICP's steps first (as for URG encoder ticks)")
+    parser.add_argument(
+        "--calibrate", action="store_true", help="scale ODOM onto ICP's steps first (as for URG encoder ticks)"
+    )
     args = parser.parse_args()
     from platoon_slam.config import ScanMappingConfig
 
@@ -47,9 +63,15 @@ def main() -> None:
         cfg = cfg.model_copy(update={"local_map_scans": args.local_map_scans})
     if args.loop_max_rmse is not None:
         cfg = cfg.model_copy(update={"graph": cfg.graph.model_copy(update={"loop_max_rmse": args.loop_max_rmse})})
-    print(f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse}, odometry scaled onto ICP: {args.calibrate}")
-    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-    print("| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | scans, ICP used, closures accepted/candidates, seconds |")
+    print(
+        f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse}, odometry scaled onto ICP: {args.calibrate}"
+    )
+    print(
+        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
+    print(
+        "| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | scans, ICP used, closures accepted/candidates, seconds |"
+    )
     print("|---|---|---:|---:|---:|---|")
     for name in args.logs:
         scan_log = read_log(args.data / f"{name}-corrected.log.gz")
@@ -58,14 +80,29 @@ def main() -> None:
         result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, calibrate=args.calibrate)
         accepted = sum(c.accepted for c in result.closures)
         print(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
-        print(_row(name, "ours (odometry + ICP + loop closures)", se3.from_se2(result.poses), ref,
-                   f"ICP {result.icp_used}, closures {accepted}/{len(result.closures)}, {result.seconds:.0f} s"), flush=True)
+        print(
+            _row(
+                name,
+                "ours (odometry + ICP + loop closures)",
+                se3.from_se2(result.poses),
+                ref,
+                f"ICP {result.icp_used}, closures {accepted}/{len(result.closures)}, {result.seconds:.0f} s",
+            ),
+            flush=True,
+        )
         if args.images:
             from platoon_slam.figures import scan_maps
 
             corrected = np.array([se2.from_xytheta(*p) for p in scan_log.reference])
-            print("wrote", scan_maps(args.images / f"carmen_{name}", name, scan_log.scans,
-                                     {"the log's corrected poses": corrected, "ours": result.poses}))
+            print(
+                "wrote",
+                scan_maps(
+                    args.images / f"carmen_{name}",
+                    name,
+                    scan_log.scans,
+                    {"the log's corrected poses": corrected, "ours": result.poses},
+                ),
+            )
 
 
 if __name__ == "__main__":

@@ -48,7 +48,9 @@ def _child(name: str, compression: str) -> None:
 
 
 def _spawn(name: str, compression: str) -> dict:
-    out = subprocess.run([sys.executable, __file__, "--child", name, compression], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", name, compression], capture_output=True, text=True, check=True
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -61,8 +63,10 @@ def main() -> None:
     if args.child:
         return _child(*args.child)
 
-    print(f"# {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
-          f"Python {platform.python_version()}, medians of {args.repeats} runs")
+    print(
+        f"# {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
+        f"Python {platform.python_version()}, medians of {args.repeats} runs"
+    )
     print("\n| scenario | chunks | bag (MB) | simulate (s) | map (s) |\n|---|---|---:|---:|---:|")
     for name in SCENARIOS:
         if args.skip_long and "1 km" in name:
@@ -77,8 +81,10 @@ def main() -> None:
             m = med[c]
             print(f"| {name} | {c} | {m['bag_mb']:.1f} | {m['simulate_s']:.1f} | {m['map_s']:.1f} |")
         z, n = med["zstd"], med["none"]
-        print(f"| {name} | zstd / none | {z['bag_mb'] / n['bag_mb']:.2f} | {z['simulate_s'] / n['simulate_s']:.2f} | "
-              f"{z['map_s'] / n['map_s']:.2f} |")
+        print(
+            f"| {name} | zstd / none | {z['bag_mb'] / n['bag_mb']:.2f} | {z['simulate_s'] / n['simulate_s']:.2f} | "
+            f"{z['map_s'] / n['map_s']:.2f} |"
+        )
 
 
 if __name__ == "__main__":

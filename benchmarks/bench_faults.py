@@ -23,9 +23,17 @@ from bench_methods import mean_std, rows_of, seeded_parser
 
 WORLDS = {"hallway": {"world": {"type": "hallway"}}, "tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}}}
 NOTHING = {"panel_dropout": 0.0, "corrupt_scan": 0.0, "slip_bursts": 0}  # FaultPlan's defaults off
-MIXES = {"issue": {"panel_dropout": 0.10, "corrupt_scan": 0.05, "slip_bursts": 2, "false_closures": 2},
-         "others": {**NOTHING, "false_panel": 0.05, "dropped_scans": 0.05, "stuck_servo": 0.05, "imu_spike": 0.05,
-                    "stuck_imu": 0.05}}
+MIXES = {
+    "issue": {"panel_dropout": 0.10, "corrupt_scan": 0.05, "slip_bursts": 2, "false_closures": 2},
+    "others": {
+        **NOTHING,
+        "false_panel": 0.05,
+        "dropped_scans": 0.05,
+        "stuck_servo": 0.05,
+        "imu_spike": 0.05,
+        "stuck_imu": 0.05,
+    },
+}
 FALSE_APART_M = 3.0  # a proposed pair truly this far apart is a false candidate
 
 
@@ -53,13 +61,25 @@ def run(args) -> list[dict]:
             write_outputs(result, out, overwrite=True)
             lead = evaluate(clean, out)["lead"]  # ground truth from the clean copy (the same)
             at = associate(np.array([c.stamp for c in result.cycles]), *truth)[:, :3, 3]
-            false = [lc for lc in result.loop_closures if lc.reason.startswith("proposed")
-                     and np.linalg.norm(at[lc.earlier] - at[lc.later]) > FALSE_APART_M]
+            false = [
+                lc
+                for lc in result.loop_closures
+                if lc.reason.startswith("proposed") and np.linalg.norm(at[lc.earlier] - at[lc.later]) > FALSE_APART_M
+            ]
             missing = sorted(c.index for c in result.cycles if c.T_F_L_1 is None and c.index > 0)
-            rows.append({"world": world_name, "seed": seed, "run": label, "end_error_m": lead["end_error_m"],
-                         "path_m": lead["true_path_m"], "no_step1_panel": len(missing),
-                         "faults": sum(len(v) for v in where.values()) if label == "faulty" else 0,
-                         "false_closures": len(false), "false_accepted": sum(lc.accepted for lc in false)})
+            rows.append(
+                {
+                    "world": world_name,
+                    "seed": seed,
+                    "run": label,
+                    "end_error_m": lead["end_error_m"],
+                    "path_m": lead["true_path_m"],
+                    "no_step1_panel": len(missing),
+                    "faults": sum(len(v) for v in where.values()) if label == "faulty" else 0,
+                    "false_closures": len(false),
+                    "false_accepted": sum(lc.accepted for lc in false),
+                }
+            )
     return rows
 
 
@@ -70,17 +90,23 @@ def main() -> None:
     started = time.perf_counter()
     jobs = [(w, s, args.mix) for w in WORLDS for s in range(args.seeds)]
     rows = rows_of(run, jobs, args.workers)
-    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-          f"{time.perf_counter() - started:.0f} s, mix {args.mix}: {MIXES[args.mix]}")
-    print("| world | seed | clean end error (m) | faulty end error (m) | faults injected | cycles without a step-1 panel "
-          "| false closures accepted |")
+    print(
+        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+        f"{time.perf_counter() - started:.0f} s, mix {args.mix}: {MIXES[args.mix]}"
+    )
+    print(
+        "| world | seed | clean end error (m) | faulty end error (m) | faults injected | cycles without a step-1 panel "
+        "| false closures accepted |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|")
     for w, s, _ in jobs:
         clean = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "clean"))
         faulty = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "faulty"))
-        print(f"| {w} | {s} | {clean['end_error_m']:.3f} | {faulty['end_error_m']:.3f} | {faulty['faults']} | "
-              f"{clean['no_step1_panel']} → {faulty['no_step1_panel']} | {faulty['false_accepted']} of "
-              f"{faulty['false_closures']} |")
+        print(
+            f"| {w} | {s} | {clean['end_error_m']:.3f} | {faulty['end_error_m']:.3f} | {faulty['faults']} | "
+            f"{clean['no_step1_panel']} → {faulty['no_step1_panel']} | {faulty['false_accepted']} of "
+            f"{faulty['false_closures']} |"
+        )
     print("| world | clean (mean ± sd) | faulty | faulty / clean |")
     print("|---|---:|---:|---:|")
     for w in WORLDS:

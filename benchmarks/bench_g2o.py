@@ -19,10 +19,18 @@ import time
 from pathlib import Path
 
 # (file, objective, published optimum)
-PUBLISHED = [("manhattan", "sesync", 6.432e3), ("CSAIL", "sesync", 3.170e1), ("ais2klinik", "sesync", 1.885e2),
-             ("parking-garage", "sesync", 1.263e0), ("parking-garage", "file", 1.2387), ("torus3D", "sesync", 2.423e4),
-             ("cubicle", "sesync", 7.171e2)]
-DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "g2o"
+PUBLISHED = [
+    ("manhattan", "sesync", 6.432e3),
+    ("CSAIL", "sesync", 3.170e1),
+    ("ais2klinik", "sesync", 1.885e2),
+    ("parking-garage", "sesync", 1.263e0),
+    ("parking-garage", "file", 1.2387),
+    ("torus3D", "sesync", 2.423e4),
+    ("cubicle", "sesync", 7.171e2),
+]
+DEFAULT_DATA = (
+    Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "g2o"
+)
 
 
 def main() -> None:
@@ -33,8 +41,10 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--repeats", type=int, default=3, help="timed runs; the median is reported")
     args = parser.parse_args()
-    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-          f"median of {args.repeats}")
+    print(
+        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+        f"median of {args.repeats}"
+    )
     print("| graph | D | poses | edges | objective | start | iterations | seconds | reached | published | difference |")
     print("|---|---:|---:|---:|---|---|---:|---:|---:|---:|---:|")
     for name, weights, published in PUBLISHED:
@@ -46,9 +56,12 @@ def main() -> None:
             runs = [pose_graph.optimize(graph, weights, start) for _ in range(args.repeats)]
             reached = measure(graph, runs[0].poses)
             seconds = statistics.median(r.seconds for r in runs)
-            print(f"| {name} | {graph.dim} | {len(runs[0].poses)} | {len(graph.edges)} | {label} | {start} | "
-                  f"{runs[0].iterations} | {seconds:.2f} | {reached:.6g} | {published:g} | "
-                  f"{100 * (reached - published) / published:+.3f} % |", flush=True)
+            print(
+                f"| {name} | {graph.dim} | {len(runs[0].poses)} | {len(graph.edges)} | {label} | {start} | "
+                f"{runs[0].iterations} | {seconds:.2f} | {reached:.6g} | {published:g} | "
+                f"{100 * (reached - published) / published:+.3f} % |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

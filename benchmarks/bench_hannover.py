@@ -17,7 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "scans3d" / "hannover1"
+DEFAULT_DATA = (
+    Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    / "scans3d"
+    / "hannover1"
+)
 
 
 def main() -> None:
@@ -35,9 +39,13 @@ def main() -> None:
     seconds = time.perf_counter() - started
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     moved = np.linalg.norm(result.poses[:, :3, 3] - result.initial[:, :3, 3], axis=1)
-    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-    print(f"{len(scans)} scans, {result.points:,} points, registrations used {result.used} of {len(scans) - 1}, "
-          f"{seconds:.0f} s ({1000 * seconds / len(scans):.0f} ms a scan), peak {peak:.0f} MB")
+    print(
+        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
+    print(
+        f"{len(scans)} scans, {result.points:,} points, registrations used {result.used} of {len(scans) - 1}, "
+        f"{seconds:.0f} s ({1000 * seconds / len(scans):.0f} ms a scan), peak {peak:.0f} MB"
+    )
     print("| poses | median abs point-to-plane residual (m) | points within 0.2 m of the previous scan's surface |")
     print("|---|---:|---:|")
     for name, (median, matched) in result.consistency.items():

@@ -22,8 +22,9 @@ from scipy.stats import chi2
 from bench_methods import mean_std, rows_of, seeded_parser
 
 WORLDS = {
-    "featureless 100 m": {"world": {"type": "lava-tube", "length": 110.0,
-                                    "featureless": {"start": 5.0, "length": 100.0}}},
+    "featureless 100 m": {
+        "world": {"type": "lava-tube", "length": 110.0, "featureless": {"start": 5.0, "length": 100.0}}
+    },
     "open tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}},
 }
 METHODS = {
@@ -57,13 +58,20 @@ def run(args) -> list[dict]:
             write_outputs(result, out, overwrite=True)
             report = evaluate(bag, out)
             lead, length = report["lead"], report["tube_length"]
-            rows.append({
-                "world": world_name, "seed": seed, "method": name, "seconds": seconds,
-                "end_error_m": lead["end_error_m"], "path_m": lead["true_path_m"],
-                "growth_mm_per_m": 1000 * lead["end_error_m"] / lead["true_path_m"],
-                "length_error_percent": 100 * length["error_vs_reference_m"] / length["reference_m"],
-                "nees": lead.get("end_nees", float("nan")), "nees_dof": lead.get("end_nees_dof", 0),
-            })
+            rows.append(
+                {
+                    "world": world_name,
+                    "seed": seed,
+                    "method": name,
+                    "seconds": seconds,
+                    "end_error_m": lead["end_error_m"],
+                    "path_m": lead["true_path_m"],
+                    "growth_mm_per_m": 1000 * lead["end_error_m"] / lead["true_path_m"],
+                    "length_error_percent": 100 * length["error_vs_reference_m"] / length["reference_m"],
+                    "nees": lead.get("end_nees", float("nan")),
+                    "nees_dof": lead.get("end_nees_dof", 0),
+                }
+            )
     return rows
 
 
@@ -71,10 +79,14 @@ def main() -> None:
     args = seeded_parser(__doc__).parse_args()
     jobs = [(w, s) for w in WORLDS for s in range(args.seeds)]
     rows = rows_of(run, jobs, args.workers)
-    print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-          f"seeds 0..{args.seeds - 1}, mean ± std (lead robot)")
-    print("\n| world | method | end error (m) | growth (mm/m) | length error vs same scans at true poses (%) | "
-          "end NEES mean (dof) | NEES 95 % band for the mean | map time (s) |")
+    print(
+        f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
+        f"seeds 0..{args.seeds - 1}, mean ± std (lead robot)"
+    )
+    print(
+        "\n| world | method | end error (m) | growth (mm/m) | length error vs same scans at true poses (%) | "
+        "end NEES mean (dof) | NEES 95 % band for the mean | map time (s) |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for world in WORLDS:
         for method in METHODS:
@@ -83,10 +95,12 @@ def main() -> None:
                 continue
             col = lambda k: mean_std([r[k] for r in sel])  # noqa: E731
             dof, n = sel[0]["nees_dof"], len(sel)
-            band = (f"{chi2.ppf(0.025, n * dof) / n:.2f} – {chi2.ppf(0.975, n * dof) / n:.2f}" if dof else "—")
+            band = f"{chi2.ppf(0.025, n * dof) / n:.2f} – {chi2.ppf(0.975, n * dof) / n:.2f}" if dof else "—"
             nees = f"{statistics.mean(r['nees'] for r in sel):.2f} ({dof})" if dof else "—"
-            print(f"| {world} | {method} | {col('end_error_m')} | {col('growth_mm_per_m')} | "
-                  f"{col('length_error_percent')} | {nees} | {band} | {col('seconds')} |")
+            print(
+                f"| {world} | {method} | {col('end_error_m')} | {col('growth_mm_per_m')} | "
+                f"{col('length_error_percent')} | {nees} | {band} | {col('seconds')} |"
+            )
 
 
 if __name__ == "__main__":

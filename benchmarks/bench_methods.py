@@ -23,8 +23,9 @@ from pathlib import Path
 WORLDS = {
     "hallway": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},
     "lava tube 32 m": {},
-    "sloped tube 100 m": {"world": {"type": "lava-tube", "length": 100.0, "slope_deg": 12.0,
-                                    "floor_elevation_change": 1.5}},
+    "sloped tube 100 m": {
+        "world": {"type": "lava-tube", "length": 100.0, "slope_deg": 12.0, "floor_elevation_change": 1.5}
+    },
 }
 METHODS = {
     "odometry": {"method": "odometry"},
@@ -69,8 +70,18 @@ def run_seed(args) -> list[dict]:
             write_outputs(result, out, overwrite=True)
             report = evaluate(bag, out)
             s = summary(result)
-            rows.append(_row(world_name, seed, name, report["lead"], report, seconds,
-                             s["seconds_per_cycle_first_tenth"], s["seconds_per_cycle_last_tenth"]))
+            rows.append(
+                _row(
+                    world_name,
+                    seed,
+                    name,
+                    report["lead"],
+                    report,
+                    seconds,
+                    s["seconds_per_cycle_first_tenth"],
+                    s["seconds_per_cycle_last_tenth"],
+                )
+            )
         rows += run_peers(world_name, seed, bag)
     return rows
 
@@ -78,16 +89,23 @@ def run_seed(args) -> list[dict]:
 def _row(world, seed, method, lead, report, seconds, first, last) -> dict:
     length = report.get("tube_length", {})
     return {
-        "world": world, "seed": seed, "method": method,
-        "end_error_m": lead["end_error_m"], "vertical_m": lead["vertical_error_max_m"], "ate_m": lead["ate_rmse_m"],
+        "world": world,
+        "seed": seed,
+        "method": method,
+        "end_error_m": lead["end_error_m"],
+        "vertical_m": lead["vertical_error_max_m"],
+        "ate_m": lead["ate_rmse_m"],
         "rpe_m": lead["rpe_1m_rmse_m"],
         "tube_length_error_m": length.get("error_m", float("nan")),
         "length_vs_reference_m": length.get("error_vs_reference_m", float("nan")),
-        "map_median_m": report["map"]["median_m"], "map_fitted_median_m": report["map_fitted"]["median_m"],
+        "map_median_m": report["map"]["median_m"],
+        "map_fitted_median_m": report["map_fitted"]["median_m"],
         "seconds": seconds,
-        "rectangle_error_m": (max(abs(e) for e in report["rectangle"]["error_m"]) if "rectangle" in report
-                              else float("nan")),
-        "ms_per_cycle_first": 1000 * first, "ms_per_cycle_last": 1000 * last,
+        "rectangle_error_m": (
+            max(abs(e) for e in report["rectangle"]["error_m"]) if "rectangle" in report else float("nan")
+        ),
+        "ms_per_cycle_first": 1000 * first,
+        "ms_per_cycle_last": 1000 * last,
     }
 
 
@@ -96,8 +114,14 @@ def run_peers(world_name, seed, bag) -> list[dict]:
     from platoon_slam.config import MappingConfig
     from platoon_slam.datasets import Recording
     from platoon_slam.evaluation import metrics
-    from platoon_slam.evaluation.report import (associate, ground_truth_poses, map_accuracy, reference_length,
-                                                trajectory_metrics, world_of)
+    from platoon_slam.evaluation.report import (
+        associate,
+        ground_truth_poses,
+        map_accuracy,
+        reference_length,
+        trajectory_metrics,
+        world_of,
+    )
     from platoon_slam.geometry import se3
     from platoon_slam.mapping.point_map import PointMap
 
@@ -161,8 +185,12 @@ def rows_of(run, jobs: list, workers: int) -> list[dict]:
 def main() -> None:
     parser = seeded_parser(__doc__)
     parser.add_argument("--profile", type=Path, help="YAML merged into every simulation (e.g. configs/paper.yaml)")
-    parser.add_argument("--mapping", type=Path, help="YAML merged into every method's mapping configuration "
-                        "(e.g. configs/paper-mapping.yaml, the panel error model calibrated for the paper profile)")
+    parser.add_argument(
+        "--mapping",
+        type=Path,
+        help="YAML merged into every method's mapping configuration "
+        "(e.g. configs/paper-mapping.yaml, the panel error model calibrated for the paper profile)",
+    )
     parser.add_argument("--worlds", nargs="+", choices=list(WORLDS), default=list(WORLDS))
     parser.add_argument("--rows", type=Path, help="also write every run's figures to this JSON file (per seed)")
     args = parser.parse_args()
@@ -176,12 +204,16 @@ def main() -> None:
         import json
 
         args.rows.write_text(json.dumps(rows, indent=1) + "\n")
-    print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-          f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mapping {args.mapping or 'default'}, "
-          "mean ± std (lead robot)")
-    print("\n| world | method | end error (m) | vertical max (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | "
-          "… vs same scans at true poses (m) | rectangle error (m) | map median (m) | … fitted (m) | map time (s) | "
-          "ms/cycle first → last tenth | target |")
+    print(
+        f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
+        f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mapping {args.mapping or 'default'}, "
+        "mean ± std (lead robot)"
+    )
+    print(
+        "\n| world | method | end error (m) | vertical max (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | "
+        "… vs same scans at true poses (m) | rectangle error (m) | map median (m) | … fitted (m) | map time (s) | "
+        "ms/cycle first → last tenth | target |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for world in args.worlds:
         for method in [*METHODS, *PEERS]:
@@ -192,10 +224,12 @@ def main() -> None:
             failed = f" ({len(every) - len(sel)} of {len(every)} runs failed)" if len(every) > len(sel) else ""
             col = lambda k: mean_std([r[k] for r in sel])  # noqa: E731
             per_cycle = f"{statistics.median(r['ms_per_cycle_first'] for r in sel):.0f} → {statistics.median(r['ms_per_cycle_last'] for r in sel):.0f}"
-            print(f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | {col('rpe_m')} | "
-                  f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('rectangle_error_m')} | "
-                  f"{col('map_median_m')} | {col('map_fitted_median_m')} | "
-                  f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')}{failed} |")
+            print(
+                f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | {col('rpe_m')} | "
+                f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('rectangle_error_m')} | "
+                f"{col('map_median_m')} | {col('map_fitted_median_m')} | "
+                f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')}{failed} |"
+            )
 
 
 if __name__ == "__main__":

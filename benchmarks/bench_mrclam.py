@@ -13,7 +13,9 @@ import platform
 import time
 from pathlib import Path
 
-DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "mrclam"
+DEFAULT_DATA = (
+    Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "mrclam"
+)
 
 
 def main() -> None:
@@ -24,16 +26,24 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     args = parser.parse_args()
     data = mrclam.read(args.data)
-    runs = {"odometry only": co.localise(data, cooperative=False),
-            "robot-robot measurements": co.localise(data),
-            "robot-robot and landmarks": co.localise(data, co.CooperativeConfig(landmarks=True))}
-    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    runs = {
+        "odometry only": co.localise(data, cooperative=False),
+        "robot-robot measurements": co.localise(data),
+        "robot-robot and landmarks": co.localise(data, co.CooperativeConfig(landmarks=True)),
+    }
+    print(
+        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
     print("| robot | " + " | ".join(f"{name}: position (m), heading (°)" for name in runs) + " |")
     print("|---|" + "---:|" * len(runs))
     table = {name: co.errors(loc, data) for name, loc in runs.items()}
     for r in range(len(data.robots)):
         print(f"| {r + 1} | " + " | ".join(f"{table[n][r][0]:.2f}, {table[n][r][1]:.1f}" for n in runs) + " |")
-    print("| measurements used, seconds | " + " | ".join(f"{loc.measurements}, {loc.seconds:.0f} s" for loc in runs.values()) + " |")
+    print(
+        "| measurements used, seconds | "
+        + " | ".join(f"{loc.measurements}, {loc.seconds:.0f} s" for loc in runs.values())
+        + " |"
+    )
 
 
 if __name__ == "__main__":

@@ -62,17 +62,25 @@ def main() -> None:
     tenth = max(10, len(ms) // 10)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     closures = mapper.online.closures
-    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-    print(f"{len(ms)} cycles in {wall:.0f} s, loop closures {sum(c.accepted for c in closures)} of {len(closures)}, "
-          f"peak {peak:.0f} MB")
+    print(
+        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
+    print(
+        f"{len(ms)} cycles in {wall:.0f} s, loop closures {sum(c.accepted for c in closures)} of {len(closures)}, "
+        f"peak {peak:.0f} MB"
+    )
     print("| per-cycle latency (ms) | median | 95 % | 99 % | worst | first tenth median | last tenth median |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    print(f"| process(cycle) | {np.median(ms):.0f} | {np.percentile(ms, 95):.0f} | {np.percentile(ms, 99):.0f} | "
-          f"{ms.max():.0f} | {np.median(ms[:tenth]):.0f} | {np.median(ms[-tenth:]):.0f} |")
+    print(
+        f"| process(cycle) | {np.median(ms):.0f} | {np.percentile(ms, 95):.0f} | {np.percentile(ms, 99):.0f} | "
+        f"{ms.max():.0f} | {np.median(ms[:tenth]):.0f} | {np.median(ms[-tenth:]):.0f} |"
+    )
     if snaps:
         s = np.array(snaps)
-        print(f"{len(s)} snapshots from another thread: {1000 * np.median(s[:, 0]):.0f} ms median, "
-              f"{1000 * s[:, 0].max():.0f} ms worst; the last {int(s[-1, 1])} cycles, {int(s[-1, 2]):,} map points")
+        print(
+            f"{len(s)} snapshots from another thread: {1000 * np.median(s[:, 0]):.0f} ms median, "
+            f"{1000 * s[:, 0].max():.0f} ms worst; the last {int(s[-1, 1])} cycles, {int(s[-1, 2]):,} map points"
+        )
 
 
 if __name__ == "__main__":

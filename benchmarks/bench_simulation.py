@@ -41,9 +41,18 @@ def _child_run(name: str) -> None:
         result = simulate(cfg, Path(tmp) / "run.mcap", world=world)
         size = (Path(tmp) / "run.mcap").stat().st_size
     t2 = time.perf_counter()
-    print(json.dumps({"world_s": t1 - t0, "simulate_s": t2 - t1, "scans": result.cycles,
-                      "messages": sum(result.messages.values()), "bag_mb": size / 1e6,
-                      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+    print(
+        json.dumps(
+            {
+                "world_s": t1 - t0,
+                "simulate_s": t2 - t1,
+                "scans": result.cycles,
+                "messages": sum(result.messages.values()),
+                "bag_mb": size / 1e6,
+                "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            }
+        )
+    )
 
 
 def _child_rays() -> None:
@@ -92,8 +101,10 @@ def main() -> None:
     if args.child:
         return _child_run(args.child)
 
-    print(f"# {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
-          f"Python {platform.python_version()}, medians of {args.repeats} runs")
+    print(
+        f"# {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
+        f"Python {platform.python_version()}, medians of {args.repeats} runs"
+    )
     rays = [_spawn(["--child", "rays"]) for _ in range(args.repeats)]
     ours = statistics.median(r["embree_rays_per_s"] for r in rays)
     base = statistics.median(r["trimesh_numpy_rays_per_s"] for r in rays)
@@ -109,8 +120,10 @@ def main() -> None:
         repeats = 1 if "1 km" in name else args.repeats
         runs = [_spawn(["--child", name]) for _ in range(repeats)]
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-        print(f"| {name} | {med['scans']:.0f} | {med['world_s']:.2f} | {med['simulate_s']:.1f} | "
-              f"{med['messages']:,.0f} | {med['bag_mb']:.0f} | {med['peak_rss_mb']:.0f} |")
+        print(
+            f"| {name} | {med['scans']:.0f} | {med['world_s']:.2f} | {med['simulate_s']:.1f} | "
+            f"{med['messages']:,.0f} | {med['bag_mb']:.0f} | {med['peak_rss_mb']:.0f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -72,9 +72,13 @@ def main() -> None:
         wall = time.perf_counter() - started
         after = rss_mb()
     s = np.array(samples)
-    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-    print(f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({result.stage_seconds}), {len(result.cloud):,} map points, "
-          f"RSS after the graph and map {after:.0f} MB")
+    print(
+        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
+    print(
+        f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({result.stage_seconds}), {len(result.cloud):,} map points, "
+        f"RSS after the graph and map {after:.0f} MB"
+    )
     print(f"per cycle the estimates keep {array_bytes(result.cycles) / len(result.cycles) / 1024:.1f} kB of arrays")
     blocks = made[-1].blocks
     points = sum(b.points.nbytes for b in blocks) / 2**20
@@ -83,7 +87,9 @@ def main() -> None:
     print("| tenth | cycles | lead path (m) | ms per cycle (median) | RSS at its end (MB) |")
     print("|---:|---:|---:|---:|---:|")
     for k, part in enumerate(np.array_split(s, 10), start=1):
-        print(f"| {k} | {int(part[-1, 0]) + 1} | {part[-1, 1]:.0f} | {1000 * np.median(part[:, 2]):.0f} | {part[-1, 3]:.0f} |")
+        print(
+            f"| {k} | {int(part[-1, 0]) + 1} | {part[-1, 1]:.0f} | {1000 * np.median(part[:, 2]):.0f} | {part[-1, 3]:.0f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -36,8 +36,9 @@ def _add_as_two_tasks(self, estimate, points_base, seeds, skip=None) -> None:
 
     cloud, previous = self._run(Cloud3D.prepare, points_base, self.cfg, 1), self._prev
     if previous is not None:
-        self._pending.append(self._run(lambda: _register_pair(estimate, cloud.result(), previous.result(), seeds,
-                                                              self.cfg)))
+        self._pending.append(
+            self._run(lambda: _register_pair(estimate, cloud.result(), previous.result(), seeds, self.cfg))
+        )
     self._prev = cloud
     while len(self._pending) > self.AHEAD:
         self._pending.popleft().result()
@@ -92,8 +93,9 @@ def time_end_to_end(recording: Path) -> tuple[float, float, float]:
     with tempfile.TemporaryDirectory() as out:
         cli = Path(sys.executable).with_name("platoon-slam")
         started = time.perf_counter()
-        process = subprocess.Popen([str(cli), "map", str(recording), "--out", out],
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        process = subprocess.Popen(
+            [str(cli), "map", str(recording), "--out", out], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
         peak = 0.0
         while process.poll() is None:
             peak = max(peak, sum(_rss_mb(pid) for pid in _tree(process.pid)))
@@ -148,26 +150,44 @@ def main() -> None:
         times: dict[str, list[float]] = {}
         n = _cycle_count(recording)
         for _ in range(args.repeats):
-            for name, background, reader, two_tasks in () if args.end_to_end_only else (
+            for name, background, reader, two_tasks in (
+                ()
+                if args.end_to_end_only
+                else (
                     ("cycles: read in a thread, registered in turn", False, "thread", False),
                     ("cycles: read in a process, registered in turn", False, "process", False),
-                    ("cycles: read in a process, registered in the background as two tasks a sweep", True, "process", True),
-                    ("cycles: read in a process, registered in the background as one task a sweep", True, "process", False)):
+                    (
+                        "cycles: read in a process, registered in the background as two tasks a sweep",
+                        True,
+                        "process",
+                        True,
+                    ),
+                    (
+                        "cycles: read in a process, registered in the background as one task a sweep",
+                        True,
+                        "process",
+                        False,
+                    ),
+                )
+            ):
                 cycles = None  # each pass starts without the last one's cycles in memory
                 gc.collect()
                 seconds, cycles = time_cycles(recording, background, reader, two_tasks)
                 times.setdefault(name, []).append(seconds)
-            for name, ours in () if args.end_to_end_only else (("graph, GTSAM's optimizer", False),
-                                                               ("graph, graph/solver.py", True)):
+            for name, ours in (
+                () if args.end_to_end_only else (("graph, GTSAM's optimizer", False), ("graph, graph/solver.py", True))
+            ):
                 times.setdefault(name, []).append(time_graph(cycles, ours))
             cycles = None
             gc.collect()
             seconds, mapping, peak_mb = time_end_to_end(recording)
             times.setdefault("platoon-slam map: its mapping time (summary.json)", []).append(mapping)
             times.setdefault("platoon-slam map: wall, with start-up and writing the outputs", []).append(seconds)
-    print(f"{platform.node()}, {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-          f"{recording.name if args.recording else f'{args.length:.0f} m tube'}: {n} cycles, "
-          f"median of {args.repeats}")
+    print(
+        f"{platform.node()}, {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"{recording.name if args.recording else f'{args.length:.0f} m tube'}: {n} cycles, "
+        f"median of {args.repeats}"
+    )
     print("| stage | seconds (median) | ms per cycle | ratio to the row above |")
     print("|---|---:|---:|---:|")
     previous = None

@@ -17,7 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "urg04lx"
+DEFAULT_DATA = (
+    Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    / "urg04lx"
+)
 GATE_M, APART_S, NEAR_M, NEAR_DEG = 0.1, 30.0, 1.0, 60.0
 
 
@@ -54,8 +57,12 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--images", type=Path, help="write each log's map beside its wheel-odometry map here")
     args = parser.parse_args()
-    print(f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-    print("| log | poses | points within 0.1 m on revisits | path (m) | end gap to start (m) | closures accepted / candidates | seconds |")
+    print(
+        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
+    print(
+        "| log | poses | points within 0.1 m on revisits | path (m) | end gap to start (m) | closures accepted / candidates | seconds |"
+    )
     print("|---|---|---:|---:|---:|---|---:|")
     for name in args.logs:
         scan_log = read_log(args.data / f"{name}.dat")
@@ -64,19 +71,31 @@ def main() -> None:
         wheels = np.array([se2.from_xytheta(*p) for p in scan_log.odometry])
         pairs = revisits(ours.poses, scan_log.stamps * 1e-9)
         print(f"{name}: {len(scan_log.scans)} scans, {len(pairs)} revisit pairs")
-        for label, poses, result in (("wheel odometry", wheels, None), ("ICP alone", icp_only.poses, icp_only),
-                                     ("ours (odometry + ICP + loop closures)", ours.poses, ours)):
+        for label, poses, result in (
+            ("wheel odometry", wheels, None),
+            ("ICP alone", icp_only.poses, icp_only),
+            ("ours (odometry + ICP + loop closures)", ours.poses, ours),
+        ):
             path = float(np.linalg.norm(np.diff(poses[:, :2, 2], axis=0), axis=1).sum())
             gap = float(np.linalg.norm(poses[-1, :2, 2] - poses[0, :2, 2]))
             closures = "-" if result is None else f"{sum(c.accepted for c in result.closures)} / {len(result.closures)}"
             seconds = "-" if result is None else f"{result.seconds:.0f}"
-            print(f"| {name} | {label} | {consistency(scan_log.scans, poses, pairs):.1%} | {path:.1f} | {gap:.2f} | {closures} | {seconds} |",
-                  flush=True)
+            print(
+                f"| {name} | {label} | {consistency(scan_log.scans, poses, pairs):.1%} | {path:.1f} | {gap:.2f} | {closures} | {seconds} |",
+                flush=True,
+            )
         if args.images:
             from platoon_slam.figures import scan_maps
 
-            print("wrote", scan_maps(args.images / f"urg04lx_{name}", name, scan_log.scans,
-                                     {"wheel odometry (BreezySLAM's geometry)": wheels, "ours": ours.poses}))
+            print(
+                "wrote",
+                scan_maps(
+                    args.images / f"urg04lx_{name}",
+                    name,
+                    scan_log.scans,
+                    {"wheel odometry (BreezySLAM's geometry)": wheels, "ours": ours.poses},
+                ),
+            )
 
 
 if __name__ == "__main__":

@@ -34,32 +34,55 @@ def main() -> None:
         size_mb = page_path.stat().st_size / 1e6
         loads, draws, picks = [], [], []
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=chromium, args=[
-                "--no-sandbox", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--no-first-run", "--use-gl=angle", "--use-angle=swiftshader"])
+            browser = pw.chromium.launch(
+                executable_path=chromium,
+                args=[
+                    "--no-sandbox",
+                    "--disable-background-networking",
+                    "--disable-component-update",
+                    "--disable-sync",
+                    "--no-first-run",
+                    "--use-gl=angle",
+                    "--use-angle=swiftshader",
+                ],
+            )
             for _ in range(args.repeats):
                 page = browser.new_page(viewport={"width": 1280, "height": 800})
                 t = time.perf_counter()
                 page.goto(page_path.as_uri())
                 page.wait_for_function("window.platoonViewer && window.platoonViewer.ready", timeout=300_000)
                 loads.append(time.perf_counter() - t)
-                draws.append(page.evaluate("() => { const v = window.platoonViewer, t0 = performance.now(); v.redraw(true); "
-                                           "const t1 = performance.now(); v.state.moving = true; v.redraw(true); "
-                                           "v.state.moving = false; return [t1 - t0, performance.now() - t1]; }"))
-                picks.append(page.evaluate("() => { const t = performance.now(); "
-                                           "document.getElementById('measure').click(); "
-                                           "const c = document.getElementById('view'); const r = c.getBoundingClientRect(); "
-                                           "c.dispatchEvent(new PointerEvent('pointerdown', {clientX: r.width / 2, clientY: r.height / 2, pointerId: 1})); "
-                                           "c.dispatchEvent(new PointerEvent('pointerup', {clientX: r.width / 2, clientY: r.height / 2, pointerId: 1})); "
-                                           "return performance.now() - t; }"))
+                draws.append(
+                    page.evaluate(
+                        "() => { const v = window.platoonViewer, t0 = performance.now(); v.redraw(true); "
+                        "const t1 = performance.now(); v.state.moving = true; v.redraw(true); "
+                        "v.state.moving = false; return [t1 - t0, performance.now() - t1]; }"
+                    )
+                )
+                picks.append(
+                    page.evaluate(
+                        "() => { const t = performance.now(); "
+                        "document.getElementById('measure').click(); "
+                        "const c = document.getElementById('view'); const r = c.getBoundingClientRect(); "
+                        "c.dispatchEvent(new PointerEvent('pointerdown', {clientX: r.width / 2, clientY: r.height / 2, pointerId: 1})); "
+                        "c.dispatchEvent(new PointerEvent('pointerup', {clientX: r.width / 2, clientY: r.height / 2, pointerId: 1})); "
+                        "return performance.now() - t; }"
+                    )
+                )
                 page.close()
             browser.close()
-    print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, {platform.python_version()}, chromium {chromium}, "
-          f"software GL (SwiftShader); map {args.map_dir}, budget {args.points}, median of {args.repeats}")
-    print("| page (MB) | write page (s) | load and first draw (s) | full redraw (ms) | redraw while moving (ms) | pick (ms) |")
+    print(
+        f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, {platform.python_version()}, chromium {chromium}, "
+        f"software GL (SwiftShader); map {args.map_dir}, budget {args.points}, median of {args.repeats}"
+    )
+    print(
+        "| page (MB) | write page (s) | load and first draw (s) | full redraw (ms) | redraw while moving (ms) | pick (ms) |"
+    )
     print("|---:|---:|---:|---:|---:|---:|")
-    print(f"| {size_mb:.0f} | {write_s:.1f} | {statistics.median(loads):.1f} | {statistics.median(d[0] for d in draws):.0f} | "
-          f"{statistics.median(d[1] for d in draws):.0f} | {statistics.median(picks):.0f} |")
+    print(
+        f"| {size_mb:.0f} | {write_s:.1f} | {statistics.median(loads):.1f} | {statistics.median(d[0] for d in draws):.0f} | "
+        f"{statistics.median(d[1] for d in draws):.0f} | {statistics.median(picks):.0f} |"
+    )
 
 
 if __name__ == "__main__":

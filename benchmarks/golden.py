@@ -37,13 +37,24 @@ DATA = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", HERE.parents[1] / "shared
 METHODS = ("odometry", "platoon", "platoon-icp", "graph")
 TIMINGS = ("seconds_total", "seconds_by_stage", "seconds_per_cycle_")
 SLOPED = {"world": {"type": "lava-tube", "length": 40, "slope_deg": 12, "floor_elevation_change": 1.5}}
-FAULTS = {"panel_dropout": 0.10, "corrupt_scan": 0.05, "slip_bursts": 2, "false_panel": 0.05, "dropped_scans": 0.05,
-          "stuck_servo": 0.05, "imu_spike": 0.05, "stuck_imu": 0.05, "seed": 1}
+FAULTS = {
+    "panel_dropout": 0.10,
+    "corrupt_scan": 0.05,
+    "slip_bursts": 2,
+    "false_panel": 0.05,
+    "dropped_scans": 0.05,
+    "stuck_servo": 0.05,
+    "imu_spike": 0.05,
+    "stuck_imu": 0.05,
+    "seed": 1,
+}
 
 
 def cli(*args) -> None:
     """One platoon-slam command, as a user runs it (a fresh interpreter each time)."""
-    done = subprocess.run([sys.executable, "-m", "platoon_slam.cli", "-q", *map(str, args)], capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-m", "platoon_slam.cli", "-q", *map(str, args)], capture_output=True, text=True
+    )
     if done.returncode != 0:
         raise SystemExit(f"golden: `platoon-slam {' '.join(map(str, args))}` failed:\n{done.stderr}")
 
@@ -58,8 +69,7 @@ def inspect_all(recording: Path | None, folder: Path, evaluate: bool = True) -> 
 
 
 def platoon_cases(work: Path) -> None:
-    runs = {"hallway": ["simulate", "hallway", "--lead-step", str(79.64 / 84)],
-            "tube32": ["simulate", "lava-tube"]}
+    runs = {"hallway": ["simulate", "hallway", "--lead-step", str(79.64 / 84)], "tube32": ["simulate", "lava-tube"]}
     for name, command in runs.items():
         bag = work / name / f"{name}.mcap"
         bag.parent.mkdir(parents=True)
@@ -81,7 +91,9 @@ def platoon_cases(work: Path) -> None:
     (work / "faulty").mkdir()
     clean, faulty = work / "faulty" / "clean.mcap", work / "faulty" / "faulty.mcap"
     cli("simulate", "lava-tube", "--seed", "1", "--out", clean)
-    (work / "faulty" / "injected.json").write_text(json.dumps(inject(clean, faulty, FaultPlan(**FAULTS)), sort_keys=True) + "\n")
+    (work / "faulty" / "injected.json").write_text(
+        json.dumps(inject(clean, faulty, FaultPlan(**FAULTS)), sort_keys=True) + "\n"
+    )
     for method in ("platoon-icp", "graph"):
         cli("map", faulty, "--method", method, "--out", work / "faulty" / method)
 
@@ -133,7 +145,10 @@ def mrclam(out: Path) -> None:
 
     out.mkdir()
     data = reader.read(DATA / "mrclam")
-    for label, loc in (("odometry", cooperative.localise(data, cooperative=False)), ("robots", cooperative.localise(data))):
+    for label, loc in (
+        ("odometry", cooperative.localise(data, cooperative=False)),
+        ("robots", cooperative.localise(data)),
+    ):
         for r, poses in enumerate(loc.poses):
             np.savetxt(out / f"{label}_robot{r + 1}.txt", np.column_stack([loc.stamps, poses]), fmt="%.9g")
 
@@ -148,7 +163,9 @@ def digest(path: Path) -> str:
 
 
 def hashes(work: Path) -> dict[str, str]:
-    return {p.relative_to(work).as_posix(): digest(p) for p in sorted(work.rglob("*")) if p.is_file() and p.name != MARKER}
+    return {
+        p.relative_to(work).as_posix(): digest(p) for p in sorted(work.rglob("*")) if p.is_file() and p.name != MARKER
+    }
 
 
 def read_stored() -> tuple[dict[str, str], Path]:
@@ -156,7 +173,7 @@ def read_stored() -> tuple[dict[str, str], Path]:
     found, work = {}, WORK
     for line in STORED.read_text().splitlines():
         if line.startswith("# work "):
-            work = Path(line[len("# work "):])
+            work = Path(line[len("# work ") :])
         elif line and not line.startswith("#"):
             value, name = line.split(maxsplit=1)
             found[name] = value
@@ -177,8 +194,11 @@ def cpu() -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--write", action="store_true", help=f"store the hashes in {STORED.name} instead of comparing")
-    parser.add_argument("--work", type=Path, help=f"the work folder, emptied first (default {WORK}; when comparing, "
-                        "the one the list was written in)")
+    parser.add_argument(
+        "--work",
+        type=Path,
+        help=f"the work folder, emptied first (default {WORK}; when comparing, the one the list was written in)",
+    )
     parser.add_argument("--keep", action="store_true", help="keep the outputs")
     args = parser.parse_args()
     if not args.write and not STORED.is_file():
@@ -202,9 +222,13 @@ def main() -> int:
         print(f"skipped: {name}", file=sys.stderr)
     minutes = (time.perf_counter() - started) / 60
     if args.write:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=HERE).stdout.strip()
-        header = (f"# benchmarks/golden.py at {commit}, {time.strftime('%Y-%m-%d')}, {cpu()}, "
-                  f"Python {platform.python_version()}; {len(found)} files\n# work {work}\n")
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=HERE
+        ).stdout.strip()
+        header = (
+            f"# benchmarks/golden.py at {commit}, {time.strftime('%Y-%m-%d')}, {cpu()}, "
+            f"Python {platform.python_version()}; {len(found)} files\n# work {work}\n"
+        )
         STORED.write_text(header + "".join(f"{value}  {name}\n" for name, value in found.items()))
         print(f"{len(found)} hashes written to {STORED} ({minutes:.1f} min)")
         return 0
@@ -214,8 +238,10 @@ def main() -> int:
         for name in names:
             print(f"{label}: {name}")
     same = len(found) - len(changed) - len(new)
-    print(f"{same} of {len(stored)} stored files identical; {len(changed)} differ, {len(missing)} missing, "
-          f"{len(new)} new ({minutes:.1f} min)")
+    print(
+        f"{same} of {len(stored)} stored files identical; {len(changed)} differ, {len(missing)} missing, "
+        f"{len(new)} new ({minutes:.1f} min)"
+    )
     return 1 if changed or missing or new else 0
 
 

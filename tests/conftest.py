@@ -12,7 +12,9 @@ def exact_laser() -> LaserConfig:
 
 def plane_world(slope_deg: float = 0.0, material: str = "sand", extra: list | None = None, size: float = 30.0) -> World:
     """A flat (or tilted about y: rising toward +x) floor, optionally with extra meshes."""
-    floor = trimesh.creation.box(extents=(size, size, 0.1), transform=trimesh.transformations.translation_matrix((0, 0, -0.05)))
+    floor = trimesh.creation.box(
+        extents=(size, size, 0.1), transform=trimesh.transformations.translation_matrix((0, 0, -0.05))
+    )
     floor.apply_transform(trimesh.transformations.rotation_matrix(np.radians(-slope_deg), [0, 1, 0]))
     mesh = trimesh.util.concatenate([floor, *(extra or [])])
     x = np.linspace(-size / 3, size / 3, 400)

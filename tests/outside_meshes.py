@@ -23,8 +23,12 @@ def swept_tube(floor_line, widths, heights, boulders=()) -> trimesh.Trimesh:
     tangent = np.gradient(line[:, :2], axis=0)
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     left = np.column_stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(line))])
-    rings = np.array([c + s[:, :1] * l + s[:, 1:] * [0.0, 0.0, 1.0]
-                      for c, l, s in ((c, l, _section(w, h)) for c, l, w, h in zip(line, left, widths, heights))])
+    rings = np.array(
+        [
+            c + s[:, :1] * l + s[:, 1:] * [0.0, 0.0, 1.0]
+            for c, l, s in ((c, l, _section(w, h)) for c, l, w, h in zip(line, left, widths, heights))
+        ]
+    )
     n, k = rings.shape[:2]
     faces = []
     for i in range(n - 1):

@@ -37,16 +37,20 @@ def _corridor(rng) -> np.ndarray:
 
 def _sweeps(world: np.ndarray, poses: list) -> list:
     """Each pose's view: the world within 4 m, in that pose's frame."""
-    return [se3.transform_points(se3.inverse(T), world[np.linalg.norm(world[:, :2] - T[:2, 3], axis=1) < 4.0])
-            for T in poses]
+    return [
+        se3.transform_points(se3.inverse(T), world[np.linalg.norm(world[:, :2] - T[:2, 3], axis=1) < 4.0])
+        for T in poses
+    ]
 
 
 def _slices(world: np.ndarray, poses: list) -> list:
     """Each pose's horizontal slice: the walls at the slice height within 4 m, (M,2) in the
     pose's heading frame (its position and yaw; the levelled sweep's frame)."""
     level = world[np.abs(world[:, 2] - SLICE_HEIGHT) < BAND]
-    return [se2.transform_points(se2.inverse(planar(T)), level[np.linalg.norm(level[:, :2] - T[:2, 3], axis=1) < 4.0, :2])
-            for T in poses]
+    return [
+        se2.transform_points(se2.inverse(planar(T)), level[np.linalg.norm(level[:, :2] - T[:2, 3], axis=1) < 4.0, :2])
+        for T in poses
+    ]
 
 
 def _blocks(sweeps: list, poses: list, size: int, slices: Optional[list] = None) -> BlockMap:
@@ -93,7 +97,10 @@ def _recessed_walls(spacing: float = 0.002) -> np.ndarray:
             x = np.arange(start + 2.1, start + 3.0, spacing)
             pts += [np.column_stack([x, np.full_like(x, 1.8 * side)])]
             y = np.arange(1.5, 1.8, spacing) * side
-            pts += [np.column_stack([np.full_like(y, start + 2.1), y]), np.column_stack([np.full_like(y, start + 3.0), y])]
+            pts += [
+                np.column_stack([np.full_like(y, start + 2.1), y]),
+                np.column_stack([np.full_like(y, start + 3.0), y]),
+            ]
     walls = np.vstack(pts)
     return walls, walls + rng.normal(0.0, 0.005, walls.shape)
 
@@ -103,8 +110,9 @@ def test_each_cycle_keeps_its_slice_thinned_and_closures_register_it_as_well_as_
     cycles' thinned slices register to their true relative pose as closely as the whole ones."""
     walls, seen = _recessed_walls()
     truth = [se3.from_xyz_rpy(4.0 + 0.85 * k, 0.1 * np.sin(k), 0.0, 0.05, -0.04, 0.02 * k) for k in range(7)]
-    slices = [se2.transform_points(se2.inverse(planar(T)), seen[np.linalg.norm(seen - T[:2, 3], axis=1) < 4.0])
-              for T in truth]
+    slices = [
+        se2.transform_points(se2.inverse(planar(T)), seen[np.linalg.norm(seen - T[:2, 3], axis=1) < 4.0]) for T in truth
+    ]
     blocks = _blocks([np.zeros((0, 3))] * 7, truth, size=5, slices=slices)
     for k in (2, 6):  # in a closed block and in the open one
         kept = blocks.slice_in(k)
@@ -146,8 +154,12 @@ def test_a_moved_anchor_moves_its_block_rigidly_and_registered_steps_place_the_m
     world = _corridor(rng)
     poses = [se3.from_xyz_rpy(3.0 + 0.8 * k, 0.0, 0.0, 0.0, 0.0, 0.0) for k in range(4)]
     # The estimates are wrong from cycle 2 on (a slip), but the registration got its step right.
-    wrong = [poses[0], poses[1], poses[2] @ se3.from_xyz_rpy(1.5, 0.5, 0.0, 0.0, 0.0, 0.0),
-             poses[3] @ se3.from_xyz_rpy(1.5, 0.5, 0.0, 0.0, 0.0, 0.0)]
+    wrong = [
+        poses[0],
+        poses[1],
+        poses[2] @ se3.from_xyz_rpy(1.5, 0.5, 0.0, 0.0, 0.0, 0.0),
+        poses[3] @ se3.from_xyz_rpy(1.5, 0.5, 0.0, 0.0, 0.0, 0.0),
+    ]
 
     @dataclass
     class _Registration:

@@ -73,7 +73,16 @@ def test_map_and_evaluate_commands(tmp_path):
     out = tmp_path / "map"
     res = runner.invoke(app, ["map", str(bag), "--out", str(out), "--method", "platoon"])
     assert res.exit_code == 0, res.output
-    for name in ("lead.tum", "follower.tum", "poses.mcap", "map.ply", "map.pcd", "map_top.png", "config.yaml", "summary.json"):
+    for name in (
+        "lead.tum",
+        "follower.tum",
+        "poses.mcap",
+        "map.ply",
+        "map.pcd",
+        "map_top.png",
+        "config.yaml",
+        "summary.json",
+    ):
         assert (out / name).is_file(), name
     assert (out / "map_top.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert cfgmod.validate_mapping(yaml.safe_load((out / "config.yaml").read_text())).method == "platoon"
@@ -120,14 +129,21 @@ def _cli(*args, env=None, **kwargs):
     import subprocess
     import sys
 
-    return subprocess.run([sys.executable, "-m", "platoon_slam.cli", *map(str, args)], capture_output=True, text=True,
-                          env={**os.environ, **(env or {})}, **kwargs)
+    return subprocess.run(
+        [sys.executable, "-m", "platoon_slam.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {})},
+        **kwargs,
+    )
 
 
 def test_results_go_to_stdout_progress_and_logs_to_stderr(tmp_path):
     bag = tmp_path / "tube.mcap"
     res = _cli("simulate", "lava-tube", "--length", "8", "--out", bag)
-    assert res.returncode == 0 and "simulating" in res.stderr and "━" not in res.stdout and "lead 3D scans" in res.stdout
+    assert (
+        res.returncode == 0 and "simulating" in res.stderr and "━" not in res.stdout and "lead 3D scans" in res.stdout
+    )
     res = _cli("map", bag, "--out", tmp_path / "m")
     assert res.returncode == 0, res.stderr
     assert "map of" in res.stdout and "━" not in res.stdout and "mapping" not in res.stdout.split("map of")[0]
@@ -146,8 +162,14 @@ def test_view_open_without_a_browser_says_so(tmp_path):
     bag = tmp_path / "pit.mcap"
     assert runner.invoke(app, ["simulate", "sandpit", "--cycles", "2", "--out", str(bag)]).exit_code == 0
     assert runner.invoke(app, ["map", str(bag), "--out", str(tmp_path / "m"), "--method", "platoon"]).exit_code == 0
-    res = _cli("view", tmp_path / "m", "--open", "--points", "2000", env={"BROWSER": str(tmp_path / "no-such-browser"),
-                                                                           "DISPLAY": "", "WAYLAND_DISPLAY": ""})
+    res = _cli(
+        "view",
+        tmp_path / "m",
+        "--open",
+        "--points",
+        "2000",
+        env={"BROWSER": str(tmp_path / "no-such-browser"), "DISPLAY": "", "WAYLAND_DISPLAY": ""},
+    )
     assert res.returncode == 0 and (tmp_path / "m" / "view.html").is_file()
     assert "warning: no browser was found" in res.stderr and str(tmp_path / "m" / "view.html") in res.stderr
 
@@ -166,7 +188,17 @@ def test_ctrl_c_says_the_run_can_be_resumed_and_how(tmp_path):
     simulate(validate({"seed": 3, "world": {"type": "lava-tube", "length": 60.0}}), recording)
     (tmp_path / "cfg.yaml").write_text("checkpoint_every: 3\n")
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "platoon_slam.cli", "map", str(recording), "--out", str(out), "--config", str(tmp_path / "cfg.yaml")]
+    command = [
+        sys.executable,
+        "-m",
+        "platoon_slam.cli",
+        "map",
+        str(recording),
+        "--out",
+        str(out),
+        "--config",
+        str(tmp_path / "cfg.yaml"),
+    ]
     run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 300
     while not (out / "checkpoint" / "state.npz").exists() and run.poll() is None and time.time() < deadline:
@@ -210,12 +242,16 @@ def test_unknown_keys_get_the_nearest_known_key_at_their_place():
 
     from platoon_slam.errors import ConfigError
 
-    for data, where, suggestion in [({"platoon": {"lead_stepp": 1}}, "platoon.lead_stepp", "lead_step"),
-                                    ({"world": {"type": "mesh", "path": "a.ply", "strat": [0, 0, 0]}}, "world.strat", "start"),
-                                    ({"slip": {"sand": {"slip_meen": 0.2}}}, "slip.sand.slip_meen", "slip_mean")]:
+    for data, where, suggestion in [
+        ({"platoon": {"lead_stepp": 1}}, "platoon.lead_stepp", "lead_step"),
+        ({"world": {"type": "mesh", "path": "a.ply", "strat": [0, 0, 0]}}, "world.strat", "start"),
+        ({"slip": {"sand": {"slip_meen": 0.2}}}, "slip.sand.slip_meen", "slip_mean"),
+    ]:
         with pytest.raises(ConfigError, match=f"unknown key '{where}' \\(did you mean '{suggestion}'\\?\\)"):
             cfgmod.validate(data)
-    with pytest.raises(ConfigError, match=r"unknown key 'single_robot.graph.loop_radiuss' \(did you mean 'loop_radius'\?\)"):
+    with pytest.raises(
+        ConfigError, match=r"unknown key 'single_robot.graph.loop_radiuss' \(did you mean 'loop_radius'\?\)"
+    ):
         cfgmod.validate_mapping({"single_robot": {"graph": {"loop_radiuss": 3}}})
     with pytest.raises(ConfigError) as err:
         cfgmod.validate({"zzz": 1})

@@ -125,6 +125,8 @@ def test_an_unexpected_failure_is_one_line_and_exit_code_1(monkeypatch, tmp_path
     monkeypatch.setattr(rosbag, "summarize", broken)
     res = runner.invoke(app, ["info", str(tmp_path / "x.mcap")])
     assert res.exit_code == 1
-    assert res.stderr.startswith("error: unexpected failure (ZeroDivisionError: a bug)") and "Traceback" not in res.output
+    assert (
+        res.stderr.startswith("error: unexpected failure (ZeroDivisionError: a bug)") and "Traceback" not in res.output
+    )
     res = runner.invoke(app, ["--log-level", "debug", "info", str(tmp_path / "x.mcap")])
     assert res.exit_code == 1 and "Traceback" in res.stderr  # asked for: the traceback, for a bug report

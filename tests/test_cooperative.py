@@ -24,8 +24,9 @@ def _write_data_set(folder: Path, seconds: float = 120.0, seed: int = 0) -> None
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, seconds, 0.02)
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "Barcodes.dat").write_text("# Subject Barcode\n" + "".join(f"{k + 1}\t{b}\n" for k, b in enumerate(BARCODES))
-                                         + "6\t18\n")
+    (folder / "Barcodes.dat").write_text(
+        "# Subject Barcode\n" + "".join(f"{k + 1}\t{b}\n" for k, b in enumerate(BARCODES)) + "6\t18\n"
+    )
     (folder / "Landmark_Groundtruth.dat").write_text("# Barcode x y\n18 0.0 0.0 0.001 0.001\n")
     truth = []
     for k in range(5):
@@ -36,8 +37,12 @@ def _write_data_set(folder: Path, seconds: float = 120.0, seed: int = 0) -> None
         truth.append(np.column_stack([t, x + k, y, theta]))
         v_meas = speed * (1.0 + rng.normal(0, 0.03)) + rng.normal(0, 0.01, len(t))
         w_meas = w + rng.normal(0, 0.02) + rng.normal(0, 0.05, len(t))
-        np.savetxt(folder / f"newRobot{k + 1}_Odometry.txt", np.column_stack([t, v_meas, w_meas]), fmt="%.6f",
-                   header="Time [s]    Forward Velocity [m/s]    Angular Velocity[rad/s]")
+        np.savetxt(
+            folder / f"newRobot{k + 1}_Odometry.txt",
+            np.column_stack([t, v_meas, w_meas]),
+            fmt="%.6f",
+            header="Time [s]    Forward Velocity [m/s]    Angular Velocity[rad/s]",
+        )
         np.savetxt(folder / f"newRobot{k + 1}_Groundtruth.txt", truth[-1], fmt="%.6f", header="Time x y theta")
     for k in range(5):
         rows = []
@@ -47,9 +52,17 @@ def _write_data_set(folder: Path, seconds: float = 120.0, seed: int = 0) -> None
                     continue
                 d = (truth[j][i, 1:3] if j < 5 else np.zeros(2)) - truth[k][i, 1:3]
                 bearing = math.atan2(d[1], d[0]) - truth[k][i, 3]
-                rows.append([t[i], BARCODES[j] if j < 5 else 18, np.hypot(*d) + rng.normal(0, 0.03),
-                             math.atan2(math.sin(bearing), math.cos(bearing)) + rng.normal(0, 0.02)])
-        np.savetxt(folder / f"newRobot{k + 1}_Measurement.txt", np.array(rows), fmt="%.6f", header="Time Subject range bearing")
+                rows.append(
+                    [
+                        t[i],
+                        BARCODES[j] if j < 5 else 18,
+                        np.hypot(*d) + rng.normal(0, 0.03),
+                        math.atan2(math.sin(bearing), math.cos(bearing)) + rng.normal(0, 0.02),
+                    ]
+                )
+        np.savetxt(
+            folder / f"newRobot{k + 1}_Measurement.txt", np.array(rows), fmt="%.6f", header="Time Subject range bearing"
+        )
 
 
 def test_robots_that_measure_each_other_are_localised_better_than_by_odometry(tmp_path):
@@ -75,11 +88,18 @@ def test_dead_reckoning_integrates_a_circle_exactly():
     np.testing.assert_allclose(path[1], expected, atol=1e-3)
 
 
-@pytest.mark.parametrize("name, text, message", [
-    ("newRobot1_Odometry.txt", "0 0 0\n0.02 x 0\n", r"newRobot1_Odometry.txt: a field is not a number"),
-    ("newRobot1_Odometry.txt", "0.04 0 0\n0.02 0 0\n", r"newRobot1_Odometry.txt: time goes backwards at data row 2"),
-    ("newRobot2_Measurement.txt", "1.0 5 2.0\n", r"newRobot2_Measurement.txt: data row 1 has 3 fields, 4 expected"),
-])
+@pytest.mark.parametrize(
+    "name, text, message",
+    [
+        ("newRobot1_Odometry.txt", "0 0 0\n0.02 x 0\n", r"newRobot1_Odometry.txt: a field is not a number"),
+        (
+            "newRobot1_Odometry.txt",
+            "0.04 0 0\n0.02 0 0\n",
+            r"newRobot1_Odometry.txt: time goes backwards at data row 2",
+        ),
+        ("newRobot2_Measurement.txt", "1.0 5 2.0\n", r"newRobot2_Measurement.txt: data row 1 has 3 fields, 4 expected"),
+    ],
+)
 def test_malformed_files_are_named(tmp_path, name, text, message):
     _write_data_set(tmp_path, seconds=2.0)
     (tmp_path / name).write_text(text)

@@ -28,17 +28,22 @@ def test_lava_tube_experiment_parallel_equals_serial_and_reuses_recordings(tmp_p
     stages = []  # seed 1 alone, in this process: its steps reach the caller
     experiments.run("lava-tube", serial, [1], workers=1, overrides=SHORT, on_stage=stages.append)
     assert stages[0] == "seed_1: simulating" and stages[-1] == "writing the report"
-    assert {"seed_1: mapping with graph", "seed_1: meshing the graph map", "seed_1: writing the viewer page"} <= set(stages)
+    assert {"seed_1: mapping with graph", "seed_1: meshing the graph map", "seed_1: writing the viewer page"} <= set(
+        stages
+    )
     a, saved = _numbers(parallel)
     b, _ = _numbers(serial)
     for x, y in zip(a[1:], b):  # seed 1: every figure but the timings
         for method in x:
-            assert {k: v for k, v in x[method].items() if k != "map_seconds"} == \
-                   {k: v for k, v in y[method].items() if k != "map_seconds"}
+            assert {k: v for k, v in x[method].items() if k != "map_seconds"} == {
+                k: v for k, v in y[method].items() if k != "map_seconds"
+            }
     assert saved["seeds"] == [0, 1] and saved["configuration"]["simulation"]["world"]["length"] == 10.0
     graph = a[0]["graph"]
     assert abs(graph["tube_length"]["error_vs_reference_m"]) < 0.15 and graph["mesh"]["watertight"]
-    assert graph["lead"]["end_error_m"] < a[0]["platoon-icp"]["lead"]["end_error_m"]  # the graph beats the paper's method
+    assert (
+        graph["lead"]["end_error_m"] < a[0]["platoon-icp"]["lead"]["end_error_m"]
+    )  # the graph beats the paper's method
     # The report: the paper's figure beside ours, figures as PNG and SVG, HTML self-contained.
     text = md.read_text()
     assert "30.97" in text and "| graph |" in text
@@ -81,7 +86,9 @@ def test_hallway_experiment_reports_every_method_beside_the_paper(tmp_path):
     assert methods["odometry"]["lead"]["end_error_m"] > graph["lead"]["end_error_m"]
     text = md.read_text()
     assert "0.63" in text and "22.59" in text and "| graph | " in text
-    assert (tmp_path / "figures" / "hallway_maps.png").is_file() and (tmp_path / "seed_0" / "graph" / "view.html").is_file()
+    assert (tmp_path / "figures" / "hallway_maps.png").is_file() and (
+        tmp_path / "seed_0" / "graph" / "view.html"
+    ).is_file()
 
 
 def test_sandpit_experiment_fits_the_model_the_graph_can_use(tmp_path):

@@ -60,8 +60,12 @@ def test_octomap_reads_the_corridor_as_we_wrote_it(corridor, tmp_path):
     path = write_octomap(tmp_path / "map.bt", grid.centres(grid.occupied), grid.centres(grid.free), grid.voxel)
     tree = octomap.OcTree(grid.voxel)
     assert tree.readBinary(str(path).encode())
-    _, nodes = octree_nodes(*(np.floor(c / grid.voxel).astype(np.int64) + 2**15
-                              for c in (grid.centres(grid.occupied), grid.centres(grid.free))))
+    _, nodes = octree_nodes(
+        *(
+            np.floor(c / grid.voxel).astype(np.int64) + 2**15
+            for c in (grid.centres(grid.occupied), grid.centres(grid.free))
+        )
+    )
     assert tree.size() == nodes  # the header's count is the tree OctoMap built
 
     def state(point):
@@ -130,8 +134,9 @@ def test_exported_mcap_holds_the_cloud_paths_and_floor_plan(exported):
         stamps, poses = tum.read(exported / f"{robot}.tum")
         path = got[f"/platoon_slam/{robot}/path"].poses
         assert len(path) == len(poses)
-        np.testing.assert_allclose([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path],
-                                   poses[:, :3, 3], atol=1e-9)
+        np.testing.assert_allclose(
+            [[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path], poses[:, :3, 3], atol=1e-9
+        )
 
 
 def test_export_of_a_folder_without_a_map_names_the_file(tmp_path):

@@ -49,8 +49,15 @@ def _carmen_seed(path: Path) -> None:
 
 
 def _urg_seed(path: Path) -> None:
-    rows = [" ".join([str(100000 * k), "0", str(100 * k), str(110 * k)] + ["0"] * 20 + [str(1000 + j) for j in range(682)]
-                     + ["0"]) for k in range(4)]
+    rows = [
+        " ".join(
+            [str(100000 * k), "0", str(100 * k), str(110 * k)]
+            + ["0"] * 20
+            + [str(1000 + j) for j in range(682)]
+            + ["0"]
+        )
+        for k in range(4)
+    ]
     path.write_text("\n".join(rows) + "\n")
 
 
@@ -70,9 +77,14 @@ def _seeds(folder: Path) -> list[tuple[str, Path, object]]:
     add("map.ply", pointcloud.read_ply)
     pointcloud.write_pcd(folder / "map.pcd", rng.normal(0, 1, (40, 3)))
     add("map.pcd", pointcloud.read_pcd)
-    g2o.write(folder / "graph2d.g2o", PoseGraph2D({k: np.array([k, 0.0, 0.0]) for k in range(4)},
-                                                 [Edge2D(k, k + 1, np.array([1.0, 0, 0]), np.eye(3)) for k in range(3)]),
-              {k: np.array([k, 0.0, 0.0]) for k in range(4)})
+    g2o.write(
+        folder / "graph2d.g2o",
+        PoseGraph2D(
+            {k: np.array([k, 0.0, 0.0]) for k in range(4)},
+            [Edge2D(k, k + 1, np.array([1.0, 0, 0]), np.eye(3)) for k in range(3)],
+        ),
+        {k: np.array([k, 0.0, 0.0]) for k in range(4)},
+    )
     add("graph2d.g2o", g2o.read)
     T = {k: se3.from_rt(np.eye(3), (k, 0.0, 0.0)) for k in range(3)}
     g2o.write(folder / "graph3d.g2o", PoseGraph3D(T, [Edge3D(k, k + 1, T[1], np.eye(6)) for k in range(2)]), T)
@@ -88,14 +100,20 @@ def _seeds(folder: Path) -> list[tuple[str, Path, object]]:
     add("scan000.3d", threedtk.read_points)
     (folder / "scan000.pose").write_text("10 20 30\n1 2 3\n")
     add("scan000.pose", threedtk.read_pose)
-    simulate(validate({"world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 1}}), folder / "run.mcap")
+    simulate(
+        validate({"world": {"type": "sandpit", "path_length": 5.0}, "platoon": {"cycles": 1}}), folder / "run.mcap"
+    )
     add("run.mcap", _cycles)
-    (folder / "mapping.yaml").write_text("method: graph\nlead: lead\ngraph:\n  loop_radius: 4.0\nsingle_robot:\n  max_range: 30\n")
+    (folder / "mapping.yaml").write_text(
+        "method: graph\nlead: lead\ngraph:\n  loop_radius: 4.0\nsingle_robot:\n  max_range: 30\n"
+    )
     add("mapping.yaml", _config)
     if (SHARED / "carmen").is_dir():  # real files, cut to a size that keeps the run short
-        real = [("aces.log", SHARED / "carmen" / "aces-corrected.log.gz", carmen.read, 160),
-                ("exp1.dat", SHARED / "urg04lx" / "exp1.dat", urg04lx.read, 6),
-                ("manhattan.g2o", SHARED / "g2o" / "manhattan.g2o", g2o.read, 200)]
+        real = [
+            ("aces.log", SHARED / "carmen" / "aces-corrected.log.gz", carmen.read, 160),
+            ("exp1.dat", SHARED / "urg04lx" / "exp1.dat", urg04lx.read, 6),
+            ("manhattan.g2o", SHARED / "g2o" / "manhattan.g2o", g2o.read, 200),
+        ]
         for name, source, reader, lines in real:
             opener = gzip.open if source.suffix == ".gz" else open
             with opener(source, "rt") as f:
@@ -181,17 +199,46 @@ def test_every_reader_survives_truncated_flipped_and_edited_files(tmp_path):
     assert cases == MUTANTS * len(seeds) and len(seeds) >= 12 and peak_mb < PEAK_MB
 
 
-TOKENS = ["nan", "inf", "FLASER ", "ODOM ", "ROBOTLASER1 ", "VERTEX_SE2 ", "EDGE_SE2 ", "VERTEX_SE3:QUAT ",
-          "EDGE_SE3:QUAT ", "ply\n", "format binary_little_endian 1.0\n", "element vertex ", "end_header\n",
-          "FIELDS x y z\n", "POINTS ", "DATA binary\n", "graph:\n  ", "method: ", "lead: ", "1e309 "]
-READERS = {"run.tum": tum.read, "map.ply": pointcloud.read_ply, "map.pcd": pointcloud.read_pcd, "graph.g2o": g2o.read,
-           "room.log": carmen.read, "exp.dat": urg04lx.read, "scan000.3d": threedtk.read_points,
-           "scan000.pose": threedtk.read_pose, "mapping.yaml": _config}
+TOKENS = [
+    "nan",
+    "inf",
+    "FLASER ",
+    "ODOM ",
+    "ROBOTLASER1 ",
+    "VERTEX_SE2 ",
+    "EDGE_SE2 ",
+    "VERTEX_SE3:QUAT ",
+    "EDGE_SE3:QUAT ",
+    "ply\n",
+    "format binary_little_endian 1.0\n",
+    "element vertex ",
+    "end_header\n",
+    "FIELDS x y z\n",
+    "POINTS ",
+    "DATA binary\n",
+    "graph:\n  ",
+    "method: ",
+    "lead: ",
+    "1e309 ",
+]
+READERS = {
+    "run.tum": tum.read,
+    "map.ply": pointcloud.read_ply,
+    "map.pcd": pointcloud.read_pcd,
+    "graph.g2o": g2o.read,
+    "room.log": carmen.read,
+    "exp.dat": urg04lx.read,
+    "scan000.3d": threedtk.read_points,
+    "scan000.pose": threedtk.read_pose,
+    "mapping.yaml": _config,
+}
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(name=st.sampled_from(sorted(READERS)),
-       text=st.lists(st.sampled_from(list("0123456789.-e +\n:{}[]#") + TOKENS), max_size=200).map("".join))
+@given(
+    name=st.sampled_from(sorted(READERS)),
+    text=st.lists(st.sampled_from(list("0123456789.-e +\n:{}[]#") + TOKENS), max_size=200).map("".join),
+)
 def test_made_up_text_is_read_or_refused_by_name(tmp_path, name, text):
     path = tmp_path / name
     path.write_text(text)

@@ -30,7 +30,9 @@ def test_se2_exp_log_round_trip(vx, vy, w):
 
 @given(tiny, tiny, tiny)
 def test_se2_exp_near_identity(vx, vy, w):
-    np.testing.assert_allclose(se2.exp(np.array([vx, vy, w])), np.eye(3) + np.array([[0, -w, vx], [w, 0, vy], [0, 0, 0]]), atol=1e-12)
+    np.testing.assert_allclose(
+        se2.exp(np.array([vx, vy, w])), np.eye(3) + np.array([[0, -w, vx], [w, 0, vy], [0, 0, 0]]), atol=1e-12
+    )
 
 
 def test_long_chains_stay_proper_with_normalize():
@@ -46,7 +48,9 @@ def test_long_chains_stay_proper_with_normalize():
 def test_se2_exp_of_pure_rotation_and_translation():
     np.testing.assert_allclose(se2.exp(np.array([1.0, 2.0, 0.0])), se2.from_xytheta(1, 2, 0))
     # A quarter-circle arc of radius 1: ends at (1, 1) facing +y.
-    np.testing.assert_allclose(se2.to_xytheta(se2.exp(np.array([np.pi / 2, 0, np.pi / 2]))), [1, 1, np.pi / 2], atol=1e-12)
+    np.testing.assert_allclose(
+        se2.to_xytheta(se2.exp(np.array([np.pi / 2, 0, np.pi / 2]))), [1, 1, np.pi / 2], atol=1e-12
+    )
 
 
 def test_wrap_angle_range():
@@ -76,7 +80,9 @@ def test_se3_compose_inverse(v1, w1, v2, w2):
     np.testing.assert_allclose(se3.inverse(a) @ a, np.eye(4), atol=1e-9)
     np.testing.assert_allclose(se3.inverse(a @ b), se3.inverse(b) @ se3.inverse(a), atol=1e-9)
     pts = np.random.default_rng(0).normal(size=(5, 3))
-    np.testing.assert_allclose(se3.transform_points(a @ b, pts), se3.transform_points(a, se3.transform_points(b, pts)), atol=1e-9)
+    np.testing.assert_allclose(
+        se3.transform_points(a @ b, pts), se3.transform_points(a, se3.transform_points(b, pts)), atol=1e-9
+    )
 
 
 @given(st.tuples(tiny, tiny, tiny).map(np.array))
@@ -88,7 +94,11 @@ def test_so3_near_identity(w):
 def test_so3_log_near_pi():
     axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
     for theta in (np.pi - 1e-3, np.pi - 1e-6):
-        np.testing.assert_allclose(rotations.so3_exp(rotations.so3_log(rotations.so3_exp(theta * axis))), rotations.so3_exp(theta * axis), atol=1e-6)
+        np.testing.assert_allclose(
+            rotations.so3_exp(rotations.so3_log(rotations.so3_exp(theta * axis))),
+            rotations.so3_exp(theta * axis),
+            atol=1e-6,
+        )
 
 
 @given(st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1))

@@ -44,7 +44,9 @@ def folders(tmp_path_factory):
 def test_mesh_export_and_view_work_on_every_kind_of_folder(folders, kind):
     d, _ = folders
     out = d / kind
-    _ok("mesh", out, *(["--voxel", "0.25"] if kind == "yard" else []))  # a 30 x 20 m yard: a 0.08 m voxel's mesh has 0.6 M faces
+    _ok(
+        "mesh", out, *(["--voxel", "0.25"] if kind == "yard" else [])
+    )  # a 30 x 20 m yard: a 0.08 m voxel's mesh has 0.6 M faces
     mesh = trimesh.load(out / "mesh.ply", process=False)
     assert mesh.is_watertight
     _passes_open3d(mesh)
@@ -73,7 +75,7 @@ def test_a_2d_maps_mesh_and_floor_plan_are_the_room(folders):
     plan = yaml.safe_load((out / "floor.yaml").read_text())
     raw = (out / "floor.pgm").read_bytes()
     width, height = map(int, raw.split(b"\n")[2].split())
-    image = np.frombuffer(raw[-width * height:], np.uint8).reshape(height, width)[::-1]  # row 0 at the lowest y
+    image = np.frombuffer(raw[-width * height :], np.uint8).reshape(height, width)[::-1]  # row 0 at the lowest y
     free = np.argwhere(image == 254)
     xy = plan["origin"][:2] + (free[:, ::-1] + 0.5) * plan["resolution"]
     # The room is the 12 x 8 m rectangle and its alcove; the map starts where the log's odometry

@@ -39,11 +39,15 @@ def test_ate_and_rpe_match_evo(tmp_path):
     ape.process_data((ref, traj))
     _, ours_est = tum.read(tmp_path / "est.tum")
     _, ours_gt = tum.read(tmp_path / "gt.tum")
-    assert metrics.ate_rmse(ours_est, ours_gt) == pytest.approx(ape.get_statistic(evo_metrics.StatisticsType.rmse), rel=1e-6)
+    assert metrics.ate_rmse(ours_est, ours_gt) == pytest.approx(
+        ape.get_statistic(evo_metrics.StatisticsType.rmse), rel=1e-6
+    )
 
     ref = file_interface.read_tum_trajectory_file(str(tmp_path / "gt.tum"))
     traj = file_interface.read_tum_trajectory_file(str(tmp_path / "est.tum"))
-    rpe = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=1.0, delta_unit=evo_metrics.Unit.meters, all_pairs=False)
+    rpe = evo_metrics.RPE(
+        evo_metrics.PoseRelation.translation_part, delta=1.0, delta_unit=evo_metrics.Unit.meters, all_pairs=False
+    )
     rpe.process_data((ref, traj))
     ours = metrics.rpe_translation(ours_est, ours_gt, 1.0)
     assert len(ours) == len(rpe.error)
@@ -54,8 +58,11 @@ def test_length_along_a_bent_path():
     # An L-shaped path (6 m then 4 m) and map points spanning 1 m before to 0.5 m after it.
     path = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 4.0]])
     along = np.linspace(-1.0, 10.5, 2000)
-    xy = np.where(along[:, None] < 6.0, np.column_stack([along, np.zeros_like(along)]),
-                  np.column_stack([np.full_like(along, 6.0), along - 6.0]))
+    xy = np.where(
+        along[:, None] < 6.0,
+        np.column_stack([along, np.zeros_like(along)]),
+        np.column_stack([np.full_like(along, 6.0), along - 6.0]),
+    )
     side = np.random.default_rng(2).uniform(-1.0, 1.0, len(along))
     normal = np.where(along[:, None] < 6.0, [[0.0, 1.0]], [[-1.0, 0.0]])
     pts = np.column_stack([xy + side[:, None] * normal, np.zeros(len(along))])
@@ -92,7 +99,9 @@ def test_rectangle_sides_of_the_true_hallway():
     near, _ = cKDTree(world.centreline[:, :2]).query(points[:, :2])
     points = points[near < 1.22]  # the faces the corridor sees (not the walls' outsides)
     for turn in (0.0, 1.5):
-        sides = metrics.rectangle_sides(se3.transform_points(se3.from_xyz_rpy(3, -2, 0, 0, 0, np.radians(turn)), points))
+        sides = metrics.rectangle_sides(
+            se3.transform_points(se3.from_xyz_rpy(3, -2, 0, 0, 0, np.radians(turn)), points)
+        )
         np.testing.assert_allclose(sides, (21.96, 17.86), atol=0.01)
 
 

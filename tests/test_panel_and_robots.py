@@ -59,7 +59,9 @@ def test_follower_scan_contains_the_panel_where_geometry_says(tmp_path, lead_pos
 
 def test_an_obstacle_occludes_part_of_the_panel(tmp_path):
     # A post between the robots, covering the left part of the panel.
-    post = trimesh.creation.box(extents=(0.05, 0.1, 2.0), transform=trimesh.transformations.translation_matrix((0.8, 0.08, 1.0)))
+    post = trimesh.creation.box(
+        extents=(0.05, 0.1, 2.0), transform=trimesh.transformations.translation_matrix((0.8, 0.08, 1.0))
+    )
     sim, rec = _sim(tmp_path, plane_world(extra=[post]))
     sim.place(0, 1.8, 0.0, 0.0, 0.0)
     sim.place(1, 0.0, 0.0, 0.0, 0.0)

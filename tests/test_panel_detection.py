@@ -49,9 +49,13 @@ def test_panel_found_with_clutter_and_walls(rng_, bearing, heading):
     rng = np.random.default_rng(int(rng_ * 100 + bearing * 7 + heading + 1000))
     centre = rng_ * np.array([math.cos(math.radians(bearing)), math.sin(math.radians(bearing))])
     face = _panel_segment(centre, math.radians(bearing + heading))
-    clutter = [((1.0, -1.6), (1.2, -1.5)), ((0.3, 1.2), (0.45, 1.25)),  # rocks
-               ((-3, 2.3), (6, 2.3)), ((-3, -2.3), (6, -2.3)),  # corridor walls at the panel's ranges
-               ((4.5, -2.0), (4.5, 1.9))]
+    clutter = [
+        ((1.0, -1.6), (1.2, -1.5)),
+        ((0.3, 1.2), (0.45, 1.25)),  # rocks
+        ((-3, 2.3), (6, 2.3)),
+        ((-3, -2.3), (6, -2.3)),  # corridor walls at the panel's ranges
+        ((4.5, -2.0), (4.5, 1.9)),
+    ]
     ranges = _cast([face] + clutter, sigma=0.003, rng=rng)
     obs = detect(ranges, ANGLES, 0.40, CFG)
     assert obs is not None

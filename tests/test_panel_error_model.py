@@ -31,7 +31,9 @@ def test_sand_pit_calibration_matches_its_own_measurements():
     rows = sand_pit_errors(validate({"world": {"type": "sandpit"}}), placements=4, seed=1)
     assert np.isfinite(rows[:, 2]).mean() > 0.95
     model = fit_panel_error(rows)
-    predicted = np.array([error_model.sigmas(model, se2.from_xytheta(r, 0.0, th))[0] * math.sqrt(2) for r, th, *_ in rows])
+    predicted = np.array(
+        [error_model.sigmas(model, se2.from_xytheta(r, 0.0, th))[0] * math.sqrt(2) for r, th, *_ in rows]
+    )
     ok = np.isfinite(rows[:, 2])
     # The model's RMS agrees with the measured RMS over the grid, and it grows with separation.
     assert np.sqrt(np.mean(rows[ok, 2] ** 2)) == pytest.approx(np.sqrt(np.mean(predicted[ok] ** 2)), rel=0.3)
@@ -42,7 +44,10 @@ def test_sand_pit_calibration_matches_its_own_measurements():
 def test_the_default_model_is_the_shipped_calibration_and_can_be_switched_off():
     assert MappingConfig().graph.panel_error_model is not None
     plain = validate_mapping({"graph": {"panel_error_model": None}}).graph
-    assert error_model.panel_sigmas(plain, se2.from_xytheta(2.0, 0.0, 0.1)) == (plain.panel_sigma_m, math.radians(plain.panel_sigma_deg))
+    assert error_model.panel_sigmas(plain, se2.from_xytheta(2.0, 0.0, 0.1)) == (
+        plain.panel_sigma_m,
+        math.radians(plain.panel_sigma_deg),
+    )
 
 
 def test_calibrate_command_writes_a_mapping_configuration(tmp_path):

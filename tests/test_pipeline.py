@@ -207,14 +207,18 @@ def _lead_steps(tube, cfg, falsify=None):
         cycles = list(read_cycles(rec))
     for cycle in cycles:
         if falsify is not None and cycle.index == falsify[0]:
+
             def wrong(scan, predicted, cycle=cycle):
                 T = measure(scan, predicted)
                 return T @ falsify[1] if scan is cycle.panel_scan_1 and T is not None else T
+
             meter.measure = wrong
         estimates.append(mapper.process(cycle))
         meter.measure = measure
     for a, b in zip(estimates, estimates[1:]):
-        true = planar(np.linalg.inv(associate(np.array([a.stamp]), *truth)[0]) @ associate(np.array([b.stamp]), *truth)[0])
+        true = planar(
+            np.linalg.inv(associate(np.array([a.stamp]), *truth)[0]) @ associate(np.array([b.stamp]), *truth)[0]
+        )
         errors.append(float(np.hypot(*(np.linalg.inv(a.T_world_lead) @ b.T_world_lead - true)[:2, 2])))
     return estimates, errors
 
@@ -232,7 +236,9 @@ def test_a_panel_detection_the_gyro_contradicts_is_refused(tube):
     assert estimates[6].T_F_L_1 is None and [e.panels_refused for e in estimates].count(1) == 1
     assert sum(e.panels_refused for e in estimates) == 1
     assert errors[5] < 0.3
-    let_through, errors_unchecked = _lead_steps(tube, MappingConfig(method="platoon", detector={"max_turn_sigmas": 1e6}), false)
+    let_through, errors_unchecked = _lead_steps(
+        tube, MappingConfig(method="platoon", detector={"max_turn_sigmas": 1e6}), false
+    )
     assert let_through[6].T_F_L_1 is not None and errors_unchecked[5] > 0.8
     assert sum(e.panels_refused for e in _lead_steps(tube, MappingConfig(method="platoon"))[0]) == 0
 
@@ -305,7 +311,10 @@ def test_cycle_numbers_going_back_are_an_error_naming_the_topic(tube, tmp_path):
         return msg
 
     _copy_edited(tube, tmp_path / "back", repeat_cycle_zero)
-    with Recording(tmp_path / "back") as rec, pytest.raises(RecordingError, match=r"/platoon/phase at .* cycle 0 after cycle 1"):
+    with (
+        Recording(tmp_path / "back") as rec,
+        pytest.raises(RecordingError, match=r"/platoon/phase at .* cycle 0 after cycle 1"),
+    ):
         list(read_cycles(rec))
 
 
@@ -388,10 +397,17 @@ def test_the_online_window_freezes_poses_that_leave_it_and_stays_near_the_batch_
     assert worst < 0.1
 
 
-RENAMED = {"/lead/scan": "/husky1/front_laser", "/lead/tilt": "/husky1/joint_states", "/lead/imu": "/husky1/imu/data",
-           "/lead/odom": "/husky1/odometry/filtered", "/follower/scan": "/husky2/front_laser",
-           "/follower/tilt": "/husky2/joint_states", "/follower/imu": "/husky2/imu/data",
-           "/follower/odom": "/husky2/odometry/filtered", "/platoon/phase": "/mission/phase"}
+RENAMED = {
+    "/lead/scan": "/husky1/front_laser",
+    "/lead/tilt": "/husky1/joint_states",
+    "/lead/imu": "/husky1/imu/data",
+    "/lead/odom": "/husky1/odometry/filtered",
+    "/follower/scan": "/husky2/front_laser",
+    "/follower/tilt": "/husky2/joint_states",
+    "/follower/imu": "/husky2/imu/data",
+    "/follower/odom": "/husky2/odometry/filtered",
+    "/platoon/phase": "/mission/phase",
+}
 
 
 def _as_ros1_bag(source, target):
@@ -431,8 +447,12 @@ def test_the_same_recording_and_configuration_give_the_same_files_bit_for_bit(tu
         summary_json = json.loads((folder / "summary.json").read_text())
         timings = [key for key in summary_json if key.startswith("seconds")]
         assert timings, "summary.json has timings to leave out"
-        runs.append(({p.name: p.read_bytes() for p in folder.iterdir() if p.name != "summary.json"},
-                     {key: v for key, v in summary_json.items() if key not in timings}))
+        runs.append(
+            (
+                {p.name: p.read_bytes() for p in folder.iterdir() if p.name != "summary.json"},
+                {key: v for key, v in summary_json.items() if key not in timings},
+            )
+        )
     assert runs[0][0].keys() == runs[1][0].keys() and len(runs[0][0]) >= 8
     for name in runs[0][0]:
         assert runs[0][0][name] == runs[1][0][name], name

@@ -27,7 +27,9 @@ def _measurement_of(T_rel: np.ndarray) -> PaperMeasurement:
 def test_eq2_by_hand():
     # Follower at (1, 2) facing +y; lead seen 2 m straight ahead, turned 10 degrees left.
     m = PaperMeasurement(rho=2.0, alpha=math.pi / 2, phi=math.radians(10))
-    np.testing.assert_allclose(paper_eq2(np.array([1.0, 2.0, math.pi / 2]), m), [1.0, 4.0, math.pi / 2 + math.radians(10)], atol=1e-12)
+    np.testing.assert_allclose(
+        paper_eq2(np.array([1.0, 2.0, math.pi / 2]), m), [1.0, 4.0, math.pi / 2 + math.radians(10)], atol=1e-12
+    )
     # Seen 1 m away at 90 degrees to the left (alpha = pi): beta = pi + pi/2 - pi/2.
     m = PaperMeasurement(rho=1.0, alpha=math.pi, phi=0.0)
     np.testing.assert_allclose(paper_eq2(np.array([1.0, 2.0, math.pi / 2]), m)[:2], [0.0, 2.0], atol=1e-12)

@@ -39,7 +39,9 @@ def test_along_a_straight_tube_the_panel_decides_and_across_icp_helps():
     icp_T = se2.from_xytheta(0.7, 0.0, 0.0)
     info = np.diag([1e-2, 1e6, 1e7])
     cycles = _cycles(lead, follower, icp_T, info, start_error=np.array([0.05, 0.03, 0.01]))
-    optimize_cycles(cycles, GraphConfig(panel_error_model=None, panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0))
+    optimize_cycles(
+        cycles, GraphConfig(panel_error_model=None, panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0)
+    )
     end = se2.to_xytheta(cycles[-1].T_world_lead)
     np.testing.assert_allclose(end, se2.to_xytheta(lead[-1]), atol=0.02)  # x from the panel, not ICP's 0.7 m steps
 
@@ -47,8 +49,9 @@ def test_along_a_straight_tube_the_panel_decides_and_across_icp_helps():
 def test_one_wrong_icp_result_does_not_bend_the_map():
     lead, follower = _straight_run()
     right, wrong = se2.from_xytheta(0.9, 0.0, 0.0), se2.from_xytheta(0.9, 0.2, math.radians(15))
-    cycles = _cycles(lead, follower, lambda t: wrong if t == 5 else right, np.diag([1e4, 1e4, 1e5]),
-                     start_error=np.zeros(3))
+    cycles = _cycles(
+        lead, follower, lambda t: wrong if t == 5 else right, np.diag([1e4, 1e4, 1e5]), start_error=np.zeros(3)
+    )
     optimize_cycles(cycles, GraphConfig())
     heading = [abs(se2.to_xytheta(c.T_world_lead)[2]) for c in cycles]
     assert max(heading) < math.radians(0.5)  # the robust kernel and the panel factors hold it
@@ -121,7 +124,9 @@ def test_reported_covariance_matches_monte_carlo():
     positions over many noisy realisations of the same run."""
     rng = np.random.default_rng(1)
     lead, follower = _straight_run(n=10)
-    cfg = GraphConfig(panel_error_model=None, panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0, loop_closure=False)
+    cfg = GraphConfig(
+        panel_error_model=None, panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0, loop_closure=False
+    )
     icp_sigma = np.array([0.05, 0.005, math.radians(0.2)])  # weak along the axis
     icp_info = np.diag(1 / icp_sigma**2)
     panel_sigma = np.array([0.01, 0.01, math.radians(0.5)])
@@ -135,7 +140,11 @@ def test_reported_covariance_matches_monte_carlo():
         for t in range(len(lead)):
             m1 = noisy(se2.inverse(follower[t - 1]) @ lead[t], panel_sigma) if t else None
             m2 = noisy(se2.inverse(follower[t]) @ lead[t], panel_sigma)
-            icp = ICPResult(noisy(se2.inverse(lead[t - 1]) @ lead[t], icp_sigma), True, 5, 0.003, 500, 0.95, icp_info) if t else None
+            icp = (
+                ICPResult(noisy(se2.inverse(lead[t - 1]) @ lead[t], icp_sigma), True, 5, 0.003, 500, 0.95, icp_info)
+                if t
+                else None
+            )
             cycles.append(CycleEstimate(t, float(t), lead[t].copy(), follower[t].copy(), 0.0, m1, m2, icp, t > 0, 0.0))
         _, cov, _ = optimize_cycles(cycles, cfg)
         ends.append(cycles[-1].T_world_lead[:2, 2])

@@ -65,9 +65,24 @@ def _cycles(poses, imu_bias_pitch, rng):
         rp = (rng.normal(0, math.radians(0.05)), imu_bias_pitch + rng.normal(0, math.radians(0.05)))
         reg = None
         if t:
-            reg = Registration3D(se3.inverse(poses[t - 1]) @ T, True, 5, 0.005, 1000, 0.9, np.diag([4e6] * 3 + [1e6] * 3))
-        c = CycleEstimate(t, float(t), planar(T), planar(T @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0)), 0.0, None, None,
-                          None, False, 0.0, roll_pitch=rp, reg3d=reg, reg3d_used=t > 0)
+            reg = Registration3D(
+                se3.inverse(poses[t - 1]) @ T, True, 5, 0.005, 1000, 0.9, np.diag([4e6] * 3 + [1e6] * 3)
+            )
+        c = CycleEstimate(
+            t,
+            float(t),
+            planar(T),
+            planar(T @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0)),
+            0.0,
+            None,
+            None,
+            None,
+            False,
+            0.0,
+            roll_pitch=rp,
+            reg3d=reg,
+            reg3d_used=t > 0,
+        )
         guess = T.copy()
         guess[2, 3] = -0.9 * t * math.sin(imu_bias_pitch)  # nose-down positive: a negative bias climbs
         c.set_pose3(guess @ se3.from_xyz_rpy(0, 0, 0, *rp, 0), guess @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0))
@@ -110,7 +125,10 @@ def test_a_sloping_tube_in_6dof_where_the_planar_mode_cannot(tmp_path):
     world = {"type": "lava-tube", "length": 40.0, "slope_deg": 12.0, "floor_elevation_change": 1.0}
     simulate(validate({"seed": 2, "world": world}), bag)
     errors = {}
-    for name, cfg in {"6-DoF": {"method": "graph"}, "planar": {"method": "platoon-icp", "vertical": "imu-pitch"}}.items():
+    for name, cfg in {
+        "6-DoF": {"method": "graph"},
+        "planar": {"method": "platoon-icp", "vertical": "imu-pitch"},
+    }.items():
         result = map_recording(bag, MappingConfig.model_validate(cfg))
         stamps, est = result.trajectory("lead")
         with Recording(bag) as rec:

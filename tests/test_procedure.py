@@ -58,17 +58,26 @@ def test_the_three_step_cycle_in_the_papers_order():
     robots = [ScriptedRobot("lead", log), ScriptedRobot("follower", log)]
     cycles = run(robots, TwoStepGuide(), phases, sweep_tilts=[0.0, 0.5])
     assert cycles == 3  # the start plus two lead steps
-    cycle1 = log[log.index(("lead", "turn", 0.1)):]
+    cycle1 = log[log.index(("lead", "turn", 0.1)) :]
     assert cycle1[:9] == [
-        ("lead", "turn", 0.1), ("lead", "move", 1.0),  # step 1: lead moves
+        ("lead", "turn", 0.1),
+        ("lead", "move", 1.0),  # step 1: lead moves
         ("follower", "scan", 0.0),  # ... and the follower scans the panel
-        ("follower", "turn", 0.0), ("follower", "move", 0.9), ("follower", "turn", -0.05),  # step 2
+        ("follower", "turn", 0.0),
+        ("follower", "move", 0.9),
+        ("follower", "turn", -0.05),  # step 2
         ("follower", "scan", 0.0),  # ... and scans again
-        ("lead", "scan", 0.0), ("lead", "scan", 0.5),  # step 3: the lead's 3D sweep
+        ("lead", "scan", 0.0),
+        ("lead", "scan", 0.5),  # step 3: the lead's 3D sweep
     ]
     starts = [(c, p) for c, p, _, e in phases if e == "start" and c == 1]
-    assert starts == [(1, Phase.LEAD_MOVE), (1, Phase.FOLLOWER_SCAN_1), (1, Phase.FOLLOWER_MOVE),
-                      (1, Phase.FOLLOWER_SCAN_2), (1, Phase.LEAD_3D_SCAN)]
+    assert starts == [
+        (1, Phase.LEAD_MOVE),
+        (1, Phase.FOLLOWER_SCAN_1),
+        (1, Phase.FOLLOWER_MOVE),
+        (1, Phase.FOLLOWER_SCAN_2),
+        (1, Phase.LEAD_3D_SCAN),
+    ]
 
 
 def test_n_robot_chain_each_follower_measures_the_one_ahead():

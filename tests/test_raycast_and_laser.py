@@ -16,7 +16,9 @@ def _fan(n=683, fov=np.radians(240)):
 
 
 def test_plane_ranges_exact():
-    plane = trimesh.creation.box(extents=(0.1, 40, 40), transform=trimesh.transformations.translation_matrix((2.05, 0, 0)))
+    plane = trimesh.creation.box(
+        extents=(0.1, 40, 40), transform=trimesh.transformations.translation_matrix((2.05, 0, 0))
+    )
     a, dirs = _fan()
     front = np.abs(a) < np.radians(80)
     d, cos_inc = RayCaster(plane).cast(np.zeros((front.sum(), 3)), dirs[front], 100)
@@ -29,7 +31,12 @@ def test_plane_ranges_exact():
 
 def test_box_corridor_ranges_exact():
     # A corridor 2 m wide along x (walls at y = +-1), seen from (0, 0.3).
-    walls = [trimesh.creation.box(extents=(100, 0.2, 3), transform=trimesh.transformations.translation_matrix((0, s * 1.1, 1.5))) for s in (1, -1)]
+    walls = [
+        trimesh.creation.box(
+            extents=(100, 0.2, 3), transform=trimesh.transformations.translation_matrix((0, s * 1.1, 1.5))
+        )
+        for s in (1, -1)
+    ]
     caster_list = [RayCaster(w) for w in walls]
     a, dirs = _fan()
     sel = np.abs(np.sin(a)) > 0.05
@@ -54,7 +61,9 @@ def test_cylinder_ranges_exact():
 
 def test_far_from_origin_keeps_millimetres():
     # A 1 km world: float32 Embree still gives mm ranges thanks to the local origin.
-    wall = trimesh.creation.box(extents=(0.1, 10, 10), transform=trimesh.transformations.translation_matrix((1002.05, 500, 0)))
+    wall = trimesh.creation.box(
+        extents=(0.1, 10, 10), transform=trimesh.transformations.translation_matrix((1002.05, 500, 0))
+    )
     other = trimesh.creation.box(extents=(1, 1, 1))
     caster = RayCaster([wall, other])
     d = caster.distances(np.array([[1000.0, 500.0, 0.0]]), np.array([[1.0, 0, 0]]), 10)
@@ -101,7 +110,9 @@ def test_no_return_limits_dropouts_and_grazing():
     n = 100_000
     r = laser.measure(np.full(n, 2.0), np.ones(n), np.full(n, 2.0), np.full(n, 2.0))
     assert np.mean(np.isinf(r)) == pytest.approx(0.05, abs=0.003)
-    beyond = laser.measure(np.array([4.5, np.inf, 0.01]), np.ones(3), np.array([4.5, np.inf, 0.01]), np.array([4.5, np.inf, 0.01]))
+    beyond = laser.measure(
+        np.array([4.5, np.inf, 0.01]), np.ones(3), np.array([4.5, np.inf, 0.01]), np.array([4.5, np.inf, 0.01])
+    )
     assert beyond[0] == np.inf and beyond[1] == np.inf and beyond[2] == -np.inf  # REP-117
     grazing = laser.measure(np.array([2.0, 2.0]), np.cos(np.radians([85.0, 60.0])), np.full(2, 2.0), np.full(2, 2.0))
     assert np.isinf(grazing[0]) and np.isfinite(grazing[1])
@@ -117,7 +128,9 @@ def test_mixed_pixels_lie_between_surfaces():
 
 def test_laser_scan_of_a_wall_through_the_model():
     # The whole chain: a wall 1.5 m ahead, laser pitched up 10 degrees about -y.
-    wall = trimesh.creation.box(extents=(0.1, 20, 20), transform=trimesh.transformations.translation_matrix((1.55, 0, 0)))
+    wall = trimesh.creation.box(
+        extents=(0.1, 20, 20), transform=trimesh.transformations.translation_matrix((1.55, 0, 0))
+    )
     laser = _laser(noise="none")
     tilt = np.radians(10)
     pose = se3.from_rt(rotations.rot_y(-tilt), [0, 0, 0])

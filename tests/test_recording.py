@@ -26,11 +26,25 @@ def _sha(path):
 
 def test_written_messages_read_back_equal(tmp_path):
     ranges = np.array([0.5, np.inf, -np.inf, 3.25], dtype=np.float32)
-    scan = T["sensor_msgs/msg/LaserScan"](header=header(1.5, "lead/laser"), angle_min=-2.0, angle_max=2.0,
-                                        angle_increment=0.01, time_increment=1e-4, scan_time=0.1,
-                                        range_min=0.02, range_max=4.0, ranges=ranges, intensities=np.zeros(0, np.float32))
-    tilt = T["sensor_msgs/msg/JointState"](header=header(1.5, "lead/tilt_base"), name=["lead/tilt_joint"],
-                                         position=np.array([0.2618]), velocity=np.zeros(0), effort=np.zeros(0))
+    scan = T["sensor_msgs/msg/LaserScan"](
+        header=header(1.5, "lead/laser"),
+        angle_min=-2.0,
+        angle_max=2.0,
+        angle_increment=0.01,
+        time_increment=1e-4,
+        scan_time=0.1,
+        range_min=0.02,
+        range_max=4.0,
+        ranges=ranges,
+        intensities=np.zeros(0, np.float32),
+    )
+    tilt = T["sensor_msgs/msg/JointState"](
+        header=header(1.5, "lead/tilt_base"),
+        name=["lead/tilt_joint"],
+        position=np.array([0.2618]),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
     note = T["std_msgs/msg/String"](data=json.dumps({"cycle": 3}))
     with BagRecorder(tmp_path / "rt.mcap") as rec:
         rec.write("/lead/tilt", "sensor_msgs/msg/JointState", tilt, 1.5)
@@ -173,13 +187,22 @@ def test_imu_orientation_read_from_cdr_bytes_equals_the_full_decode(tmp_path):
     rng = np.random.default_rng(5)
     quats = rng.normal(size=(len(frames), 4))
     quats /= np.linalg.norm(quats, axis=1, keepdims=True)
-    Imu, Quaternion, Vector3 = T["sensor_msgs/msg/Imu"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"]
+    Imu, Quaternion, Vector3 = (
+        T["sensor_msgs/msg/Imu"],
+        T["geometry_msgs/msg/Quaternion"],
+        T["geometry_msgs/msg/Vector3"],
+    )
     with BagRecorder(tmp_path / "imu.mcap") as rec:
         for i, (frame, q) in enumerate(zip(frames, quats)):
-            msg = Imu(header=header(1.0 + i, frame), orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
-                      orientation_covariance=np.zeros(9), angular_velocity=Vector3(x=0.1, y=0.2, z=0.3),
-                      angular_velocity_covariance=np.zeros(9), linear_acceleration=Vector3(x=0.0, y=0.0, z=9.8),
-                      linear_acceleration_covariance=np.zeros(9))
+            msg = Imu(
+                header=header(1.0 + i, frame),
+                orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+                orientation_covariance=np.zeros(9),
+                angular_velocity=Vector3(x=0.1, y=0.2, z=0.3),
+                angular_velocity_covariance=np.zeros(9),
+                linear_acceleration=Vector3(x=0.0, y=0.0, z=9.8),
+                linear_acceleration_covariance=np.zeros(9),
+            )
             rec.write("/lead/imu", "sensor_msgs/msg/Imu", msg, 1.0 + i)
     from platoon_slam.datasets.rosbag import _cdr_imu_orientation
 

@@ -22,7 +22,9 @@ def tube(tmp_path_factory):
 
 def _mcap_messages(path):
     with open(path, "rb") as f:
-        return [(channel.topic, message.log_time, message.data) for _, channel, message in make_reader(f).iter_messages()]
+        return [
+            (channel.topic, message.log_time, message.data) for _, channel, message in make_reader(f).iter_messages()
+        ]
 
 
 def test_chunks_are_zstd_and_both_readers_see_the_same_messages(tube, tmp_path):
@@ -51,7 +53,9 @@ def test_a_recording_cut_short_is_read_up_to_its_damage(tube, tmp_path, fraction
     with Recording(cut) as rec:
         kept = [(conn.topic, stamp, bytes(raw)) for conn, stamp, raw in rec.reader.messages()]
         recovered = rec.recovered
-    assert recovered is not None and recovered.bytes == len(cut.read_bytes()) and recovered.bytes_read <= recovered.bytes
+    assert (
+        recovered is not None and recovered.bytes == len(cut.read_bytes()) and recovered.bytes_read <= recovered.bytes
+    )
     assert 0 < len(kept) == recovered.messages <= len(whole)
     if fraction < 0.9:  # cut through the messages (else through the index after them: nothing lost)
         assert len(kept) < len(whole)
@@ -84,8 +88,23 @@ def test_the_map_command_says_what_a_cut_recording_kept(tube, tmp_path):
     cut.write_bytes(tube.read_bytes()[: int(tube.stat().st_size * 0.6)])
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
     for _ in range(2):  # the second time from the recovered copy kept in the cache: said again
-        res = subprocess.run([sys.executable, "-m", "platoon_slam.cli", "map", str(cut), "--out", str(tmp_path / "m"),
-                              "--overwrite", "--method", "platoon"], capture_output=True, text=True, env=env)
+        res = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "platoon_slam.cli",
+                "map",
+                str(cut),
+                "--out",
+                str(tmp_path / "m"),
+                "--overwrite",
+                "--method",
+                "platoon",
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+        )
         assert res.returncode == 0, res.stderr
         assert "warning: " in res.stderr and "was cut short" in res.stderr and "messages" in res.stderr
     summary = json.loads((tmp_path / "m" / "summary.json").read_text())
@@ -114,8 +133,15 @@ def _transforms(path):
             for t in reader.deserialize(raw, conn.msgtype).transforms:
                 r, p = t.transform.rotation, t.transform.translation
                 pose = se3.from_rt(rotations.from_quaternion([r.x, r.y, r.z, r.w]), np.array([p.x, p.y, p.z]))
-                out.append((t.header.frame_id, t.child_frame_id, t.header.stamp.sec * 10**9 + t.header.stamp.nanosec,
-                            pose, conn.topic == "/tf_static"))
+                out.append(
+                    (
+                        t.header.frame_id,
+                        t.child_frame_id,
+                        t.header.stamp.sec * 10**9 + t.header.stamp.nanosec,
+                        pose,
+                        conn.topic == "/tf_static",
+                    )
+                )
     return out
 
 

@@ -43,7 +43,9 @@ def test_the_temporary_name_keeps_the_suffix_writers_go_by(tmp_path):
     assert pointcloud.read_ply(tmp_path / "map.ply").shape == (3, 3)
 
 
-WRITE_CALLS = re.compile(r"\.(write_text|write_bytes|savefig|export|savetxt)\(|np\.savez?\(|open\([^)]*['\"][wa]b?['\"]")
+WRITE_CALLS = re.compile(
+    r"\.(write_text|write_bytes|savefig|export|savetxt)\(|np\.savez?\(|open\([^)]*['\"][wa]b?['\"]"
+)
 
 
 def test_every_output_file_goes_through_the_atomic_writer():
@@ -85,9 +87,15 @@ def test_no_module_evaluates_or_unpickles_anything_an_input_file_holds():
             if owner == "pickle" and attr in ("load", "loads", "Unpickler"):
                 assert path.name == "cycles.py", f"{path}: unpickles"
         for node in ast.walk(tree):  # NumPy files: never with pickled objects inside
-            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "load" \
-                    and getattr(node.func.value, "id", "") == "np":
-                assert any(k.arg == "allow_pickle" and getattr(k.value, "value", None) is False for k in node.keywords), path
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "load"
+                and getattr(node.func.value, "id", "") == "np"
+            ):
+                assert any(
+                    k.arg == "allow_pickle" and getattr(k.value, "value", None) is False for k in node.keywords
+                ), path
 
 
 def test_the_only_unpickling_reads_our_own_child_process():
@@ -111,7 +119,9 @@ def _outputs(folder: Path) -> dict:
     import json
 
     files = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file() and p.name != "summary.json"}
-    summary = {k: v for k, v in json.loads((folder / "summary.json").read_text()).items() if not k.startswith("seconds")}
+    summary = {
+        k: v for k, v in json.loads((folder / "summary.json").read_text()).items() if not k.startswith("seconds")
+    }
     return {**files, "summary": summary}
 
 
@@ -132,8 +142,12 @@ def test_killed_mid_run_and_resumed_gives_the_same_outputs(tmp_path, method):
     command = [sys.executable, "-m", "platoon_slam.cli", "map", str(recording), "--config", str(tmp_path / "cfg.yaml")]
     subprocess.run(command + ["--out", str(tmp_path / "whole")], check=True, capture_output=True)
 
-    run = subprocess.Popen(command + ["--out", str(tmp_path / "killed")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           start_new_session=True)
+    run = subprocess.Popen(
+        command + ["--out", str(tmp_path / "killed")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     state = tmp_path / "killed" / "checkpoint" / "state.npz"
     deadline = time.time() + 300
     while not state.exists() and run.poll() is None and time.time() < deadline:
@@ -155,7 +169,9 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path):
     from platoon_slam.errors import PlatoonSlamError
     from platoon_slam.io.checkpoint import Checkpointer
 
-    Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 10, "config": "x"}, []).save([], [], {"z": 0.0})
+    Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 10, "config": "x"}, []).save(
+        [], [], {"z": 0.0}
+    )
     with pytest.raises(PlatoonSlamError, match="another run .*bytes"):
         Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 11, "config": "x"}, []).load()
 
@@ -201,7 +217,9 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
     bridged = [t for t, c in enumerate(result.cycles) if c.follower_icp is not None]
     assert [result.cycles[t].index for t in bridged] == where["panel_dropout"]
     for t in bridged:
-        error = se2.to_xytheta(se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t])) @ result.cycles[t].follower_icp.T)
+        error = se2.to_xytheta(
+            se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t])) @ result.cycles[t].follower_icp.T
+        )
         assert np.hypot(*error[:2]) < 0.05 and abs(np.degrees(error[2])) < 0.5
     # ... and the lead's dead-reckoned steps were registered past the previous sweep too, as truly.
     with Recording(clean) as rec:
@@ -262,8 +280,11 @@ def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(
 
     clean, faulty = tmp_path / "tube.mcap", tmp_path / "faulty.mcap"
     simulate(validate({"seed": 3, "world": {"type": "lava-tube", "length": 30.0}}), clean)
-    where = inject(clean, faulty, FaultPlan(seed=5, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=1,
-                                            stuck_imu=0.1, false_closures=2))
+    where = inject(
+        clean,
+        faulty,
+        FaultPlan(seed=5, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=1, stuck_imu=0.1, false_closures=2),
+    )
     assert len(where["false_closure"]) == 2 and where["stuck_imu"] and len(where["slip_burst"]) == 3
     assert all(later - earlier >= 15 for earlier, later in where["false_closure"])  # > 10 m apart in a straight tube
     cfg = MappingConfig(graph=GraphConfig(loop_candidates=[tuple(p) for p in where["false_closure"]]))
@@ -296,15 +317,19 @@ def test_a_stuck_servo_an_imu_spike_and_lost_sweep_scans_are_noticed_by_cycle_an
     clean, faulty = tmp_path / "tube.mcap", tmp_path / "faulty.mcap"
     simulate(validate({"seed": 1, "world": {"type": "lava-tube", "length": 40.0}}), clean)
     dropped = tmp_path / "dropped.mcap"
-    lost_at = inject(clean, dropped, FaultPlan(seed=6, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0,
-                                               dropped_scans=0.1))["dropped_scans"]
+    lost_at = inject(
+        clean, dropped, FaultPlan(seed=6, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0, dropped_scans=0.1)
+    )["dropped_scans"]
     with Recording(clean) as a, Recording(dropped) as b:
         pairs = list(zip(read_cycles(a), read_cycles(b)))
     lost = {c0.index: len(c0.sweep) - len(c1.sweep) for c0, c1 in pairs if len(c0.sweep) > len(c1.sweep)}
     assert sorted(lost) == lost_at
     assert {c.index: c.skipped_scans["missing from the sweep"] for _, c in pairs if c.skipped_scans} == lost
-    where = inject(clean, faulty, FaultPlan(seed=6, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0,
-                                            stuck_servo=0.1, imu_spike=0.1))
+    where = inject(
+        clean,
+        faulty,
+        FaultPlan(seed=6, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0, stuck_servo=0.1, imu_spike=0.1),
+    )
     assert where["stuck_servo"] and where["imu_spike"]
     result = map_recording(faulty, MappingConfig())
     noticed = summary(result)["faults_noticed"]
@@ -351,8 +376,12 @@ def test_a_stale_follower_scan_is_noticed_its_panel_left_out_and_the_step_bridge
     inject(clean, faulty, FaultPlan(seed=7, panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0, false_panel=0.15))
     with Recording(clean) as a, Recording(faulty) as b:
         pairs = list(zip(read_cycles(a), read_cycles(b)))
-    stale = [c1.index for c0, c1 in pairs if c0.panel_scan_1 is not None
-             and not np.array_equal(c0.panel_scan_1.ranges, c1.panel_scan_1.ranges, equal_nan=True)]
+    stale = [
+        c1.index
+        for c0, c1 in pairs
+        if c0.panel_scan_1 is not None
+        and not np.array_equal(c0.panel_scan_1.ranges, c1.panel_scan_1.ranges, equal_nan=True)
+    ]
     repeats, sent = [], []  # the step-1 scans equal to one sent before; every scan so far
     for _, c1 in pairs:
         if c1.panel_scan_1 is not None and any(np.array_equal(c1.panel_scan_1.ranges, r, equal_nan=True) for r in sent):
@@ -367,8 +396,10 @@ def test_a_stale_follower_scan_is_noticed_its_panel_left_out_and_the_step_bridge
     for t, c in enumerate(result.cycles):
         if c.index in stale:
             assert c.T_F_L_1 is None and c.stale_scans == [1] and c.follower_icp is not None
-            error = se2.to_xytheta(se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t]))
-                                   @ planar(np.linalg.inv(result.cycles[t - 1].T3_world_lead) @ c.T3_world_lead))
+            error = se2.to_xytheta(
+                se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t]))
+                @ planar(np.linalg.inv(result.cycles[t - 1].T3_world_lead) @ c.T3_world_lead)
+            )
             assert np.hypot(*error[:2]) < 0.03 and abs(np.degrees(error[2])) < 0.3
     ends = [metrics.end_error(r.trajectory("lead")[1], truth) for r in (clean_result, result)]
     assert ends[1] < ends[0] + 0.05
@@ -436,8 +467,10 @@ def test_the_gyro_drift_is_learnt_from_the_panels(tmp_path):
     from platoon_slam.simulation.run import simulate
 
     path = tmp_path / "tube.mcap"
-    simulate(validate({"seed": 6, "world": {"type": "lava-tube", "length": 60.0},
-                       "imu": {"yaw_drift_deg_per_min": 5.0}}), path)  # a worse AHRS than the default's
+    simulate(
+        validate({"seed": 6, "world": {"type": "lava-tube", "length": 60.0}, "imu": {"yaw_drift_deg_per_min": 5.0}}),
+        path,
+    )  # a worse AHRS than the default's
     mapper = PlatoonMapper(MappingConfig())
     with Recording(path) as rec:
         cycles = list(read_cycles(rec))
@@ -466,8 +499,9 @@ def _heading_check(step: int, measured_deg: float) -> bool:
     cfg = MappingConfig()
     # Three robot steps ago the lead was seen straight ahead; since then (gyros) the lead turned
     # 60 degrees left and the follower 20 degrees left by the end of step 2, 0 by step 1.
-    state = MapperState(prev_yaw={"lead": 0.0, "follower": 0.0},
-                        heading=HeadingGate(se2.from_xytheta(1.0, 0.0, 0.0), 0.0, 0.0, 3))
+    state = MapperState(
+        prev_yaw={"lead": 0.0, "follower": 0.0}, heading=HeadingGate(se2.from_xytheta(1.0, 0.0, 0.0), 0.0, 0.0, 3)
+    )
     cycle = Cycle(7, imu_yaw={"lead": np.radians(60), "follower": np.radians(20)})
     yaws = PanelSteps(cfg, PanelMeter(cfg), follower_scans=False).yaws_at(cycle, state, step)
     return state.heading.refusal(se2.from_xytheta(1.0, 0.0, np.radians(measured_deg)), *yaws, cfg) is None

@@ -20,12 +20,32 @@ from platoon_slam.io import tum
 from platoon_slam.single_robot import map_scans, read_log
 
 SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
-needs_data = pytest.mark.skipif(not (SHARED / "carmen").is_dir(), reason=f"CARMEN logs not found in {SHARED / 'carmen'}")
+needs_data = pytest.mark.skipif(
+    not (SHARED / "carmen").is_dir(), reason=f"CARMEN logs not found in {SHARED / 'carmen'}"
+)
 
 # A 12 x 8 m room with two pillars and an alcove: walls as segments (x0, y0, x1, y1).
-WALLS = np.array([[0, 0, 12, 0], [12, 0, 12, 8], [12, 8, 7, 8], [7, 8, 7, 9.5], [7, 9.5, 5, 9.5], [5, 9.5, 5, 8],
-                  [5, 8, 0, 8], [0, 8, 0, 0], [3, 3, 4, 3], [4, 3, 4, 4], [4, 4, 3, 4], [3, 4, 3, 3],
-                  [8, 5, 9.5, 5], [9.5, 5, 9.5, 5.6], [9.5, 5.6, 8, 5.6], [8, 5.6, 8, 5]], float)
+WALLS = np.array(
+    [
+        [0, 0, 12, 0],
+        [12, 0, 12, 8],
+        [12, 8, 7, 8],
+        [7, 8, 7, 9.5],
+        [7, 9.5, 5, 9.5],
+        [5, 9.5, 5, 8],
+        [5, 8, 0, 8],
+        [0, 8, 0, 0],
+        [3, 3, 4, 3],
+        [4, 3, 4, 4],
+        [4, 4, 3, 4],
+        [3, 4, 3, 3],
+        [8, 5, 9.5, 5],
+        [9.5, 5, 9.5, 5.6],
+        [9.5, 5.6, 8, 5.6],
+        [8, 5.6, 8, 5],
+    ],
+    float,
+)
 
 
 def _ranges(pose: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -68,8 +88,13 @@ def _write_log(path: Path, rng, drift_deg_per_m: float = 1.5, scale: float = 1.0
             odom = se2.to_xytheta(se2.from_xytheta(*odom) @ se2.from_xytheta(*noisy))
         lines.append("ODOM " + " ".join(f"{v:.6f}" for v in odom) + f" 0 0 0 {k:.3f} pippo {k:.3f}")
         r = np.minimum(_ranges(pose, angles) + rng.normal(0, 0.01, beams), 81.91) * scale
-        lines.append(f"FLASER {beams} " + " ".join(f"{v:.3f}" for v in r) + " " + " ".join(f"{v:.6f}" for v in [*pose, *pose])
-                     + f" {k + 0.5:.3f} pippo {k + 0.5:.3f}")
+        lines.append(
+            f"FLASER {beams} "
+            + " ".join(f"{v:.3f}" for v in r)
+            + " "
+            + " ".join(f"{v:.6f}" for v in [*pose, *pose])
+            + f" {k + 0.5:.3f} pippo {k + 0.5:.3f}"
+        )
         lines.append("NEFF 1.0")
     with gzip.open(path, "wt") as f:
         f.write("\n".join(lines) + "\n")
@@ -80,7 +105,11 @@ def test_a_synthetic_carmen_log_is_read_as_written(tmp_path):
     truth = _write_log(tmp_path / "room.log.gz", np.random.default_rng(0))
     assert carmen.is_carmen(tmp_path / "room.log.gz")
     log = carmen.read(tmp_path / "room.log.gz")
-    assert len(log.scans) == len(truth) and log.odometry_lines == len(truth) and log.skipped == {"PARAM": 1, "NEFF": len(truth)}
+    assert (
+        len(log.scans) == len(truth)
+        and log.odometry_lines == len(truth)
+        and log.skipped == {"PARAM": 1, "NEFF": len(truth)}
+    )
     np.testing.assert_allclose(np.array([s.pose for s in log.scans]), truth, atol=1e-6)
     scan = log.scans[0]
     assert scan.angles[0] == pytest.approx(-math.pi / 2) and scan.angles[-1] == pytest.approx(math.pi / 2)
@@ -111,14 +140,17 @@ def test_map_command_recognises_a_carmen_log_by_content(tmp_path):
     assert metrics.ate_rmse(poses, ref) < 0.05
 
 
-@pytest.mark.parametrize("text, message", [
-    ("FLASER 3 1 2\n", r":1: FLASER is cut short"),
-    ("FLASER 3 1 2 x 0 0 0 0 0 0 1 pippo 1\n", r":1: a field of FLASER is not a number"),
-    ("FLASER -4 1 2\n", r":1: FLASER reading count -4 is not plausible"),
-    ("ODOM 1 2\n", r":1: ODOM is cut short"),
-    ("PARAM a b\n", r": no laser lines"),
-    ("FLASER 3 1200 2500 3000 0 0 0 0 0 0 1 pippo 1\n", r": the median range is 2500; .* millimetres"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("FLASER 3 1 2\n", r":1: FLASER is cut short"),
+        ("FLASER 3 1 2 x 0 0 0 0 0 0 1 pippo 1\n", r":1: a field of FLASER is not a number"),
+        ("FLASER -4 1 2\n", r":1: FLASER reading count -4 is not plausible"),
+        ("ODOM 1 2\n", r":1: ODOM is cut short"),
+        ("PARAM a b\n", r": no laser lines"),
+        ("FLASER 3 1200 2500 3000 0 0 0 0 0 0 1 pippo 1\n", r": the median range is 2500; .* millimetres"),
+    ],
+)
 def test_malformed_carmen_logs_name_the_line(tmp_path, text, message):
     bad = tmp_path / "bad.log"
     bad.write_text(text)
@@ -136,10 +168,20 @@ def test_truncated_gzip_log_is_an_error_not_a_short_map(tmp_path):
 
 @needs_data
 def test_the_real_logs_have_the_scans_and_beams_the_data_readme_lists():
-    listed = {"aces": (440, 180), "csail": (406, 361), "freiburg-079": (4791, 360), "freiburg-101": (292, 360),
-              "freiburg-campus": (2008, 360), "infinite-corridor": (1941, 180), "seattle": (241, 361),
-              "orebro": (237, 181), "belgioioso": (395, 361), "fhw": (488, 180), "edmonton": (340, 180),
-              "acapulco": (861, 181)}
+    listed = {
+        "aces": (440, 180),
+        "csail": (406, 361),
+        "freiburg-079": (4791, 360),
+        "freiburg-101": (292, 360),
+        "freiburg-campus": (2008, 360),
+        "infinite-corridor": (1941, 180),
+        "seattle": (241, 361),
+        "orebro": (237, 181),
+        "belgioioso": (395, 361),
+        "fhw": (488, 180),
+        "edmonton": (340, 180),
+        "acapulco": (861, 181),
+    }
     for name, (scans, beams) in listed.items():
         log = carmen.read(SHARED / "carmen" / f"{name}-corrected.log.gz")
         assert (len(log.scans), len(log.scans[0].ranges)) == (scans, beams), name
@@ -185,8 +227,13 @@ def test_progress_counts_the_work_of_every_phase_in_order(tmp_path):
     _write_log(tmp_path / "room.log.gz", np.random.default_rng(4))
     scan_log = read_log(tmp_path / "room.log.gz")
     heard = []
-    map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, calibrate=True,
-              progress=lambda phase, done, total, detail="": heard.append((phase, done, total)))
+    map_scans(
+        scan_log.scans,
+        scan_log.odometry,
+        scan_log.stamps,
+        calibrate=True,
+        progress=lambda phase, done, total, detail="": heard.append((phase, done, total)),
+    )
     phases = list(dict.fromkeys(p for p, _, _ in heard))
     n = len(scan_log.scans)
     assert phases[0] == "registering scans" and phases[-1] == "building the map"

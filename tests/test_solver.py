@@ -42,8 +42,9 @@ def test_same_optimum_as_gtsams_optimizer_with_robust_and_python_factors():
     bias = gtsam.symbol("b", 0)
     values.insert(bias, gtsam.Rot3())
     graph.add(gtsam.PriorFactorRot3(bias, gtsam.Rot3(), gtsam.noiseModel.Isotropic.Sigma(3, 0.01)))
-    cauchy = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(1.0),
-                                            gtsam.noiseModel.Isotropic.Sigma(6, 0.02))
+    cauchy = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Cauchy.Create(1.0), gtsam.noiseModel.Isotropic.Sigma(6, 0.02)
+    )
     for k in range(n):
         roll, pitch, _ = rotations.to_rpy(truth[k][:3, :3])
         graph.add(g3._attitude(k, bias, (roll + rng.normal(0, 0.01), pitch + rng.normal(0, 0.01)), 0.01))

@@ -40,7 +40,9 @@ def test_every_written_stamp_is_the_recordings(tmp_path):
         recorded = {stamps.from_msg(msg.header.stamp) for _, _, msg in rec.messages(["/lead/scan"])}
     for robot in ("lead", "follower"):
         written = _first_field(out / f"{robot}.tum")
-        assert written and all(stamps.from_text(t) in recorded and t == stamps.to_text(stamps.from_text(t)) for t in written)
+        assert written and all(
+            stamps.from_text(t) in recorded and t == stamps.to_text(stamps.from_text(t)) for t in written
+        )
         times = (out / f"{robot}.kitti.times").read_text().split()
         assert times == written
     with open(out / "poses.mcap", "rb") as f:

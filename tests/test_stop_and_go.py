@@ -20,17 +20,30 @@ needs_data = pytest.mark.skipif(not (SHARED / "scans3d").is_dir(), reason=f"3D s
 
 def test_3dtk_euler_angles_are_rx_ry_rz_composed_intrinsically():
     angles = (0.3, -0.5, 0.8)
-    np.testing.assert_allclose(threedtk.euler_to_matrix(*angles), Rotation.from_euler("XYZ", angles).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        threedtk.euler_to_matrix(*angles), Rotation.from_euler("XYZ", angles).as_matrix(), atol=1e-12
+    )
 
 
 def _yard(rng, n=60_000) -> np.ndarray:
     """A 30 x 20 m yard in our frame: the ground, four walls 4 m high, two sheds and a mast."""
     parts = [np.column_stack([rng.uniform(-15, 15, n), rng.uniform(-10, 10, n), np.zeros(n)])]
-    for x0, y0, x1, y1 in [(-15, -10, 15, -10), (15, -10, 15, 10), (15, 10, -15, 10), (-15, 10, -15, -10),
-                           (-5, -3, -2, -3), (-2, -3, -2, 1), (6, 4, 9, 5)]:
+    for x0, y0, x1, y1 in [
+        (-15, -10, 15, -10),
+        (15, -10, 15, 10),
+        (15, 10, -15, 10),
+        (-15, 10, -15, -10),
+        (-5, -3, -2, -3),
+        (-2, -3, -2, 1),
+        (6, 4, 9, 5),
+    ]:
         t, z = rng.uniform(0, 1, n // 4), rng.uniform(0, 4, n // 4)
         parts.append(np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0), z]))
-    parts.append(np.column_stack([np.full(2000, 3.0) + rng.normal(0, 0.05, 2000), rng.normal(0, 0.05, 2000), rng.uniform(0, 8, 2000)]))
+    parts.append(
+        np.column_stack(
+            [np.full(2000, 3.0) + rng.normal(0, 0.05, 2000), rng.normal(0, 0.05, 2000), rng.uniform(0, 8, 2000)]
+        )
+    )
     return np.vstack(parts)
 
 
@@ -47,7 +60,9 @@ def _write_scans(folder: Path, truth: list[np.ndarray], initial: list[np.ndarray
         M = threedtk.C.T @ T0[:3, :3] @ threedtk.C
         angles = np.degrees(Rotation.from_matrix(M).as_euler("XYZ"))
         t = threedtk.C.T @ T0[:3, 3] * 100.0
-        (folder / f"scan{k:03d}.pose").write_text(" ".join(f"{v:.6f}" for v in t) + "\n" + " ".join(f"{v:.6f}" for v in angles) + "\n")
+        (folder / f"scan{k:03d}.pose").write_text(
+            " ".join(f"{v:.6f}" for v in t) + "\n" + " ".join(f"{v:.6f}" for v in angles) + "\n"
+        )
 
 
 def _path(count=6):
@@ -70,8 +85,10 @@ def test_3dtk_files_come_back_in_our_frame(tmp_path):
 def test_stop_and_go_mode_recovers_the_true_poses_from_rough_initial_ones(tmp_path):
     rng = np.random.default_rng(1)
     truth = _path()
-    initial = [T if k == 0 else T @ se3.from_xyz_rpy(*rng.normal(0, 0.25, 2), 0.0, 0.0, 0.0, rng.normal(0, math.radians(3)))
-               for k, T in enumerate(truth)]
+    initial = [
+        T if k == 0 else T @ se3.from_xyz_rpy(*rng.normal(0, 0.25, 2), 0.0, 0.0, 0.0, rng.normal(0, math.radians(3)))
+        for k, T in enumerate(truth)
+    ]
     _write_scans(tmp_path, truth, initial, rng)
     result = map_scans(threedtk.scans(tmp_path))
     assert result.used == len(truth) - 1
@@ -83,12 +100,18 @@ def test_stop_and_go_mode_recovers_the_true_poses_from_rough_initial_ones(tmp_pa
     assert matched > init_matched + 0.03 and median < 0.9 * init_median
 
 
-@pytest.mark.parametrize("files, message", [
-    ({"scan000.3d": "1 2 3\n"}, r"scan000.3d: no scan000.pose beside it"),
-    ({"scan000.3d": "1 2 3\n", "scan000.pose": "0 0 0\n0 0\n"}, r"scan000.pose: expected x y z \(cm\) and rx ry rz"),
-    ({"scan000.3d": "1 2 x\n", "scan000.pose": "0 0 0\n0 0 0\n"}, r"scan000.3d: not x y z numbers"),
-    ({"notes.txt": "hello\n"}, r"no scanNNN.3d or scanNNN.asc files"),
-])
+@pytest.mark.parametrize(
+    "files, message",
+    [
+        ({"scan000.3d": "1 2 3\n"}, r"scan000.3d: no scan000.pose beside it"),
+        (
+            {"scan000.3d": "1 2 3\n", "scan000.pose": "0 0 0\n0 0\n"},
+            r"scan000.pose: expected x y z \(cm\) and rx ry rz",
+        ),
+        ({"scan000.3d": "1 2 x\n", "scan000.pose": "0 0 0\n0 0 0\n"}, r"scan000.3d: not x y z numbers"),
+        ({"notes.txt": "hello\n"}, r"no scanNNN.3d or scanNNN.asc files"),
+    ],
+)
 def test_malformed_3dtk_folders_are_named(tmp_path, files, message):
     for name, text in files.items():
         (tmp_path / name).write_text(text)
@@ -138,8 +161,10 @@ def test_loop_closure_brings_a_returning_path_back_onto_its_start(tmp_path):
     ones back."""
     rng = np.random.default_rng(4)
     count = 30
-    truth = [se3.from_xyz_rpy(6 * math.cos(a), 4 * math.sin(a), 0.0, 0.0, 0.0, a + math.pi / 2)
-             for a in np.linspace(0, 2 * math.pi, count, endpoint=False) + 0.05]  # no heading of exactly 90 deg: Euler angles stay unique
+    truth = [
+        se3.from_xyz_rpy(6 * math.cos(a), 4 * math.sin(a), 0.0, 0.0, 0.0, a + math.pi / 2)
+        for a in np.linspace(0, 2 * math.pi, count, endpoint=False) + 0.05
+    ]  # no heading of exactly 90 deg: Euler angles stay unique
     drift, initial = se3.from_xyz_rpy(0, 0, 0, 0, 0, math.radians(0.8)), [truth[0]]
     for k in range(1, count):
         initial.append(initial[-1] @ se3.inverse(truth[k - 1]) @ truth[k] @ drift)

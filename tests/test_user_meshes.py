@@ -36,8 +36,9 @@ CASES = {
     "bend": dict(line=BEND, widths=2.5 + 0 * S, heights=2.0 + 0 * S),
     "bend, normals inward": dict(line=BEND, widths=2.5 + 0 * S, heights=2.0 + 0 * S, inward=True),
     "bend, in centimetres": dict(line=BEND, widths=2.5 + 0 * S, heights=2.0 + 0 * S, scale=100.0),
-    "winding, 2-4 m wide, 0.8-3 m high, boulders": dict(line=WINDING, widths=3 + np.sin(S / 5),
-                                                        heights=1.9 + 1.1 * np.cos(S / 4), boulders=BOULDERS),
+    "winding, 2-4 m wide, 0.8-3 m high, boulders": dict(
+        line=WINDING, widths=3 + np.sin(S / 5), heights=1.9 + 1.1 * np.cos(S / 4), boulders=BOULDERS
+    ),
 }
 
 
@@ -57,7 +58,9 @@ def test_the_path_is_found_along_any_closed_tube(tmp_path, case):
 
 def test_simulate_runs_on_a_tube_made_elsewhere(tmp_path):
     path = _mesh_file(tmp_path, "bend", BEND, 2.5 + 0 * S, 2.0 + 0 * S)
-    res = CliRunner().invoke(app, ["simulate", "mesh", "--mesh", str(path), "--cycles", "2", "--out", str(tmp_path / "b.mcap")])
+    res = CliRunner().invoke(
+        app, ["simulate", "mesh", "--mesh", str(path), "--cycles", "2", "--out", str(tmp_path / "b.mcap")]
+    )
     assert res.exit_code == 0, res.output
     assert (tmp_path / "b.mcap").stat().st_size > 0
 
@@ -74,8 +77,11 @@ def test_the_room_a_robot_needs_is_its_platforms():
 
 
 def _low_robot(world: dict) -> dict:
-    return {"world": world, "platform": {"body_height": 0.12, "width": 0.4, "laser_mount": [0.1, 0.0, 0.15]},
-            "panel": {"centre_height": 0.15, "height": 0.10}}
+    return {
+        "world": world,
+        "platform": {"body_height": 0.12, "width": 0.4, "laser_mount": [0.1, 0.0, 0.15]},
+        "panel": {"centre_height": 0.15, "height": 0.10},
+    }
 
 
 def test_a_lower_robot_passes_a_lower_crawlway(tmp_path):

@@ -35,8 +35,9 @@ def map_dir(tmp_path):
     for name, dy in (("lead", 0.0), ("follower", -0.3)):
         poses = np.array([se3.from_rt(np.eye(3), (k, dy, 0.3)) for k in range(11)])
         tum.write(tmp_path / f"{name}.tum", stamps, poses)
-    (tmp_path / "summary.json").write_text(json.dumps({"loop_closures": [
-        {"earlier": 0, "later": 10, "accepted": False, "reason": "test"}]}))
+    (tmp_path / "summary.json").write_text(
+        json.dumps({"loop_closures": [{"earlier": 0, "later": 10, "accepted": False, "reason": "test"}]})
+    )
     return tmp_path
 
 
@@ -79,21 +80,34 @@ def test_page_in_a_headless_browser(map_dir):
     page_path = write_viewer(map_dir)
     problems = []
     with playwright.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", "--no-first-run"])
+        browser = pw.chromium.launch(
+            executable_path=CHROMIUM,
+            args=[
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--no-first-run",
+            ],
+        )
         try:
             page = browser.new_page(viewport={"width": 900, "height": 600})
             page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
             page.on("pageerror", lambda err: problems.append(str(err)))
-            page.on("request", lambda r: problems.append("network: " + r.url) if not r.url.startswith("file:") else None)
+            page.on(
+                "request", lambda r: problems.append("network: " + r.url) if not r.url.startswith("file:") else None
+            )
             page.goto(page_path.as_uri())
             page.wait_for_function("window.platoonViewer && window.platoonViewer.ready", timeout=30000)
             shot = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int)
             # The measuring tool: zoomed onto A and B, as one does to pick points, click A, then
             # B, where the page itself projects them.
-            page.evaluate("o => { const c = window.platoonViewer.camera; c.target = o; c.distance = 8; "
-                          "window.platoonViewer.redraw(); }", ((A + B) / 2 - page_data(map_dir)["origin"]).tolist())
+            page.evaluate(
+                "o => { const c = window.platoonViewer.camera; c.target = o; c.distance = 8; "
+                "window.platoonViewer.redraw(); }",
+                ((A + B) / 2 - page_data(map_dir)["origin"]).tolist(),
+            )
             page.click("#measure")
             for point in (A, B):
                 x, y = page.evaluate("p => window.platoonViewer.project(p)", point.tolist())
@@ -144,8 +158,10 @@ def test_the_page_frames_the_whole_map_with_a_legend_and_a_true_scale_bar(map_di
                 assert page.text_content("#cut-value") == "above 1.20 m hidden"
                 # Seen from straight above, A and B (5 m apart, at the target's height) give the
                 # pixels per metre the scale bar must show.
-                page.evaluate("() => { const c = window.platoonViewer.camera; c.pitch = 1.5707; c.target[2] = 0.4 - "
-                              f"{page_data(map_dir)['origin'][2]}; window.platoonViewer.redraw(); }}")
+                page.evaluate(
+                    "() => { const c = window.platoonViewer.camera; c.pitch = 1.5707; c.target[2] = 0.4 - "
+                    f"{page_data(map_dir)['origin'][2]}; window.platoonViewer.redraw(); }}"
+                )
                 a, b = (np.array(page.evaluate("p => window.platoonViewer.project(p)", q.tolist())) for q in (A, B))
                 scale = page.evaluate("() => window.platoonViewer.scale")
                 bar = page.evaluate("() => document.getElementById('scale-bar').getBoundingClientRect().width")

@@ -129,7 +129,9 @@ def test_skylight_opens_the_roof_and_nothing_else():
 
 
 def test_side_branch_opens_a_passage():
-    world = generate_tube(LavaTubeWorld(length=30.0, branch=Branch(at=12.0, angle_deg=60.0, side="left", length=8.0)), seed=4)
+    world = generate_tube(
+        LavaTubeWorld(length=30.0, branch=Branch(at=12.0, angle_deg=60.0, side="left", length=8.0)), seed=4
+    )
     pts, left = _sections(world, 0.1)
     s = np.arange(len(pts)) * 0.1 + 0.1
     d_l = world.caster.distances(pts + [0, 0, 0.5], left, 50)
@@ -179,7 +181,9 @@ def test_mesh_world_follows_the_free_space_of_an_exported_tube(tmp_path):
     from platoon_slam.config import validate
     from platoon_slam.simulation.run import simulate
 
-    cfg = validate({"world": {"type": "mesh", "path": str(paths["mesh"]), "start": [1.0, 0.0, 0.2]}, "platoon": {"cycles": 2}})
+    cfg = validate(
+        {"world": {"type": "mesh", "path": str(paths["mesh"]), "start": [1.0, 0.0, 0.2]}, "platoon": {"cycles": 2}}
+    )
     result = simulate(cfg, tmp_path / "mesh.mcap")
     assert result.cycles == 3 and all(e["panel_beams"] > 0 for e in result.platoon_log)
     assert result.world.start_yaw == 0.2
@@ -190,10 +194,14 @@ def test_mesh_world_follows_the_free_space_of_an_exported_tube(tmp_path):
 def test_mesh_world_with_user_waypoints(tmp_path):
     hall = build_world(HallwayWorld(), seed=0)
     hall.mesh.export(tmp_path / "hall.stl")
-    world = build_world(MeshWorld(path=tmp_path / "hall.stl", start=(5.0, 0.0, 0.0), waypoints=[(15.0, 0.0), (21.96, 5.0)]), seed=0)
+    world = build_world(
+        MeshWorld(path=tmp_path / "hall.stl", start=(5.0, 0.0, 0.0), waypoints=[(15.0, 0.0), (21.96, 5.0)]), seed=0
+    )
     assert world.length == pytest.approx(10.0 + np.hypot(6.96, 5.0), abs=0.01)
     with pytest.raises(WorldError, match=r"waypoints\[1\]"):
-        build_world(MeshWorld(path=tmp_path / "hall.stl", start=(5.0, 0.0, 0.0), waypoints=[(15.0, 0.0), (11.0, 8.0)]), seed=0)
+        build_world(
+            MeshWorld(path=tmp_path / "hall.stl", start=(5.0, 0.0, 0.0), waypoints=[(15.0, 0.0), (11.0, 8.0)]), seed=0
+        )
 
 
 def test_bad_world_input_names_the_parameter(tmp_path):
@@ -206,7 +214,9 @@ def test_bad_world_input_names_the_parameter(tmp_path):
     with pytest.raises(WorldError, match="roughness"):
         generate_tube(LavaTubeWorld(width_range=(2.0, 2.2), roughness=3.0), seed=0)
     with pytest.raises(WorldError, match="max_pitch_deg"):
-        generate_tube(LavaTubeWorld(length=20, collapse=Collapse(at=5, length=1.0, height=1.0), height_range=(0.3, 3.0)), seed=0)
+        generate_tube(
+            LavaTubeWorld(length=20, collapse=Collapse(at=5, length=1.0, height=1.0), height_range=(0.3, 3.0)), seed=0
+        )
     bad = tmp_path / "broken.ply"
     bad.write_text("ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n")
     with pytest.raises(WorldError, match="broken.ply"):

@@ -102,9 +102,7 @@ class LavaTubeWorld(Section):
         _check_range("width_range", self.width_range)
         _check_range("height_range", self.height_range)
         if self.clearance > self.height_range[1]:
-            raise ValueError(
-                f"clearance {self.clearance} exceeds height_range max {self.height_range[1]}"
-            )
+            raise ValueError(f"clearance {self.clearance} exceeds height_range max {self.height_range[1]}")
         spans = {
             "featureless": self.featureless and (self.featureless.start, self.featureless.length),
             "collapse": self.collapse and (self.collapse.at, self.collapse.length),
@@ -183,9 +181,7 @@ class MeshWorld(Section):
         return self
 
 
-WorldConfig = Annotated[
-    Union[LavaTubeWorld, HallwayWorld, SandpitWorld, MeshWorld], Field(discriminator="type")
-]
+WorldConfig = Annotated[Union[LavaTubeWorld, HallwayWorld, SandpitWorld, MeshWorld], Field(discriminator="type")]
 WORLD_TYPES = {"lava-tube": LavaTubeWorld, "hallway": HallwayWorld, "sandpit": SandpitWorld, "mesh": MeshWorld}
 
 
@@ -294,14 +290,32 @@ class SlipConfig(Section):
 def _default_slip() -> dict[str, SlipConfig]:
     return {
         # Fine sand: large random, biased slip (paper Sec. 1, 4.4).
-        "sand": SlipConfig(slip_mean=0.25, slip_sigma=0.10, yaw_bias_deg_per_m=2.0,
-                           yaw_sigma_deg_per_m=4.0, turn_slip_mean=0.30, turn_slip_sigma=0.10),
-        "rock": SlipConfig(slip_mean=0.08, slip_sigma=0.05, yaw_bias_deg_per_m=0.5,
-                           yaw_sigma_deg_per_m=2.0, turn_slip_mean=0.10, turn_slip_sigma=0.05),
+        "sand": SlipConfig(
+            slip_mean=0.25,
+            slip_sigma=0.10,
+            yaw_bias_deg_per_m=2.0,
+            yaw_sigma_deg_per_m=4.0,
+            turn_slip_mean=0.30,
+            turn_slip_sigma=0.10,
+        ),
+        "rock": SlipConfig(
+            slip_mean=0.08,
+            slip_sigma=0.05,
+            yaw_bias_deg_per_m=0.5,
+            yaw_sigma_deg_per_m=2.0,
+            turn_slip_mean=0.10,
+            turn_slip_sigma=0.05,
+        ),
         # Hard floor: little forward slip, but tracks scrub when they skid-steer, so turns
         # fall short of what the encoders' geometric track width says.
-        "concrete": SlipConfig(slip_mean=0.03, slip_sigma=0.02, yaw_bias_deg_per_m=0.5,
-                               yaw_sigma_deg_per_m=1.0, turn_slip_mean=0.10, turn_slip_sigma=0.05),
+        "concrete": SlipConfig(
+            slip_mean=0.03,
+            slip_sigma=0.02,
+            yaw_bias_deg_per_m=0.5,
+            yaw_sigma_deg_per_m=1.0,
+            turn_slip_mean=0.10,
+            turn_slip_sigma=0.05,
+        ),
     }
 
 
@@ -348,8 +362,10 @@ class SimulationConfig(Section):
         if not isinstance(slip, dict):
             return slip
         defaults = {name: entry.model_dump() for name, entry in _default_slip().items()}
-        return {name: {**defaults.get(name, {}), **entry} if isinstance(entry, dict) else entry
-                for name, entry in {**defaults, **slip}.items()}
+        return {
+            name: {**defaults.get(name, {}), **entry} if isinstance(entry, dict) else entry
+            for name, entry in {**defaults, **slip}.items()
+        }
 
     @model_validator(mode="after")
     def _passage_from_platform(self) -> "SimulationConfig":
@@ -357,8 +373,12 @@ class SimulationConfig(Section):
         w = self.world
         if isinstance(w, MeshWorld) and (w.passage_height is None or w.passage_half_width is None):
             height, half_width = robot_passage(self.platform, self.panel)
-            filled = w.model_copy(update={"passage_height": w.passage_height or height,
-                                          "passage_half_width": w.passage_half_width or half_width})
+            filled = w.model_copy(
+                update={
+                    "passage_height": w.passage_height or height,
+                    "passage_half_width": w.passage_half_width or half_width,
+                }
+            )
             object.__setattr__(self, "world", filled)  # sections are frozen once validated
         return self
 
@@ -528,8 +548,15 @@ def _scan_icp() -> "ICPConfig":
 
 def _scan_graph() -> "GraphConfig":
     # Real laser noise (1-3 cm) and long loops: looser RMSE, wider candidates, a wider search.
-    return GraphConfig(loop_radius=6.0, loop_min_separation=30, loop_max_rmse=0.06, loop_min_fitness=0.3,
-                       loop_search_max=3.0, loop_search_step=0.5, loop_min_conditioning=0.1)
+    return GraphConfig(
+        loop_radius=6.0,
+        loop_min_separation=30,
+        loop_max_rmse=0.06,
+        loop_min_fitness=0.3,
+        loop_search_max=3.0,
+        loop_search_step=0.5,
+        loop_min_conditioning=0.1,
+    )
 
 
 class WheelOdometryConfig(Section):
@@ -553,7 +580,9 @@ class ScanMappingConfig(Section):
 
     icp: ICPConfig = Field(default_factory=_scan_icp)
     graph: GraphConfig = Field(default_factory=_scan_graph)
-    local_map_scans: Annotated[int, Field(ge=1)] = 10  # each scan registers to the last this many (CARMEN: 10 beat 3 on 5 of 8 logs)
+    local_map_scans: Annotated[int, Field(ge=1)] = (
+        10  # each scan registers to the last this many (CARMEN: 10 beat 3 on 5 of 8 logs)
+    )
     odometry_sigma_fraction: Positive = 0.1  # of the step's length, per axis
     odometry_sigma_m: Positive = 0.05  # ... at least
     odometry_sigma_deg: Positive = 3.0  # per step, plus 10 % of the turn
@@ -656,8 +685,14 @@ def _section_type(annotation, part):
             annotation = args[0]
         elif origin is Union:
             options = [a for a in args if a is not type(None)]
-            tagged = [a for a in options if isinstance(a, type) and issubclass(a, BaseModel)
-                      and "type" in a.model_fields and a.model_fields["type"].default == part]
+            tagged = [
+                a
+                for a in options
+                if isinstance(a, type)
+                and issubclass(a, BaseModel)
+                and "type" in a.model_fields
+                and a.model_fields["type"].default == part
+            ]
             if tagged:  # a discriminated union: its tag is this part of the location
                 return tagged[0]
             annotation = options[0]
@@ -686,10 +721,14 @@ def _other_kind(err: ValidationError, model: type[BaseModel]) -> str:
     if not unknown or not unknown <= set(other.model_fields):
         return ""
     if model is MappingConfig:
-        return (" — this looks like a simulation configuration; `map` takes a mapping configuration "
-                "(see `platoon-slam config dump --mapping`)")
-    return (" — this looks like a mapping configuration (give it to `map --config`); `simulate` takes a "
-            "simulation configuration (see `platoon-slam config dump`)")
+        return (
+            " — this looks like a simulation configuration; `map` takes a mapping configuration "
+            "(see `platoon-slam config dump --mapping`)"
+        )
+    return (
+        " — this looks like a mapping configuration (give it to `map --config`); `simulate` takes a "
+        "simulation configuration (see `platoon-slam config dump`)"
+    )
 
 
 def validate(data: dict, source: str = "config") -> SimulationConfig:

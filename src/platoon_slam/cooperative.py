@@ -74,8 +74,10 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
     paths = [dead_reckoning(robot.odometry, robot.truth[0, 1:4], stamps) for robot in data.robots]
     if not cooperative:
         return Localisation(stamps, paths, 0, time.perf_counter() - started)
-    noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
-                                           gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.bearing_sigma_rad, cfg.range_sigma_m])))
+    noise = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
+        gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.bearing_sigma_rad, cfg.range_sigma_m])),
+    )
     by_tick: dict[int, list] = {}
     for r, robot in enumerate(data.robots):
         for t, subject, rng, bearing in robot.measurements:
@@ -91,9 +93,20 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
                 graph.add(gtsam.PriorFactorPose2(P(r, 0), pose, tight))
             else:
                 step = gtsam.Pose2(*paths[r][k - 1]).between(gtsam.Pose2(*paths[r][k]))
-                graph.add(gtsam.BetweenFactorPose2(P(r, k - 1), P(r, k), step, odometry_noise(
-                    math.hypot(step.x(), step.y()), step.theta(), cfg.odometry_sigma_fraction, cfg.odometry_sigma_m,
-                    cfg.odometry_sigma_rad)))
+                graph.add(
+                    gtsam.BetweenFactorPose2(
+                        P(r, k - 1),
+                        P(r, k),
+                        step,
+                        odometry_noise(
+                            math.hypot(step.x(), step.y()),
+                            step.theta(),
+                            cfg.odometry_sigma_fraction,
+                            cfg.odometry_sigma_m,
+                            cfg.odometry_sigma_rad,
+                        ),
+                    )
+                )
                 pose = current.atPose2(P(r, k - 1)).compose(step)
             values.insert(P(r, k), pose)
         for r, s, rng, bearing in by_tick.get(k, []):
@@ -111,8 +124,15 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
         isam.update(graph, values)
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         current = isam.calculateEstimate() if k % 25 == 0 or k == len(stamps) - 1 else _extend(current, isam, k, robots)
-    poses = [np.array([[current.atPose2(P(r, k)).x(), current.atPose2(P(r, k)).y(), current.atPose2(P(r, k)).theta()]
-                       for k in range(len(stamps))]) for r in range(robots)]
+    poses = [
+        np.array(
+            [
+                [current.atPose2(P(r, k)).x(), current.atPose2(P(r, k)).y(), current.atPose2(P(r, k)).theta()]
+                for k in range(len(stamps))
+            ]
+        )
+        for r in range(robots)
+    ]
     log.info("%d robots, %d ticks, %d measurements", robots, len(stamps), used)
     return Localisation(stamps, poses, used, time.perf_counter() - started)
 

@@ -21,9 +21,20 @@ MAX_POINTS = 60_000  # drawn per panel: enough to show walls, fast to draw
 
 
 def style() -> None:
-    plt.rcParams.update({"figure.dpi": 110, "savefig.dpi": 150, "font.size": 9, "axes.grid": True,
-                         "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False,
-                         "legend.frameon": False, "svg.fonttype": "none", "svg.hashsalt": "platoon-slam"})
+    plt.rcParams.update(
+        {
+            "figure.dpi": 110,
+            "savefig.dpi": 150,
+            "font.size": 9,
+            "axes.grid": True,
+            "grid.alpha": 0.3,
+            "axes.spines.top": False,
+            "axes.spines.right": False,
+            "legend.frameon": False,
+            "svg.fonttype": "none",
+            "svg.hashsalt": "platoon-slam",
+        }
+    )
 
 
 def save(fig, path: Path) -> Path:
@@ -44,8 +55,15 @@ def thin(points: np.ndarray, n: int = MAX_POINTS, seed: int = 0) -> np.ndarray:
     return points[np.random.default_rng(seed).choice(len(points), n, replace=False)]
 
 
-def top_view(ax, cloud: np.ndarray, trajectories: dict[str, np.ndarray], title: str,
-             truth: Optional[np.ndarray] = None, cmap: str = "Greys_r", size: float = 0.3):
+def top_view(
+    ax,
+    cloud: np.ndarray,
+    trajectories: dict[str, np.ndarray],
+    title: str,
+    truth: Optional[np.ndarray] = None,
+    cmap: str = "Greys_r",
+    size: float = 0.3,
+):
     """The map from above, shaded by height, with trajectories, start (blue star) and end
     (red star) as in the paper's Fig. 7, and a scale bar; returns the points' artist (for a
     colour bar), None without points."""
@@ -54,8 +72,15 @@ def top_view(ax, cloud: np.ndarray, trajectories: dict[str, np.ndarray], title: 
     if len(pts):
         order = np.argsort(-pts[:, 2])  # high points first: floor and walls stay visible
         flat = np.ptp(pts[:, 2]) < 1e-6  # a 2D map: one colour, not a height scale
-        shade = ax.scatter(pts[order, 0], pts[order, 1], c="#555555" if flat else pts[order, 2], s=size, cmap=None if flat else cmap,
-                           rasterized=True, linewidths=0)
+        shade = ax.scatter(
+            pts[order, 0],
+            pts[order, 1],
+            c="#555555" if flat else pts[order, 2],
+            s=size,
+            cmap=None if flat else cmap,
+            rasterized=True,
+            linewidths=0,
+        )
         shade = None if flat else shade
     if truth is not None:
         ax.plot(truth[:, 0], truth[:, 1], color=COLOURS["truth"], lw=0.8, ls="--", label="true lead path")
@@ -84,8 +109,19 @@ def scale_bar(ax) -> None:
     power = 10.0 ** np.floor(np.log10(target))
     length = max(m * power for m in (1, 2, 5) if m * power <= target)
     label = f"{length:g} m" if length >= 1 else f"{100 * length:g} cm"
-    ax.add_artist(AnchoredSizeBar(ax.transData, length, label, "lower right", pad=0.4, sep=3, frameon=True,
-                                  size_vertical=width / 300, color="black"))
+    ax.add_artist(
+        AnchoredSizeBar(
+            ax.transData,
+            length,
+            label,
+            "lower right",
+            pad=0.4,
+            sep=3,
+            frameon=True,
+            size_vertical=width / 300,
+            color="black",
+        )
+    )
 
 
 def map_top(path: Path, cloud: np.ndarray, trajectories: dict[str, np.ndarray], title: str) -> Path:
@@ -138,7 +174,9 @@ def scan_maps(path: Path, title: str, scans: list, trajectories: dict[str, np.nd
     style()
     fig, axes = plt.subplots(1, len(trajectories), figsize=(6 * len(trajectories), 6), squeeze=False)
     for ax, (label, poses) in zip(axes[0], trajectories.items()):
-        cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
-                                            for T, s in zip(poses, scans)]), voxel)
+        cloud = voxel_downsample(
+            np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))]) for T, s in zip(poses, scans)]),
+            voxel,
+        )
         top_view(ax, cloud, {"robot": np.column_stack([poses[:, :2, 2], np.zeros(len(poses))])}, f"{title}: {label}")
     return save(fig, path)

@@ -48,8 +48,9 @@ class ScanMap:
 
 def _odometry_noise(delta: np.ndarray, cfg: ScanMappingConfig):
     x, y, th = se2.to_xytheta(delta)
-    return pg.odometry_noise(math.hypot(x, y), th, cfg.odometry_sigma_fraction, cfg.odometry_sigma_m,
-                             math.radians(cfg.odometry_sigma_deg))
+    return pg.odometry_noise(
+        math.hypot(x, y), th, cfg.odometry_sigma_fraction, cfg.odometry_sigma_m, math.radians(cfg.odometry_sigma_deg)
+    )
 
 
 def _local_map(scans: list[np.ndarray], poses: list[np.ndarray], k: int, count: int) -> np.ndarray:
@@ -62,7 +63,11 @@ def odometry_scale(odometry_steps: list, icp_steps: list, min_steps: int = 20) -
     """Least-squares factors that scale the odometry's forward and turning steps onto ICP's,
     over the steps with both (1.0 where fewer than ``min_steps`` moved): wheel radius and
     effective axle length are rarely what the spec sheet says (skid, tyre wear)."""
-    pairs = [(se2.to_xytheta(o), se2.to_xytheta(i)) for o, i in zip(odometry_steps, icp_steps) if o is not None and i is not None]
+    pairs = [
+        (se2.to_xytheta(o), se2.to_xytheta(i))
+        for o, i in zip(odometry_steps, icp_steps)
+        if o is not None and i is not None
+    ]
     if not pairs:
         return 1.0, 1.0
     odo, icp = (np.array(p) for p in zip(*pairs))
@@ -70,7 +75,9 @@ def odometry_scale(odometry_steps: list, icp_steps: list, min_steps: int = 20) -
     def fit(a: np.ndarray, b: np.ndarray, moved: np.ndarray) -> float:
         return float(np.dot(a[moved], b[moved]) / np.dot(a[moved], a[moved])) if moved.sum() >= min_steps else 1.0
 
-    return fit(odo[:, 0], icp[:, 0], np.abs(odo[:, 0]) > 0.01), fit(odo[:, 2], icp[:, 2], np.abs(odo[:, 2]) > math.radians(0.5))
+    return fit(odo[:, 0], icp[:, 0], np.abs(odo[:, 0]) > 0.01), fit(
+        odo[:, 2], icp[:, 2], np.abs(odo[:, 2]) > math.radians(0.5)
+    )
 
 
 def closure_rmse(step_rmse: list[float], cfg: ScanMappingConfig) -> float:
@@ -89,9 +96,14 @@ def _scaled(delta: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
     return se2.from_xytheta(scale[0] * x, scale[0] * y, scale[1] * th)
 
 
-def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], stamps: np.ndarray,
-              cfg: ScanMappingConfig = ScanMappingConfig(),
-              progress: Progress = silent, calibrate: bool = False) -> ScanMap:
+def map_scans(
+    scans: list[np.ndarray],
+    odometry: list[Optional[np.ndarray]],
+    stamps: np.ndarray,
+    cfg: ScanMappingConfig = ScanMappingConfig(),
+    progress: Progress = silent,
+    calibrate: bool = False,
+) -> ScanMap:
     """``scans``: points (N_k, 2) in the robot frame; ``odometry``: each scan's wheel-odometry
     pose [x, y, theta] (None where the log has none: the step is then ICP's alone);
     ``calibrate``: scale the odometry onto ICP first (ScanLog.nominal_odometry); ``progress``
@@ -106,7 +118,11 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     step_rmse: list[float] = []  # of the ICP steps used
     for k in range(1, len(scans)):
         have_odometry = odometry[k] is not None and odometry[k - 1] is not None
-        delta = se2.inverse(se2.from_xytheta(*odometry[k - 1])) @ se2.from_xytheta(*odometry[k]) if have_odometry else np.eye(3)
+        delta = (
+            se2.inverse(se2.from_xytheta(*odometry[k - 1])) @ se2.from_xytheta(*odometry[k])
+            if have_odometry
+            else np.eye(3)
+        )
         odometry_steps.append(delta if have_odometry else None)
         res = icp2d(scans[k], _local_map(scans, poses, k, cfg.local_map_scans), delta, cfg.icp)
         moved = se2.to_xytheta(se2.inverse(delta) @ res.T)
@@ -114,15 +130,26 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
         icp_steps.append(res.T if used else None)
         if used:
             step_rmse.append(res.rmse)
-            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T),
-                                               pg.robust_noise(res.information, cfg.graph.icp_information_scale,
-                                                               cfg.graph.icp_cauchy)))
+            graph.add(
+                gtsam.BetweenFactorPose2(
+                    X(k - 1),
+                    X(k),
+                    pg._pose(res.T),
+                    pg.robust_noise(res.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy),
+                )
+            )
         elif not have_odometry:  # nothing else links this scan: keep the chain connected
-            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T),
-                                               gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+            graph.add(
+                gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T), gtsam.noiseModel.Isotropic.Sigma(3, 1.0))
+            )
         else:
-            log.info("scan %d: ICP not used (converged=%s, fitness=%.2f, moved %.2f m)", k, res.converged,
-                     res.fitness, math.hypot(moved[0], moved[1]))
+            log.info(
+                "scan %d: ICP not used (converged=%s, fitness=%.2f, moved %.2f m)",
+                k,
+                res.converged,
+                res.fitness,
+                math.hypot(moved[0], moved[1]),
+            )
         poses.append(poses[-1] @ (res.T if used else delta))
         values.insert(X(k), pg._pose(poses[-1]))
         progress("registering scans", k + 1, len(scans))
@@ -138,27 +165,59 @@ def map_scans(scans: list[np.ndarray], odometry: list[Optional[np.ndarray]], sta
     closure_cfg = cfg.graph.model_copy(update={"loop_max_rmse": closure_rmse(step_rmse, cfg)})
     passes = cfg.loop_passes if cfg.graph.loop_closure else 0
     for number in range(1, passes + 1):
-        found = pg.slice_closures(scans.__getitem__, len(scans), X, graph, result, closure_cfg, cfg.icp,
-                                  frozenset((c.earlier, c.later) for c in closures), progress,
-                                  f"closing loops, pass {number} of at most {passes} (scans checked)")
+        found = pg.slice_closures(
+            scans.__getitem__,
+            len(scans),
+            X,
+            graph,
+            result,
+            closure_cfg,
+            cfg.icp,
+            frozenset((c.earlier, c.later) for c in closures),
+            progress,
+            f"closing loops, pass {number} of at most {passes} (scans checked)",
+        )
         closures += found
         accepted = [c for c in found if c.accepted]
         if not accepted:
             break
         floor = np.array([cfg.graph.loop_sigma_floor_m] * 2 + [math.radians(cfg.graph.loop_sigma_floor_deg)])
         progress(f"optimising with pass {number}'s loop closures", 0, None)
-        result = pg.close_loops(graph, result, accepted, lambda lc: gtsam.BetweenFactorPose2(
-            X(lc.earlier), X(lc.later), pg._pose(lc.T),
-            pg.robust_noise(lc.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy, floor)))
+        result = pg.close_loops(
+            graph,
+            result,
+            accepted,
+            lambda lc: gtsam.BetweenFactorPose2(
+                X(lc.earlier),
+                X(lc.later),
+                pg._pose(lc.T),
+                pg.robust_noise(lc.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy, floor),
+            ),
+        )
     progress("building the map", 0, None)
     final = np.array([pg._matrix(result.atPose2(X(k))) for k in range(len(scans))])
-    cloud = voxel_downsample(np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))])
-                                        for T, s in zip(final, scans)]), cfg.map_voxel)
+    cloud = voxel_downsample(
+        np.vstack([np.column_stack([se2.transform_points(T, s), np.zeros(len(s))]) for T, s in zip(final, scans)]),
+        cfg.map_voxel,
+    )
     icp_used = sum(t is not None for t in icp_steps)
-    log.info("%d scans: ICP used on %d steps, %d of %d loop closures accepted", len(scans), icp_used,
-             sum(c.accepted for c in closures), len(closures))
-    return ScanMap(final, np.asarray(stamps), cloud, icp_used, closures, time.perf_counter() - started, scale,
-                   closure_cfg.loop_max_rmse)
+    log.info(
+        "%d scans: ICP used on %d steps, %d of %d loop closures accepted",
+        len(scans),
+        icp_used,
+        sum(c.accepted for c in closures),
+        len(closures),
+    )
+    return ScanMap(
+        final,
+        np.asarray(stamps),
+        cloud,
+        icp_used,
+        closures,
+        time.perf_counter() - started,
+        scale,
+        closure_cfg.loop_max_rmse,
+    )
 
 
 @dataclass
@@ -189,15 +248,28 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
     if carmen.is_carmen(path):
         data = carmen.read(path)
         poses = [s.pose for s in data.scans]
-        return ScanLog(str(path), "CARMEN", [near(s.points()) for s in data.scans], [s.odometry for s in data.scans],
-                       np.array([s.stamp_ns for s in data.scans], dtype=np.int64),
-                       np.array(poses) if all(p is not None for p in poses) else None)
+        return ScanLog(
+            str(path),
+            "CARMEN",
+            [near(s.points()) for s in data.scans],
+            [s.odometry for s in data.scans],
+            np.array([s.stamp_ns for s in data.scans], dtype=np.int64),
+            np.array(poses) if all(p is not None for p in poses) else None,
+        )
     if urg04lx.is_urg04lx(path):
         data = urg04lx.read(path)
         wheels = cfg.wheels
-        scans = [near(np.column_stack([r * np.cos(data.angles) + wheels.laser_offset_m, r * np.sin(data.angles)])[np.isfinite(r)])
-                 for r in data.ranges]
-        odometry = urg04lx.wheel_odometry(data.encoders, wheels.wheel_radius_m, wheels.half_axle_m, wheels.ticks_per_revolution)
+        scans = [
+            near(
+                np.column_stack([r * np.cos(data.angles) + wheels.laser_offset_m, r * np.sin(data.angles)])[
+                    np.isfinite(r)
+                ]
+            )
+            for r in data.ranges
+        ]
+        odometry = urg04lx.wheel_odometry(
+            data.encoders, wheels.wheel_radius_m, wheels.half_axle_m, wheels.ticks_per_revolution
+        )
         return ScanLog(str(path), "URG-04LX", scans, list(odometry), data.stamps_ns, nominal_odometry=True)
     return None
 
@@ -214,8 +286,13 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot",
 
     out = Path(out)
     manifest.prepare(out, overwrite)
-    paths = {"trajectory": out / f"{robot}.tum", "map_ply": out / "map.ply", "map_pcd": out / "map.pcd",
-             "map_png": out / "map_top.png", "summary": out / "summary.json"}
+    paths = {
+        "trajectory": out / f"{robot}.tum",
+        "map_ply": out / "map.ply",
+        "map_pcd": out / "map.pcd",
+        "map_png": out / "map_top.png",
+        "summary": out / "summary.json",
+    }
     tum.write(paths["trajectory"], result.stamps, result.poses)
     if scan_log.reference is not None:
         paths["reference"] = out / "reference.tum"
@@ -234,10 +311,20 @@ def summary(result: ScanMap, scan_log: ScanLog) -> dict:
     steps = np.linalg.norm(np.diff(result.poses[:, :2, 2], axis=0), axis=1)
     from . import __version__
 
-    return {"mode": MODE, "version": __version__, "log": scan_log.path, "format": scan_log.kind, "scans": len(result.poses),
-            "with_odometry": int(sum(o is not None for o in scan_log.odometry)), "icp_used": result.icp_used,
-            "odometry_scale": {"forward": result.odometry_scale[0], "turning": result.odometry_scale[1]},
-            "loop_max_rmse_m": result.loop_max_rmse,
-            "loop_closures": [{"earlier": c.earlier, "later": c.later, "accepted": c.accepted, "reason": c.reason}
-                              for c in result.closures],
-            "path_m": float(steps.sum()), "seconds_total": result.seconds}
+    return {
+        "mode": MODE,
+        "version": __version__,
+        "log": scan_log.path,
+        "format": scan_log.kind,
+        "scans": len(result.poses),
+        "with_odometry": int(sum(o is not None for o in scan_log.odometry)),
+        "icp_used": result.icp_used,
+        "odometry_scale": {"forward": result.odometry_scale[0], "turning": result.odometry_scale[1]},
+        "loop_max_rmse_m": result.loop_max_rmse,
+        "loop_closures": [
+            {"earlier": c.earlier, "later": c.later, "accepted": c.accepted, "reason": c.reason}
+            for c in result.closures
+        ],
+        "path_m": float(steps.sum()),
+        "seconds_total": result.seconds,
+    }

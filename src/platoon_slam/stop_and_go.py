@@ -34,8 +34,16 @@ MODE = "stop and go 3D"  # summary.json's and the manifest's name for this mode'
 @dataclass(frozen=True)
 class StopAndGoConfig:
     registration: Registration3DConfig = Registration3DConfig(
-        voxel=0.2, target_voxel=0.1, normal_radius=0.6, max_distance=1.0, inlier_distance=0.15, huber=0.1,
-        min_fitness=0.3, max_correction=1.5, max_correction_deg=15.0)
+        voxel=0.2,
+        target_voxel=0.1,
+        normal_radius=0.6,
+        max_distance=1.0,
+        inlier_distance=0.15,
+        huber=0.1,
+        min_fitness=0.3,
+        max_correction=1.5,
+        max_correction_deg=15.0,
+    )
     information_scale: float = 0.05  # as the 6-DoF graph's registration_information_scale
     cauchy: float = 2.0
     # The initial poses' steps as priors: planar estimates, so loose, and looser out of plane.
@@ -91,9 +99,14 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
     reg = cfg.registration
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     initial = np.array([s.initial for s in scans])
-    prior = gtsam.noiseModel.Diagonal.Sigmas(np.array(
-        [math.radians(cfg.prior_sigma_tilt_deg)] * 2 + [math.radians(cfg.prior_sigma_yaw_deg)]
-        + [cfg.prior_sigma_m] * 2 + [cfg.prior_sigma_z_m]))
+    prior = gtsam.noiseModel.Diagonal.Sigmas(
+        np.array(
+            [math.radians(cfg.prior_sigma_tilt_deg)] * 2
+            + [math.radians(cfg.prior_sigma_yaw_deg)]
+            + [cfg.prior_sigma_m] * 2
+            + [cfg.prior_sigma_z_m]
+        )
+    )
     graph.add(gtsam.PriorFactorPose3(X(0), _pose3(initial[0]), gtsam.noiseModel.Constrained.All(6)))
     # Position and heading free: the level prior says nothing about them. (Its rotation error is
     # taken from the initial heading, so a heading far from that one turns and scales the tilt
@@ -116,13 +129,19 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
             moved_m, moved_deg = res.correction(seed)  # for the log
             if res.usable(seed, reg):
                 info = cfg.information_scale * res.information + 1e-9 * np.eye(6)
-                noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
-                                                       gtsam.noiseModel.Gaussian.Information(info))
+                noise = gtsam.noiseModel.Robust.Create(
+                    gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy), gtsam.noiseModel.Gaussian.Information(info)
+                )
                 graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(res.T), noise))
                 used += 1
             else:
-                log.info("scan %d: registration not used (fitness %.2f, correction %.2f m %.1f deg)", k, res.fitness,
-                         moved_m, moved_deg)
+                log.info(
+                    "scan %d: registration not used (fitness %.2f, correction %.2f m %.1f deg)",
+                    k,
+                    res.fitness,
+                    moved_m,
+                    moved_deg,
+                )
         progress("registering scans", k + 1, len(scans))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(100)
@@ -131,22 +150,40 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
     poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
     closures = _loop_closures(clouds, poses, cfg, progress) if cfg.loop_closure else []
     for j, k, T, info in (c for c in closures if c[2] is not None):
-        noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
-                                               gtsam.noiseModel.Gaussian.Information(cfg.information_scale * info
-                                                                                     + 1e-9 * np.eye(6)))
+        noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
+            gtsam.noiseModel.Gaussian.Information(cfg.information_scale * info + 1e-9 * np.eye(6)),
+        )
         graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), noise))
     if any(c[2] is not None for c in closures):
         progress("optimising with the loop closures", 0, None)
         result = gtsam.LevenbergMarquardtOptimizer(graph, result, params).optimize()
         poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
     cloud = voxel_downsample(np.vstack([se3.transform_points(T, p) for T, p in zip(poses, local)]), cfg.map_voxel)
-    consistency = {name: _consistency(clouds, P, reg, cfg.consistency_gate_m, progress, f"consistency of the {name} poses")
-                   for name, P in (("initial", initial), ("mapped", poses))}
+    consistency = {
+        name: _consistency(clouds, P, reg, cfg.consistency_gate_m, progress, f"consistency of the {name} poses")
+        for name, P in (("initial", initial), ("mapped", poses))
+    }
     accepted = sum(c[2] is not None for c in closures)
-    log.info("%d scans, %d registrations used, %d of %d loop closures; residual %s", len(scans), used, accepted,
-             len(closures), consistency)
-    return StopAndGoMap(poses, initial, used, cloud, total, consistency, time.perf_counter() - started,
-                        [(j, k) for j, k, T, _ in closures if T is not None], len(closures))
+    log.info(
+        "%d scans, %d registrations used, %d of %d loop closures; residual %s",
+        len(scans),
+        used,
+        accepted,
+        len(closures),
+        consistency,
+    )
+    return StopAndGoMap(
+        poses,
+        initial,
+        used,
+        cloud,
+        total,
+        consistency,
+        time.perf_counter() - started,
+        [(j, k) for j, k, T, _ in closures if T is not None],
+        len(closures),
+    )
 
 
 def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig, progress: Progress = silent) -> list:
@@ -154,8 +191,12 @@ def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig, progre
     reg = cfg.registration.model_copy(update={"max_distance": max(cfg.registration.max_distance, 1.0)})
     xyz, out = poses[:, :3, 3], []
     for k in range(cfg.loop_min_separation, len(clouds), 2):
-        progress("closing loops (scans checked)", k - cfg.loop_min_separation, len(clouds) - cfg.loop_min_separation,
-                 f"{sum(c[2] is not None for c in out)} closed")
+        progress(
+            "closing loops (scans checked)",
+            k - cfg.loop_min_separation,
+            len(clouds) - cfg.loop_min_separation,
+            f"{sum(c[2] is not None for c in out)} closed",
+        )
         earlier = np.arange(k - cfg.loop_min_separation + 1)
         d = np.linalg.norm(xyz[earlier] - xyz[k], axis=1)
         if d.min() > cfg.loop_radius_m:
@@ -164,24 +205,48 @@ def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig, progre
         seed = se3.inverse(poses[j]) @ poses[k]
         res = register3d(clouds[k], clouds[j], seed, reg)
         moved_m, moved_deg = res.correction(seed)
-        ok = (res.settled(reg) and res.fitness >= cfg.loop_min_fitness and res.rmse <= cfg.loop_max_rmse_m
-              and moved_m <= cfg.loop_max_correction_m and moved_deg <= cfg.loop_max_correction_deg
-              and conditioning(res.information[3:, 3:]) >= cfg.loop_min_conditioning)
-        log.info("loop closure %d -> %d: %s (fitness %.2f, rmse %.3f m, moved %.2f m %.1f deg)", j, k,
-                 "accepted" if ok else "refused", res.fitness, res.rmse, moved_m, moved_deg)
+        ok = (
+            res.settled(reg)
+            and res.fitness >= cfg.loop_min_fitness
+            and res.rmse <= cfg.loop_max_rmse_m
+            and moved_m <= cfg.loop_max_correction_m
+            and moved_deg <= cfg.loop_max_correction_deg
+            and conditioning(res.information[3:, 3:]) >= cfg.loop_min_conditioning
+        )
+        log.info(
+            "loop closure %d -> %d: %s (fitness %.2f, rmse %.3f m, moved %.2f m %.1f deg)",
+            j,
+            k,
+            "accepted" if ok else "refused",
+            res.fitness,
+            res.rmse,
+            moved_m,
+            moved_deg,
+        )
         out.append((j, k, res.T if ok else None, res.information))
     return out
 
 
-def _consistency(clouds: list, poses: np.ndarray, reg: Registration3DConfig, gate: float,
-                 progress: Progress = silent, phase: str = "consistency") -> tuple[float, float]:
+def _consistency(
+    clouds: list,
+    poses: np.ndarray,
+    reg: Registration3DConfig,
+    gate: float,
+    progress: Progress = silent,
+    phase: str = "consistency",
+) -> tuple[float, float]:
     """Median |point-to-plane residual| (m) of each scan against the previous one, and the
     fraction of its points within ``gate`` of a surface there."""
     errors, matched, total = [], 0, 0
     for k in range(1, len(clouds)):
         progress(phase, k, len(clouds) - 1)
-        e, ok = residuals(clouds[k], clouds[k - 1], se3.inverse(poses[k - 1]) @ poses[k], gate,
-                          math.cos(math.radians(reg.max_normal_angle_deg)))
+        e, ok = residuals(
+            clouds[k],
+            clouds[k - 1],
+            se3.inverse(poses[k - 1]) @ poses[k],
+            gate,
+            math.cos(math.radians(reg.max_normal_angle_deg)),
+        )
         errors.append(np.abs(e))
         matched, total = matched + int(ok.sum()), total + len(ok)
     return float(np.median(np.concatenate(errors))), matched / max(total, 1)
@@ -200,13 +265,21 @@ def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: boo
     out = Path(out)
     manifest.prepare(out, overwrite)
     stamps = np.array([s.index for s in scans], float)
-    paths = {"trajectory": out / "scanner.tum", "initial": out / "initial.tum", "map_ply": out / "map.ply",
-             "map_pcd": out / "map.pcd", "map_png": out / "map_top.png", "summary": out / "summary.json"}
+    paths = {
+        "trajectory": out / "scanner.tum",
+        "initial": out / "initial.tum",
+        "map_ply": out / "map.ply",
+        "map_pcd": out / "map.pcd",
+        "map_png": out / "map_top.png",
+        "summary": out / "summary.json",
+    }
     tum.write(paths["trajectory"], stamps, result.poses)
     tum.write(paths["initial"], stamps, result.initial)
     pointcloud.write_ply(paths["map_ply"], result.cloud)
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
-    figures.map_top(out / "map_top", result.cloud, {"scanner": result.poses[:, :3, 3]}, f"map of {Path(source).name}, from above")
+    figures.map_top(
+        out / "map_top", result.cloud, {"scanner": result.poses[:, :3, 3]}, f"map of {Path(source).name}, from above"
+    )
     paths["map_svg"] = out / "map_top.svg"
     atomic.write_text(paths["summary"], json.dumps(summary(result, source), indent=2) + "\n")
     paths["manifest"] = manifest.start(out, paths, MODE, str(source))
@@ -217,9 +290,19 @@ def summary(result: StopAndGoMap, source) -> dict:
     from . import __version__
 
     steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
-    return {"mode": MODE, "version": __version__, "scans_folder": str(source), "scans": len(result.poses),
-            "points_read": result.points, "registrations_used": result.used,
-            "loop_closures": {"accepted": [list(c) for c in result.closures], "candidates": result.candidates},
-            "consistency": {name: {"median_residual_m": median, "matched_fraction": matched}
-                            for name, (median, matched) in result.consistency.items()},
-            "map_points": int(len(result.cloud)), "path_m": float(steps.sum()), "seconds_total": result.seconds}
+    return {
+        "mode": MODE,
+        "version": __version__,
+        "scans_folder": str(source),
+        "scans": len(result.poses),
+        "points_read": result.points,
+        "registrations_used": result.used,
+        "loop_closures": {"accepted": [list(c) for c in result.closures], "candidates": result.candidates},
+        "consistency": {
+            name: {"median_residual_m": median, "matched_fraction": matched}
+            for name, (median, matched) in result.consistency.items()
+        },
+        "map_points": int(len(result.cloud)),
+        "path_m": float(steps.sum()),
+        "seconds_total": result.seconds,
+    }

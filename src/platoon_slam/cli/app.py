@@ -59,8 +59,13 @@ class _Group(TyperGroup):
         return rv
 
 
-app = typer.Typer(cls=_Group, add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Multi-robot platoon mapping of lava tubes: simulate, map, evaluate, inspect recordings.")
+app = typer.Typer(
+    cls=_Group,
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Multi-robot platoon mapping of lava tubes: simulate, map, evaluate, inspect recordings.",
+)
 world_app = typer.Typer(no_args_is_help=True, help="Worlds: export their ground truth.")
 config_app = typer.Typer(no_args_is_help=True, help="Configuration files.")
 app.add_typer(world_app, name="world")
@@ -84,15 +89,22 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars and no log lines but errors (results still go to stdout)."),
-    log_level: Optional[LogLevel] = typer.Option(None, "--log-level", help="Log lines on stderr from this level up (default: warning)."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+    quiet: bool = typer.Option(
+        False, "--quiet", "-q", help="No progress bars and no log lines but errors (results still go to stdout)."
+    ),
+    log_level: Optional[LogLevel] = typer.Option(
+        None, "--log-level", help="Log lines on stderr from this level up (default: warning)."
+    ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="The same as --log-level info."),
 ):
     level = log_level.value if log_level else ("info" if verbose else ("error" if quiet else "warning"))
     settings.quiet, settings.debug = quiet, level == "debug"
-    logging.basicConfig(level=level.upper(), format="%(levelname)s %(name)s: %(message)s", handlers=[_ConsoleLog()],
-                        force=True)
+    logging.basicConfig(
+        level=level.upper(), format="%(levelname)s %(name)s: %(message)s", handlers=[_ConsoleLog()], force=True
+    )
 
 
 class _ConsoleLog(logging.Handler):
@@ -146,8 +158,11 @@ def errors(fn: Callable) -> Callable:
             fail(f"{where}{err.strerror or err}")
         except Exception as err:
             log.debug("unexpected failure", exc_info=True)
-            fail(f"unexpected failure ({type(err).__name__}: {err}); run again with --log-level debug for the "
-                 "traceback, and please report it", 1)
+            fail(
+                f"unexpected failure ({type(err).__name__}: {err}); run again with --log-level debug for the "
+                "traceback, and please report it",
+                1,
+            )
 
     return wrapper
 
@@ -165,9 +180,16 @@ class PhaseBars:
         from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
         self.unit = unit
-        self.bars = Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
-                             TextColumn("{task.fields[count]}"), TimeElapsedColumn(), TextColumn("{task.fields[detail]}"),
-                             console=stderr, disable=settings.quiet)
+        self.bars = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TaskProgressColumn(),
+            TextColumn("{task.fields[count]}"),
+            TimeElapsedColumn(),
+            TextColumn("{task.fields[detail]}"),
+            console=stderr,
+            disable=settings.quiet,
+        )
         self.task, self.phase = None, None
 
     def __enter__(self) -> "PhaseBars":

@@ -19,8 +19,15 @@ def experiment(
     seeds: Optional[int] = typer.Option(None, "--seeds", min=1, help="Seeds 0..N-1 (default: the experiment's own)."),
     workers: int = typer.Option(2, "--workers", min=1, help="Seeds run in parallel in this many processes."),
     fresh: bool = typer.Option(False, "--fresh", help="Simulate again even where a seed's recording is kept."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML merged into every seed's simulation (e.g. configs/paper.yaml)."),
-    mapping: Optional[Path] = typer.Option(None, "--mapping", "-m", help="YAML merged into every method's mapping configuration (e.g. configs/paper-mapping.yaml)."),
+    config: Optional[Path] = typer.Option(
+        None, "--config", "-c", help="YAML merged into every seed's simulation (e.g. configs/paper.yaml)."
+    ),
+    mapping: Optional[Path] = typer.Option(
+        None,
+        "--mapping",
+        "-m",
+        help="YAML merged into every method's mapping configuration (e.g. configs/paper-mapping.yaml).",
+    ),
     as_json: bool = JSON,
 ):
     """Run one of the paper's experiments (Sec. 4) and write its report (report.md, report.html)."""
@@ -54,14 +61,22 @@ def experiment(
         emit({"reports": reports, "seconds": time.perf_counter() - started}, True, lambda: None)
 
 
-def run_experiment(name: str, folder: Path, seeds: int, workers: int = 2, fresh: bool = False,
-                   overrides: Optional[dict] = None, mapping: Optional[dict] = None) -> tuple[Path, Path]:
+def run_experiment(
+    name: str,
+    folder: Path,
+    seeds: int,
+    workers: int = 2,
+    fresh: bool = False,
+    overrides: Optional[dict] = None,
+    mapping: Optional[dict] = None,
+) -> tuple[Path, Path]:
     """experiments.run with a bar over the seeds and, where they run in this process, the step."""
     from .. import experiments
 
     done = [0]
     stage = [""]
     with PhaseBars() as bars:
+
         def finished(seed: int) -> None:
             done[0] += 1
             bars(f"{name}: seeds", done[0], seeds, stage[0])
@@ -71,8 +86,17 @@ def run_experiment(name: str, folder: Path, seeds: int, workers: int = 2, fresh:
             bars(f"{name}: seeds", done[0], seeds, text)
 
         bars(f"{name}: seeds", 0, seeds)
-        return experiments.run(name, folder, list(range(seeds)), workers, fresh, overrides,
-                               on_seed=finished, mapping=mapping, on_stage=staged)
+        return experiments.run(
+            name,
+            folder,
+            list(range(seeds)),
+            workers,
+            fresh,
+            overrides,
+            on_seed=finished,
+            mapping=mapping,
+            on_stage=staged,
+        )
 
 
 @app.command()
@@ -83,8 +107,11 @@ def report(folder: Path = typer.Argument(..., help="A folder `platoon-slam exper
 
     with status("writing the report"):
         md, page = experiments.write_report(folder)
-    emit({"markdown": str(md), "html": str(page)}, as_json,
-         lambda: stdout.print(f"report: {md} and {page}", highlight=False))
+    emit(
+        {"markdown": str(md), "html": str(page)},
+        as_json,
+        lambda: stdout.print(f"report: {md} and {page}", highlight=False),
+    )
 
 
 @app.command()
@@ -106,11 +133,20 @@ def demo(out: Path = typer.Option(Path("outputs/demo"), "--out", "-o", help="Fol
         table.add_column(col, justify="right")
     for method, m in saved.items():
         t = m["tube_length"]
-        table.add_row(method, f"{t['mapped_m']:.2f} m", f"{t['error_vs_reference_m']:+.2f} m",
-                      f"{m['lead']['end_error_m']:.2f} m", f"{m['map']['median_m']:.3f} m")
+        table.add_row(
+            method,
+            f"{t['mapped_m']:.2f} m",
+            f"{t['error_vs_reference_m']:+.2f} m",
+            f"{m['lead']['end_error_m']:.2f} m",
+            f"{m['map']['median_m']:.3f} m",
+        )
     stdout.print(table)
     seed = out / "seed_0" / "graph"
     stdout.print(f"report: {md} (and {page.name}, self-contained)", highlight=False)
-    stdout.print(f"look around and measure: {seed / 'view.html'} (open it in a browser; works offline)", highlight=False)
-    stdout.print(f"map, trajectories, mesh, cross-sections: {seed}; the recording: {experiments.recording_path(out, 0)}",
-                 highlight=False)
+    stdout.print(
+        f"look around and measure: {seed / 'view.html'} (open it in a browser; works offline)", highlight=False
+    )
+    stdout.print(
+        f"map, trajectories, mesh, cross-sections: {seed}; the recording: {experiments.recording_path(out, 0)}",
+        highlight=False,
+    )

@@ -44,7 +44,9 @@ def _print_summary(summary: dict) -> None:
             facts.add_row("world (ground truth)", f"{gt['world']['name']}, centreline {gt['world']['length_m']:.2f} m")
         for robot, length in gt["path_m"].items():
             facts.add_row(f"{robot} path (ground truth)", f"{length:.2f} m")
-        facts.add_row("panel scans outside limits (ground truth)", f"{gt['panel_scans_outside_limits']} of {gt['panel_scans']}")
+        facts.add_row(
+            "panel scans outside limits (ground truth)", f"{gt['panel_scans_outside_limits']} of {gt['panel_scans']}"
+        )
     if "recovered" in summary:
         from ..datasets.recovery import Recovery
 
@@ -55,9 +57,17 @@ def _print_summary(summary: dict) -> None:
 @app.command()
 @errors
 def evaluate(
-    recording: Path = typer.Argument(..., help="What was mapped: a simulated recording (its ground truth), a log (its reference poses) or a scans folder."),
+    recording: Path = typer.Argument(
+        ...,
+        help="What was mapped: a simulated recording (its ground truth), a log (its reference poses) or a scans folder.",
+    ),
     output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
-    reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference poses (TUM, stamped as the map's trajectory) to compare with instead."),
+    reference: Optional[Path] = typer.Option(
+        None,
+        "--reference",
+        "-r",
+        help="Reference poses (TUM, stamped as the map's trajectory) to compare with instead.",
+    ),
     as_json: bool = JSON,
 ):
     """Compare a map folder with the truth: a simulated recording's ground truth (trajectories,
@@ -77,25 +87,38 @@ def _print_evaluation(report: dict, path: Path) -> None:
         table.add_column(col, justify="right")
     for robot in report["robots"]:
         r = report[robot]
-        table.add_row(robot, f"{r['end_error_m']:.3f} m ({r['end_error_percent']:.1f} %)", f"{r['ate_rmse_m']:.3f} m",
-                      f"{r['rpe_1m_rmse_m']:.3f} m", f"{r['path_m']:.2f} / {r['true_path_m']:.2f} m")
+        table.add_row(
+            robot,
+            f"{r['end_error_m']:.3f} m ({r['end_error_percent']:.1f} %)",
+            f"{r['ate_rmse_m']:.3f} m",
+            f"{r['rpe_1m_rmse_m']:.3f} m",
+            f"{r['path_m']:.2f} / {r['true_path_m']:.2f} m",
+        )
     stdout.print(table)
     if "map" in report:
         m = report["map"]
-        stdout.print(f"map to true surface: mean {m['mean_m']:.3f} m, median {m['median_m']:.3f} m, "
-                     f"95th percentile {m['p95_m']:.3f} m over {m['points']} points")
+        stdout.print(
+            f"map to true surface: mean {m['mean_m']:.3f} m, median {m['median_m']:.3f} m, "
+            f"95th percentile {m['p95_m']:.3f} m over {m['points']} points"
+        )
     if "mesh" in report:
         m = report["mesh"]
-        stdout.print(f"mesh to true surface: median {m['median_m']:.3f} m, 95th percentile {m['p95_m']:.3f} m over its "
-                     f"{m['on_mapped_surface']:.0%} of vertices on mapped surface ({'watertight' if m['watertight'] else 'open'})")
+        stdout.print(
+            f"mesh to true surface: median {m['median_m']:.3f} m, 95th percentile {m['p95_m']:.3f} m over its "
+            f"{m['on_mapped_surface']:.0%} of vertices on mapped surface ({'watertight' if m['watertight'] else 'open'})"
+        )
     if "rectangle" in report:
         r = report["rectangle"]
-        stdout.print(f"hallway rectangle from the map: {r['mapped_m'][0]:.3f} x {r['mapped_m'][1]:.3f} m "
-                     f"(true {r['true_m'][0]:.2f} x {r['true_m'][1]:.2f} m; the paper mapped 22.59 x 17.91 m)")
+        stdout.print(
+            f"hallway rectangle from the map: {r['mapped_m'][0]:.3f} x {r['mapped_m'][1]:.3f} m "
+            f"(true {r['true_m'][0]:.2f} x {r['true_m'][1]:.2f} m; the paper mapped 22.59 x 17.91 m)"
+        )
     if "tube_length" in report:
         t = report["tube_length"]
-        stdout.print(f"tube length from the map: {t['mapped_m']:.2f} m (true {t['true_m']:.2f} m, error {t['error_m']:+.2f} m; "
-                     f"{t['reference_m']:.2f} m on the same scans at the true poses, error {t['error_vs_reference_m']:+.2f} m)")
+        stdout.print(
+            f"tube length from the map: {t['mapped_m']:.2f} m (true {t['true_m']:.2f} m, error {t['error_m']:+.2f} m; "
+            f"{t['reference_m']:.2f} m on the same scans at the true poses, error {t['error_vs_reference_m']:+.2f} m)"
+        )
     stdout.print(f"written to {path}", highlight=False)
 
 
@@ -117,8 +140,11 @@ def mesh(
 
 def _print_written(folder: Path, paths: dict, as_json: bool) -> None:
     written = {key: str(path) for key, path in paths.items()}
-    emit({"written": written}, as_json, lambda: [stdout.print(f"{key:>18}: {path}", highlight=False)
-                                                 for key, path in written.items()])
+    emit(
+        {"written": written},
+        as_json,
+        lambda: [stdout.print(f"{key:>18}: {path}", highlight=False) for key, path in written.items()],
+    )
 
 
 @app.command()
@@ -142,7 +168,9 @@ def export(
 def view(
     output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
     page: Optional[Path] = typer.Option(None, "--out", "-o", help="Page to write (default: view.html in the folder)."),
-    budget: int = typer.Option(1_500_000, "--points", min=1000, help="Most points to put in the page (decimated beyond)."),
+    budget: int = typer.Option(
+        1_500_000, "--points", min=1000, help="Most points to put in the page (decimated beyond)."
+    ),
     open_page: bool = typer.Option(False, "--open", help="Open the page in the default browser."),
     as_json: bool = JSON,
 ):
@@ -156,8 +184,11 @@ def view(
     with status("writing the viewer page"):
         path = write_viewer(output, page, budget)
     data = {"page": str(path), "bytes": path.stat().st_size}
-    emit(data, as_json, lambda: stdout.print(f"viewer page: {path} ({data['bytes'] / 1e6:.1f} MB; works offline)",
-                                             highlight=False))
+    emit(
+        data,
+        as_json,
+        lambda: stdout.print(f"viewer page: {path} ({data['bytes'] / 1e6:.1f} MB; works offline)", highlight=False),
+    )
     if open_page:
         import webbrowser
 

@@ -23,12 +23,26 @@ class Method(str, Enum):
 @app.command("map")
 @errors
 def map_command(
-    recording: Path = typer.Argument(..., help="A recording (.mcap, rosbag2 folder, .db3, .bag), a CARMEN or URG-04LX log, or a folder of 3DTK scans."),
+    recording: Path = typer.Argument(
+        ...,
+        help="A recording (.mcap, rosbag2 folder, .db3, .bag), a CARMEN or URG-04LX log, or a folder of 3DTK scans.",
+    ),
     out: Path = typer.Option(Path("map_output"), "--out", "-o", help="Output folder."),
-    method: Optional[Method] = typer.Option(None, "--method", "-m", help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method) or graph (fused in a factor graph, beyond the paper; the default)."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."),
-    resume: bool = typer.Option(False, "--resume", help="Carry on from the checkpoint a stopped run left in OUT/checkpoint."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace another run's outputs in OUT (refused without it)."),
+    method: Optional[Method] = typer.Option(
+        None,
+        "--method",
+        "-m",
+        help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method) or graph (fused in a factor graph, beyond the paper; the default).",
+    ),
+    config: Optional[Path] = typer.Option(
+        None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."
+    ),
+    resume: bool = typer.Option(
+        False, "--resume", help="Carry on from the checkpoint a stopped run left in OUT/checkpoint."
+    ),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="Replace another run's outputs in OUT (refused without it)."
+    ),
     as_json: bool = JSON,
 ):
     """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), graph (g2o), config,
@@ -51,8 +65,12 @@ def map_command(
         return _map_stop_and_go(recording, out, overwrite, as_json)
     if kind in (Kind.carmen, Kind.urg04lx):
         return _map_single_robot(recording, out, cfg.single_robot, overwrite, as_json)
-    again = " ".join(["platoon-slam map", str(recording), "--out", str(out)] + (["--config", str(config)] if config else [])
-                     + (["--method", method.value] if method else []) + ["--resume"])
+    again = " ".join(
+        ["platoon-slam map", str(recording), "--out", str(out)]
+        + (["--config", str(config)] if config else [])
+        + (["--method", method.value] if method else [])
+        + ["--resume"]
+    )
     _map_platoon(recording, out, cfg, resume, overwrite, as_json, again)
 
 
@@ -68,10 +86,13 @@ def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool,
             result = map_recording(recording, cfg, checkpoints=checkpoints, resume=resume, progress=bars)
     except KeyboardInterrupt:
         if checkpoints.is_dir():
-            raise Interrupted(f"no outputs were written, but the checkpoint in {checkpoints} keeps the cycles "
-                              f"mapped so far: carry on with `{again}`") from None
-        raise Interrupted(f"nothing was written (a checkpoint is kept every {cfg.checkpoint_every} cycles; "
-                          "none was due yet)") from None
+            raise Interrupted(
+                f"no outputs were written, but the checkpoint in {checkpoints} keeps the cycles "
+                f"mapped so far: carry on with `{again}`"
+            ) from None
+        raise Interrupted(
+            f"nothing was written (a checkpoint is kept every {cfg.checkpoint_every} cycles; none was due yet)"
+        ) from None
     with status(f"writing the outputs to {out}"):
         paths = write_outputs(result, out, overwrite, source=str(recording))
     manifest.drop_checkpoint(out)  # the outputs are complete: nothing to resume
@@ -84,7 +105,11 @@ def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool,
         t.add_row("cycles", str(s["cycles"]))
         if result.recovered is not None:
             t.add_row("recording", str(result.recovered))
-        refused = f" ({s['panel_refused_by_gyro']} more refused: the gyro contradicts them)" if s["panel_refused_by_gyro"] else ""
+        refused = (
+            f" ({s['panel_refused_by_gyro']} more refused: the gyro contradicts them)"
+            if s["panel_refused_by_gyro"]
+            else ""
+        )
         t.add_row("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}{refused}")
         if s["dof"] == 6:
             t.add_row("3D registrations used", f"{s['registration3d_used']} of {s['cycles'] - 1}")
@@ -94,8 +119,10 @@ def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool,
             accepted = sum(lc["accepted"] for lc in s["loop_closures"])
             t.add_row("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)")
         if s["faults_noticed"]:
-            t.add_row("faults noticed (cycles)", ", ".join(f"{k.replace('_', ' ')} {len(found)}"
-                                                          for k, found in s["faults_noticed"].items()))
+            t.add_row(
+                "faults noticed (cycles)",
+                ", ".join(f"{k.replace('_', ' ')} {len(found)}" for k, found in s["faults_noticed"].items()),
+            )
         t.add_row("lead path", f"{s['lead_path_m']:.2f} m")
         t.add_row("map points", str(s["map_points"]))
         t.add_row("time", f"{s['seconds_total']:.1f} s ({1000 * s['seconds_per_cycle_median']:.0f} ms per cycle)")
@@ -127,8 +154,11 @@ def _map_stop_and_go(folder: Path, out: Path, overwrite: bool, as_json: bool) ->
         t.add_row("registrations used", f"{s['registrations_used']} of {s['scans'] - 1}")
         t.add_row("loop closures", f"{len(result.closures)} accepted of {result.candidates} candidates")
         for name, c in s["consistency"].items():
-            t.add_row(f"consistency, {name} poses", f"median residual {c['median_residual_m']:.3f} m, "
-                      f"{100 * c['matched_fraction']:.0f} % of points on the previous scan's surface")
+            t.add_row(
+                f"consistency, {name} poses",
+                f"median residual {c['median_residual_m']:.3f} m, "
+                f"{100 * c['matched_fraction']:.0f} % of points on the previous scan's surface",
+            )
         t.add_row("time", f"{s['seconds_total']:.1f} s")
         stdout.print(t)
         stdout.print(f"outputs in {out}: " + ", ".join(Path(p).name for p in written.values()), highlight=False)
@@ -142,8 +172,9 @@ def _map_single_robot(path: Path, out: Path, cfg, overwrite: bool, as_json: bool
     with status(f"reading {path}"):
         scan_log = read_log(path, cfg)
     with PhaseBars() as bars:
-        result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, progress=bars,
-                           calibrate=scan_log.nominal_odometry)
+        result = map_scans(
+            scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, progress=bars, calibrate=scan_log.nominal_odometry
+        )
     paths = write_outputs(result, scan_log, out, overwrite=overwrite)
     s = summary(result, scan_log)
     written = {key: str(p) for key, p in paths.items()}
@@ -178,10 +209,18 @@ class G2oStart(str, Enum):
 def optimize(
     graph_file: Path = typer.Argument(..., help="A g2o pose graph (EDGE_SE2 or EDGE_SE3:QUAT; vertices optional)."),
     out: Path = typer.Option(..., "--out", "-o", help="Where to write the optimised graph (g2o)."),
-    weights: G2oWeights = typer.Option(G2oWeights.file, "--weights", help="Weigh the edges as the file says (g2o's "
-                                       "chi-squared) or as SE-Sync's objective does (to compare with its optima)."),
-    start: G2oStart = typer.Option(G2oStart.file, "--start", help="Start from the file's vertices (else the chained "
-                                   "odometry), the chained odometry edges, or GTSAM's chordal relaxation."),
+    weights: G2oWeights = typer.Option(
+        G2oWeights.file,
+        "--weights",
+        help="Weigh the edges as the file says (g2o's "
+        "chi-squared) or as SE-Sync's objective does (to compare with its optima).",
+    ),
+    start: G2oStart = typer.Option(
+        G2oStart.file,
+        "--start",
+        help="Start from the file's vertices (else the chained "
+        "odometry), the chained odometry edges, or GTSAM's chordal relaxation.",
+    ),
     iterations: int = typer.Option(200, "--iterations", min=1, help="Levenberg-Marquardt iterations at most."),
     as_json: bool = JSON,
 ):
@@ -199,25 +238,47 @@ def optimize(
     g2o.write(out, graph, solution.poses)
     rows = {}
     if set(before) >= set(solution.poses):
-        rows["file"] = {"g2o_chi2": pose_graph.g2o_chi2(graph, before), "sesync_objective": pose_graph.sesync_objective(graph, before)}
-    rows["optimised"] = {"g2o_chi2": pose_graph.g2o_chi2(graph, solution.poses),
-                         "sesync_objective": pose_graph.sesync_objective(graph, solution.poses),
-                         "iterations": solution.iterations, "seconds": solution.seconds}
-    data = {"graph": str(graph_file), "dim": graph.dim, "poses": len(solution.poses), "edges": len(graph.edges),
-            "start": start.value, "weights": weights.value, **rows, "skipped_lines": graph.skipped, "written": str(out)}
+        rows["file"] = {
+            "g2o_chi2": pose_graph.g2o_chi2(graph, before),
+            "sesync_objective": pose_graph.sesync_objective(graph, before),
+        }
+    rows["optimised"] = {
+        "g2o_chi2": pose_graph.g2o_chi2(graph, solution.poses),
+        "sesync_objective": pose_graph.sesync_objective(graph, solution.poses),
+        "iterations": solution.iterations,
+        "seconds": solution.seconds,
+    }
+    data = {
+        "graph": str(graph_file),
+        "dim": graph.dim,
+        "poses": len(solution.poses),
+        "edges": len(graph.edges),
+        "start": start.value,
+        "weights": weights.value,
+        **rows,
+        "skipped_lines": graph.skipped,
+        "written": str(out),
+    }
 
     def table() -> None:
         t = Table(title=f"{graph_file.name}: {graph.dim}D, {len(solution.poses)} poses, {len(graph.edges)} edges")
         for col in ("", "g2o chi-squared", "SE-Sync objective"):
             t.add_column(col, justify="right")
         if "file" in rows:
-            t.add_row("the file's vertices", f"{rows['file']['g2o_chi2']:.6g}", f"{rows['file']['sesync_objective']:.6g}")
+            t.add_row(
+                "the file's vertices", f"{rows['file']['g2o_chi2']:.6g}", f"{rows['file']['sesync_objective']:.6g}"
+            )
         o = rows["optimised"]
-        t.add_row(f"optimised ({o['iterations']} iterations, {o['seconds']:.2f} s)", f"{o['g2o_chi2']:.6g}",
-                  f"{o['sesync_objective']:.6g}")
+        t.add_row(
+            f"optimised ({o['iterations']} iterations, {o['seconds']:.2f} s)",
+            f"{o['g2o_chi2']:.6g}",
+            f"{o['sesync_objective']:.6g}",
+        )
         stdout.print(t)
         if graph.skipped:
-            stdout.print("lines skipped (not poses or pose edges): " + ", ".join(f"{k} {v}" for k, v in graph.skipped.items()))
+            stdout.print(
+                "lines skipped (not poses or pose edges): " + ", ".join(f"{k} {v}" for k, v in graph.skipped.items())
+            )
         stdout.print(f"written: {out}", highlight=False)
 
     emit(data, as_json, table)

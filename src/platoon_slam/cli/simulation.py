@@ -63,7 +63,9 @@ def overrides(seed=None, length=None, cycles=None, robots=None, mesh=None, lead_
 @errors
 def simulate(
     world: WorldType = typer.Argument(..., help="lava-tube, hallway, sandpit or mesh."),
-    out: Path = typer.Option(Path("recording.mcap"), "--out", "-o", help="Output .mcap file (or a folder for a rosbag2 directory)."),
+    out: Path = typer.Option(
+        Path("recording.mcap"), "--out", "-o", help="Output .mcap file (or a folder for a rosbag2 directory)."
+    ),
     seed: Optional[int] = SEED,
     config: Optional[Path] = CONFIG,
     length: Optional[float] = LENGTH,
@@ -71,7 +73,9 @@ def simulate(
     robots: Optional[int] = typer.Option(None, "--robots", help="Robots in the platoon (default 2)."),
     lead_step: Optional[float] = typer.Option(None, "--lead-step", help="Lead step per cycle (m)."),
     mesh: Optional[Path] = MESH,
-    compression: Optional[str] = typer.Option(None, "--compression", help="MCAP chunk compression: zstd (the default) or none."),
+    compression: Optional[str] = typer.Option(
+        None, "--compression", help="MCAP chunk compression: zstd (the default) or none."
+    ),
     as_json: bool = JSON,
 ):
     """Simulate the platoon procedure in a world and record a ROS 2 bag (MCAP)."""
@@ -84,12 +88,25 @@ def simulate(
         built = build_world(cfg.world, cfg.world_seed)
     total = planned_cycles(built, cfg)
     with PhaseBars() as bars:
-        result = run_simulation(cfg, out, world=built, compression=compression,
-                                on_cycle=lambda c: bars("simulating lead 3D scans", c + 1, total))
-    data = {"recording": str(result.path), "world": result.world.name, "world_path_m": result.world.length,
-            "lead_scans": result.cycles, "messages": sum(result.messages.values()), "simulated_s": result.duration_s,
-            "wall_s": result.wall_time_s, "bytes": _size(result.path),
-            "panel_scans": len(result.platoon_log), "panel_scans_outside_limits": len(result.violations)}
+        result = run_simulation(
+            cfg,
+            out,
+            world=built,
+            compression=compression,
+            on_cycle=lambda c: bars("simulating lead 3D scans", c + 1, total),
+        )
+    data = {
+        "recording": str(result.path),
+        "world": result.world.name,
+        "world_path_m": result.world.length,
+        "lead_scans": result.cycles,
+        "messages": sum(result.messages.values()),
+        "simulated_s": result.duration_s,
+        "wall_s": result.wall_time_s,
+        "bytes": _size(result.path),
+        "panel_scans": len(result.platoon_log),
+        "panel_scans_outside_limits": len(result.violations),
+    }
 
     def table() -> None:
         t = Table(title=f"recording {result.path}", show_header=False)
@@ -126,8 +143,12 @@ def world_export(
     with status("generating world"):
         w = build_world(cfg.world, cfg.world_seed)
     paths = w.export(out)
-    data = {"world": w.name, "centreline_m": w.length, "triangles": len(w.mesh.faces),
-            "written": {kind: str(path) for kind, path in paths.items()}}
+    data = {
+        "world": w.name,
+        "centreline_m": w.length,
+        "triangles": len(w.mesh.faces),
+        "written": {kind: str(path) for kind, path in paths.items()},
+    }
 
     def lines() -> None:
         stdout.print(f"{w.name}: centreline {w.length:.2f} m, {len(w.mesh.faces)} triangles", highlight=False)
@@ -140,9 +161,15 @@ def world_export(
 @app.command()
 @errors
 def calibrate(
-    out: Path = typer.Option(Path("panel_error.yaml"), "--out", "-o", help="Mapping configuration to write (use with map --config)."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="Simulation profile (YAML) whose laser and panel to calibrate."),
-    placements: int = typer.Option(10, "--placements", min=1, help="Placements of the follower per grid position (49 positions)."),
+    out: Path = typer.Option(
+        Path("panel_error.yaml"), "--out", "-o", help="Mapping configuration to write (use with map --config)."
+    ),
+    config: Optional[Path] = typer.Option(
+        None, "--config", "-c", help="Simulation profile (YAML) whose laser and panel to calibrate."
+    ),
+    placements: int = typer.Option(
+        10, "--placements", min=1, help="Placements of the follower per grid position (49 positions)."
+    ),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the sand pit and the placements."),
     as_json: bool = JSON,
 ):
@@ -156,13 +183,16 @@ def calibrate(
     done = [0]
 
     with PhaseBars() as bars:
+
         def placed() -> None:
             done[0] += 1
             bars("sand pit placements", done[0], total)
 
         rows = calibration.sand_pit_errors(cfg, placements, seed, progress=placed)
     model = calibration.fit_panel_error(rows)
-    command = f"platoon-slam calibrate --placements {placements} --seed {seed}" + (f" --config {config}" if config else "")
+    command = f"platoon-slam calibrate --placements {placements} --seed {seed}" + (
+        f" --config {config}" if config else ""
+    )
     calibration.write_model(out, model, f"`{command}`")
     regions = calibration.region_errors(rows)
     data = {"model": str(out), "regions": regions}

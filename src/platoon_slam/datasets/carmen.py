@@ -101,26 +101,28 @@ def _laser(tag: str, f: list[str], path: Path, number: int):
     if tag == "FLASER":
         n = _count(f, 1, path, number, tag)
         _need(f, 2 + n + 9, path, number, tag)
-        values = _floats(f[2:2 + n + 7], path, number, tag)
+        values = _floats(f[2 : 2 + n + 7], path, number, tag)
         ranges = np.array(values[:n])
         # CARMEN's carmen_laser_get_fov: 181 or 361 beams span 180 degrees end to end; 180 or
         # 360 span one step less, centred.
-        angles = -math.pi / 2 + (np.arange(n) * (math.pi / max(n - 1, 1)) if n % 2 else (np.arange(n) + 0.5) * (math.pi / n))
-        return ranges, angles, MAX_RANGE_M, np.array(values[n:n + 3]), f[2 + n + 6]
+        angles = -math.pi / 2 + (
+            np.arange(n) * (math.pi / max(n - 1, 1)) if n % 2 else (np.arange(n) + 0.5) * (math.pi / n)
+        )
+        return ranges, angles, MAX_RANGE_M, np.array(values[n : n + 3]), f[2 + n + 6]
     n = _count(f, 8, path, number, tag)
     head = _floats(f[2:8], path, number, tag)
     start, fov, _, max_range = head[0], head[1], head[2], head[3]
     _need(f, 9 + n + 1, path, number, tag)
-    ranges = np.array(_floats(f[9:9 + n], path, number, tag))
+    ranges = np.array(_floats(f[9 : 9 + n], path, number, tag))
     m = _count(f, 9 + n, path, number, tag)
     rest = 10 + n + m
     angles = start + np.arange(n) * (fov / max(n - 1, 1))
     if tag == "ROBOTLASER1":
         _need(f, rest + 12, path, number, tag)
-        values = _floats(f[rest:rest + 12], path, number, tag)
+        values = _floats(f[rest : rest + 12], path, number, tag)
         return ranges, angles, max_range or MAX_RANGE_M, np.array(values[3:6]), f[rest + 11]
     _need(f, rest + 1, path, number, tag)
-    _floats(f[rest:rest + 1], path, number, tag)
+    _floats(f[rest : rest + 1], path, number, tag)
     return ranges, angles, max_range or MAX_RANGE_M, None, f[rest]
 
 
@@ -155,21 +157,34 @@ def read(path: Path | str) -> CarmenLog:
                     odom_lines += 1
                 elif tag in TAGS:
                     ranges, angles, max_range, pose, stamp = _laser(tag, fields, path, number)
-                    scans.append(CarmenScan(number, float(stamp), ranges, angles, max_range,
-                                            None if odometry is None else odometry.copy(), pose,
-                                            timestamps.from_text(stamp)))
+                    scans.append(
+                        CarmenScan(
+                            number,
+                            float(stamp),
+                            ranges,
+                            angles,
+                            max_range,
+                            None if odometry is None else odometry.copy(),
+                            pose,
+                            timestamps.from_text(stamp),
+                        )
+                    )
                 else:
                     skipped[tag] = skipped.get(tag, 0) + 1
     except OSError as err:
         raise RecordingError(f"{path}: cannot read CARMEN log ({err.strerror or err})") from None
     except (UnicodeDecodeError, EOFError, gzip.BadGzipFile, zlib.error) as err:
-        raise RecordingError(f"{path}: not a CARMEN text log, or a truncated or damaged gzip ({type(err).__name__})") from None
+        raise RecordingError(
+            f"{path}: not a CARMEN text log, or a truncated or damaged gzip ({type(err).__name__})"
+        ) from None
     if not scans:
         raise RecordingError(f"{path}: no laser lines ({', '.join(TAGS[:-1])})")
     finite = np.concatenate([s.ranges for s in scans])
     if np.median(finite) > 200:  # no laser in these logs sees that far: millimetres, not metres
-        raise RecordingError(f"{path}: the median range is {np.median(finite):.0f}; CARMEN logs are in metres "
-                             "(this looks like millimetres)")
+        raise RecordingError(
+            f"{path}: the median range is {np.median(finite):.0f}; CARMEN logs are in metres "
+            "(this looks like millimetres)"
+        )
     longest = float(finite.max())
     for scan in scans:  # the log's longest reading is its laser's "no return" (50, 81.91, 32.77 m...)
         scan.max_range = min(scan.max_range, longest)

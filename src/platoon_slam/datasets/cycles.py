@@ -97,8 +97,13 @@ def _check_attitude(cycle: Cycle, robot: str) -> None:
     jump = 0.0 if start is None else max(abs(a - b) for a, b in zip(cycle.lead_roll_pitch, start))
     if jump <= ATTITUDE_JUMP:
         return
-    log.warning("cycle %d: %s's IMU attitude moved %.1f deg during the sweep while it stood still (a spike); its "
-                "attitude is left out of this cycle", cycle.index, robot, np.degrees(jump))
+    log.warning(
+        "cycle %d: %s's IMU attitude moved %.1f deg during the sweep while it stood still (a spike); its "
+        "attitude is left out of this cycle",
+        cycle.index,
+        robot,
+        np.degrees(jump),
+    )
     cycle.imu_jumped.append(robot)
     cycle.lead_roll_pitch = None
 
@@ -109,8 +114,13 @@ def _check_servo(cycle: Cycle) -> None:
     tilts = [s.tilt for s in cycle.sweep]
     if len(tilts) < STUCK_READINGS or np.ptp(tilts) >= STUCK_TILT_SPAN:
         return
-    log.warning("cycle %d: the lead's tilt readings spanned %.2f deg over its %d sweep scans (servo stuck); the "
-                "sweep is left out", cycle.index, np.degrees(np.ptp(tilts)), len(tilts))
+    log.warning(
+        "cycle %d: the lead's tilt readings spanned %.2f deg over its %d sweep scans (servo stuck); the "
+        "sweep is left out",
+        cycle.index,
+        np.degrees(np.ptp(tilts)),
+        len(tilts),
+    )
     for _ in tilts:
         cycle.skip("servo stuck")
     cycle.sweep = []
@@ -128,8 +138,14 @@ def _check_gaps(cycle: Cycle) -> None:
     missing = int(np.round(gaps / typical).sum() - len(gaps)) if typical > 0 else 0
     missing -= sum(cycle.skipped_scans.values())  # the reader's own leaving out made gaps too
     if missing > 0:
-        log.warning("cycle %d: %d scans missing from the lead's sweep (tilt gaps up to %.1f deg where it steps %.1f "
-                    "deg); mapped with the rest", cycle.index, missing, np.degrees(gaps.max()), np.degrees(typical))
+        log.warning(
+            "cycle %d: %d scans missing from the lead's sweep (tilt gaps up to %.1f deg where it steps %.1f "
+            "deg); mapped with the rest",
+            cycle.index,
+            missing,
+            np.degrees(gaps.max()),
+            np.degrees(typical),
+        )
         for _ in range(missing):
             cycle.skip("missing from the sweep")
 
@@ -140,8 +156,10 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
     needed = [topics.PHASE, topics.scan(lead), topics.scan(follower), topics.tilt(lead), topics.imu(lead)]
     for name in needed:
         if name not in available:
-            raise RecordingError(f"{rec.path}: topic {name} is missing; mapping needs {', '.join(needed)} (a recording "
-                                 "that names them otherwise needs a topic map: `topics:` in the mapping configuration)")
+            raise RecordingError(
+                f"{rec.path}: topic {name} is missing; mapping needs {', '.join(needed)} (a recording "
+                "that names them otherwise needs a topic map: `topics:` in the mapping configuration)"
+            )
     odom_topics = [t for t in (topics.odom(lead), topics.odom(follower)) if t in available]
     imu_topics = [t for t in (topics.imu(lead), topics.imu(follower)) if t in available]
     optional = [t for t in (topics.tilt(follower), topics.imu(follower)) if t in available]
@@ -164,8 +182,10 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
         if topic == topics.PHASE:
             event = json.loads(msg.data)
             if cycle is not None and event["cycle"] < cycle.index:
-                raise RecordingError(f"{rec.path}: {topics.PHASE} at {t:.6f} s announces cycle {event['cycle']} after "
-                                     f"cycle {cycle.index}; expected cycle numbers that never go back")
+                raise RecordingError(
+                    f"{rec.path}: {topics.PHASE} at {t:.6f} s announces cycle {event['cycle']} after "
+                    f"cycle {cycle.index}; expected cycle numbers that never go back"
+                )
             if event["event"] == "start":
                 if cycle is None or event["cycle"] != cycle.index:
                     cycle = Cycle(event["cycle"])
@@ -173,17 +193,26 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 if phase == "lead_3d_scan":  # the state when the sweep starts, if it is fresh
                     fresh_odom = {name: m.get() for name, (tm, m) in odom.items() if t - tm < MAX_AGE}
                     cycle.odometry = {name: _odom_xytheta(m) for name, m in fresh_odom.items()}
-                    cycle.odometry_frames = {name: (m.header.frame_id, m.child_frame_id) for name, m in fresh_odom.items()}
+                    cycle.odometry_frames = {
+                        name: (m.header.frame_id, m.child_frame_id) for name, m in fresh_odom.items()
+                    }
                     cycle.odometry_poses = {name: _odom_pose(m) for name, m in fresh_odom.items()}
-                    fresh = {name: rotations.rpy_of_quaternions(m.imu_orientation())[0]
-                             for name, (tm, m) in imu.items() if t - tm < MAX_AGE}
+                    fresh = {
+                        name: rotations.rpy_of_quaternions(m.imu_orientation())[0]
+                        for name, (tm, m) in imu.items()
+                        if t - tm < MAX_AGE
+                    }
                     cycle.imu_yaw = {name: float(rpy[2]) for name, rpy in fresh.items()}
                     cycle.imu_roll_pitch = {name: (float(rpy[0]), float(rpy[1])) for name, rpy in fresh.items()}
                     rp = {lead: [], follower: []}
             elif event["phase"] == "lead_3d_scan" and cycle is not None:
                 for name in _stuck(rp):
-                    log.warning("cycle %d: %s's IMU repeated one reading through the sweep (stuck); its attitude "
-                                "and yaw are left out of this cycle", cycle.index, name)
+                    log.warning(
+                        "cycle %d: %s's IMU repeated one reading through the sweep (stuck); its attitude "
+                        "and yaw are left out of this cycle",
+                        cycle.index,
+                        name,
+                    )
                     cycle.imu_stuck.append(name)
                     rp[name] = []
                     cycle.imu_yaw.pop(name, None)
@@ -211,8 +240,13 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
             tilt_stamp, angle = tilt[lead]
             scan = scan_from_msg(msg, angle)
             if cycle.sweep and scan.stamp <= cycle.sweep[-1].stamp:
-                log.warning("cycle %d: %s stamped %.6f s, not after the previous scan's %.6f s; left out",
-                            cycle.index, topics.scan(lead), scan.stamp, cycle.sweep[-1].stamp)
+                log.warning(
+                    "cycle %d: %s stamped %.6f s, not after the previous scan's %.6f s; left out",
+                    cycle.index,
+                    topics.scan(lead),
+                    scan.stamp,
+                    cycle.sweep[-1].stamp,
+                )
                 cycle.skip("out of order")
                 continue
             if abs(tilt_stamp - scan.stamp) > TILT_MATCH:
@@ -273,8 +307,9 @@ def prefetched(items: Iterator, depth: int = 2) -> Iterator:
         thread.join()
 
 
-def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int = 4,
-               topics: Optional[dict[str, str]] = None) -> Iterator[Cycle]:
+def read_ahead(
+    path, lead: str = "lead", follower: str = "follower", depth: int = 4, topics: Optional[dict[str, str]] = None
+) -> Iterator[Cycle]:
     """read_cycles of the recording at ``path`` in a child process, up to ``depth`` cycles
     ahead. Reading is pure Python and holds the interpreter lock, so in a thread (prefetched)
     it takes turns with the mapper's own Python; a process has its own lock and core.
@@ -288,16 +323,18 @@ def read_ahead(path, lead: str = "lead", follower: str = "follower", depth: int 
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")])))
     level = logging.getLogger("platoon_slam").getEffectiveLevel()
     args = [str(path), lead, follower, str(depth), str(level), json.dumps(topics or {})]
-    child = subprocess.Popen([sys.executable, "-c", _CHILD, *args], stdin=subprocess.DEVNULL,
-                             stdout=subprocess.PIPE, env=env)
+    child = subprocess.Popen(
+        [sys.executable, "-c", _CHILD, *args], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, env=env
+    )
     try:
         while True:
             try:
                 kind, item = pickle.load(child.stdout)
             except (EOFError, pickle.UnpicklingError):
                 # Killed (say by the out-of-memory killer) or crashed before sending its error.
-                raise RecordingError(f"{path}: the process reading it ended without finishing "
-                                     f"(exit code {child.wait()})") from None
+                raise RecordingError(
+                    f"{path}: the process reading it ended without finishing (exit code {child.wait()})"
+                ) from None
             if kind == "log":
                 logging.getLogger(item.name).handle(item)
             elif kind == "error":

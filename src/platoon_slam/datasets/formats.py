@@ -34,8 +34,10 @@ def identify(path: Path | str) -> Kind:
             return Kind.threedtk
         inside = sorted(p.name for p in path.iterdir() if p.suffix in (".mcap", ".db3", ".bag"))
         hint = f"; it holds {', '.join(inside[:3])}: give that file" if inside else ""
-        raise RecordingError(f"{path}: not a recording: the folder holds no metadata.yaml (a rosbag2 folder) and "
-                             f"no scanNNN.3d or .asc files with their .pose (3DTK scans){hint}")
+        raise RecordingError(
+            f"{path}: not a recording: the folder holds no metadata.yaml (a rosbag2 folder) and "
+            f"no scanNNN.3d or .asc files with their .pose (3DTK scans){hint}"
+        )
     with open(path, "rb") as f:
         head = f.read(16)
     if not head:
@@ -46,6 +48,8 @@ def identify(path: Path | str) -> Kind:
         return Kind.carmen
     if urg04lx.is_urg04lx(path):
         return Kind.urg04lx
-    raise RecordingError(f"{path}: not a recording platoon-slam reads: not a ROS bag (no MCAP, ROS 1 or SQLite "
-                         "header), not a CARMEN log (no FLASER, ROBOTLASER1, RAWLASER or ODOM line before other "
-                         f"text), not a URG-04LX log (expected {urg04lx.FIELDS} numbers on the first line)")
+    raise RecordingError(
+        f"{path}: not a recording platoon-slam reads: not a ROS bag (no MCAP, ROS 1 or SQLite "
+        "header), not a CARMEN log (no FLASER, ROBOTLASER1, RAWLASER or ODOM line before other "
+        f"text), not a URG-04LX log (expected {urg04lx.FIELDS} numbers on the first line)"
+    )

@@ -103,7 +103,10 @@ def read(path: Path | str) -> PoseGraph:
         if len(f) - 1 != _FIELDS[tag]:
             raise RecordingError(f"{path}:{number}: {tag} needs {_FIELDS[tag]} values, found {len(f) - 1}")
         try:
-            ids, values = [int(v) for v in f[1:3 if tag.startswith("EDGE") else 2]], [float(v) for v in f[3 if tag.startswith("EDGE") else 2:]]
+            ids, values = (
+                [int(v) for v in f[1 : 3 if tag.startswith("EDGE") else 2]],
+                [float(v) for v in f[3 if tag.startswith("EDGE") else 2 :]],
+            )
         except ValueError:
             raise RecordingError(f"{path}:{number}: a field of {tag} is not a number") from None
         if not all(map(math.isfinite, values)):
@@ -138,8 +141,10 @@ def _check_ids(graph: PoseGraph, path: Path) -> None:
         graph.poses, graph.chained = chain_odometry(graph), True
     missing = sorted({k for e in graph.edges for k in (e.i, e.j)} - set(graph.poses))
     if missing:
-        raise RecordingError(f"{path}: edges reach vertex {missing[0]} ({len(missing)} such), which has no VERTEX line "
-                             "and no chain of odometry edges (i -> i+1) from the first vertex")
+        raise RecordingError(
+            f"{path}: edges reach vertex {missing[0]} ({len(missing)} such), which has no VERTEX line "
+            "and no chain of odometry edges (i -> i+1) from the first vertex"
+        )
 
 
 def chain_odometry(graph: PoseGraph) -> dict[int, np.ndarray]:
@@ -179,7 +184,9 @@ def write(path: Path | str, graph: PoseGraph, poses: dict[int, np.ndarray]) -> P
             out.append(f"VERTEX_SE3:QUAT {k} {_format_pose3(poses[k])}")
     for e in graph.edges:
         if graph.dim == 2:
-            out.append(f"EDGE_SE2 {e.i} {e.j} " + " ".join(f"{v:.9g}" for v in e.measurement) + " " + _upper(e.information))
+            out.append(
+                f"EDGE_SE2 {e.i} {e.j} " + " ".join(f"{v:.9g}" for v in e.measurement) + " " + _upper(e.information)
+            )
         else:
             out.append(f"EDGE_SE3:QUAT {e.i} {e.j} {_format_pose3(e.measurement)} {_upper(e.information)}")
     atomic.write_text(path, "\n".join(out) + "\n")

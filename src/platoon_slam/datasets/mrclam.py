@@ -38,7 +38,9 @@ class DataSet:
 
 def _table(path: Path, columns: int, timed: bool = True) -> np.ndarray:
     try:
-        rows = [line.split() for line in path.read_text().splitlines() if line.strip() and not line.lstrip().startswith("#")]
+        rows = [
+            line.split() for line in path.read_text().splitlines() if line.strip() and not line.lstrip().startswith("#")
+        ]
     except OSError as err:
         raise RecordingError(f"{path}: cannot read ({err.strerror})") from None
     for number, row in enumerate(rows, start=1):
@@ -60,8 +62,11 @@ def read(folder: Path | str) -> DataSet:
     barcodes = {int(b): int(s) for s, b in _table(folder / "Barcodes.dat", 2, timed=False)}
     # Keyed by barcode (as the measurements are), which overlaps the subject numbers: 7 is a
     # barcode of subject 8 and itself a subject.
-    landmarks = {barcodes[int(row[0])]: row[1:3] for row in _table(folder / "Landmark_Groundtruth.dat", 3, timed=False)
-                 if int(row[0]) in barcodes}
+    landmarks = {
+        barcodes[int(row[0])]: row[1:3]
+        for row in _table(folder / "Landmark_Groundtruth.dat", 3, timed=False)
+        if int(row[0]) in barcodes
+    }
     robots = []
     for k in range(1, ROBOTS + 1):
         measured = _table(folder / f"newRobot{k}_Measurement.txt", 4)
@@ -69,6 +74,11 @@ def read(folder: Path | str) -> DataSet:
         if (subjects < 0).any():  # a barcode no subject carries (a misreading): left out, counted
             log.info("robot %d: %d measurements of unknown barcodes left out", k, int((subjects < 0).sum()))
         measured = np.column_stack([measured[:, 0], subjects, measured[:, 2:4]])[subjects > 0]
-        robots.append(Robot(_table(folder / f"newRobot{k}_Odometry.txt", 3), measured,
-                            _table(folder / f"newRobot{k}_Groundtruth.txt", 4)))
+        robots.append(
+            Robot(
+                _table(folder / f"newRobot{k}_Odometry.txt", 3),
+                measured,
+                _table(folder / f"newRobot{k}_Groundtruth.txt", 4),
+            )
+        )
     return DataSet(folder, robots, landmarks)

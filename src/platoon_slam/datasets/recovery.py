@@ -34,8 +34,10 @@ class Recovery:
     damage: str  # what ended the reading
 
     def __str__(self) -> str:
-        return (f"cut short ({self.damage}): read up to byte {self.bytes_read:,} of {self.bytes:,}; "
-                f"{self.messages} messages, {self.seconds_kept:.1f} s of recording kept")
+        return (
+            f"cut short ({self.damage}): read up to byte {self.bytes_read:,} of {self.bytes:,}; "
+            f"{self.messages} messages, {self.seconds_kept:.1f} s of recording kept"
+        )
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -103,11 +105,13 @@ def recover(source: Path, target: Path) -> Recovery:
                 if isinstance(record, Schema):
                     schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
                 elif isinstance(record, Channel):
-                    channels[record.id] = writer.register_channel(record.topic, record.message_encoding,
-                                                                  schemas.get(record.schema_id, 0), record.metadata)
+                    channels[record.id] = writer.register_channel(
+                        record.topic, record.message_encoding, schemas.get(record.schema_id, 0), record.metadata
+                    )
                 elif isinstance(record, Message) and record.channel_id in channels:
-                    writer.add_message(channels[record.channel_id], record.log_time, record.data,
-                                       record.publish_time, record.sequence)
+                    writer.add_message(
+                        channels[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
+                    )
                     messages, last = messages + 1, record.log_time
                     first = record.log_time if first is None else first
                 elif isinstance(record, Metadata):

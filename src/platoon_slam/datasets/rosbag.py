@@ -96,7 +96,9 @@ class Recording:
 
         kind = identify(self.path)  # names what the path is not, where it is no recording at all
         if kind is not Kind.bag:
-            raise RecordingError(f"{self.path}: a {kind.value}, not a ROS bag (`platoon-slam map` maps it in its own mode)")
+            raise RecordingError(
+                f"{self.path}: a {kind.value}, not a ROS bag (`platoon-slam map` maps it in its own mode)"
+            )
         source, self.recovered = readable_copy(self.path) if self.path.is_file() else (self.path, None)
         try:
             reader = AnyReader([source], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
@@ -109,8 +111,10 @@ class Recording:
             if name not in recorded:
                 reader.close()
                 self._reader = None
-                raise RecordingError(f"{self.path}: the topic map names {name} (as {ours}), which is not in the "
-                                     f"recording; it has {', '.join(sorted(recorded))}")
+                raise RecordingError(
+                    f"{self.path}: the topic map names {name} (as {ours}), which is not in the "
+                    f"recording; it has {', '.join(sorted(recorded))}"
+                )
         return self
 
     def __exit__(self, *exc) -> None:
@@ -152,7 +156,9 @@ class Recording:
 
     # ------------------------------------------------------------------ messages
 
-    def messages(self, topics: Optional[Iterable[str]] = None, lazy: bool = False) -> Iterator[tuple[str, float, object]]:
+    def messages(
+        self, topics: Optional[Iterable[str]] = None, lazy: bool = False
+    ) -> Iterator[tuple[str, float, object]]:
         """(topic, bag time in s, message) in time order; ground truth is refused.
 
         With ``lazy``, the message is a ``LazyMessage`` decoded only when ``.get()`` is called
@@ -218,9 +224,17 @@ class Recording:
 
 def scan_from_msg(msg, tilt: float) -> LaserScan:
     """A sensor_msgs/LaserScan as a LaserScan record, with the servo angle that goes with it."""
-    return LaserScan(stamp_seconds(msg.header), msg.header.frame_id, float(msg.angle_min),
-                     float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
-                     np.asarray(msg.ranges, dtype=np.float64), tilt, stamps.from_msg(msg.header.stamp))
+    return LaserScan(
+        stamp_seconds(msg.header),
+        msg.header.frame_id,
+        float(msg.angle_min),
+        float(msg.angle_increment),
+        float(msg.range_min),
+        float(msg.range_max),
+        np.asarray(msg.ranges, dtype=np.float64),
+        tilt,
+        stamps.from_msg(msg.header.stamp),
+    )
 
 
 def _path_length(xyz: list) -> float:
@@ -271,7 +285,7 @@ def _ground_truth_summary(rec: Recording, robots: list[str]) -> dict:
             limits[0] += 1
             limits[1] += int(not entry["within_limits"] or entry["panel_beams"] == 0)
         elif topic.endswith("/pose"):
-            robot = topic[len(topic_names.GROUND_TRUTH_PREFIX):].split("/")[0]
+            robot = topic[len(topic_names.GROUND_TRUTH_PREFIX) :].split("/")[0]
             p = msg.pose.position
             xyz.setdefault(robot, []).append((p.x, p.y, p.z))
     return {

@@ -41,9 +41,17 @@ class Scan3D:
 def euler_to_matrix(rx: float, ry: float, rz: float) -> np.ndarray:
     """3DTK's EulerToMatrix4 (angles in radians), as a 3 x 3 row-major matrix."""
     sx, cx, sy, cy, sz, cz = math.sin(rx), math.cos(rx), math.sin(ry), math.cos(ry), math.sin(rz), math.cos(rz)
-    column_major = [cy * cz, sx * sy * cz + cx * sz, -cx * sy * cz + sx * sz,
-                    -cy * sz, -sx * sy * sz + cx * cz, cx * sy * sz + sx * cz,
-                    sy, -sx * cy, cx * cy]
+    column_major = [
+        cy * cz,
+        sx * sy * cz + cx * sz,
+        -cx * sy * cz + sx * sz,
+        -cy * sz,
+        -sx * sy * sz + cx * cz,
+        cx * sy * sz + sx * cz,
+        sy,
+        -sx * cy,
+        cx * cy,
+    ]
     return np.array(column_major).reshape(3, 3).T
 
 
@@ -77,8 +85,10 @@ def read_points(path: Path) -> np.ndarray:
         raise RecordingError(f"{path}: a coordinate is not finite")
     if len(data) >= 100 and np.median(np.linalg.norm(data, axis=1)) < 20.0:
         # A scanner's returns lie metres away: a median under 20 "cm" is a file in metres.
-        raise RecordingError(f"{path}: the median point is {np.median(np.linalg.norm(data, axis=1)):.2f} from the "
-                             "scanner; 3DTK scans are in centimetres (this looks like metres)")
+        raise RecordingError(
+            f"{path}: the median point is {np.median(np.linalg.norm(data, axis=1)):.2f} from the "
+            "scanner; 3DTK scans are in centimetres (this looks like metres)"
+        )
     return data
 
 

@@ -59,15 +59,16 @@ def read(path: Path | str) -> UrgLog:
         data = np.array(rows, dtype=np.float64)
     except ValueError:
         raise RecordingError(f"{path}: a field is not a number") from None
-    mm = data[:, FIRST_RANGE:FIRST_RANGE + BEAMS]
+    mm = data[:, FIRST_RANGE : FIRST_RANGE + BEAMS]
     ranges = np.where(mm >= ERROR_CODE_LIMIT_MM, mm / 1000.0, np.nan)
     step = 2 * np.pi / 1024
     angles = (np.arange(BEAMS) - (BEAMS - 1) / 2) * step
     return UrgLog(data[:, 0] * 1e-6, data[:, 2:4], ranges, angles, data[:, 0].astype(np.int64) * 1000)
 
 
-def wheel_odometry(encoders: np.ndarray, wheel_radius: float, half_axle: float,
-                   ticks_per_revolution: float) -> np.ndarray:
+def wheel_odometry(
+    encoders: np.ndarray, wheel_radius: float, half_axle: float, ticks_per_revolution: float
+) -> np.ndarray:
     """(N, 3) poses [x, y, theta] integrated from (N, 2) cumulative left and right ticks, the
     first at the origin (midpoint rule: each step moves along the mean of its two headings)."""
     metres = np.diff(np.asarray(encoders, float), axis=0) * (2 * np.pi * wheel_radius / ticks_per_revolution)

@@ -38,7 +38,9 @@ def compute(ranges: np.ndarray, bands=((0.25, 1.0), (1.0, 2.0), (2.0, 4.0))) -> 
         for lo, hi in bands:
             x = d2[smooth & np.isfinite(b) & (b > lo) & (b < hi) & (np.abs(d2) < SMOOTH)]
             # MAD of the second difference; Var(d2) = 6 sigma^2 for independent noise.
-            sigma[(lo, hi)] = float(1.4826 * np.median(np.abs(x - np.median(x))) / np.sqrt(6)) if len(x) else float("nan")
+            sigma[(lo, hi)] = (
+                float(1.4826 * np.median(np.abs(x - np.median(x))) / np.sqrt(6)) if len(x) else float("nan")
+            )
         near, far = np.fmin(a, c), np.fmax(a, c)
         valid_edge = edge & np.isfinite(b)
         mixed = valid_edge & (b > near + MARGIN) & (b < far - MARGIN)

@@ -92,7 +92,9 @@ class Surface:
             verts, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=max_edge)
             mesh = trimesh.Trimesh(verts, faces, process=False)
         self.triangles = mesh.triangles
-        self.normals = np.cross(self.triangles[:, 1] - self.triangles[:, 0], self.triangles[:, 2] - self.triangles[:, 0])
+        self.normals = np.cross(
+            self.triangles[:, 1] - self.triangles[:, 0], self.triangles[:, 2] - self.triangles[:, 0]
+        )
         self.normals /= np.linalg.norm(self.normals, axis=1, keepdims=True)
         self.candidates = min(candidates, len(self.triangles))
         self.tree = cKDTree(self.triangles.mean(axis=1))
@@ -110,8 +112,9 @@ class Surface:
         return best, closest, face
 
 
-def align_to_surface(points: np.ndarray, surface: Surface, iterations: int = 20,
-                     sample: int = 50_000, seed: int = 0) -> np.ndarray:
+def align_to_surface(
+    points: np.ndarray, surface: Surface, iterations: int = 20, sample: int = 50_000, seed: int = 0
+) -> np.ndarray:
     """T (4,4) moving ``points`` rigidly onto the surface (point-to-plane ICP against the
     mesh's closest points, trimmed at 3 x the median distance): the map's shape error without
     its drift as one rigid body, the way a map is compared with a survey (cloud-to-mesh
@@ -198,8 +201,9 @@ def length_along_path(points: np.ndarray, path: np.ndarray, corridor: float = 4.
     return float(arc.max() - arc.min()) if len(arc) else 0.0
 
 
-def rectangle_sides(points: np.ndarray, bin_size: float = 0.01, wall_band=(0.3, 2.5),
-                    search_deg: float = 3.0) -> tuple[float, float]:
+def rectangle_sides(
+    points: np.ndarray, bin_size: float = 0.01, wall_band=(0.3, 2.5), search_deg: float = 3.0
+) -> tuple[float, float]:
     """The sides of a rectangular corridor loop measured on its map, as the paper measured its
     hallway (Sec. 4.1): along each axis the four strongest wall planes (both walls of the two
     corridors running across it), each corridor's centre midway between its walls, the side
@@ -221,8 +225,10 @@ def rectangle_sides(points: np.ndarray, bin_size: float = 0.01, wall_band=(0.3, 
     def sharpness(angle: float) -> float:
         c, s = math.cos(angle), math.sin(angle)
         rotated = walls @ np.array([[c, -s], [s, c]])
-        return sum(np.histogram(v, bins=np.arange(v.min(), v.max() + bin_size, bin_size))[0].astype(float).max()
-                   for v in rotated.T)
+        return sum(
+            np.histogram(v, bins=np.arange(v.min(), v.max() + bin_size, bin_size))[0].astype(float).max()
+            for v in rotated.T
+        )
 
     angles = np.radians(np.arange(-search_deg, search_deg + 1e-9, 0.05))
     best = angles[int(np.argmax([sharpness(a) for a in angles]))]

@@ -35,8 +35,10 @@ def ground_truth_poses(rec: Recording, robot: str) -> tuple[np.ndarray, np.ndarr
         stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
         poses.append(se3.from_rt(rotations.from_quaternion([q.x, q.y, q.z, q.w]), [p.x, p.y, p.z]))
     if not stamps:
-        raise PlatoonSlamError(f"{rec.path}: no ground truth for {robot} ({topics.gt_pose(robot)}); "
-                               "only simulated recordings can be evaluated this way")
+        raise PlatoonSlamError(
+            f"{rec.path}: no ground truth for {robot} ({topics.gt_pose(robot)}); "
+            "only simulated recordings can be evaluated this way"
+        )
     return np.array(stamps), np.array(poses)
 
 
@@ -70,8 +72,11 @@ def evaluate(source: Path | str, out_dir: Path | str, reference: Optional[Path |
         report = _against_ground_truth(Path(source), folder)
     else:
         report = _against_reference(Path(source), folder, reference)
-    manifest.add(folder.path, {"evaluation": atomic.write_text(folder.path / "evaluation.json",
-                                                                json.dumps(report, indent=2) + "\n")}, "evaluate")
+    manifest.add(
+        folder.path,
+        {"evaluation": atomic.write_text(folder.path / "evaluation.json", json.dumps(report, indent=2) + "\n")},
+        "evaluate",
+    )
     return report
 
 
@@ -81,8 +86,13 @@ def _against_reference(source: Path, folder, reference: Optional[Path | str]) ->
     stamps, est = folder.trajectories[name]
     ref_stamps, ref_poses, what = _reference_poses(source, folder, reference)
     gt = associate(stamps * 1e-9, ref_stamps * 1e-9, ref_poses)
-    return {"recording": str(source), "output": str(folder.path), "truth": what, "robots": [name],
-            name: trajectory_metrics(est, gt)}
+    return {
+        "recording": str(source),
+        "output": str(folder.path),
+        "truth": what,
+        "robots": [name],
+        name: trajectory_metrics(est, gt),
+    }
 
 
 def _reference_poses(source: Path, folder, reference: Optional[Path | str]) -> tuple[np.ndarray, np.ndarray, str]:
@@ -100,15 +110,22 @@ def _reference_poses(source: Path, folder, reference: Optional[Path | str]) -> t
             if scan_log.reference is not None:
                 poses = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
                 return scan_log.stamps, poses, f"the poses {source.name} gives with its scans (a reference solution)"
-    raise PlatoonSlamError(f"{source}: nothing to compare {folder.path} with: a {folder.mode} map is evaluated against "
-                           "reference poses: a log that holds them (CARMEN's corrected logs do), or --reference REF.tum "
-                           "(TUM, stamped as the map's trajectory)")
+    raise PlatoonSlamError(
+        f"{source}: nothing to compare {folder.path} with: a {folder.mode} map is evaluated against "
+        "reference poses: a log that holds them (CARMEN's corrected logs do), or --reference REF.tum "
+        "(TUM, stamped as the map's trajectory)"
+    )
 
 
 def _against_ground_truth(recording: Path, folder) -> dict:
     out_dir, cfg = folder.path, folder.config
     lead, follower = cfg.lead, cfg.follower
-    report: dict = {"recording": str(recording), "output": str(out_dir), "truth": "ground truth", "robots": [lead, follower]}
+    report: dict = {
+        "recording": str(recording),
+        "output": str(out_dir),
+        "truth": "ground truth",
+        "robots": [lead, follower],
+    }
     pairs = {}  # robot -> (estimate, ground truth at its stamps)
     with Recording(recording) as rec:
         for robot in (lead, follower):
@@ -127,13 +144,21 @@ def _against_ground_truth(recording: Path, folder) -> dict:
             if world.name == "hallway":  # the paper's mapped rectangle (22.59 x 17.91 m)
                 true_sides = (world.spec["size_x"], world.spec["size_y"])
                 sides = metrics.rectangle_sides(cloud)
-                report["rectangle"] = {"mapped_m": list(sides), "true_m": list(true_sides),
-                                       "error_m": [a - b for a, b in zip(sides, true_sides)]}
+                report["rectangle"] = {
+                    "mapped_m": list(sides),
+                    "true_m": list(true_sides),
+                    "error_m": [a - b for a, b in zip(sides, true_sides)],
+                }
             if not world.closed:  # the paper's tube length: measured on the map, end to end
                 mapped = metrics.length_along_path(cloud, est[:, :3, 3])
                 reference = reference_length(rec, cfg, lead, follower)
-                report["tube_length"] = {"mapped_m": mapped, "true_m": world.length, "error_m": mapped - world.length,
-                                         "reference_m": reference, "error_vs_reference_m": mapped - reference}
+                report["tube_length"] = {
+                    "mapped_m": mapped,
+                    "true_m": world.length,
+                    "error_m": mapped - world.length,
+                    "reference_m": reference,
+                    "error_vs_reference_m": mapped - reference,
+                }
     return report
 
 
@@ -144,9 +169,13 @@ def map_accuracy(cloud: np.ndarray, est: np.ndarray, gt: np.ndarray, world) -> d
     placed = se3.transform_points(metrics.start_anchor(est, gt), cloud)
     surface = metrics.Surface(world.mesh)
     fitted = metrics.align_to_surface(placed, surface)
-    return {"map": {"points": len(cloud), **_distance_stats(surface.nearest(placed)[0])},
-            "map_fitted": {**_distance_stats(surface.nearest(se3.transform_points(fitted, placed))[0]),
-                           "fit_deg": float(np.degrees(np.linalg.norm(rotations.so3_log(fitted[:3, :3]))))}}
+    return {
+        "map": {"points": len(cloud), **_distance_stats(surface.nearest(placed)[0])},
+        "map_fitted": {
+            **_distance_stats(surface.nearest(se3.transform_points(fitted, placed))[0]),
+            "fit_deg": float(np.degrees(np.linalg.norm(rotations.so3_log(fitted[:3, :3])))),
+        },
+    }
 
 
 def mesh_accuracy(path: Path, cloud: np.ndarray, est: np.ndarray, gt: np.ndarray, world) -> dict:
@@ -159,8 +188,12 @@ def mesh_accuracy(path: Path, cloud: np.ndarray, est: np.ndarray, gt: np.ndarray
     mesh = trimesh.load(path, process=False)
     on_map = supported(np.asarray(mesh.vertices), cloud)
     placed = se3.transform_points(metrics.start_anchor(est, gt), np.asarray(mesh.vertices)[on_map])
-    return {"vertices": len(mesh.vertices), "on_mapped_surface": float(on_map.mean()),
-            "watertight": bool(mesh.is_watertight), **_distance_stats(metrics.Surface(world.mesh).nearest(placed)[0])}
+    return {
+        "vertices": len(mesh.vertices),
+        "on_mapped_surface": float(on_map.mean()),
+        "watertight": bool(mesh.is_watertight),
+        **_distance_stats(metrics.Surface(world.mesh).nearest(placed)[0]),
+    }
 
 
 def _distance_stats(d: np.ndarray) -> dict:
@@ -176,8 +209,11 @@ def _end_consistency(out_dir: Path, est: np.ndarray, gt: np.ndarray) -> dict:
         return {}
     cov = np.array(cov)
     error = ((metrics.start_anchor(est, gt) @ est[-1])[:3, 3] - gt[-1][:3, 3])[: len(cov)]
-    return {"end_position_sigma_m": np.sqrt(np.diag(cov)).tolist(),
-            "end_nees": float(error @ np.linalg.solve(cov, error)), "end_nees_dof": len(cov)}
+    return {
+        "end_position_sigma_m": np.sqrt(np.diag(cov)).tolist(),
+        "end_nees": float(error @ np.linalg.solve(cov, error)),
+        "end_nees_dof": len(cov),
+    }
 
 
 def reference_length(rec: Recording, cfg: MappingConfig, lead: str, follower: str) -> float:

@@ -79,9 +79,17 @@ def _run_seed(name: str, seed: int, folder: str, fresh: bool, overrides: dict, m
     return {"seed": seed, "seconds": time.perf_counter() - started, **result}
 
 
-def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, workers: int = 2, fresh: bool = False,
-        overrides: Optional[dict] = None, on_seed: Callable[[int], None] = lambda seed: None,
-        mapping: Optional[dict] = None, on_stage: Optional[Callable[[str], None]] = None) -> tuple[Path, Path]:
+def run(
+    name: str,
+    folder: Path | str,
+    seeds: Optional[list[int]] = None,
+    workers: int = 2,
+    fresh: bool = False,
+    overrides: Optional[dict] = None,
+    on_seed: Callable[[int], None] = lambda seed: None,
+    mapping: Optional[dict] = None,
+    on_stage: Optional[Callable[[str], None]] = None,
+) -> tuple[Path, Path]:
     """Run experiment ``name`` into ``folder``, with ``overrides`` merged into every seed's
     simulation and ``mapping`` into every method's mapping configuration (a panel error model
     calibrated for the simulated noise, say); returns (report.md, report.html). A kept recording is reused only if it
@@ -124,21 +132,36 @@ def run(name: str, folder: Path | str, seeds: Optional[list[int]] = None, worker
             for job in as_completed(jobs):
                 finished(jobs[job], job.result)
     if not results:
-        raise PlatoonSlamError(f"experiment {name}: every seed failed; " + "; ".join(f"seed {s}: {e}" for s, e in failed.items()))
+        raise PlatoonSlamError(
+            f"experiment {name}: every seed failed; " + "; ".join(f"seed {s}: {e}" for s, e in failed.items())
+        )
     done = [s for s in seeds if s in results]
     used = 1 if workers <= 1 or len(seeds) == 1 else min(workers, len(seeds))  # processes the seeds ran in
-    saved = {"experiment": name, "seeds": done, "failed": failed, "workers": used, "seconds": time.perf_counter() - started,
-             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "versions": versions(),
-             "configuration": {"simulation": simulation(module, done[0], overrides), "overrides": overrides,
-                               "mapping": mapping, "methods": getattr(module, "METHODS", {})},
-             "results": [results[s] for s in done]}
+    saved = {
+        "experiment": name,
+        "seeds": done,
+        "failed": failed,
+        "workers": used,
+        "seconds": time.perf_counter() - started,
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "versions": versions(),
+        "configuration": {
+            "simulation": simulation(module, done[0], overrides),
+            "overrides": overrides,
+            "mapping": mapping,
+            "methods": getattr(module, "METHODS", {}),
+        },
+        "results": [results[s] for s in done],
+    }
     atomic.write_text(folder / RESULTS, json.dumps(saved, indent=2) + "\n")
     if on_stage is not None:
         on_stage("writing the report")
     report = write_report(folder)
     if failed:
-        raise PlatoonSlamError(f"experiment {name}: seeds {sorted(failed)} failed (the report has the other seeds, "
-                               f"{report[0]}): " + "; ".join(f"seed {s}: {e}" for s, e in failed.items()))
+        raise PlatoonSlamError(
+            f"experiment {name}: seeds {sorted(failed)} failed (the report has the other seeds, "
+            f"{report[0]}): " + "; ".join(f"seed {s}: {e}" for s, e in failed.items())
+        )
     return report
 
 
@@ -159,7 +182,9 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
     try:
         saved = json.loads((folder / RESULTS).read_text())
     except FileNotFoundError:
-        raise PlatoonSlamError(f"{folder}: no {RESULTS} here (run `platoon-slam experiment NAME --out {folder}` first)") from None
+        raise PlatoonSlamError(
+            f"{folder}: no {RESULTS} here (run `platoon-slam experiment NAME --out {folder}` first)"
+        ) from None
     except json.JSONDecodeError as err:
         raise PlatoonSlamError(f"{folder / RESULTS}: not valid JSON ({err})") from None
     module = get(saved["experiment"])
@@ -167,14 +192,22 @@ def write_report(folder: Path | str) -> tuple[Path, Path]:
     doc = Document(f"{module.TITLE} (paper Sec. {module.SECTION})")
     doc.add(Paragraph(_provenance(saved, (folder / "recordings").is_dir())))
     if saved.get("failed"):
-        doc.add(Paragraph("**Failed seeds, left out of every figure below:** "
-                          + "; ".join(f"seed {s}: {e}" for s, e in saved["failed"].items())))
+        doc.add(
+            Paragraph(
+                "**Failed seeds, left out of every figure below:** "
+                + "; ".join(f"seed {s}: {e}" for s, e in saved["failed"].items())
+            )
+        )
     module.report(doc, saved, folder)
-    doc.add(Heading("Configuration and versions"),
-            Paragraph("The simulation of the first seed (the others change `seed` only) and the mapping methods, as "
-                      "`platoon-slam` configuration (every other setting at its default, `platoon-slam config dump`):"),
-            Code(json.dumps(saved["configuration"], indent=2), "json"),
-            Code("\n".join(f"{k}: {v}" for k, v in saved["versions"].items())))
+    doc.add(
+        Heading("Configuration and versions"),
+        Paragraph(
+            "The simulation of the first seed (the others change `seed` only) and the mapping methods, as "
+            "`platoon-slam` configuration (every other setting at its default, `platoon-slam config dump`):"
+        ),
+        Code(json.dumps(saved["configuration"], indent=2), "json"),
+        Code("\n".join(f"{k}: {v}" for k, v in saved["versions"].items())),
+    )
     return doc.write(folder)
 
 
@@ -182,10 +215,14 @@ def _provenance(saved: dict, kept_recordings: bool) -> str:
     """The report's first line: which seeds, how long, where, and what the numbers below are."""
     n, workers = len(saved["seeds"]), saved["workers"]
     where = "in one process" if workers <= 1 else f"on {workers} worker processes"
-    spread = "Mean ± standard deviation over the seeds." if n > 1 else "One seed: each figure is its value, with no spread."
+    spread = (
+        "Mean ± standard deviation over the seeds." if n > 1 else "One seed: each figure is its value, with no spread."
+    )
     kept = " Each seed's recording is in `recordings/`." if kept_recordings else ""
-    return (f"{n} seed{'' if n == 1 else 's'} ({', '.join(map(str, saved['seeds']))}), {saved['seconds']:.0f} s "
-            f"{where}, {saved['date']}. {spread}{kept}")
+    return (
+        f"{n} seed{'' if n == 1 else 's'} ({', '.join(map(str, saved['seeds']))}), {saved['seconds']:.0f} s "
+        f"{where}, {saved['date']}. {spread}{kept}"
+    )
 
 
 def write_index(folder: Path | str, names: list[str]) -> tuple[Path, Path]:
@@ -199,8 +236,10 @@ def write_index(folder: Path | str, names: list[str]) -> tuple[Path, Path]:
         rows += [[label, ours, paper] for label, ours, paper in get(name).headline(saved)]
         links.append(f"`{name}/report.html` ({len(saved['seeds'])} seeds, {saved['seconds']:.0f} s)")
     doc = Document("The paper's experiments (Sec. 4), reproduced in simulation")
-    doc.add(Table(["figure", "ours (mean ± std over seeds)", "the paper"], rows),
-            Paragraph("Each experiment's full report: " + "; ".join(links) + "."))
+    doc.add(
+        Table(["figure", "ours (mean ± std over seeds)", "the paper"], rows),
+        Paragraph("Each experiment's full report: " + "; ".join(links) + "."),
+    )
     return doc.write(folder)
 
 

@@ -87,12 +87,16 @@ class Document:
                 body.append(f"<table>{caption}<thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
             elif isinstance(b, Figure):
                 data = base64.b64encode(Path(b.path).read_bytes()).decode("ascii")
-                body.append(f'<figure><img alt="{html.escape(b.caption)}" src="data:image/png;base64,{data}">'
-                            f"<figcaption>{_inline(b.caption)}</figcaption></figure>")
+                body.append(
+                    f'<figure><img alt="{html.escape(b.caption)}" src="data:image/png;base64,{data}">'
+                    f"<figcaption>{_inline(b.caption)}</figcaption></figure>"
+                )
             elif isinstance(b, Code):
                 body.append(f"<pre><code>{html.escape(b.text)}</code></pre>")
-        return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{html.escape(self.title)}</title>"
-                f"<style>{STYLE}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+        return (
+            f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>{html.escape(self.title)}</title>'
+            f"<style>{STYLE}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n"
+        )
 
     def write(self, folder: Path, stem: str = "report") -> tuple[Path, Path]:
         folder = Path(folder)

@@ -9,8 +9,14 @@ from typing import Optional
 KEPT = ("lead", "follower", "map", "map_fitted", "mesh", "rectangle", "tube_length", "world")
 
 
-def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mapping: dict,
-                mesh: Optional[str] = None, view: Optional[str] = None) -> dict:
+def map_methods(
+    recording: Path,
+    folder: Path,
+    methods: dict[str, dict],
+    mapping: dict,
+    mesh: Optional[str] = None,
+    view: Optional[str] = None,
+) -> dict:
     """For each method (name -> its overrides of ``mapping``): its outputs in ``folder/name``
     and its evaluation; the ``mesh`` method's map also meshed, the ``view`` method's viewer
     page written."""
@@ -33,8 +39,12 @@ def map_methods(recording: Path, folder: Path, methods: dict[str, dict], mapping
         stage(f"{folder.name}: evaluating the {name} map")
         report = evaluate(recording, folder / name)
         s = summary(result)
-        out[name] = {"scans": s["cycles"], "map_seconds": s["seconds_total"], "loop_closures": s["loop_closures"],
-                     **{key: report[key] for key in KEPT if key in report}}
+        out[name] = {
+            "scans": s["cycles"],
+            "map_seconds": s["seconds_total"],
+            "loop_closures": s["loop_closures"],
+            **{key: report[key] for key in KEPT if key in report},
+        }
     if view is not None:
         stage(f"{folder.name}: writing the viewer page")
         write_viewer(folder / view)
@@ -67,7 +77,9 @@ def top_views(seed_dir: Path, titles: dict[str, str], path: Path, truth=None, le
 
     fig, axes = plt.subplots(1, len(titles), figsize=(5.5 * len(titles), 5), squeeze=False)
     for ax, (name, title) in zip(axes[0], titles.items()):
-        trajectories = {robot: tum.read(seed_dir / name / f"{robot}.tum")[1][:, :3, 3] for robot in ("lead", "follower")}
+        trajectories = {
+            robot: tum.read(seed_dir / name / f"{robot}.tum")[1][:, :3, 3] for robot in ("lead", "follower")
+        }
         figures.top_view(ax, pointcloud.read_ply(seed_dir / name / "map.ply"), trajectories, title, truth)
     axes[0][0].legend(loc=legend, fontsize=7)
     return figures.save(fig, path)

@@ -39,8 +39,14 @@ def run_seed(seed: int, recording, folder: Path, mapping: dict, sim: dict) -> di
     rows = sand_pit_errors(validate(sim), PLACEMENTS, seed, MappingConfig.model_validate(mapping))
     folder.mkdir(parents=True, exist_ok=True)
     with atomic.replacing(folder / "errors.csv") as tmp:
-        np.savetxt(tmp, rows, delimiter=",", fmt="%.6f",
-                   header="separation_m,abs_relative_heading_rad,position_error_m,heading_error_rad", comments="")
+        np.savetxt(
+            tmp,
+            rows,
+            delimiter=",",
+            fmt="%.6f",
+            header="separation_m,abs_relative_heading_rad,position_error_m,heading_error_rad",
+            comments="",
+        )
     return {"rows": rows.tolist(), **region_errors(rows)}
 
 
@@ -57,28 +63,49 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     rows = []
     for region, label in (("near", f"< {NEAR[0]} m and < {math.degrees(NEAR[1]):.0f}°"), ("all", "all 49 positions")):
         stats = [r[region] for r in results]
-        rows.append([label, f"{np.mean([s['found'] for s in stats]):.0%}",
-                     mean_std((s["position_rms_m"] for s in stats), 4), mean_std((s["heading_rms_deg"] for s in stats), 2),
-                     f"≈ {PAPER['position_m']}" if region == "near" else "—"])
-    doc.add(Heading("Error of the relative pose"),
-            Paragraph(f"The follower at 7 separations (0.8–3.2 m) × 7 bearings (±45°) from the lead's rear, "
-                      f"{PLACEMENTS} placements each (heading jittered 5°), per seed; errors against the true relative "
-                      "pose; RMS over the placements where the panel was found."),
-            Table(["region", "panel found", "position RMS (m)", "heading RMS (°)", "the paper (m)"], rows))
+        rows.append(
+            [
+                label,
+                f"{np.mean([s['found'] for s in stats]):.0%}",
+                mean_std((s["position_rms_m"] for s in stats), 4),
+                mean_std((s["heading_rms_deg"] for s in stats), 2),
+                f"≈ {PAPER['position_m']}" if region == "near" else "—",
+            ]
+        )
+    doc.add(
+        Heading("Error of the relative pose"),
+        Paragraph(
+            f"The follower at 7 separations (0.8–3.2 m) × 7 bearings (±45°) from the lead's rear, "
+            f"{PLACEMENTS} placements each (heading jittered 5°), per seed; errors against the true relative "
+            "pose; RMS over the placements where the panel was found."
+        ),
+        Table(["region", "panel found", "position RMS (m)", "heading RMS (°)", "the paper (m)"], rows),
+    )
     shipped = _default_panel_error_model()
     probes = [(1.0, 0.1), (2.0, 0.3), (2.5, 0.5), (3.0, 0.8)]
-    compare = [[f"{rho:.1f} m, {math.degrees(theta):.0f}°",
-                f"{1000 * _position(model, rho, theta):.1f}", f"{1000 * _position(shipped, rho, theta):.1f}"]
-               for rho, theta in probes]
-    doc.add(Heading("The model (4th-order polynomial in separation and relative angle)"),
-            Paragraph(f"Fitted to the RMS error of each of the 49 cells over all seeds, written to `{path.name}` "
-                      "(use it with `platoon-slam map --config`). Beside it, the model the graph uses by default "
-                      "(`platoon-slam calibrate --placements 10 --seed 0`, the same functions): position RMS in mm."),
-            Table(["separation, relative angle", "this experiment (mm)", "the default model (mm)"], compare),
-            Figure(_figure(np.vstack(per_seed), model, folder / "figures" / "sandpit_error"),
-                   "Measured position error of every placement (dots, by relative angle) and the fitted model "
-                   "(lines at three angles; right: over separation and angle), like the paper's Fig. 8; the box marks "
-                   "the paper's < 2.5 m and < 30° region."))
+    compare = [
+        [
+            f"{rho:.1f} m, {math.degrees(theta):.0f}°",
+            f"{1000 * _position(model, rho, theta):.1f}",
+            f"{1000 * _position(shipped, rho, theta):.1f}",
+        ]
+        for rho, theta in probes
+    ]
+    doc.add(
+        Heading("The model (4th-order polynomial in separation and relative angle)"),
+        Paragraph(
+            f"Fitted to the RMS error of each of the 49 cells over all seeds, written to `{path.name}` "
+            "(use it with `platoon-slam map --config`). Beside it, the model the graph uses by default "
+            "(`platoon-slam calibrate --placements 10 --seed 0`, the same functions): position RMS in mm."
+        ),
+        Table(["separation, relative angle", "this experiment (mm)", "the default model (mm)"], compare),
+        Figure(
+            _figure(np.vstack(per_seed), model, folder / "figures" / "sandpit_error"),
+            "Measured position error of every placement (dots, by relative angle) and the fitted model "
+            "(lines at three angles; right: over separation and angle), like the paper's Fig. 8; the box marks "
+            "the paper's < 2.5 m and < 30° region.",
+        ),
+    )
 
 
 def _position(model, rho: float, theta: float) -> float:

@@ -45,11 +45,7 @@ def _left_jacobian(omega: np.ndarray) -> np.ndarray:
     k = rotations.hat(omega)
     if theta < 1e-6:
         return np.eye(3) + 0.5 * k + k @ k / 6.0
-    return (
-        np.eye(3)
-        + (1.0 - np.cos(theta)) / theta**2 * k
-        + (theta - np.sin(theta)) / theta**3 * k @ k
-    )
+    return np.eye(3) + (1.0 - np.cos(theta)) / theta**2 * k + (theta - np.sin(theta)) / theta**3 * k @ k
 
 
 def exp(tangent: np.ndarray) -> np.ndarray:

@@ -56,8 +56,9 @@ class LoopClosure:
     information: np.ndarray  # ICP's (3,3)
 
 
-def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig(),
-                    slices=None, progress: Progress = silent) -> tuple[list[LoopClosure], np.ndarray, object]:
+def optimize_cycles(
+    cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig(), slices=None, progress: Progress = silent
+) -> tuple[list[LoopClosure], np.ndarray, object]:
     """Replace each cycle's lead and follower poses by the graph's optimum (in place); with
     loop closure and ``slices(position)`` (a cycle's horizontal slice, or its block's, in its
     heading frame), optimise, look for closures near the optimum, and optimise again. Returns
@@ -72,7 +73,9 @@ def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConf
     for t, c in enumerate(cycles):
         values.insert(L(t), _pose(c.T_world_lead))
         values.insert(F(t), _pose(c.T_world_follower))
-    graph.add(gtsam.PriorFactorPose2(L(0), _pose(cycles[0].T_world_lead), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))  # the gauge
+    graph.add(
+        gtsam.PriorFactorPose2(L(0), _pose(cycles[0].T_world_lead), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
+    )  # the gauge
     used_icp = 0
     for t, c in enumerate(cycles):
         if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
@@ -92,8 +95,14 @@ def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConf
             graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(step), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
     for t, c in enumerate(cycles):  # a follower seen in neither step keeps its estimate, loosely
         if c.T_F_L_2 is None and (t + 1 >= len(cycles) or cycles[t + 1].T_F_L_1 is None):
-            graph.add(gtsam.BetweenFactorPose2(L(t), F(t), _pose(se2.inverse(c.T_world_lead) @ c.T_world_follower),
-                                               gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+            graph.add(
+                gtsam.BetweenFactorPose2(
+                    L(t),
+                    F(t),
+                    _pose(se2.inverse(c.T_world_lead) @ c.T_world_follower),
+                    gtsam.noiseModel.Isotropic.Sigma(3, 0.5),
+                )
+            )
     progress("optimising the graph", 0, None)
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
@@ -101,11 +110,25 @@ def optimize_cycles(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConf
         closures = slice_closures(slices, len(cycles), L, graph, result, cfg, icp_cfg, progress=progress)
         progress("optimising with the loop closures", 0, None)
         floor = np.array([cfg.loop_sigma_floor_m, cfg.loop_sigma_floor_m, math.radians(cfg.loop_sigma_floor_deg)])
-        result = close_loops(graph, result, closures, lambda lc: gtsam.BetweenFactorPose2(
-            L(lc.earlier), L(lc.later), _pose(lc.T),
-            robust_noise(lc.information, cfg.icp_information_scale, cfg.icp_cauchy, floor)))
-    log.info("platoon graph: %d cycles, %d factors (%d ICP), loop closures %d accepted of %d candidates",
-             len(cycles), graph.size(), used_icp, sum(lc.accepted for lc in closures), len(closures))
+        result = close_loops(
+            graph,
+            result,
+            closures,
+            lambda lc: gtsam.BetweenFactorPose2(
+                L(lc.earlier),
+                L(lc.later),
+                _pose(lc.T),
+                robust_noise(lc.information, cfg.icp_information_scale, cfg.icp_cauchy, floor),
+            ),
+        )
+    log.info(
+        "platoon graph: %d cycles, %d factors (%d ICP), loop closures %d accepted of %d candidates",
+        len(cycles),
+        graph.size(),
+        used_icp,
+        sum(lc.accepted for lc in closures),
+        len(closures),
+    )
     for t, c in enumerate(cycles):
         c.T_world_lead = _matrix(result.atPose2(L(t)))
         c.T_world_follower = _matrix(result.atPose2(F(t)))
@@ -133,8 +156,9 @@ def robust_noise(information: np.ndarray, scale: float, cauchy: float, floor: Op
     if floor is not None:  # (info^-1 + D)^-1 = info (I + D info)^-1, without inverting info
         info = info @ np.linalg.inv(np.eye(len(info)) + np.diag(np.square(floor)) @ info)
         info = 0.5 * (info + info.T)
-    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(cauchy),
-                                          gtsam.noiseModel.Gaussian.Information(info))
+    return gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Cauchy.Create(cauchy), gtsam.noiseModel.Gaussian.Information(info)
+    )
 
 
 def close_loops(graph, result, closures: list[LoopClosure], factor):
@@ -145,8 +169,13 @@ def close_loops(graph, result, closures: list[LoopClosure], factor):
     return optimize(graph, result) if accepted else result
 
 
-def closures_along(count: int, closure_for, proposed: Sequence[tuple[int, int]] = (),
-                   progress: Progress = silent, phase: str = "closing loops (poses checked)") -> list[LoopClosure]:
+def closures_along(
+    count: int,
+    closure_for,
+    proposed: Sequence[tuple[int, int]] = (),
+    progress: Progress = silent,
+    phase: str = "closing loops (poses checked)",
+) -> list[LoopClosure]:
     """``closure_for(t, None)`` (a judged LoopClosure, or None without a candidate) for each
     cycle t, skipping the cycles just after an accepted one; then ``closure_for(t, s)`` for
     each proposed pair (s, t) (``loop_candidates``: from place recognition or an operator,
@@ -165,8 +194,12 @@ def closures_along(count: int, closure_for, proposed: Sequence[tuple[int, int]] 
     for k, (s, t) in enumerate(proposed):
         progress(phase, count + k, total, f"{closed} closed")
         if not (0 <= s < t < count):
-            log.warning("loop candidate %d -> %d ignored: expected two mapped cycles, the earlier first (0 to %d)",
-                        s, t, count - 1)
+            log.warning(
+                "loop candidate %d -> %d ignored: expected two mapped cycles, the earlier first (0 to %d)",
+                s,
+                t,
+                count - 1,
+            )
             continue
         lc = closure_for(t, s)
         if lc is not None:
@@ -210,8 +243,11 @@ def marginals(graph, result) -> Optional[gtsam.Marginals]:
 
 def _weak_prior(values: gtsam.Values, key: int, sigma: float):
     """A prior at the variable's own value, whichever of our variable types it is."""
-    for get, prior, dim in (("atPose2", gtsam.PriorFactorPose2, 3), ("atPose3", gtsam.PriorFactorPose3, 6),
-                            ("atRot3", gtsam.PriorFactorRot3, 3)):
+    for get, prior, dim in (
+        ("atPose2", gtsam.PriorFactorPose2, 3),
+        ("atPose3", gtsam.PriorFactorPose3, 6),
+        ("atRot3", gtsam.PriorFactorRot3, 3),
+    ):
         try:
             value = getattr(values, get)(key)
         except RuntimeError:
@@ -241,8 +277,9 @@ def nearest_earlier(positions: np.ndarray, t: int, cfg: GraphConfig) -> Optional
     return int(earlier[np.argmin(d)]) if d.min() <= cfg.loop_radius else None
 
 
-def verify_slice_closure(source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig,
-                         search: tuple[float, float] = (0.0, 0.0)):
+def verify_slice_closure(
+    source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig, search: tuple[float, float] = (0.0, 0.0)
+):
     """ICP of one horizontal slice to an earlier one, and whether it is a closure: settled,
     overlapping, tight, consistent with the estimate and (``loop_min_conditioning``) not
     degenerate. ``search`` is the estimate's 3-sigma uncertainty (m, rad): where it is wider
@@ -265,8 +302,10 @@ def conditioning(information: np.ndarray) -> float:
 
 
 def _register_closure(source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig, search: tuple[float, float]):
-    reach = (max(2 * icp_cfg.max_correction, min(search[0], cfg.loop_search_max)),
-             max(math.radians(icp_cfg.max_correction_deg), search[1]))
+    reach = (
+        max(2 * icp_cfg.max_correction, min(search[0], cfg.loop_search_max)),
+        max(math.radians(icp_cfg.max_correction_deg), search[1]),
+    )
     res = icp2d(source, target, seed, icp_cfg)
     ok, reason = _judge(res, seed, cfg, reach)
     if ok or reach[0] <= 2 * icp_cfg.max_correction:
@@ -290,13 +329,15 @@ def _judge(res, seed, cfg: GraphConfig, reach: tuple[float, float]) -> tuple[boo
     if res.rmse > cfg.loop_max_rmse:
         return False, f"rmse {res.rmse:.3f} m"
     if np.hypot(jump[0], jump[1]) > reach[0] or abs(jump[2]) > reach[1]:
-        return False, (f"inconsistent with the estimate by {np.hypot(jump[0], jump[1]):.2f} m, "
-                       f"{math.degrees(jump[2]):.1f} deg")
+        return False, (
+            f"inconsistent with the estimate by {np.hypot(jump[0], jump[1]):.2f} m, {math.degrees(jump[2]):.1f} deg"
+        )
     return True, "registered"
 
 
-def _best_starts(source, target, seed: np.ndarray, reach: tuple[float, float], step: float,
-                 icp_cfg: ICPConfig, keep: int = 5):
+def _best_starts(
+    source, target, seed: np.ndarray, reach: tuple[float, float], step: float, icp_cfg: ICPConfig, keep: int = 5
+):
     """Where to start ICP over the uncertainty: a grid (offsets ``step`` apart within the
     radius, headings 2 degrees apart, at most 4 degrees either way), each start refined by a few
     iterations of ICP on a third of the points; the ``keep`` tightest of those. Overlap alone
@@ -322,12 +363,23 @@ def _best_starts(source, target, seed: np.ndarray, reach: tuple[float, float], s
 def uncertainty(marginals, key, position: slice, heading: int) -> tuple[float, float]:
     """3-sigma of a pose's position (largest axis, m) and heading (rad) from GTSAM marginals."""
     cov = marginals.marginalCovariance(key)
-    return 3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[position, position])[-1], 0.0)), 3.0 * math.sqrt(cov[heading, heading])
+    return 3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[position, position])[-1], 0.0)), 3.0 * math.sqrt(
+        cov[heading, heading]
+    )
 
 
-def slice_closures(slices, count: int, key, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig,
-                   skip: frozenset = frozenset(), progress: Progress = silent,
-                   phase: str = "closing loops (poses checked)") -> list[LoopClosure]:
+def slice_closures(
+    slices,
+    count: int,
+    key,
+    graph,
+    result,
+    cfg: GraphConfig,
+    icp_cfg: ICPConfig,
+    skip: frozenset = frozenset(),
+    progress: Progress = silent,
+    phase: str = "closing loops (poses checked)",
+) -> list[LoopClosure]:
     """Each later scan of ``count`` against the nearest earlier one far enough back, verified
     by ICP. ``slices(t)``: pose ``key(t)``'s 2D scan (None: no closure for it); pairs in
     ``skip`` (earlier, later) were tried before."""
@@ -343,8 +395,9 @@ def slice_closures(slices, count: int, key, graph, result, cfg: GraphConfig, icp
         earlier = None if s is None or (s, t) in skip else slices(s)
         if earlier is None:
             return None
-        res, ok, reason = verify_slice_closure(scan, earlier, se2.inverse(poses[s]) @ poses[t],
-                                               cfg, icp_cfg, search(key(t)))
+        res, ok, reason = verify_slice_closure(
+            scan, earlier, se2.inverse(poses[s]) @ poses[t], cfg, icp_cfg, search(key(t))
+        )
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
         return LoopClosure(s, t, ok, reason, res.T, res.information)
 

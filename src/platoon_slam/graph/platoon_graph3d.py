@@ -29,9 +29,22 @@ from ..platoon.error_model import panel_sigmas
 from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
 from ..progress import Progress, silent
-from .platoon_graph import (CLOSURE_SPACING, F, L, LoopClosure, close_loops, closures_along, end_covariance,
-                            lazy_uncertainty, nearest_earlier, optimize, robust_noise, uncertainty,
-                            verify_slice_closure, vertex_ids)
+from .platoon_graph import (
+    CLOSURE_SPACING,
+    F,
+    L,
+    LoopClosure,
+    close_loops,
+    closures_along,
+    end_covariance,
+    lazy_uncertainty,
+    nearest_earlier,
+    optimize,
+    robust_noise,
+    uncertainty,
+    verify_slice_closure,
+    vertex_ids,
+)
 from .pose_graph import to_pose_graph
 
 log = logging.getLogger(__name__)
@@ -106,19 +119,31 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
     if c.follower_icp is not None:  # a panel missed: the follower's own scans measured its step
-        graph.add(gtsam.BetweenFactorPose3(F(t - 1), F(t), gtsam.Pose3(lift(c.follower_icp.T, 0.0, None)),
-                                           _planar_icp_noise(cfg, c.follower_icp.information)))
+        graph.add(
+            gtsam.BetweenFactorPose3(
+                F(t - 1),
+                F(t),
+                gtsam.Pose3(lift(c.follower_icp.T, 0.0, None)),
+                _planar_icp_noise(cfg, c.follower_icp.information),
+            )
+        )
     if c.reg3d_skip is not None and t >= 2:
-        graph.add(gtsam.BetweenFactorPose3(L(t - 2), L(t), gtsam.Pose3(c.reg3d_skip.T),
-                                           _robust(cfg, c.reg3d_skip.information)))
+        graph.add(
+            gtsam.BetweenFactorPose3(
+                L(t - 2), L(t), gtsam.Pose3(c.reg3d_skip.T), _robust(cfg, c.reg3d_skip.information)
+            )
+        )
     for key in (L, F):
         graph.add(_ground_contact(key(t - 1), key(t), cfg.ground_sigma_m))
     if cfg.odometry_factors:
         for robot, key in (("lead", L), ("follower", F)):
             step = c.dead_reckoned.get(robot)
             if step is not None:
-                graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), gtsam.Pose3(lift(step, 0.0, None)),
-                                                   _odometry_noise(cfg, step)))
+                graph.add(
+                    gtsam.BetweenFactorPose3(
+                        key(t - 1), key(t), gtsam.Pose3(lift(step, 0.0, None)), _odometry_noise(cfg, step)
+                    )
+                )
     if c.T_F_L_1 is None:
         # Without the step-1 panel only the registration ties this cycle to the last, and its
         # robust kernel may let go: keep the dead-reckoned step too, loosely.
@@ -129,8 +154,9 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
 def _planar_icp_noise(cfg: GraphConfig, information: np.ndarray):
     """A planar ICP's (x, y, heading) information in a Pose3 factor, roll, pitch and height as
     loose as the panel's (the IMU and the ground contact hold those)."""
-    info = np.diag(np.square(1.0 / np.array([math.radians(cfg.panel_sigma_tilt_deg)] * 2 + [1.0, 1.0, 1.0,
-                                                                                               cfg.panel_sigma_z])))
+    info = np.diag(
+        np.square(1.0 / np.array([math.radians(cfg.panel_sigma_tilt_deg)] * 2 + [1.0, 1.0, 1.0, cfg.panel_sigma_z]))
+    )
     axes = [3, 4, 2]  # GTSAM's tangent: rotation (roll, pitch, yaw), translation (x, y, z)
     info[np.ix_(axes, axes)] = information
     return robust_noise(info, cfg.icp_information_scale, cfg.icp_cauchy)
@@ -147,6 +173,7 @@ def _ground_contact(key_1, key_2, sigma: float) -> gtsam.CustomFactor:
     """A tracked robot drives on the floor: the chord between two of its poses is perpendicular
     to the mean of their floor normals (their body z axes), exactly so on a circular arc.
     This keeps the height continuous where no registration ties two sweeps together."""
+
     def error(factor, values, jacobians):  # called ~10^5 times on a long run: few NumPy calls
         X1, X2 = values.atPose3(key_1), values.atPose3(key_2)
         R1, R2 = X1.rotation().matrix(), X2.rotation().matrix()
@@ -213,10 +240,18 @@ class OnlineGraph3D:
         estimate = self._update(graph, values, t)
         first = 0 if self.window is None else max(0, t - self.window)  # the poses the update may change
         if self.cfg.loop_closure and t - self._last_closed >= CLOSURE_SPACING:
-            poses = [c.T3_world_lead for c in cycles[:first]] + [estimate.atPose3(L(k)).matrix()
-                                                                   for k in range(first, t + 1)]
-            lc = _closure_for(self.blocks, poses, np.array([p[:3, 3] for p in poses]), t, self.cfg,
-                              self.icp_cfg, lambda key: uncertainty(self.marginals, key, slice(3, 6), 2))
+            poses = [c.T3_world_lead for c in cycles[:first]] + [
+                estimate.atPose3(L(k)).matrix() for k in range(first, t + 1)
+            ]
+            lc = _closure_for(
+                self.blocks,
+                poses,
+                np.array([p[:3, 3] for p in poses]),
+                t,
+                self.cfg,
+                self.icp_cfg,
+                lambda key: uncertainty(self.marginals, key, slice(3, 6), 2),
+            )
             if lc is not None and lc.earlier < first:
                 log.debug("loop closure %d -> %d not tried online: %d is out of the window", lc.earlier, t, lc.earlier)
                 lc = None
@@ -243,8 +278,9 @@ class OnlineGraph3D:
         return self.smoother.calculateEstimate()
 
 
-def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig, blocks,
-                       progress: Progress = silent) -> tuple[list[LoopClosure], np.ndarray, object]:
+def optimize_cycles_3d(
+    cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig, blocks, progress: Progress = silent
+) -> tuple[list[LoopClosure], np.ndarray, object]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place);
     ``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register.
     Returns the loop closures, the (3,3) covariance of the last lead position (world axes) and
@@ -257,8 +293,13 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig, block
         closures = _loop_closures(cycles, blocks, graph, result, cfg, icp_cfg, progress)
         progress("optimising with the loop closures", 0, None)
         result = close_loops(graph, result, closures, lambda lc: _closure_factor(lc, cfg))
-    log.info("6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
-             len(cycles), graph.size(), sum(lc.accepted for lc in closures), len(closures))
+    log.info(
+        "6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
+        len(cycles),
+        graph.size(),
+        sum(lc.accepted for lc in closures),
+        len(closures),
+    )
     for t, c in enumerate(cycles):
         c.set_pose3(result.atPose3(L(t)).matrix(), result.atPose3(F(t)).matrix())
     last = len(cycles) - 1
@@ -269,18 +310,24 @@ def optimize_cycles_3d(cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig, block
     return closures, None if body is None else R @ body[3:, 3:] @ R.T, solved  # tangent: [rot, trans]
 
 
-def _loop_closures(cycles, blocks, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig,
-                   progress: Progress = silent) -> list[LoopClosure]:
+def _loop_closures(
+    cycles, blocks, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig, progress: Progress = silent
+) -> list[LoopClosure]:
     """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
     positions = np.array([p[:3, 3] for p in poses])
     search = lazy_uncertainty(graph, result, slice(3, 6), 2)
-    return closures_along(len(cycles), lambda t, s: _closure_for(blocks, poses, positions, t, cfg, icp_cfg,
-                                                                 search, s), cfg.loop_candidates, progress)
+    return closures_along(
+        len(cycles),
+        lambda t, s: _closure_for(blocks, poses, positions, t, cfg, icp_cfg, search, s),
+        cfg.loop_candidates,
+        progress,
+    )
 
 
-def _closure_for(blocks, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search,
-                 s: Optional[int] = None):
+def _closure_for(
+    blocks, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search, s: Optional[int] = None
+):
     """The loop-closure candidate of cycle t (with sweep s, else the nearest earlier one),
     judged, or None when it has none; ``blocks`` gives each cycle's block (its sweeps and
     slices) in its frames.
@@ -330,4 +377,3 @@ def _slices_and_sweeps(sweeps, slices, pose_s: np.ndarray, pose_t: np.ndarray) -
     information[np.ix_(sweep_axes, sweep_axes)] = sweeps.information[np.ix_(sweep_axes, sweep_axes)]
     information[np.ix_(slice_axes, slice_axes)] = slices.information
     return se3.inverse(tilt_s) @ between_headings @ tilt_t, information
-

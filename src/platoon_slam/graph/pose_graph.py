@@ -148,8 +148,9 @@ def to_pose_graph(factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, ids
     return (PoseGraph2D if dim == 2 else PoseGraph3D)(poses, edges, skipped)
 
 
-def initial_values(graph: PoseGraph, factors: gtsam.NonlinearFactorGraph, start: Start,
-                   weights: Weights = "file") -> gtsam.Values:
+def initial_values(
+    graph: PoseGraph, factors: gtsam.NonlinearFactorGraph, start: Start, weights: Weights = "file"
+) -> gtsam.Values:
     if start == "chordal":
         diagonal = factors if all(_is_diagonal(e.information) for e in graph.edges) else _diagonal_copy(graph, weights)
         if graph.dim == 2:
@@ -162,16 +163,17 @@ def initial_values(graph: PoseGraph, factors: gtsam.NonlinearFactorGraph, start:
     poses = graph.poses if start == "file" else chain_odometry(graph)
     missing = set(k for e in graph.edges for k in (e.i, e.j)) - set(poses)
     if missing:
-        raise PlatoonSlamError(f"the odometry edges (i -> i+1) do not reach vertex {min(missing)}: "
-                               "start from the file's vertices or the chordal relaxation")
+        raise PlatoonSlamError(
+            f"the odometry edges (i -> i+1) do not reach vertex {min(missing)}: "
+            "start from the file's vertices or the chordal relaxation"
+        )
     values = gtsam.Values()
     for k, pose in poses.items():
         values.insert(k, _value(pose, graph.dim))
     return values
 
 
-def optimize(graph: PoseGraph, weights: Weights = "file", start: Start = "file",
-             max_iterations: int = 200) -> Solution:
+def optimize(graph: PoseGraph, weights: Weights = "file", start: Start = "file", max_iterations: int = 200) -> Solution:
     """The optimum of the graph (first vertex fixed) by Levenberg-Marquardt from ``start``."""
     started = time.perf_counter()
     factors = build(graph, weights)
@@ -212,8 +214,11 @@ def g2o_chi2(graph: PoseGraph, poses: dict[int, np.ndarray]) -> float:
     total = 0.0
     for e in graph.edges:
         if d == 2:
-            delta = se2.inverse(se2.from_xytheta(*e.measurement)) @ se2.inverse(se2.from_xytheta(*poses[e.i])) \
+            delta = (
+                se2.inverse(se2.from_xytheta(*e.measurement))
+                @ se2.inverse(se2.from_xytheta(*poses[e.i]))
                 @ se2.from_xytheta(*poses[e.j])
+            )
             err = se2.to_xytheta(delta)
             err[2] = se2.wrap_angle(err[2])
         else:

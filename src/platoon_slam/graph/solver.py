@@ -20,10 +20,17 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
-def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int = 100,
-                        relative_tolerance: float = 1e-5, absolute_tolerance: float = 1e-5,
-                        lambda_initial: float = 1e-5, lambda_factor: float = 10.0,
-                        lambda_max: float = 1e5, min_fidelity: float = 1e-3) -> gtsam.Values:
+def levenberg_marquardt(
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    max_iterations: int = 100,
+    relative_tolerance: float = 1e-5,
+    absolute_tolerance: float = 1e-5,
+    lambda_initial: float = 1e-5,
+    lambda_factor: float = 10.0,
+    lambda_max: float = 1e5,
+    min_fidelity: float = 1e-3,
+) -> gtsam.Values:
     """The local optimum from ``values``, with GTSAM's default parameters and stopping rules."""
     error, lam = graph.error(values), lambda_initial
     dims = _dimensions(values)

@@ -37,14 +37,17 @@ def header(t: float, frame_id: str, epoch: float = EPOCH):
 def header_ns(ns: int, frame_id: str):
     """A header stamped at ``ns`` nanoseconds since the Unix epoch, exactly."""
     ns = int(ns)
-    return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
-                                    frame_id=frame_id)
+    return T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=frame_id
+    )
 
 
 def pose_msg(position, quat):
     return T["geometry_msgs/msg/Pose"](
         position=T["geometry_msgs/msg/Point"](x=float(position[0]), y=float(position[1]), z=float(position[2])),
-        orientation=T["geometry_msgs/msg/Quaternion"](x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3])),
+        orientation=T["geometry_msgs/msg/Quaternion"](
+            x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3])
+        ),
     )
 
 
@@ -54,10 +57,13 @@ def transform_msg(header_msg, child: str, pose: np.ndarray):
 
     q = rotations.to_quaternion(pose[:3, :3])
     return T["geometry_msgs/msg/TransformStamped"](
-        header=header_msg, child_frame_id=child,
+        header=header_msg,
+        child_frame_id=child,
         transform=T["geometry_msgs/msg/Transform"](
             translation=vector3(pose[:3, 3]),
-            rotation=T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))))
+            rotation=T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
+        ),
+    )
 
 
 def tf_message(transforms: list):
@@ -66,8 +72,17 @@ def tf_message(transforms: list):
 
 # What tf2's static broadcaster offers and `ros2 bag record` records for /tf_static, so that a
 # player republishes it latched: late subscribers (RViz, Foxglove's bridge) still get the mounts.
-LATCHED = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, QosTime(0, 0),
-              QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
+LATCHED = Qos(
+    QosHistory.KEEP_LAST,
+    1,
+    QosReliability.RELIABLE,
+    QosDurability.TRANSIENT_LOCAL,
+    QosTime(0, 0),
+    QosTime(0, 0),
+    QosLiveliness.AUTOMATIC,
+    QosTime(0, 0),
+    False,
+)
 
 
 def vector3(v):
@@ -90,7 +105,9 @@ class BagRecorder:
 
     def __init__(self, path: Path, epoch: float = EPOCH, compression: str = "zstd"):
         if compression not in COMPRESSIONS:
-            raise RecordingError(f"{path}: unknown compression '{compression}'; expected one of {', '.join(COMPRESSIONS)}")
+            raise RecordingError(
+                f"{path}: unknown compression '{compression}'; expected one of {', '.join(COMPRESSIONS)}"
+            )
         self.path = Path(path)
         self.epoch = epoch
         self.compression = compression
@@ -122,8 +139,9 @@ class BagRecorder:
         """As ``write``, logged at ``ns`` nanoseconds since the Unix epoch (a recording's own stamps)."""
         conn = self._connections.get(topic)
         if conn is None:
-            conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE,
-                                               offered_qos_profiles=[LATCHED] if latched else ())
+            conn = self._writer.add_connection(
+                topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=[LATCHED] if latched else ()
+            )
             self._connections[topic] = conn
         self._writer.write(conn, int(ns), TYPESTORE.serialize_cdr(msg, msgtype))
         self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -145,5 +163,7 @@ class BagRecorder:
                 self.path.unlink()
             source.replace(self.path)
         except OSError as err:
-            raise RecordingError(f"{self.path}: cannot move the finished recording into place ({err.strerror})") from None
+            raise RecordingError(
+                f"{self.path}: cannot move the finished recording into place ({err.strerror})"
+            ) from None
         log.info("wrote %s (%d messages)", self.path, sum(self.counts.values()))

@@ -43,8 +43,10 @@ class _Packer:
             self.arrays[key] = v
             return {"array": key}
         if dataclasses.is_dataclass(v):
-            return {"record": type(v).__name__,
-                    "fields": {f.name: self.pack(getattr(v, f.name)) for f in dataclasses.fields(v)}}
+            return {
+                "record": type(v).__name__,
+                "fields": {f.name: self.pack(getattr(v, f.name)) for f in dataclasses.fields(v)},
+            }
         if isinstance(v, tuple):
             return {"tuple": [self.pack(x) for x in v]}
         if isinstance(v, list):
@@ -112,10 +114,10 @@ class Checkpointer:
     def save(self, cycles: list, map_parts: list, mapper_state: dict) -> None:
         """``cycles`` and ``map_parts``: everything so far (only what is new is written)."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        new = cycles[self.saved:]
+        new = cycles[self.saved :]
         if new:
             name = f"cycles_{new[0].index:06d}_{new[-1].index:06d}.npz"
-            _write(self.folder / name, {"cycles": new, "map_parts": map_parts[self.saved_parts:]})
+            _write(self.folder / name, {"cycles": new, "map_parts": map_parts[self.saved_parts :]})
             self.chunks.append(name)
             self.saved, self.saved_parts = len(cycles), len(map_parts)
         _write(self.folder / "state.npz", {"run": self.run, "chunks": self.chunks, "mapper": mapper_state})
@@ -129,8 +131,10 @@ class Checkpointer:
         state = _read(self.folder / "state.npz", self.types)
         if state.get("run") != self.run:
             differs = sorted(k for k in self.run if state.get("run", {}).get(k) != self.run[k])
-            raise PlatoonSlamError(f"{self.folder}: the checkpoint is of another run ({', '.join(differs)} differ); "
-                                   "map without --resume, or into another folder")
+            raise PlatoonSlamError(
+                f"{self.folder}: the checkpoint is of another run ({', '.join(differs)} differ); "
+                "map without --resume, or into another folder"
+            )
         chunks = [_read(self.folder / name, self.types) for name in state["chunks"]]
         cycles = [c for chunk in chunks for c in chunk["cycles"]]
         parts = [p for chunk in chunks for p in chunk["map_parts"]]

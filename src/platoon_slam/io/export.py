@@ -49,8 +49,10 @@ def write_las(path: Path | str, points: np.ndarray) -> Path:
 
 def write_ply_ascii(path: Path | str, points: np.ndarray) -> Path:
     path = Path(path)
-    header_text = (f"ply\nformat ascii 1.0\ncomment platoon-slam map\nelement vertex {len(points)}\n"
-                   "property float x\nproperty float y\nproperty float z\nend_header\n")
+    header_text = (
+        f"ply\nformat ascii 1.0\ncomment platoon-slam map\nelement vertex {len(points)}\n"
+        "property float x\nproperty float y\nproperty float z\nend_header\n"
+    )
     rows = "\n".join(f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in points)
     atomic.write_text(path, header_text + rows + ("\n" if len(points) else ""))
     return path
@@ -69,29 +71,50 @@ def _cloud_msg(points: np.ndarray, ns: int):
     field = T["sensor_msgs/msg/PointField"]
     data = np.ascontiguousarray(points, dtype="<f4")
     return T["sensor_msgs/msg/PointCloud2"](
-        header=header_ns(ns, "map"), height=1, width=len(points),
+        header=header_ns(ns, "map"),
+        height=1,
+        width=len(points),
         fields=[field(name=n, offset=4 * k, datatype=field.FLOAT32, count=1) for k, n in enumerate("xyz")],
-        is_bigendian=False, point_step=12, row_step=12 * len(points), data=data.view(np.uint8).reshape(-1),
-        is_dense=True)
+        is_bigendian=False,
+        point_step=12,
+        row_step=12 * len(points),
+        data=data.view(np.uint8).reshape(-1),
+        is_dense=True,
+    )
 
 
 def _path_msg(stamps_ns: np.ndarray, poses: np.ndarray, ns: int):
-    stamped = [T["geometry_msgs/msg/PoseStamped"](header=header_ns(s, "map"),
-                                                  pose=pose_msg(p[:3, 3], rotations.to_quaternion(p[:3, :3])))
-               for s, p in zip(stamps_ns, poses)]
+    stamped = [
+        T["geometry_msgs/msg/PoseStamped"](
+            header=header_ns(s, "map"), pose=pose_msg(p[:3, 3], rotations.to_quaternion(p[:3, :3]))
+        )
+        for s, p in zip(stamps_ns, poses)
+    ]
     return T["nav_msgs/msg/Path"](header=header_ns(ns, "map"), poses=stamped)
 
 
 def _grid_msg(plan: np.ndarray, origin: np.ndarray, resolution: float, ns: int):
     info = T["nav_msgs/msg/MapMetaData"](
-        map_load_time=header_ns(ns, "map").stamp, resolution=float(resolution), width=plan.shape[1],
-        height=plan.shape[0], origin=pose_msg([origin[0], origin[1], 0.0], [0.0, 0.0, 0.0, 1.0]))
-    return T["nav_msgs/msg/OccupancyGrid"](header=header_ns(ns, "map"), info=info,
-                                           data=plan.astype(np.int8).reshape(-1))
+        map_load_time=header_ns(ns, "map").stamp,
+        resolution=float(resolution),
+        width=plan.shape[1],
+        height=plan.shape[0],
+        origin=pose_msg([origin[0], origin[1], 0.0], [0.0, 0.0, 0.0, 1.0]),
+    )
+    return T["nav_msgs/msg/OccupancyGrid"](
+        header=header_ns(ns, "map"), info=info, data=plan.astype(np.int8).reshape(-1)
+    )
 
 
-def write_map_mcap(path: Path, cloud: np.ndarray, trajectories: dict, plan: np.ndarray, origin: np.ndarray,
-                   resolution: float, transforms: list = ()) -> Path:
+def write_map_mcap(
+    path: Path,
+    cloud: np.ndarray,
+    trajectories: dict,
+    plan: np.ndarray,
+    origin: np.ndarray,
+    resolution: float,
+    transforms: list = (),
+) -> Path:
     """``trajectories``: robot -> (stamps in nanoseconds, poses); ``transforms``: (ns,
     tf2_msgs/TFMessage) to write on /tf."""
     ns = min(int(s[0]) for s, _ in trajectories.values() if len(s))
@@ -125,10 +148,15 @@ def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, P
     folder = read(map_dir)
     map_dir, cloud = folder.path, folder.cloud
     try:
-        paths = {"las": write_las(map_dir / "map.las", cloud), "laz": write_las(map_dir / "map.laz", cloud),
-                 "ply_ascii": write_ply_ascii(map_dir / "map_ascii.ply", cloud)}
+        paths = {
+            "las": write_las(map_dir / "map.las", cloud),
+            "laz": write_las(map_dir / "map.laz", cloud),
+            "ply_ascii": write_ply_ascii(map_dir / "map_ascii.ply", cloud),
+        }
         for robot, (stamps, poses) in folder.trajectories.items():
-            paths[f"{robot}_kitti"], paths[f"{robot}_kitti_times"] = write_kitti(map_dir / f"{robot}.kitti", stamps, poses)
+            paths[f"{robot}_kitti"], paths[f"{robot}_kitti_times"] = write_kitti(
+                map_dir / f"{robot}.kitti", stamps, poses
+            )
     except OSError as err:
         raise PlatoonSlamError(f"{map_dir}: cannot write the exported files ({err.strerror})") from None
     grid = voxel_occupancy(cloud, folder.sensors, voxel)
@@ -137,10 +165,18 @@ def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, P
     else:
         (plan, origin), cell = floor_plan(grid, folder.floor, folder.band), grid.voxel
     paths["floor_pgm"], paths["floor_yaml"] = occupancy_io.write_map_server(map_dir / "floor", plan, origin, cell)
-    paths["octomap"] = occupancy_io.write_octomap(map_dir / "map.bt", grid.centres(grid.occupied),
-                                                  grid.centres(grid.free), grid.voxel)
-    paths["map_mcap"] = write_map_mcap(map_dir / "map.mcap", cloud, folder.trajectories, plan, origin, cell,
-                                       read_transforms(map_dir / "poses.mcap"))
-    log.info("exported %s: %d free and %d occupied voxels of %.2f m", map_dir, grid.free.sum(), grid.occupied.sum(), grid.voxel)
+    paths["octomap"] = occupancy_io.write_octomap(
+        map_dir / "map.bt", grid.centres(grid.occupied), grid.centres(grid.free), grid.voxel
+    )
+    paths["map_mcap"] = write_map_mcap(
+        map_dir / "map.mcap", cloud, folder.trajectories, plan, origin, cell, read_transforms(map_dir / "poses.mcap")
+    )
+    log.info(
+        "exported %s: %d free and %d occupied voxels of %.2f m",
+        map_dir,
+        grid.free.sum(),
+        grid.occupied.sum(),
+        grid.voxel,
+    )
     manifest.add(map_dir, paths, "export")
     return paths

@@ -24,9 +24,11 @@ MANIFEST = "manifest.json"
 FORMAT = 1
 CHECKPOINT = "checkpoint"
 # What our commands write into a map folder (robots' trajectories match *.tum, *.kitti...).
-_KNOWN = re.compile(r"^(map(_top|_ascii)?\.(ply|pcd|png|las|laz|bt|mcap)|poses\.mcap|graph\.g2o|config\.yaml|"
-                    r"summary\.json|evaluation\.json|view\.html|mesh\.(ply|obj|stl)|cross_sections\.(csv|png|svg)|"
-                    r"floor\.(pgm|yaml)|map_top\.svg|[A-Za-z0-9_-]+\.(tum|kitti|kitti\.times))$")
+_KNOWN = re.compile(
+    r"^(map(_top|_ascii)?\.(ply|pcd|png|las|laz|bt|mcap)|poses\.mcap|graph\.g2o|config\.yaml|"
+    r"summary\.json|evaluation\.json|view\.html|mesh\.(ply|obj|stl)|cross_sections\.(csv|png|svg)|"
+    r"floor\.(pgm|yaml)|map_top\.svg|[A-Za-z0-9_-]+\.(tum|kitti|kitti\.times))$"
+)
 
 
 def read(folder: Path | str) -> dict:
@@ -61,8 +63,9 @@ def check(folder: Path | str, overwrite: bool) -> None:
     found = previous_outputs(folder)
     if found and not overwrite:
         shown = ", ".join(found[:6]) + (f" and {len(found) - 6} more" if len(found) > 6 else "")
-        raise PlatoonSlamError(f"{folder}: holds another run's outputs ({shown}); give --overwrite to replace "
-                               "them, or another --out")
+        raise PlatoonSlamError(
+            f"{folder}: holds another run's outputs ({shown}); give --overwrite to replace them, or another --out"
+        )
 
 
 def prepare(folder: Path | str, overwrite: bool) -> None:
@@ -87,8 +90,14 @@ def start(folder: Path | str, paths: dict, mode: str, source: str) -> Path:
     from .. import __version__
 
     folder = Path(folder)
-    data = {"format": FORMAT, "tool": "platoon-slam", "version": __version__, "mode": mode, "source": str(source),
-            "files": {}}
+    data = {
+        "format": FORMAT,
+        "tool": "platoon-slam",
+        "version": __version__,
+        "mode": mode,
+        "source": str(source),
+        "files": {},
+    }
     return _write(folder, data, paths, "map")
 
 

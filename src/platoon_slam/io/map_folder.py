@@ -56,8 +56,10 @@ def mode_of(folder: Path) -> str:
     for name, mode in _BY_FILE.items():
         if (folder / name).is_file():
             return mode
-    raise PlatoonSlamError(f"{folder}: not a map folder (no manifest.json, summary.json or trajectory such as lead.tum, "
-                           "robot.tum or scanner.tum; `platoon-slam map` writes one)")
+    raise PlatoonSlamError(
+        f"{folder}: not a map folder (no manifest.json, summary.json or trajectory such as lead.tum, "
+        "robot.tum or scanner.tum; `platoon-slam map` writes one)"
+    )
 
 
 def read(folder: Path | str) -> MapFolder:
@@ -75,8 +77,19 @@ def read(folder: Path | str) -> MapFolder:
     name = "robot" if mode == SINGLE_ROBOT else "scanner"
     stamps, poses = _trajectory(folder, f"{name}.tum")
     reference = _trajectory(folder, "reference.tum") if (folder / "reference.tum").is_file() else None
-    return MapFolder(folder, mode, cloud, {name: (stamps, poses)}, poses[:, :3, 3], poses[:, :3, 3], (-0.5, 0.5), None,
-                     _closures(summary), summary, reference=reference)
+    return MapFolder(
+        folder,
+        mode,
+        cloud,
+        {name: (stamps, poses)},
+        poses[:, :3, 3],
+        poses[:, :3, 3],
+        (-0.5, 0.5),
+        None,
+        _closures(summary),
+        summary,
+        reference=reference,
+    )
 
 
 def _platoon(folder: Path, cloud: np.ndarray, summary: dict) -> MapFolder:
@@ -87,9 +100,19 @@ def _platoon(folder: Path, cloud: np.ndarray, summary: dict) -> MapFolder:
     trajectories = {robot: _trajectory(folder, f"{robot}.tum") for robot in (cfg.lead, cfg.follower)}
     lead = trajectories[cfg.lead][1]
     p = cfg.platform  # the bodies up to the laser: space the robots filled, no beam crossed
-    return MapFolder(folder, PLATOON, cloud, trajectories, (lead @ T_base_tilt(p))[:, :3, 3],
-                     np.vstack([poses[:, :3, 3] for _, poses in trajectories.values()]), (0.15, 1.0),
-                     (max(p.length, p.width) / 2, p.laser_mount[2]), _closures(summary), summary, cfg)
+    return MapFolder(
+        folder,
+        PLATOON,
+        cloud,
+        trajectories,
+        (lead @ T_base_tilt(p))[:, :3, 3],
+        np.vstack([poses[:, :3, 3] for _, poses in trajectories.values()]),
+        (0.15, 1.0),
+        (max(p.length, p.width) / 2, p.laser_mount[2]),
+        _closures(summary),
+        summary,
+        cfg,
+    )
 
 
 def _need(folder: Path, name: str) -> Path:

@@ -32,10 +32,15 @@ def write_map_server(stem: Path | str, plan: np.ndarray, origin: np.ndarray, res
     pgm, yaml_path = stem.with_suffix(".pgm"), stem.with_suffix(".yaml")
     height, width = plan.shape
     try:
-        atomic.write_bytes(pgm, f"P5\n# platoon-slam floor plan\n{width} {height}\n255\n".encode() + image[::-1].tobytes())
-        atomic.write_text(yaml_path, f"image: {pgm.name}\nresolution: {resolution:.6f}\n"
-                          f"origin: [{origin[0]:.6f}, {origin[1]:.6f}, 0.0]\nnegate: 0\n"
-                          "occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")
+        atomic.write_bytes(
+            pgm, f"P5\n# platoon-slam floor plan\n{width} {height}\n255\n".encode() + image[::-1].tobytes()
+        )
+        atomic.write_text(
+            yaml_path,
+            f"image: {pgm.name}\nresolution: {resolution:.6f}\n"
+            f"origin: [{origin[0]:.6f}, {origin[1]:.6f}, 0.0]\nnegate: 0\n"
+            "occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n",
+        )
     except OSError as err:
         raise PlatoonSlamError(f"{stem}: cannot write the occupancy grid ({err.strerror})") from None
     return pgm, yaml_path
@@ -44,7 +49,9 @@ def write_map_server(stem: Path | str, plan: np.ndarray, origin: np.ndarray, res
 def octomap_keys(points: np.ndarray, resolution: float) -> np.ndarray:
     keys = np.floor(points / resolution).astype(np.int64) + (1 << (DEPTH - 1))
     if len(keys) and (keys.min() < 0 or keys.max() >= 1 << DEPTH):
-        raise PlatoonSlamError(f"the map reaches beyond OctoMap's {resolution * (1 << (DEPTH - 1)):.0f} m from the origin")
+        raise PlatoonSlamError(
+            f"the map reaches beyond OctoMap's {resolution * (1 << (DEPTH - 1)):.0f} m from the origin"
+        )
     return keys
 
 
@@ -101,8 +108,9 @@ def write_octomap(path: Path | str, occupied: np.ndarray, free: np.ndarray, reso
     if not len(occupied) and not len(free):
         raise PlatoonSlamError(f"{path}: an octree needs at least one known voxel")
     words, nodes = octree_nodes(octomap_keys(occupied, resolution), octomap_keys(free, resolution))
-    header = (f"# Octomap OcTree binary file\n# written by platoon-slam\nid OcTree\nsize {nodes}\n"
-              f"res {resolution:g}\ndata\n")
+    header = (
+        f"# Octomap OcTree binary file\n# written by platoon-slam\nid OcTree\nsize {nodes}\nres {resolution:g}\ndata\n"
+    )
     data = np.empty(2 * len(words), np.uint8)
     data[0::2], data[1::2] = words & 0xFF, words >> 8
     try:

@@ -10,6 +10,7 @@ import numpy as np
 from .. import __version__, topics
 from .. import config as cfgmod
 from ..geometry import rotations, se3
+from ..mapper.methods import method_of
 from . import atomic, manifest, pointcloud, tum
 from .bag_writer import BagRecorder, T, header_ns, pose_msg, tf_message, transform_msg
 
@@ -42,8 +43,12 @@ def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: 
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
     from .. import figures
 
-    paths["map_png"] = figures.map_top(out_dir / "map_top", result.cloud, {r: p[:, :3, 3] for r, (_, p) in trajectories.items()},
-                                       f"map ({cfg.method}), from above")
+    paths["map_png"] = figures.map_top(
+        out_dir / "map_top",
+        result.cloud,
+        {r: p[:, :3, 3] for r, (_, p) in trajectories.items()},
+        f"map ({cfg.method}), from above",
+    )
     paths["map_svg"] = paths["map_png"].with_suffix(".svg")
     if result.pose_graph is not None:  # the graph method's solved pose graph, for g2o's own tools
         from ..datasets import g2o
@@ -93,8 +98,11 @@ def faults_noticed(result) -> dict[str, list]:
         "imu_stuck": [c.index for c in cycles if c.imu_stuck],
         "imu_jumped": [c.index for c in cycles if c.imu_jumped],
         "wheel_slip": [c.index for c in cycles if c.wheel_slip or c.reg3d_reseeded],
-        "registration_refused": [c.index for c in cycles[1:] if (c.reg3d is not None and not c.reg3d_used)
-                                 or (c.icp is not None and not c.icp_used)],
+        "registration_refused": [
+            c.index
+            for c in cycles[1:]
+            if (c.reg3d is not None and not c.reg3d_used) or (c.icp is not None and not c.icp_used)
+        ],
         "loop_closure_refused": [cycles[lc.later].index for lc in result.loop_closures if not lc.accepted],
     }
     return {kind: found for kind, found in by_cycle.items() if found}
@@ -120,14 +128,17 @@ def summary(result) -> dict:
         "cycles_without_step1_panel": [c.index for c in cycles[1:] if c.T_F_L_1 is None],
         "cycles_without_step2_panel": [c.index for c in cycles if c.T_F_L_2 is None],
         "faults_noticed": faults_noticed(result),
-        "dof": result.config.graph.dof if result.config.method == "graph" else 3,
+        "dof": method_of(result.config).dof,
         "icp_used": int(sum(c.icp_used for c in cycles)),  # 2D slice ICP
         "registration3d_used": int(sum(c.reg3d_used for c in cycles)),  # 6-DoF graph
         "map_points": int(len(result.cloud)),
-        "loop_closures": [{"earlier": lc.earlier, "later": lc.later, "accepted": lc.accepted, "reason": lc.reason}
-                          for lc in result.loop_closures],
-        "end_position_covariance_m2": (None if result.end_position_covariance is None
-                                       else result.end_position_covariance.tolist()),
+        "loop_closures": [
+            {"earlier": lc.earlier, "later": lc.later, "accepted": lc.accepted, "reason": lc.reason}
+            for lc in result.loop_closures
+        ],
+        "end_position_covariance_m2": (
+            None if result.end_position_covariance is None else result.end_position_covariance.tolist()
+        ),
         "lead_path_m": float(np.linalg.norm(np.diff(lead[:, :3, 3], axis=0), axis=1).sum()) if len(lead) > 1 else 0.0,
         "seconds_total": result.seconds,
         "seconds_by_stage": result.stage_seconds,

@@ -21,15 +21,19 @@ def _write_bytes(path: Path, header: str, points: np.ndarray) -> None:
 
 
 def write_ply(path: Path | str, points: np.ndarray) -> None:
-    header = (f"ply\nformat binary_little_endian 1.0\ncomment platoon-slam map\nelement vertex {len(points)}\n"
-              "property float x\nproperty float y\nproperty float z\nend_header\n")
+    header = (
+        f"ply\nformat binary_little_endian 1.0\ncomment platoon-slam map\nelement vertex {len(points)}\n"
+        "property float x\nproperty float y\nproperty float z\nend_header\n"
+    )
     _write_bytes(Path(path), header, points)
 
 
 def write_pcd(path: Path | str, points: np.ndarray) -> None:
     n = len(points)
-    header = ("# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\n"
-              f"TYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n")
+    header = (
+        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\n"
+        f"TYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n"
+    )
     _write_bytes(Path(path), header, points)
 
 

@@ -72,8 +72,9 @@ class HeadingGate:
     def moved(self) -> None:
         self.motions += 1
 
-    def refusal(self, T_F_L: np.ndarray, yaw_lead: Optional[float], yaw_follower: Optional[float],
-                cfg: MappingConfig) -> Optional[tuple[float, float]]:
+    def refusal(
+        self, T_F_L: np.ndarray, yaw_lead: Optional[float], yaw_follower: Optional[float], cfg: MappingConfig
+    ) -> Optional[tuple[float, float]]:
         """None where the measurement agrees (it is accepted), else how far off it is and the
         sigma it was held to (rad)."""
         if self.T_F_L is None or None in (yaw_lead, yaw_follower, self.yaw_lead, self.yaw_follower):
@@ -83,8 +84,11 @@ class HeadingGate:
         change = se2.to_xytheta(T_F_L)[2] - se2.to_xytheta(self.T_F_L)[2]  # of the lead seen from the follower
         off = abs(float(se2.wrap_angle(change - gyro)))
         graph = cfg.graph
-        sigma = math.hypot(panel_sigmas(graph, T_F_L)[1], panel_sigmas(graph, self.T_F_L)[1],
-                           math.radians(graph.gyro_sigma_deg) * math.sqrt(max(self.motions, 1)))
+        sigma = math.hypot(
+            panel_sigmas(graph, T_F_L)[1],
+            panel_sigmas(graph, self.T_F_L)[1],
+            math.radians(graph.gyro_sigma_deg) * math.sqrt(max(self.motions, 1)),
+        )
         if off <= cfg.detector.max_turn_sigmas * sigma:
             self.accept(T_F_L, yaw_lead, yaw_follower)
             return None

@@ -100,22 +100,45 @@ class PlatoonMapper:
         estimate.seconds = time.perf_counter() - started
         return estimate
 
-    def _estimate(self, cycle: Cycle, steps: Steps, sweep: Sweep, icp_result: Optional[ICPResult], used: bool,
-                  first: bool, follower_guessed: bool) -> CycleEstimate:
+    def _estimate(
+        self,
+        cycle: Cycle,
+        steps: Steps,
+        sweep: Sweep,
+        icp_result: Optional[ICPResult],
+        used: bool,
+        first: bool,
+        follower_guessed: bool,
+    ) -> CycleEstimate:
         """The cycle's estimate, with everything the steps noticed."""
         cfg, state = self.cfg, self.state
         dead_reckoned = {}  # only the graph's optional odometry factors use it
         if self.method.odometry_factors and not first:
-            dead_reckoned = {"lead": dead_reckoning(cycle, state, cfg.lead),
-                             "follower": dead_reckoning(cycle, state, cfg.follower)}
-        estimate = CycleEstimate(cycle.index, cycle.stamp, state.T_world_lead.copy(), state.T_world_follower.copy(),
-                                 state.z, steps.T_F_L_1, steps.T_F_L_2, icp_result, used, 0.0,
-                                 roll_pitch=cycle.lead_roll_pitch,  # None: no IMU, no factor
-                                 level_roll_pitch=(sweep.roll, sweep.pitch),
-                                 follower_roll_pitch=cycle.follower_roll_pitch,
-                                 imu_samples={"lead": cycle.imu_samples.get(cfg.lead, 1),
-                                              "follower": cycle.imu_samples.get(cfg.follower, 1)},
-                                 stamp_ns=cycle.stamp_ns, odometry=dict(cycle.odometry_poses))
+            dead_reckoned = {
+                "lead": dead_reckoning(cycle, state, cfg.lead),
+                "follower": dead_reckoning(cycle, state, cfg.follower),
+            }
+        estimate = CycleEstimate(
+            cycle.index,
+            cycle.stamp,
+            state.T_world_lead.copy(),
+            state.T_world_follower.copy(),
+            state.z,
+            steps.T_F_L_1,
+            steps.T_F_L_2,
+            icp_result,
+            used,
+            0.0,
+            roll_pitch=cycle.lead_roll_pitch,  # None: no IMU, no factor
+            level_roll_pitch=(sweep.roll, sweep.pitch),
+            follower_roll_pitch=cycle.follower_roll_pitch,
+            imu_samples={
+                "lead": cycle.imu_samples.get(cfg.lead, 1),
+                "follower": cycle.imu_samples.get(cfg.follower, 1),
+            },
+            stamp_ns=cycle.stamp_ns,
+            odometry=dict(cycle.odometry_poses),
+        )
         estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
         estimate.panels_refused = steps.refused
         estimate.stale_scans = steps.stale
@@ -211,8 +234,13 @@ class PlatoonMapper:
         result = icp2d(slice_, state.prev_slice, seed, self.cfg.icp)
         if not usable(result, seed, self.cfg.icp):
             jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
-            log.info("ICP not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
-                     result.converged, result.fitness, np.hypot(jump[0], jump[1]), math.degrees(jump[2]))
+            log.info(
+                "ICP not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
+                result.converged,
+                result.fitness,
+                np.hypot(jump[0], jump[1]),
+                math.degrees(jump[2]),
+            )
             return result, False
         correction = T_lead_prev @ result.T @ se2.inverse(state.T_world_lead)
         state.T_world_lead = T_lead_prev @ result.T

@@ -60,8 +60,10 @@ class CycleEstimate:
         """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
         # Where the IMU's attitude was left out (a spike), the reading the sweep was levelled with.
         lead = self.roll_pitch if self.roll_pitch is not None else self.level_roll_pitch
-        return (lift(self.T_world_lead, self.z_lead, lead),
-                lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch))
+        return (
+            lift(self.T_world_lead, self.z_lead, lead),
+            lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch),
+        )
 
     def set_pose3(self, lead: np.ndarray, follower: np.ndarray) -> None:
         """Set the SE(3) poses and their planar projections (x, y, heading; z)."""

@@ -27,7 +27,12 @@ class Method:
 def method_of(cfg: MappingConfig) -> Method:
     graph = cfg.method == "graph"
     six_dof = graph and cfg.graph.dof == 6
-    return Method(name=cfg.method, panels=cfg.method != "odometry",
-                  slice_icp=cfg.method in ("platoon-icp", "graph") and not six_dof, graph=graph, six_dof=six_dof,
-                  height_from_pitch=cfg.vertical == "imu-pitch" or six_dof,
-                  odometry_factors=six_dof and cfg.graph.odometry_factors)
+    return Method(
+        name=cfg.method,
+        panels=cfg.method != "odometry",
+        slice_icp=cfg.method in ("platoon-icp", "graph") and not six_dof,
+        graph=graph,
+        six_dof=six_dof,
+        height_from_pitch=cfg.vertical == "imu-pitch" or six_dof,
+        odometry_factors=six_dof and cfg.graph.odometry_factors,
+    )

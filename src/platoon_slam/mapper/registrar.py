@@ -19,8 +19,9 @@ from .state import MapperState
 log = logging.getLogger(__name__)
 
 
-def register_sweep(registrar: "Registrar", estimate: CycleEstimate, points_base: np.ndarray,
-                   state: MapperState) -> None:
+def register_sweep(
+    registrar: "Registrar", estimate: CycleEstimate, points_base: np.ndarray, state: MapperState
+) -> None:
     """3D registration of this sweep to the previous one, seeded with the platoon estimate. A
     dead-reckoned estimate (no panel) may be metres off where the tracks slipped, so the last
     step the panels measured is tried as a second seed."""
@@ -55,8 +56,14 @@ class Registrar:
         self._pending: deque[Future] = deque()
         self.last_sweeps: list[np.ndarray] = []  # the last two sweeps' points (checkpoints)
 
-    def add(self, estimate: CycleEstimate, points_base: np.ndarray, seeds: list[np.ndarray],
-            skip: Optional[np.ndarray] = None, alone: bool = False) -> None:
+    def add(
+        self,
+        estimate: CycleEstimate,
+        points_base: np.ndarray,
+        seeds: list[np.ndarray],
+        skip: Optional[np.ndarray] = None,
+        alone: bool = False,
+    ) -> None:
         """Register the sweep to the previous one from ``seeds``; with ``skip`` (the previous
         lead pose seen from the one before it) also to the sweep before, past the previous:
         ``alone`` where the previous sweep is missing, so that is the step's only registration
@@ -68,9 +75,21 @@ class Registrar:
         # In the background the two workers are the parallelism: their k-NN is single-threaded.
         cloud: Future = Future()
         earlier = self._earlier if skip is not None else None
-        self._pending.append(self._run(_prepare_and_register, estimate, points_base, cloud, self._prev, seeds,
-                                       self.cfg, 1 if self.pool else -1, earlier, skip,
-                                       self.cfg.skip_min_fitness if alone else self.cfg.min_fitness))
+        self._pending.append(
+            self._run(
+                _prepare_and_register,
+                estimate,
+                points_base,
+                cloud,
+                self._prev,
+                seeds,
+                self.cfg,
+                1 if self.pool else -1,
+                earlier,
+                skip,
+                self.cfg.skip_min_fitness if alone else self.cfg.min_fitness,
+            )
+        )
         self._earlier, self._prev = self._prev, cloud
         while len(self._pending) > (self.AHEAD if self.pool else 0):
             self._pending.popleft().result()
@@ -102,10 +121,18 @@ class Registrar:
         return done
 
 
-def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, cloud: Future,
-                          previous: Optional[Future], seeds: list[np.ndarray], cfg: Registration3DConfig,
-                          workers: int, earlier: Optional[Future], skip: Optional[np.ndarray],
-                          skip_min_fitness: float) -> None:
+def _prepare_and_register(
+    estimate: CycleEstimate,
+    points_base: np.ndarray,
+    cloud: Future,
+    previous: Optional[Future],
+    seeds: list[np.ndarray],
+    cfg: Registration3DConfig,
+    workers: int,
+    earlier: Optional[Future],
+    skip: Optional[np.ndarray],
+    skip_min_fitness: float,
+) -> None:
     try:
         cloud.set_result(Cloud3D.prepare(points_base, cfg, workers))
     except BaseException as err:  # the next cycle's task waits on this cloud: it must not wait forever
@@ -117,8 +144,15 @@ def _prepare_and_register(estimate: CycleEstimate, points_base: np.ndarray, clou
         _register_skip(estimate, cloud.result(), earlier.result(), skip, seeds[0], cfg, skip_min_fitness)
 
 
-def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, skip: np.ndarray,
-                   seed: np.ndarray, cfg: Registration3DConfig, min_fitness: float) -> None:
+def _register_skip(
+    estimate: CycleEstimate,
+    cloud: Cloud3D,
+    earlier: Cloud3D,
+    skip: np.ndarray,
+    seed: np.ndarray,
+    cfg: Registration3DConfig,
+    min_fitness: float,
+) -> None:
     """Where the panels missed, one registration is all that ties the lead's step: a second,
     to the sweep two back, is an independent measurement of it (their errors average in the
     graph); where the previous sweep is missing (its servo stuck), it is the only one. Seeded
@@ -131,8 +165,9 @@ def _register_skip(estimate: CycleEstimate, cloud: Cloud3D, earlier: Cloud3D, sk
         estimate.reg3d_skip = reg
 
 
-def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, seeds: list[np.ndarray],
-                   cfg: Registration3DConfig) -> None:
+def _register_pair(
+    estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, seeds: list[np.ndarray], cfg: Registration3DConfig
+) -> None:
     """Register from each seed; the best usable result (settled, fit, and near its own seed)
     is used, else the first seed's is kept, unused, for the record."""
     # A seed from dead reckoning (a panel missed this cycle or the last) may be far off: allow
@@ -150,8 +185,18 @@ def _register_pair(estimate: CycleEstimate, cloud: Cloud3D, previous: Cloud3D, s
     usable, _, k, reg, moved_m, moved_deg = best
     estimate.reg3d, estimate.reg3d_used, estimate.reg3d_reseeded = reg, usable, usable and k != 0
     if not usable:
-        log.info("cycle %d: 3D registration not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
-                 estimate.index, reg.converged, reg.fitness, moved_m, moved_deg)
+        log.info(
+            "cycle %d: 3D registration not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",
+            estimate.index,
+            reg.converged,
+            reg.fitness,
+            moved_m,
+            moved_deg,
+        )
     elif k != 0:
-        log.warning("cycle %d: registered from the last step the panels measured, %.2f m from the dead-reckoned "
-                    "step (wheel slip?)", estimate.index, float(np.linalg.norm((se3.inverse(seeds[0]) @ reg.T)[:3, 3])))
+        log.warning(
+            "cycle %d: registered from the last step the panels measured, %.2f m from the dead-reckoned "
+            "step (wheel slip?)",
+            estimate.index,
+            float(np.linalg.norm((se3.inverse(seeds[0]) @ reg.T)[:3, 3])),
+        )

@@ -30,10 +30,14 @@ log = logging.getLogger(__name__)
 RECORD_TYPES = (CycleEstimate, ICPResult, Registration3D, Block, MapperState, HeadingGate, GyroDrift, RepeatedScans)
 
 
-def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
-                  on_cycle: Callable[[CycleEstimate], None] = lambda c: None,
-                  checkpoints: Optional[Path] = None, resume: bool = False,
-                  progress: Progress = silent) -> MappingResult:
+def map_recording(
+    path: Path | str,
+    cfg: MappingConfig = MappingConfig(),
+    on_cycle: Callable[[CycleEstimate], None] = lambda c: None,
+    checkpoints: Optional[Path] = None,
+    resume: bool = False,
+    progress: Progress = silent,
+) -> MappingResult:
     """Map a recording with the configured method (sensor topics only, never ground truth).
     With ``checkpoints`` (a folder), the run is saved there every ``cfg.checkpoint_every``
     cycles; with ``resume`` as well, it carries on from the last save (io/checkpoint.py).
@@ -47,8 +51,12 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
 
     def mapped(estimate: CycleEstimate) -> None:
         on_cycle(estimate)
-        progress("mapping (seconds of the recording)", min(estimate.stamp - first, span), span,
-                 f"{len(result.cycles)} cycles")
+        progress(
+            "mapping (seconds of the recording)",
+            min(estimate.stamp - first, span),
+            span,
+            f"{len(result.cycles)} cycles",
+        )
 
     mapper = PlatoonMapper(cfg, background=True)
     saver = None
@@ -58,20 +66,26 @@ def map_recording(path: Path | str, cfg: MappingConfig = MappingConfig(),
     skipped = _map_cycles(Path(path), mapper, result, mapped, saver, skipped)
     mapper.finish()
     if not result.cycles and skipped:
-        raise RecordingError(f"{path}: the panel is not in the follower's first scan of any of {skipped} cycles; "
-                             "the follower's start pose cannot be known")
+        raise RecordingError(
+            f"{path}: the panel is not in the follower's first scan of any of {skipped} cycles; "
+            "the follower's start pose cannot be known"
+        )
     if not result.cycles:
         raise RecordingError(f"{path}: no complete platoon cycle found")
     result.stage_seconds["cycles"] = time.perf_counter() - started
     _solve_and_build_map(result, mapper, progress)
     result.seconds = time.perf_counter() - started
-    log.info("mapped in %.1f s (%s)", result.seconds,
-             ", ".join(f"{name} {seconds:.1f} s" for name, seconds in result.stage_seconds.items()))
+    log.info(
+        "mapped in %.1f s (%s)",
+        result.seconds,
+        ", ".join(f"{name} {seconds:.1f} s" for name, seconds in result.stage_seconds.items()),
+    )
     return result
 
 
-def _resume(saver: Checkpointer, mapper: PlatoonMapper, result: MappingResult,
-            mapped: Callable[[CycleEstimate], None]) -> int:
+def _resume(
+    saver: Checkpointer, mapper: PlatoonMapper, result: MappingResult, mapped: Callable[[CycleEstimate], None]
+) -> int:
     """The run so far from the last checkpoint; how many cycles it skipped at the start."""
     result.cycles, parts, carried = saver.load()
     mapper.restore(carried, parts, result.cycles)
@@ -81,8 +95,14 @@ def _resume(saver: Checkpointer, mapper: PlatoonMapper, result: MappingResult,
     return carried["skipped"]
 
 
-def _map_cycles(path: Path, mapper: PlatoonMapper, result: MappingResult, mapped: Callable[[CycleEstimate], None],
-                saver: Optional[Checkpointer], skipped: int) -> int:
+def _map_cycles(
+    path: Path,
+    mapper: PlatoonMapper,
+    result: MappingResult,
+    mapped: Callable[[CycleEstimate], None],
+    saver: Optional[Checkpointer],
+    skipped: int,
+) -> int:
     """Every cycle after the checkpoint's (if any) through the mapper, checkpointed as it goes;
     how many cycles before the follower first saw the panel were skipped. A recording that
     breaks off ends the run with what was mapped (``result.stopped`` says why)."""
@@ -138,8 +158,9 @@ def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress:
         result.stage_seconds["graph"] = time.perf_counter() - stage
         stage = time.perf_counter()
         progress("building the map", 0, None)
-        result.cloud = mapper.blocks.map([c.T3_world_lead if c.T3_world_lead is not None else c.lifted()[0]
-                                          for c in result.cycles])
+        result.cloud = mapper.blocks.map(
+            [c.T3_world_lead if c.T3_world_lead is not None else c.lifted()[0] for c in result.cycles]
+        )
     else:
         result.cloud = mapper.map.points()
     result.stage_seconds["map"] = time.perf_counter() - stage

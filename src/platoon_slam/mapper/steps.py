@@ -59,8 +59,9 @@ class OdometrySteps:
         for robot in (self.cfg.lead, self.cfg.follower):
             delta = wheel_step(cycle, state, robot)
             if delta is None:
-                raise RecordingError(f"cycle {cycle.index}: no wheel odometry for {robot}; "
-                                     f"the odometry method needs /{robot}/odom")
+                raise RecordingError(
+                    f"cycle {cycle.index}: no wheel odometry for {robot}; the odometry method needs /{robot}/odom"
+                )
             if robot == self.cfg.lead:
                 state.T_world_lead = state.T_world_lead @ delta
             else:
@@ -84,8 +85,10 @@ class PanelSteps:
             state.repeats.seen(scan)  # remembered
         T_F_L = self.meter.measure(cycle.panel_scan_2, None)
         if T_F_L is None:
-            raise StartPanelMissing(f"cycle {cycle.index}: the panel is not in the follower's first scan; "
-                                    "the follower's start pose cannot be known")
+            raise StartPanelMissing(
+                f"cycle {cycle.index}: the panel is not in the follower's first scan; "
+                "the follower's start pose cannot be known"
+            )
         state.T_F_L_prime = state.last_T_F_L2 = T_F_L
         state.heading.accept(T_F_L, *self.yaws_at(cycle, state, 2))
         state.T_world_follower = estimator.step2_follower(state.T_world_lead, T_F_L)
@@ -98,8 +101,11 @@ class PanelSteps:
         steps.T_F_L_2 = self._step2(cycle, state, steps)
         steps.stale.sort()
         m1, m2 = steps.T_F_L_1, steps.T_F_L_2
-        measured = self._measured_steps(state, T_lead_prev if m1 is not None and not follower_guessed else None,
-                                        T_follower_prev if m1 is not None and m2 is not None else None)
+        measured = self._measured_steps(
+            state,
+            T_lead_prev if m1 is not None and not follower_guessed else None,
+            T_follower_prev if m1 is not None and m2 is not None else None,
+        )
         steps.slip = self._wheel_slip(cycle, state, measured)
         self._calibrate_gyros(cycle, state, measured)
         if (m1 is None or m2 is None) and self.follower_scans:
@@ -117,8 +123,13 @@ class PanelSteps:
     def _stale(self, cycle: Cycle, state: MapperState) -> list:
         stale = [step for step, scan in ((1, cycle.panel_scan_1), (2, cycle.panel_scan_2)) if state.repeats.seen(scan)]
         for step in stale:
-            log.warning("cycle %d: the follower's step-%d scan repeats one of its last %d exactly (a stale scan sent "
-                        "again: its panel is where the lead was then); left out", cycle.index, step, REPEAT_MEMORY)
+            log.warning(
+                "cycle %d: the follower's step-%d scan repeats one of its last %d exactly (a stale scan sent "
+                "again: its panel is where the lead was then); left out",
+                cycle.index,
+                step,
+                REPEAT_MEMORY,
+            )
         return stale
 
     def _step1(self, cycle: Cycle, state: MapperState, steps: Steps) -> Optional[np.ndarray]:
@@ -176,9 +187,13 @@ class PanelSteps:
         moved = self.stood_still.moved(points, state.prev_follower_scan)
         if moved is None:
             return True
-        log.warning("cycle %d: the follower's step-1 scan sees the walls %.2f m, %.1f deg from where its scan before "
-                    "did, though it stood still (a stale or misplaced scan); its panel is left out", cycle.index,
-                    moved[0], np.degrees(moved[1]))
+        log.warning(
+            "cycle %d: the follower's step-1 scan sees the walls %.2f m, %.1f deg from where its scan before "
+            "did, though it stood still (a stale or misplaced scan); its panel is left out",
+            cycle.index,
+            moved[0],
+            np.degrees(moved[1]),
+        )
         return False
 
     def yaws_at(self, cycle: Cycle, state: MapperState, step: int) -> tuple[Optional[float], Optional[float]]:
@@ -192,13 +207,20 @@ class PanelSteps:
         if refusal is None:
             return True
         off, sigma = refusal
-        log.warning("cycle %d: step-%d panel measurement refused: the turn it implies is %.1f deg off the gyros' "
-                    "(%.0f sigma; against the panel %d robot steps before)", cycle.index, step, np.degrees(off),
-                    off / sigma, state.heading.motions)
+        log.warning(
+            "cycle %d: step-%d panel measurement refused: the turn it implies is %.1f deg off the gyros' "
+            "(%.0f sigma; against the panel %d robot steps before)",
+            cycle.index,
+            step,
+            np.degrees(off),
+            off / sigma,
+            state.heading.motions,
+        )
         return False
 
-    def _follower_scan_odometry(self, cycle: Cycle, state: MapperState,
-                                T_follower_prev: np.ndarray) -> Optional[ICPResult]:
+    def _follower_scan_odometry(
+        self, cycle: Cycle, state: MapperState, T_follower_prev: np.ndarray
+    ) -> Optional[ICPResult]:
         """The follower's step where a panel was missed: its step-2 scan (the walls around it;
         the panel's sector may be blind) registered to the previous cycle's, seeded with dead
         reckoning. Used, and logged, where it settles with enough overlap near the seed."""
@@ -212,18 +234,27 @@ class PanelSteps:
         if not usable(result, seed, icp, self.cfg.graph.registration.dead_reckoning_factor, settled):
             return None
         jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
-        log.info("cycle %d: the follower's step from its own scans (%.2f m from dead reckoning)", cycle.index,
-                 float(np.hypot(jump[0], jump[1])))
+        log.info(
+            "cycle %d: the follower's step from its own scans (%.2f m from dead reckoning)",
+            cycle.index,
+            float(np.hypot(jump[0], jump[1])),
+        )
         state.T_world_follower = T_follower_prev @ result.T
         return result
 
-    def _measured_steps(self, state: MapperState, T_lead_prev: Optional[np.ndarray],
-                        T_follower_prev: Optional[np.ndarray]) -> list:
+    def _measured_steps(
+        self, state: MapperState, T_lead_prev: Optional[np.ndarray], T_follower_prev: Optional[np.ndarray]
+    ) -> list:
         """(role, robot, SE(2) step) of each robot whose step this cycle the panels pinned at
         both ends (given its pose before the cycle where they did)."""
-        return [(role, name, se2.inverse(before) @ after) for role, name, before, after in
-                (("lead", self.cfg.lead, T_lead_prev, state.T_world_lead),
-                 ("follower", self.cfg.follower, T_follower_prev, state.T_world_follower)) if before is not None]
+        return [
+            (role, name, se2.inverse(before) @ after)
+            for role, name, before, after in (
+                ("lead", self.cfg.lead, T_lead_prev, state.T_world_lead),
+                ("follower", self.cfg.follower, T_follower_prev, state.T_world_follower),
+            )
+            if before is not None
+        ]
 
     def _calibrate_gyros(self, cycle: Cycle, state: MapperState, measured: list) -> None:
         dt = cycle.stamp - state.prev_stamp
@@ -238,7 +269,12 @@ class PanelSteps:
         for role, name, step in measured:
             found = wheel_slip(wheel_step(cycle, state, name), step)
             if found is not None:
-                log.warning("cycle %d: the %s's wheels say it moved %.2f m, the panels %.2f m (slip, or it did not "
-                            "move when told)", cycle.index, role, *found)
+                log.warning(
+                    "cycle %d: the %s's wheels say it moved %.2f m, the panels %.2f m (slip, or it did not "
+                    "move when told)",
+                    cycle.index,
+                    role,
+                    *found,
+                )
                 slip[role] = found
         return slip

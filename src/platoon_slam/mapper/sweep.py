@@ -36,8 +36,9 @@ def prepare(cycle: Cycle, cfg: MappingConfig, T_base_tilt: np.ndarray, T_F_L: Op
     roll, pitch = cycle.lead_roll_pitch or cycle.imu_roll_pitch.get(cfg.lead) or (0.0, 0.0)
     level = tilt_scan.level(points_base, roll, pitch)
     sensor_height = (tilt_scan.levelling(roll, pitch) @ T_base_tilt[:3, 3])[2]
-    return Sweep(points_base, level, tilt_scan.horizontal_slice(level, sensor_height, cfg.slice_band),
-                 roll, pitch, garbage)
+    return Sweep(
+        points_base, level, tilt_scan.horizontal_slice(level, sensor_height, cfg.slice_band), roll, pitch, garbage
+    )
 
 
 def without_garbage(cycle: Cycle, cfg: MappingConfig, T_base_tilt: np.ndarray) -> tuple[np.ndarray, int]:
@@ -48,8 +49,12 @@ def without_garbage(cycle: Cycle, cfg: MappingConfig, T_base_tilt: np.ndarray) -
     garbage = tilt_scan.garbage_returns(cycle.sweep, points, cfg.lone_tolerance, cfg.garbage_fraction)
     if not garbage.any():
         return points, 0
-    log.warning("cycle %d: %.0f %% of the lead sweep's returns are garbage (dust, a failing laser: they agree "
-                "with neither neighbour, or with nothing else nearby); dropped", cycle.index, 100 * garbage.mean())
+    log.warning(
+        "cycle %d: %.0f %% of the lead sweep's returns are garbage (dust, a failing laser: they agree "
+        "with neither neighbour, or with nothing else nearby); dropped",
+        cycle.index,
+        100 * garbage.mean(),
+    )
     return points[~garbage], int(garbage.sum())
 
 

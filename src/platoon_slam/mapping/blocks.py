@@ -64,9 +64,15 @@ class BlockMap:
             poses.append(poses[-1] @ step)
         points = np.vstack([se3.transform_points(P, cloud) for P, (_, cloud, _) in zip(poses, self.open)])
         members = [position for position, _, _ in self.open]
-        self.blocks.append(Block(members[0], members, np.array(poses),
-                                 voxel_downsample(points, self.voxel).astype(np.float32),
-                                 [slice_ for _, _, slice_ in self.open]))
+        self.blocks.append(
+            Block(
+                members[0],
+                members,
+                np.array(poses),
+                voxel_downsample(points, self.voxel).astype(np.float32),
+                [slice_ for _, _, slice_ in self.open],
+            )
+        )
         for position in members:
             self._of[position] = len(self.blocks) - 1
         self.open = []

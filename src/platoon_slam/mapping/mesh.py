@@ -38,9 +38,15 @@ def _ball(radius_voxels: float, dims: int = 3) -> np.ndarray:
     return (g**2).sum(axis=0) <= radius_voxels**2
 
 
-def tube_mesh(cloud: np.ndarray, sensors: np.ndarray, robots: np.ndarray = np.zeros((0, 3)),
-              body: tuple[float, float] = (0.35, 0.45), voxel: float = 0.08,
-              close: float = 0.16, beams_per_point: int = 2) -> tuple[np.ndarray, np.ndarray]:
+def tube_mesh(
+    cloud: np.ndarray,
+    sensors: np.ndarray,
+    robots: np.ndarray = np.zeros((0, 3)),
+    body: tuple[float, float] = (0.35, 0.45),
+    voxel: float = 0.08,
+    close: float = 0.16,
+    beams_per_point: int = 2,
+) -> tuple[np.ndarray, np.ndarray]:
     """(vertices (V, 3), triangles (F, 3)) of the tube's surface from its map ``cloud``, the
     laser's position at every scan (``sensors``, (N, 3)) and where the robots stood
     (``robots``, their base on the floor): the space their bodies filled (``body``: half
@@ -58,12 +64,13 @@ def tube_mesh(cloud: np.ndarray, sensors: np.ndarray, robots: np.ndarray = np.ze
     for base in robots:  # axis-aligned boxes: a little generous when the robot stands askew
         a = np.maximum(((base - [half, half, -voxel] - lo) / voxel).astype(int), 0)
         b = ((base + [half, half, height] - lo) / voxel).astype(int) + 1
-        carved[a[0]:b[0], a[1]:b[1], a[2]:b[2]] = True
+        carved[a[0] : b[0], a[1] : b[1], a[2] : b[2]] = True
     return _surface(ndimage.binary_closing(carved, structure=_ball(close / voxel)), lo, voxel)
 
 
-def extruded_mesh(cloud: np.ndarray, sensors: np.ndarray, height: float, voxel: float = 0.08,
-                  close: float = 0.16) -> tuple[np.ndarray, np.ndarray]:
+def extruded_mesh(
+    cloud: np.ndarray, sensors: np.ndarray, height: float, voxel: float = 0.08, close: float = 0.16
+) -> tuple[np.ndarray, np.ndarray]:
     """(vertices, triangles) of a 2D map's free space (its ``cloud`` on the plane, scanned from
     ``sensors``) raised to walls ``height`` high: the floor plan as a closed 2.5D model. The
     free space is carved and closed as the tube's is, in the plane."""

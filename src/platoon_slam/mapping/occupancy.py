@@ -29,8 +29,9 @@ class VoxelGrid:
         return self.lo + (np.argwhere(mask) + 0.5) * self.voxel
 
 
-def grid_for(points: np.ndarray, margin: float, voxel: float,
-             max_voxels: int = MAX_VOXELS) -> tuple[np.ndarray, tuple[int, int, int], float]:
+def grid_for(
+    points: np.ndarray, margin: float, voxel: float, max_voxels: int = MAX_VOXELS
+) -> tuple[np.ndarray, tuple[int, int, int], float]:
     """(corner, shape, voxel) of a grid around ``points``; the voxel grows until it fits ``max_voxels``."""
     lo, hi = points.min(axis=0) - margin, points.max(axis=0) + margin
     shape = np.ceil((hi - lo) / voxel).astype(int) + 1
@@ -40,8 +41,9 @@ def grid_for(points: np.ndarray, margin: float, voxel: float,
     return lo, tuple(int(s) for s in shape), voxel
 
 
-def carve(carved: np.ndarray, origin: np.ndarray, target: np.ndarray, short: float, lo: np.ndarray,
-          voxel: float) -> None:
+def carve(
+    carved: np.ndarray, origin: np.ndarray, target: np.ndarray, short: float, lo: np.ndarray, voxel: float
+) -> None:
     """Mark the voxels along each beam origin -> target, stopping ``short`` of the target."""
     ray = target - origin
     length = np.linalg.norm(ray, axis=1)
@@ -55,21 +57,24 @@ def carve(carved: np.ndarray, origin: np.ndarray, target: np.ndarray, short: flo
         carved[tuple(((at - lo) / voxel).astype(int).T)] = True
 
 
-def carve_beams(carved: np.ndarray, cloud: np.ndarray, sensors: np.ndarray, lo: np.ndarray, voxel: float,
-                beams_per_point: int = 2) -> None:
+def carve_beams(
+    carved: np.ndarray, cloud: np.ndarray, sensors: np.ndarray, lo: np.ndarray, voxel: float, beams_per_point: int = 2
+) -> None:
     """Free the voxels along the beam from each of the ``beams_per_point`` nearest sensor
     positions to every map point, short of the point by half a voxel."""
     nearest = cKDTree(sensors).query(cloud, k=min(beams_per_point, len(sensors)))[1].reshape(len(cloud), -1)
     for k in range(nearest.shape[1]):
         origin = sensors[nearest[:, k]]
         for chunk in range(0, len(cloud), 200_000):
-            carve(carved, origin[chunk:chunk + 200_000], cloud[chunk:chunk + 200_000], voxel / 2, lo, voxel)
+            carve(carved, origin[chunk : chunk + 200_000], cloud[chunk : chunk + 200_000], voxel / 2, lo, voxel)
 
 
 def voxel_occupancy(cloud: np.ndarray, sensors: np.ndarray, voxel: float = 0.1) -> VoxelGrid:
     """Free, occupied and (neither) unknown voxels of the mapped space."""
     if len(cloud) == 0 or len(sensors) == 0:
-        raise PlatoonSlamError(f"an occupancy map needs a map ({len(cloud)} points) and scan positions ({len(sensors)})")
+        raise PlatoonSlamError(
+            f"an occupancy map needs a map ({len(cloud)} points) and scan positions ({len(sensors)})"
+        )
     lo, shape, voxel = grid_for(np.vstack([cloud, sensors]), 2 * voxel, voxel)
     lo = np.floor(lo / voxel) * voxel  # voxels on multiples of their size, as OctoMap's are
     shape = tuple(s + 1 for s in shape)
@@ -90,7 +95,9 @@ def plane_plan(cloud: np.ndarray, sensors: np.ndarray, cell: float = 0.1) -> tup
     return plan.T, grid.lo, grid.voxel
 
 
-def floor_plan(grid: VoxelGrid, path: np.ndarray, band: tuple[float, float] = (0.15, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+def floor_plan(
+    grid: VoxelGrid, path: np.ndarray, band: tuple[float, float] = (0.15, 1.0)
+) -> tuple[np.ndarray, np.ndarray]:
     """A 2D occupancy grid (values 100 occupied, 0 free, -1 unknown; row 0 at the lowest y) and
     its origin (x, y): a cell is occupied where a map point lies ``band`` above the floor (the
     robot's base height at the nearest ``path`` point: a sloping tube keeps its walls), free

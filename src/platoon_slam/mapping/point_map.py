@@ -17,8 +17,9 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     for axis in range(1, cells.shape[1]):
         keys = keys * span[axis] + cells[:, axis]
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sums = np.column_stack([np.bincount(inverse, weights=points[:, i], minlength=len(counts))
-                            for i in range(points.shape[1])])
+    sums = np.column_stack(
+        [np.bincount(inverse, weights=points[:, i], minlength=len(counts)) for i in range(points.shape[1])]
+    )
     return sums / counts[:, None]
 
 

@@ -24,16 +24,22 @@ def terms(rho, theta, order: int) -> np.ndarray:
     return np.column_stack([rho**i * theta**j for i in range(order + 1) for j in range(order + 1 - i)])
 
 
-def fit(rho: np.ndarray, theta: np.ndarray, position_rms: np.ndarray, heading_rms_deg: np.ndarray,
-        order: int = 4) -> PanelErrorModel:
+def fit(
+    rho: np.ndarray, theta: np.ndarray, position_rms: np.ndarray, heading_rms_deg: np.ndarray, order: int = 4
+) -> PanelErrorModel:
     """Least-squares polynomials through per-cell RMS errors of a calibration grid."""
     A = terms(rho, theta, order)
     position = np.linalg.lstsq(A, position_rms, rcond=None)[0]
     heading = np.linalg.lstsq(A, heading_rms_deg, rcond=None)[0]
-    return PanelErrorModel(order=order, separation_range=(float(rho.min()), float(rho.max())),
-                           angle_range=(float(theta.min()), float(theta.max())),
-                           position=position.tolist(), heading_deg=heading.tolist(),
-                           floor_m=float(0.5 * position_rms.min()), floor_deg=float(0.5 * heading_rms_deg.min()))
+    return PanelErrorModel(
+        order=order,
+        separation_range=(float(rho.min()), float(rho.max())),
+        angle_range=(float(theta.min()), float(theta.max())),
+        position=position.tolist(),
+        heading_deg=heading.tolist(),
+        floor_m=float(0.5 * position_rms.min()),
+        floor_deg=float(0.5 * heading_rms_deg.min()),
+    )
 
 
 def sigmas(model: PanelErrorModel, T_follower_lead: np.ndarray) -> tuple[float, float]:

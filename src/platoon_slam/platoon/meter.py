@@ -46,7 +46,9 @@ class PanelMeter:
                 # panel-shaped face anywhere, which the gyro check then has to agree with.
                 obs = panel.detect(scan.ranges, scan.angles, self.width, det, None)
             if obs is not None:
-                log.info("panel found %.2f m from its predicted position", float(np.linalg.norm(obs.centre - predicted)))
+                log.info(
+                    "panel found %.2f m from its predicted position", float(np.linalg.norm(obs.centre - predicted))
+                )
         if obs is None:
             return None
         return relative_pose(obs, self.T_base_laser2d, self.T_base_panel2d)

@@ -40,7 +40,11 @@ def _runs(ranges: np.ndarray, cfg: PanelDetectorConfig) -> list[np.ndarray]:
     runs, current, last = [], [], None
     for k in np.flatnonzero(valid):
         r = ranges[k]
-        if last is not None and k - last - 1 <= cfg.max_gap and abs(r - ranges[last]) <= cfg.jump + cfg.jump_fraction * r:
+        if (
+            last is not None
+            and k - last - 1 <= cfg.max_gap
+            and abs(r - ranges[last]) <= cfg.jump + cfg.jump_fraction * r
+        ):
             current.append(k)
         else:
             if current:
@@ -67,8 +71,13 @@ def _side_is_nearer(ranges, k, r_edge, cfg) -> bool:
     return bool(ranges[k] < r_edge - (cfg.jump + cfg.jump_fraction * r_edge))
 
 
-def detect(ranges: np.ndarray, angles: np.ndarray, width: float, cfg: PanelDetectorConfig = PanelDetectorConfig(),
-           predicted: Optional[np.ndarray] = None) -> Optional[PanelObservation]:
+def detect(
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    width: float,
+    cfg: PanelDetectorConfig = PanelDetectorConfig(),
+    predicted: Optional[np.ndarray] = None,
+) -> Optional[PanelObservation]:
     """The panel (``width`` wide) in one scan, or None when no run qualifies (never a silent
     zero). ``predicted`` is where the panel's face centre is expected, in the laser frame."""
     ranges = np.asarray(ranges, float)

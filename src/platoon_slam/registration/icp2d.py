@@ -94,11 +94,15 @@ def icp2d(source: np.ndarray, target: np.ndarray, init: np.ndarray, cfg: ICPConf
     return ICPResult(T, converged, it, float(np.sqrt(np.mean(e**2))), int(ok.sum()), float(ok.mean()), info, step)
 
 
-def usable(result: ICPResult, seed: np.ndarray, cfg: ICPConfig, allow: float = 1.0,
-           settled: Optional[bool] = None) -> bool:
+def usable(
+    result: ICPResult, seed: np.ndarray, cfg: ICPConfig, allow: float = 1.0, settled: Optional[bool] = None
+) -> bool:
     """The result settled (``settled``, else converged), matched enough of the source
     (``min_fitness``) and lies within ``allow`` times ``max_correction`` (m, deg) of ``seed``."""
     jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
-    return bool((result.converged if settled is None else settled) and result.fitness >= cfg.min_fitness
-                and math.hypot(jump[0], jump[1]) <= allow * cfg.max_correction
-                and abs(jump[2]) <= math.radians(allow * cfg.max_correction_deg))
+    return bool(
+        (result.converged if settled is None else settled)
+        and result.fitness >= cfg.min_fitness
+        and math.hypot(jump[0], jump[1]) <= allow * cfg.max_correction
+        and abs(jump[2]) <= math.radians(allow * cfg.max_correction_deg)
+    )

@@ -49,7 +49,9 @@ class Cloud3D:
         dense = voxel_downsample(points, cfg.target_voxel)
         normals, ok = surface_normals(dense, cfg.normal_radius, cfg.min_planarity, cfg.max_curvature, workers=workers)
         target = dense[ok]
-        return cls(target, normals[ok], cKDTree(target) if len(target) else None, _subsample(target, cfg.voxel), workers)
+        return cls(
+            target, normals[ok], cKDTree(target) if len(target) else None, _subsample(target, cfg.voxel), workers
+        )
 
     @property
     def points(self) -> np.ndarray:
@@ -68,8 +70,14 @@ def _subsample(points: np.ndarray, voxel: float) -> np.ndarray:
     return np.sort(first)
 
 
-def surface_normals(points: np.ndarray, radius: float, min_planarity: float, max_curvature: float,
-                    max_neighbours: int = 32, workers: int = -1) -> tuple[np.ndarray, np.ndarray]:
+def surface_normals(
+    points: np.ndarray,
+    radius: float,
+    min_planarity: float,
+    max_curvature: float,
+    max_neighbours: int = 32,
+    workers: int = -1,
+) -> tuple[np.ndarray, np.ndarray]:
     """Normals from the neighbours within ``radius`` (PCA), and which of them are surfaces:
     the middle eigenvalue at least ``min_planarity`` times the largest (a line has none), and
     the smallest at most ``max_curvature`` of their sum (an edge or corner has no one normal)."""
@@ -89,8 +97,11 @@ def surface_normals(points: np.ndarray, radius: float, min_planarity: float, max
         for j in range(i, 3):
             cov[:, i, j] = cov[:, j, i] = np.einsum("nk,nk->n", rel[i], rel[j]) / count - mean[i] * mean[j]
     vals, vecs = np.linalg.eigh(cov)
-    ok = ((count >= 6) & (vals[:, 1] >= min_planarity * np.maximum(vals[:, 2], 1e-12))
-          & (vals[:, 0] <= max_curvature * vals.sum(axis=1)))
+    ok = (
+        (count >= 6)
+        & (vals[:, 1] >= min_planarity * np.maximum(vals[:, 2], 1e-12))
+        & (vals[:, 0] <= max_curvature * vals.sum(axis=1))
+    )
     return vecs[:, :, 0], ok
 
 
@@ -114,13 +125,18 @@ class Registration3D:
         d = se3.inverse(seed) @ self.T
         return float(np.linalg.norm(d[:3, 3])), float(np.degrees(np.linalg.norm(rotations.so3_log(d[:3, :3]))))
 
-    def usable(self, seed: np.ndarray, cfg: Registration3DConfig, allow: float = 1.0,
-               min_fitness: Optional[float] = None) -> bool:
+    def usable(
+        self, seed: np.ndarray, cfg: Registration3DConfig, allow: float = 1.0, min_fitness: Optional[float] = None
+    ) -> bool:
         """Settled, matched enough of the source (``min_fitness``, else the config's) and
         within ``allow`` times ``max_correction`` (m, deg) of ``seed``."""
         moved_m, moved_deg = self.correction(seed)
-        return bool(self.settled(cfg) and self.fitness >= (cfg.min_fitness if min_fitness is None else min_fitness)
-                    and moved_m <= allow * cfg.max_correction and moved_deg <= allow * cfg.max_correction_deg)
+        return bool(
+            self.settled(cfg)
+            and self.fitness >= (cfg.min_fitness if min_fitness is None else min_fitness)
+            and moved_m <= allow * cfg.max_correction
+            and moved_deg <= allow * cfg.max_correction_deg
+        )
 
 
 def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
@@ -141,7 +157,9 @@ def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float
     return e, J, ok
 
 
-def residuals(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float) -> tuple[np.ndarray, np.ndarray]:
+def residuals(
+    source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Point-to-plane residuals of ``source``'s points moved by T against ``target``'s
     surfaces, and which source points found a surface within ``gate`` (a consistency measure)."""
     if target.tree is None or not len(source):
@@ -173,8 +191,9 @@ def register3d(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registra
     if ok.sum() < 6:
         return Registration3D(T, False, it, np.inf, int(ok.sum()), float(ok.mean()), np.zeros((6, 6)))
     sigma2 = max(float(np.sum(e**2) / max(len(e) - 6, 1)), 1e-8)
-    return Registration3D(T, converged, it, float(np.sqrt(np.mean(e**2))), int(ok.sum()), float(ok.mean()),
-                          J.T @ J / sigma2, step)
+    return Registration3D(
+        T, converged, it, float(np.sqrt(np.mean(e**2))), int(ok.sum()), float(ok.mean()), J.T @ J / sigma2, step
+    )
 
 
 def _icp(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registration3DConfig):
@@ -194,4 +213,3 @@ def _icp(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registration3D
         if step < cfg.tolerance:
             return T, True, it, step
     return T, False, cfg.iterations, step
-

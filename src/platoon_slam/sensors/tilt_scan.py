@@ -50,8 +50,9 @@ def lone_returns(scan: LaserScan, tolerance_m: float, tolerance_fraction: float)
 SUPPORT_RADIUS, SUPPORT = 0.10, 2
 
 
-def garbage_returns(scans: Sequence[LaserScan], points_base: np.ndarray, tolerance: tuple[float, float],
-                    fraction: float) -> np.ndarray:
+def garbage_returns(
+    scans: Sequence[LaserScan], points_base: np.ndarray, tolerance: tuple[float, float], fraction: float
+) -> np.ndarray:
     """Which of a sweep's returns (``points_base``, sweep_to_base's order) are garbage: none if
     at most ``fraction`` of them stand alone in their scan line (lone_returns; a clean sweep
     has about 0.1 %), else the lone ones and those left without SUPPORT others nearby."""

@@ -25,9 +25,13 @@ BEARINGS = np.radians(np.linspace(-45, 45, 7))  # where the follower stands, see
 NEAR = (2.5, math.radians(30.0))  # the paper's region of ~2 cm error: separation (m), |relative angle| (rad)
 
 
-def sand_pit_errors(cfg: SimulationConfig, placements: int, seed: int = 0,
-                    mapping: MappingConfig = MappingConfig(),
-                    progress: Callable[[], None] = lambda: None) -> np.ndarray:
+def sand_pit_errors(
+    cfg: SimulationConfig,
+    placements: int,
+    seed: int = 0,
+    mapping: MappingConfig = MappingConfig(),
+    progress: Callable[[], None] = lambda: None,
+) -> np.ndarray:
     """Rows (separation m, |relative heading| rad, position error m, heading error rad) over
     7 separations x 7 bearings x ``placements`` (random heading, 5 degrees); NaN errors where
     the panel was not found."""
@@ -77,9 +81,12 @@ def region_errors(rows: np.ndarray) -> dict:
     out = {}
     for name, sel in (("near", near), ("all", np.ones(len(rows), bool))):
         ok = sel & found
-        out[name] = {"placements": int(sel.sum()), "found": float(ok.sum() / max(sel.sum(), 1)),
-                     "position_rms_m": float(np.sqrt(np.mean(rows[ok, 2] ** 2))),
-                     "heading_rms_deg": float(np.degrees(np.sqrt(np.mean(rows[ok, 3] ** 2))))}
+        out[name] = {
+            "placements": int(sel.sum()),
+            "found": float(ok.sum() / max(sel.sum(), 1)),
+            "position_rms_m": float(np.sqrt(np.mean(rows[ok, 2] ** 2))),
+            "heading_rms_deg": float(np.degrees(np.sqrt(np.mean(rows[ok, 3] ** 2)))),
+        }
     return out
 
 
@@ -87,5 +94,8 @@ def write_model(path: Path, model: PanelErrorModel, made_by: str) -> None:
     """The model as a mapping configuration file (for `platoon-slam map --config`)."""
     import yaml
 
-    atomic.write_text(path, f"# panel error model: {made_by}\n"
-                      + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False))
+    atomic.write_text(
+        path,
+        f"# panel error model: {made_by}\n"
+        + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False),
+    )

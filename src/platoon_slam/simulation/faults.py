@@ -37,8 +37,17 @@ from ..errors import RecordingError
 from ..geometry import rotations
 
 log = logging.getLogger(__name__)
-KINDS = ("panel_dropout", "false_panel", "corrupt_scan", "dropped_scans", "stuck_servo", "slip_burst", "imu_spike",
-         "stuck_imu", "false_closure")
+KINDS = (
+    "panel_dropout",
+    "false_panel",
+    "corrupt_scan",
+    "dropped_scans",
+    "stuck_servo",
+    "slip_burst",
+    "imu_spike",
+    "stuck_imu",
+    "false_closure",
+)
 CLOSURE_GAP = 15  # false closures pair cycles at least this far apart (graph.loop_min_separation)
 
 
@@ -64,7 +73,9 @@ def plan_cycles(plan: FaultPlan, cycles: int) -> dict[str, list[int]]:
     chosen: dict[str, list[int]] = {}
     for kind in KINDS:
         if kind == "slip_burst":
-            starts = rng.choice(np.arange(1, max(2, cycles - 3)), min(plan.slip_bursts, max(0, cycles - 4)), replace=False)
+            starts = rng.choice(
+                np.arange(1, max(2, cycles - 3)), min(plan.slip_bursts, max(0, cycles - 4)), replace=False
+            )
             chosen[kind] = sorted({int(s) + k for s in starts for k in range(3)})  # bursts may overlap
             continue
         if kind == "false_closure":
@@ -91,8 +102,13 @@ def _cycle_count(src: Path) -> int:
 
     with AnyReader([src]) as reader:
         conns = [c for c in reader.connections if c.topic == topics.PHASE]
-        return 1 + max((json.loads(reader.deserialize(raw, c.msgtype).data)["cycle"]
-                        for c, _, raw in reader.messages(connections=conns)), default=-1)
+        return 1 + max(
+            (
+                json.loads(reader.deserialize(raw, c.msgtype).data)["cycle"]
+                for c, _, raw in reader.messages(connections=conns)
+            ),
+            default=-1,
+        )
 
 
 def inject(src: Path | str, dst: Path | str, plan: FaultPlan, lead: str = "lead", follower: str = "follower") -> dict:
@@ -158,11 +174,17 @@ def _copy_with_faults(reader, dst: Path, at: dict[str, set], lead: str, follower
                 frozen_tilt = msg.position.copy() if frozen_tilt is None else frozen_tilt
                 msg.position = frozen_tilt
             elif topic == topics.imu(lead) and cycle in at["stuck_imu"]:
-                frozen_imu = frozen_imu if frozen_imu is not None and frozen_imu[0] == cycle else (cycle, msg.orientation)
+                frozen_imu = (
+                    frozen_imu if frozen_imu is not None and frozen_imu[0] == cycle else (cycle, msg.orientation)
+                )
                 msg.orientation = frozen_imu[1]
             elif topic == topics.imu(lead) and phase == "lead_3d_scan" and cycle in at["imu_spike"]:
-                q = rotations.to_quaternion(rotations.from_quaternion(
-                    [msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w]) @ rotations.rot_x(math.radians(20)))
+                q = rotations.to_quaternion(
+                    rotations.from_quaternion(
+                        [msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w]
+                    )
+                    @ rotations.rot_x(math.radians(20))
+                )
                 msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = (float(v) for v in q)
             elif topic in (topics.odom(lead), topics.odom(follower)):
                 _slip(msg, topic, odom_last, cycle in at["slip_burst"])

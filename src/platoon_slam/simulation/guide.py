@@ -36,8 +36,7 @@ class CentrelineGuide:
             self.end = self.total - END_MARGIN
             if lead_s + 0.5 * cfg.lead_step > self.end:
                 raise ValueError(
-                    f"the path ({self.total:.1f} m) is too short for {self.count} robots "
-                    f"{cfg.follow_gap} m apart"
+                    f"the path ({self.total:.1f} m) is too short for {self.count} robots {cfg.follow_gap} m apart"
                 )
         self.arc = [lead_s - i * cfg.follow_gap for i in range(self.count)]
 

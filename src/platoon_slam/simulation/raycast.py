@@ -20,9 +20,7 @@ class RayCaster:
             meshes = [meshes]
         meshes = [m for m in meshes if len(m.faces)]
         self.empty = not meshes
-        self.origin = (
-            np.zeros(3) if self.empty else np.mean([m.bounds.mean(axis=0) for m in meshes], axis=0)
-        )
+        self.origin = np.zeros(3) if self.empty else np.mean([m.bounds.mean(axis=0) for m in meshes], axis=0)
         self._scene = rtcore_scene.EmbreeScene()
         for mesh in meshes:
             TriangleMesh(

@@ -73,14 +73,16 @@ def simulate(
         sim.tick()
         robots = [SimRobot(sim, i) for i in range(len(sim.robots))]
         cycles = procedure.run(
-            robots, guide, sim,
+            robots,
+            guide,
+            sim,
             sweep_tilts=sim.robots[0].servo.sweep(),
             panel_tilt=np.radians(cfg.servo.panel_scan_tilt_deg),
             max_cycles=cfg.platoon.cycles,
             on_cycle=lambda report: on_cycle(report.cycle),
         )
-    result = SimulationResult(Path(out), world, cycles, dict(rec.counts), sim.t,
-                              time.perf_counter() - started, sim.platoon_log)
+    result = SimulationResult(
+        Path(out), world, cycles, dict(rec.counts), sim.t, time.perf_counter() - started, sim.platoon_log
+    )
     log.info("simulated %d cycles in %.1f s (%d messages)", cycles, result.wall_time_s, sum(rec.counts.values()))
     return result
-

@@ -43,7 +43,7 @@ class LaserModel:
         origins = np.broadcast_to(origin, dirs.shape)
         dist, cos_inc = cast_all(casters, origins, dirs, max_range=self.cfg.range_max * 1.5)
         n = self.cfg.beams
-        return dist[:n], cos_inc[:n], dist[n:2 * n], dist[2 * n:]
+        return dist[:n], cos_inc[:n], dist[n : 2 * n], dist[2 * n :]
 
     def measure(self, centre, cos_inc, edge_a, edge_b) -> np.ndarray:
         c, rng = self.cfg, self.rng

@@ -56,8 +56,7 @@ class PlatoonSimulator:
         names = topics.robot_names(cfg.platoon.robots)
         seeds = seed_sequence.spawn(len(names))
         self.robots = [
-            RobotState(name, cfg, seeds[i].spawn(4), carries_panel=i < len(names) - 1)
-            for i, name in enumerate(names)
+            RobotState(name, cfg, seeds[i].spawn(4), carries_panel=i < len(names) - 1) for i, name in enumerate(names)
         ]
         self._body = bodies.body_mesh(cfg.platform)
         self._head = bodies.laser_head_mesh(cfg.platform)
@@ -130,19 +129,30 @@ class PlatoonSimulator:
         quat, gyro, accel = robot.imu.measure(t, self.dt, rot, omega)
         robot.last_imu = ImuSample(t, quat, gyro, accel)
         cov = self._cov
-        self.rec.write(topics.imu(name), "sensor_msgs/msg/Imu", T["sensor_msgs/msg/Imu"](
-            header=header(t, f"{name}/imu_link"),
-            orientation=pose_msg((0, 0, 0), quat).orientation,
-            orientation_covariance=cov["orientation"],
-            angular_velocity=vector3(gyro),
-            angular_velocity_covariance=cov["gyro"],
-            linear_acceleration=vector3(accel),
-            linear_acceleration_covariance=cov["accel"],
-        ), t)
+        self.rec.write(
+            topics.imu(name),
+            "sensor_msgs/msg/Imu",
+            T["sensor_msgs/msg/Imu"](
+                header=header(t, f"{name}/imu_link"),
+                orientation=pose_msg((0, 0, 0), quat).orientation,
+                orientation_covariance=cov["orientation"],
+                angular_velocity=vector3(gyro),
+                angular_velocity_covariance=cov["gyro"],
+                linear_acceleration=vector3(accel),
+                linear_acceleration_covariance=cov["accel"],
+            ),
+            t,
+        )
         self._publish_odometry(robot)
         gt_quat = rotations.to_quaternion(rot)
-        self.rec.write(topics.gt_pose(name), "geometry_msgs/msg/PoseStamped", T["geometry_msgs/msg/PoseStamped"](
-            header=header(t, "world"), pose=pose_msg(robot.T_world_base[:3, 3], gt_quat)), t)
+        self.rec.write(
+            topics.gt_pose(name),
+            "geometry_msgs/msg/PoseStamped",
+            T["geometry_msgs/msg/PoseStamped"](
+                header=header(t, "world"), pose=pose_msg(robot.T_world_base[:3, 3], gt_quat)
+            ),
+            t,
+        )
 
     def _publish_odometry(self, robot: RobotState) -> None:
         """The driver's dead reckoning from encoder ticks (what a real robot's odom topic holds)."""
@@ -153,25 +163,46 @@ class PlatoonSimulator:
         robot.last_ticks = (left, right)
         ds, dth = 0.5 * (dl + dr), (dr - dl) / p.track_width
         x, y, th = robot.odom
-        robot.odom = np.array([x + ds * math.cos(th + dth / 2), y + ds * math.sin(th + dth / 2), float(se2.wrap_angle(th + dth))])
+        robot.odom = np.array(
+            [x + ds * math.cos(th + dth / 2), y + ds * math.sin(th + dth / 2), float(se2.wrap_angle(th + dth))]
+        )
         quat = rotations.to_quaternion(rotations.rot_z(robot.odom[2]))
-        self.rec.write(topics.wheels(name), "sensor_msgs/msg/JointState", T["sensor_msgs/msg/JointState"](
-            header=header(t, f"{name}/base_link"),
-            name=[f"{name}/left_track_joint", f"{name}/right_track_joint"],
-            position=np.array([left, right]), velocity=np.array([dl, dr]) / p.sprocket_radius / self.dt,
-            effort=np.zeros(0)), t)
+        self.rec.write(
+            topics.wheels(name),
+            "sensor_msgs/msg/JointState",
+            T["sensor_msgs/msg/JointState"](
+                header=header(t, f"{name}/base_link"),
+                name=[f"{name}/left_track_joint", f"{name}/right_track_joint"],
+                position=np.array([left, right]),
+                velocity=np.array([dl, dr]) / p.sprocket_radius / self.dt,
+                effort=np.zeros(0),
+            ),
+            t,
+        )
         Twist = T["geometry_msgs/msg/Twist"]
         odom_base = se3.from_xyz_rpy(robot.odom[0], robot.odom[1], 0.0, 0.0, 0.0, robot.odom[2])
-        self.rec.write(topics.TF, "tf2_msgs/msg/TFMessage",
-                       tf_message([transform_msg(header(t, f"{name}/odom"), f"{name}/base_link", odom_base)]), t)
-        self.rec.write(topics.odom(name), "nav_msgs/msg/Odometry", T["nav_msgs/msg/Odometry"](
-            header=header(t, f"{name}/odom"), child_frame_id=f"{name}/base_link",
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                pose=pose_msg((robot.odom[0], robot.odom[1], 0.0), quat),
-                covariance=self._cov["odom_pose"]),
-            twist=T["geometry_msgs/msg/TwistWithCovariance"](
-                twist=Twist(linear=vector3((ds / self.dt, 0, 0)), angular=vector3((0, 0, dth / self.dt))),
-                covariance=self._cov["odom_twist"])), t)
+        self.rec.write(
+            topics.TF,
+            "tf2_msgs/msg/TFMessage",
+            tf_message([transform_msg(header(t, f"{name}/odom"), f"{name}/base_link", odom_base)]),
+            t,
+        )
+        self.rec.write(
+            topics.odom(name),
+            "nav_msgs/msg/Odometry",
+            T["nav_msgs/msg/Odometry"](
+                header=header(t, f"{name}/odom"),
+                child_frame_id=f"{name}/base_link",
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                    pose=pose_msg((robot.odom[0], robot.odom[1], 0.0), quat), covariance=self._cov["odom_pose"]
+                ),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=Twist(linear=vector3((ds / self.dt, 0, 0)), angular=vector3((0, 0, dth / self.dt))),
+                    covariance=self._cov["odom_twist"],
+                ),
+            ),
+            t,
+        )
 
     # ------------------------------------------------------------------ actions
 
@@ -240,20 +271,51 @@ class PlatoonSimulator:
         ranges = robot.laser.measure(centre, cos_inc, edge_a, edge_b)
         lc = self.cfg.laser
         t, name = self.t, robot.name
-        scan = LaserScan(t, f"{name}/laser", robot.laser.angle_min, robot.laser.increment,
-                         lc.range_min, lc.range_max, ranges, reported)
-        self.rec.write(topics.tilt(name), "sensor_msgs/msg/JointState", T["sensor_msgs/msg/JointState"](
-            header=header(t, f"{name}/tilt_base"), name=[f"{name}/tilt_joint"],
-            position=np.array([reported]), velocity=np.zeros(0), effort=np.zeros(0)), t)
-        self.rec.write(topics.TF, "tf2_msgs/msg/TFMessage",  # the tilt joint, as robot_state_publisher would
-                       tf_message([transform_msg(header(t, f"{name}/tilt_base"), f"{name}/laser",
-                                                 mounts.T_tilt_laser(reported))]), t)
-        self.rec.write(topics.scan(name), "sensor_msgs/msg/LaserScan", T["sensor_msgs/msg/LaserScan"](
-            header=header(t, f"{name}/laser"), angle_min=scan.angle_min,
-            angle_max=scan.angle_min + scan.angle_increment * (lc.beams - 1),
-            angle_increment=scan.angle_increment, time_increment=lc.scan_time / 1024.0,
-            scan_time=lc.scan_time, range_min=lc.range_min, range_max=lc.range_max,
-            ranges=ranges.astype(np.float32), intensities=np.zeros(0, np.float32)), t)
+        scan = LaserScan(
+            t,
+            f"{name}/laser",
+            robot.laser.angle_min,
+            robot.laser.increment,
+            lc.range_min,
+            lc.range_max,
+            ranges,
+            reported,
+        )
+        self.rec.write(
+            topics.tilt(name),
+            "sensor_msgs/msg/JointState",
+            T["sensor_msgs/msg/JointState"](
+                header=header(t, f"{name}/tilt_base"),
+                name=[f"{name}/tilt_joint"],
+                position=np.array([reported]),
+                velocity=np.zeros(0),
+                effort=np.zeros(0),
+            ),
+            t,
+        )
+        self.rec.write(
+            topics.TF,
+            "tf2_msgs/msg/TFMessage",  # the tilt joint, as robot_state_publisher would
+            tf_message([transform_msg(header(t, f"{name}/tilt_base"), f"{name}/laser", mounts.T_tilt_laser(reported))]),
+            t,
+        )
+        self.rec.write(
+            topics.scan(name),
+            "sensor_msgs/msg/LaserScan",
+            T["sensor_msgs/msg/LaserScan"](
+                header=header(t, f"{name}/laser"),
+                angle_min=scan.angle_min,
+                angle_max=scan.angle_min + scan.angle_increment * (lc.beams - 1),
+                angle_increment=scan.angle_increment,
+                time_increment=lc.scan_time / 1024.0,
+                scan_time=lc.scan_time,
+                range_min=lc.range_min,
+                range_max=lc.range_max,
+                ranges=ranges.astype(np.float32),
+                intensities=np.zeros(0, np.float32),
+            ),
+            t,
+        )
         if index > 0:
             self._log_platoon_geometry(index, centre, T_world_laser)
         self.wait(lc.scan_time)
@@ -271,7 +333,9 @@ class PlatoonSimulator:
         dx, dy, dth = se2.to_xytheta(rel)
         pc = self.cfg.platoon
         entry = {
-            "t": round(self.t, 3), "observer": me.name, "target": ahead.name,
+            "t": round(self.t, 3),
+            "observer": me.name,
+            "target": ahead.name,
             "separation_m": round(float(math.hypot(dx, dy)), 4),
             "bearing_deg": round(math.degrees(math.atan2(dy, dx)), 3),
             "heading_difference_deg": round(math.degrees(dth), 3),
@@ -283,7 +347,9 @@ class PlatoonSimulator:
             and abs(entry["heading_difference_deg"]) < pc.max_relative_angle_deg
         )
         self.platoon_log.append(entry)
-        self.rec.write(topics.GT_PLATOON, "std_msgs/msg/String", T["std_msgs/msg/String"](data=json.dumps(entry)), self.t)
+        self.rec.write(
+            topics.GT_PLATOON, "std_msgs/msg/String", T["std_msgs/msg/String"](data=json.dumps(entry)), self.t
+        )
 
     # ------------------------------------------------------------------ recording extras
 
@@ -299,15 +365,29 @@ class PlatoonSimulator:
             frames = [("tilt_base", mounts.T_base_tilt(p)), ("imu_link", mounts.T_base_imu(p))]
             if robot.carries_panel:
                 frames.append(("panel", mounts.T_base_panel(self.cfg.panel)))
-            transforms += [transform_msg(header(0.0, f"{robot.name}/base_link"), f"{robot.name}/{child}", pose)
-                           for child, pose in frames]
+            transforms += [
+                transform_msg(header(0.0, f"{robot.name}/base_link"), f"{robot.name}/{child}", pose)
+                for child, pose in frames
+            ]
         self.rec.write(topics.TF_STATIC, "tf2_msgs/msg/TFMessage", tf_message(transforms), 0.0, latched=True)
-        world = {"name": self.world.name, "spec": self.world.spec, "length_m": self.world.length,
-                 "closed": self.world.closed, **self.world.facts}
+        world = {
+            "name": self.world.name,
+            "spec": self.world.spec,
+            "length_m": self.world.length,
+            "closed": self.world.closed,
+            **self.world.facts,
+        }
         self.rec.write(topics.GT_WORLD, "std_msgs/msg/String", T["std_msgs/msg/String"](data=json.dumps(world)), 0.0)
-        poses = [T["geometry_msgs/msg/PoseStamped"](header=header(0.0, "world"), pose=pose_msg(pt, (0, 0, 0, 1)))
-                 for pt in self.world.centreline[::4]]
-        self.rec.write(topics.GT_CENTRELINE, "nav_msgs/msg/Path", T["nav_msgs/msg/Path"](header=header(0.0, "world"), poses=poses), 0.0)
+        poses = [
+            T["geometry_msgs/msg/PoseStamped"](header=header(0.0, "world"), pose=pose_msg(pt, (0, 0, 0, 1)))
+            for pt in self.world.centreline[::4]
+        ]
+        self.rec.write(
+            topics.GT_CENTRELINE,
+            "nav_msgs/msg/Path",
+            T["nav_msgs/msg/Path"](header=header(0.0, "world"), poses=poses),
+            0.0,
+        )
 
 
 class SimRobot:

@@ -36,8 +36,9 @@ def _b64(array: np.ndarray, dtype: str) -> str:
     return base64.b64encode(np.ascontiguousarray(array, dtype=dtype).tobytes()).decode("ascii")
 
 
-def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tuple[np.ndarray, np.ndarray]] = None,
-              seed: int = 0) -> dict:
+def page_data(
+    map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tuple[np.ndarray, np.ndarray]] = None, seed: int = 0
+) -> dict:
     """What the page shows, from any map folder (io/map_folder.py: the map, every trajectory,
     the loop closures) and an optional mesh (vertices, triangles)."""
     folder = read_map_folder(map_dir)
@@ -62,33 +63,76 @@ def page_data(map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tu
     scan = cKDTree(lead).query(cloud, workers=-1)[1] if len(lead) and len(cloud) else np.zeros(len(cloud), int)
     above = _above_path(cloud, lead)
     data = {
-        "origin": origin.tolist(), "extent": [*lo.tolist(), *hi.tolist()],
-        "points": _b64(cloud - origin, "<f4"), "scan": _b64(np.minimum(scan, 65535), "<u2"),
-        "above": _b64(above, "<f4"), "roof_cut": _roof_cut(above), "flat": folder.flat,
-        "scans": int(len(lead)), "mode": folder.mode,
-        "total_points": int(total), "decimated": bool(total > point_budget),
-        "lines": [], "markers": [], "mesh": None,
+        "origin": origin.tolist(),
+        "extent": [*lo.tolist(), *hi.tolist()],
+        "points": _b64(cloud - origin, "<f4"),
+        "scan": _b64(np.minimum(scan, 65535), "<u2"),
+        "above": _b64(above, "<f4"),
+        "roof_cut": _roof_cut(above),
+        "flat": folder.flat,
+        "scans": int(len(lead)),
+        "mode": folder.mode,
+        "total_points": int(total),
+        "decimated": bool(total > point_budget),
+        "lines": [],
+        "markers": [],
+        "mesh": None,
     }
     for name, path in paths.items():
         if len(path) > 1:
-            data["lines"].append({"group": "trajectories", "name": name, "rgba": COLOURS.get(name, COLOURS["robot"]),
-                                  "xyz": _b64(path - origin, "<f4")})
+            data["lines"].append(
+                {
+                    "group": "trajectories",
+                    "name": name,
+                    "rgba": COLOURS.get(name, COLOURS["robot"]),
+                    "xyz": _b64(path - origin, "<f4"),
+                }
+            )
     if len(lead):
         data["markers"] += [
-            {"group": "scans", "name": "scan positions", "rgba": [1.0, 0.85, 0.3, 1.0], "size": 4.0, "xyz": _b64(lead - origin, "<f4")},
-            {"group": "scans", "name": "start", "rgba": [0.2, 0.8, 0.2, 1.0], "size": 11.0, "xyz": _b64(lead[:1] - origin, "<f4")},
-            {"group": "scans", "name": "end", "rgba": [1.0, 0.27, 1.0, 1.0], "size": 11.0, "xyz": _b64(lead[-1:] - origin, "<f4")},
+            {
+                "group": "scans",
+                "name": "scan positions",
+                "rgba": [1.0, 0.85, 0.3, 1.0],
+                "size": 4.0,
+                "xyz": _b64(lead - origin, "<f4"),
+            },
+            {
+                "group": "scans",
+                "name": "start",
+                "rgba": [0.2, 0.8, 0.2, 1.0],
+                "size": 11.0,
+                "xyz": _b64(lead[:1] - origin, "<f4"),
+            },
+            {
+                "group": "scans",
+                "name": "end",
+                "rgba": [1.0, 0.27, 1.0, 1.0],
+                "size": 11.0,
+                "xyz": _b64(lead[-1:] - origin, "<f4"),
+            },
         ]
         for accepted, rgba in ((True, [0.2, 0.93, 0.5, 1.0]), (False, [0.55, 0.55, 0.55, 1.0])):
             pairs = [(a, b) for a, b, ok in folder.closures if ok == accepted and max(a, b) < len(lead)]
             if pairs:
                 xyz = lead[np.array(pairs).ravel()] - origin
-                data["lines"].append({"group": "closures", "name": "accepted" if accepted else "rejected",
-                                      "rgba": rgba, "pairs": True, "xyz": _b64(xyz, "<f4")})
+                data["lines"].append(
+                    {
+                        "group": "closures",
+                        "name": "accepted" if accepted else "rejected",
+                        "rgba": rgba,
+                        "pairs": True,
+                        "xyz": _b64(xyz, "<f4"),
+                    }
+                )
     if mesh is not None:
         vertices, faces = mesh
-        data["mesh"] = {"xyz": _b64(vertices - origin, "<f4"), "normals": _b64(_vertex_normals(vertices, faces), "<f4"),
-                        "index": _b64(faces.ravel(), "<u4"), "above": _b64(_above_path(vertices, lead), "<f4")}
+        data["mesh"] = {
+            "xyz": _b64(vertices - origin, "<f4"),
+            "normals": _b64(_vertex_normals(vertices, faces), "<f4"),
+            "index": _b64(faces.ravel(), "<u4"),
+            "above": _b64(_above_path(vertices, lead), "<f4"),
+        }
     return data
 
 
@@ -112,7 +156,9 @@ def _roof_cut(above: np.ndarray) -> dict:
 
 def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     normals = np.zeros_like(vertices, dtype=float)
-    face_normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    face_normals = np.cross(
+        vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
+    )
     for k in range(3):
         np.add.at(normals, faces[:, k], face_normals)
     return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
@@ -130,8 +176,13 @@ def _html_escape(text: str) -> str:
     return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
 
 
-def write_viewer(map_dir: Path | str, out: Optional[Path | str] = None, point_budget: int = POINT_BUDGET,
-                 mesh: Optional[tuple[np.ndarray, np.ndarray]] = None, title: Optional[str] = None) -> Path:
+def write_viewer(
+    map_dir: Path | str,
+    out: Optional[Path | str] = None,
+    point_budget: int = POINT_BUDGET,
+    mesh: Optional[tuple[np.ndarray, np.ndarray]] = None,
+    title: Optional[str] = None,
+) -> Path:
     """Write the viewer page for a `platoon-slam map` output folder (default: its view.html)."""
     map_dir = Path(map_dir)
     out = Path(out) if out is not None else map_dir / "view.html"

@@ -83,8 +83,13 @@ class World:
                 self.mesh.export(tmp)
             with atomic.replacing(paths["centreline"]) as tmp:
                 np.savetxt(tmp, self.centreline, delimiter=",", fmt="%.4f", header="x_m,y_m,z_m", comments="")
-            summary = {"name": self.name, "spec": self.spec, "length_m": self.length,
-                       "closed": self.closed, **self.facts}
+            summary = {
+                "name": self.name,
+                "spec": self.spec,
+                "length_m": self.length,
+                "closed": self.closed,
+                **self.facts,
+            }
             atomic.write_text(paths["summary"], json.dumps(summary, indent=2) + "\n")
         except OSError as err:
             raise WorldError(f"{out_dir}: cannot write the world export ({err.strerror})") from None

@@ -49,8 +49,9 @@ def _wall_with_doors(a, b, outward, rng, cfg, height) -> list[trimesh.Trimesh]:
         s1 = s1 + WALL if i + 2 >= len(cuts) else s1
         boxes.append(slab(a + s0 * along, a + s1 * along, 0.0, WALL))
     for c in centres:  # door leaves behind the recesses
-        boxes.append(slab(a + (c - DOOR_WIDTH / 2) * along, a + (c + DOOR_WIDTH / 2) * along,
-                          DOOR_RECESS, DOOR_RECESS + 0.05))
+        boxes.append(
+            slab(a + (c - DOOR_WIDTH / 2) * along, a + (c + DOOR_WIDTH / 2) * along, DOOR_RECESS, DOOR_RECESS + 0.05)
+        )
     return boxes
 
 

@@ -139,13 +139,24 @@ def _union(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:
 class _Tube:
     """Arrays of one generated tube (main or branch)."""
 
-    def __init__(self, cfg, rng, length, ds, width_range, height_range, roughness,
-                 start=(0.0, 0.0, 0.0), start_heading=0.0, features=True):
+    def __init__(
+        self,
+        cfg,
+        rng,
+        length,
+        ds,
+        width_range,
+        height_range,
+        roughness,
+        start=(0.0, 0.0, 0.0),
+        start_heading=0.0,
+        features=True,
+    ):
         n = int(round(length / ds)) + 1
         self.s = np.linspace(0.0, length, n)
         ds = self.s[1] - self.s[0]
         feat = cfg.featureless if features else None
-        self.flat = (_ramp_mask(self.s, feat.start, feat.length) if feat else np.zeros(n))
+        self.flat = _ramp_mask(self.s, feat.start, feat.length) if feat else np.zeros(n)
         w_lo, w_hi = width_range
         h_lo, h_hi = height_range
         kappa_max = 1.0 / (0.5 * w_hi + 0.5)
@@ -208,8 +219,10 @@ def _steep_floor_remedies(cfg: LavaTubeWorld, where: float) -> str:
         return f"the collapse pile at {c.at:g} m is too steep: lengthen collapse.length or lower collapse.height"
     remedies = []
     if cfg.floor_elevation_change > 0:
-        remedies.append(f"lower floor_elevation_change ({cfg.floor_elevation_change:g} m over a "
-                        f"{cfg.length:g} m tube) or lengthen the tube (world.length)")
+        remedies.append(
+            f"lower floor_elevation_change ({cfg.floor_elevation_change:g} m over a "
+            f"{cfg.length:g} m tube) or lengthen the tube (world.length)"
+        )
     if cfg.slope_deg:
         remedies.append(f"lower slope_deg ({cfg.slope_deg:g})")
     return "; ".join(remedies) or "raise max_pitch_deg"
@@ -217,8 +230,7 @@ def _steep_floor_remedies(cfg: LavaTubeWorld, where: float) -> str:
 
 def generate(cfg: LavaTubeWorld, seed: int) -> World:
     rng = np.random.default_rng([seed, 0x7AB])
-    tube = _Tube(cfg, rng, cfg.length, cfg.station_spacing, cfg.width_range, cfg.height_range,
-                 cfg.roughness)
+    tube = _Tube(cfg, rng, cfg.length, cfg.station_spacing, cfg.width_range, cfg.height_range, cfg.roughness)
     s, n = tube.s, len(tube.s)
     ds = s[1] - s[0]
 
@@ -239,8 +251,10 @@ def generate(cfg: LavaTubeWorld, seed: int) -> World:
     path_z = tube.z + mound
     pitch = np.degrees(np.arctan(np.abs(np.gradient(path_z, ds))))
     if pitch.max() > cfg.max_pitch_deg:
-        raise WorldError(f"floor pitch reaches {pitch.max():.1f} deg, above max_pitch_deg {cfg.max_pitch_deg}: "
-                         + _steep_floor_remedies(cfg, s[np.argmax(pitch)]))
+        raise WorldError(
+            f"floor pitch reaches {pitch.max():.1f} deg, above max_pitch_deg {cfg.max_pitch_deg}: "
+            + _steep_floor_remedies(cfg, s[np.argmax(pitch)])
+        )
 
     parts = [tube.mesh(tube.floor_v(rng, mound=mound))]
     if cfg.branch is not None:
@@ -278,8 +292,18 @@ def _branch_mesh(cfg, rng, tube: _Tube) -> trimesh.Trimesh:
     heading = tube.heading[i] + sign * np.radians(b.angle_deg)
     start = np.array([*tube.xy[i], tube.z[i]])
     h = max(b.height, 0.6)
-    branch = _Tube(cfg, rng, b.length, cfg.station_spacing, (b.width, b.width + 0.8), (h * 0.6, h),
-                   0.4 * cfg.roughness, start=start, start_heading=heading, features=False)
+    branch = _Tube(
+        cfg,
+        rng,
+        b.length,
+        cfg.station_spacing,
+        (b.width, b.width + 0.8),
+        (h * 0.6, h),
+        0.4 * cfg.roughness,
+        start=start,
+        start_heading=heading,
+        features=False,
+    )
     branch.z = np.full(len(branch.s), tube.z[i]) + np.linspace(0, 0.2, len(branch.s))
     return branch.mesh(branch.floor_v(rng))
 

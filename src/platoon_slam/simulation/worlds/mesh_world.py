@@ -48,8 +48,10 @@ def load_mesh(path: Path, scale: float = 1.0) -> trimesh.Trimesh:
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as err:  # trimesh raises many types for corrupt files
-        raise WorldError(f"{path}: cannot read the mesh: not a valid {kind[1:].upper()} file, or cut short "
-                         f"({type(err).__name__}: {err})") from None
+        raise WorldError(
+            f"{path}: cannot read the mesh: not a valid {kind[1:].upper()} file, or cut short "
+            f"({type(err).__name__}: {err})"
+        ) from None
     _check_complete(path, mesh)
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise WorldError(f"{path}: the file holds no triangles")
@@ -69,14 +71,18 @@ def _check_complete(path: Path, mesh) -> None:
         counts = {b"vertex": len(getattr(mesh, "vertices", ())), b"face": len(getattr(mesh, "faces", ()))}
         for element, found in counts.items():
             if element in declared and found < int(declared[element]):
-                raise WorldError(f"{path}: the PLY header declares {int(declared[element])} {element.decode()} "
-                                 f"elements but the file holds {found}: it was cut short")
+                raise WorldError(
+                    f"{path}: the PLY header declares {int(declared[element])} {element.decode()} "
+                    f"elements but the file holds {found}: it was cut short"
+                )
     elif path.suffix.lower() == ".stl" and not head[:5].lower().startswith(b"solid") and len(head) >= 84:
         triangles = int.from_bytes(head[80:84], "little")
         size = path.stat().st_size
         if size < 84 + 50 * triangles:
-            raise WorldError(f"{path}: the binary STL declares {triangles} triangles ({84 + 50 * triangles} bytes) "
-                             f"but the file has {size} bytes: it was cut short")
+            raise WorldError(
+                f"{path}: the binary STL declares {triangles} triangles ({84 + 50 * triangles} bytes) "
+                f"but the file has {size} bytes: it was cut short"
+            )
 
 
 def generate(cfg: MeshWorld, seed: int) -> World:
@@ -127,7 +133,9 @@ class _FreeGrid:
             raise WorldError("the mesh has no free space wide and high enough for the robots")
         if start_xy is not None:
             if not self.is_free(*start_xy):
-                raise WorldError(f"world.start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) is too close to a wall or not drivable")
+                raise WorldError(
+                    f"world.start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) is too close to a wall or not drivable"
+                )
             component = labels[self.cell(*start_xy)]
         else:
             component = np.argmax(np.bincount(labels.ravel())[1:]) + 1
@@ -225,8 +233,10 @@ def _start_seed(mesh, caster, xs, ys, start_xy, height: float) -> tuple[int, int
     hits = _column_hits(caster, np.array([[xs[i], ys[j]]]), mesh.bounds[0][2] - 1.0)[0]
     found = _floor_with_room(hits, height)
     if found is None:
-        raise WorldError(f"world.start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) has no floor with {height:.2f} m "
-                         "of room above it (world.passage_height)")
+        raise WorldError(
+            f"world.start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) has no floor with {height:.2f} m "
+            "of room above it (world.passage_height)"
+        )
     return i, j, found[0]
 
 
@@ -242,8 +252,10 @@ def _free_space_grid(mesh, caster: RayCaster, res: float, passage: tuple[float, 
         return _FreeGrid.of(xs, ys, res, floor, _wide_enough(floor, res, half_width))
     cells, seed_floors, stride = _seeds(mesh, caster, xs, ys, height)
     if not len(cells):
-        raise WorldError(f"no floor with {height:.2f} m of room above it found in the mesh (world.passage_height): "
-                         "give world.start (x, y, yaw) inside it, or check world.scale")
+        raise WorldError(
+            f"no floor with {height:.2f} m of room above it found in the mesh (world.passage_height): "
+            "give world.start (x, y, yaw) inside it, or check world.scale"
+        )
     covered = np.zeros(len(cells), bool)
     seed_area = (stride * res) ** 2
     best, best_route = None, 0.0
@@ -310,7 +322,9 @@ def _grow(caster: RayCaster, xs, ys, res: float, seed: tuple[int, int, float], h
         # A wall between the cells blocks the step even where both cells have a floor.
         step = xy - parent_xy
         length = np.linalg.norm(step, axis=1)
-        across = caster.distances(np.column_stack([parent_xy, top]), np.column_stack([step / length[:, None], np.zeros(len(cand))]), 1.0)
+        across = caster.distances(
+            np.column_stack([parent_xy, top]), np.column_stack([step / length[:, None], np.zeros(len(cand))]), 1.0
+        )
         good = np.isfinite(down) & (np.abs(z - parent_z) <= max_rise) & (roof + 0.02 >= height) & (across > length)
         floor[cand[good, 0], cand[good, 1]] = z[good]
         floor[cand[~good, 0], cand[~good, 1]] = np.inf
