@@ -64,13 +64,15 @@ def main() -> None:
     if args.loop_max_rmse is not None:
         cfg = cfg.model_copy(update={"graph": cfg.graph.model_copy(update={"loop_max_rmse": args.loop_max_rmse})})
     print(
-        f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse}, odometry scaled onto ICP: {args.calibrate}"
+        f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse}, "
+        f"odometry scaled onto ICP: {args.calibrate}"
     )
     print(
         f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
     )
     print(
-        "| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | scans, ICP used, closures accepted/candidates, seconds |"
+        "| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | "
+        "scans, ICP used, closures accepted/candidates, seconds |"
     )
     print("|---|---|---:|---:|---:|---|")
     for name in args.logs:

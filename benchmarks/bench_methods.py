@@ -223,9 +223,13 @@ def main() -> None:
                 continue
             failed = f" ({len(every) - len(sel)} of {len(every)} runs failed)" if len(every) > len(sel) else ""
             col = lambda k: mean_std([r[k] for r in sel])  # noqa: E731
-            per_cycle = f"{statistics.median(r['ms_per_cycle_first'] for r in sel):.0f} → {statistics.median(r['ms_per_cycle_last'] for r in sel):.0f}"
+            first_ms, last_ms = (
+                statistics.median(r[k] for r in sel) for k in ("ms_per_cycle_first", "ms_per_cycle_last")
+            )
+            per_cycle = f"{first_ms:.0f} → {last_ms:.0f}"
             print(
-                f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | {col('rpe_m')} | "
+                f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | "
+                f"{col('rpe_m')} | "
                 f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('rectangle_error_m')} | "
                 f"{col('map_median_m')} | {col('map_fitted_median_m')} | "
                 f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')}{failed} |"

@@ -88,7 +88,8 @@ def main() -> None:
     print("|---:|---:|---:|---:|---:|")
     for k, part in enumerate(np.array_split(s, 10), start=1):
         print(
-            f"| {k} | {int(part[-1, 0]) + 1} | {part[-1, 1]:.0f} | {1000 * np.median(part[:, 2]):.0f} | {part[-1, 3]:.0f} |"
+            f"| {k} | {int(part[-1, 0]) + 1} | {part[-1, 1]:.0f} | {1000 * np.median(part[:, 2]):.0f} | "
+            f"{part[-1, 3]:.0f} |"
         )
 
 

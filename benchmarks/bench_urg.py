@@ -61,7 +61,8 @@ def main() -> None:
         f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
     )
     print(
-        "| log | poses | points within 0.1 m on revisits | path (m) | end gap to start (m) | closures accepted / candidates | seconds |"
+        "| log | poses | points within 0.1 m on revisits | path (m) | end gap to start (m) | "
+        "closures accepted / candidates | seconds |"
     )
     print("|---|---|---:|---:|---:|---|---:|")
     for name in args.logs:
@@ -81,7 +82,8 @@ def main() -> None:
             closures = "-" if result is None else f"{sum(c.accepted for c in result.closures)} / {len(result.closures)}"
             seconds = "-" if result is None else f"{result.seconds:.0f}"
             print(
-                f"| {name} | {label} | {consistency(scan_log.scans, poses, pairs):.1%} | {path:.1f} | {gap:.2f} | {closures} | {seconds} |",
+                f"| {name} | {label} | {consistency(scan_log.scans, poses, pairs):.1%} | {path:.1f} | {gap:.2f} | "
+                f"{closures} | {seconds} |",
                 flush=True,
             )
         if args.images:

@@ -64,8 +64,9 @@ def main() -> None:
                         "() => { const t = performance.now(); "
                         "document.getElementById('measure').click(); "
                         "const c = document.getElementById('view'); const r = c.getBoundingClientRect(); "
-                        "c.dispatchEvent(new PointerEvent('pointerdown', {clientX: r.width / 2, clientY: r.height / 2, pointerId: 1})); "
-                        "c.dispatchEvent(new PointerEvent('pointerup', {clientX: r.width / 2, clientY: r.height / 2, pointerId: 1})); "
+                        "const at = {clientX: r.width / 2, clientY: r.height / 2, pointerId: 1}; "
+                        "c.dispatchEvent(new PointerEvent('pointerdown', at)); "
+                        "c.dispatchEvent(new PointerEvent('pointerup', at)); "
                         "return performance.now() - t; }"
                     )
                 )
@@ -76,11 +77,13 @@ def main() -> None:
         f"software GL (SwiftShader); map {args.map_dir}, budget {args.points}, median of {args.repeats}"
     )
     print(
-        "| page (MB) | write page (s) | load and first draw (s) | full redraw (ms) | redraw while moving (ms) | pick (ms) |"
+        "| page (MB) | write page (s) | load and first draw (s) | full redraw (ms) | redraw while moving (ms) | "
+        "pick (ms) |"
     )
     print("|---:|---:|---:|---:|---:|---:|")
     print(
-        f"| {size_mb:.0f} | {write_s:.1f} | {statistics.median(loads):.1f} | {statistics.median(d[0] for d in draws):.0f} | "
+        f"| {size_mb:.0f} | {write_s:.1f} | {statistics.median(loads):.1f} | "
+        f"{statistics.median(d[0] for d in draws):.0f} | "
         f"{statistics.median(d[1] for d in draws):.0f} | {statistics.median(picks):.0f} |"
     )
 

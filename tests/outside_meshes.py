@@ -25,8 +25,8 @@ def swept_tube(floor_line, widths, heights, boulders=()) -> trimesh.Trimesh:
     left = np.column_stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(line))])
     rings = np.array(
         [
-            c + s[:, :1] * l + s[:, 1:] * [0.0, 0.0, 1.0]
-            for c, l, s in ((c, l, _section(w, h)) for c, l, w, h in zip(line, left, widths, heights))
+            c + s[:, :1] * side + s[:, 1:] * [0.0, 0.0, 1.0]
+            for c, side, s in ((c, side, _section(w, h)) for c, side, w, h in zip(line, left, widths, heights))
         ]
     )
     n, k = rings.shape[:2]

@@ -88,39 +88,9 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
     used, marks = 0, set()
     for k in range(len(stamps)):
         for r in range(robots):
-            if k == 0:
-                pose = gtsam.Pose2(*paths[r][0])
-                graph.add(gtsam.PriorFactorPose2(P(r, 0), pose, tight))
-            else:
-                step = gtsam.Pose2(*paths[r][k - 1]).between(gtsam.Pose2(*paths[r][k]))
-                graph.add(
-                    gtsam.BetweenFactorPose2(
-                        P(r, k - 1),
-                        P(r, k),
-                        step,
-                        odometry_noise(
-                            math.hypot(step.x(), step.y()),
-                            step.theta(),
-                            cfg.odometry_sigma_fraction,
-                            cfg.odometry_sigma_m,
-                            cfg.odometry_sigma_rad,
-                        ),
-                    )
-                )
-                pose = current.atPose2(P(r, k - 1)).compose(step)
-            values.insert(P(r, k), pose)
+            values.insert(P(r, k), _add_odometry(graph, paths[r], r, k, current, tight, cfg))
         for r, s, rng, bearing in by_tick.get(k, []):
-            if s <= robots and s - 1 != r:
-                graph.add(gtsam.BearingRangeFactorPose2(P(r, k), P(s - 1, k), gtsam.Rot2(bearing), rng, noise))
-                used += 1
-            elif s > robots and cfg.landmarks and s in data.landmarks:
-                mark = np.asarray(data.landmarks[s], float)
-                if s not in marks:
-                    marks.add(s)
-                    values.insert(LM(s), mark)
-                    graph.add(gtsam.PriorFactorPoint2(LM(s), mark, gtsam.noiseModel.Isotropic.Sigma(2, 0.01)))
-                graph.add(gtsam.BearingRangeFactor2D(P(r, k), LM(s), gtsam.Rot2(bearing), rng, noise))
-                used += 1
+            used += _add_measurement(graph, values, data, marks, r, k, s, rng, bearing, noise, cfg)
         isam.update(graph, values)
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         current = isam.calculateEstimate() if k % 25 == 0 or k == len(stamps) - 1 else _extend(current, isam, k, robots)
@@ -135,6 +105,54 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
     ]
     log.info("%d robots, %d ticks, %d measurements", robots, len(stamps), used)
     return Localisation(stamps, poses, used, time.perf_counter() - started)
+
+
+def _add_odometry(graph, path: np.ndarray, r: int, k: int, current, tight, cfg: CooperativeConfig):
+    """Robot r's tick-k factor (a prior at the start, else its odometry step); its start value."""
+    if k == 0:
+        pose = gtsam.Pose2(*path[0])
+        graph.add(gtsam.PriorFactorPose2(P(r, 0), pose, tight))
+        return pose
+    step = gtsam.Pose2(*path[k - 1]).between(gtsam.Pose2(*path[k]))
+    sigmas = odometry_noise(
+        math.hypot(step.x(), step.y()),
+        step.theta(),
+        cfg.odometry_sigma_fraction,
+        cfg.odometry_sigma_m,
+        cfg.odometry_sigma_rad,
+    )
+    graph.add(gtsam.BetweenFactorPose2(P(r, k - 1), P(r, k), step, sigmas))
+    return current.atPose2(P(r, k - 1)).compose(step)
+
+
+def _add_measurement(
+    graph,
+    values,
+    data: DataSet,
+    marks: set,
+    r: int,
+    k: int,
+    s: int,
+    rng: float,
+    bearing: float,
+    noise,
+    cfg: CooperativeConfig,
+) -> int:
+    """Robot r's bearing and range to subject s at tick k (another robot, or a landmark placed
+    where the data set surveyed it); 1 if used."""
+    robots = len(data.robots)
+    if s <= robots and s - 1 != r:
+        graph.add(gtsam.BearingRangeFactorPose2(P(r, k), P(s - 1, k), gtsam.Rot2(bearing), rng, noise))
+        return 1
+    if s > robots and cfg.landmarks and s in data.landmarks:
+        mark = np.asarray(data.landmarks[s], float)
+        if s not in marks:
+            marks.add(s)
+            values.insert(LM(s), mark)
+            graph.add(gtsam.PriorFactorPoint2(LM(s), mark, gtsam.noiseModel.Isotropic.Sigma(2, 0.01)))
+        graph.add(gtsam.BearingRangeFactor2D(P(r, k), LM(s), gtsam.Rot2(bearing), rng, noise))
+        return 1
+    return 0
 
 
 def _extend(current: gtsam.Values, isam: gtsam.ISAM2, k: int, robots: int) -> gtsam.Values:

@@ -59,7 +59,8 @@ def _print_summary(summary: dict) -> None:
 def evaluate(
     recording: Path = typer.Argument(
         ...,
-        help="What was mapped: a simulated recording (its ground truth), a log (its reference poses) or a scans folder.",
+        help="What was mapped: a simulated recording (its ground truth), a log (its reference poses) "
+        "or a scans folder.",
     ),
     output: Path = typer.Argument(..., help="The folder `platoon-slam map` wrote."),
     reference: Optional[Path] = typer.Option(
@@ -105,7 +106,8 @@ def _print_evaluation(report: dict, path: Path) -> None:
         m = report["mesh"]
         stdout.print(
             f"mesh to true surface: median {m['median_m']:.3f} m, 95th percentile {m['p95_m']:.3f} m over its "
-            f"{m['on_mapped_surface']:.0%} of vertices on mapped surface ({'watertight' if m['watertight'] else 'open'})"
+            f"{m['on_mapped_surface']:.0%} of vertices on mapped surface "
+            f"({'watertight' if m['watertight'] else 'open'})"
         )
     if "rectangle" in report:
         r = report["rectangle"]

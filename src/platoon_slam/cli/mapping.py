@@ -32,7 +32,8 @@ def map_command(
         None,
         "--method",
         "-m",
-        help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method) or graph (fused in a factor graph, beyond the paper; the default).",
+        help="odometry, platoon (Eqs. 1-4), platoon-icp (the paper's full method) or graph "
+        "(fused in a factor graph, beyond the paper; the default).",
     ),
     config: Optional[Path] = typer.Option(
         None, "--config", "-c", help="YAML mapping configuration (see `config dump --mapping`)."

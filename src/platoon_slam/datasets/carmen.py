@@ -143,34 +143,9 @@ def _need(f: list[str], count: int, path: Path, number: int, tag: str) -> None:
 
 def read(path: Path | str) -> CarmenLog:
     path = Path(path)
-    scans, skipped, odometry, odom_lines = [], {}, None, 0
     try:
         with _open(path) as f:
-            for number, line in enumerate(f, start=1):
-                fields = line.split()
-                if not fields or fields[0].startswith("#"):
-                    continue
-                tag = fields[0]
-                if tag == "ODOM":
-                    _need(fields, 4, path, number, tag)
-                    odometry = np.array(_floats(fields[1:4], path, number, tag))
-                    odom_lines += 1
-                elif tag in TAGS:
-                    ranges, angles, max_range, pose, stamp = _laser(tag, fields, path, number)
-                    scans.append(
-                        CarmenScan(
-                            number,
-                            float(stamp),
-                            ranges,
-                            angles,
-                            max_range,
-                            None if odometry is None else odometry.copy(),
-                            pose,
-                            timestamps.from_text(stamp),
-                        )
-                    )
-                else:
-                    skipped[tag] = skipped.get(tag, 0) + 1
+            scans, odom_lines, skipped = _read_lines(f, path)
     except OSError as err:
         raise RecordingError(f"{path}: cannot read CARMEN log ({err.strerror or err})") from None
     except (UnicodeDecodeError, EOFError, gzip.BadGzipFile, zlib.error) as err:
@@ -191,3 +166,27 @@ def read(path: Path | str) -> CarmenLog:
     if skipped:
         log.info("%s: lines skipped: %s", path, skipped)
     return CarmenLog(path, scans, odom_lines, skipped)
+
+
+def _read_lines(lines, path: Path) -> tuple[list[CarmenScan], int, dict[str, int]]:
+    """The log's laser scans (each with the odometry last read before it), how many ODOM lines
+    it has, and the other lines skipped, by tag."""
+    scans, skipped, odometry, odom_lines = [], {}, None, 0
+    for number, line in enumerate(lines, start=1):
+        fields = line.split()
+        if not fields or fields[0].startswith("#"):
+            continue
+        tag = fields[0]
+        if tag == "ODOM":
+            _need(fields, 4, path, number, tag)
+            odometry = np.array(_floats(fields[1:4], path, number, tag))
+            odom_lines += 1
+        elif tag in TAGS:
+            ranges, angles, max_range, pose, stamp = _laser(tag, fields, path, number)
+            odom = None if odometry is None else odometry.copy()
+            scans.append(
+                CarmenScan(number, float(stamp), ranges, angles, max_range, odom, pose, timestamps.from_text(stamp))
+            )
+        else:
+            skipped[tag] = skipped.get(tag, 0) + 1
+    return scans, odom_lines, skipped

@@ -160,109 +160,145 @@ def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") 
                 f"{rec.path}: topic {name} is missing; mapping needs {', '.join(needed)} (a recording "
                 "that names them otherwise needs a topic map: `topics:` in the mapping configuration)"
             )
-    odom_topics = [t for t in (topics.odom(lead), topics.odom(follower)) if t in available]
-    imu_topics = [t for t in (topics.imu(lead), topics.imu(follower)) if t in available]
+    reader = _CycleReader(rec, lead, follower, available)
     optional = [t for t in (topics.tilt(follower), topics.imu(follower)) if t in available]
-    wanted = needed + odom_topics + optional
-    cycle: Optional[Cycle] = None
-    phase = None
-    tilt = {lead: (-np.inf, 0.0), follower: (-np.inf, 0.0)}  # (stamp, angle) last reported
-    odom: dict = {}  # robot -> the latest odometry message, decoded only when a sweep starts
-    imu: dict = {}  # robot -> the latest IMU message, likewise
-    rp: dict[str, list] = {lead: [], follower: []}  # IMU roll/pitch during the lead's sweep
-    state_topics = set(odom_topics) | set(imu_topics)
-    for topic, t, lazy in rec.messages(wanted, lazy=True):
-        if topic in state_topics:
-            robot = topic.split("/")[1]
-            (odom if topic in odom_topics else imu)[robot] = (t, lazy)
-            if topic in imu_topics and phase == "lead_3d_scan" and cycle is not None:
-                rp[robot].append(lazy.imu_orientation())  # both robots stand still: average the noise
+    for topic, t, lazy in rec.messages(needed + reader.odom_topics + optional, lazy=True):
+        if topic in reader.state_topics:
+            reader.state(topic, t, lazy)
             continue
-        msg = lazy.get()
+        done = reader.message(topic, t, lazy.get())
+        if done is not None:
+            yield done
+
+
+class _CycleReader:
+    """read_cycles' state between messages: the cycle being read, its phase, and the latest
+    tilt, odometry and IMU readings."""
+
+    def __init__(self, rec: Recording, lead: str, follower: str, available: list[str]):
+        self.path, self.lead, self.follower = rec.path, lead, follower
+        self.odom_topics = [t for t in (topics.odom(lead), topics.odom(follower)) if t in available]
+        self.imu_topics = [t for t in (topics.imu(lead), topics.imu(follower)) if t in available]
+        self.state_topics = set(self.odom_topics) | set(self.imu_topics)
+        self.tilt_topics = (topics.tilt(lead), topics.tilt(follower))
+        self.lead_scan, self.follower_scan = topics.scan(lead), topics.scan(follower)
+        self.cycle: Optional[Cycle] = None
+        self.phase = None
+        self.tilt = {lead: (-np.inf, 0.0), follower: (-np.inf, 0.0)}  # (stamp, angle) last reported
+        self.odom: dict = {}  # robot -> the latest odometry message, decoded only when a sweep starts
+        self.imu: dict = {}  # robot -> the latest IMU message, likewise
+        self.rp: dict[str, list] = {lead: [], follower: []}  # IMU roll/pitch during the lead's sweep
+
+    def state(self, topic: str, t: float, lazy) -> None:
+        """An odometry or IMU message: kept, undecoded; during the sweep the IMU's attitude too."""
+        robot = topic.split("/")[1]
+        (self.odom if topic in self.odom_topics else self.imu)[robot] = (t, lazy)
+        if topic in self.imu_topics and self.phase == "lead_3d_scan" and self.cycle is not None:
+            self.rp[robot].append(lazy.imu_orientation())  # both robots stand still: average the noise
+
+    def message(self, topic: str, t: float, msg) -> Optional[Cycle]:
+        """Any other message; the cycle, once its sweep has ended."""
         if topic == topics.PHASE:
-            event = json.loads(msg.data)
-            if cycle is not None and event["cycle"] < cycle.index:
-                raise RecordingError(
-                    f"{rec.path}: {topics.PHASE} at {t:.6f} s announces cycle {event['cycle']} after "
-                    f"cycle {cycle.index}; expected cycle numbers that never go back"
-                )
-            if event["event"] == "start":
-                if cycle is None or event["cycle"] != cycle.index:
-                    cycle = Cycle(event["cycle"])
-                phase = event["phase"]
-                if phase == "lead_3d_scan":  # the state when the sweep starts, if it is fresh
-                    fresh_odom = {name: m.get() for name, (tm, m) in odom.items() if t - tm < MAX_AGE}
-                    cycle.odometry = {name: _odom_xytheta(m) for name, m in fresh_odom.items()}
-                    cycle.odometry_frames = {
-                        name: (m.header.frame_id, m.child_frame_id) for name, m in fresh_odom.items()
-                    }
-                    cycle.odometry_poses = {name: _odom_pose(m) for name, m in fresh_odom.items()}
-                    fresh = {
-                        name: rotations.rpy_of_quaternions(m.imu_orientation())[0]
-                        for name, (tm, m) in imu.items()
-                        if t - tm < MAX_AGE
-                    }
-                    cycle.imu_yaw = {name: float(rpy[2]) for name, rpy in fresh.items()}
-                    cycle.imu_roll_pitch = {name: (float(rpy[0]), float(rpy[1])) for name, rpy in fresh.items()}
-                    rp = {lead: [], follower: []}
-            elif event["phase"] == "lead_3d_scan" and cycle is not None:
-                for name in _stuck(rp):
-                    log.warning(
-                        "cycle %d: %s's IMU repeated one reading through the sweep (stuck); its attitude "
-                        "and yaw are left out of this cycle",
-                        cycle.index,
-                        name,
-                    )
-                    cycle.imu_stuck.append(name)
-                    rp[name] = []
-                    cycle.imu_yaw.pop(name, None)
-                    cycle.imu_roll_pitch.pop(name, None)
-                cycle.imu_samples = {name: len(r) for name, r in rp.items() if r}
-                if rp[lead]:
-                    cycle.lead_roll_pitch = _median_roll_pitch(rp[lead])
-                    _check_attitude(cycle, lead)
-                _check_servo(cycle)
-                _check_gaps(cycle)
-                if rp[follower]:
-                    cycle.follower_roll_pitch = _median_roll_pitch(rp[follower])
-                elif follower in cycle.imu_roll_pitch:
-                    cycle.follower_roll_pitch = cycle.imu_roll_pitch[follower]
-                    cycle.imu_samples[follower] = 1
-                yield cycle
-                phase = None
+            return self._phase(t, json.loads(msg.data))
+        if topic in self.tilt_topics:
+            self.tilt[topic.split("/")[1]] = (stamp_seconds(msg.header), float(msg.position[0]))
+        elif self.cycle is None:
+            return None
+        elif topic == self.lead_scan and self.phase == "lead_3d_scan":
+            self._sweep_scan(msg)
+        elif topic == self.follower_scan and self.phase in ("follower_scan_1", "follower_scan_2"):
+            scan = scan_from_msg(msg, self.tilt[self.follower][1])
+            if self.phase == "follower_scan_1":
+                self.cycle.panel_scan_1 = scan
             else:
-                phase = None
-        elif topic in (topics.tilt(lead), topics.tilt(follower)):
-            tilt[topic.split("/")[1]] = (stamp_seconds(msg.header), float(msg.position[0]))
-        elif cycle is None:
-            continue
-        elif topic == topics.scan(lead) and phase == "lead_3d_scan":
-            tilt_stamp, angle = tilt[lead]
-            scan = scan_from_msg(msg, angle)
-            if cycle.sweep and scan.stamp <= cycle.sweep[-1].stamp:
-                log.warning(
-                    "cycle %d: %s stamped %.6f s, not after the previous scan's %.6f s; left out",
-                    cycle.index,
-                    topics.scan(lead),
-                    scan.stamp,
-                    cycle.sweep[-1].stamp,
-                )
-                cycle.skip("out of order")
-                continue
-            if abs(tilt_stamp - scan.stamp) > TILT_MATCH:
-                # Without its own servo angle a sweep scan would be placed at the wrong tilt.
-                log.warning("cycle %d: lead scan at %.3f has no tilt reading; left out", cycle.index, scan.stamp)
-                cycle.skip("no tilt reading")
-                continue
-            if not cycle.sweep:
-                cycle.stamp, cycle.stamp_ns = scan.stamp, scan.stamp_ns
-            cycle.sweep.append(scan)
-        elif topic == topics.scan(follower) and phase in ("follower_scan_1", "follower_scan_2"):
-            scan = scan_from_msg(msg, tilt[follower][1])
-            if phase == "follower_scan_1":
-                cycle.panel_scan_1 = scan
-            else:
-                cycle.panel_scan_2 = scan
+                self.cycle.panel_scan_2 = scan
+        return None
+
+    def _phase(self, t: float, event: dict) -> Optional[Cycle]:
+        cycle = self.cycle
+        if cycle is not None and event["cycle"] < cycle.index:
+            raise RecordingError(
+                f"{self.path}: {topics.PHASE} at {t:.6f} s announces cycle {event['cycle']} after "
+                f"cycle {cycle.index}; expected cycle numbers that never go back"
+            )
+        if event["event"] == "start":
+            if cycle is None or event["cycle"] != cycle.index:
+                self.cycle = Cycle(event["cycle"])
+            self.phase = event["phase"]
+            if self.phase == "lead_3d_scan":
+                self._sweep_starts(t)
+            return None
+        self.phase = None
+        if event["phase"] == "lead_3d_scan" and cycle is not None:
+            self._sweep_ends(cycle)
+            return cycle
+        return None
+
+    def _sweep_starts(self, t: float) -> None:
+        """The robots' state when the sweep starts, where it is fresh."""
+        cycle = self.cycle
+        fresh_odom = {name: m.get() for name, (tm, m) in self.odom.items() if t - tm < MAX_AGE}
+        cycle.odometry = {name: _odom_xytheta(m) for name, m in fresh_odom.items()}
+        cycle.odometry_frames = {name: (m.header.frame_id, m.child_frame_id) for name, m in fresh_odom.items()}
+        cycle.odometry_poses = {name: _odom_pose(m) for name, m in fresh_odom.items()}
+        fresh = {
+            name: rotations.rpy_of_quaternions(m.imu_orientation())[0]
+            for name, (tm, m) in self.imu.items()
+            if t - tm < MAX_AGE
+        }
+        cycle.imu_yaw = {name: float(rpy[2]) for name, rpy in fresh.items()}
+        cycle.imu_roll_pitch = {name: (float(rpy[0]), float(rpy[1])) for name, rpy in fresh.items()}
+        self.rp = {self.lead: [], self.follower: []}
+
+    def _sweep_ends(self, cycle: Cycle) -> None:
+        """The sweep's attitude (medians), its IMU, servo and gaps checked."""
+        rp, lead, follower = self.rp, self.lead, self.follower
+        for name in _stuck(rp):
+            log.warning(
+                "cycle %d: %s's IMU repeated one reading through the sweep (stuck); its attitude "
+                "and yaw are left out of this cycle",
+                cycle.index,
+                name,
+            )
+            cycle.imu_stuck.append(name)
+            rp[name] = []
+            cycle.imu_yaw.pop(name, None)
+            cycle.imu_roll_pitch.pop(name, None)
+        cycle.imu_samples = {name: len(r) for name, r in rp.items() if r}
+        if rp[lead]:
+            cycle.lead_roll_pitch = _median_roll_pitch(rp[lead])
+            _check_attitude(cycle, lead)
+        _check_servo(cycle)
+        _check_gaps(cycle)
+        if rp[follower]:
+            cycle.follower_roll_pitch = _median_roll_pitch(rp[follower])
+        elif follower in cycle.imu_roll_pitch:
+            cycle.follower_roll_pitch = cycle.imu_roll_pitch[follower]
+            cycle.imu_samples[follower] = 1
+
+    def _sweep_scan(self, msg) -> None:
+        """A lead scan of the sweep, at the tilt last reported (left out without one, or out of order)."""
+        cycle = self.cycle
+        tilt_stamp, angle = self.tilt[self.lead]
+        scan = scan_from_msg(msg, angle)
+        if cycle.sweep and scan.stamp <= cycle.sweep[-1].stamp:
+            log.warning(
+                "cycle %d: %s stamped %.6f s, not after the previous scan's %.6f s; left out",
+                cycle.index,
+                self.lead_scan,
+                scan.stamp,
+                cycle.sweep[-1].stamp,
+            )
+            cycle.skip("out of order")
+            return
+        if abs(tilt_stamp - scan.stamp) > TILT_MATCH:
+            # Without its own servo angle a sweep scan would be placed at the wrong tilt.
+            log.warning("cycle %d: lead scan at %.3f has no tilt reading; left out", cycle.index, scan.stamp)
+            cycle.skip("no tilt reading")
+            return
+        if not cycle.sweep:
+            cycle.stamp, cycle.stamp_ns = scan.stamp, scan.stamp_ns
+        cycle.sweep.append(scan)
 
 
 def prefetched(items: Iterator, depth: int = 2) -> Iterator:
@@ -270,41 +306,49 @@ def prefetched(items: Iterator, depth: int = 2) -> Iterator:
     is Python-bound, while mapping a cycle spends most of its time in NumPy and SciPy, which
     release the interpreter lock, so the two overlap on a second core. An error in the reader
     is raised here, in order, after the items before it."""
-    queue: Queue = Queue(maxsize=depth)
-    done = object()
-    stop = threading.Event()  # the consumer has gone: the producer ends too
-
-    def put(entry) -> bool:
-        while not stop.is_set():
-            try:
-                queue.put(entry, timeout=0.1)
-                return True
-            except Full:
-                continue
-        return False
-
-    def produce():
-        try:
-            for item in items:
-                if not put((item, None)):
-                    return
-            put((done, None))
-        except BaseException as err:  # handed to the consumer, raised there
-            put((done, err))
-
-    thread = threading.Thread(target=produce, daemon=True, name="read-cycles")
-    thread.start()
+    producer = _Producer(items, depth)
+    producer.thread.start()
     try:
         while True:
-            item, err = queue.get()
-            if item is done:
+            item, err = producer.queue.get()
+            if item is _Producer.DONE:
                 if err is not None:
                     raise err
                 return
             yield item
     finally:
-        stop.set()
-        thread.join()
+        producer.stop.set()
+        producer.thread.join()
+
+
+class _Producer:
+    """prefetched's background thread: each item, then DONE with the error that ended it (or None)."""
+
+    DONE = object()
+
+    def __init__(self, items: Iterator, depth: int):
+        self.items = items
+        self.queue: Queue = Queue(maxsize=depth)
+        self.stop = threading.Event()  # the consumer has gone: the producer ends too
+        self.thread = threading.Thread(target=self._produce, daemon=True, name="read-cycles")
+
+    def _put(self, entry) -> bool:
+        while not self.stop.is_set():
+            try:
+                self.queue.put(entry, timeout=0.1)
+                return True
+            except Full:
+                continue
+        return False
+
+    def _produce(self) -> None:
+        try:
+            for item in self.items:
+                if not self._put((item, None)):
+                    return
+            self._put((self.DONE, None))
+        except BaseException as err:  # handed to the consumer, raised there
+            self._put((self.DONE, err))
 
 
 def read_ahead(

@@ -95,30 +95,12 @@ def read(path: Path | str) -> PoseGraph:
         if tag not in _FIELDS:
             skipped[tag] = skipped.get(tag, 0) + 1
             continue
-        dim = 2 if tag.endswith("SE2") else 3
-        if kind is None:
-            kind = dim
-        elif dim != kind:
-            raise RecordingError(f"{path}:{number}: {tag} in a {kind}D graph (2D and 3D lines mixed)")
-        if len(f) - 1 != _FIELDS[tag]:
-            raise RecordingError(f"{path}:{number}: {tag} needs {_FIELDS[tag]} values, found {len(f) - 1}")
-        try:
-            ids, values = (
-                [int(v) for v in f[1 : 3 if tag.startswith("EDGE") else 2]],
-                [float(v) for v in f[3 if tag.startswith("EDGE") else 2 :]],
-            )
-        except ValueError:
-            raise RecordingError(f"{path}:{number}: a field of {tag} is not a number") from None
-        if not all(map(math.isfinite, values)):
-            raise RecordingError(f"{path}:{number}: {tag} has a value that is not finite")
-        if tag == "VERTEX_SE2":
-            poses[ids[0]] = np.array(values)
-        elif tag == "EDGE_SE2":
-            edges.append(Edge2D(ids[0], ids[1], np.array(values[:3]), _upper_to_full(values[3:], 3)))
-        elif tag == "VERTEX_SE3:QUAT":
-            poses[ids[0]] = _pose3(values, path, number)
+        kind = _kind(f, kind, path, number)
+        ids, values = _numbers(f, path, number)
+        if tag.startswith("VERTEX"):
+            poses[ids[0]] = np.array(values) if tag == "VERTEX_SE2" else _pose3(values, path, number)
         else:
-            edges.append(Edge3D(ids[0], ids[1], _pose3(values[:7], path, number), _upper_to_full(values[7:], 6)))
+            edges.append(_edge(tag, ids, values, path, number))
     if not edges:
         raise RecordingError(f"{path}: no EDGE_SE2 or EDGE_SE3:QUAT lines")
     if skipped:
@@ -126,6 +108,38 @@ def read(path: Path | str) -> PoseGraph:
     graph = (PoseGraph2D if kind == 2 else PoseGraph3D)(poses, edges, skipped)
     _check_ids(graph, path)
     return graph
+
+
+def _kind(f: list[str], kind: int | None, path: Path, number: int) -> int:
+    """The graph's dimension (2 or 3) with this line, which must have the same and its fields."""
+    tag = f[0]
+    dim = 2 if tag.endswith("SE2") else 3
+    if kind is not None and dim != kind:
+        raise RecordingError(f"{path}:{number}: {tag} in a {kind}D graph (2D and 3D lines mixed)")
+    if len(f) - 1 != _FIELDS[tag]:
+        raise RecordingError(f"{path}:{number}: {tag} needs {_FIELDS[tag]} values, found {len(f) - 1}")
+    return dim
+
+
+def _edge(tag: str, ids: list[int], values: list[float], path: Path, number: int) -> Edge2D | Edge3D:
+    if tag == "EDGE_SE2":
+        return Edge2D(ids[0], ids[1], np.array(values[:3]), _upper_to_full(values[3:], 3))
+    return Edge3D(ids[0], ids[1], _pose3(values[:7], path, number), _upper_to_full(values[7:], 6))
+
+
+def _numbers(f: list[str], path: Path, number: int) -> tuple[list[int], list[float]]:
+    """A pose or edge line's ids and values, all finite."""
+    tag = f[0]
+    try:
+        ids, values = (
+            [int(v) for v in f[1 : 3 if tag.startswith("EDGE") else 2]],
+            [float(v) for v in f[3 if tag.startswith("EDGE") else 2 :]],
+        )
+    except ValueError:
+        raise RecordingError(f"{path}:{number}: a field of {tag} is not a number") from None
+    if not all(map(math.isfinite, values)):
+        raise RecordingError(f"{path}:{number}: {tag} has a value that is not finite")
+    return ids, values
 
 
 def read_2d(path: Path | str) -> PoseGraph2D:

@@ -56,6 +56,34 @@ class LoopClosure:
     information: np.ndarray  # ICP's (3,3)
 
 
+def _panel_noise(cfg: GraphConfig, T_follower_lead: np.ndarray):
+    position, heading = panel_sigmas(cfg, T_follower_lead)
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([position, position, heading]))
+
+
+def _add_cycle(graph, cycles: list, t: int, cfg: GraphConfig) -> int:
+    """Cycle t's factors: its panel measurements, its ICP step (1 if used) and, without a
+    step-1 panel, its dead-reckoned step."""
+    c = cycles[t]
+    if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
+        graph.add(gtsam.BetweenFactorPose2(F(t), L(t), _pose(c.T_F_L_2), _panel_noise(cfg, c.T_F_L_2)))
+    if t == 0:
+        return 0
+    if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
+        graph.add(gtsam.BetweenFactorPose2(F(t - 1), L(t), _pose(c.T_F_L_1), _panel_noise(cfg, c.T_F_L_1)))
+    used = 0
+    if c.icp is not None and c.icp_used:
+        noise = robust_noise(c.icp.information, cfg.icp_information_scale, cfg.icp_cauchy)
+        graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(c.icp.T), noise))
+        used = 1
+    if c.T_F_L_1 is None:
+        # Without the step-1 panel only ICP ties this cycle to the last, and its robust
+        # kernel may let go: keep the dead-reckoned step too, loosely.
+        step = se2.inverse(cycles[t - 1].T_world_lead) @ c.T_world_lead
+        graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(step), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+    return used
+
+
 def optimize_cycles(
     cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig(), slices=None, progress: Progress = silent
 ) -> tuple[list[LoopClosure], np.ndarray, object]:
@@ -65,34 +93,13 @@ def optimize_cycles(
     the loop closures, the (2,2) covariance of the last lead position (world axes) and the
     solved graph as a g2o pose graph (vertex_ids)."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-
-    def panel_noise(T_follower_lead):
-        position, heading = panel_sigmas(cfg, T_follower_lead)
-        return gtsam.noiseModel.Diagonal.Sigmas(np.array([position, position, heading]))
-
     for t, c in enumerate(cycles):
         values.insert(L(t), _pose(c.T_world_lead))
         values.insert(F(t), _pose(c.T_world_follower))
     graph.add(
         gtsam.PriorFactorPose2(L(0), _pose(cycles[0].T_world_lead), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
     )  # the gauge
-    used_icp = 0
-    for t, c in enumerate(cycles):
-        if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
-            graph.add(gtsam.BetweenFactorPose2(F(t), L(t), _pose(c.T_F_L_2), panel_noise(c.T_F_L_2)))
-        if t == 0:
-            continue
-        if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
-            graph.add(gtsam.BetweenFactorPose2(F(t - 1), L(t), _pose(c.T_F_L_1), panel_noise(c.T_F_L_1)))
-        if c.icp is not None and c.icp_used:
-            noise = robust_noise(c.icp.information, cfg.icp_information_scale, cfg.icp_cauchy)
-            graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(c.icp.T), noise))
-            used_icp += 1
-        if c.T_F_L_1 is None:
-            # Without the step-1 panel only ICP ties this cycle to the last, and its robust
-            # kernel may let go: keep the dead-reckoned step too, loosely.
-            step = se2.inverse(cycles[t - 1].T_world_lead) @ c.T_world_lead
-            graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(step), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+    used_icp = sum(_add_cycle(graph, cycles, t, cfg) for t in range(len(cycles)))
     for t, c in enumerate(cycles):  # a follower seen in neither step keeps its estimate, loosely
         if c.T_F_L_2 is None and (t + 1 >= len(cycles) or cycles[t + 1].T_F_L_1 is None):
             graph.add(

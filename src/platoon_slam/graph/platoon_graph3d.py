@@ -84,71 +84,78 @@ def _attitude(pose_key, bias_key, roll_pitch, sigma: float) -> gtsam.CustomFacto
 def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: list, t: int, cfg: GraphConfig) -> None:
     """Add cycle t's variables (initial values: its 3D estimates) and factors; cycle t-1 must
     be in already. The same for the batch graph and, one cycle at a time, for iSAM2."""
-    deg = math.radians
-
-    def panel(T_follower_lead):
-        position, heading = panel_sigmas(cfg, T_follower_lead)
-        tilt = deg(cfg.panel_sigma_tilt_deg)
-        return gtsam.noiseModel.Diagonal.Sigmas(np.array([tilt, tilt, heading, position, position, cfg.panel_sigma_z]))
-
-    loose = gtsam.noiseModel.Isotropic.Sigma(6, 0.5)
     c = cycles[t]
     values.insert(L(t), gtsam.Pose3(c.T3_world_lead))
     values.insert(F(t), gtsam.Pose3(c.T3_world_follower))
     if t == 0:
-        # The map frame: the lead's first position and heading; its roll and pitch are the
-        # IMU's to estimate like every other pose's.
-        gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
-        graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(c.T3_world_lead), gauge))
-        bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([deg(cfg.imu_bias_sigma_deg)] * 2 + [1e-3]))
-        for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
-            values.insert(key, gtsam.Rot3())
-            graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
+        _add_gauge(graph, values, c, cfg)
+    _add_within_cycle(graph, c, t, cfg)
+    if t > 0:
+        _add_steps(graph, cycles, t, cfg)
+
+
+def _panel_noise(cfg: GraphConfig, T_follower_lead: np.ndarray):
+    position, heading = panel_sigmas(cfg, T_follower_lead)
+    tilt = math.radians(cfg.panel_sigma_tilt_deg)
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([tilt, tilt, heading, position, position, cfg.panel_sigma_z]))
+
+
+_LOOSE = gtsam.noiseModel.Isotropic.Sigma(6, 0.5)  # an estimate kept where nothing measured it
+
+
+def _add_gauge(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, c, cfg: GraphConfig) -> None:
+    """The map frame: the lead's first position and heading; its roll and pitch are the IMU's
+    to estimate like every other pose's. And the IMUs' bias rotations."""
+    gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
+    graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(c.T3_world_lead), gauge))
+    bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.imu_bias_sigma_deg)] * 2 + [1e-3]))
+    for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
+        values.insert(key, gtsam.Rot3())
+        graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
+
+
+def _add_within_cycle(graph: gtsam.NonlinearFactorGraph, c, t: int, cfg: GraphConfig) -> None:
+    """Both robots' IMU attitudes and the step-2 panel: lead(t) seen from follower(t)."""
     for robot, key, roll_pitch in (("lead", L, c.roll_pitch), ("follower", F, c.follower_roll_pitch)):
         if roll_pitch is not None:
             graph.add(_attitude(key(t), BIAS[robot], roll_pitch, attitude_sigma(cfg, c.imu_samples.get(robot, 1))))
-    if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
-        graph.add(gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), panel(c.T_F_L_2)))
+    if c.T_F_L_2 is not None:
+        graph.add(
+            gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), _panel_noise(cfg, c.T_F_L_2))
+        )
     else:  # the follower keeps its estimate relative to the lead, loosely
         rel = se3.inverse(c.T3_world_lead) @ c.T3_world_follower
-        graph.add(gtsam.BetweenFactorPose3(L(t), F(t), gtsam.Pose3(rel), loose))
-    if t == 0:
-        return
+        graph.add(gtsam.BetweenFactorPose3(L(t), F(t), gtsam.Pose3(rel), _LOOSE))
+
+
+def _add_steps(graph: gtsam.NonlinearFactorGraph, cycles: list, t: int, cfg: GraphConfig) -> None:
+    """What ties cycle t to the ones before: the step-1 panel, the registrations, the
+    follower's own scans, the ground contact, the wheels and gyros."""
+    c = cycles[t]
     if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
-        graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), gtsam.Pose3(lift(c.T_F_L_1, 0.0, None)), panel(c.T_F_L_1)))
+        T = gtsam.Pose3(lift(c.T_F_L_1, 0.0, None))
+        graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), T, _panel_noise(cfg, c.T_F_L_1)))
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
     if c.follower_icp is not None:  # a panel missed: the follower's own scans measured its step
-        graph.add(
-            gtsam.BetweenFactorPose3(
-                F(t - 1),
-                F(t),
-                gtsam.Pose3(lift(c.follower_icp.T, 0.0, None)),
-                _planar_icp_noise(cfg, c.follower_icp.information),
-            )
-        )
+        T = gtsam.Pose3(lift(c.follower_icp.T, 0.0, None))
+        graph.add(gtsam.BetweenFactorPose3(F(t - 1), F(t), T, _planar_icp_noise(cfg, c.follower_icp.information)))
     if c.reg3d_skip is not None and t >= 2:
-        graph.add(
-            gtsam.BetweenFactorPose3(
-                L(t - 2), L(t), gtsam.Pose3(c.reg3d_skip.T), _robust(cfg, c.reg3d_skip.information)
-            )
-        )
+        noise = _robust(cfg, c.reg3d_skip.information)
+        graph.add(gtsam.BetweenFactorPose3(L(t - 2), L(t), gtsam.Pose3(c.reg3d_skip.T), noise))
     for key in (L, F):
         graph.add(_ground_contact(key(t - 1), key(t), cfg.ground_sigma_m))
     if cfg.odometry_factors:
         for robot, key in (("lead", L), ("follower", F)):
             step = c.dead_reckoned.get(robot)
             if step is not None:
-                graph.add(
-                    gtsam.BetweenFactorPose3(
-                        key(t - 1), key(t), gtsam.Pose3(lift(step, 0.0, None)), _odometry_noise(cfg, step)
-                    )
-                )
+                T = gtsam.Pose3(lift(step, 0.0, None))
+                graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), T, _odometry_noise(cfg, step)))
     if c.T_F_L_1 is None:
         # Without the step-1 panel only the registration ties this cycle to the last, and its
         # robust kernel may let go: keep the dead-reckoned step too, loosely.
         step = se3.inverse(cycles[t - 1].T3_world_lead) @ c.T3_world_lead
-        graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), loose))
+        graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), _LOOSE))
 
 
 def _planar_icp_noise(cfg: GraphConfig, information: np.ndarray):

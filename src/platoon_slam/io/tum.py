@@ -26,7 +26,8 @@ def write(path: Path | str, stamps: np.ndarray, poses: np.ndarray) -> None:
             rot, trans = pose[:3, :3], pose[:3, 3]
         q = rotations.to_quaternion(rot)
         rows.append(
-            f"{timestamps.to_text(t) if integer else f'{t:.9f}'} {trans[0]:.6f} {trans[1]:.6f} {trans[2]:.6f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}"
+            f"{timestamps.to_text(t) if integer else f'{t:.9f}'} {trans[0]:.6f} {trans[1]:.6f} {trans[2]:.6f} "
+            f"{q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}"
         )
     try:
         atomic.write_text(path, "# timestamp tx ty tz qx qy qz qw\n" + "\n".join(rows) + "\n")

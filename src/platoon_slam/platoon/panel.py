@@ -83,45 +83,64 @@ def detect(
     ranges = np.asarray(ranges, float)
     best, best_score = None, np.inf
     for run in _runs(ranges, cfg):
-        a, b = int(run[0]), int(run[-1]) + 1
-        pts = np.column_stack([ranges[run] * np.cos(angles[run]), ranges[run] * np.sin(angles[run])])
-        centroid, direction, rms = fit_line(pts)
-        if rms > cfg.max_rms:
+        found = _candidate(ranges, angles, run, width, cfg)
+        if found is None:
             continue
-        # Beams sample an oblique face unevenly, so the face is measured from its ends, each
-        # pushed out by half the local beam spacing, not from the centroid.
-        if (pts[-1] - pts[0]) @ direction < 0:
-            direction = -direction  # from the first (right) beam toward the last (left)
-        proj = (pts - centroid) @ direction
-        lo = proj[0] - 0.5 * abs(proj[1] - proj[0])
-        hi = proj[-1] + 0.5 * abs(proj[-1] - proj[-2])
-        seen = float(hi - lo)
-        left_near = _side_is_nearer(ranges, b, ranges[b - 1], cfg)
-        right_near = _side_is_nearer(ranges, a - 1, ranges[a], cfg)
-        occluded = left_near or right_near
-        too_wide = seen > width + cfg.width_tolerance
-        if too_wide or (seen < width - cfg.width_tolerance and not occluded):
-            continue
-        if occluded and seen < 0.3 * width:
-            continue
-        normal = np.array([direction[1], -direction[0]])
-        if normal @ centroid < 0:
-            normal = -normal
-        centre = _centre(centroid, direction, lo, hi, width, cfg.width_tolerance, left_near, right_near)
-        score = abs(seen - width) / cfg.width_tolerance + rms / cfg.max_rms
+        score = found.score
         if predicted is not None:
-            miss = float(np.linalg.norm(centre - predicted))
+            miss = float(np.linalg.norm(found.centre - predicted))
             if miss > cfg.gate:
                 continue
             score += 5.0 * miss / cfg.gate
         else:
-            score += abs(np.arctan2(centre[1], centre[0]))  # the follower faces the robot ahead
+            score += abs(np.arctan2(found.centre[1], found.centre[0]))  # the follower faces the robot ahead
         if score < best_score:
             best_score = score
-            best = PanelObservation(ranges[run].copy(), angles[run].copy(), pts, centre, normal, seen, rms, occluded)
+            best = found.observation
     if best is None:
         log.debug("no panel in scan")
     return best
+
+
+@dataclass
+class _Candidate:
+    observation: PanelObservation
+    centre: np.ndarray
+    score: float  # lower is better: how far its width and straightness are from the panel's
+
+
+def _candidate(
+    ranges: np.ndarray, angles: np.ndarray, run: np.ndarray, width: float, cfg: PanelDetectorConfig
+) -> Optional[_Candidate]:
+    """A run of beams as the panel, if it is straight and as wide (or covered at an edge)."""
+    a, b = int(run[0]), int(run[-1]) + 1
+    pts = np.column_stack([ranges[run] * np.cos(angles[run]), ranges[run] * np.sin(angles[run])])
+    centroid, direction, rms = fit_line(pts)
+    if rms > cfg.max_rms:
+        return None
+    # Beams sample an oblique face unevenly, so the face is measured from its ends, each
+    # pushed out by half the local beam spacing, not from the centroid.
+    if (pts[-1] - pts[0]) @ direction < 0:
+        direction = -direction  # from the first (right) beam toward the last (left)
+    proj = (pts - centroid) @ direction
+    lo = proj[0] - 0.5 * abs(proj[1] - proj[0])
+    hi = proj[-1] + 0.5 * abs(proj[-1] - proj[-2])
+    seen = float(hi - lo)
+    left_near = _side_is_nearer(ranges, b, ranges[b - 1], cfg)
+    right_near = _side_is_nearer(ranges, a - 1, ranges[a], cfg)
+    occluded = left_near or right_near
+    too_wide = seen > width + cfg.width_tolerance
+    if too_wide or (seen < width - cfg.width_tolerance and not occluded):
+        return None
+    if occluded and seen < 0.3 * width:
+        return None
+    normal = np.array([direction[1], -direction[0]])
+    if normal @ centroid < 0:
+        normal = -normal
+    centre = _centre(centroid, direction, lo, hi, width, cfg.width_tolerance, left_near, right_near)
+    score = abs(seen - width) / cfg.width_tolerance + rms / cfg.max_rms
+    observation = PanelObservation(ranges[run].copy(), angles[run].copy(), pts, centre, normal, seen, rms, occluded)
+    return _Candidate(observation, centre, score)
 
 
 def _centre(centroid, direction, lo, hi, width, tolerance, left_near, right_near) -> np.ndarray:

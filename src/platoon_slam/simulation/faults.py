@@ -140,55 +140,77 @@ def inject(src: Path | str, dst: Path | str, plan: FaultPlan, lead: str = "lead"
 def _copy_with_faults(reader, dst: Path, at: dict[str, set], lead: str, follower: str, rng) -> None:
     from ..io.bag_writer import BagRecorder
 
-    cycle, phase, sweep_k = -1, None, 0
-    frozen_tilt = None
-    frozen_imu = None  # (cycle, the lead IMU's orientation when that cycle began)
-    last_panel_scan, previous_cycle_panel = None, None
-    odom_last: dict[str, tuple] = {}  # topic -> (true last, reported last) positions
+    faults = _Faults(at, lead, follower, rng)
     with BagRecorder(dst, epoch=0.0) as out:
         for conn, stamp, raw in reader.messages():
-            msg = reader.deserialize(raw, conn.msgtype)
-            topic, t = conn.topic, stamp * 1e-9
-            if topic == topics.PHASE:
-                event = json.loads(msg.data)
-                if event["event"] == "start":
-                    if event["cycle"] != cycle:
-                        previous_cycle_panel, cycle = last_panel_scan, event["cycle"]
-                    phase, sweep_k, frozen_tilt = event["phase"], 0, None
-                else:
-                    phase = None
-            elif topic == topics.scan(follower) and phase in ("follower_scan_1", "follower_scan_2"):
-                if phase == "follower_scan_1":
-                    last_panel_scan = msg
-                if cycle in at["false_panel"] and phase == "follower_scan_1" and previous_cycle_panel is not None:
-                    msg = _restamped(previous_cycle_panel, msg.header.stamp)
-                elif cycle in at["panel_dropout"]:
-                    msg.ranges = _blind_ahead(msg)
-            elif topic == topics.scan(lead) and phase == "lead_3d_scan":
-                sweep_k += 1
-                if cycle in at["dropped_scans"] and sweep_k % 3 == 0:
-                    continue
-                if cycle in at["corrupt_scan"]:
-                    msg.ranges = _garbage(msg, rng)
-            elif topic == topics.tilt(lead) and phase == "lead_3d_scan" and cycle in at["stuck_servo"]:
-                frozen_tilt = msg.position.copy() if frozen_tilt is None else frozen_tilt
-                msg.position = frozen_tilt
-            elif topic == topics.imu(lead) and cycle in at["stuck_imu"]:
-                frozen_imu = (
-                    frozen_imu if frozen_imu is not None and frozen_imu[0] == cycle else (cycle, msg.orientation)
-                )
-                msg.orientation = frozen_imu[1]
-            elif topic == topics.imu(lead) and phase == "lead_3d_scan" and cycle in at["imu_spike"]:
-                q = rotations.to_quaternion(
-                    rotations.from_quaternion(
-                        [msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w]
-                    )
-                    @ rotations.rot_x(math.radians(20))
-                )
-                msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = (float(v) for v in q)
-            elif topic in (topics.odom(lead), topics.odom(follower)):
-                _slip(msg, topic, odom_last, cycle in at["slip_burst"])
-            out.write(topic, conn.msgtype, msg, t)
+            msg = faults.apply(conn.topic, reader.deserialize(raw, conn.msgtype))
+            if msg is not None:
+                out.write(conn.topic, conn.msgtype, msg, stamp * 1e-9)
+
+
+class _Faults:
+    """Each message as the planned faults make it (None: dropped), in the recording's order."""
+
+    def __init__(self, at: dict[str, set], lead: str, follower: str, rng):
+        self.at, self.rng = at, rng
+        self.follower_scan, self.lead_scan = topics.scan(follower), topics.scan(lead)
+        self.lead_tilt, self.lead_imu = topics.tilt(lead), topics.imu(lead)
+        self.odoms = (topics.odom(lead), topics.odom(follower))
+        self.cycle, self.phase, self.sweep_k = -1, None, 0
+        self.frozen_tilt = None
+        self.frozen_imu = None  # (cycle, the lead IMU's orientation when that cycle began)
+        self.last_panel_scan, self.previous_cycle_panel = None, None
+        self.odom_last: dict[str, tuple] = {}  # topic -> (true last, reported last) positions
+
+    def apply(self, topic: str, msg):
+        at, cycle, sweeping = self.at, self.cycle, self.phase == "lead_3d_scan"
+        if topic == topics.PHASE:
+            self._phase(json.loads(msg.data))
+        elif topic == self.follower_scan and self.phase in ("follower_scan_1", "follower_scan_2"):
+            msg = self._panel_scan(msg)
+        elif topic == self.lead_scan and sweeping:
+            self.sweep_k += 1
+            if cycle in at["dropped_scans"] and self.sweep_k % 3 == 0:
+                return None
+            if cycle in at["corrupt_scan"]:
+                msg.ranges = _garbage(msg, self.rng)
+        elif topic == self.lead_tilt and sweeping and cycle in at["stuck_servo"]:
+            self.frozen_tilt = msg.position.copy() if self.frozen_tilt is None else self.frozen_tilt
+            msg.position = self.frozen_tilt
+        elif topic == self.lead_imu and cycle in at["stuck_imu"]:
+            frozen = self.frozen_imu
+            self.frozen_imu = frozen if frozen is not None and frozen[0] == cycle else (cycle, msg.orientation)
+            msg.orientation = self.frozen_imu[1]
+        elif topic == self.lead_imu and sweeping and cycle in at["imu_spike"]:
+            _spike(msg)
+        elif topic in self.odoms:
+            _slip(msg, topic, self.odom_last, cycle in at["slip_burst"])
+        return msg
+
+    def _phase(self, event: dict) -> None:
+        if event["event"] != "start":
+            self.phase = None
+            return
+        if event["cycle"] != self.cycle:
+            self.previous_cycle_panel, self.cycle = self.last_panel_scan, event["cycle"]
+        self.phase, self.sweep_k, self.frozen_tilt = event["phase"], 0, None
+
+    def _panel_scan(self, msg):
+        if self.phase == "follower_scan_1":
+            self.last_panel_scan = msg
+        at, cycle = self.at, self.cycle
+        if cycle in at["false_panel"] and self.phase == "follower_scan_1" and self.previous_cycle_panel is not None:
+            return _restamped(self.previous_cycle_panel, msg.header.stamp)
+        if cycle in at["panel_dropout"]:
+            msg.ranges = _blind_ahead(msg)
+        return msg
+
+
+def _spike(msg) -> None:
+    """The IMU's attitude turned 20 degrees about x."""
+    o = msg.orientation
+    q = rotations.to_quaternion(rotations.from_quaternion([o.x, o.y, o.z, o.w]) @ rotations.rot_x(math.radians(20)))
+    o.x, o.y, o.z, o.w = (float(v) for v in q)
 
 
 def _restamped(msg, stamp):

@@ -6,9 +6,9 @@ half width, from the platform) is a floor. Above the last surface is the sky onl
 without a roof: over a cave's outer roof it is outside (whichever way the normals face). A floor
 is grown from such a seed cell by cell where the step is not too steep and no wall stands
 between; cells closer to a wall than the half width are dropped. Without a start, floors are
-grown from the tallest seeds over the whole mesh first, and the one with the longest route wins. The path runs between the two ends of the longest
-geodesic (a double Dijkstra sweep) through that free space, with edge costs that keep it away
-from the walls.
+grown from the tallest seeds over the whole mesh first, and the one with the longest route wins.
+The path runs between the two ends of the longest geodesic (a double Dijkstra sweep) through
+that free space, with edge costs that keep it away from the walls.
 """
 
 from __future__ import annotations
