@@ -17,7 +17,9 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/platoon-slam demo --out outputs/demo
 
-test: $(STAMP)  # one process per core, a test file's tests together (module fixtures are built once)
+test: $(STAMP)  # the code gates first (ruff: lint and format), then one process per core, a test file's tests together
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)  # each prints a table for docs/benchmarks.md; together about an hour on 2 cores
