@@ -53,7 +53,7 @@ def main() -> None:
     print(f"loop closures accepted: {len(result.closures)} of {result.candidates} candidates")
     print(f"our poses moved from the initial ones by {np.median(moved):.2f} m (median), {moved.max():.2f} m at most")
     if args.out is not None:
-        from platoon_slam.io import pointcloud, tum
+        from platoon_slam.formats import pointcloud, tum
 
         args.out.mkdir(parents=True, exist_ok=True)
         pointcloud.write_ply(args.out / "map.ply", result.cloud)

@@ -29,7 +29,7 @@ from pathlib import Path
 
 
 def _add_as_two_tasks(self, estimate, points_base, seeds, skip=None) -> None:
-    """The background registrar's scheduling before the sixth session: a sweep's preparation
+    """The other way to schedule the background registrar, for comparison: a sweep's preparation
     and its registration as separate tasks (the registration waits on the other worker)."""
     from platoon_slam.mapper.registrar import _register_pair
     from platoon_slam.registration.icp3d import Cloud3D

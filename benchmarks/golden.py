@@ -7,7 +7,8 @@ It simulates and maps a fixed set of recordings and logs — the hallway, the 32
 tube, a faulty recording, a CARMEN log, a URG-04LX log, hannover1's first scans, 2D and 3D g2o
 graphs and MR.CLAM — with every method, runs mesh, export, view and evaluate on a map of each
 kind, and hashes (sha256) every file written. summary.json is hashed without its timings (the
-keys ``seconds_total``, ``seconds_by_stage`` and ``seconds_per_cycle_*``). Embree, BLAS and GTSAM
+keys ``seconds_total``, ``seconds_by_stage`` and ``seconds_per_cycle_*``), LAS/LAZ files without the
+day they were written. Embree, BLAS and GTSAM
 may round differently on another CPU, so the list is compared on the machine that wrote it
 (its header names the machine and commit), and in the same work folder (outputs name their
 inputs' paths: manifest.json, evaluation.json). The data come from ../shared/data (or
@@ -154,11 +155,14 @@ def mrclam(out: Path) -> None:
 
 
 def digest(path: Path) -> str:
-    """The file's sha256; summary.json's without the timings."""
+    """The file's sha256; summary.json's without the timings, a LAS/LAZ file's without the day
+    it was written (its header's creation day and year, bytes 90-93)."""
     data = path.read_bytes()
     if path.name == "summary.json":
         summary = {k: v for k, v in json.loads(data).items() if not k.startswith(TIMINGS)}
         data = json.dumps(summary, sort_keys=True).encode()
+    if path.suffix in (".las", ".laz") and data[:4] == b"LASF":
+        data = data[:90] + bytes(4) + data[94:]
     return hashlib.sha256(data).hexdigest()
 
 

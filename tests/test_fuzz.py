@@ -22,7 +22,7 @@ from platoon_slam.datasets import carmen, g2o, threedtk, urg04lx
 from platoon_slam.datasets.g2o import Edge2D, Edge3D, PoseGraph2D, PoseGraph3D
 from platoon_slam.errors import PlatoonSlamError
 from platoon_slam.geometry import se3
-from platoon_slam.io import pointcloud, tum
+from platoon_slam.formats import pointcloud, tum
 
 SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 CASE_SECONDS = 10

@@ -5,7 +5,7 @@ import pytest
 
 from platoon_slam.errors import PlatoonSlamError
 from platoon_slam.geometry import se2, se3
-from platoon_slam.io import pointcloud, tum
+from platoon_slam.formats import pointcloud, tum
 
 
 def test_tum_round_trip_se3_and_se2(tmp_path):

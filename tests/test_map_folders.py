@@ -11,7 +11,7 @@ import yaml
 from typer.testing import CliRunner
 
 from platoon_slam.cli import app
-from platoon_slam.io import tum
+from platoon_slam.formats import tum
 from platoon_slam.viewer import page_data
 from test_mesh import _passes_open3d
 from test_single_robot import _write_log

@@ -5,7 +5,7 @@ import pytest
 
 from platoon_slam.evaluation import metrics
 from platoon_slam.geometry import se3
-from platoon_slam.io import tum
+from platoon_slam.formats import tum
 
 evo_core = pytest.importorskip("evo.core", reason="evo (test extra) not installed")
 

@@ -10,7 +10,7 @@ from conftest import exact_laser, plane_world
 from platoon_slam import mounts
 from platoon_slam.config import SimulationConfig
 from platoon_slam.geometry import rotations, se3
-from platoon_slam.io.bag_writer import BagRecorder
+from platoon_slam.formats.bag_writer import BagRecorder
 from platoon_slam.simulation.simulator import PlatoonSimulator
 
 

@@ -16,7 +16,7 @@ from platoon_slam import topics
 from platoon_slam.datasets import Recording
 from platoon_slam.datasets.rosbag import summarize
 from platoon_slam.errors import RecordingError
-from platoon_slam.io.bag_writer import BagRecorder, T, header
+from platoon_slam.formats.bag_writer import BagRecorder, T, header
 from platoon_slam.simulation.run import simulate
 
 

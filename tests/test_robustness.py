@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from platoon_slam.io import atomic, pointcloud, tum
+from platoon_slam.formats import atomic, pointcloud, tum
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "platoon_slam"
 
@@ -58,9 +58,9 @@ def test_every_output_file_goes_through_the_atomic_writer():
             code = line.split("#", 1)[0]
             if WRITE_CALLS.search(code) and "tmp" not in code and "atomic." not in code:
                 offenders.append(f"{path.relative_to(SRC)}:{number}: {line.strip()}")
-    # cli/simulation.py: w.export(out), the world's own writer (simulation/worlds); io/checkpoint.py:
+    # cli/simulation.py: w.export(out), the world's own writer (simulation/worlds); formats/checkpoint.py:
     # np.savez into memory, written with atomic.write_bytes.
-    allowed = {"cli/simulation.py", "io/checkpoint.py"}
+    allowed = {"cli/simulation.py", "formats/checkpoint.py"}
     assert [o for o in offenders if o.split(":")[0] not in allowed] == []
 
 
@@ -167,7 +167,7 @@ def test_killed_mid_run_and_resumed_gives_the_same_outputs(tmp_path, method):
 
 def test_a_checkpoint_of_another_run_is_refused(tmp_path):
     from platoon_slam.errors import PlatoonSlamError
-    from platoon_slam.io.checkpoint import Checkpointer
+    from platoon_slam.formats.checkpoint import Checkpointer
 
     Checkpointer(tmp_path, {"format": 1, "recording": "a.mcap", "bytes": 10, "config": "x"}, []).save(
         [], [], {"z": 0.0}
@@ -201,7 +201,7 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
             if scan is not None:  # cycle 0 has no step 1
                 blind = bool(np.isnan(scan.ranges[np.abs(scan.angles) < np.radians(30)]).all())
                 assert blind == (c0.index in where["panel_dropout"])
-    from platoon_slam.io.outputs import summary
+    from platoon_slam.outputs.writer import summary
 
     result = map_recording(faulty, MappingConfig())
     mapped = summary(result)
@@ -273,7 +273,7 @@ def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(
     """The injection plan is the truth: each fault is found where it was put, by consistency
     alone (repeated IMU readings; wheels against panels; proposed closures the sweeps refute)."""
     from platoon_slam.config import GraphConfig, MappingConfig, validate
-    from platoon_slam.io.outputs import summary
+    from platoon_slam.outputs.writer import summary
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
@@ -309,7 +309,7 @@ def test_a_stuck_servo_an_imu_spike_and_lost_sweep_scans_are_noticed_by_cycle_an
     from platoon_slam.datasets.cycles import read_cycles
     from platoon_slam.evaluation import metrics
     from platoon_slam.evaluation.report import associate, ground_truth_poses
-    from platoon_slam.io.outputs import summary
+    from platoon_slam.outputs.writer import summary
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
@@ -365,7 +365,7 @@ def test_a_stale_follower_scan_is_noticed_its_panel_left_out_and_the_step_bridge
     from platoon_slam.evaluation import metrics
     from platoon_slam.evaluation.report import associate, ground_truth_poses
     from platoon_slam.geometry import se2
-    from platoon_slam.io.outputs import summary
+    from platoon_slam.outputs.writer import summary
     from platoon_slam.mapper import map_recording
     from platoon_slam.platoon.measurement import planar
     from platoon_slam.simulation.faults import FaultPlan, inject

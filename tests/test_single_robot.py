@@ -16,7 +16,7 @@ from platoon_slam.datasets import carmen, urg04lx
 from platoon_slam.errors import RecordingError
 from platoon_slam.evaluation import metrics
 from platoon_slam.geometry import se2, se3
-from platoon_slam.io import tum
+from platoon_slam.formats import tum
 from platoon_slam.single_robot import map_scans, read_log
 
 SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))

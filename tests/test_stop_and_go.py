@@ -142,7 +142,7 @@ def test_map_command_maps_a_folder_of_3dtk_scans(tmp_path):
     from typer.testing import CliRunner
 
     from platoon_slam.cli import app
-    from platoon_slam.io import tum
+    from platoon_slam.formats import tum
 
     truth = _path(3)
     _write_scans(tmp_path / "scans", truth, truth, np.random.default_rng(2))

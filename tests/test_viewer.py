@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from platoon_slam.errors import PlatoonSlamError
 from platoon_slam.geometry import se3
-from platoon_slam.io import pointcloud, tum
+from platoon_slam.formats import pointcloud, tum
 from platoon_slam.viewer import page_data, render_page, write_viewer
 
 A, B = np.array([3.0, -1.5, 0.4]), np.array([6.0, 2.5, 0.4])  # 5.000 m apart, clear of the walls

@@ -746,7 +746,7 @@ def load(path: Path) -> SimulationConfig:
 
 def read_yaml(path: Path) -> dict:
     """The raw mapping of a YAML configuration file (validated by the caller)."""
-    from .io.text import read_text
+    from .formats.text import read_text
 
     try:
         data = yaml.safe_load(read_text(path, "configuration", ConfigError)) or {}

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .io import atomic  # noqa: E402
+from .formats import atomic  # noqa: E402
 
 COLOURS = {"lead": "#d6402a", "follower": "#2b73d6", "truth": "#222222"}
 METHOD_COLOURS = {"odometry": "#999999", "platoon": "#e08a1e", "platoon-icp": "#2b73d6", "graph": "#1f9e55"}

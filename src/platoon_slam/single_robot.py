@@ -281,7 +281,7 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot",
     import json
     from pathlib import Path
 
-    from .io import atomic, manifest, pointcloud, tum
+    from .formats import atomic, manifest, pointcloud, tum
     from . import figures
 
     out = Path(out)

@@ -259,7 +259,7 @@ def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: boo
     import json
     from pathlib import Path
 
-    from .io import atomic, manifest, pointcloud, tum
+    from .formats import atomic, manifest, pointcloud, tum
     from . import figures
 
     out = Path(out)

@@ -35,7 +35,7 @@ def experiment(
 
     from .. import experiments
     from ..config import read_yaml
-    from ..io import atomic
+    from ..formats import atomic
 
     overrides = read_yaml(config) if config else {}
     mapping_overrides = read_yaml(mapping) if mapping else {}
@@ -122,7 +122,7 @@ def demo(out: Path = typer.Option(Path("outputs/demo"), "--out", "-o", help="Fol
     import json
 
     from .. import experiments
-    from ..io import atomic
+    from ..formats import atomic
 
     atomic.make_folder(out)
     note("the default lava tube: simulating it, mapping it three ways, evaluating and meshing (about a minute)")

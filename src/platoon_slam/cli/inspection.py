@@ -133,7 +133,7 @@ def mesh(
     as_json: bool = JSON,
 ):
     """The tube's surface mesh (PLY, OBJ, STL) and its cross-section profile (CSV, PNG, SVG) from a map."""
-    from ..io.outputs import write_mesh_outputs
+    from ..outputs.writer import write_mesh_outputs
 
     with status("meshing the map"):
         paths = write_mesh_outputs(output, wall_height, voxel)
@@ -158,7 +158,7 @@ def export(
 ):
     """Write the map in other tools' formats: LAS/LAZ, ASCII PLY, KITTI, map_server PGM+YAML,
     OctoMap .bt, and an MCAP (cloud, paths, floor plan, transforms) for Foxglove."""
-    from ..io.export import write_export_outputs
+    from ..outputs.export import write_export_outputs
 
     with status("tracing the beams for the occupancy maps, writing"):
         paths = write_export_outputs(output, voxel)
@@ -180,7 +180,7 @@ def view(
     from ..viewer import write_viewer
 
     if page is not None:
-        from ..io import atomic
+        from ..formats import atomic
 
         atomic.check_writable(page)
     with status("writing the viewer page"):

@@ -54,7 +54,7 @@ def map_command(
     run that never stopped."""
     from .. import config as cfgmod
     from ..datasets.formats import Kind, identify
-    from ..io import manifest
+    from ..formats import manifest
 
     data = cfgmod.read_yaml(config) if config is not None else {}
     if method is not None:
@@ -76,9 +76,9 @@ def map_command(
 
 
 def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool, as_json: bool, again: str) -> None:
-    from ..io import manifest
-    from ..io.outputs import summary as summarize_run
-    from ..io.outputs import write_outputs
+    from ..formats import manifest
+    from ..outputs.writer import summary as summarize_run
+    from ..outputs.writer import write_outputs
     from ..mapper import map_recording
 
     checkpoints = out / manifest.CHECKPOINT
@@ -228,7 +228,7 @@ def optimize(
     """Optimise a g2o pose graph with the mapping's back-end (GTSAM) and write the solved graph."""
     from ..datasets import g2o
     from ..graph import pose_graph
-    from ..io import atomic
+    from ..formats import atomic
 
     atomic.check_writable(out)  # before the solve, which may take minutes
     with status(f"reading {graph_file}"):

@@ -174,7 +174,7 @@ def calibrate(
     as_json: bool = JSON,
 ):
     """Calibrate the panel error model in the simulated sand pit (paper Sec. 4.2), for the graph."""
-    from ..io import atomic
+    from ..formats import atomic
     from ..simulation import calibration
 
     cfg = build_config(WorldType.sandpit, config, {})

@@ -18,7 +18,7 @@ from typing import Union
 import numpy as np
 
 from ..errors import RecordingError
-from ..io import atomic
+from ..formats import atomic
 from ..geometry import rotations, se2, se3
 
 log = logging.getLogger(__name__)

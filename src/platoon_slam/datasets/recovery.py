@@ -91,7 +91,7 @@ def recover(source: Path, target: Path) -> Recovery:
     from mcap.stream_reader import StreamReader
     from mcap.writer import CompressionType, Writer
 
-    from ..io import atomic
+    from ..formats import atomic
 
     target.parent.mkdir(parents=True, exist_ok=True)
     schemas, channels, messages, first, last, read_to = {}, {}, 0, None, None, 0

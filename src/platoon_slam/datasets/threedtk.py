@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RecordingError
-from ..io.text import read_text
+from ..formats.text import read_text
 
 C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 CM = 0.01

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RecordingError
-from ..io.text import read_text
+from ..formats.text import read_text
 
 FIELDS = 707
 FIRST_RANGE, BEAMS = 24, 682

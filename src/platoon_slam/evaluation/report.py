@@ -11,7 +11,7 @@ from typing import Optional
 import numpy as np
 
 from .. import mounts, topics
-from ..io import atomic, manifest
+from ..formats import atomic, manifest
 from ..config import MappingConfig
 from ..datasets import Recording
 from ..datasets.cycles import read_cycles
@@ -20,9 +20,9 @@ from ..sensors import tilt_scan
 from ..errors import PlatoonSlamError
 from ..geometry import rotations, se3
 from ..geometry.polyline import path_lengths
-from ..io import tum
-from ..io.map_folder import PLATOON, SINGLE_ROBOT
-from ..io.map_folder import read as read_map_folder
+from ..formats import tum
+from ..outputs.map_folder import PLATOON, SINGLE_ROBOT
+from ..outputs.map_folder import read as read_map_folder
 from . import metrics
 
 log = logging.getLogger(__name__)

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from ..errors import PlatoonSlamError
-from ..io import atomic
+from ..formats import atomic
 
 log = logging.getLogger(__name__)
 # Experiment name -> module in this package, in the paper's order.

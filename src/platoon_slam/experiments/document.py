@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Union
 
-from ..io import atomic
+from ..formats import atomic
 
 
 @dataclass

@@ -28,7 +28,7 @@ def simulation(seed: int) -> dict:
 def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict) -> dict:
     from ..config import MappingConfig, merge
     from ..geometry.polyline import path_lengths
-    from ..io.outputs import write_outputs
+    from ..outputs.writer import write_outputs
     from ..mapper import map_recording
     from ..platoon.error_model import propagate
     from .mapping_runs import true_path

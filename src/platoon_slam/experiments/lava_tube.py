@@ -30,7 +30,7 @@ def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict)
 
 
 def report(doc: Document, saved: dict, folder: Path) -> None:
-    from ..io import pointcloud
+    from ..formats import pointcloud
     from .mapping_runs import top_views
 
     results = saved["results"]

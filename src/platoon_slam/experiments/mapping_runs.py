@@ -22,7 +22,7 @@ def map_methods(
     page written."""
     from ..config import MappingConfig, merge
     from ..evaluation.report import evaluate
-    from ..io.outputs import summary, write_mesh_outputs, write_outputs
+    from ..outputs.writer import summary, write_mesh_outputs, write_outputs
     from ..mapper import map_recording
     from ..viewer import write_viewer
 
@@ -59,7 +59,7 @@ def true_path(recording: Path, map_dir: Path, robot: str = "lead"):
     from ..datasets import Recording
     from ..evaluation import metrics
     from ..evaluation.report import associate, ground_truth_poses
-    from ..io import tum
+    from ..formats import tum
 
     stamps, est = tum.read(Path(map_dir) / f"{robot}.tum")
     with Recording(recording) as rec:
@@ -72,7 +72,7 @@ def top_views(seed_dir: Path, titles: dict[str, str], path: Path, truth=None, le
     side, with both robots' paths (and the true lead path, if given); the figure's PNG."""
     import matplotlib.pyplot as plt
 
-    from ..io import pointcloud, tum
+    from ..formats import pointcloud, tum
     from .. import figures
 
     fig, axes = plt.subplots(1, len(titles), figsize=(5.5 * len(titles), 5), squeeze=False)

@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import figures
 from . import mean_std
-from ..io import atomic
+from ..formats import atomic
 from .document import Document, Figure, Heading, Paragraph, Table
 
 TITLE = "The sand pit: the panel measurement's error"

@@ -204,7 +204,7 @@ class PlatoonMapper:
         self._close_block()
 
     def checkpoint(self) -> dict:
-        """What a checkpoint carries (io/checkpoint.py), once the background registrations so
+        """What a checkpoint carries (formats/checkpoint.py), once the background registrations so
         far are done (their results are in the estimates a checkpoint stores)."""
         self._registrar.settle()
         return {"state": self.state, "last_sweeps": self._registrar.last_sweeps, "open_block": list(self.blocks.open)}

@@ -12,7 +12,7 @@ from ..config import MappingConfig
 from ..datasets import Recording
 from ..datasets.cycles import read_ahead
 from ..errors import RecordingError, StartPanelMissing
-from ..io.checkpoint import Checkpointer, identity
+from ..formats.checkpoint import Checkpointer, identity
 from ..mapping.blocks import Block
 from ..progress import Progress, silent
 from ..registration.icp2d import ICPResult
@@ -40,7 +40,7 @@ def map_recording(
 ) -> MappingResult:
     """Map a recording with the configured method (sensor topics only, never ground truth).
     With ``checkpoints`` (a folder), the run is saved there every ``cfg.checkpoint_every``
-    cycles; with ``resume`` as well, it carries on from the last save (io/checkpoint.py).
+    cycles; with ``resume`` as well, it carries on from the last save (formats/checkpoint.py).
     ``progress`` hears of each phase: the cycles by the recording's seconds mapped (its span is
     in its summary; counting cycles first would read it all once more), then the graph's."""
     started = time.perf_counter()

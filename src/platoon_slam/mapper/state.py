@@ -1,5 +1,5 @@
 """What the next cycle takes from the ones before: the mapper's carried state, which a
-checkpoint stores whole (io/checkpoint.py)."""
+checkpoint stores whole (formats/checkpoint.py)."""
 
 from __future__ import annotations
 

@@ -13,8 +13,8 @@ import numpy as np
 
 from ..config import MappingConfig, PanelErrorModel, SimulationConfig
 from ..geometry import se2
-from ..io import atomic
-from ..io.bag_writer import BagRecorder
+from ..formats import atomic
+from ..formats.bag_writer import BagRecorder
 from ..platoon import error_model
 from ..platoon.meter import PanelMeter
 from .simulator import PlatoonSimulator

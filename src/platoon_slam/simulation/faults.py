@@ -117,7 +117,7 @@ def inject(src: Path | str, dst: Path | str, plan: FaultPlan, lead: str = "lead"
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from ..io import atomic
+    from ..formats import atomic
 
     src, dst = Path(src), Path(dst)
     where = plan_cycles(plan, _cycle_count(src))
@@ -138,7 +138,7 @@ def inject(src: Path | str, dst: Path | str, plan: FaultPlan, lead: str = "lead"
 
 
 def _copy_with_faults(reader, dst: Path, at: dict[str, set], lead: str, follower: str, rng) -> None:
-    from ..io.bag_writer import BagRecorder
+    from ..formats.bag_writer import BagRecorder
 
     faults = _Faults(at, lead, follower, rng)
     with BagRecorder(dst, epoch=0.0) as out:

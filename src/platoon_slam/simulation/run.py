@@ -12,7 +12,7 @@ import numpy as np
 
 from ..config import SimulationConfig
 from ..errors import WorldError
-from ..io.bag_writer import BagRecorder
+from ..formats.bag_writer import BagRecorder
 from ..platoon import procedure
 from .guide import CentrelineGuide
 from .simulator import PlatoonSimulator, SimRobot

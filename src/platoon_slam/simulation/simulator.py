@@ -16,7 +16,7 @@ import numpy as np
 from .. import mounts, topics
 from ..config import SimulationConfig
 from ..geometry import rotations, se2, se3
-from ..io.bag_writer import BagRecorder, T, covariance, header, pose_msg, tf_message, transform_msg, vector3
+from ..formats.bag_writer import BagRecorder, T, covariance, header, pose_msg, tf_message, transform_msg, vector3
 from ..platoon.procedure import Phase
 from ..types import EncoderReading, ImuSample, LaserScan
 from . import bodies

@@ -23,8 +23,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import PlatoonSlamError
-from ..io import atomic, manifest
-from ..io.map_folder import read as read_map_folder
+from ..formats import atomic, manifest
+from ..outputs.map_folder import read as read_map_folder
 
 log = logging.getLogger(__name__)
 POINT_BUDGET = 1_500_000  # WebGL draws this many points smoothly on a laptop's integrated GPU
@@ -39,7 +39,7 @@ def _b64(array: np.ndarray, dtype: str) -> str:
 def page_data(
     map_dir: Path, point_budget: int = POINT_BUDGET, mesh: Optional[tuple[np.ndarray, np.ndarray]] = None, seed: int = 0
 ) -> dict:
-    """What the page shows, from any map folder (io/map_folder.py: the map, every trajectory,
+    """What the page shows, from any map folder (outputs/map_folder.py: the map, every trajectory,
     the loop closures) and an optional mesh (vertices, triangles)."""
     folder = read_map_folder(map_dir)
     cloud = folder.cloud

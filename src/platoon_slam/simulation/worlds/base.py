@@ -11,7 +11,7 @@ import numpy as np
 import trimesh
 
 from ...errors import WorldError
-from ...io import atomic
+from ...formats import atomic
 from ..raycast import RayCaster
 
 

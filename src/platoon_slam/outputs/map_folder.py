@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import config as cfgmod
 from ..errors import PlatoonSlamError
-from . import manifest, pointcloud, tum
+from ..formats import manifest, pointcloud, tum
 
 PLATOON, SINGLE_ROBOT, STOP_AND_GO = "platoon", "single robot 2D", "stop and go 3D"
 _BY_FILE = {"lead.tum": PLATOON, "robot.tum": SINGLE_ROBOT, "scanner.tum": STOP_AND_GO}

@@ -11,8 +11,8 @@ from .. import __version__, topics
 from .. import config as cfgmod
 from ..geometry import rotations, se3
 from ..mapper.methods import method_of
-from . import atomic, manifest, pointcloud, tum
-from .bag_writer import BagRecorder, T, header_ns, pose_msg, tf_message, transform_msg
+from ..formats import atomic, manifest, pointcloud, tum
+from ..formats.bag_writer import BagRecorder, T, header_ns, pose_msg, tf_message, transform_msg
 
 MODE = "platoon"  # summary.json's and the manifest's name for a platoon map folder
 
@@ -20,7 +20,7 @@ MODE = "platoon"  # summary.json's and the manifest's name for a platoon map fol
 def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: str = "") -> dict[str, Path]:
     """Trajectories (TUM + PoseStamped MCAP), map (PLY, PCD), the graph (g2o), resolved config,
     summary, and the folder's manifest; another run's outputs in ``out_dir`` are refused, or
-    replaced with ``overwrite`` (io/manifest.py). ``source``: the recording mapped."""
+    replaced with ``overwrite`` (formats/manifest.py). ``source``: the recording mapped."""
     out_dir = Path(out_dir)
     manifest.prepare(out_dir, overwrite)
     cfg = result.config
@@ -150,7 +150,7 @@ def summary(result) -> dict:
 
 def write_mesh_outputs(map_dir: Path | str, wall_height: float = 2.0, voxel: float = 0.08) -> dict[str, Path]:
     """The mapped space's mesh (PLY, OBJ, STL) and its cross-section profile along the path
-    (CSV, PNG, SVG) beside the map, in any map folder (io/map_folder.py). A 2D map has no
+    (CSV, PNG, SVG) beside the map, in any map folder (outputs/map_folder.py). A 2D map has no
     heights: its free space is raised to walls ``wall_height`` high, and its profile gives
     widths alone."""
     import trimesh

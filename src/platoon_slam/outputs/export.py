@@ -22,10 +22,10 @@ import numpy as np
 from .. import stamps as timestamps
 from .. import topics
 from ..errors import PlatoonSlamError
-from . import atomic, manifest
+from ..formats import atomic, manifest
 from ..geometry import rotations
-from . import occupancy as occupancy_io
-from .bag_writer import BagRecorder, T, header_ns, pose_msg
+from ..formats import occupancy as occupancy_io
+from ..formats.bag_writer import BagRecorder, T, header_ns, pose_msg
 
 log = logging.getLogger(__name__)
 LAS_SCALE = 0.001  # m per LAS integer unit
@@ -140,7 +140,7 @@ def read_transforms(path: Path) -> list:
 
 
 def write_export_outputs(map_dir: Path | str, voxel: float = 0.1) -> dict[str, Path]:
-    """Every format above, from any map folder (io/map_folder.py); a 2D map's floor plan is its
+    """Every format above, from any map folder (outputs/map_folder.py); a 2D map's floor plan is its
     beams traced in the plane."""
     from ..mapping.occupancy import floor_plan, plane_plan, voxel_occupancy
     from .map_folder import read
