@@ -17,10 +17,11 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/platoon-slam demo --out outputs/demo
 
-test: $(STAMP)  # the code gates first (ruff: lint and format; the layer contract), then the tests, one process per core
+test: $(STAMP)  # the code gates first (ruff: lint and format; the layer contract; mypy), then the tests, one process per core
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/lint-imports
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)  # each prints a table for docs/benchmarks.md; together about an hour on 2 cores

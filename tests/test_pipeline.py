@@ -16,7 +16,7 @@ from platoon_slam.evaluation.report import evaluate
 from platoon_slam.formats import pointcloud, tum
 from platoon_slam.outputs.writer import summary, write_outputs
 from platoon_slam.mapper import PlatoonMapper, map_recording
-from platoon_slam.platoon.measurement import planar
+from platoon_slam.geometry.se3 import planar
 from platoon_slam.simulation.run import simulate
 
 

@@ -210,7 +210,7 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
     # Blind, the follower's step came from its own scans, to within 5 cm and 0.5 degrees of the truth.
     from platoon_slam.evaluation.report import associate, ground_truth_poses
     from platoon_slam.geometry import se2
-    from platoon_slam.platoon.measurement import planar
+    from platoon_slam.geometry.se3 import planar
 
     with Recording(clean) as rec:
         truth = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "follower"))
@@ -367,7 +367,7 @@ def test_a_stale_follower_scan_is_noticed_its_panel_left_out_and_the_step_bridge
     from platoon_slam.geometry import se2
     from platoon_slam.outputs.writer import summary
     from platoon_slam.mapper import map_recording
-    from platoon_slam.platoon.measurement import planar
+    from platoon_slam.geometry.se3 import planar
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
 

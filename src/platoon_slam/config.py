@@ -182,7 +182,12 @@ class MeshWorld(Section):
 
 
 WorldConfig = Annotated[Union[LavaTubeWorld, HallwayWorld, SandpitWorld, MeshWorld], Field(discriminator="type")]
-WORLD_TYPES = {"lava-tube": LavaTubeWorld, "hallway": HallwayWorld, "sandpit": SandpitWorld, "mesh": MeshWorld}
+WORLD_TYPES: dict[str, type[Section]] = {
+    "lava-tube": LavaTubeWorld,
+    "hallway": HallwayWorld,
+    "sandpit": SandpitWorld,
+    "mesh": MeshWorld,
+}
 
 
 # ----------------------------------------------------------------------------- robots, sensors
@@ -287,7 +292,7 @@ class SlipConfig(Section):
     turn_slip_sigma: NonNegative
 
 
-def _default_slip() -> dict[str, SlipConfig]:
+def _default_slip() -> dict[Material, SlipConfig]:
     return {
         # Fine sand: large random, biased slip (paper Sec. 1, 4.4).
         "sand": SlipConfig(

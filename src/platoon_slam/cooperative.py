@@ -15,9 +15,11 @@ from __future__ import annotations
 import logging
 import math
 import time
+from typing import Any, Optional
 from dataclasses import dataclass
 
 import gtsam
+from gtsam.symbol_shorthand import M
 import numpy as np
 
 from .datasets.mrclam import DataSet
@@ -25,8 +27,14 @@ from .geometry import se2
 from .graph.platoon_graph import odometry_noise
 
 log = logging.getLogger(__name__)
-P = lambda robot, k: gtsam.symbol(chr(ord("a") + robot), k)  # noqa: E731  robot r at tick k
-LM = lambda subject: gtsam.symbol("m", subject)  # noqa: E731
+
+
+def P(robot: int, k: int) -> int:
+    """Robot r at tick k: keys a0, a1, ... for the first robot, b0, ... for the second."""
+    return gtsam.symbol(chr(ord("a") + robot), k)
+
+
+LM = M  # LM(s): landmark s
 
 
 @dataclass(frozen=True)
@@ -83,9 +91,10 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
         for t, subject, rng, bearing in robot.measurements:
             by_tick.setdefault(int(round(t / cfg.dt)), []).append((r, int(subject), rng, bearing))
     isam = gtsam.ISAM2(gtsam.ISAM2Params())
-    graph, values, current = gtsam.NonlinearFactorGraph(), gtsam.Values(), None
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    current: Any = None  # the estimate so far (gtsam.Values)
     tight = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-3]))
-    used, marks = 0, set()
+    used, marks = 0, set[int]()
     for k in range(len(stamps)):
         for r in range(robots):
             values.insert(P(r, k), _add_odometry(graph, paths[r], r, k, current, tight, cfg))
@@ -155,7 +164,7 @@ def _add_measurement(
     return 0
 
 
-def _extend(current: gtsam.Values, isam: gtsam.ISAM2, k: int, robots: int) -> gtsam.Values:
+def _extend(current: Optional[gtsam.Values], isam: gtsam.ISAM2, k: int, robots: int) -> gtsam.Values:
     """The estimate with tick k's poses added (the full estimate is recomputed every 25 ticks)."""
     if current is None:
         return isam.calculateEstimate()

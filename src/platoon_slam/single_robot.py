@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import gtsam
+from gtsam.symbol_shorthand import X  # X(k): the robot at scan k
 import numpy as np
 
 from .config import ScanMappingConfig
@@ -31,7 +32,6 @@ from .registration.icp2d import icp2d, usable
 
 log = logging.getLogger(__name__)
 MODE = "single robot 2D"  # summary.json's and the manifest's name for this mode's map folder
-X = lambda k: gtsam.symbol("x", k)  # noqa: E731  the robot at scan k
 
 
 @dataclass
@@ -114,13 +114,15 @@ def map_scans(
     poses = [first]
     graph.add(gtsam.PriorFactorPose2(X(0), pg._pose(first), gtsam.noiseModel.Constrained.All(3)))
     values.insert(X(0), pg._pose(first))
-    odometry_steps, icp_steps = [], []  # per step k-1 -> k; None where absent or refused
+    odometry_steps: list[Optional[np.ndarray]] = []  # per step k-1 -> k; None where absent or refused
+    icp_steps: list[Optional[np.ndarray]] = []
     step_rmse: list[float] = []  # of the ICP steps used
     for k in range(1, len(scans)):
-        have_odometry = odometry[k] is not None and odometry[k - 1] is not None
+        before, now = odometry[k - 1], odometry[k]
+        have_odometry = before is not None and now is not None
         delta = (
-            se2.inverse(se2.from_xytheta(*odometry[k - 1])) @ se2.from_xytheta(*odometry[k])
-            if have_odometry
+            se2.inverse(se2.from_xytheta(*before)) @ se2.from_xytheta(*now)
+            if before is not None and now is not None
             else np.eye(3)
         )
         odometry_steps.append(delta if have_odometry else None)
@@ -155,9 +157,9 @@ def map_scans(
         progress("registering scans", k + 1, len(scans))
     scale = odometry_scale(odometry_steps, icp_steps) if calibrate and cfg.calibrate_odometry else (1.0, 1.0)
     log.info("odometry scaled by %.3f forward, %.3f turning to agree with ICP", *scale)
-    for k, delta in enumerate(odometry_steps, start=1):
-        if delta is not None:
-            delta = _scaled(delta, scale)
+    for k, step in enumerate(odometry_steps, start=1):
+        if step is not None:
+            delta = _scaled(step, scale)
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(delta), _odometry_noise(delta, cfg)))
     progress("optimising the graph", 0, None)
     result = pg.optimize(graph, values)
@@ -257,20 +259,20 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
             np.array(poses) if all(p is not None for p in poses) else None,
         )
     if urg04lx.is_urg04lx(path):
-        data = urg04lx.read(path)
+        urg = urg04lx.read(path)
         wheels = cfg.wheels
         scans = [
             near(
-                np.column_stack([r * np.cos(data.angles) + wheels.laser_offset_m, r * np.sin(data.angles)])[
+                np.column_stack([r * np.cos(urg.angles) + wheels.laser_offset_m, r * np.sin(urg.angles)])[
                     np.isfinite(r)
                 ]
             )
-            for r in data.ranges
+            for r in urg.ranges
         ]
         odometry = urg04lx.wheel_odometry(
-            data.encoders, wheels.wheel_radius_m, wheels.half_axle_m, wheels.ticks_per_revolution
+            urg.encoders, wheels.wheel_radius_m, wheels.half_axle_m, wheels.ticks_per_revolution
         )
-        return ScanLog(str(path), "URG-04LX", scans, list(odometry), data.stamps_ns, nominal_odometry=True)
+        return ScanLog(str(path), "URG-04LX", scans, list(odometry), urg.stamps_ns, nominal_odometry=True)
     return None
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import gtsam
+from gtsam.symbol_shorthand import X  # X(k): the scanner at scan k
 import numpy as np
 
 from .config import Registration3DConfig
@@ -27,7 +28,6 @@ from .progress import Progress, silent
 from .registration.icp3d import Cloud3D, register3d, residuals
 
 log = logging.getLogger(__name__)
-X = lambda k: gtsam.symbol("x", k)  # noqa: E731
 MODE = "stop and go 3D"  # summary.json's and the manifest's name for this mode's map folder
 
 
@@ -189,7 +189,7 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
 def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig, progress: Progress = silent) -> list:
     """(earlier, later, T_earlier_later or None if refused, information) for each candidate."""
     reg = cfg.registration.model_copy(update={"max_distance": max(cfg.registration.max_distance, 1.0)})
-    xyz, out = poses[:, :3, 3], []
+    xyz, out = poses[:, :3, 3], list[tuple]()
     for k in range(cfg.loop_min_separation, len(clouds), 2):
         progress(
             "closing loops (scans checked)",

@@ -20,6 +20,7 @@ from typing import Callable, Optional
 
 import typer
 from rich.console import Console
+from rich.progress import TaskID
 from typer.core import TyperGroup
 
 stdout = Console(soft_wrap=True)  # results
@@ -43,12 +44,13 @@ class _Group(TyperGroup):
 
     def main(self, *args, standalone_mode: bool = True, **kwargs):
         try:
-            rv = super().main(*args, standalone_mode=False, **kwargs)
+            # click's main also takes standalone_mode positionally; it is only ever given by keyword
+            rv = super().main(*args, standalone_mode=False, **kwargs)  # type: ignore[misc]
         except Exception as err:  # click's exceptions, vendored by typer: known by their interface
             if not (standalone_mode and hasattr(err, "format_message") and hasattr(err, "exit_code")):
                 raise
             ctx = getattr(err, "ctx", None)
-            if type(err).__name__ == "NoArgsIsHelpError":  # the bare command: its help
+            if type(err).__name__ == "NoArgsIsHelpError" and ctx is not None:  # the bare command: its help
                 stdout.print(ctx.get_help(), highlight=False, markup=False)
                 sys.exit(0)
             hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
@@ -190,7 +192,8 @@ class PhaseBars:
             console=stderr,
             disable=settings.quiet,
         )
-        self.task, self.phase = None, None
+        self.task: Optional[TaskID] = None
+        self.phase: Optional[str] = None
 
     def __enter__(self) -> "PhaseBars":
         self.bars.__enter__()
@@ -207,9 +210,11 @@ class PhaseBars:
                 self._finish()
             self.task, self.phase = self.bars.add_task(phase, total=total, count="", detail=""), phase
         count = "" if total is None else f"{done:.0f}/{total:.0f}"
+        assert self.task is not None
         self.bars.update(self.task, completed=done, total=total, count=count, detail=detail)
 
     def _finish(self) -> None:
+        assert self.task is not None
         task = next(t for t in self.bars.tasks if t.id == self.task)
         if task.total is None:  # an open-ended phase: shown done, not pulsing
             self.bars.update(self.task, total=1, completed=1)

@@ -142,11 +142,12 @@ def mesh(
 
 def _print_written(folder: Path, paths: dict, as_json: bool) -> None:
     written = {key: str(path) for key, path in paths.items()}
-    emit(
-        {"written": written},
-        as_json,
-        lambda: [stdout.print(f"{key:>18}: {path}", highlight=False) for key, path in written.items()],
-    )
+
+    def table() -> None:
+        for key, path in written.items():
+            stdout.print(f"{key:>18}: {path}", highlight=False)
+
+    emit({"written": written}, as_json, table)
 
 
 @app.command()
@@ -185,11 +186,11 @@ def view(
         atomic.check_writable(page)
     with status("writing the viewer page"):
         path = write_viewer(output, page, budget)
-    data = {"page": str(path), "bytes": path.stat().st_size}
+    size = path.stat().st_size
     emit(
-        data,
+        {"page": str(path), "bytes": size},
         as_json,
-        lambda: stdout.print(f"viewer page: {path} ({data['bytes'] / 1e6:.1f} MB; works offline)", highlight=False),
+        lambda: stdout.print(f"viewer page: {path} ({size / 1e6:.1f} MB; works offline)", highlight=False),
     )
     if open_page:
         import webbrowser

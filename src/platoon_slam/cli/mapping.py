@@ -172,6 +172,7 @@ def _map_single_robot(path: Path, out: Path, cfg, overwrite: bool, as_json: bool
 
     with status(f"reading {path}"):
         scan_log = read_log(path, cfg)
+    assert scan_log is not None, "only a log identified as CARMEN or URG-04LX comes here"
     with PhaseBars() as bars:
         result = map_scans(
             scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, progress=bars, calibrate=scan_log.nominal_odometry

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import Enum
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import typer
 from rich.table import Table
@@ -95,7 +95,7 @@ def simulate(
             compression=compression,
             on_cycle=lambda c: bars("simulating lead 3D scans", c + 1, total),
         )
-    data = {
+    data: dict[str, Any] = {
         "recording": str(result.path),
         "world": result.world.name,
         "world_path_m": result.world.length,
@@ -143,7 +143,7 @@ def world_export(
     with status("generating world"):
         w = build_world(cfg.world, cfg.world_seed)
     paths = w.export(out)
-    data = {
+    data: dict[str, Any] = {
         "world": w.name,
         "centreline_m": w.length,
         "triangles": len(w.mesh.faces),

@@ -171,7 +171,9 @@ def read(path: Path | str) -> CarmenLog:
 def _read_lines(lines, path: Path) -> tuple[list[CarmenScan], int, dict[str, int]]:
     """The log's laser scans (each with the odometry last read before it), how many ODOM lines
     it has, and the other lines skipped, by tag."""
-    scans, skipped, odometry, odom_lines = [], {}, None, 0
+    scans: list[CarmenScan] = []
+    skipped: dict[str, int] = {}
+    odometry, odom_lines = None, 0
     for number, line in enumerate(lines, start=1):
         fields = line.split()
         if not fields or fields[0].startswith("#"):

@@ -19,7 +19,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from queue import Full, Queue
-from typing import Iterator, Optional
+from typing import Collection, Iterator, Optional, cast
 
 import numpy as np
 
@@ -94,7 +94,8 @@ def _check_attitude(cycle: Cycle, robot: str) -> None:
     still, they agree. If not, which is right is unknown, so no attitude measurement is kept
     for the cycle (the mapper levels the sweep with the reading at its start)."""
     start = cycle.imu_roll_pitch.get(robot)
-    jump = 0.0 if start is None else max(abs(a - b) for a, b in zip(cycle.lead_roll_pitch, start))
+    now = cycle.lead_roll_pitch
+    jump = 0.0 if start is None or now is None else max(abs(a - b) for a, b in zip(now, start))
     if jump <= ATTITUDE_JUMP:
         return
     log.warning(
@@ -175,7 +176,7 @@ class _CycleReader:
     """read_cycles' state between messages: the cycle being read, its phase, and the latest
     tilt, odometry and IMU readings."""
 
-    def __init__(self, rec: Recording, lead: str, follower: str, available: list[str]):
+    def __init__(self, rec: Recording, lead: str, follower: str, available: Collection[str]):
         self.path, self.lead, self.follower = rec.path, lead, follower
         self.odom_topics = [t for t in (topics.odom(lead), topics.odom(follower)) if t in available]
         self.imu_topics = [t for t in (topics.imu(lead), topics.imu(follower)) if t in available]
@@ -205,7 +206,7 @@ class _CycleReader:
         elif self.cycle is None:
             return None
         elif topic == self.lead_scan and self.phase == "lead_3d_scan":
-            self._sweep_scan(msg)
+            self._sweep_scan(self.cycle, msg)
         elif topic == self.follower_scan and self.phase in ("follower_scan_1", "follower_scan_2"):
             scan = scan_from_msg(msg, self.tilt[self.follower][1])
             if self.phase == "follower_scan_1":
@@ -223,10 +224,10 @@ class _CycleReader:
             )
         if event["event"] == "start":
             if cycle is None or event["cycle"] != cycle.index:
-                self.cycle = Cycle(event["cycle"])
+                cycle = self.cycle = Cycle(event["cycle"])
             self.phase = event["phase"]
             if self.phase == "lead_3d_scan":
-                self._sweep_starts(t)
+                self._sweep_starts(cycle, t)
             return None
         self.phase = None
         if event["phase"] == "lead_3d_scan" and cycle is not None:
@@ -234,9 +235,8 @@ class _CycleReader:
             return cycle
         return None
 
-    def _sweep_starts(self, t: float) -> None:
+    def _sweep_starts(self, cycle: Cycle, t: float) -> None:
         """The robots' state when the sweep starts, where it is fresh."""
-        cycle = self.cycle
         fresh_odom = {name: m.get() for name, (tm, m) in self.odom.items() if t - tm < MAX_AGE}
         cycle.odometry = {name: _odom_xytheta(m) for name, m in fresh_odom.items()}
         cycle.odometry_frames = {name: (m.header.frame_id, m.child_frame_id) for name, m in fresh_odom.items()}
@@ -276,9 +276,8 @@ class _CycleReader:
             cycle.follower_roll_pitch = cycle.imu_roll_pitch[follower]
             cycle.imu_samples[follower] = 1
 
-    def _sweep_scan(self, msg) -> None:
+    def _sweep_scan(self, cycle: Cycle, msg) -> None:
         """A lead scan of the sweep, at the tilt last reported (left out without one, or out of order)."""
-        cycle = self.cycle
         tilt_stamp, angle = self.tilt[self.lead]
         scan = scan_from_msg(msg, angle)
         if cycle.sweep and scan.stamp <= cycle.sweep[-1].stamp:
@@ -297,7 +296,7 @@ class _CycleReader:
             cycle.skip("no tilt reading")
             return
         if not cycle.sweep:
-            cycle.stamp, cycle.stamp_ns = scan.stamp, scan.stamp_ns
+            cycle.stamp, cycle.stamp_ns = scan.stamp, scan.stamp_ns or 0
         cycle.sweep.append(scan)
 
 
@@ -370,10 +369,12 @@ def read_ahead(
     child = subprocess.Popen(
         [sys.executable, "-c", _CHILD, *args], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, env=env
     )
+    stdout = child.stdout
+    assert stdout is not None  # a pipe, as asked
     try:
         while True:
             try:
-                kind, item = pickle.load(child.stdout)
+                kind, item = pickle.load(stdout)
             except (EOFError, pickle.UnpicklingError):
                 # Killed (say by the out-of-memory killer) or crashed before sending its error.
                 raise RecordingError(
@@ -388,7 +389,7 @@ def read_ahead(
             else:
                 yield item
     finally:
-        child.stdout.close()
+        stdout.close()
         if child.poll() is None:
             child.terminate()
         child.wait()
@@ -420,7 +421,7 @@ def _serve_cycles(path: str, lead: str, follower: str, depth: str, level: str, t
 
 class _ForwardLogs(logging.handlers.QueueHandler):
     def enqueue(self, record: logging.LogRecord) -> None:
-        self.queue.put(("log", record))
+        cast(Queue, self.queue).put(("log", record))
 
 
 def _send_all(outbox: Queue, out) -> None:

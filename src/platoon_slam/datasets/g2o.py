@@ -13,7 +13,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Union
+from typing import Any, Callable, Union
 
 import numpy as np
 
@@ -86,17 +86,20 @@ def read(path: Path | str) -> PoseGraph:
         raise RecordingError(f"{path}: cannot read g2o file ({err.strerror})") from None
     except UnicodeDecodeError as err:
         raise RecordingError(f"{path}: not a g2o text file (byte {err.start} is not text)") from None
-    poses, edges, skipped, kind = {}, [], {}, None
+    poses: dict[int, np.ndarray] = {}
+    edges: list = []
+    skipped: dict[str, int] = {}
+    kind = None
     for number, line in enumerate(lines, start=1):
-        f = line.split()
-        if not f or f[0].startswith("#"):
+        fields = line.split()
+        if not fields or fields[0].startswith("#"):
             continue
-        tag = f[0]
+        tag = fields[0]
         if tag not in _FIELDS:
             skipped[tag] = skipped.get(tag, 0) + 1
             continue
-        kind = _kind(f, kind, path, number)
-        ids, values = _numbers(f, path, number)
+        kind = _kind(fields, kind, path, number)
+        ids, values = _numbers(fields, path, number)
         if tag.startswith("VERTEX"):
             poses[ids[0]] = np.array(values) if tag == "VERTEX_SE2" else _pose3(values, path, number)
         else:
@@ -105,7 +108,7 @@ def read(path: Path | str) -> PoseGraph:
         raise RecordingError(f"{path}: no EDGE_SE2 or EDGE_SE3:QUAT lines")
     if skipped:
         log.info("%s: lines skipped (not poses or pose edges): %s", path, skipped)
-    graph = (PoseGraph2D if kind == 2 else PoseGraph3D)(poses, edges, skipped)
+    graph: PoseGraph = PoseGraph2D(poses, edges, skipped) if kind == 2 else PoseGraph3D(poses, edges, skipped)
     _check_ids(graph, path)
     return graph
 
@@ -144,7 +147,7 @@ def _numbers(f: list[str], path: Path, number: int) -> tuple[list[int], list[flo
 
 def read_2d(path: Path | str) -> PoseGraph2D:
     graph = read(path)
-    if graph.dim != 2:
+    if not isinstance(graph, PoseGraph2D):
         raise RecordingError(f"{path}: a 3D graph (EDGE_SE3:QUAT); read_2d reads 2D graphs")
     return graph
 
@@ -165,10 +168,12 @@ def chain_odometry(graph: PoseGraph) -> dict[int, np.ndarray]:
     """Initial poses by composing the edges i -> i+1 from the first vertex."""
     odometry = {e.i: e for e in graph.edges if e.j == e.i + 1}
     start = min(min(e.i for e in graph.edges), min(e.j for e in graph.edges))
+    step: Callable[[Any], np.ndarray]
+    pose_of: Callable[[np.ndarray], np.ndarray]
     if graph.dim == 2:
         step, pose_of = (lambda e: se2.from_xytheta(*e.measurement)), se2.to_xytheta
     else:
-        step, pose_of = (lambda e: e.measurement), np.copy
+        step, pose_of = (lambda e: e.measurement), (lambda T: T.copy())
     k, T = start, np.eye(graph.dim + 1)
     poses = {start: pose_of(T)}
     while k in odometry:

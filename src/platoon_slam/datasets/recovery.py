@@ -94,7 +94,9 @@ def recover(source: Path, target: Path) -> Recovery:
     from ..formats import atomic
 
     target.parent.mkdir(parents=True, exist_ok=True)
-    schemas, channels, messages, first, last, read_to = {}, {}, 0, None, None, 0
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+    messages, first, last, read_to = 0, 0, 0, 0
     damage = "the file ends before its index"
     with open(source, "rb") as f, atomic.replacing(target) as tmp, open(tmp, "wb") as out:
         writer = Writer(out, compression=CompressionType.ZSTD)
@@ -113,7 +115,7 @@ def recover(source: Path, target: Path) -> Recovery:
                         channels[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
                     )
                     messages, last = messages + 1, record.log_time
-                    first = record.log_time if first is None else first
+                    first = record.log_time if messages == 1 else first
                 elif isinstance(record, Metadata):
                     writer.add_metadata(record.name, record.metadata)
                 read_to = f.tell()

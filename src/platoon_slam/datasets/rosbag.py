@@ -11,7 +11,7 @@ import json
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator, Optional
+from typing import Any, Iterable, Iterator, Optional
 
 import numpy as np
 from rosbags.highlevel import AnyReader
@@ -22,6 +22,7 @@ from .. import topics as topic_names
 from ..errors import RecordingError
 from ..geometry.polyline import path_lengths
 from ..types import LaserScan
+from .recovery import Recovery, readable_copy
 
 
 @dataclass(frozen=True)
@@ -86,13 +87,11 @@ class Recording:
         if not self.path.exists():
             raise RecordingError(f"{self.path}: recording not found")
         self._reader: Optional[AnyReader] = None
-        self.recovered = None  # what a file cut short kept (datasets/recovery.py), once open
+        self.recovered: Optional[Recovery] = None  # what a file cut short kept (datasets/recovery.py), once open
         self._ours = {recorded: ours for ours, recorded in (topics or {}).items()}  # recorded name -> ours
 
     def __enter__(self) -> "Recording":
         from .formats import Kind, identify
-
-        from .recovery import readable_copy
 
         kind = identify(self.path)  # names what the path is not, where it is no recording at all
         if kind is not Kind.bag:
@@ -156,9 +155,7 @@ class Recording:
 
     # ------------------------------------------------------------------ messages
 
-    def messages(
-        self, topics: Optional[Iterable[str]] = None, lazy: bool = False
-    ) -> Iterator[tuple[str, float, object]]:
+    def messages(self, topics: Optional[Iterable[str]] = None, lazy: bool = False) -> Iterator[tuple[str, float, Any]]:
         """(topic, bag time in s, message) in time order; ground truth is refused.
 
         With ``lazy``, the message is a ``LazyMessage`` decoded only when ``.get()`` is called
@@ -176,7 +173,7 @@ class Recording:
                 raise RecordingError(f"{self.path}: topic {missing[0]} not in the recording")
         yield from self._read(lambda t: not topic_names.is_ground_truth(t) and (wanted is None or t in wanted), lazy)
 
-    def ground_truth_messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[tuple[str, float, object]]:
+    def ground_truth_messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[tuple[str, float, Any]]:
         """Ground-truth topics only: for evaluation, never for the estimator."""
         wanted = None if topics is None else set(topics)
         yield from self._read(lambda t: topic_names.is_ground_truth(t) and (wanted is None or t in wanted))
@@ -209,7 +206,8 @@ class Recording:
     def laser_scans(self, robot: str) -> Iterator[LaserScan]:
         """The robot's scans, each with the servo angle reported at (or last before) its stamp."""
         scan_topic, tilt_topic = topic_names.scan(robot), topic_names.tilt(robot)
-        stamps, angles = [], []
+        stamps: Any = []
+        angles: Any = []
         if tilt_topic in self.topics():
             for _, _, msg in self.messages([tilt_topic]):
                 stamps.append(stamp_seconds(msg.header))
@@ -247,7 +245,7 @@ def summarize(path: Path | str) -> dict:
         sensor_topics = rec.topics()
         gt_topics = rec.ground_truth_topics()
         robots = sorted({t.split("/")[1] for t in sensor_topics if t.endswith("/odom")}, key=lambda r: (r != "lead", r))
-        odom_xyz = {r: [] for r in robots}
+        odom_xyz: dict[str, list] = {r: [] for r in robots}
         cycles = set()
         odom_topics = [topic_names.odom(r) for r in robots]
         wanted = odom_topics + ([topic_names.PHASE] if topic_names.PHASE in sensor_topics else [])
@@ -274,7 +272,7 @@ def summarize(path: Path | str) -> dict:
 
 
 def _ground_truth_summary(rec: Recording, robots: list[str]) -> dict:
-    xyz = {r: [] for r in robots}
+    xyz: dict[str, list] = {r: [] for r in robots}
     world = None
     limits = [0, 0]
     for topic, _, msg in rec.ground_truth_messages():

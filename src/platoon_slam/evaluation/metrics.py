@@ -132,7 +132,9 @@ def align_to_surface(
         J = np.hstack([np.cross(p, n), n])  # d(n.(R p + t))/d(rotation, translation) at zero
         r = np.einsum("ij,ij->i", n, p - closest[keep])
         delta = np.linalg.lstsq(J, -r, rcond=None)[0]
-        delta *= min(1.0, 0.05 / max(np.linalg.norm(delta[:3]), 1e-12), 0.5 / max(np.linalg.norm(delta[3:]), 1e-12))
+        delta *= min(
+            1.0, 0.05 / max(float(np.linalg.norm(delta[:3])), 1e-12), 0.5 / max(float(np.linalg.norm(delta[3:])), 1e-12)
+        )
         T = se3.from_rt(rotations.so3_exp(delta[:3]), delta[3:]) @ T
         if np.linalg.norm(delta) < 1e-7:
             break
@@ -214,7 +216,8 @@ def rectangle_sides(
 
     def peaks(values: np.ndarray, count: int = 4, apart: float = 0.5) -> np.ndarray:
         hist, edges = np.histogram(values, bins=np.arange(values.min(), values.max() + bin_size, bin_size))
-        order, chosen = np.argsort(hist)[::-1], []
+        order = np.argsort(hist)[::-1]
+        chosen: list = []
         for i in order:
             if all(abs(i - j) * bin_size >= apart for j in chosen):
                 chosen.append(i)

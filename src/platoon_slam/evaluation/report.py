@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
@@ -107,7 +107,7 @@ def _reference_poses(source: Path, folder, reference: Optional[Path | str]) -> t
 
         if identify(source) in (Kind.carmen, Kind.urg04lx):
             scan_log = read_log(source)
-            if scan_log.reference is not None:
+            if scan_log is not None and scan_log.reference is not None:
                 poses = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
                 return scan_log.stamps, poses, f"the poses {source.name} gives with its scans (a reference solution)"
     raise PlatoonSlamError(
@@ -185,7 +185,7 @@ def mesh_accuracy(path: Path, cloud: np.ndarray, est: np.ndarray, gt: np.ndarray
 
     from ..mapping.mesh import supported
 
-    mesh = trimesh.load(path, process=False)
+    mesh: Any = trimesh.load(path, process=False)  # a Trimesh (typed as any geometry)
     on_map = supported(np.asarray(mesh.vertices), cloud)
     placed = se3.transform_points(metrics.start_anchor(est, gt), np.asarray(mesh.vertices)[on_map])
     return {

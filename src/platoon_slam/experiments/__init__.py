@@ -9,6 +9,7 @@ paper's figures. `platoon-slam report DIR` rebuilds the report from the saved re
 
 from __future__ import annotations
 
+import functools
 import importlib
 import json
 import logging
@@ -123,7 +124,7 @@ def run(
         _on_stage = on_stage
         try:
             for seed in seeds:
-                finished(seed, lambda seed=seed: _run_seed(name, seed, str(folder), fresh, overrides, mapping))
+                finished(seed, functools.partial(_run_seed, name, seed, str(folder), fresh, overrides, mapping))
         finally:
             _on_stage = None
     else:

@@ -120,14 +120,14 @@ def _figure(rows: np.ndarray, model, path: Path) -> Path:
     found = np.isfinite(rows[:, 2])
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     dots = left.scatter(rows[found, 0], 1000 * rows[found, 2], c=np.degrees(rows[found, 1]), s=5, cmap="viridis")
-    rho = np.linspace(*model.separation_range, 60)
+    rho = np.linspace(model.separation_range[0], model.separation_range[1], 60)
     for deg in (5, 20, 40):
         left.plot(rho, [1000 * _position(model, r, math.radians(deg)) for r in rho], lw=1.5, label=f"model at {deg}°")
     left.set_xlabel("separation (m)")
     left.set_ylabel("position error (mm)")
     left.legend()
     fig.colorbar(dots, ax=left, label="relative angle (°)")
-    theta = np.linspace(*model.angle_range, 50)
+    theta = np.linspace(model.angle_range[0], model.angle_range[1], 50)
     grid = np.array([[1000 * _position(model, r, t) for r in rho] for t in theta])
     cs = right.contourf(rho, np.degrees(theta), grid, levels=12, cmap="magma")
     from ..simulation.calibration import NEAR

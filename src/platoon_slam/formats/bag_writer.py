@@ -10,6 +10,7 @@ import logging
 import shutil
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -112,7 +113,7 @@ class BagRecorder:
         self.epoch = epoch
         self.compression = compression
         self.counts: dict[str, int] = {}
-        self._connections = {}
+        self._connections: dict[str, Any] = {}
         self._tmp: Path | None = None
         self._writer: Writer | None = None
 
@@ -137,6 +138,7 @@ class BagRecorder:
 
     def write_at(self, topic: str, msgtype: str, msg, ns: int, latched: bool = False) -> None:
         """As ``write``, logged at ``ns`` nanoseconds since the Unix epoch (a recording's own stamps)."""
+        assert self._writer is not None, "write inside the recorder's with block"
         conn = self._connections.get(topic)
         if conn is None:
             conn = self._writer.add_connection(
@@ -147,6 +149,7 @@ class BagRecorder:
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        assert self._writer is not None and self._tmp is not None
         try:
             self._writer.close()
             if exc_type is None:

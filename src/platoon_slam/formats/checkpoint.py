@@ -71,7 +71,7 @@ def _unpack(v: Any, arrays, types: dict[str, type]) -> Any:
         return tuple(_unpack(x, arrays, types) for x in v["tuple"])
     if "dict" in v:
         return {k: _unpack(x, arrays, types) for k, x in v["dict"]}
-    kind = types.get(v.get("record"))
+    kind = types.get(str(v.get("record")))
     if kind is None:
         raise PlatoonSlamError(f"unknown record type {v.get('record')!r}")
     return kind(**{k: _unpack(x, arrays, types) for k, x in v["fields"].items()})
@@ -81,7 +81,8 @@ def _write(path: Path, value: Any) -> None:
     packer = _Packer()
     text = json.dumps(packer.pack(value)).encode("utf-8")
     buffer = io.BytesIO()
-    np.savez(buffer, json=np.frombuffer(text, np.uint8), **packer.arrays)
+    arrays = {"json": np.frombuffer(text, np.uint8), **packer.arrays}
+    np.savez(buffer, **arrays)  # type: ignore[arg-type]  # numpy's stub: **arrays could be allow_pickle
     atomic.write_bytes(path, buffer.getvalue())
 
 

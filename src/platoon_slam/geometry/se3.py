@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+from typing import Optional
+
 import numpy as np
 
-from . import rotations
+from . import rotations, se2
 
 
 def from_rt(rot: np.ndarray, trans) -> np.ndarray:
@@ -27,7 +30,7 @@ def from_se2(poses: np.ndarray) -> np.ndarray:
 
 def heading_frame(pose: np.ndarray) -> np.ndarray:
     """The pose's position with its heading (yaw) only: the frame its levelled scans are in."""
-    return from_xyz_rpy(*pose[:3, 3], 0.0, 0.0, np.arctan2(pose[1, 0], pose[0, 0]))
+    return from_xyz_rpy(pose[0, 3], pose[1, 3], pose[2, 3], 0.0, 0.0, np.arctan2(pose[1, 0], pose[0, 0]))
 
 
 def inverse(pose: np.ndarray) -> np.ndarray:
@@ -59,3 +62,23 @@ def log(pose: np.ndarray) -> np.ndarray:
     omega = rotations.so3_log(pose[:3, :3])
     v = np.linalg.solve(_left_jacobian(omega), pose[:3, 3])
     return np.concatenate([v, omega])
+
+
+# SE(2) <-> SE(3): every conversion between planar and 3D poses is here.
+
+
+def planar(T3: np.ndarray) -> np.ndarray:
+    """The SE(2) part of an SE(3) pose (x, y and yaw)."""
+    return se2.from_xytheta(T3[0, 3], T3[1, 3], math.atan2(T3[1, 0], T3[0, 0]))
+
+
+def lift(T2: np.ndarray, z: float, roll_pitch: Optional[tuple[float, float]]) -> np.ndarray:
+    """A planar pose with a height and IMU roll/pitch as SE(3): levelling, then heading."""
+    x, y, th = se2.to_xytheta(T2)
+    roll, pitch = roll_pitch if roll_pitch is not None else (0.0, 0.0)
+    return from_xyz_rpy(x, y, z, roll, pitch, th)
+
+
+def from_planar(T2: np.ndarray, z: float) -> np.ndarray:
+    """A planar pose at height z, level (its heading by math.atan2, as the trajectories are written)."""
+    return from_xyz_rpy(T2[0, 2], T2[1, 2], z, 0.0, 0.0, math.atan2(T2[1, 0], T2[0, 0]))

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
 import gtsam
+from gtsam.symbol_shorthand import F, L
 import numpy as np
 
 from ..config import GraphConfig, ICPConfig
@@ -25,8 +26,9 @@ from ..registration.icp2d import icp2d
 from .pose_graph import to_pose_graph
 from .solver import levenberg_marquardt
 
+# Keys: L(t), F(t) the lead and the follower at cycle t.
+
 log = logging.getLogger(__name__)
-L, F = (lambda t: gtsam.symbol("l", t)), (lambda t: gtsam.symbol("f", t))  # lead, follower at cycle t
 
 
 def vertex_ids(cycles: int) -> dict[int, int]:
@@ -86,7 +88,7 @@ def _add_cycle(graph, cycles: list, t: int, cfg: GraphConfig) -> int:
 
 def optimize_cycles(
     cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig(), slices=None, progress: Progress = silent
-) -> tuple[list[LoopClosure], np.ndarray, object]:
+) -> tuple[list[LoopClosure], Optional[np.ndarray], object]:
     """Replace each cycle's lead and follower poses by the graph's optimum (in place); with
     loop closure and ``slices(position)`` (a cycle's horizontal slice, or its block's, in its
     heading frame), optimise, look for closures near the optimum, and optimise again. Returns
@@ -219,7 +221,7 @@ def closures_along(
 def lazy_uncertainty(graph, result, position: slice, heading: int):
     """``search(key)``: the 3-sigma uncertainty of a pose (see ``uncertainty``), with the
     marginals computed when first asked for; (0, 0) where there are none."""
-    computed = []
+    computed: list = []
 
     def search(key) -> tuple[float, float]:
         if not computed:
@@ -400,7 +402,7 @@ def slice_closures(
             return None
         s = nearest_earlier(xy, t, cfg) if s is None else s
         earlier = None if s is None or (s, t) in skip else slices(s)
-        if earlier is None:
+        if earlier is None or s is None:
             return None
         res, ok, reason = verify_slice_closure(
             scan, earlier, se2.inverse(poses[s]) @ poses[t], cfg, icp_cfg, search(key(t))

@@ -21,18 +21,16 @@ import threading
 from typing import Optional
 
 import gtsam
+from gtsam.symbol_shorthand import B, F, L
 import numpy as np
 
 from ..config import GraphConfig, ICPConfig
 from ..geometry import rotations, se2, se3
 from ..platoon.error_model import panel_sigmas
-from ..platoon.measurement import lift, planar
 from ..registration.icp3d import Cloud3D, register3d
 from ..progress import Progress, silent
 from .platoon_graph import (
     CLOSURE_SPACING,
-    F,
-    L,
     LoopClosure,
     close_loops,
     closures_along,
@@ -48,7 +46,7 @@ from .platoon_graph import (
 from .pose_graph import to_pose_graph
 
 log = logging.getLogger(__name__)
-BIAS = {"lead": gtsam.symbol("b", 0), "follower": gtsam.symbol("b", 1)}  # each robot's IMU
+BIAS = {"lead": B(0), "follower": B(1)}  # each robot's IMU
 
 
 def _robust(cfg: GraphConfig, information: np.ndarray):
@@ -121,7 +119,9 @@ def _add_within_cycle(graph: gtsam.NonlinearFactorGraph, c, t: int, cfg: GraphCo
             graph.add(_attitude(key(t), BIAS[robot], roll_pitch, attitude_sigma(cfg, c.imu_samples.get(robot, 1))))
     if c.T_F_L_2 is not None:
         graph.add(
-            gtsam.BetweenFactorPose3(F(t), L(t), gtsam.Pose3(lift(c.T_F_L_2, 0.0, None)), _panel_noise(cfg, c.T_F_L_2))
+            gtsam.BetweenFactorPose3(
+                F(t), L(t), gtsam.Pose3(se3.lift(c.T_F_L_2, 0.0, None)), _panel_noise(cfg, c.T_F_L_2)
+            )
         )
     else:  # the follower keeps its estimate relative to the lead, loosely
         rel = se3.inverse(c.T3_world_lead) @ c.T3_world_follower
@@ -133,12 +133,12 @@ def _add_steps(graph: gtsam.NonlinearFactorGraph, cycles: list, t: int, cfg: Gra
     follower's own scans, the ground contact, the wheels and gyros."""
     c = cycles[t]
     if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
-        T = gtsam.Pose3(lift(c.T_F_L_1, 0.0, None))
+        T = gtsam.Pose3(se3.lift(c.T_F_L_1, 0.0, None))
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), T, _panel_noise(cfg, c.T_F_L_1)))
     if c.reg3d is not None and c.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
     if c.follower_icp is not None:  # a panel missed: the follower's own scans measured its step
-        T = gtsam.Pose3(lift(c.follower_icp.T, 0.0, None))
+        T = gtsam.Pose3(se3.lift(c.follower_icp.T, 0.0, None))
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), F(t), T, _planar_icp_noise(cfg, c.follower_icp.information)))
     if c.reg3d_skip is not None and t >= 2:
         noise = _robust(cfg, c.reg3d_skip.information)
@@ -149,7 +149,7 @@ def _add_steps(graph: gtsam.NonlinearFactorGraph, cycles: list, t: int, cfg: Gra
         for robot, key in (("lead", L), ("follower", F)):
             step = c.dead_reckoned.get(robot)
             if step is not None:
-                T = gtsam.Pose3(lift(step, 0.0, None))
+                T = gtsam.Pose3(se3.lift(step, 0.0, None))
                 graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), T, _odometry_noise(cfg, step)))
     if c.T_F_L_1 is None:
         # Without the step-1 panel only the registration ties this cycle to the last, and its
@@ -277,6 +277,7 @@ class OnlineGraph3D:
 
     def _update(self, graph, values, t: int) -> gtsam.Values:
         if self.smoother is None:
+            assert self.isam is not None  # one of the two is made
             self.isam.update(graph, values)
             return self.isam.calculateEstimate()
         stamps = {key: float(t) for key in values.keys()}
@@ -287,7 +288,7 @@ class OnlineGraph3D:
 
 def optimize_cycles_3d(
     cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig, blocks, progress: Progress = silent
-) -> tuple[list[LoopClosure], np.ndarray, object]:
+) -> tuple[list[LoopClosure], Optional[np.ndarray], object]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place);
     ``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register.
     Returns the loop closures, the (3,3) covariance of the last lead position (world axes) and
@@ -347,11 +348,11 @@ def _closure_for(
     if s is None:
         return None
     level_s, level_t = se3.heading_frame(poses[s]), se3.heading_frame(poses[t])
-    seed2 = planar(se3.inverse(level_s) @ level_t)
+    seed2 = se3.planar(se3.inverse(level_s) @ level_t)
     res2, ok, reason = verify_slice_closure(blocks.slice_in(t), blocks.slice_in(s), seed2, cfg, icp_cfg, search(L(t)))
-    T, information = lift(res2.T, 0.0, None), np.zeros((6, 6))
+    T, information = se3.lift(res2.T, 0.0, None), np.zeros((6, 6))
     if ok:
-        corrected_t = level_s @ lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
+        corrected_t = level_s @ se3.lift(res2.T, (se3.inverse(level_s) @ level_t)[2, 3], None)
         seed3 = se3.inverse(poses[s]) @ corrected_t @ se3.inverse(level_t) @ poses[t]
         res = register3d(Cloud3D.prepare(blocks.cloud_in(t), reg), Cloud3D.prepare(blocks.cloud_in(s), reg), seed3, reg)
         T, information = res.T, res.information

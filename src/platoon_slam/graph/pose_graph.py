@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import gtsam
 import numpy as np
@@ -125,15 +125,17 @@ def to_pose_graph(factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, ids
     vertices (``ids``: GTSAM key -> vertex id), the inverse of ``build``. A robust kernel is
     dropped (g2o keeps it outside the file); other factors (priors, IMU, custom) are counted in
     ``skipped`` by type."""
-    edges, skipped, dim = [], {}, None
+    edges: list = []
+    skipped: dict[str, int] = {}
+    dim = None
     for i in range(factors.size()):
-        f = factors.at(i)
+        f: Any = factors.at(i)
         kind = type(f).__name__
         if kind not in ("BetweenFactorPose2", "BetweenFactorPose3"):
             skipped[kind] = skipped.get(kind, 0) + 1
             continue
         dim = 2 if kind.endswith("2") else 3
-        noise = f.noiseModel()
+        noise: Any = f.noiseModel()
         noise = noise.noise() if isinstance(noise, gtsam.noiseModel.Robust) else noise
         info = noise.R().T @ noise.R()
         a, b = (ids[k] for k in f.keys())
@@ -145,7 +147,7 @@ def to_pose_graph(factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, ids
     if dim is None:
         raise PlatoonSlamError("the graph has no pose-to-pose factors to write")
     poses = {v: _pose(values, k, dim) for k, v in ids.items()}
-    return (PoseGraph2D if dim == 2 else PoseGraph3D)(poses, edges, skipped)
+    return PoseGraph2D(poses, edges, skipped) if dim == 2 else PoseGraph3D(poses, edges, skipped)
 
 
 def initial_values(

@@ -77,7 +77,13 @@ class HeadingGate:
     ) -> Optional[tuple[float, float]]:
         """None where the measurement agrees (it is accepted), else how far off it is and the
         sigma it was held to (rad)."""
-        if self.T_F_L is None or None in (yaw_lead, yaw_follower, self.yaw_lead, self.yaw_follower):
+        if (
+            self.T_F_L is None
+            or yaw_lead is None
+            or yaw_follower is None
+            or self.yaw_lead is None
+            or self.yaw_follower is None
+        ):
             self.accept(T_F_L, yaw_lead, yaw_follower)
             return None
         gyro = (yaw_lead - self.yaw_lead) - (yaw_follower - self.yaw_follower)

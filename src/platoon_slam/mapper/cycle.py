@@ -86,10 +86,11 @@ class PlatoonMapper:
         sweep = prepare(cycle, self.cfg, self.T_base_tilt, state.T_F_L_prime)
         icp_result, used = None, False
         if method.slice_icp and state.prev_slice is not None:
-            icp_result, used = self._icp_update(sweep.slice, T_lead_prev)
+            icp_result, used = self._icp_update(sweep.slice, state.prev_slice, T_lead_prev)
         if method.height_from_pitch and state.prev_pitch is not None and not first:
             step = np.linalg.norm(se2.to_xytheta(se2.inverse(T_lead_prev) @ state.T_world_lead)[:2])
             state.z -= step * math.sin(0.5 * (sweep.pitch + state.prev_pitch))  # nose-down pitch is positive
+        assert state.T_world_follower is not None  # placed by the steps
         state.T_world_lead = se2.normalize(state.T_world_lead)
         state.T_world_follower = se2.normalize(state.T_world_follower)
         state.prev_pitch, state.prev_slice = sweep.pitch, sweep.slice
@@ -112,6 +113,7 @@ class PlatoonMapper:
     ) -> CycleEstimate:
         """The cycle's estimate, with everything the steps noticed."""
         cfg, state = self.cfg, self.state
+        assert state.T_world_follower is not None
         dead_reckoned = {}  # only the graph's optional odometry factors use it
         if self.method.odometry_factors and not first:
             dead_reckoned = {
@@ -176,8 +178,10 @@ class PlatoonMapper:
 
     def _update_online(self, estimate: CycleEstimate) -> None:
         """iSAM2 with this cycle; the platoon chain then continues from the optimum."""
-        estimate.set_pose3(*place_online(estimate, self.online.cycles))
-        self.online.add(estimate)
+        online = self.online
+        assert online is not None
+        estimate.set_pose3(*place_online(estimate, online.cycles))
+        online.add(estimate)
         state = self.state
         state.T_world_lead, state.T_world_follower = estimate.T_world_lead.copy(), estimate.T_world_follower.copy()
         state.z = estimate.z_lead
@@ -227,11 +231,13 @@ class PlatoonMapper:
         self._open_estimates = [cycles[position] for position, _, _ in self.blocks.open]
         self._position = len(cycles)
 
-    def _icp_update(self, slice_: np.ndarray, T_lead_prev: np.ndarray) -> tuple[ICPResult, bool]:
+    def _icp_update(
+        self, slice_: np.ndarray, prev_slice: np.ndarray, T_lead_prev: np.ndarray
+    ) -> tuple[ICPResult, bool]:
         """Sec. 3.3-3.4: ICP seeded with the platoon estimate; both robots follow its result."""
         state = self.state
         seed = se2.inverse(T_lead_prev) @ state.T_world_lead
-        result = icp2d(slice_, state.prev_slice, seed, self.cfg.icp)
+        result = icp2d(slice_, prev_slice, seed, self.cfg.icp)
         if not usable(result, seed, self.cfg.icp):
             jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
             log.info(

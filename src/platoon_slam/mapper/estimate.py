@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -10,7 +9,6 @@ import numpy as np
 
 from ..config import MappingConfig
 from ..geometry import se3
-from ..platoon.measurement import lift, planar
 from ..registration.icp2d import ICPResult
 from ..registration.icp3d import Registration3D
 
@@ -61,14 +59,14 @@ class CycleEstimate:
         # Where the IMU's attitude was left out (a spike), the reading the sweep was levelled with.
         lead = self.roll_pitch if self.roll_pitch is not None else self.level_roll_pitch
         return (
-            lift(self.T_world_lead, self.z_lead, lead),
-            lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch),
+            se3.lift(self.T_world_lead, self.z_lead, lead),
+            se3.lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch),
         )
 
     def set_pose3(self, lead: np.ndarray, follower: np.ndarray) -> None:
         """Set the SE(3) poses and their planar projections (x, y, heading; z)."""
         self.T3_world_lead, self.T3_world_follower = lead, follower
-        self.T_world_lead, self.T_world_follower = planar(lead), planar(follower)
+        self.T_world_lead, self.T_world_follower = se3.planar(lead), se3.planar(follower)
         self.z_lead = float(lead[2, 3])
 
     @property
@@ -115,5 +113,5 @@ class MappingResult:
                 poses.append(c.T3_world_lead if lead else c.T3_world_follower)
                 continue
             T2 = c.T_world_lead if lead else c.T_world_follower
-            poses.append(se3.from_xyz_rpy(T2[0, 2], T2[1, 2], c.z_lead, 0.0, 0.0, math.atan2(T2[1, 0], T2[0, 0])))
+            poses.append(se3.from_planar(T2, c.z_lead))
         return np.array([c.stamp_ns for c in self.cycles], dtype=np.int64), np.array(poses).reshape(-1, 4, 4)

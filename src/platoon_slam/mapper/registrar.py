@@ -101,10 +101,11 @@ class Registrar:
     def restore(self, last_sweeps: list[np.ndarray]) -> None:
         """The last two sweeps as a checkpoint kept them, prepared again (deterministic)."""
         self.last_sweeps = list(last_sweeps)
-        prepared = []
+        prepared: list[Optional[Future]] = []
         for points in self.last_sweeps:
-            prepared.append(Future())
-            prepared[-1].set_result(Cloud3D.prepare(points, self.cfg, 1 if self.pool else -1))
+            done: Future = Future()
+            prepared.append(done)
+            done.set_result(Cloud3D.prepare(points, self.cfg, 1 if self.pool else -1))
         self._earlier, self._prev = ([None, None] + prepared)[-2:]
 
     def finish(self) -> None:
@@ -140,7 +141,7 @@ def _prepare_and_register(
         raise
     if previous is not None:
         _register_pair(estimate, cloud.result(), previous.result(), seeds, cfg)
-    if earlier is not None:
+    if earlier is not None and skip is not None:
         _register_skip(estimate, cloud.result(), earlier.result(), skip, seeds[0], cfg, skip_min_fitness)
 
 
@@ -157,7 +158,7 @@ def _register_skip(
     to the sweep two back, is an independent measurement of it (their errors average in the
     graph); where the previous sweep is missing (its servo stuck), it is the only one. Seeded
     through the previous pose and the first registration (or the platoon seed)."""
-    step = estimate.reg3d.T if estimate.reg3d_used else seed
+    step = estimate.reg3d.T if estimate.reg3d_used and estimate.reg3d is not None else seed
     start = skip @ step
     reg = register3d(cloud, earlier, start, cfg)
     # ``skip`` is the platoon's estimate, dead-reckoned itself after a missed panel.

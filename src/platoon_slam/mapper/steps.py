@@ -68,6 +68,9 @@ class OdometrySteps:
                 state.T_world_follower = state.T_world_follower @ delta
         return Steps()
 
+    def keep_follower_scan(self, cycle: Cycle, state: MapperState) -> None:
+        """Nothing: the wheels need no scans."""
+
 
 class PanelSteps:
     """Eqs. (1)-(4), each measurement checked (a stale scan, a follower that moved when it
@@ -96,6 +99,7 @@ class PanelSteps:
 
     def next(self, cycle: Cycle, state: MapperState, follower_guessed: bool) -> Steps:
         T_lead_prev, T_follower_prev = state.T_world_lead.copy(), state.T_world_follower
+        assert T_follower_prev is not None  # placed by the first cycle
         steps = Steps(stale=self._stale(cycle, state))
         steps.T_F_L_1 = self._step1(cycle, state, steps)
         steps.T_F_L_2 = self._step2(cycle, state, steps)
@@ -145,6 +149,7 @@ class PanelSteps:
         if T_F_L is not None and not self._heading_agrees(cycle, state, 1, T_F_L):
             T_F_L, steps.refused = None, steps.refused + 1
         if T_F_L is not None:
+            assert state.T_world_follower is not None
             state.T_world_lead = estimator.step1_lead(state.T_world_follower, T_F_L)
         else:
             log.warning("cycle %d: no panel measurement in step 1; lead moved by dead reckoning", cycle.index)
@@ -164,6 +169,7 @@ class PanelSteps:
         else:
             log.warning("cycle %d: no panel measurement in step 2; follower moved by dead reckoning", cycle.index)
             delta = dead_reckoning(cycle, state, self.cfg.follower)
+            assert state.T_world_follower is not None
             state.T_world_follower = state.T_world_follower @ (delta if delta is not None else np.eye(3))
         state.heading.moved()
         state.last_T_F_L2 = T_F_L2

@@ -38,7 +38,8 @@ def grid_for(
     while np.prod(shape.astype(float)) > max_voxels:
         voxel *= 1.25
         shape = np.ceil((hi - lo) / voxel).astype(int) + 1
-    return lo, tuple(int(s) for s in shape), voxel
+    nx, ny, nz = (int(s) for s in shape)
+    return lo, (nx, ny, nz), voxel
 
 
 def carve(
@@ -77,7 +78,7 @@ def voxel_occupancy(cloud: np.ndarray, sensors: np.ndarray, voxel: float = 0.1) 
         )
     lo, shape, voxel = grid_for(np.vstack([cloud, sensors]), 2 * voxel, voxel)
     lo = np.floor(lo / voxel) * voxel  # voxels on multiples of their size, as OctoMap's are
-    shape = tuple(s + 1 for s in shape)
+    shape = (shape[0] + 1, shape[1] + 1, shape[2] + 1)
     free = np.zeros(shape, bool)
     carve_beams(free, cloud, sensors, lo, voxel)
     occupied = np.zeros(shape, bool)

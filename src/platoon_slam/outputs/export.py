@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -68,7 +69,7 @@ def write_kitti(path: Path | str, stamps_ns: np.ndarray, poses: np.ndarray) -> t
 
 
 def _cloud_msg(points: np.ndarray, ns: int):
-    field = T["sensor_msgs/msg/PointField"]
+    field: Any = T["sensor_msgs/msg/PointField"]
     data = np.ascontiguousarray(points, dtype="<f4")
     return T["sensor_msgs/msg/PointCloud2"](
         header=header_ns(ns, "map"),
@@ -113,7 +114,7 @@ def write_map_mcap(
     plan: np.ndarray,
     origin: np.ndarray,
     resolution: float,
-    transforms: list = (),
+    transforms: Sequence = (),
 ) -> Path:
     """``trajectories``: robot -> (stamps in nanoseconds, poses); ``transforms``: (ns,
     tf2_msgs/TFMessage) to write on /tf."""

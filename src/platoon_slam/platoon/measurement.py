@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
-from ..geometry import se2, se3
+from ..geometry import se2
 from .panel import PanelObservation
 
 PANEL_THICKNESS = 0.01  # the face the laser sees lies half of this behind the panel frame
@@ -55,15 +54,3 @@ def relative_pose(obs: PanelObservation, T_base_laser: np.ndarray, T_base_panel:
     centre = obs.centre + 0.5 * PANEL_THICKNESS * obs.normal
     T_laser_panel = se2.from_xytheta(centre[0], centre[1], phi)
     return T_base_laser @ T_laser_panel @ se2.inverse(T_base_panel)
-
-
-def planar(T3: np.ndarray) -> np.ndarray:
-    """The SE(2) part of a mount transform given in SE(3) (x, y and yaw)."""
-    return se2.from_xytheta(T3[0, 3], T3[1, 3], math.atan2(T3[1, 0], T3[0, 0]))
-
-
-def lift(T2: np.ndarray, z: float, roll_pitch: Optional[tuple[float, float]]) -> np.ndarray:
-    """A planar pose with a height and IMU roll/pitch as SE(3): levelling, then heading."""
-    x, y, th = se2.to_xytheta(T2)
-    roll, pitch = roll_pitch if roll_pitch is not None else (0.0, 0.0)
-    return se3.from_xyz_rpy(x, y, z, roll, pitch, th)

@@ -10,10 +10,10 @@ import numpy as np
 
 from .. import mounts
 from ..config import MappingConfig
-from ..geometry import se2
+from ..geometry import se2, se3
 from ..types import LaserScan
 from . import panel
-from .measurement import planar, relative_pose
+from .measurement import relative_pose
 
 log = logging.getLogger(__name__)
 
@@ -23,8 +23,8 @@ class PanelMeter:
 
     def __init__(self, cfg: MappingConfig):
         self.width, self.detector = cfg.panel.width, cfg.detector
-        self.T_base_laser2d = planar(mounts.T_base_tilt(cfg.platform))  # the panel scans are taken at tilt 0
-        self.T_base_panel2d = planar(mounts.T_base_panel(cfg.panel))
+        self.T_base_laser2d = se3.planar(mounts.T_base_tilt(cfg.platform))  # the panel scans are taken at tilt 0
+        self.T_base_panel2d = se3.planar(mounts.T_base_panel(cfg.panel))
 
     def measure(self, scan: Optional[LaserScan], predicted_T_F_L: Optional[np.ndarray]) -> Optional[np.ndarray]:
         """T_follower_lead from one follower scan, or None when the panel is not found; a

@@ -37,7 +37,9 @@ def _runs(ranges: np.ndarray, cfg: PanelDetectorConfig) -> list[np.ndarray]:
     """Beam indices of each run of similar consecutive ranges; a run bridges up to
     ``max_gap`` invalid beams (dropouts) when the ranges on both sides agree."""
     valid = np.isfinite(ranges) & (ranges > 0) & (ranges <= cfg.max_range)
-    runs, current, last = [], [], None
+    runs: list[np.ndarray] = []
+    current: list = []
+    last = None
     for k in np.flatnonzero(valid):
         r = ranges[k]
         if (

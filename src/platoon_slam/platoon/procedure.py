@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
-from typing import Callable, Optional, Protocol, Sequence
+from typing import Callable, Iterable, Optional, Protocol, Sequence
 
 from ..types import EncoderReading, ImuSample, LaserScan
 
@@ -32,7 +32,7 @@ class Robot(Protocol):
     def move(self, distance: float) -> None: ...
     def turn(self, angle: float) -> None: ...
     def scan(self, tilt: float) -> LaserScan: ...
-    def read_imu(self) -> ImuSample: ...
+    def read_imu(self) -> Optional[ImuSample]: ...  # None before its first reading
     def read_encoders(self) -> EncoderReading: ...
 
 
@@ -70,7 +70,7 @@ def run(
     robots: Sequence[Robot],
     guide: Guide,
     sink: PhaseSink,
-    sweep_tilts: Sequence[float],
+    sweep_tilts: Iterable[float],
     panel_tilt: float = 0.0,
     max_cycles: Optional[int] = None,
     on_cycle: Callable[[CycleReport], None] = lambda report: None,

@@ -145,6 +145,7 @@ def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float
     lines), not a match."""
     p = source.points
     moved = se3.transform_points(T, p)
+    assert target.tree is not None  # an empty target is not registered to
     dist, idx = target.tree.query(moved, distance_upper_bound=gate, workers=target.workers)
     ok = np.isfinite(dist)
     agree = np.abs(np.einsum("ij,ij->i", source.normals[source.source[ok]] @ T[:3, :3].T, target.normals[idx[ok]]))

@@ -28,6 +28,7 @@ import json
 import logging
 import math
 from pathlib import Path
+from typing import Any, Optional
 
 import numpy as np
 
@@ -70,7 +71,7 @@ def plan_cycles(plan: FaultPlan, cycles: int) -> dict[str, list[int]]:
     """The cycles each fault goes to; cycle 0 is left clean (the start must be seen)."""
     rng = np.random.default_rng(plan.seed)
     candidates = np.arange(1, cycles)
-    chosen: dict[str, list[int]] = {}
+    chosen: dict[str, list] = {}  # kind -> cycles (false closures: cycle pairs)
     for kind in KINDS:
         if kind == "slip_burst":
             starts = rng.choice(
@@ -97,16 +98,17 @@ def _false_closures(rng, count: int, cycles: int) -> list[list[int]]:
     return sorted(pairs)
 
 
+def _json(msg: Any) -> dict:
+    return json.loads(msg.data)
+
+
 def _cycle_count(src: Path) -> int:
     from rosbags.highlevel import AnyReader
 
     with AnyReader([src]) as reader:
         conns = [c for c in reader.connections if c.topic == topics.PHASE]
         return 1 + max(
-            (
-                json.loads(reader.deserialize(raw, c.msgtype).data)["cycle"]
-                for c, _, raw in reader.messages(connections=conns)
-            ),
+            (_json(reader.deserialize(raw, c.msgtype))["cycle"] for c, _, raw in reader.messages(connections=conns)),
             default=-1,
         )
 
@@ -158,7 +160,7 @@ class _Faults:
         self.odoms = (topics.odom(lead), topics.odom(follower))
         self.cycle, self.phase, self.sweep_k = -1, None, 0
         self.frozen_tilt = None
-        self.frozen_imu = None  # (cycle, the lead IMU's orientation when that cycle began)
+        self.frozen_imu: Optional[tuple[int, Any]] = None  # (cycle, the lead IMU's orientation when that cycle began)
         self.last_panel_scan, self.previous_cycle_panel = None, None
         self.odom_last: dict[str, tuple] = {}  # topic -> (true last, reported last) positions
 
@@ -178,14 +180,18 @@ class _Faults:
             self.frozen_tilt = msg.position.copy() if self.frozen_tilt is None else self.frozen_tilt
             msg.position = self.frozen_tilt
         elif topic == self.lead_imu and cycle in at["stuck_imu"]:
-            frozen = self.frozen_imu
-            self.frozen_imu = frozen if frozen is not None and frozen[0] == cycle else (cycle, msg.orientation)
-            msg.orientation = self.frozen_imu[1]
+            msg.orientation = self._frozen_orientation(msg.orientation)
         elif topic == self.lead_imu and sweeping and cycle in at["imu_spike"]:
             _spike(msg)
         elif topic in self.odoms:
             _slip(msg, topic, self.odom_last, cycle in at["slip_burst"])
         return msg
+
+    def _frozen_orientation(self, orientation):
+        """The lead IMU's orientation when the cycle began, all through it."""
+        if self.frozen_imu is None or self.frozen_imu[0] != self.cycle:
+            self.frozen_imu = (self.cycle, orientation)
+        return self.frozen_imu[1]
 
     def _phase(self, event: dict) -> None:
         if event["event"] != "start":

@@ -53,7 +53,7 @@ class CentrelineGuide:
         a, b = self.point(s - 0.1), self.point(s + 0.1)
         return math.atan2(b[1] - a[1], b[0] - a[0])
 
-    def start_poses(self, yaw: float | None = None) -> list[tuple[float, float, float]]:
+    def start_poses(self, yaw: float | None = None) -> list[tuple[float, ...]]:
         """Each robot on the centreline (robot 0, the lead, furthest ahead), facing ``yaw`` or
         along the path."""
         return [(*self.point(s), self.heading(s) if yaw is None else yaw) for s in self.arc]

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any, cast
 
 import numpy as np
 
 from .. import mounts, topics
-from ..config import SimulationConfig
+from ..config import Material, SimulationConfig
 from ..geometry import rotations, se2, se3
 from ..formats.bag_writer import BagRecorder, T, covariance, header, pose_msg, tf_message, transform_msg, vector3
 from ..platoon.procedure import Phase
@@ -217,7 +218,7 @@ class PlatoonSimulator:
         for _ in range(n):
             material = self.world.material_at(*robot.xy)
             if material not in slips:
-                slips[material] = TrackSlip(self.cfg.slip[material], robot.slip_rng)
+                slips[material] = TrackSlip(self.cfg.slip[cast(Material, material)], robot.slip_rng)
             slip = slips[material]
             robot.encoders.drive(dc - da * p.track_width / 2, dc + da * p.track_width / 2)
             forward = dc * (1.0 - slip.forward)
@@ -332,7 +333,7 @@ class PlatoonSimulator:
         rel = se2.inverse(se2.from_xytheta(*self.true_pose2d(index))) @ se2.from_xytheta(*self.true_pose2d(index - 1))
         dx, dy, dth = se2.to_xytheta(rel)
         pc = self.cfg.platoon
-        entry = {
+        entry: dict[str, Any] = {
             "t": round(self.t, 3),
             "observer": me.name,
             "target": ahead.name,
@@ -409,7 +410,7 @@ class SimRobot:
     def scan(self, tilt: float) -> LaserScan:
         return self.sim.scan(self.index, tilt)
 
-    def read_imu(self) -> ImuSample:
+    def read_imu(self) -> ImuSample | None:
         return self.sim.robots[self.index].last_imu
 
     def read_encoders(self) -> EncoderReading:

@@ -17,7 +17,7 @@ import logging
 from importlib import resources
 from pathlib import Path
 from string import Template
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -62,7 +62,7 @@ def page_data(
     # voxels, so this is where it was most likely seen from, not a stored label).
     scan = cKDTree(lead).query(cloud, workers=-1)[1] if len(lead) and len(cloud) else np.zeros(len(cloud), int)
     above = _above_path(cloud, lead)
-    data = {
+    data: dict[str, Any] = {
         "origin": origin.tolist(),
         "extent": [*lo.tolist(), *hi.tolist()],
         "points": _b64(cloud - origin, "<f4"),
@@ -189,7 +189,7 @@ def write_viewer(
     if mesh is None and (map_dir / "mesh.ply").is_file():  # `platoon-slam mesh` wrote one
         import trimesh
 
-        loaded = trimesh.load(map_dir / "mesh.ply", process=False)
+        loaded: Any = trimesh.load(map_dir / "mesh.ply", process=False)  # a Trimesh (typed as any geometry)
         mesh = (np.asarray(loaded.vertices), np.asarray(loaded.faces))
     html = render_page(page_data(map_dir, point_budget, mesh), title or f"platoon-slam map: {map_dir.resolve().name}")
     try:

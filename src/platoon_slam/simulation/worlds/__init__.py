@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 from ...config import HallwayWorld, LavaTubeWorld, MeshWorld, SandpitWorld
 from .base import MaterialPatch, World
 
@@ -12,7 +14,7 @@ def build_world(cfg, seed: int) -> World:
     """Generate (or load) the world a configuration describes, deterministically from ``seed``."""
     from . import hallway, lava_tube, mesh_world, sandpit
 
-    generators = {
+    generators: dict[type, Callable[..., World]] = {
         LavaTubeWorld: lava_tube.generate,
         HallwayWorld: hallway.generate,
         SandpitWorld: sandpit.generate,

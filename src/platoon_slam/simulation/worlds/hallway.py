@@ -9,6 +9,8 @@ from the corridor can leave.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import trimesh
 
@@ -33,8 +35,8 @@ def _wall_with_doors(a, b, outward, rng, cfg, height) -> list[trimesh.Trimesh]:
     length = np.linalg.norm(b - a)
     along = (b - a) / length
     n_doors = int(length // cfg.door_spacing)
-    centres = (np.arange(n_doors) + 0.5) * length / max(n_doors, 1) if n_doors else []
-    centres = [c + rng.uniform(-0.5, 0.5) for c in centres]
+    spaced: Any = (np.arange(n_doors) + 0.5) * length / max(n_doors, 1) if n_doors else []
+    centres = [c + rng.uniform(-0.5, 0.5) for c in spaced]
     cuts = [0.0] + [x for c in centres for x in (c - DOOR_WIDTH / 2, c + DOOR_WIDTH / 2)] + [length]
     boxes = []
 
@@ -73,7 +75,7 @@ def generate(cfg: HallwayWorld, seed: int) -> World:
     for a, b, out in edges:
         solids += _wall_with_doors(a, b, out, rng, cfg, H)
     solids += _pillars(cfg, rng)
-    mesh = trimesh.util.concatenate(solids)
+    mesh: Any = trimesh.util.concatenate(solids)  # a Trimesh
     # Centreline: start mid-way along the first side, counter-clockwise back to the start.
     corners = np.array([[X / 2, 0], [X, 0], [X, Y], [0, Y], [0, 0]], float)
     centreline = resample_polyline(corners, 0.05, closed=True)

@@ -10,6 +10,8 @@ closed meshes on the floor. Everything is vectorised over stations, so a 1 km tu
 
 from __future__ import annotations
 
+from typing import Any
+
 import logging
 
 import numpy as np
@@ -106,7 +108,7 @@ def _tube_mesh(centre, heading, uv) -> trimesh.Trimesh:
     c, d = a + k, b + k
     faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
     ring = np.arange(k)
-    caps = []
+    caps: list = []
     for station, flip in ((0, False), (n - 1, True)):
         centre_idx = len(verts) + len(caps)
         idx = station * k + ring
@@ -271,7 +273,7 @@ def generate(cfg: LavaTubeWorld, seed: int) -> World:
         for sc in np.arange(cfg.collapse.at, cfg.collapse.at + cfg.collapse.length, 0.5):
             p = tube.point(sc, 0.0)
             patches.append(MaterialPatch(p[0], p[1], 1.0, "rock"))
-    mesh = trimesh.util.concatenate([shell, *rocks]) if rocks else shell
+    mesh: Any = trimesh.util.concatenate([shell, *rocks]) if rocks else shell  # a Trimesh
 
     centreline = np.column_stack([tube.xy, path_z])
     facts = {

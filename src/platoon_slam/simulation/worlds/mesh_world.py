@@ -86,6 +86,8 @@ def _check_complete(path: Path, mesh) -> None:
 
 
 def generate(cfg: MeshWorld, seed: int) -> World:
+    if cfg.path is None:
+        raise WorldError("world.path: a mesh world needs its mesh file (PLY, OBJ, STL)")
     mesh = load_mesh(cfg.path, cfg.scale)
     caster = RayCaster(mesh)
     passage = robot_passage(PlatformConfig(), PanelConfig())  # the default robots', unless the config says
@@ -222,9 +224,10 @@ def _seeds(mesh, caster, xs, ys, height: float) -> tuple[np.ndarray, np.ndarray,
     hits = _column_hits(caster, np.column_stack([xs[cells[:, 0]], ys[cells[:, 1]]]), mesh.bounds[0][2] - 1.0)
     roofed = sum(len(h) > 1 for h in hits) > sum(len(h) == 1 for h in hits)  # most columns meet a roof
     found = [_floor_with_room(h, height, open_above=not roofed) for h in hits]
-    keep = [k for k, f in enumerate(found) if f is not None]
-    keep.sort(key=lambda k: -min(found[k][1], 1e3))  # stable: ties stay in grid order
-    floors = np.array([found[k][0] for k in keep])
+    room = {k: f for k, f in enumerate(found) if f is not None}  # cell -> (floor, room above)
+    keep = list(room)
+    keep.sort(key=lambda k: -min(room[k][1], 1e3))  # stable: ties stay in grid order
+    floors = np.array([room[k][0] for k in keep])
     return cells[keep], floors, stride
 
 
@@ -273,6 +276,7 @@ def _free_space_grid(mesh, caster: RayCaster, res: float, passage: tuple[float, 
         route = _route_length(free, res)
         if best is None or route > best_route:
             best, best_route = (floor, free), route
+    assert best is not None  # at least one seed is grown
     return _FreeGrid.of(xs, ys, res, *best)
 
 
