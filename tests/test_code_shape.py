@@ -12,19 +12,6 @@ import grimp
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "platoon_slam"
 MAX_FUNCTION_LINES, MAX_CLASS_LINES = 60, 250
-# Still longer, to be split (docs/design.md); none may be added, and one split must leave the list.
-TOO_LONG = {
-    "cli/mapping.py optimize",
-    "experiments/__init__.py run",
-    "experiments/error_growth.py report",
-    "experiments/lava_tube.py report",
-    "graph/platoon_graph.py optimize_cycles",
-    "simulation/simulator.py PlatoonSimulator",
-    "simulation/simulator.py scan",
-    "single_robot.py map_scans",
-    "stop_and_go.py map_scans",
-    "viewer/__init__.py page_data",
-}
 
 
 def _definitions():
@@ -35,13 +22,12 @@ def _definitions():
 
 
 def test_no_function_over_60_lines_and_no_class_over_250():
-    long = {
-        f"{path.as_posix()} {node.name}"
+    long = [
+        f"{path.as_posix()}:{node.lineno} {node.name} ({lines} lines)"
         for path, node, lines in _definitions()
         if lines > (MAX_CLASS_LINES if isinstance(node, ast.ClassDef) else MAX_FUNCTION_LINES)
-    }
-    assert long <= TOO_LONG, sorted(long - TOO_LONG)
-    assert long == TOO_LONG, f"now short enough, leave TOO_LONG: {sorted(TOO_LONG - long)}"
+    ]
+    assert not long, long
 
 
 def _cycles(graph: grimp.ImportGraph) -> list[set[str]]:

@@ -110,51 +110,7 @@ def map_scans(
     hears of each phase: the scans registered, each loop-closure pass, the optimisations."""
     started = time.perf_counter()
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    first = se2.from_xytheta(*odometry[0]) if odometry[0] is not None else np.eye(3)
-    poses = [first]
-    graph.add(gtsam.PriorFactorPose2(X(0), pg._pose(first), gtsam.noiseModel.Constrained.All(3)))
-    values.insert(X(0), pg._pose(first))
-    odometry_steps: list[Optional[np.ndarray]] = []  # per step k-1 -> k; None where absent or refused
-    icp_steps: list[Optional[np.ndarray]] = []
-    step_rmse: list[float] = []  # of the ICP steps used
-    for k in range(1, len(scans)):
-        before, now = odometry[k - 1], odometry[k]
-        have_odometry = before is not None and now is not None
-        delta = (
-            se2.inverse(se2.from_xytheta(*before)) @ se2.from_xytheta(*now)
-            if before is not None and now is not None
-            else np.eye(3)
-        )
-        odometry_steps.append(delta if have_odometry else None)
-        res = icp2d(scans[k], _local_map(scans, poses, k, cfg.local_map_scans), delta, cfg.icp)
-        moved = se2.to_xytheta(se2.inverse(delta) @ res.T)
-        used = usable(res, delta, cfg.icp)
-        icp_steps.append(res.T if used else None)
-        if used:
-            step_rmse.append(res.rmse)
-            graph.add(
-                gtsam.BetweenFactorPose2(
-                    X(k - 1),
-                    X(k),
-                    pg._pose(res.T),
-                    pg.robust_noise(res.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy),
-                )
-            )
-        elif not have_odometry:  # nothing else links this scan: keep the chain connected
-            graph.add(
-                gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T), gtsam.noiseModel.Isotropic.Sigma(3, 1.0))
-            )
-        else:
-            log.info(
-                "scan %d: ICP not used (converged=%s, fitness=%.2f, moved %.2f m)",
-                k,
-                res.converged,
-                res.fitness,
-                math.hypot(moved[0], moved[1]),
-            )
-        poses.append(poses[-1] @ (res.T if used else delta))
-        values.insert(X(k), pg._pose(poses[-1]))
-        progress("registering scans", k + 1, len(scans))
+    odometry_steps, icp_steps, step_rmse = _chain(scans, odometry, cfg, graph, values, progress)
     scale = odometry_scale(odometry_steps, icp_steps) if calibrate and cfg.calibrate_odometry else (1.0, 1.0)
     log.info("odometry scaled by %.3f forward, %.3f turning to agree with ICP", *scale)
     for k, step in enumerate(odometry_steps, start=1):
@@ -163,39 +119,8 @@ def map_scans(
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(delta), _odometry_noise(delta, cfg)))
     progress("optimising the graph", 0, None)
     result = pg.optimize(graph, values)
-    closures: list = []
     closure_cfg = cfg.graph.model_copy(update={"loop_max_rmse": closure_rmse(step_rmse, cfg)})
-    passes = cfg.loop_passes if cfg.graph.loop_closure else 0
-    for number in range(1, passes + 1):
-        found = pg.slice_closures(
-            scans.__getitem__,
-            len(scans),
-            X,
-            graph,
-            result,
-            closure_cfg,
-            cfg.icp,
-            frozenset((c.earlier, c.later) for c in closures),
-            progress,
-            f"closing loops, pass {number} of at most {passes} (scans checked)",
-        )
-        closures += found
-        accepted = [c for c in found if c.accepted]
-        if not accepted:
-            break
-        floor = np.array([cfg.graph.loop_sigma_floor_m] * 2 + [math.radians(cfg.graph.loop_sigma_floor_deg)])
-        progress(f"optimising with pass {number}'s loop closures", 0, None)
-        result = pg.close_loops(
-            graph,
-            result,
-            accepted,
-            lambda lc: gtsam.BetweenFactorPose2(
-                X(lc.earlier),
-                X(lc.later),
-                pg._pose(lc.T),
-                pg.robust_noise(lc.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy, floor),
-            ),
-        )
+    result, closures = _close_loops(scans, graph, result, cfg, closure_cfg, progress)
     progress("building the map", 0, None)
     final = np.array([pg._matrix(result.atPose2(X(k))) for k in range(len(scans))])
     cloud = voxel_downsample(
@@ -220,6 +145,93 @@ def map_scans(
         scale,
         closure_cfg.loop_max_rmse,
     )
+
+
+def _chain(
+    scans: list[np.ndarray],
+    odometry: list[Optional[np.ndarray]],
+    cfg: ScanMappingConfig,
+    graph,
+    values,
+    progress: Progress,
+) -> tuple[list[Optional[np.ndarray]], list[Optional[np.ndarray]], list[float]]:
+    """Each scan registered to the local map of the scans before it, seeded with the wheels'
+    step: the ICP factors (the odometry's are added once it is scaled) and the initial values.
+    Returns the odometry steps and the ICP steps used (None where absent or refused), and the
+    RMSE of the ICP steps used."""
+    first = se2.from_xytheta(*odometry[0]) if odometry[0] is not None else np.eye(3)
+    poses = [first]
+    graph.add(gtsam.PriorFactorPose2(X(0), pg._pose(first), gtsam.noiseModel.Constrained.All(3)))
+    values.insert(X(0), pg._pose(first))
+    odometry_steps: list[Optional[np.ndarray]] = []  # per step k-1 -> k; None where absent or refused
+    icp_steps: list[Optional[np.ndarray]] = []
+    step_rmse: list[float] = []  # of the ICP steps used
+    for k in range(1, len(scans)):
+        before, now = odometry[k - 1], odometry[k]
+        have_odometry = before is not None and now is not None
+        delta = (
+            se2.inverse(se2.from_xytheta(*before)) @ se2.from_xytheta(*now)
+            if before is not None and now is not None
+            else np.eye(3)
+        )
+        odometry_steps.append(delta if have_odometry else None)
+        res = icp2d(scans[k], _local_map(scans, poses, k, cfg.local_map_scans), delta, cfg.icp)
+        used = usable(res, delta, cfg.icp)
+        icp_steps.append(res.T if used else None)
+        if used:
+            step_rmse.append(res.rmse)
+            noise = pg.robust_noise(res.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy)
+            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T), noise))
+        elif not have_odometry:  # nothing else links this scan: keep the chain connected
+            graph.add(
+                gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T), gtsam.noiseModel.Isotropic.Sigma(3, 1.0))
+            )
+        else:
+            moved = se2.to_xytheta(se2.inverse(delta) @ res.T)
+            log.info(
+                "scan %d: ICP not used (converged=%s, fitness=%.2f, moved %.2f m)",
+                k,
+                res.converged,
+                res.fitness,
+                math.hypot(moved[0], moved[1]),
+            )
+        poses.append(poses[-1] @ (res.T if used else delta))
+        values.insert(X(k), pg._pose(poses[-1]))
+        progress("registering scans", k + 1, len(scans))
+    return odometry_steps, icp_steps, step_rmse
+
+
+def _close_loops(scans: list[np.ndarray], graph, result, cfg: ScanMappingConfig, closure_cfg, progress: Progress):
+    """Up to ``loop_passes`` passes of loop closure, each from the optimum of the one before;
+    the optimum and every candidate, judged."""
+    closures: list = []
+    passes = cfg.loop_passes if cfg.graph.loop_closure else 0
+    floor = np.array([cfg.graph.loop_sigma_floor_m] * 2 + [math.radians(cfg.graph.loop_sigma_floor_deg)])
+
+    def factor(lc):
+        noise = pg.robust_noise(lc.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy, floor)
+        return gtsam.BetweenFactorPose2(X(lc.earlier), X(lc.later), pg._pose(lc.T), noise)
+
+    for number in range(1, passes + 1):
+        found = pg.slice_closures(
+            scans.__getitem__,
+            len(scans),
+            X,
+            graph,
+            result,
+            closure_cfg,
+            cfg.icp,
+            frozenset((c.earlier, c.later) for c in closures),
+            progress,
+            f"closing loops, pass {number} of at most {passes} (scans checked)",
+        )
+        closures += found
+        accepted = [c for c in found if c.accepted]
+        if not accepted:
+            break
+        progress(f"optimising with pass {number}'s loop closures", 0, None)
+        result = pg.close_loops(graph, result, accepted, factor)
+    return result, closures
 
 
 @dataclass

@@ -99,50 +99,7 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
     reg = cfg.registration
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     initial = np.array([s.initial for s in scans])
-    prior = gtsam.noiseModel.Diagonal.Sigmas(
-        np.array(
-            [math.radians(cfg.prior_sigma_tilt_deg)] * 2
-            + [math.radians(cfg.prior_sigma_yaw_deg)]
-            + [cfg.prior_sigma_m] * 2
-            + [cfg.prior_sigma_z_m]
-        )
-    )
-    graph.add(gtsam.PriorFactorPose3(X(0), _pose3(initial[0]), gtsam.noiseModel.Constrained.All(6)))
-    # Position and heading free: the level prior says nothing about them. (Its rotation error is
-    # taken from the initial heading, so a heading far from that one turns and scales the tilt
-    # it sees: by 5 % at 60 degrees. GTSAM's attitude factor is not in its Python wrapper.)
-    free = 1e4
-    level = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.level_sigma_deg or 1.0)] * 2 + [free] * 4))
-    clouds, local, used, total = [], [], 0, 0
-    for k, scan in enumerate(scans):
-        points = scan.points()
-        total += len(points)
-        local.append(voxel_downsample(points, cfg.map_voxel))
-        clouds.append(Cloud3D.prepare(points, reg, workers=-1))
-        values.insert(X(k), _pose3(initial[k]))
-        if cfg.level_sigma_deg is not None:
-            graph.add(gtsam.PriorFactorPose3(X(k), _pose3(_level(initial[k])), level))
-        if k:
-            seed = se3.inverse(initial[k - 1]) @ initial[k]
-            graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(seed), prior))
-            res = register3d(clouds[k], clouds[k - 1], seed, reg)
-            moved_m, moved_deg = res.correction(seed)  # for the log
-            if res.usable(seed, reg):
-                info = cfg.information_scale * res.information + 1e-9 * np.eye(6)
-                noise = gtsam.noiseModel.Robust.Create(
-                    gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy), gtsam.noiseModel.Gaussian.Information(info)
-                )
-                graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(res.T), noise))
-                used += 1
-            else:
-                log.info(
-                    "scan %d: registration not used (fitness %.2f, correction %.2f m %.1f deg)",
-                    k,
-                    res.fitness,
-                    moved_m,
-                    moved_deg,
-                )
-        progress("registering scans", k + 1, len(scans))
+    clouds, local, used, total = _chain(scans, initial, cfg, graph, values, progress)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(100)
     progress("optimising the graph", 0, None)
@@ -150,11 +107,7 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
     poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
     closures = _loop_closures(clouds, poses, cfg, progress) if cfg.loop_closure else []
     for j, k, T, info in (c for c in closures if c[2] is not None):
-        noise = gtsam.noiseModel.Robust.Create(
-            gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy),
-            gtsam.noiseModel.Gaussian.Information(cfg.information_scale * info + 1e-9 * np.eye(6)),
-        )
-        graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), noise))
+        graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), _robust(cfg, info)))
     if any(c[2] is not None for c in closures):
         progress("optimising with the loop closures", 0, None)
         result = gtsam.LevenbergMarquardtOptimizer(graph, result, params).optimize()
@@ -184,6 +137,61 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
         [(j, k) for j, k, T, _ in closures if T is not None],
         len(closures),
     )
+
+
+def _robust(cfg: StopAndGoConfig, information: np.ndarray):
+    info = cfg.information_scale * information + 1e-9 * np.eye(6)
+    return gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy), gtsam.noiseModel.Gaussian.Information(info)
+    )
+
+
+def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values, progress: Progress):
+    """Each scan prepared and registered to the one before, seeded with their initial poses
+    (which are also a loose prior on each step, and a level prior if asked); returns the
+    prepared scans, each thinned for the map, the registrations used and the points read."""
+    reg = cfg.registration
+    prior = gtsam.noiseModel.Diagonal.Sigmas(
+        np.array(
+            [math.radians(cfg.prior_sigma_tilt_deg)] * 2
+            + [math.radians(cfg.prior_sigma_yaw_deg)]
+            + [cfg.prior_sigma_m] * 2
+            + [cfg.prior_sigma_z_m]
+        )
+    )
+    graph.add(gtsam.PriorFactorPose3(X(0), _pose3(initial[0]), gtsam.noiseModel.Constrained.All(6)))
+    # Position and heading free: the level prior says nothing about them. (Its rotation error is
+    # taken from the initial heading, so a heading far from that one turns and scales the tilt
+    # it sees: by 5 % at 60 degrees. GTSAM's attitude factor is not in its Python wrapper.)
+    free = 1e4
+    level = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.level_sigma_deg or 1.0)] * 2 + [free] * 4))
+    clouds, local, used, total = [], [], 0, 0
+    for k, scan in enumerate(scans):
+        points = scan.points()
+        total += len(points)
+        local.append(voxel_downsample(points, cfg.map_voxel))
+        clouds.append(Cloud3D.prepare(points, reg, workers=-1))
+        values.insert(X(k), _pose3(initial[k]))
+        if cfg.level_sigma_deg is not None:
+            graph.add(gtsam.PriorFactorPose3(X(k), _pose3(_level(initial[k])), level))
+        if k:
+            seed = se3.inverse(initial[k - 1]) @ initial[k]
+            graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(seed), prior))
+            res = register3d(clouds[k], clouds[k - 1], seed, reg)
+            if res.usable(seed, reg):
+                graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(res.T), _robust(cfg, res.information)))
+                used += 1
+            else:
+                moved_m, moved_deg = res.correction(seed)
+                log.info(
+                    "scan %d: registration not used (fitness %.2f, correction %.2f m %.1f deg)",
+                    k,
+                    res.fitness,
+                    moved_m,
+                    moved_deg,
+                )
+        progress("registering scans", k + 1, len(scans))
+    return clouds, local, used, total
 
 
 def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig, progress: Progress = silent) -> list:

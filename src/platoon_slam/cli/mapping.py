@@ -238,6 +238,26 @@ def optimize(
     with status(f"optimising {len(graph.poses)} poses, {len(graph.edges)} edges"):
         solution = pose_graph.optimize(graph, weights.value, start.value, iterations)
     g2o.write(out, graph, solution.poses)
+    rows = _objectives(graph, before, solution)
+    data = {
+        "graph": str(graph_file),
+        "dim": graph.dim,
+        "poses": len(solution.poses),
+        "edges": len(graph.edges),
+        "start": start.value,
+        "weights": weights.value,
+        **rows,
+        "skipped_lines": graph.skipped,
+        "written": str(out),
+    }
+    emit(data, as_json, lambda: _objectives_table(graph_file, graph, len(solution.poses), rows, out))
+
+
+def _objectives(graph, before: dict, solution) -> dict:
+    """The g2o chi-squared and SE-Sync objective of the file's vertices (where it has them all)
+    and of the optimum."""
+    from ..graph import pose_graph
+
     rows = {}
     if set(before) >= set(solution.poses):
         rows["file"] = {
@@ -250,37 +270,24 @@ def optimize(
         "iterations": solution.iterations,
         "seconds": solution.seconds,
     }
-    data = {
-        "graph": str(graph_file),
-        "dim": graph.dim,
-        "poses": len(solution.poses),
-        "edges": len(graph.edges),
-        "start": start.value,
-        "weights": weights.value,
-        **rows,
-        "skipped_lines": graph.skipped,
-        "written": str(out),
-    }
+    return rows
 
-    def table() -> None:
-        t = Table(title=f"{graph_file.name}: {graph.dim}D, {len(solution.poses)} poses, {len(graph.edges)} edges")
-        for col in ("", "g2o chi-squared", "SE-Sync objective"):
-            t.add_column(col, justify="right")
-        if "file" in rows:
-            t.add_row(
-                "the file's vertices", f"{rows['file']['g2o_chi2']:.6g}", f"{rows['file']['sesync_objective']:.6g}"
-            )
-        o = rows["optimised"]
-        t.add_row(
-            f"optimised ({o['iterations']} iterations, {o['seconds']:.2f} s)",
-            f"{o['g2o_chi2']:.6g}",
-            f"{o['sesync_objective']:.6g}",
+
+def _objectives_table(graph_file: Path, graph, poses: int, rows: dict, out: Path) -> None:
+    o = rows["optimised"]
+    t = Table(title=f"{graph_file.name}: {graph.dim}D, {poses} poses, {len(graph.edges)} edges")
+    for col in ("", "g2o chi-squared", "SE-Sync objective"):
+        t.add_column(col, justify="right")
+    if "file" in rows:
+        t.add_row("the file's vertices", f"{rows['file']['g2o_chi2']:.6g}", f"{rows['file']['sesync_objective']:.6g}")
+    t.add_row(
+        f"optimised ({o['iterations']} iterations, {o['seconds']:.2f} s)",
+        f"{o['g2o_chi2']:.6g}",
+        f"{o['sesync_objective']:.6g}",
+    )
+    stdout.print(t)
+    if graph.skipped:
+        stdout.print(
+            "lines skipped (not poses or pose edges): " + ", ".join(f"{k} {v}" for k, v in graph.skipped.items())
         )
-        stdout.print(t)
-        if graph.skipped:
-            stdout.print(
-                "lines skipped (not poses or pose edges): " + ", ".join(f"{k} {v}" for k, v in graph.skipped.items())
-            )
-        stdout.print(f"written: {out}", highlight=False)
-
-    emit(data, as_json, table)
+    stdout.print(f"written: {out}", highlight=False)

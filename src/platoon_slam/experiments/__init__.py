@@ -97,7 +97,6 @@ def run(
     was simulated with the same settings (else it is simulated again). ``on_seed`` hears of
     each finished seed; ``on_stage`` of each step (see ``stage``) where the seeds run in this
     process (one worker or one seed)."""
-    global _on_stage
     from ..config import validate, validate_mapping
 
     module = get(name)
@@ -110,32 +109,36 @@ def run(
     validate_mapping(mapping, f"experiment {name} mapping")
     fresh = fresh or _settings_changed(folder, overrides)
     started = time.perf_counter()
-    results, failed = {}, {}
-
-    def finished(seed: int, outcome: Callable[[], dict]) -> None:
-        try:
-            results[seed] = outcome()
-        except Exception as err:  # one bad seed must not lose the others: kept, reported, raised below
-            failed[seed] = f"{type(err).__name__}: {err}"
-            log.error("experiment %s, seed %d failed: %s", name, seed, failed[seed])
-        on_seed(seed)
-
-    if workers <= 1 or len(seeds) == 1:
-        _on_stage = on_stage
-        try:
-            for seed in seeds:
-                finished(seed, functools.partial(_run_seed, name, seed, str(folder), fresh, overrides, mapping))
-        finally:
-            _on_stage = None
-    else:
-        with ProcessPoolExecutor(min(workers, len(seeds))) as pool:
-            jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh, overrides, mapping): seed for seed in seeds}
-            for job in as_completed(jobs):
-                finished(jobs[job], job.result)
+    results, failed = _run_seeds(name, seeds, folder, fresh, overrides, mapping, workers, on_seed, on_stage)
     if not results:
         raise PlatoonSlamError(
             f"experiment {name}: every seed failed; " + "; ".join(f"seed {s}: {e}" for s, e in failed.items())
         )
+    saved = _saved(name, module, seeds, results, failed, workers, started, overrides, mapping)
+    atomic.write_text(folder / RESULTS, json.dumps(saved, indent=2) + "\n")
+    if on_stage is not None:
+        on_stage("writing the report")
+    report = write_report(folder)
+    if failed:
+        raise PlatoonSlamError(
+            f"experiment {name}: seeds {sorted(failed)} failed (the report has the other seeds, "
+            f"{report[0]}): " + "; ".join(f"seed {s}: {e}" for s, e in failed.items())
+        )
+    return report
+
+
+def _saved(
+    name: str,
+    module,
+    seeds: list[int],
+    results: dict,
+    failed: dict,
+    workers: int,
+    started: float,
+    overrides: dict,
+    mapping: dict,
+) -> dict:
+    """What results.json keeps: the seeds done and failed, how they ran, the configuration, the results."""
     done = [s for s in seeds if s in results]
     used = 1 if workers <= 1 or len(seeds) == 1 else min(workers, len(seeds))  # processes the seeds ran in
     saved = {
@@ -154,16 +157,46 @@ def run(
         },
         "results": [results[s] for s in done],
     }
-    atomic.write_text(folder / RESULTS, json.dumps(saved, indent=2) + "\n")
-    if on_stage is not None:
-        on_stage("writing the report")
-    report = write_report(folder)
-    if failed:
-        raise PlatoonSlamError(
-            f"experiment {name}: seeds {sorted(failed)} failed (the report has the other seeds, "
-            f"{report[0]}): " + "; ".join(f"seed {s}: {e}" for s, e in failed.items())
-        )
-    return report
+    return saved
+
+
+def _run_seeds(
+    name: str,
+    seeds: list[int],
+    folder: Path,
+    fresh: bool,
+    overrides: dict,
+    mapping: dict,
+    workers: int,
+    on_seed: Callable[[int], None],
+    on_stage: Optional[Callable[[str], None]],
+) -> tuple[dict, dict]:
+    """Each seed's results, in this process (one worker or one seed) or a pool of them; and
+    the error of each seed that failed (one bad seed must not lose the others)."""
+    global _on_stage
+    results, failed = {}, {}
+
+    def finished(seed: int, outcome: Callable[[], dict]) -> None:
+        try:
+            results[seed] = outcome()
+        except Exception as err:  # kept, reported, raised by the caller
+            failed[seed] = f"{type(err).__name__}: {err}"
+            log.error("experiment %s, seed %d failed: %s", name, seed, failed[seed])
+        on_seed(seed)
+
+    if workers <= 1 or len(seeds) == 1:
+        _on_stage = on_stage
+        try:
+            for seed in seeds:
+                finished(seed, functools.partial(_run_seed, name, seed, str(folder), fresh, overrides, mapping))
+        finally:
+            _on_stage = None
+    else:
+        with ProcessPoolExecutor(min(workers, len(seeds))) as pool:
+            jobs = {pool.submit(_run_seed, name, seed, str(folder), fresh, overrides, mapping): seed for seed in seeds}
+            for job in as_completed(jobs):
+                finished(jobs[job], job.result)
+    return results, failed
 
 
 def _settings_changed(folder: Path, overrides: dict) -> bool:

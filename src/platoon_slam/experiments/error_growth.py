@@ -92,6 +92,20 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
             ["seed", "path (m)", "end error (m)", "actual growth, fitted slope (mm/m)", "predicted growth (mm/m)"], rows
         ),
     )
+    fig = _growth_figure(results)
+    path = figures.save(fig, folder / "figures" / "error_growth")
+    doc.add(Figure(path, "Actual and predicted error growth against distance travelled, like the paper's Fig. 9."))
+    seed = saved["seeds"][0]
+    doc.add(
+        Paragraph(
+            f"Seed {seed}'s trajectories: `{(folder / f'seed_{seed}' / 'platoon').relative_to(folder)}`; "
+            f"its recording: `{recording_path(folder, seed).relative_to(folder)}`."
+        )
+    )
+
+
+def _growth_figure(results: list[dict]):
+    """Each seed's actual and predicted error against distance, and the fit through all."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for k, r in enumerate(results):
         t = np.array(r["travelled_m"])
@@ -125,15 +139,7 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     ax.set_xlabel("distance travelled by the lead (m)")
     ax.set_ylabel("lead position error (mm)")
     ax.legend()
-    path = figures.save(fig, folder / "figures" / "error_growth")
-    doc.add(Figure(path, "Actual and predicted error growth against distance travelled, like the paper's Fig. 9."))
-    seed = saved["seeds"][0]
-    doc.add(
-        Paragraph(
-            f"Seed {seed}'s trajectories: `{(folder / f'seed_{seed}' / 'platoon').relative_to(folder)}`; "
-            f"its recording: `{recording_path(folder, seed).relative_to(folder)}`."
-        )
-    )
+    return fig
 
 
 def headline(saved: dict) -> list[tuple[str, str, str]]:

@@ -33,7 +33,32 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
     from ..formats import pointcloud
     from .mapping_runs import top_views
 
-    results = saved["results"]
+    _length_section(doc, saved["results"])
+    seed0 = folder / f"seed_{saved['seeds'][0]}"
+    cloud = pointcloud.read_ply(seed0 / "graph" / "map.ply")
+    fig = plt.figure(figsize=(9, 6))
+    figures.isometric(
+        fig.add_subplot(projection="3d"), cloud, f"seed {saved['seeds'][0]}, graph method: the tube from above"
+    )
+    iso = figures.save(fig, folder / "figures" / "tube_isometric")
+    top = top_views(seed0, {name: name for name in METHODS}, folder / "figures" / "tube_top")
+    _mesh_section(doc, saved, seed0)
+    doc.add(
+        Heading("The map"),
+        Figure(iso, "The ceiling and walls from above at an angle, coloured by height (like the paper's Fig. 10)."),
+        Figure(
+            top,
+            "Top views of the same recording mapped by each method, with both robots' paths; "
+            "start: blue star, end: red star.",
+        ),
+        Paragraph(
+            f"Look around in 3D and measure: `{(seed0 / 'graph' / 'view.html').relative_to(folder)}` "
+            "(offline page, `platoon-slam view`)."
+        ),
+    )
+
+
+def _length_section(doc: Document, results: list[dict]) -> None:
     rows = []
     for name in METHODS:
         per_seed = [r["methods"][name] for r in results]
@@ -81,14 +106,10 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
             rows,
         ),
     )
-    seed0 = folder / f"seed_{saved['seeds'][0]}"
-    cloud = pointcloud.read_ply(seed0 / "graph" / "map.ply")
-    fig = plt.figure(figsize=(9, 6))
-    figures.isometric(
-        fig.add_subplot(projection="3d"), cloud, f"seed {saved['seeds'][0]}, graph method: the tube from above"
-    )
-    iso = figures.save(fig, folder / "figures" / "tube_isometric")
-    top = top_views(seed0, {name: name for name in METHODS}, folder / "figures" / "tube_top")
+
+
+def _mesh_section(doc: Document, saved: dict, seed0: Path) -> None:
+    results, folder = saved["results"], seed0.parent
     mesh_rows = [
         [
             str(r["seed"]),
@@ -118,19 +139,6 @@ def report(doc: Document, saved: dict, folder: Path) -> None:
             sections,
             f"Width and height of the tube along the lead's path, seed {saved['seeds'][0]} "
             "(from the mesh's sections across the path): what passability for both robots needs.",
-        ),
-    )
-    doc.add(
-        Heading("The map"),
-        Figure(iso, "The ceiling and walls from above at an angle, coloured by height (like the paper's Fig. 10)."),
-        Figure(
-            top,
-            "Top views of the same recording mapped by each method, with both robots' paths; "
-            "start: blue star, end: red star.",
-        ),
-        Paragraph(
-            f"Look around in 3D and measure: `{(seed0 / 'graph' / 'view.html').relative_to(folder)}` "
-            "(offline page, `platoon-slam view`)."
         ),
     )
 

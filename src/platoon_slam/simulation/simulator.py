@@ -16,11 +16,12 @@ import numpy as np
 
 from .. import mounts, topics
 from ..config import Material, SimulationConfig
-from ..geometry import rotations, se2, se3
-from ..formats.bag_writer import BagRecorder, T, covariance, header, pose_msg, tf_message, transform_msg, vector3
+from ..geometry import se2, se3
+from ..formats.bag_writer import BagRecorder, T, header, pose_msg, tf_message, transform_msg
 from ..platoon.procedure import Phase
 from ..types import EncoderReading, ImuSample, LaserScan
 from . import bodies
+from .publishing import StatePublisher
 from .raycast import RayCaster
 from .sensors import Encoders, ImuModel, LaserModel, ServoModel, TrackSlip
 from .worlds import World
@@ -63,7 +64,7 @@ class PlatoonSimulator:
         self._head = bodies.laser_head_mesh(cfg.platform)
         self._panel = bodies.panel_mesh(cfg.panel)
         self._dynamic: tuple[int, list[RayCaster]] | None = None
-        self._cov = self._covariances(cfg)
+        self.publisher = StatePublisher(cfg, recorder, self.dt)
         self._motion_version = 0
         self.platoon_log: list[dict] = []
 
@@ -99,111 +100,16 @@ class PlatoonSimulator:
         roll = math.atan(cy * math.cos(pitch))
         return se3.from_xyz_rpy(xy[0], xy[1], a, roll, pitch, yaw)
 
-    @staticmethod
-    def _covariances(cfg: SimulationConfig) -> dict[str, np.ndarray]:
-        """Row-major covariance arrays the messages carry (fixed for a run)."""
-        ic = cfg.imu
-        rp_var = math.radians(math.hypot(ic.roll_pitch_bias_deg, ic.roll_pitch_noise_deg)) ** 2
-        return {
-            "orientation": covariance([rp_var, rp_var, math.radians(10.0) ** 2]),
-            "gyro": covariance([math.radians(ic.gyro_noise_dps) ** 2] * 3),
-            "accel": covariance([ic.accel_noise**2] * 3),
-            "odom_pose": covariance([0.05, 0.05, 1e6, 1e6, 1e6, 0.1]),
-            "odom_twist": covariance([0.01, 1e6, 1e6, 1e6, 1e6, 0.01]),
-        }
-
     # ------------------------------------------------------------------ clock and publishing
 
     def tick(self) -> None:
         self.t += self.dt
         for robot in self.robots:
-            self._publish_state(robot)
+            self.publisher.state(robot, self.t)
 
     def wait(self, duration: float) -> None:
         for _ in range(max(1, math.ceil(duration / self.dt - 1e-9))):
             self.tick()
-
-    def _publish_state(self, robot: RobotState) -> None:
-        t, name, rot = self.t, robot.name, robot.T_world_base[:3, :3]
-        omega = rotations.so3_log(robot.prev_rot.T @ rot) / self.dt
-        robot.prev_rot = rot
-        quat, gyro, accel = robot.imu.measure(t, self.dt, rot, omega)
-        robot.last_imu = ImuSample(t, quat, gyro, accel)
-        cov = self._cov
-        self.rec.write(
-            topics.imu(name),
-            "sensor_msgs/msg/Imu",
-            T["sensor_msgs/msg/Imu"](
-                header=header(t, f"{name}/imu_link"),
-                orientation=pose_msg((0, 0, 0), quat).orientation,
-                orientation_covariance=cov["orientation"],
-                angular_velocity=vector3(gyro),
-                angular_velocity_covariance=cov["gyro"],
-                linear_acceleration=vector3(accel),
-                linear_acceleration_covariance=cov["accel"],
-            ),
-            t,
-        )
-        self._publish_odometry(robot)
-        gt_quat = rotations.to_quaternion(rot)
-        self.rec.write(
-            topics.gt_pose(name),
-            "geometry_msgs/msg/PoseStamped",
-            T["geometry_msgs/msg/PoseStamped"](
-                header=header(t, "world"), pose=pose_msg(robot.T_world_base[:3, 3], gt_quat)
-            ),
-            t,
-        )
-
-    def _publish_odometry(self, robot: RobotState) -> None:
-        """The driver's dead reckoning from encoder ticks (what a real robot's odom topic holds)."""
-        p, t, name = self.cfg.platform, self.t, robot.name
-        left, right = robot.encoders.read()
-        dl = (left - robot.last_ticks[0]) * p.sprocket_radius
-        dr = (right - robot.last_ticks[1]) * p.sprocket_radius
-        robot.last_ticks = (left, right)
-        ds, dth = 0.5 * (dl + dr), (dr - dl) / p.track_width
-        x, y, th = robot.odom
-        robot.odom = np.array(
-            [x + ds * math.cos(th + dth / 2), y + ds * math.sin(th + dth / 2), float(se2.wrap_angle(th + dth))]
-        )
-        quat = rotations.to_quaternion(rotations.rot_z(robot.odom[2]))
-        self.rec.write(
-            topics.wheels(name),
-            "sensor_msgs/msg/JointState",
-            T["sensor_msgs/msg/JointState"](
-                header=header(t, f"{name}/base_link"),
-                name=[f"{name}/left_track_joint", f"{name}/right_track_joint"],
-                position=np.array([left, right]),
-                velocity=np.array([dl, dr]) / p.sprocket_radius / self.dt,
-                effort=np.zeros(0),
-            ),
-            t,
-        )
-        Twist = T["geometry_msgs/msg/Twist"]
-        odom_base = se3.from_xyz_rpy(robot.odom[0], robot.odom[1], 0.0, 0.0, 0.0, robot.odom[2])
-        self.rec.write(
-            topics.TF,
-            "tf2_msgs/msg/TFMessage",
-            tf_message([transform_msg(header(t, f"{name}/odom"), f"{name}/base_link", odom_base)]),
-            t,
-        )
-        self.rec.write(
-            topics.odom(name),
-            "nav_msgs/msg/Odometry",
-            T["nav_msgs/msg/Odometry"](
-                header=header(t, f"{name}/odom"),
-                child_frame_id=f"{name}/base_link",
-                pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                    pose=pose_msg((robot.odom[0], robot.odom[1], 0.0), quat), covariance=self._cov["odom_pose"]
-                ),
-                twist=T["geometry_msgs/msg/TwistWithCovariance"](
-                    twist=Twist(linear=vector3((ds / self.dt, 0, 0)), angular=vector3((0, 0, dth / self.dt))),
-                    covariance=self._cov["odom_twist"],
-                ),
-            ),
-            t,
-        )
 
     # ------------------------------------------------------------------ actions
 
@@ -282,41 +188,7 @@ class PlatoonSimulator:
             ranges,
             reported,
         )
-        self.rec.write(
-            topics.tilt(name),
-            "sensor_msgs/msg/JointState",
-            T["sensor_msgs/msg/JointState"](
-                header=header(t, f"{name}/tilt_base"),
-                name=[f"{name}/tilt_joint"],
-                position=np.array([reported]),
-                velocity=np.zeros(0),
-                effort=np.zeros(0),
-            ),
-            t,
-        )
-        self.rec.write(
-            topics.TF,
-            "tf2_msgs/msg/TFMessage",  # the tilt joint, as robot_state_publisher would
-            tf_message([transform_msg(header(t, f"{name}/tilt_base"), f"{name}/laser", mounts.T_tilt_laser(reported))]),
-            t,
-        )
-        self.rec.write(
-            topics.scan(name),
-            "sensor_msgs/msg/LaserScan",
-            T["sensor_msgs/msg/LaserScan"](
-                header=header(t, f"{name}/laser"),
-                angle_min=scan.angle_min,
-                angle_max=scan.angle_min + scan.angle_increment * (lc.beams - 1),
-                angle_increment=scan.angle_increment,
-                time_increment=lc.scan_time / 1024.0,
-                scan_time=lc.scan_time,
-                range_min=lc.range_min,
-                range_max=lc.range_max,
-                ranges=ranges.astype(np.float32),
-                intensities=np.zeros(0, np.float32),
-            ),
-            t,
-        )
+        self.publisher.scan(name, t, scan, lc)
         if index > 0:
             self._log_platoon_geometry(index, centre, T_world_laser)
         self.wait(lc.scan_time)

@@ -78,9 +78,26 @@ def page_data(
         "markers": [],
         "mesh": None,
     }
+    data["lines"], data["markers"] = _layers(paths, lead, folder.closures, origin)
+    if mesh is not None:
+        vertices, faces = mesh
+        data["mesh"] = {
+            "xyz": _b64(vertices - origin, "<f4"),
+            "normals": _b64(_vertex_normals(vertices, faces), "<f4"),
+            "index": _b64(faces.ravel(), "<u4"),
+            "above": _b64(_above_path(vertices, lead), "<f4"),
+        }
+    return data
+
+
+def _layers(paths: dict, lead: np.ndarray, closures: list, origin: np.ndarray) -> tuple[list, list]:
+    """The page's lines (each trajectory, the accepted and rejected loop closures) and markers
+    (the scan positions, the start and the end)."""
+    lines: list[dict] = []
+    markers: list[dict] = []
     for name, path in paths.items():
         if len(path) > 1:
-            data["lines"].append(
+            lines.append(
                 {
                     "group": "trajectories",
                     "name": name,
@@ -89,7 +106,7 @@ def page_data(
                 }
             )
     if len(lead):
-        data["markers"] += [
+        markers += [
             {
                 "group": "scans",
                 "name": "scan positions",
@@ -113,10 +130,10 @@ def page_data(
             },
         ]
         for accepted, rgba in ((True, [0.2, 0.93, 0.5, 1.0]), (False, [0.55, 0.55, 0.55, 1.0])):
-            pairs = [(a, b) for a, b, ok in folder.closures if ok == accepted and max(a, b) < len(lead)]
+            pairs = [(a, b) for a, b, ok in closures if ok == accepted and max(a, b) < len(lead)]
             if pairs:
                 xyz = lead[np.array(pairs).ravel()] - origin
-                data["lines"].append(
+                lines.append(
                     {
                         "group": "closures",
                         "name": "accepted" if accepted else "rejected",
@@ -125,15 +142,7 @@ def page_data(
                         "xyz": _b64(xyz, "<f4"),
                     }
                 )
-    if mesh is not None:
-        vertices, faces = mesh
-        data["mesh"] = {
-            "xyz": _b64(vertices - origin, "<f4"),
-            "normals": _b64(_vertex_normals(vertices, faces), "<f4"),
-            "index": _b64(faces.ravel(), "<u4"),
-            "above": _b64(_above_path(vertices, lead), "<f4"),
-        }
-    return data
+    return lines, markers
 
 
 def _above_path(xyz: np.ndarray, path: Optional[np.ndarray]) -> np.ndarray:
