@@ -44,7 +44,7 @@ def _row(name: str, label: str, est: np.ndarray, ref: np.ndarray, extra: str) ->
 
 def main() -> None:
     from platoon_slam.geometry import se2, se3
-    from platoon_slam.single_robot import map_scans, read_log
+    from platoon_slam.modes.single_robot import map_scans, read_log
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("logs", nargs="*", default=LOGS)

@@ -26,7 +26,7 @@ DEFAULT_DATA = (
 
 def main() -> None:
     from platoon_slam.datasets import threedtk
-    from platoon_slam.stop_and_go import map_scans
+    from platoon_slam.modes.stop_and_go import map_scans
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)

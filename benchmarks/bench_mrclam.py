@@ -19,7 +19,7 @@ DEFAULT_DATA = (
 
 
 def main() -> None:
-    from platoon_slam import cooperative as co
+    from platoon_slam.modes import cooperative as co
     from platoon_slam.datasets import mrclam
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

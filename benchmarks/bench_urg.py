@@ -50,7 +50,7 @@ def consistency(scans: list, poses: np.ndarray, pairs: list[tuple[int, int]]) ->
 
 def main() -> None:
     from platoon_slam.geometry import se2
-    from platoon_slam.single_robot import map_scans, read_log
+    from platoon_slam.modes.single_robot import map_scans, read_log
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("logs", nargs="*", default=["exp1", "exp2"])

@@ -141,7 +141,7 @@ def mrclam(out: Path) -> None:
     """Cooperative localisation's poses, each robot's as text (x y theta per tick)."""
     import numpy as np
 
-    from platoon_slam import cooperative
+    from platoon_slam.modes import cooperative
     from platoon_slam.datasets import mrclam as reader
 
     out.mkdir()

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from platoon_slam import cooperative as co
+from platoon_slam.modes import cooperative as co
 from platoon_slam.datasets import mrclam
 from platoon_slam.errors import RecordingError
 

@@ -17,7 +17,7 @@ from platoon_slam.errors import RecordingError
 from platoon_slam.evaluation import metrics
 from platoon_slam.geometry import se2, se3
 from platoon_slam.formats import tum
-from platoon_slam.single_robot import map_scans, read_log
+from platoon_slam.modes.single_robot import map_scans, read_log
 
 SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 needs_data = pytest.mark.skipif(
@@ -212,7 +212,7 @@ def test_wheel_odometry_integrates_straight_lines_spins_and_circles():
 
 
 def test_odometry_scale_recovers_a_wrong_wheel_radius_and_axle():
-    from platoon_slam.single_robot import odometry_scale
+    from platoon_slam.modes.single_robot import odometry_scale
 
     rng = np.random.default_rng(0)
     icp = [se2.from_xytheta(rng.uniform(0.05, 0.3), rng.normal(0, 0.01), rng.normal(0, 0.05)) for _ in range(200)]

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from platoon_slam.datasets import threedtk
 from platoon_slam.errors import RecordingError
 from platoon_slam.geometry import rotations, se3
-from platoon_slam.stop_and_go import map_scans
+from platoon_slam.modes.stop_and_go import map_scans
 
 SHARED = Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 needs_data = pytest.mark.skipif(not (SHARED / "scans3d").is_dir(), reason=f"3D scans not found in {SHARED / 'scans3d'}")
@@ -171,7 +171,7 @@ def test_loop_closure_brings_a_returning_path_back_onto_its_start(tmp_path):
     _write_scans(tmp_path, truth, initial, rng)
     scans = threedtk.scans(tmp_path)
     # Registrations trusted no more than the initial steps: the drift stays unless a loop closes.
-    from platoon_slam.stop_and_go import StopAndGoConfig
+    from platoon_slam.modes.stop_and_go import StopAndGoConfig
 
     weak = dict(information_scale=1e-6, prior_sigma_yaw_deg=0.5, loop_min_separation=20, loop_radius_m=3.0)
     open_loop = map_scans(scans, StopAndGoConfig(loop_closure=False, **weak))

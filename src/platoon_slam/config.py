@@ -579,7 +579,7 @@ RobotName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
 
 
 class ScanMappingConfig(Section):
-    """The single-robot 2D mode (CARMEN and URG-04LX logs; single_robot.py): wheel odometry is
+    """The single-robot 2D mode (CARMEN and URG-04LX logs; modes/single_robot.py): wheel odometry is
     the prior between consecutive scans in place of the panel, then the same ICP, loop closure
     and back-end as the platoon graph."""
 

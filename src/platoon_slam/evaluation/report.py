@@ -103,7 +103,7 @@ def _reference_poses(source: Path, folder, reference: Optional[Path | str]) -> t
     if folder.mode == SINGLE_ROBOT and source.is_file():
         from ..datasets.formats import Kind, identify
         from ..geometry import se2
-        from ..single_robot import read_log
+        from ..modes.single_robot import read_log
 
         if identify(source) in (Kind.carmen, Kind.urg04lx):
             scan_log = read_log(source)

@@ -20,12 +20,12 @@ import gtsam
 from gtsam.symbol_shorthand import X  # X(k): the scanner at scan k
 import numpy as np
 
-from .config import Registration3DConfig
-from .geometry import rotations, se3
-from .graph.platoon_graph import conditioning
-from .mapping.point_map import voxel_downsample
-from .progress import Progress, silent
-from .registration.icp3d import Cloud3D, register3d, residuals
+from ..config import Registration3DConfig
+from ..geometry import rotations, se3
+from ..graph.platoon_graph import conditioning
+from ..mapping.point_map import voxel_downsample
+from ..progress import Progress, silent
+from ..registration.icp3d import Cloud3D, register3d, residuals
 
 log = logging.getLogger(__name__)
 MODE = "stop and go 3D"  # summary.json's and the manifest's name for this mode's map folder
@@ -267,8 +267,8 @@ def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: boo
     import json
     from pathlib import Path
 
-    from .formats import atomic, manifest, pointcloud, tum
-    from . import figures
+    from ..formats import atomic, manifest, pointcloud, tum
+    from .. import figures
 
     out = Path(out)
     manifest.prepare(out, overwrite)
@@ -295,7 +295,7 @@ def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: boo
 
 
 def summary(result: StopAndGoMap, source) -> dict:
-    from . import __version__
+    from .. import __version__
 
     steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
     return {

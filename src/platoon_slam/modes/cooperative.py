@@ -22,9 +22,9 @@ import gtsam
 from gtsam.symbol_shorthand import M
 import numpy as np
 
-from .datasets.mrclam import DataSet
-from .geometry import se2
-from .graph.platoon_graph import odometry_noise
+from ..datasets.mrclam import DataSet
+from ..geometry import se2
+from ..graph.platoon_graph import odometry_noise
 
 log = logging.getLogger(__name__)
 

@@ -23,12 +23,12 @@ import gtsam
 from gtsam.symbol_shorthand import X  # X(k): the robot at scan k
 import numpy as np
 
-from .config import ScanMappingConfig
-from .geometry import se2
-from .graph import platoon_graph as pg
-from .mapping.point_map import voxel_downsample
-from .progress import Progress, silent
-from .registration.icp2d import icp2d, usable
+from ..config import ScanMappingConfig
+from ..geometry import se2
+from ..graph import platoon_graph as pg
+from ..mapping.point_map import voxel_downsample
+from ..progress import Progress, silent
+from ..registration.icp2d import icp2d, usable
 
 log = logging.getLogger(__name__)
 MODE = "single robot 2D"  # summary.json's and the manifest's name for this mode's map folder
@@ -251,8 +251,8 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
     """The scans of a CARMEN or URG-04LX log, recognised by content; None if it is neither."""
     from pathlib import Path
 
-    from .datasets import carmen, urg04lx
-    from .errors import RecordingError
+    from ..datasets import carmen, urg04lx
+    from ..errors import RecordingError
 
     def near(points: np.ndarray) -> np.ndarray:
         return points[np.linalg.norm(points, axis=1) < cfg.max_range]
@@ -295,8 +295,8 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot",
     import json
     from pathlib import Path
 
-    from .formats import atomic, manifest, pointcloud, tum
-    from . import figures
+    from ..formats import atomic, manifest, pointcloud, tum
+    from .. import figures
 
     out = Path(out)
     manifest.prepare(out, overwrite)
@@ -323,7 +323,7 @@ def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot",
 
 def summary(result: ScanMap, scan_log: ScanLog) -> dict:
     steps = np.linalg.norm(np.diff(result.poses[:, :2, 2], axis=0), axis=1)
-    from . import __version__
+    from .. import __version__
 
     return {
         "mode": MODE,
