@@ -93,7 +93,7 @@ def main() -> None:
             flush=True,
         )
         if args.images:
-            from platoon_slam.figures import scan_maps
+            from platoon_slam.outputs.figures import scan_maps
 
             corrected = np.array([se2.from_xytheta(*p) for p in scan_log.reference])
             print(

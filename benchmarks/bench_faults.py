@@ -42,7 +42,7 @@ def run(args) -> list[dict]:
     from platoon_slam.config import GraphConfig, MappingConfig, validate
     from platoon_slam.datasets import Recording
     from platoon_slam.evaluation.report import associate, evaluate, ground_truth_poses
-    from platoon_slam.outputs.writer import write_outputs
+    from platoon_slam.outputs.platoon import write_outputs
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate

@@ -38,7 +38,7 @@ def run(args) -> list[dict]:
     world_name, seed = args
     from platoon_slam.config import MappingConfig, validate
     from platoon_slam.evaluation.report import evaluate
-    from platoon_slam.outputs.writer import write_outputs
+    from platoon_slam.outputs.platoon import write_outputs
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.run import simulate
 

@@ -49,7 +49,7 @@ def run_seed(args) -> list[dict]:
     world_name, seed, profile, mapping = args
     from platoon_slam.config import MappingConfig, merge, validate
     from platoon_slam.evaluation.report import evaluate
-    from platoon_slam.outputs.writer import summary, write_outputs
+    from platoon_slam.outputs.platoon import summary, write_outputs
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.run import simulate
 

@@ -87,7 +87,7 @@ def main() -> None:
                 flush=True,
             )
         if args.images:
-            from platoon_slam.figures import scan_maps
+            from platoon_slam.outputs.figures import scan_maps
 
             print(
                 "wrote",

@@ -14,7 +14,7 @@ from platoon_slam.cli import app
 from platoon_slam.config import validate
 from platoon_slam.formats import pointcloud, tum
 from platoon_slam.formats.occupancy import octree_nodes, write_map_server, write_octomap
-from platoon_slam.outputs.writer import write_outputs
+from platoon_slam.outputs.platoon import write_outputs
 from platoon_slam.mapping.occupancy import floor_plan, voxel_occupancy
 from platoon_slam.mapper import map_recording
 from platoon_slam.simulation.run import simulate

@@ -12,7 +12,7 @@ from platoon_slam.evaluation import metrics
 from platoon_slam.evaluation.report import associate, ground_truth_poses, world_of
 from platoon_slam.geometry import se3
 from platoon_slam.formats import pointcloud, tum
-from platoon_slam.outputs.writer import write_mesh_outputs, write_outputs
+from platoon_slam.outputs.platoon import write_mesh_outputs, write_outputs
 from platoon_slam.mapping.mesh import cross_sections, supported, tube_mesh
 from platoon_slam.mapper import map_recording
 from platoon_slam.simulation.run import simulate

@@ -14,7 +14,7 @@ from platoon_slam.datasets.cycles import read_cycles
 from platoon_slam.errors import RecordingError
 from platoon_slam.evaluation.report import evaluate
 from platoon_slam.formats import pointcloud, tum
-from platoon_slam.outputs.writer import summary, write_outputs
+from platoon_slam.outputs.platoon import summary, write_outputs
 from platoon_slam.mapper import PlatoonMapper, map_recording
 from platoon_slam.geometry.se3 import planar
 from platoon_slam.simulation.run import simulate

@@ -162,7 +162,7 @@ def test_scans_fall_into_the_map_through_the_recorded_transforms_alone(tube, tmp
 
     from platoon_slam import stamps
     from platoon_slam.formats import pointcloud, tum
-    from platoon_slam.outputs.writer import write_outputs
+    from platoon_slam.outputs.platoon import write_outputs
     from platoon_slam.mapper import map_recording
 
     from rosbags.highlevel import AnyReader

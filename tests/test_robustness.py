@@ -201,7 +201,7 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
             if scan is not None:  # cycle 0 has no step 1
                 blind = bool(np.isnan(scan.ranges[np.abs(scan.angles) < np.radians(30)]).all())
                 assert blind == (c0.index in where["panel_dropout"])
-    from platoon_slam.outputs.writer import summary
+    from platoon_slam.outputs.platoon import summary
 
     result = map_recording(faulty, MappingConfig())
     mapped = summary(result)
@@ -273,7 +273,7 @@ def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(
     """The injection plan is the truth: each fault is found where it was put, by consistency
     alone (repeated IMU readings; wheels against panels; proposed closures the sweeps refute)."""
     from platoon_slam.config import GraphConfig, MappingConfig, validate
-    from platoon_slam.outputs.writer import summary
+    from platoon_slam.outputs.platoon import summary
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
@@ -309,7 +309,7 @@ def test_a_stuck_servo_an_imu_spike_and_lost_sweep_scans_are_noticed_by_cycle_an
     from platoon_slam.datasets.cycles import read_cycles
     from platoon_slam.evaluation import metrics
     from platoon_slam.evaluation.report import associate, ground_truth_poses
-    from platoon_slam.outputs.writer import summary
+    from platoon_slam.outputs.platoon import summary
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
     from platoon_slam.simulation.run import simulate
@@ -365,7 +365,7 @@ def test_a_stale_follower_scan_is_noticed_its_panel_left_out_and_the_step_bridge
     from platoon_slam.evaluation import metrics
     from platoon_slam.evaluation.report import associate, ground_truth_poses
     from platoon_slam.geometry import se2
-    from platoon_slam.outputs.writer import summary
+    from platoon_slam.outputs.platoon import summary
     from platoon_slam.mapper import map_recording
     from platoon_slam.geometry.se3 import planar
     from platoon_slam.simulation.faults import FaultPlan, inject

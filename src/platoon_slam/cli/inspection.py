@@ -133,7 +133,7 @@ def mesh(
     as_json: bool = JSON,
 ):
     """The tube's surface mesh (PLY, OBJ, STL) and its cross-section profile (CSV, PNG, SVG) from a map."""
-    from ..outputs.writer import write_mesh_outputs
+    from ..outputs.platoon import write_mesh_outputs
 
     with status("meshing the map"):
         paths = write_mesh_outputs(output, wall_height, voxel)

@@ -77,8 +77,8 @@ def map_command(
 
 def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool, as_json: bool, again: str) -> None:
     from ..formats import manifest
-    from ..outputs.writer import summary as summarize_run
-    from ..outputs.writer import write_outputs
+    from ..outputs.platoon import summary as summarize_run
+    from ..outputs.platoon import write_outputs
     from ..mapper import map_recording
 
     checkpoints = out / manifest.CHECKPOINT
@@ -140,7 +140,8 @@ def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool,
 def _map_stop_and_go(folder: Path, out: Path, overwrite: bool, as_json: bool) -> None:
     """A folder of 3DTK scans (scanNNN.3d/.asc with .pose): the stop-and-go 3D mode."""
     from ..datasets import threedtk
-    from ..modes.stop_and_go import map_scans, summary, write_outputs
+    from ..modes.stop_and_go import map_scans
+    from ..outputs.stop_and_go import summary, write_outputs
 
     scans = threedtk.scans(folder)
     with PhaseBars() as bars:
@@ -168,7 +169,8 @@ def _map_stop_and_go(folder: Path, out: Path, overwrite: bool, as_json: bool) ->
 
 
 def _map_single_robot(path: Path, out: Path, cfg, overwrite: bool, as_json: bool) -> None:
-    from ..modes.single_robot import map_scans, read_log, summary, write_outputs
+    from ..modes.single_robot import map_scans, read_log
+    from ..outputs.single_robot import summary, write_outputs
 
     with status(f"reading {path}"):
         scan_log = read_log(path, cfg)

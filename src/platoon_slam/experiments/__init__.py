@@ -209,7 +209,7 @@ def _settings_changed(folder: Path, overrides: dict) -> bool:
 
 def write_report(folder: Path | str) -> tuple[Path, Path]:
     """report.md and report.html from the saved results (and the seeds' saved outputs)."""
-    from .. import figures
+    from ..outputs import figures
     from .document import Code, Document, Heading, Paragraph
 
     folder = Path(folder)

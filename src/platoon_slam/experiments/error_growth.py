@@ -10,7 +10,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .. import figures
+from ..outputs import figures
 from . import mean_std, recording_path
 from .document import Document, Figure, Heading, Paragraph, Table
 
@@ -28,7 +28,7 @@ def simulation(seed: int) -> dict:
 def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict) -> dict:
     from ..config import MappingConfig, merge
     from ..geometry.polyline import path_lengths
-    from ..outputs.writer import write_outputs
+    from ..outputs.platoon import write_outputs
     from ..mapper import map_recording
     from ..platoon.error_model import propagate
     from .mapping_runs import true_path

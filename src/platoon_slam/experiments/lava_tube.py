@@ -8,7 +8,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .. import figures
+from ..outputs import figures
 from . import mean_std
 from .document import Document, Figure, Heading, Paragraph, Table
 

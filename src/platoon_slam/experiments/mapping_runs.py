@@ -22,7 +22,7 @@ def map_methods(
     page written."""
     from ..config import MappingConfig, merge
     from ..evaluation.report import evaluate
-    from ..outputs.writer import summary, write_mesh_outputs, write_outputs
+    from ..outputs.platoon import summary, write_mesh_outputs, write_outputs
     from ..mapper import map_recording
     from ..viewer import write_viewer
 
@@ -73,7 +73,7 @@ def top_views(seed_dir: Path, titles: dict[str, str], path: Path, truth=None, le
     import matplotlib.pyplot as plt
 
     from ..formats import pointcloud, tum
-    from .. import figures
+    from ..outputs import figures
 
     fig, axes = plt.subplots(1, len(titles), figsize=(5.5 * len(titles), 5), squeeze=False)
     for ax, (name, title) in zip(axes[0], titles.items()):

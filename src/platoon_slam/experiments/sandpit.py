@@ -15,7 +15,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .. import figures
+from ..outputs import figures
 from . import mean_std
 from ..formats import atomic
 from .document import Document, Figure, Heading, Paragraph, Table

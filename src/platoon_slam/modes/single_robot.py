@@ -31,7 +31,6 @@ from ..progress import Progress, silent
 from ..registration.icp2d import icp2d, usable
 
 log = logging.getLogger(__name__)
-MODE = "single robot 2D"  # summary.json's and the manifest's name for this mode's map folder
 
 
 @dataclass
@@ -286,59 +285,3 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
         )
         return ScanLog(str(path), "URG-04LX", scans, list(odometry), urg.stamps_ns, nominal_odometry=True)
     return None
-
-
-def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot", overwrite: bool = False) -> dict:
-    """The trajectory (TUM, the log's own stamps), the log's reference poses if it has them,
-    the map (PLY, PCD, a top-view PNG), summary.json and the manifest; another run's outputs
-    in ``out`` are refused, or replaced with ``overwrite``."""
-    import json
-    from pathlib import Path
-
-    from ..formats import atomic, manifest, pointcloud, tum
-    from .. import figures
-
-    out = Path(out)
-    manifest.prepare(out, overwrite)
-    paths = {
-        "trajectory": out / f"{robot}.tum",
-        "map_ply": out / "map.ply",
-        "map_pcd": out / "map.pcd",
-        "map_png": out / "map_top.png",
-        "summary": out / "summary.json",
-    }
-    tum.write(paths["trajectory"], result.stamps, result.poses)
-    if scan_log.reference is not None:
-        paths["reference"] = out / "reference.tum"
-        tum.write(paths["reference"], result.stamps, np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
-    pointcloud.write_ply(paths["map_ply"], result.cloud)
-    pointcloud.write_pcd(paths["map_pcd"], result.cloud)
-    path_xyz = np.column_stack([result.poses[:, :2, 2], np.zeros(len(result.poses))])
-    figures.map_top(out / "map_top", result.cloud, {robot: path_xyz}, f"map of {Path(scan_log.path).name}, from above")
-    paths["map_svg"] = out / "map_top.svg"
-    atomic.write_text(paths["summary"], json.dumps(summary(result, scan_log), indent=2) + "\n")
-    paths["manifest"] = manifest.start(out, paths, MODE, scan_log.path)
-    return paths
-
-
-def summary(result: ScanMap, scan_log: ScanLog) -> dict:
-    steps = np.linalg.norm(np.diff(result.poses[:, :2, 2], axis=0), axis=1)
-    from .. import __version__
-
-    return {
-        "mode": MODE,
-        "version": __version__,
-        "log": scan_log.path,
-        "format": scan_log.kind,
-        "scans": len(result.poses),
-        "with_odometry": int(sum(o is not None for o in scan_log.odometry)),
-        "icp_used": result.icp_used,
-        "odometry_scale": {"forward": result.odometry_scale[0], "turning": result.odometry_scale[1]},
-        "loop_max_rmse_m": result.loop_max_rmse,
-        "loop_closures": [
-            {"earlier": c.earlier, "later": c.later, "accepted": c.accepted, "reason": c.reason}
-            for c in result.closures
-        ],
-        "path_m": float(steps.sum()),
-        "seconds_total": result.seconds,
-    }

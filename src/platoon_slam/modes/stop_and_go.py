@@ -28,7 +28,6 @@ from ..progress import Progress, silent
 from ..registration.icp3d import Cloud3D, register3d, residuals
 
 log = logging.getLogger(__name__)
-MODE = "stop and go 3D"  # summary.json's and the manifest's name for this mode's map folder
 
 
 @dataclass(frozen=True)
@@ -258,59 +257,3 @@ def _consistency(
         errors.append(np.abs(e))
         matched, total = matched + int(ok.sum()), total + len(ok)
     return float(np.median(np.concatenate(errors))), matched / max(total, 1)
-
-
-def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: bool = False) -> dict:
-    """The scanner's trajectory (TUM, stamped with the scan numbers: 3DTK scans have no time),
-    the initial poses (TUM), the map (PLY, PCD, a top-view PNG), summary.json and the manifest;
-    another run's outputs in ``out`` are refused, or replaced with ``overwrite``."""
-    import json
-    from pathlib import Path
-
-    from ..formats import atomic, manifest, pointcloud, tum
-    from .. import figures
-
-    out = Path(out)
-    manifest.prepare(out, overwrite)
-    stamps = np.array([s.index for s in scans], float)
-    paths = {
-        "trajectory": out / "scanner.tum",
-        "initial": out / "initial.tum",
-        "map_ply": out / "map.ply",
-        "map_pcd": out / "map.pcd",
-        "map_png": out / "map_top.png",
-        "summary": out / "summary.json",
-    }
-    tum.write(paths["trajectory"], stamps, result.poses)
-    tum.write(paths["initial"], stamps, result.initial)
-    pointcloud.write_ply(paths["map_ply"], result.cloud)
-    pointcloud.write_pcd(paths["map_pcd"], result.cloud)
-    figures.map_top(
-        out / "map_top", result.cloud, {"scanner": result.poses[:, :3, 3]}, f"map of {Path(source).name}, from above"
-    )
-    paths["map_svg"] = out / "map_top.svg"
-    atomic.write_text(paths["summary"], json.dumps(summary(result, source), indent=2) + "\n")
-    paths["manifest"] = manifest.start(out, paths, MODE, str(source))
-    return paths
-
-
-def summary(result: StopAndGoMap, source) -> dict:
-    from .. import __version__
-
-    steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
-    return {
-        "mode": MODE,
-        "version": __version__,
-        "scans_folder": str(source),
-        "scans": len(result.poses),
-        "points_read": result.points,
-        "registrations_used": result.used,
-        "loop_closures": {"accepted": [list(c) for c in result.closures], "candidates": result.candidates},
-        "consistency": {
-            name: {"median_residual_m": median, "matched_fraction": matched}
-            for name, (median, matched) in result.consistency.items()
-        },
-        "map_points": int(len(result.cloud)),
-        "path_m": float(steps.sum()),
-        "seconds_total": result.seconds,
-    }

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .formats import atomic  # noqa: E402
+from ..formats import atomic  # noqa: E402
 
 COLOURS = {"lead": "#d6402a", "follower": "#2b73d6", "truth": "#222222"}
 METHOD_COLOURS = {"odometry": "#999999", "platoon": "#e08a1e", "platoon-icp": "#2b73d6", "graph": "#1f9e55"}
@@ -168,8 +168,8 @@ def cross_section_figure(profile: np.ndarray, path: Path) -> Path:
 def scan_maps(path: Path, title: str, scans: list, trajectories: dict[str, np.ndarray], voxel: float = 0.05) -> Path:
     """One panel per trajectory: the 2D scans (robot frame) placed by its (N,3,3) poses, so
     maps made from different poses stand side by side (the single-robot benchmarks)."""
-    from .geometry import se2
-    from .mapping.point_map import voxel_downsample
+    from ..geometry import se2
+    from ..mapping.point_map import voxel_downsample
 
     style()
     fig, axes = plt.subplots(1, len(trajectories), figsize=(6 * len(trajectories), 6), squeeze=False)

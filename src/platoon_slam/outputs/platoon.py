@@ -41,7 +41,7 @@ def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: 
     paths["map_ply"], paths["map_pcd"] = out_dir / "map.ply", out_dir / "map.pcd"
     pointcloud.write_ply(paths["map_ply"], result.cloud)
     pointcloud.write_pcd(paths["map_pcd"], result.cloud)
-    from .. import figures
+    from . import figures
 
     paths["map_png"] = figures.map_top(
         out_dir / "map_top",
@@ -178,7 +178,7 @@ def write_mesh_outputs(map_dir: Path | str, wall_height: float = 2.0, voxel: flo
     paths["sections_csv"] = map_dir / "cross_sections.csv"
     with atomic.replacing(paths["sections_csv"]) as tmp:
         np.savetxt(tmp, profile, delimiter=",", fmt="%.3f", header="distance_m,width_m,height_m", comments="")
-    from .. import figures
+    from . import figures
 
     figures.style()
     paths["sections_png"] = figures.cross_section_figure(profile, map_dir / "cross_sections")
