@@ -43,9 +43,21 @@ def test_the_temporary_name_keeps_the_suffix_writers_go_by(tmp_path):
     assert pointcloud.read_ply(tmp_path / "map.ply").shape == (3, 3)
 
 
-WRITE_CALLS = re.compile(
-    r"\.(write_text|write_bytes|savefig|export|savetxt)\(|np\.savez?\(|open\([^)]*['\"][wa]b?['\"]"
-)
+WRITERS = {"write_text", "write_bytes", "savefig", "export", "savetxt", "savez"}
+
+
+def _writes_in_place(call: ast.Call, source: str) -> bool:
+    """A call that writes a file (a writer method, np.savez, open for writing) other than to an
+    atomic writer's temporary path (named ``tmp``) or through ``atomic``."""
+    func = call.func
+    name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+    text = ast.get_source_segment(source, call) or ""
+    if name == "open":
+        mode = call.args[1] if len(call.args) > 1 else next((k.value for k in call.keywords if k.arg == "mode"), None)
+        writes = isinstance(mode, ast.Constant) and isinstance(mode.value, str) and mode.value[:1] in "wa"
+    else:
+        writes = name in WRITERS
+    return writes and "tmp" not in text and not text.startswith("atomic.")
 
 
 def test_every_output_file_goes_through_the_atomic_writer():
@@ -54,14 +66,23 @@ def test_every_output_file_goes_through_the_atomic_writer():
     for path in SRC.rglob("*.py"):
         if path.name == "atomic.py":
             continue
-        for number, line in enumerate(path.read_text().splitlines(), start=1):
-            code = line.split("#", 1)[0]
-            if WRITE_CALLS.search(code) and "tmp" not in code and "atomic." not in code:
-                offenders.append(f"{path.relative_to(SRC)}:{number}: {line.strip()}")
+        source = path.read_text()
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, ast.Call) and _writes_in_place(node, source):
+                offenders.append(f"{path.relative_to(SRC)}:{node.lineno}: {ast.get_source_segment(source, node)}")
     # cli/simulation.py: w.export(out), the world's own writer (simulation/worlds); formats/checkpoint.py:
     # np.savez into memory, written with atomic.write_bytes.
     allowed = {"cli/simulation.py", "formats/checkpoint.py"}
     assert [o for o in offenders if o.split(":")[0] not in allowed] == []
+
+
+def test_the_in_place_writer_check_finds_one():
+    source = (
+        "def f(path):\n    np.savetxt(\n        path, x)\n"
+        "    with atomic.replacing(path) as tmp:\n        np.savetxt(\n            tmp, x)\n"
+    )
+    calls = [n for n in ast.walk(ast.parse(source)) if isinstance(n, ast.Call)]
+    assert [c.lineno for c in calls if _writes_in_place(c, source)] == [2]
 
 
 def _calls(tree: ast.AST) -> list[str]:
@@ -102,7 +123,8 @@ def test_the_only_unpickling_reads_our_own_child_process():
     # read_ahead's child parses the recording and pickles the Python objects it built; the
     # parent unpickles only that pipe, never bytes taken from an input file.
     text = (SRC / "datasets" / "cycles.py").read_text()
-    assert re.findall(r"pickle\.loads?\(([^)]*)\)", text) == ["child.stdout"]
+    assert re.findall(r"pickle\.loads?\(([^)]*)\)", text) == ["stdout"]
+    assert "stdout = child.stdout\n" in text  # the pipe from read_ahead's own child
 
 
 @pytest.mark.parametrize("name", ["../outside", "/etc/x", "a/b", "..", ""])
