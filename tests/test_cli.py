@@ -2,6 +2,7 @@
 
 import json
 
+import pytest
 import yaml
 from typer.testing import CliRunner
 
@@ -203,6 +204,10 @@ def test_ctrl_c_says_the_run_can_be_resumed_and_how(tmp_path):
     deadline = time.time() + 300
     while not (out / "checkpoint" / "state.npz").exists() and run.poll() is None and time.time() < deadline:
         time.sleep(0.02)
+    if run.poll() is not None:  # a Ctrl-C now would come after the end: say what the run did
+        pytest.fail(
+            f"the run ended (exit {run.returncode}) before a checkpoint was seen: {run.communicate()[1][-3000:]}"
+        )
     os.killpg(run.pid, signal.SIGINT)  # Ctrl-C reaches the terminal's whole process group
     stdout, stderr = run.communicate(timeout=120)
     assert run.returncode == 130 and "Traceback" not in stderr, stderr
