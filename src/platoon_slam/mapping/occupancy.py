@@ -31,15 +31,14 @@ class VoxelGrid:
 
 def grid_for(
     points: np.ndarray, margin: float, voxel: float, max_voxels: int = MAX_VOXELS
-) -> tuple[np.ndarray, tuple[int, int, int], float]:
-    """(corner, shape, voxel) of a grid around ``points``; the voxel grows until it fits ``max_voxels``."""
+) -> tuple[np.ndarray, tuple[int, ...], float]:
+    """(corner, shape, voxel) of a grid around ``points`` (2D or 3D); the voxel grows until it fits ``max_voxels``."""
     lo, hi = points.min(axis=0) - margin, points.max(axis=0) + margin
     shape = np.ceil((hi - lo) / voxel).astype(int) + 1
     while np.prod(shape.astype(float)) > max_voxels:
         voxel *= 1.25
         shape = np.ceil((hi - lo) / voxel).astype(int) + 1
-    nx, ny, nz = (int(s) for s in shape)
-    return lo, (nx, ny, nz), voxel
+    return lo, tuple(int(s) for s in shape), voxel
 
 
 def carve(
@@ -78,7 +77,7 @@ def voxel_occupancy(cloud: np.ndarray, sensors: np.ndarray, voxel: float = 0.1) 
         )
     lo, shape, voxel = grid_for(np.vstack([cloud, sensors]), 2 * voxel, voxel)
     lo = np.floor(lo / voxel) * voxel  # voxels on multiples of their size, as OctoMap's are
-    shape = (shape[0] + 1, shape[1] + 1, shape[2] + 1)
+    shape = tuple(s + 1 for s in shape)
     free = np.zeros(shape, bool)
     carve_beams(free, cloud, sensors, lo, voxel)
     occupied = np.zeros(shape, bool)
