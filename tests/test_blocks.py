@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 from platoon_slam.config import ICPConfig
 from platoon_slam.geometry import se2, se3
 from platoon_slam.mapping.blocks import SLICE_VOXEL, BlockMap
-from platoon_slam.platoon.measurement import planar
+from platoon_slam.geometry.se3 import planar
 from platoon_slam.registration.icp2d import icp2d
 from platoon_slam.mapping.point_map import voxel_downsample
 

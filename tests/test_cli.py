@@ -200,7 +200,19 @@ def test_ctrl_c_says_the_run_can_be_resumed_and_how(tmp_path):
         "--config",
         str(tmp_path / "cfg.yaml"),
     ]
-    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+    def as_in_a_terminal():  # Ctrl-C neither ignored nor blocked, whatever the test runner left
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+    run = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=as_in_a_terminal,
+    )
     deadline = time.time() + 300
     while not (out / "checkpoint" / "state.npz").exists() and run.poll() is None and time.time() < deadline:
         time.sleep(0.02)

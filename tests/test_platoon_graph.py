@@ -9,7 +9,7 @@ from platoon_slam.config import GraphConfig, ICPConfig
 from platoon_slam.geometry import se2
 from platoon_slam.graph.platoon_graph import optimize_cycles
 from platoon_slam.mapper import CycleEstimate
-from platoon_slam.platoon.measurement import planar
+from platoon_slam.geometry.se3 import planar
 from platoon_slam.registration.icp2d import ICPResult
 
 

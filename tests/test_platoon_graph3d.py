@@ -10,7 +10,7 @@ from platoon_slam.config import GraphConfig
 from platoon_slam.geometry import rotations, se3
 from platoon_slam.graph import platoon_graph3d as g3
 from platoon_slam.mapper import CycleEstimate
-from platoon_slam.platoon.measurement import planar
+from platoon_slam.geometry.se3 import planar
 from platoon_slam.registration.icp3d import Registration3D
 
 
