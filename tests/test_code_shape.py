@@ -89,3 +89,22 @@ def test_no_test_touches_a_private_attribute_of_the_mapper():
         if private.search(line) and path.name != Path(__file__).name
     ]
     assert not touched, touched
+
+
+def test_every_import_of_the_package_in_tests_and_benchmarks_resolves():
+    """A module moved or a name renamed must take its importers along: benchmarks are not run
+    by the tests, so a stale import there would only show when someone measures."""
+    import importlib
+    import importlib.util
+
+    root = PACKAGE.parents[1]
+    stale = []
+    for path in sorted([*(root / "tests").glob("*.py"), *(root / "benchmarks").glob("*.py")]):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not (isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("platoon_slam")):
+                continue
+            module = importlib.import_module(node.module)
+            for alias in node.names:
+                if not hasattr(module, alias.name) and importlib.util.find_spec(f"{node.module}.{alias.name}") is None:
+                    stale.append(f"{path.name}:{node.lineno} {node.module}.{alias.name}")
+    assert not stale, stale
