@@ -111,6 +111,32 @@ def test_mapping_config_dump_round_trips(tmp_path):
     assert res.exit_code == 2 and "unknown key 'icp.huber_'" in res.stderr
 
 
+@pytest.mark.parametrize("mapping", [False, True])
+def test_the_config_schema_accepts_what_the_configuration_accepts_and_refuses_what_it_refuses(mapping):
+    """An editor checking a YAML file with the schema agrees with `--config`: the full default
+    dump (every world type, for the simulation) is valid, an unknown key, a wrong type and a
+    value out of its bounds are not."""
+    import jsonschema
+
+    res = runner.invoke(app, ["config", "schema", *(["--mapping"] if mapping else [])])
+    assert res.exit_code == 0
+    validator = jsonschema.Draft202012Validator(json.loads(res.stdout))
+    if mapping:
+        dumps = [runner.invoke(app, ["config", "dump", "--mapping"]).stdout]
+        bad = [{"icp": {"huber_": 1}}, {"method": "magic"}, {"voxel": -0.1}]
+    else:
+        dumps = [
+            runner.invoke(app, ["config", "dump", "--world", w]).stdout for w in ("lava-tube", "hallway", "sandpit")
+        ]
+        bad = [{"platoon": {"lead_stepp": 2}}, {"laser": {"beams": "many"}}, {"laser": {"range_max": -1.0}}]
+    for text in dumps:
+        validator.validate(yaml.safe_load(text))
+    for data in bad:
+        assert not validator.is_valid(data), data
+        with pytest.raises(cfgmod.ConfigError):  # and the configuration refuses it too
+            (cfgmod.validate_mapping if mapping else cfgmod.validate)(data)
+
+
 def test_version_is_the_package_version_and_in_the_summary(tmp_path):
     from importlib.metadata import version
 

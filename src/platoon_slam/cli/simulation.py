@@ -226,3 +226,19 @@ def config_dump(
     if world is WorldType.mesh:
         data["world"]["path"] = "my_cave.ply"
     typer.echo(cfgmod.dump(cfgmod.validate(data)), nl=False)
+
+
+@config_app.command("schema")
+@errors
+def config_schema(
+    mapping: bool = typer.Option(
+        False, "--mapping", help="The mapping configuration's schema instead of the simulation's."
+    ),
+):
+    """Print the configuration's JSON Schema (for editors that check YAML files as they are typed)."""
+    import json
+
+    from .. import config as cfgmod
+
+    model = cfgmod.MappingConfig if mapping else cfgmod.SimulationConfig
+    typer.echo(json.dumps(model.model_json_schema(), indent=2))
