@@ -34,7 +34,7 @@ FORMAT = 4  # 3: cycles keep their stamps in nanoseconds; 4: the mapper's state 
 class _Packer:
     """Values to JSON, with arrays set aside for the .npz."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.arrays: dict[str, np.ndarray] = {}
 
     def pack(self, v: Any) -> Any:
