@@ -82,6 +82,7 @@ CASES = [
     (["world", "export", "lava-tube", "--seed", "-1"], "--seed"),
     (["world", "export", "hallway", "--out", "{d}/blocked"], "blocked"),
     (["config", "dump", "--world", "moon"], "--world"),
+    (["config", "schema", "--world", "moon"], "--world"),
     (["demo", "--out", "{d}/blocked/demo"], "blocked"),
     (["--log-level", "loud", "info", "x"], "--log-level"),
     (["bogus"], "No such command 'bogus'"),
