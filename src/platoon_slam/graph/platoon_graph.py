@@ -58,13 +58,14 @@ class LoopClosure:
     information: np.ndarray  # ICP's (3,3)
 
 
-def _closure_factor(cfg: GraphConfig):
-    """A loop closure's factor: its ICP step, robust, its sigmas floored."""
+def closure_factor(cfg: GraphConfig, key=L):
+    """A 2D loop closure's factor between ``key(earlier)`` and ``key(later)``: its ICP step,
+    robust, its sigmas floored."""
     floor = np.array([cfg.loop_sigma_floor_m, cfg.loop_sigma_floor_m, math.radians(cfg.loop_sigma_floor_deg)])
 
     def factor(lc: LoopClosure):
         noise = robust_noise(lc.information, cfg.icp_information_scale, cfg.icp_cauchy, floor)
-        return gtsam.BetweenFactorPose2(L(lc.earlier), L(lc.later), _pose(lc.T), noise)
+        return gtsam.BetweenFactorPose2(key(lc.earlier), key(lc.later), _pose(lc.T), noise)
 
     return factor
 
@@ -129,7 +130,7 @@ def optimize_cycles(
     if cfg.loop_closure and slices is not None:
         closures = slice_closures(slices, len(cycles), L, graph, result, cfg, icp_cfg, progress=progress)
         progress("optimising with the loop closures", 0, None)
-        result = close_loops(graph, result, closures, _closure_factor(cfg))
+        result = close_loops(graph, result, closures, closure_factor(cfg))
     log.info(
         "platoon graph: %d cycles, %d factors (%d ICP), loop closures %d accepted of %d candidates",
         len(cycles),

@@ -205,12 +205,7 @@ def _close_loops(scans: list[np.ndarray], graph, result, cfg: ScanMappingConfig,
     the optimum and every candidate, judged."""
     closures: list = []
     passes = cfg.loop_passes if cfg.graph.loop_closure else 0
-    floor = np.array([cfg.graph.loop_sigma_floor_m] * 2 + [math.radians(cfg.graph.loop_sigma_floor_deg)])
-
-    def factor(lc):
-        noise = pg.robust_noise(lc.information, cfg.graph.icp_information_scale, cfg.graph.icp_cauchy, floor)
-        return gtsam.BetweenFactorPose2(X(lc.earlier), X(lc.later), pg._pose(lc.T), noise)
-
+    factor = pg.closure_factor(cfg.graph, X)
     for number in range(1, passes + 1):
         found = pg.slice_closures(
             scans.__getitem__,
