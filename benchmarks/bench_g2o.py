@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
-import time
 from pathlib import Path
+
+from results import Results
 
 # (file, objective, published optimum)
 PUBLISHED = [
@@ -28,6 +28,15 @@ PUBLISHED = [
     ("torus3D", "sesync", 2.423e4),
     ("cubicle", "sesync", 7.171e2),
 ]
+ABOUT = """GTSAM 4.2 Levenberg–Marquardt, relative and absolute error tolerances 1e-10 / 1e-12, at
+most 200 iterations; seconds are the median of the repeats and include the chordal start where it
+is used. "SE-Sync" rows weigh the edges as SE-Sync's objective does and report that objective at
+our optimum against Rosen et al.'s (IJRR 2019, Tables 1–2, 4 significant digits, hence small
+negative differences); the "g2o chi²" row weighs them as the file says and reports g2o's chi²
+against the data's published 1.2387. "file" starts from the file's vertices, "odometry" from the
+odometry edges chained (files without vertices), "chordal" from GTSAM's chordal relaxation (LAGO
+in 2D, `InitializePose3` in 3D). torus3D's vertices are its odometry chained, where
+Levenberg–Marquardt stalls in a local minimum: hence `platoon-slam optimize --start chordal`."""
 DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "g2o"
 )
@@ -41,12 +50,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--repeats", type=int, default=3, help="timed runs; the median is reported")
     args = parser.parse_args()
-    print(
-        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-        f"median of {args.repeats}"
-    )
-    print("| graph | D | poses | edges | objective | start | iterations | seconds | reached | published | difference |")
-    print("|---|---:|---:|---:|---|---|---:|---:|---:|---:|---:|")
+    rows, worst = [], 0.0
     for name, weights, published in PUBLISHED:
         graph = g2o.read(args.data / f"{name}.g2o")
         measure = pose_graph.sesync_objective if weights == "sesync" else pose_graph.g2o_chi2
@@ -56,12 +60,43 @@ def main() -> None:
             runs = [pose_graph.optimize(graph, weights, start) for _ in range(args.repeats)]
             reached = measure(graph, runs[0].poses)
             seconds = statistics.median(r.seconds for r in runs)
-            print(
-                f"| {name} | {graph.dim} | {len(runs[0].poses)} | {len(graph.edges)} | {label} | {start} | "
-                f"{runs[0].iterations} | {seconds:.2f} | {reached:.6g} | {published:g} | "
-                f"{100 * (reached - published) / published:+.3f} % |",
-                flush=True,
+            difference = 100 * (reached - published) / published
+            worst = max(worst, abs(difference)) if start == "chordal" else worst
+            rows.append(
+                [
+                    name,
+                    graph.dim,
+                    len(runs[0].poses),
+                    len(graph.edges),
+                    label,
+                    start,
+                    runs[0].iterations,
+                    f"{seconds:.2f}",
+                    f"{reached:.6g}",
+                    f"{published:g}",
+                    f"{difference:+.3f} %",
+                ]
             )
+    results = Results("g2o", "Pose-graph back-end on the g2o benchmarks", ABOUT)
+    columns = [
+        "graph",
+        "D",
+        "poses",
+        "edges",
+        "objective",
+        "start",
+        "iterations",
+        "seconds",
+        "reached",
+        "published",
+        "difference",
+    ]
+    results.table(columns, rows)
+    results.note(
+        f"From the chordal start every graph is within {worst:.3f} % of its published optimum; "
+        f"seconds are medians of {args.repeats} runs."
+    )
+    results.save()
 
 
 if __name__ == "__main__":

@@ -10,12 +10,18 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import resource
 import time
 from pathlib import Path
 
 import numpy as np
+from results import Results
+
+ABOUT = """469 real 3D scans of a campus, recorded stop and go, without IMU or ground truth: the figure is
+consistency, each scan's median absolute point-to-plane residual against the previous scan's
+surfaces and the fraction of its points within 0.2 m of one, with the file's initial poses and
+with ours (registration chain, level prior, 3D loop closures). Top views (points 0.5–3 m high):
+[ours](images/hannover1_mapped.png), [the file's poses](images/hannover1_initial.png)."""
 
 DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
@@ -39,19 +45,19 @@ def main() -> None:
     seconds = time.perf_counter() - started
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     moved = np.linalg.norm(result.poses[:, :3, 3] - result.initial[:, :3, 3], axis=1)
-    print(
-        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-    )
-    print(
+    results = Results("hannover", "hannover1: real 3D scans in the stop-and-go 3D mode", ABOUT)
+    rows = [[name, f"{median:.4f}", f"{100 * matched:.1f} %"] for name, (median, matched) in result.consistency.items()]
+    columns = ["poses", "median abs point-to-plane residual (m)", "points within 0.2 m of the previous scan's surface"]
+    results.table(columns, rows)
+    results.note(
         f"{len(scans)} scans, {result.points:,} points, registrations used {result.used} of {len(scans) - 1}, "
-        f"{seconds:.0f} s ({1000 * seconds / len(scans):.0f} ms a scan), peak {peak:.0f} MB"
+        f"{seconds:.0f} s ({1000 * seconds / len(scans):.0f} ms a scan), peak {peak:,.0f} MB."
     )
-    print("| poses | median abs point-to-plane residual (m) | points within 0.2 m of the previous scan's surface |")
-    print("|---|---:|---:|")
-    for name, (median, matched) in result.consistency.items():
-        print(f"| {name} | {median:.4f} | {100 * matched:.1f} % |")
-    print(f"loop closures accepted: {len(result.closures)} of {result.candidates} candidates")
-    print(f"our poses moved from the initial ones by {np.median(moved):.2f} m (median), {moved.max():.2f} m at most")
+    results.note(f"Loop closures accepted: {len(result.closures)} of {result.candidates} candidates.")
+    results.note(
+        f"Our poses lie {np.median(moved):.1f} m (median), {moved.max():.0f} m at most from the file's initial ones."
+    )
+    results.save()
     if args.out is not None:
         from platoon_slam.formats import pointcloud, tum
 

@@ -9,9 +9,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import time
 from pathlib import Path
+
+from results import Results
+
+ABOUT = """Five real robots for 1,900 s; RMS error against Vicon at every 0.2 s tick, each robot started
+at its first Vicon pose (docs/real-data.md). Range and bearing between the robots fix the
+formation, not where it is or which way it faces: the group's common drift is left, which the
+landmarks fix. The graph is grown in time order through iSAM2."""
 
 DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "mrclam"
@@ -31,19 +36,17 @@ def main() -> None:
         "robot-robot measurements": co.localise(data),
         "robot-robot and landmarks": co.localise(data, co.CooperativeConfig(landmarks=True)),
     }
-    print(
-        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-    )
-    print("| robot | " + " | ".join(f"{name}: position (m), heading (°)" for name in runs) + " |")
-    print("|---|" + "---:|" * len(runs))
     table = {name: co.errors(loc, data) for name, loc in runs.items()}
-    for r in range(len(data.robots)):
-        print(f"| {r + 1} | " + " | ".join(f"{table[n][r][0]:.2f}, {table[n][r][1]:.1f}" for n in runs) + " |")
-    print(
-        "| measurements used, seconds | "
-        + " | ".join(f"{loc.measurements}, {loc.seconds:.0f} s" for loc in runs.values())
-        + " |"
+    rows = [
+        [str(r + 1), *(f"{table[n][r][0]:.2f}, {table[n][r][1]:.1f}" for n in runs)] for r in range(len(data.robots))
+    ]
+    rows.append(
+        ["measurements used, seconds", *(f"{loc.measurements:,}, {loc.seconds:.0f} s" for loc in runs.values())]
     )
+    results = Results("mrclam", "Cooperative localisation on MR.CLAM (five real robots)", ABOUT)
+    results.table(["robot", *(f"{name}: position (m), heading (°)" for name in runs)], rows)
+    results.data = {name: [list(map(float, e)) for e in errors] for name, errors in table.items()}
+    results.save()
 
 
 if __name__ == "__main__":

@@ -11,25 +11,26 @@ each `--placements` times with a random heading, and measures the lead's relativ
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import numpy as np
+from results import Results
 
 from platoon_slam.config import validate
 from platoon_slam.simulation.calibration import BEARINGS, SEPARATIONS, sand_pit_errors
+
+ABOUT = """The lead stands still in the sand pit; the follower is placed at 49 positions (separations
+0.8–3.2 m × bearings −45…45°), each several times with a random heading error of 5°, and measures
+the lead's relative pose (Eqs. 1–4). The paper reports about 0.02 m within 2.5 m and 30°. The
+default laser is fitted to real URG-04LX logs (1–5 mm); `configs/paper.yaml` adds the panel
+swaying on its mast (1.5 cm, 1°, independent per scan), our model of where the paper's error
+comes from; the third profile reads the paper's "3 % error" as random range noise."""
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--placements", type=int, default=5)
     args = parser.parse_args()
-    print(
-        f"# {time.strftime('%Y-%m-%d')}: panel measurement error in the sand pit, "
-        f"{len(SEPARATIONS) * len(BEARINGS)} positions x {args.placements} placements"
-    )
-    print("\n| profile | region | detected | position error median / 95 % (m) | heading error median / 95 % (deg) |")
-    print("|---|---|---:|---:|---:|")
     import yaml
 
     paper = yaml.safe_load((Path(__file__).parents[1] / "configs" / "paper.yaml").read_text())
@@ -38,21 +39,34 @@ def main() -> None:
         ("configs/paper.yaml: urg04lx noise, swaying panel", paper),
         ("laser 'percent' 3 % (the paper's sensor figure)", {"laser": {"noise": "percent", "noise_percent": 3.0}}),
     )
+    results = Results("panel_error", "The panel measurement in the sand pit (paper Sec. 4.2)", ABOUT)
+    rows = []
     for label, extra in profiles:
         cfg = validate({"world": {"type": "sandpit"}, **extra})
-        rows = sand_pit_errors(cfg, args.placements, seed=0)
-        rows[:, 1], rows[:, 3] = np.degrees(rows[:, 1]), np.degrees(rows[:, 3])
+        errors = sand_pit_errors(cfg, args.placements, seed=0)
+        errors[:, 1], errors[:, 3] = np.degrees(errors[:, 1]), np.degrees(errors[:, 3])
         for region, sel in (
-            ("< 2.5 m and < 30°", (rows[:, 0] < 2.5) & (rows[:, 1] < 30)),
-            ("all", np.ones(len(rows), bool)),
+            ("< 2.5 m and < 30°", (errors[:, 0] < 2.5) & (errors[:, 1] < 30)),
+            ("all", np.ones(len(errors), bool)),
         ):
-            r = rows[sel]
+            r = errors[sel]
             ok = np.isfinite(r[:, 2])
             pos, ang = r[ok, 2], r[ok, 3]
-            print(
-                f"| {label} | {region} | {ok.mean():.0%} | {np.median(pos):.4f} / {np.percentile(pos, 95):.4f} | "
-                f"{np.median(ang):.2f} / {np.percentile(ang, 95):.2f} |"
+            rows.append(
+                [
+                    label,
+                    region,
+                    f"{ok.mean():.0%}",
+                    f"{np.median(pos):.4f} / {np.percentile(pos, 95):.4f}",
+                    f"{np.median(ang):.2f} / {np.percentile(ang, 95):.2f}",
+                ]
             )
+    columns = ["profile", "region", "detected", "position error median / 95 % (m)", "heading error median / 95 % (°)"]
+    results.table(columns, rows)
+    results.note(
+        f"{len(SEPARATIONS) * len(BEARINGS)} positions × {args.placements} placements, seed 0; paper: ≈ 0.02 m."
+    )
+    results.save()
 
 
 if __name__ == "__main__":

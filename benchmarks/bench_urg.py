@@ -11,16 +11,26 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import time
+import sys
 from pathlib import Path
 
 import numpy as np
+from results import Results
 
 DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
     / "urg04lx"
 )
+ABOUT = """Both BreezySLAM / CoreSLAM logs (exp1 756 scans, exp2 641; 240°, 4 m range) in the
+single-robot mode with the encoder ticks as odometry, scaled onto ICP before fusing
+(`single_robot.odometry_scale`: BreezySLAM's published rover geometry is off by 0.91 forward and
+0.71 turning on exp1). No ground truth: the figure is loop consistency where the path returns —
+for each pair of scans at least 30 s apart whose poses (ours) are within 1 m and 60°, the
+fraction of the later scan's points within 0.1 m of the earlier scan's, both placed by the
+trajectory assessed; the same pairs for every row. The pairs are chosen by our trajectory, which
+favours it (pairs it places wrongly far apart are not scored). The end-to-start distance is not
+an error: neither path ends where it started. Maps beside the wheel odometry's:
+[exp1](images/urg04lx_exp1.png), [exp2](images/urg04lx_exp2.png)."""
 GATE_M, APART_S, NEAR_M, NEAR_DEG = 0.1, 30.0, 1.0, 60.0
 
 
@@ -57,21 +67,14 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--images", type=Path, help="write each log's map beside its wheel-odometry map here")
     args = parser.parse_args()
-    print(
-        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-    )
-    print(
-        "| log | poses | points within 0.1 m on revisits | path (m) | end gap to start (m) | "
-        "closures accepted / candidates | seconds |"
-    )
-    print("|---|---|---:|---:|---:|---|---:|")
+    results = Results("urg", "URG-04LX logs (the paper's laser family) in the single-robot mode", ABOUT)
+    rows = []
     for name in args.logs:
         scan_log = read_log(args.data / f"{name}.dat")
         ours = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, calibrate=True)
         icp_only = map_scans(scan_log.scans, [None] * len(scan_log.scans), scan_log.stamps)
         wheels = np.array([se2.from_xytheta(*p) for p in scan_log.odometry])
         pairs = revisits(ours.poses, scan_log.stamps * 1e-9)
-        print(f"{name}: {len(scan_log.scans)} scans, {len(pairs)} revisit pairs")
         for label, poses, result in (
             ("wheel odometry", wheels, None),
             ("ICP alone", icp_only.poses, icp_only),
@@ -79,25 +82,27 @@ def main() -> None:
         ):
             path = float(np.linalg.norm(np.diff(poses[:, :2, 2], axis=0), axis=1).sum())
             gap = float(np.linalg.norm(poses[-1, :2, 2] - poses[0, :2, 2]))
-            closures = "-" if result is None else f"{sum(c.accepted for c in result.closures)} / {len(result.closures)}"
-            seconds = "-" if result is None else f"{result.seconds:.0f}"
-            print(
-                f"| {name} | {label} | {consistency(scan_log.scans, poses, pairs):.1%} | {path:.1f} | {gap:.2f} | "
-                f"{closures} | {seconds} |",
-                flush=True,
-            )
+            closures = "—" if result is None else f"{sum(c.accepted for c in result.closures)} / {len(result.closures)}"
+            seconds = "—" if result is None else f"{result.seconds:.0f}"
+            log = f"{name} ({len(scan_log.scans)} scans, {len(pairs)} pairs)" if result is None else name
+            score = consistency(scan_log.scans, poses, pairs)
+            rows.append([log, label, f"{score:.1%}", f"{path:.1f}", f"{gap:.2f}", closures, seconds])
         if args.images:
             from platoon_slam.outputs.figures import scan_maps
 
-            print(
-                "wrote",
-                scan_maps(
-                    args.images / f"urg04lx_{name}",
-                    name,
-                    scan_log.scans,
-                    {"wheel odometry (BreezySLAM's geometry)": wheels, "ours": ours.poses},
-                ),
-            )
+            maps = {"wheel odometry (BreezySLAM's geometry)": wheels, "ours": ours.poses}
+            print("wrote", scan_maps(args.images / f"urg04lx_{name}", name, scan_log.scans, maps), file=sys.stderr)
+    columns = [
+        "log",
+        "poses",
+        "points within 0.1 m on revisits",
+        "path (m)",
+        "end to start (m)",
+        "closures accepted / candidates",
+        "seconds",
+    ]
+    results.table(columns, rows)
+    results.save()
 
 
 if __name__ == "__main__":

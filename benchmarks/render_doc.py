@@ -1,0 +1,109 @@
+"""docs/benchmarks.md from benchmarks/results/*.json: one section per benchmark, its latest run.
+
+    python benchmarks/render_doc.py [--check]      (make bench-doc)
+
+The page is generated: edit a benchmark's `about` text in its script, or re-run the benchmark.
+`--check` exits 1 if the page differs from what the JSON renders to.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).resolve().parent / "results"
+PAGE = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
+ORDER = [  # the page's order: simulation, the methods, their speed and robustness, real data, tools
+    "simulation",
+    "compression",
+    "methods",
+    "methods_sloped",
+    "methods_paper",
+    "long_runs",
+    "panel_error",
+    "speed",
+    "soak",
+    "online",
+    "faults",
+    "faults_others",
+    "g2o",
+    "carmen",
+    "urg",
+    "mrclam",
+    "hannover",
+    "viewer",
+    "golden",
+]
+INTRO = """\
+# Benchmarks
+
+The latest run of every benchmark, rendered by `make bench-doc` from `benchmarks/results/*.json`
+(each written by the script named under its heading, with the commit, machine and date it measured);
+do not edit this page by hand. Earlier runs are in git's history of those files. The machines are
+shared and noisy: compare figures measured in the same run (ratios, rows of one table), not across
+sections. `make bench`, `make bench-real` and `make bench-long` run them all (about 3.5 hours on 2
+cores).
+"""
+NUMBER = re.compile(r"^[*(]*[-−+~≈<>≤]?\s?[\d.,]+")
+
+
+def section(record: dict[str, Any]) -> str:
+    lines = [f"## {record['title']}", ""]
+    lines += [
+        f"`{record['command']}` — commit {record['commit']}, {record['date']}, {record['machine']}, "
+        f"{_duration(record['seconds'])}.",
+        "",
+    ]
+    if record["about"]:
+        lines += [record["about"], ""]
+    for table in record["tables"]:
+        lines += _table(table)
+    lines += [f"- {note}" for note in record["notes"]]
+    if record["notes"]:
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _table(table: dict[str, Any]) -> list[str]:
+    columns, rows = table["columns"], table["rows"]
+    right = [
+        all(NUMBER.match(row[i]) or row[i] in ("", "—", "-") for row in rows) and i > 0 for i in range(len(columns))
+    ]
+    lines = [f"{table['title']}:", ""] if table["title"] else []
+    lines.append("| " + " | ".join(columns) + " |")
+    lines.append("|" + "|".join("---:" if r else "---" for r in right) + "|")
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return lines + [""]
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+
+
+def render(results: Path = RESULTS) -> str:
+    records = {path.stem: json.loads(path.read_text()) for path in sorted(results.glob("*.json"))}
+    unknown = sorted(set(records) - set(ORDER))
+    if unknown:
+        raise SystemExit(f"{results}: {', '.join(unknown)} not in render_doc.ORDER")
+    return INTRO + "".join("\n" + section(records[name]) for name in ORDER if name in records)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true", help="only compare; exit 1 if the page is stale")
+    args = parser.parse_args()
+    page = render()
+    if args.check:
+        if PAGE.read_text() != page:
+            sys.exit(f"{PAGE} is not what benchmarks/results/*.json render to: run make bench-doc")
+        return
+    PAGE.write_text(page)
+    print(f"wrote {PAGE} ({len(page.encode()) / 1024:.1f} KB)", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
