@@ -10,11 +10,19 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import time
+import sys
 from pathlib import Path
 
 import numpy as np
+from results import Results
+
+ABOUT = """The single-robot 2D mode (scan-to-map ICP, odometry, 2D loop closures) on the CARMEN logs,
+against each log's corrected FLASER poses — a reference SLAM solution, not ground truth: ATE after
+an SE(2) Umeyama alignment, and the mean translational RPE over pose pairs 1 m and 10 m apart
+along the reference path. "the log's ODOM" is the ODOM line before each scan; in these corrected
+logs it follows the reference to a few centimetres (docs/real-data.md), so it is not raw odometry.
+Maps at the corrected poses beside ours: [seattle](images/carmen_seattle.png),
+[aces](images/carmen_aces.png)."""
 
 LOGS = [
     "aces",
@@ -35,11 +43,11 @@ DEFAULT_DATA = (
 )
 
 
-def _row(name: str, label: str, est: np.ndarray, ref: np.ndarray, extra: str) -> str:
+def _row(name: str, label: str, est: np.ndarray, ref: np.ndarray, extra: str) -> list[str]:
     from platoon_slam.evaluation import metrics
 
     rpe1, rpe10 = (float(np.mean(metrics.rpe_translation(est, ref, d))) for d in (1.0, 10.0))
-    return f"| {name} | {label} | {metrics.ate_rmse(est, ref):.3f} | {rpe1:.3f} | {rpe10:.3f} | {extra} |"
+    return [name, label, f"{metrics.ate_rmse(est, ref):.3f}", f"{rpe1:.3f}", f"{rpe10:.3f}", extra]
 
 
 def main() -> None:
@@ -63,48 +71,38 @@ def main() -> None:
         cfg = cfg.model_copy(update={"local_map_scans": args.local_map_scans})
     if args.loop_max_rmse is not None:
         cfg = cfg.model_copy(update={"graph": cfg.graph.model_copy(update={"loop_max_rmse": args.loop_max_rmse})})
-    print(
-        f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse}, "
-        f"odometry scaled onto ICP: {args.calibrate}"
-    )
-    print(
-        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-    )
-    print(
-        "| log | poses | ATE (m) | RPE over 1 m (m) | RPE over 10 m (m) | "
-        "scans, ICP used, closures accepted/candidates, seconds |"
-    )
-    print("|---|---|---:|---:|---:|---|")
+    rows = []
     for name in args.logs:
         scan_log = read_log(args.data / f"{name}-corrected.log.gz")
         ref = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
         odom = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
         result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, calibrate=args.calibrate)
         accepted = sum(c.accepted for c in result.closures)
-        print(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
-        print(
-            _row(
-                name,
-                "ours (odometry + ICP + loop closures)",
-                se3.from_se2(result.poses),
-                ref,
-                f"ICP {result.icp_used}, closures {accepted}/{len(result.closures)}, {result.seconds:.0f} s",
-            ),
-            flush=True,
-        )
+        rows.append(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
+        extra = f"ICP {result.icp_used}, closures {accepted}/{len(result.closures)}, {result.seconds:.0f} s"
+        rows.append(_row(name, "ours", se3.from_se2(result.poses), ref, extra))
+        print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
         if args.images:
             from platoon_slam.outputs.figures import scan_maps
 
             corrected = np.array([se2.from_xytheta(*p) for p in scan_log.reference])
-            print(
-                "wrote",
-                scan_maps(
-                    args.images / f"carmen_{name}",
-                    name,
-                    scan_log.scans,
-                    {"the log's corrected poses": corrected, "ours": result.poses},
-                ),
-            )
+            maps = {"the log's corrected poses": corrected, "ours": result.poses}
+            print("wrote", scan_maps(args.images / f"carmen_{name}", name, scan_log.scans, maps), file=sys.stderr)
+    results = Results("carmen", "Real 2D logs in the single-robot mode (CARMEN)", ABOUT)
+    columns = [
+        "log",
+        "poses",
+        "ATE (m)",
+        "RPE over 1 m (m)",
+        "RPE over 10 m (m)",
+        "scans; ICP used, closures accepted/candidates, seconds",
+    ]
+    results.table(columns, rows)
+    results.note(
+        f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse} m, "
+        f"odometry scaled onto ICP: {'yes' if args.calibrate else 'no'}."
+    )
+    results.save()
 
 
 if __name__ == "__main__":

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import subprocess
 import sys
@@ -19,6 +18,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from results import Results
+
+ABOUT = """The same world and seed simulated and mapped (the default method) with zstd chunks (the
+default) and plain ones, interleaved so that a slow spell on the machine hits both; medians of
+the repeats, the 1 km tube once. The rows "zstd / none" are the ratios."""
 SCENARIOS = {
     "lava tube 32 m (default)": {},
     "hallway loop (85 scans)": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},
@@ -63,28 +67,32 @@ def main() -> None:
     if args.child:
         return _child(*args.child)
 
-    print(
-        f"# {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
-        f"Python {platform.python_version()}, medians of {args.repeats} runs"
-    )
-    print("\n| scenario | chunks | bag (MB) | simulate (s) | map (s) |\n|---|---|---:|---:|---:|")
+    rows = []
     for name in SCENARIOS:
         if args.skip_long and "1 km" in name:
             continue
         repeats = 1 if "1 km" in name else args.repeats
-        runs = {c: [] for c in COMPRESSIONS}
+        runs: dict[str, list[dict]] = {c: [] for c in COMPRESSIONS}
         for _ in range(repeats):  # interleaved, so a slow spell on the machine hits both
             for c in COMPRESSIONS:
                 runs[c].append(_spawn(name, c))
         med = {c: {k: statistics.median(r[k] for r in runs[c]) for k in runs[c][0]} for c in COMPRESSIONS}
         for c in COMPRESSIONS:
             m = med[c]
-            print(f"| {name} | {c} | {m['bag_mb']:.1f} | {m['simulate_s']:.1f} | {m['map_s']:.1f} |")
+            rows.append([name, c, f"{m['bag_mb']:.1f}", f"{m['simulate_s']:.1f}", f"{m['map_s']:.1f}"])
         z, n = med["zstd"], med["none"]
-        print(
-            f"| {name} | zstd / none | {z['bag_mb'] / n['bag_mb']:.2f} | {z['simulate_s'] / n['simulate_s']:.2f} | "
-            f"{z['map_s'] / n['map_s']:.2f} |"
+        rows.append(
+            [
+                "",
+                "**zstd / none**",
+                f"**{z['bag_mb'] / n['bag_mb']:.2f}**",
+                f"{z['simulate_s'] / n['simulate_s']:.2f}",
+                f"{z['map_s'] / n['map_s']:.2f}",
+            ]
         )
+    results = Results("compression", "Recording compression", ABOUT)
+    results.table(["scenario", "chunks", "bag (MB)", "simulate (s)", "map (s)"], rows)
+    results.save()
 
 
 if __name__ == "__main__":

@@ -12,14 +12,24 @@ stuck tilt servo, IMU spikes, a stuck IMU; 5 % of the cycles each).
 
 from __future__ import annotations
 
-import platform
 import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 from bench_methods import mean_std, rows_of, seeded_parser
+from results import Results
+
+ABOUT = {
+    "issue": """Each seed of the hallway loop and of a 200 m tube mapped clean and with faults put into
+the same recording (`simulation/faults.py`): 10 % of the cycles with the panel blinded, 5 % with
+corrupted sweep scans, 2 slip bursts of 3 cycles, and 2 false loop-closure candidates proposed to
+the mapper. The default 6-DoF graph's lead end error clean and faulty; target: the faulty mean
+within +25 % of the clean one, and no false candidate (truly more than 3 m apart) accepted.""",
+    "others": """The same worlds and seeds with the faults outside issue 7's mix, 5 % of the cycles each:
+false panel detections (stale follower scans), scans lost from sweeps, a stuck tilt servo, IMU
+spikes and a stuck IMU. Target as for the mix: the faulty mean within +25 % of the clean one.""",
+}
 
 WORLDS = {"hallway": {"world": {"type": "hallway"}}, "tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}}}
 NOTHING = {"panel_dropout": 0.0, "corrupt_scan": 0.0, "slip_bursts": 0}  # FaultPlan's defaults off
@@ -87,32 +97,48 @@ def main() -> None:
     parser = seeded_parser(__doc__.split("\n\n")[0])
     parser.add_argument("--mix", choices=sorted(MIXES), default="issue")
     args = parser.parse_args()
-    started = time.perf_counter()
     jobs = [(w, s, args.mix) for w in WORLDS for s in range(args.seeds)]
     rows = rows_of(run, jobs, args.workers)
-    print(
-        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-        f"{time.perf_counter() - started:.0f} s, mix {args.mix}: {MIXES[args.mix]}"
-    )
-    print(
-        "| world | seed | clean end error (m) | faulty end error (m) | faults injected | cycles without a step-1 panel "
-        "| false closures accepted |"
-    )
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    per_seed = []
     for w, s, _ in jobs:
         clean = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "clean"))
         faulty = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "faulty"))
-        print(
-            f"| {w} | {s} | {clean['end_error_m']:.3f} | {faulty['end_error_m']:.3f} | {faulty['faults']} | "
-            f"{clean['no_step1_panel']} → {faulty['no_step1_panel']} | {faulty['false_accepted']} of "
-            f"{faulty['false_closures']} |"
+        per_seed.append(
+            [
+                w,
+                s,
+                f"{clean['end_error_m']:.3f}",
+                f"{faulty['end_error_m']:.3f}",
+                faulty["faults"],
+                f"{clean['no_step1_panel']} → {faulty['no_step1_panel']}",
+                f"{faulty['false_accepted']} of {faulty['false_closures']}",
+            ]
         )
-    print("| world | clean (mean ± sd) | faulty | faulty / clean |")
-    print("|---|---:|---:|---:|")
+    means = []
     for w in WORLDS:
         c = [r["end_error_m"] for r in rows if r["world"] == w and r["run"] == "clean"]
         f = [r["end_error_m"] for r in rows if r["world"] == w and r["run"] == "faulty"]
-        print(f"| {w} | {mean_std(c)} | {mean_std(f)} | {statistics.mean(f) / statistics.mean(c):.2f} |")
+        ratio = statistics.mean(f) / statistics.mean(c)
+        means.append([w, mean_std(c), mean_std(f), f"× {ratio:.2f} {'✔' if ratio <= 1.25 else '✘'}"])
+    name, title = (
+        ("faults", "Fault injection: issue 7's mix")
+        if args.mix == "issue"
+        else ("faults_others", "Fault injection: the other faults")
+    )
+    results = Results(name, title, ABOUT[args.mix])
+    results.table(["world", "clean end error (m, mean ± sd)", "faulty", "faulty / clean (≤ 1.25)"], means)
+    columns = [
+        "world",
+        "seed",
+        "clean end error (m)",
+        "faulty end error (m)",
+        "faults injected",
+        "cycles without a step-1 panel",
+        "false closures accepted",
+    ]
+    results.table(columns, per_seed, title="Per seed")
+    results.data = rows
+    results.save()
 
 
 if __name__ == "__main__":

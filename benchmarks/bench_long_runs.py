@@ -11,15 +11,23 @@
 
 from __future__ import annotations
 
-import platform
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
+from results import Results
 from scipy.stats import chi2
 
 from bench_methods import mean_std, rows_of, seeded_parser
+
+ABOUT = """Open tubes where nothing closes a loop, simulated per seed with the default (rigid panel)
+profile. The featureless 100 m section (a 110 m tube, walls smoothed to 5 % of their roughness)
+asks that the map not collapse along the axis (length error < 1 %) and that the graph's reported
+covariance of the end position cover the true error: the end NEES averaged over the seeds should
+fall in the χ² band for that many seeds. The 200 m meandering tube gives error growth, end error
+per metre travelled (target ≤ 8 mm/m; the paper's 20 mm/m). Mean ± std over the seeds, lead
+robot; two worker processes, so times are under load."""
 
 WORLDS = {
     "featureless 100 m": {
@@ -79,15 +87,7 @@ def main() -> None:
     args = seeded_parser(__doc__).parse_args()
     jobs = [(w, s) for w in WORLDS for s in range(args.seeds)]
     rows = rows_of(run, jobs, args.workers)
-    print(
-        f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-        f"seeds 0..{args.seeds - 1}, mean ± std (lead robot)"
-    )
-    print(
-        "\n| world | method | end error (m) | growth (mm/m) | length error vs same scans at true poses (%) | "
-        "end NEES mean (dof) | NEES 95 % band for the mean | map time (s) |"
-    )
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    table = []
     for world in WORLDS:
         for method in METHODS:
             sel = [r for r in rows if r["world"] == world and r["method"] == method]
@@ -97,10 +97,33 @@ def main() -> None:
             dof, n = sel[0]["nees_dof"], len(sel)
             band = f"{chi2.ppf(0.025, n * dof) / n:.2f} – {chi2.ppf(0.975, n * dof) / n:.2f}" if dof else "—"
             nees = f"{statistics.mean(r['nees'] for r in sel):.2f} ({dof})" if dof else "—"
-            print(
-                f"| {world} | {method} | {col('end_error_m')} | {col('growth_mm_per_m')} | "
-                f"{col('length_error_percent')} | {nees} | {band} | {col('seconds')} |"
+            table.append(
+                [
+                    world,
+                    method,
+                    col("end_error_m"),
+                    col("growth_mm_per_m"),
+                    col("length_error_percent"),
+                    nees,
+                    band,
+                    col("seconds"),
+                ]
             )
+    results = Results("long_runs", "Long open tubes: error growth and covariance consistency", ABOUT)
+    columns = [
+        "world",
+        "method",
+        "end error (m)",
+        "growth (mm/m)",
+        "length error vs same scans at true poses (%)",
+        "end NEES mean (dof)",
+        "NEES 95 % band for the mean",
+        "map time (s)",
+    ]
+    results.table(columns, table)
+    results.note(f"Seeds 0–{args.seeds - 1}.")
+    results.data = rows
+    results.save()
 
 
 if __name__ == "__main__":

@@ -13,13 +13,32 @@ recording with every method, evaluates against ground truth and prints mean +- s
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from results import Results
+
+ABOUT = """For each seed, simulate the hallway loop (85 lead scans, `lead_step` 0.948 m), the default
+32 m lava tube (37 scans) and a 100 m tube sloping at 12° (pitch 10–16°, climbing ≈ 21 m), map each
+recording with each method, run the peers on it, and evaluate against ground truth; mean ± std
+over the seeds, lead robot, two worker processes (times under load). `odometry`, `platoon`
+(Eqs. 1–4) and `platoon-icp` are the paper's methods; the graphs in 3 and 6 DoF (the default) go
+beyond it; KISS-ICP and small_gicp are the peers a user would otherwise pick (`benchmarks/peers.py`
+says how they are run: the lead's 3D sweeps, its own body cropped, and nothing else; they are
+built for continuous 10–20 Hz lidar and pull these 0.9 m stop-and-go steps toward zero motion).
+
+How to read it: "vertical max" is the largest height error along the run (the planar methods map
+at z = 0, so theirs is the terrain's relief). "tube length error" is against the true centreline,
+as the paper states its figure; the robots never see the tube's very ends, so a perfect estimator
+scores about −0.22 m on the 32 m tube; "… vs same scans at true poses" is against the same measure
+on a map of the same sweeps at the true poses: the estimator's own error. "rectangle error" is the
+larger side error of the hallway measured on the map as the paper did, against 21.96 × 17.86 m.
+"map median" is the median distance of map points to the true surface, the map anchored at the
+true start; "… fitted" after fitting it onto the surface as one rigid body (its shape alone). "map
+time" includes reading the bag and the graph's batch solve; "ms/cycle" is the estimator alone."""
 WORLDS = {
     "hallway": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},
     "lava tube 32 m": {},
@@ -192,7 +211,7 @@ def main() -> None:
         "(e.g. configs/paper-mapping.yaml, the panel error model calibrated for the paper profile)",
     )
     parser.add_argument("--worlds", nargs="+", choices=list(WORLDS), default=list(WORLDS))
-    parser.add_argument("--rows", type=Path, help="also write every run's figures to this JSON file (per seed)")
+    parser.add_argument("--name", default="methods", help="the results' name (benchmarks/results/NAME.json)")
     args = parser.parse_args()
     import yaml
 
@@ -200,40 +219,63 @@ def main() -> None:
     mapping = yaml.safe_load(args.mapping.read_text()) if args.mapping else {}
     jobs = [(w, s, profile, mapping) for w in args.worlds for s in range(args.seeds)]
     rows = rows_of(run_seed, jobs, args.workers)
-    if args.rows:
-        import json
-
-        args.rows.write_text(json.dumps(rows, indent=1) + "\n")
-    print(
-        f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, Python {platform.python_version()}, "
-        f"seeds 0..{args.seeds - 1}, profile {args.profile or 'default'}, mapping {args.mapping or 'default'}, "
-        "mean ± std (lead robot)"
-    )
-    print(
-        "\n| world | method | end error (m) | vertical max (m) | ATE (m) | RPE 1 m (m) | tube length error (m) | "
-        "… vs same scans at true poses (m) | rectangle error (m) | map median (m) | … fitted (m) | map time (s) | "
-        "ms/cycle first → last tenth | target |"
-    )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+    results = Results(args.name, TITLES.get(args.name, args.name), ABOUT)
     for world in args.worlds:
-        for method in [*METHODS, *PEERS]:
-            every = [r for r in rows if r["world"] == world and r["method"] == method]
-            sel = [r for r in every if not r.get("failed")]
-            if not sel:
-                continue
-            failed = f" ({len(every) - len(sel)} of {len(every)} runs failed)" if len(every) > len(sel) else ""
-            col = lambda k: mean_std([r[k] for r in sel])  # noqa: E731
-            first_ms, last_ms = (
-                statistics.median(r[k] for r in sel) for k in ("ms_per_cycle_first", "ms_per_cycle_last")
-            )
-            per_cycle = f"{first_ms:.0f} → {last_ms:.0f}"
-            print(
-                f"| {world} | {method} | {col('end_error_m')} | {col('vertical_m')} | {col('ate_m')} | "
-                f"{col('rpe_m')} | "
-                f"{col('tube_length_error_m')} | {col('length_vs_reference_m')} | {col('rectangle_error_m')} | "
-                f"{col('map_median_m')} | {col('map_fitted_median_m')} | "
-                f"{col('seconds')} | {per_cycle} | {PAPER.get((world, method), '')}{failed} |"
-            )
+        results.table(COLUMNS, world_rows(rows, world), title=world)
+    results.note(
+        f"Seeds 0–{args.seeds - 1}; profile {args.profile or 'default (rigid panel)'}, "
+        f"mapping {args.mapping or 'default'}."
+    )
+    results.data = rows
+    results.save()
+
+
+COLUMNS = [
+    "method",
+    "end error (m)",
+    "vertical max (m)",
+    "ATE (m)",
+    "RPE 1 m (m)",
+    "tube length error (m)",
+    "… vs same scans at true poses (m)",
+    "rectangle error (m)",
+    "map median (m)",
+    "… fitted (m)",
+    "map time (s)",
+    "ms/cycle first → last tenth",
+    "target",
+]
+TITLES = {
+    "methods": "Every method and its peers on the same recordings",
+    "methods_paper": "Every method with the paper's panel error (configs/paper.yaml)",
+}
+
+
+def world_rows(rows: list[dict], world: str) -> list[list[str]]:
+    """One row per method: mean ± std of each figure over the seeds that did not fail."""
+    table = []
+    for method in [*METHODS, *PEERS]:
+        every = [r for r in rows if r["world"] == world and r["method"] == method]
+        sel = [r for r in every if not r.get("failed")]
+        if not sel:
+            continue
+        failed = f" ({len(every) - len(sel)} of {len(every)} runs failed)" if len(every) > len(sel) else ""
+        first_ms, last_ms = (statistics.median(r[k] for r in sel) for k in ("ms_per_cycle_first", "ms_per_cycle_last"))
+        keys = (
+            "end_error_m",
+            "vertical_m",
+            "ate_m",
+            "rpe_m",
+            "tube_length_error_m",
+            "length_vs_reference_m",
+            "rectangle_error_m",
+            "map_median_m",
+            "map_fitted_median_m",
+            "seconds",
+        )
+        figures = [mean_std([r[k] for r in sel]) for k in keys]
+        table.append([method, *figures, f"{first_ms:.0f} → {last_ms:.0f}", PAPER.get((world, method), "") + failed])
+    return table
 
 
 if __name__ == "__main__":

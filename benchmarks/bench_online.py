@@ -9,7 +9,6 @@ the snapshots' time and size, and peak memory.
 from __future__ import annotations
 
 import argparse
-import platform
 import resource
 import tempfile
 import threading
@@ -17,6 +16,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from results import Results
+
+ABOUT = """The online form on the 1 km tube: the 6-DoF graph kept current one platoon cycle at a time
+by a fixed-lag smoother (iSAM2 over the last `graph.online_window` cycles), while a second thread
+takes a snapshot (poses and map) every few seconds. The latency must stay bounded and flat from
+the first tenth of the run to the last."""
 
 
 def main() -> None:
@@ -62,25 +67,26 @@ def main() -> None:
     tenth = max(10, len(ms) // 10)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     closures = mapper.online.closures
-    print(
-        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-    )
-    print(
-        f"{len(ms)} cycles in {wall:.0f} s, loop closures {sum(c.accepted for c in closures)} of {len(closures)}, "
-        f"peak {peak:.0f} MB"
-    )
-    print("| per-cycle latency (ms) | median | 95 % | 99 % | worst | first tenth median | last tenth median |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    print(
-        f"| process(cycle) | {np.median(ms):.0f} | {np.percentile(ms, 95):.0f} | {np.percentile(ms, 99):.0f} | "
-        f"{ms.max():.0f} | {np.median(ms[:tenth]):.0f} | {np.median(ms[-tenth:]):.0f} |"
-    )
+    results = Results("online", "The online form on the 1 km tube", ABOUT)
+    columns = ["per-cycle latency (ms)", "median", "95 %", "99 %", "worst", "first tenth median", "last tenth median"]
+    row = [
+        np.median(ms),
+        np.percentile(ms, 95),
+        np.percentile(ms, 99),
+        ms.max(),
+        np.median(ms[:tenth]),
+        np.median(ms[-tenth:]),
+    ]
+    results.table(columns, [["`process(cycle)`", *(f"{v:,.0f}" for v in row)]])
+    accepted = sum(c.accepted for c in closures)
+    results.note(f"{len(ms)} cycles in {wall:.0f} s, loop closures {accepted} of {len(closures)}, peak {peak:.0f} MB.")
     if snaps:
         s = np.array(snaps)
-        print(
+        results.note(
             f"{len(s)} snapshots from another thread: {1000 * np.median(s[:, 0]):.0f} ms median, "
-            f"{1000 * s[:, 0].max():.0f} ms worst; the last {int(s[-1, 1])} cycles, {int(s[-1, 2]):,} map points"
+            f"{1000 * s[:, 0].max():.0f} ms worst; the last {int(s[-1, 1])} cycles, {int(s[-1, 2]):,} map points."
         )
+    results.save()
 
 
 if __name__ == "__main__":

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import resource
 import statistics
 import subprocess
@@ -20,6 +19,15 @@ import tempfile
 import time
 from pathlib import Path
 
+from results import Results
+
+ABOUT = """Each scenario runs in its own subprocess, so its peak memory is its own; medians over the
+repeats (the 1 km tube runs once). The ray-casting baseline is trimesh's pure-numpy intersector
+on the same mesh and rays, in the same run. Targets: the hallway simulated in < 30 s, the 1 km tube
+in < 10 min and < 2 GB. Most of a run's time is building and serialising the 10 Hz IMU, encoder,
+odometry, `/tf` and ground-truth messages of both robots (rosbags CDR + MCAP, zstd chunks), then
+resting the robots on the terrain; ray casting is under a tenth."""
+TARGETS = {"hallway (85 scans)": (30.0, None), "lava tube 1 km": (600.0, 2000.0)}
 SCENARIOS = {
     "hallway (85 scans)": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},
     "lava tube 32 m (37 scans)": {},
@@ -101,29 +109,48 @@ def main() -> None:
     if args.child:
         return _child_run(args.child)
 
-    print(
-        f"# {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
-        f"Python {platform.python_version()}, medians of {args.repeats} runs"
-    )
+    results = Results("simulation", "Simulator: ray casting and whole runs", ABOUT)
     rays = [_spawn(["--child", "rays"]) for _ in range(args.repeats)]
     ours = statistics.median(r["embree_rays_per_s"] for r in rays)
     base = statistics.median(r["trimesh_numpy_rays_per_s"] for r in rays)
-    print(f"\n| ray caster ({rays[0]['faces']} triangles) | rays/s | ratio |\n|---|---:|---:|")
-    print(f"| platoon-slam RayCaster (Embree 4) | {ours:,.0f} | {ours / base:.0f}x |")
-    print(f"| trimesh ray_triangle (numpy baseline) | {base:,.0f} | 1x |")
-
-    print("\n| scenario | lead scans | world (s) | simulate (s) | messages | bag (MB) | peak RSS (MB) |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    results.table(
+        [f"ray caster (default 32 m tube, {rays[0]['faces']:,} triangles)", "rays/s", "ratio"],
+        [
+            ["platoon-slam `RayCaster` (Embree 4)", f"{ours:,.0f}", f"{ours / base:.0f}×"],
+            ["trimesh `ray_triangle` (numpy baseline)", f"{base:,.0f}", "1×"],
+        ],
+    )
+    rows = []
     for name in SCENARIOS:
         if args.skip_long and "1 km" in name:
             continue
         repeats = 1 if "1 km" in name else args.repeats
         runs = [_spawn(["--child", name]) for _ in range(repeats)]
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-        print(
-            f"| {name} | {med['scans']:.0f} | {med['world_s']:.2f} | {med['simulate_s']:.1f} | "
-            f"{med['messages']:,.0f} | {med['bag_mb']:.0f} | {med['peak_rss_mb']:.0f} |"
+        rows.append(
+            [
+                name,
+                f"{med['scans']:.0f}",
+                f"{med['world_s']:.2f}",
+                f"{med['simulate_s']:.1f}",
+                f"{med['messages']:,.0f}",
+                f"{med['bag_mb']:.0f}",
+                f"{med['peak_rss_mb']:.0f}",
+                _verdict(name, med),
+            ]
         )
+    columns = ["scenario", "lead scans", "world (s)", "simulate (s)", "messages", "bag (MB)", "peak RSS (MB)", "target"]
+    results.table(columns, rows)
+    results.save()
+
+
+def _verdict(name: str, med: dict) -> str:
+    if name not in TARGETS:
+        return "—"
+    seconds, megabytes = TARGETS[name]
+    met = med["simulate_s"] < seconds and (megabytes is None or med["peak_rss_mb"] < megabytes)
+    limits = f"< {seconds:.0f} s" + (f", < {megabytes / 1000:.0f} GB" if megabytes else "")
+    return f"{limits} {'✔' if met else '✘'}"
 
 
 if __name__ == "__main__":

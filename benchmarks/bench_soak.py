@@ -9,12 +9,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from results import Results
+
+ABOUT = """A 2 km tube (the default lava tube, `length: 2000`) mapped with the default graph method,
+sampling the mapper's resident memory and time per cycle as it goes: neither may grow with the
+distance but for the map itself (a voxel map in blocks). Pass a recording simulated beforehand
+(`--recording`) so that the simulator's memory is not counted. What the memory holds at the end
+is read from the block map: its points (float32) and the thinned horizontal slices kept for the
+2D loop-closure check."""
 
 
 def rss_mb() -> float:
@@ -72,25 +79,26 @@ def main() -> None:
         wall = time.perf_counter() - started
         after = rss_mb()
     s = np.array(samples)
-    print(
-        f"{platform.node()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    results = Results("soak", "Soak: a 2 km tube", ABOUT)
+    rows = [
+        [k, int(part[-1, 0]) + 1, f"{part[-1, 1]:.0f}", f"{1000 * np.median(part[:, 2]):.0f}", f"{part[-1, 3]:.0f}"]
+        for k, part in enumerate(np.array_split(s, 10), start=1)
+    ]
+    results.table(["tenth", "cycles", "lead path (m)", "ms per cycle (median)", "RSS at its end (MB)"], rows)
+    stages = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in result.stage_seconds.items())
+    results.note(
+        f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({stages}), {len(result.cloud):,} map points, "
+        f"RSS after the graph and the map {after:.0f} MB."
     )
-    print(
-        f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({result.stage_seconds}), {len(result.cloud):,} map points, "
-        f"RSS after the graph and map {after:.0f} MB"
-    )
-    print(f"per cycle the estimates keep {array_bytes(result.cycles) / len(result.cycles) / 1024:.1f} kB of arrays")
     blocks = made[-1].blocks
     points = sum(b.points.nbytes for b in blocks) / 2**20
     slices = sum(s.nbytes for b in blocks for s in b.slices) / 2**20
-    print(f"the block map: {len(blocks)} blocks, points {points:.1f} MiB, slices {slices:.1f} MiB")
-    print("| tenth | cycles | lead path (m) | ms per cycle (median) | RSS at its end (MB) |")
-    print("|---:|---:|---:|---:|---:|")
-    for k, part in enumerate(np.array_split(s, 10), start=1):
-        print(
-            f"| {k} | {int(part[-1, 0]) + 1} | {part[-1, 1]:.0f} | {1000 * np.median(part[:, 2]):.0f} | "
-            f"{part[-1, 3]:.0f} |"
-        )
+    per_cycle = array_bytes(result.cycles) / len(result.cycles) / 1024
+    results.note(
+        f"Memory growth over the run: {s[-1, 3] - s[0, 3]:.0f} MB. The block map holds {len(blocks)} blocks, "
+        f"points {points:.1f} MiB, slices {slices:.1f} MiB; each cycle's estimate keeps {per_cycle:.1f} kB of arrays."
+    )
+    results.save()
 
 
 if __name__ == "__main__":

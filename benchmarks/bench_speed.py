@@ -19,13 +19,25 @@ import argparse
 import gc
 import json
 import logging
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from results import Results
+
+ABOUT = """Where the default 6-DoF graph's mapping time goes on the 1 km tube, against the slower ways
+it replaced, measured in the same run; each row the median of the repeats, ratios against the
+row above. Cycles: the mapper over every cycle, the recording read in a thread or in a child
+process, the 3D registrations in turn (as the streaming mapper does) or on the two background
+threads, a sweep's preparation and registration as two tasks or as one (what `map_recording`
+does). Graph: the batch optimisation of the same graph by GTSAM's LevenbergMarquardtOptimizer
+(which copies its whole `Values` into every Python factor call) and by `graph/solver.py`. End to
+end: `platoon-slam map` in a subprocess; its peak memory is of it and its reader process together,
+sampled every 0.1 s from /proc (shared pages count twice, so it errs high). Target: ≤ 60 s,
+≤ 1.5 GB, time per cycle flat."""
 
 
 def _add_as_two_tasks(self, estimate, points_base, seeds, skip=None) -> None:
@@ -183,20 +195,19 @@ def main() -> None:
             seconds, mapping, peak_mb = time_end_to_end(recording)
             times.setdefault("platoon-slam map: its mapping time (summary.json)", []).append(mapping)
             times.setdefault("platoon-slam map: wall, with start-up and writing the outputs", []).append(seconds)
-    print(
-        f"{platform.node()}, {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-        f"{recording.name if args.recording else f'{args.length:.0f} m tube'}: {n} cycles, "
-        f"median of {args.repeats}"
-    )
-    print("| stage | seconds (median) | ms per cycle | ratio to the row above |")
-    print("|---|---:|---:|---:|")
-    previous = None
+    rows, previous = [], None
     for name, values in times.items():
         median = statistics.median(values)
         ratio = "" if previous is None or name.startswith(("graph, GTSAM", "platoon")) else f"{median / previous:.2f}"
-        print(f"| {name} | {median:.1f} | {1000 * median / n:.0f} | {ratio} |")
+        rows.append([name, f"{median:.1f}", f"{1000 * median / n:.0f}", ratio])
         previous = median
-    print(f"peak resident memory of `platoon-slam map` with its reader process (last run): {peak_mb:.0f} MB")
+    results = Results("speed", "Speed: mapping the 1 km tube", ABOUT)
+    results.table(["stage", "seconds (median)", "ms per cycle", "ratio to the row above"], rows)
+    source = recording.name if args.recording else f"a simulated {args.length:.0f} m tube"
+    results.note(f"{source}: {n} cycles, median of {args.repeats} runs.")
+    results.note(f"Peak resident memory of `platoon-slam map` with its reader process (last run): {peak_mb:.0f} MB.")
+    results.data = times
+    results.save()
 
 
 if __name__ == "__main__":

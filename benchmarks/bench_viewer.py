@@ -8,12 +8,20 @@ rendering (no GPU here), so the draw times are an upper bound of a laptop's.
 from __future__ import annotations
 
 import argparse
-import platform
 import shutil
 import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from results import Results
+
+ABOUT = """The viewer page (`platoon-slam view`) on the 1 km tube's map, decimated to the page's point
+budget, in headless Debian chromium at 1280 × 800. This machine has no GPU: chromium draws with
+SwiftShader (software GL), so the draw times are an upper bound of a laptop's. While the view
+moves the page draws only the first 250 k points (stored in random order, so any prefix is a
+uniform sample), the whole budget when it rests; the pick is the measuring tool's search over
+every point."""
 
 
 def main() -> None:
@@ -72,20 +80,26 @@ def main() -> None:
                 )
                 page.close()
             browser.close()
-    print(
-        f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, {platform.python_version()}, chromium {chromium}, "
-        f"software GL (SwiftShader); map {args.map_dir}, budget {args.points}, median of {args.repeats}"
-    )
-    print(
-        "| page (MB) | write page (s) | load and first draw (s) | full redraw (ms) | redraw while moving (ms) | "
-        "pick (ms) |"
-    )
-    print("|---:|---:|---:|---:|---:|---:|")
-    print(
-        f"| {size_mb:.0f} | {write_s:.1f} | {statistics.median(loads):.1f} | "
-        f"{statistics.median(d[0] for d in draws):.0f} | "
-        f"{statistics.median(d[1] for d in draws):.0f} | {statistics.median(picks):.0f} |"
-    )
+    results = Results("viewer", "The viewer on the 1 km map", ABOUT)
+    columns = [
+        "page (MB)",
+        "write page (s)",
+        "load and first draw (s)",
+        "full redraw (ms)",
+        "redraw while moving (ms)",
+        "pick (ms)",
+    ]
+    row = [
+        f"{size_mb:.0f}",
+        f"{write_s:.1f}",
+        f"{statistics.median(loads):.1f}",
+        f"{statistics.median(d[0] for d in draws):.0f}",
+        f"{statistics.median(d[1] for d in draws):.0f}",
+        f"{statistics.median(picks):.0f}",
+    ]
+    results.table(columns, [row])
+    results.note(f"Point budget {args.points:,}, median of {args.repeats} page loads.")
+    results.save()
 
 
 if __name__ == "__main__":

@@ -195,6 +195,30 @@ def cpu() -> str:
     return platform.machine()
 
 
+ABOUT = """`make golden` maps the hallway and the 32 m tube with all four methods, a sloping and a
+faulty tube, CARMEN orebro, URG exp2, hannover1's first 8 scans, g2o CSAIL and smallGrid3D, and
+MR.CLAM; it also runs mesh, export, view and evaluate. It then compares the sha256 of every file
+written with `benchmarks/golden.sha256`, the list written before the mapper was restructured
+(issue 19: a refactor keeps every output byte for byte). The table keeps every run against the
+same list; a new list starts a new table."""
+
+
+def record_run(verdict: str, minutes: float) -> None:
+    """This run's row in results/golden.json, after the earlier runs against the same stored list."""
+    import json
+
+    from results import RESULTS, Results, commit
+
+    listed = STORED.read_text().splitlines()[0]
+    path = RESULTS / "golden.json"
+    earlier = json.loads(path.read_text()) if path.is_file() else {}
+    rows = earlier["tables"][0]["rows"] if (earlier.get("data") or {}).get("list") == listed else []
+    results = Results("golden", "Refactoring guard: every output byte for byte", ABOUT)
+    results.table(["commit", "files", "time"], [*rows, [commit(), verdict, f"{minutes:.1f} min"]])
+    results.data = {"list": listed}
+    results.save()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--write", action="store_true", help=f"store the hashes in {STORED.name} instead of comparing")
@@ -242,10 +266,11 @@ def main() -> int:
         for name in names:
             print(f"{label}: {name}")
     same = len(found) - len(changed) - len(new)
-    print(
-        f"{same} of {len(stored)} stored files identical; {len(changed)} differ, {len(missing)} missing, "
-        f"{len(new)} new ({minutes:.1f} min)"
+    verdict = f"{same} of {len(stored)} identical" + (
+        f"; {len(changed)} differ, {len(missing)} missing, {len(new)} new" if changed or missing or new else ""
     )
+    print(f"{verdict} ({minutes:.1f} min)")
+    record_run(verdict, minutes)
     return 1 if changed or missing or new else 0
 
 
