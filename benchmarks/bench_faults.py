@@ -99,44 +99,38 @@ def main() -> None:
     args = parser.parse_args()
     jobs = [(w, s, args.mix) for w in WORLDS for s in range(args.seeds)]
     rows = rows_of(run, jobs, args.workers)
-    per_seed = []
-    for w, s, _ in jobs:
-        clean = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "clean"))
-        faulty = next(r for r in rows if (r["world"], r["seed"], r["run"]) == (w, s, "faulty"))
-        per_seed.append(
+    table = []
+    for w in WORLDS:
+        clean, faulty = ([r for r in rows if r["world"] == w and r["run"] == run] for run in ("clean", "faulty"))
+        ratio = statistics.mean(r["end_error_m"] for r in faulty) / statistics.mean(r["end_error_m"] for r in clean)
+        table.append(
             [
                 w,
-                s,
-                f"{clean['end_error_m']:.3f}",
-                f"{faulty['end_error_m']:.3f}",
-                faulty["faults"],
-                f"{clean['no_step1_panel']} → {faulty['no_step1_panel']}",
-                f"{faulty['false_accepted']} of {faulty['false_closures']}",
+                mean_std([r["end_error_m"] for r in clean]),
+                mean_std([r["end_error_m"] for r in faulty]),
+                f"× {ratio:.2f} {'✔' if ratio <= 1.25 else '✘'}",
+                ", ".join(f"{r['end_error_m']:.3f}" for r in faulty),
+                f"{sum(r['faults'] for r in faulty)}",
+                f"{sum(r['false_accepted'] for r in faulty)} of {sum(r['false_closures'] for r in faulty)}",
             ]
         )
-    means = []
-    for w in WORLDS:
-        c = [r["end_error_m"] for r in rows if r["world"] == w and r["run"] == "clean"]
-        f = [r["end_error_m"] for r in rows if r["world"] == w and r["run"] == "faulty"]
-        ratio = statistics.mean(f) / statistics.mean(c)
-        means.append([w, mean_std(c), mean_std(f), f"× {ratio:.2f} {'✔' if ratio <= 1.25 else '✘'}"])
     name, title = (
         ("faults", "Fault injection: issue 7's mix")
         if args.mix == "issue"
         else ("faults_others", "Fault injection: the other faults")
     )
     results = Results(name, title, ABOUT[args.mix])
-    results.table(["world", "clean end error (m, mean ± sd)", "faulty", "faulty / clean (≤ 1.25)"], means)
     columns = [
         "world",
-        "seed",
         "clean end error (m)",
-        "faulty end error (m)",
+        "faulty",
+        "faulty / clean (≤ 1.25)",
+        "faulty per seed (m)",
         "faults injected",
-        "cycles without a step-1 panel",
         "false closures accepted",
     ]
-    results.table(columns, per_seed, title="Per seed")
+    results.table(columns, table)
+    results.note(f"Seeds 0–{args.seeds - 1}; mean ± std. Per seed and run: the JSON's data.")
     results.data = rows
     results.save()
 

@@ -21,24 +21,20 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """For each seed, simulate the hallway loop (85 lead scans, `lead_step` 0.948 m), the default
-32 m lava tube (37 scans) and a 100 m tube sloping at 12° (pitch 10–16°, climbing ≈ 21 m), map each
-recording with each method, run the peers on it, and evaluate against ground truth; mean ± std
-over the seeds, lead robot, two worker processes (times under load). `odometry`, `platoon`
-(Eqs. 1–4) and `platoon-icp` are the paper's methods; the graphs in 3 and 6 DoF (the default) go
-beyond it; KISS-ICP and small_gicp are the peers a user would otherwise pick (`benchmarks/peers.py`
-says how they are run: the lead's 3D sweeps, its own body cropped, and nothing else; they are
-built for continuous 10–20 Hz lidar and pull these 0.9 m stop-and-go steps toward zero motion).
-
-How to read it: "vertical max" is the largest height error along the run (the planar methods map
-at z = 0, so theirs is the terrain's relief). "tube length error" is against the true centreline,
-as the paper states its figure; the robots never see the tube's very ends, so a perfect estimator
-scores about −0.22 m on the 32 m tube; "… vs same scans at true poses" is against the same measure
-on a map of the same sweeps at the true poses: the estimator's own error. "rectangle error" is the
-larger side error of the hallway measured on the map as the paper did, against 21.96 × 17.86 m.
-"map median" is the median distance of map points to the true surface, the map anchored at the
-true start; "… fitted" after fitting it onto the surface as one rigid body (its shape alone). "map
-time" includes reading the bag and the graph's batch solve; "ms/cycle" is the estimator alone."""
+ABOUT = """Each seed simulates the hallway loop (85 lead scans), the default 32 m lava tube (37 scans) and
+a 100 m tube sloping at 12° (climbing ≈ 21 m); each recording is mapped by every method and by the
+peers, and evaluated against ground truth: mean ± std over the seeds, lead robot, two worker
+processes. `odometry`, `platoon` (Eqs. 1–4) and `platoon-icp` are the paper's methods, the graphs
+go beyond it (6-DoF is the default); KISS-ICP and small_gicp get the lead's 3D sweeps alone
+(`benchmarks/peers.py`). "vertical max" is the largest height error (the planar methods map at
+z = 0). "tube length error" is against the true centreline (a perfect map scores ≈ −0.22 m on
+the 32 m tube: the robots never see its ends); "… vs same scans at true poses" is the
+estimator's own error. "rectangle error" is the hallway's larger side error as the paper measured
+it. "map median" is the distance of map points to the true surface, anchored at the start;
+"… fitted" after a rigid fit (the map's shape alone)."""
+PROFILE_ABOUT = """The benchmark above with the simulation profile and mapping configuration named in the notes:
+`configs/paper.yaml` gives the paper's panel error (the panel swaying on its mast, ≈ 2 cm), and
+`configs/paper-mapping.yaml` is the graph's panel error model calibrated for it."""
 WORLDS = {
     "hallway": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},
     "lava tube 32 m": {},
@@ -219,7 +215,7 @@ def main() -> None:
     mapping = yaml.safe_load(args.mapping.read_text()) if args.mapping else {}
     jobs = [(w, s, profile, mapping) for w in args.worlds for s in range(args.seeds)]
     rows = rows_of(run_seed, jobs, args.workers)
-    results = Results(args.name, TITLES.get(args.name, args.name), ABOUT)
+    results = Results(args.name, TITLES.get(args.name, args.name), PROFILE_ABOUT if args.profile else ABOUT)
     for world in args.worlds:
         results.table(COLUMNS, world_rows(rows, world), title=world)
     results.note(

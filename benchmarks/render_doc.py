@@ -21,10 +21,11 @@ ORDER = [  # the page's order: simulation, the methods, their speed and robustne
     "simulation",
     "compression",
     "methods",
-    "methods_sloped",
     "methods_paper",
     "long_runs",
     "panel_error",
+    "experiments",
+    "experiments_paper",
     "speed",
     "soak",
     "online",
@@ -53,11 +54,10 @@ NUMBER = re.compile(r"^[*(]*[-−+~≈<>≤]?\s?[\d.,]+")
 
 def section(record: dict[str, Any]) -> str:
     lines = [f"## {record['title']}", ""]
-    lines += [
-        f"`{record['command']}` — commit {record['commit']}, {record['date']}, {record['machine']}, "
-        f"{_duration(record['seconds'])}.",
-        "",
-    ]
+    took = f", {_duration(record['seconds'])}" if record.get("seconds") is not None else ""
+    lines += [f"`{record['command']}` — commit {record['commit']}, {record['date']}, {record['machine']}{took}.", ""]
+    if record.get("carried_over"):
+        lines += [f"*Carried over from {record['carried_over']}, not re-run since.*", ""]
     if record["about"]:
         lines += [record["about"], ""]
     for table in record["tables"]:
