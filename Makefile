@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install bench bench-real bench-long golden clean
+.PHONY: demo test install bench bench-real bench-long bench-doc golden clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,16 +24,21 @@ test: $(STAMP)  # the code gates first (ruff: lint and format; the layer contrac
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
-bench: $(STAMP)  # each prints a table for docs/benchmarks.md; together about an hour on 2 cores
+bench: $(STAMP)  # each writes benchmarks/results/NAME.json (then make bench-doc); together about an hour on 2 cores
 	$(BIN)/pip install --quiet -e '.[bench]'
 	$(BIN)/python benchmarks/bench_simulation.py
 	$(BIN)/python benchmarks/bench_compression.py
 	$(BIN)/python benchmarks/bench_panel_error.py
 	$(BIN)/python benchmarks/bench_methods.py
+	$(BIN)/python benchmarks/bench_methods.py --profile configs/paper.yaml --mapping configs/paper-mapping.yaml \
+		--worlds hallway "lava tube 32 m" --name methods_paper
 	$(BIN)/python benchmarks/bench_long_runs.py
 	$(BIN)/python benchmarks/bench_speed.py
 	$(BIN)/python benchmarks/bench_g2o.py
 	$(BIN)/python benchmarks/bench_faults.py
+	$(BIN)/python benchmarks/bench_faults.py --mix others
+	$(BIN)/python benchmarks/bench_experiments.py
+	$(BIN)/python benchmarks/bench_experiments.py --config configs/paper.yaml --mapping configs/paper-mapping.yaml
 
 bench-real: $(STAMP)  # the real data sets in ../shared/data (docs/real-data.md); about two hours
 	$(BIN)/python benchmarks/bench_carmen.py
@@ -44,6 +49,9 @@ bench-real: $(STAMP)  # the real data sets in ../shared/data (docs/real-data.md)
 bench-long: $(STAMP)  # the 2 km soak and the online form on 1 km; about half an hour
 	$(BIN)/python benchmarks/bench_soak.py
 	$(BIN)/python benchmarks/bench_online.py
+
+bench-doc: $(STAMP)  # docs/benchmarks.md from benchmarks/results/*.json
+	$(BIN)/python benchmarks/render_doc.py
 
 golden: $(STAMP)  # every output of every mode against benchmarks/golden.sha256, byte for byte; about 20 min
 	$(BIN)/python benchmarks/golden.py

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from platoon_slam.config import CooperativeConfig
 from platoon_slam.modes import cooperative as co
 from platoon_slam.datasets import mrclam
 from platoon_slam.errors import RecordingError
@@ -74,7 +75,7 @@ def test_robots_that_measure_each_other_are_localised_better_than_by_odometry(tm
     assert together.measurements == 5 * 4 * 240
     for (a_pos, a_head), (t_pos, t_head) in zip(alone, co.errors(together, data)):
         assert t_pos < 0.5 * a_pos and t_head < a_head, (alone, co.errors(together, data))
-    anchored = co.localise(data, co.CooperativeConfig(landmarks=True))
+    anchored = co.localise(data, CooperativeConfig(landmarks=True))
     assert anchored.measurements == 5 * 5 * 240
     for (a_pos, _), (l_pos, l_head) in zip(alone, co.errors(anchored, data)):
         assert l_pos < 0.5 * a_pos and l_head < 2.0, co.errors(anchored, data)
@@ -116,3 +117,35 @@ def test_the_real_data_set_has_the_robot_to_robot_measurements_its_readme_counts
     assert sorted(data.landmarks) == list(range(6, 21))
     np.testing.assert_allclose(data.landmarks[8], [1.58359641, -4.93831520])
     np.testing.assert_allclose(data.landmarks[7], [0.17983153, -5.45476423])
+
+
+def test_map_command_localises_an_mrclam_folder_and_reads_its_settings_from_config(tmp_path):
+    """`platoon-slam map` recognises the data set by content, writes each robot's trajectory
+    (TUM) and reports their errors against the data set's own Vicon poses; `--config` reaches
+    the cooperative section (the landmarks add their measurements)."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from platoon_slam.cli import app
+    from platoon_slam.formats import tum
+
+    _write_data_set(tmp_path / "data", seconds=60.0)
+    (tmp_path / "landmarks.yaml").write_text("cooperative:\n  landmarks: true\n")
+    runs = {}
+    for name, extra in (("robots", []), ("landmarks", ["--config", str(tmp_path / "landmarks.yaml")])):
+        result = CliRunner().invoke(app, ["map", str(tmp_path / "data"), "--out", str(tmp_path / name), *extra])
+        assert result.exit_code == 0, result.output
+        runs[name] = json.loads((tmp_path / name / "summary.json").read_text())
+    assert runs["robots"]["measurements_used"] == 5 * 4 * 120
+    assert runs["landmarks"]["measurements_used"] == 5 * 5 * 120
+    data = mrclam.read(tmp_path / "data")
+    for k, robot in enumerate(data.robots, start=1):
+        stamps, poses = tum.read(tmp_path / "robots" / f"robot{k}.tum")
+        truth = np.column_stack([np.interp(stamps, robot.truth[:, 0], robot.truth[:, c]) for c in (1, 2)])
+        rms = float(np.sqrt(np.mean(np.sum((poses[:, :2, 3] - truth) ** 2, axis=1))))
+        assert rms < 0.3, (k, rms)
+        reported = runs["robots"]["rms_error_against_vicon"][k - 1]["position_m"]
+        assert abs(reported - rms) < 0.01, (k, reported, rms)  # the same figure, computed from the files
+    manifest = json.loads((tmp_path / "robots" / "manifest.json").read_text())
+    assert manifest["mode"] == "cooperative 2D"

@@ -155,6 +155,26 @@ def test_map_command_maps_a_folder_of_3dtk_scans(tmp_path):
     assert (tmp_path / "out" / "map.ply").stat().st_size > 1000
 
 
+def test_map_command_reads_the_stop_and_go_settings_from_config(tmp_path):
+    """`--config` reaches the stop-and-go section: a map voxel of 0.5 m keeps far fewer points
+    than the default 0.1 m."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from platoon_slam.cli import app
+
+    truth = _path(3)
+    _write_scans(tmp_path / "scans", truth, truth, np.random.default_rng(2))
+    (tmp_path / "coarse.yaml").write_text("stop_and_go:\n  map_voxel: 0.5\n")
+    points = {}
+    for name, extra in (("default", []), ("coarse", ["--config", str(tmp_path / "coarse.yaml")])):
+        result = CliRunner().invoke(app, ["map", str(tmp_path / "scans"), "--out", str(tmp_path / name), *extra])
+        assert result.exit_code == 0, result.output
+        points[name] = json.loads((tmp_path / name / "summary.json").read_text())
+    assert points["coarse"]["map_points"] < points["default"]["map_points"] / 5
+
+
 def test_loop_closure_brings_a_returning_path_back_onto_its_start(tmp_path):
     """A loop round the yard whose initial poses drift (a heading bias each step) and whose
     registrations are made to err the same way: closing on the first scans must pull the last
@@ -171,7 +191,7 @@ def test_loop_closure_brings_a_returning_path_back_onto_its_start(tmp_path):
     _write_scans(tmp_path, truth, initial, rng)
     scans = threedtk.scans(tmp_path)
     # Registrations trusted no more than the initial steps: the drift stays unless a loop closes.
-    from platoon_slam.modes.stop_and_go import StopAndGoConfig
+    from platoon_slam.config import StopAndGoConfig
 
     weak = dict(information_scale=1e-6, prior_sigma_yaw_deg=0.5, loop_min_separation=20, loop_radius_m=3.0)
     open_loop = map_scans(scans, StopAndGoConfig(loop_closure=False, **weak))

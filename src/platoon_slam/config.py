@@ -602,6 +602,64 @@ class ScanMappingConfig(Section):
     wheels: WheelOdometryConfig = Field(default_factory=WheelOdometryConfig)  # URG-04LX logs' encoders
 
 
+def _scan_registration() -> Registration3DConfig:
+    # Whole 3D scans of buildings and trees, 2 cm to 30 m away: coarser voxels, a wider reach.
+    return Registration3DConfig(
+        voxel=0.2,
+        target_voxel=0.1,
+        normal_radius=0.6,
+        max_distance=1.0,
+        inlier_distance=0.15,
+        huber=0.1,
+        min_fitness=0.3,
+        max_correction=1.5,
+        max_correction_deg=15.0,
+    )
+
+
+class StopAndGoConfig(Section):
+    """The stop-and-go 3D mode (folders of 3DTK scans; modes/stop_and_go.py): each scan registered
+    to the previous one, the file's initial poses as loose priors, loop closures between scans."""
+
+    registration: Registration3DConfig = Field(default_factory=_scan_registration)
+    information_scale: Positive = 0.05  # as the 6-DoF graph's registration_information_scale
+    cauchy: Positive = 2.0  # kernel on registration factors (in sigmas)
+    # The initial poses' steps as priors: planar estimates, so loose, and looser out of plane.
+    prior_sigma_m: Positive = 0.5
+    prior_sigma_z_m: Positive = 1.0
+    prior_sigma_yaw_deg: Positive = 5.0
+    prior_sigma_tilt_deg: Positive = 10.0
+    # 3DTK files carry no IMU: the scanner's roll and pitch are taken as small (a robot on
+    # roads and paths), this sigma each, absolute; null for rough ground.
+    level_sigma_deg: Optional[Positive] = 3.0
+    map_voxel: Positive = 0.1  # m
+    consistency_gate_m: Positive = 0.2  # a point this close to the previous scan's surface agrees with it
+    # Loop closure: every other scan against the nearest scan at least this many scans earlier
+    # within this radius of it in the estimate; kept if the registration settles, overlaps,
+    # fits tightly, pins every direction (not a corridor) and moves it at most this far.
+    loop_closure: bool = True
+    loop_min_separation: Annotated[int, Field(ge=1)] = 30
+    loop_radius_m: Positive = 6.0
+    loop_min_fitness: Probability = 0.5
+    loop_max_rmse_m: Positive = 0.05
+    loop_max_correction_m: Positive = 5.0  # the drift a loop may have to undo
+    loop_max_correction_deg: Positive = 30.0
+    loop_min_conditioning: Probability = 0.05
+
+
+class CooperativeConfig(Section):
+    """Cooperative localisation of robots that measure each other (MR.CLAM; modes/cooperative.py)."""
+
+    dt: Positive = 0.2  # s between poses
+    odometry_sigma_fraction: Positive = 0.1  # of the interval's distance, per axis
+    odometry_sigma_m: Positive = 0.005  # ... at least
+    odometry_sigma_rad: Positive = 0.01  # per interval, plus 10 % of the turn
+    range_sigma_m: Positive = 0.08
+    bearing_sigma_rad: Positive = 0.05
+    cauchy: Positive = 2.0  # kernel on measurements (in sigmas): misread barcodes, occlusions
+    landmarks: bool = False  # the landmarks' surveyed positions as priors too
+
+
 class MappingConfig(Section):
     """How a recording is mapped; robot names and mounting default to the simulator's."""
 
@@ -634,6 +692,8 @@ class MappingConfig(Section):
     # {/lead/scan: /husky1/front_laser, /platoon/phase: /mission/phase}.
     topics: dict[str, str] = Field(default_factory=dict)
     single_robot: ScanMappingConfig = Field(default_factory=ScanMappingConfig)  # CARMEN, URG-04LX logs
+    stop_and_go: StopAndGoConfig = Field(default_factory=StopAndGoConfig)  # folders of 3DTK scans
+    cooperative: CooperativeConfig = Field(default_factory=CooperativeConfig)  # MR.CLAM
     checkpoint_every: Annotated[int, Field(ge=1)] = 50  # cycles between checkpoints (`map --resume`)
 
     @field_validator("topics")

@@ -1,5 +1,6 @@
-"""Commands that map: `map` (a platoon recording, a single robot's 2D log, or stop-and-go 3D
-scans, told apart by content) and `optimize` (a g2o pose graph)."""
+"""Commands that map: `map` (a platoon recording, a single robot's 2D log, stop-and-go 3D scans or
+an MR.CLAM data set, told apart by content: datasets.open, modes.run, outputs.write) and
+`optimize` (a g2o pose graph)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ class Method(str, Enum):
 def map_command(
     recording: Path = typer.Argument(
         ...,
-        help="A recording (.mcap, rosbag2 folder, .db3, .bag), a CARMEN or URG-04LX log, or a folder of 3DTK scans.",
+        help="A recording (.mcap, rosbag2 folder, .db3, .bag), a CARMEN or URG-04LX log, a folder of 3DTK "
+        "scans or an MR.CLAM data set's folder.",
     ),
     out: Path = typer.Option(Path("map_output"), "--out", "-o", help="Output folder."),
     method: Optional[Method] = typer.Option(
@@ -48,43 +50,39 @@ def map_command(
 ):
     """Map a recording: trajectories (TUM, MCAP), 3D map (PLY, PCD), graph (g2o), config,
     summary and manifest. A CARMEN or URG-04LX log (recognised by content) is mapped in the
-    single-robot 2D mode, a folder of 3DTK scans in the stop-and-go 3D mode. A platoon
-    recording is checkpointed as it goes (OUT/checkpoint, removed when the outputs are
-    written): after a crash, the same command with --resume ends with the same outputs as a
-    run that never stopped."""
+    single-robot 2D mode, a folder of 3DTK scans in the stop-and-go 3D mode, an MR.CLAM data set
+    by cooperative localisation. A platoon recording is checkpointed as it goes (OUT/checkpoint,
+    removed when the outputs are written): after a crash, the same command with --resume ends
+    with the same outputs as a run that never stopped."""
     from .. import config as cfgmod
-    from ..datasets.formats import Kind, identify
+    from .. import datasets
     from ..formats import manifest
 
     data = cfgmod.read_yaml(config) if config is not None else {}
     if method is not None:
         data["method"] = method.value
     cfg = cfgmod.validate_mapping(data, str(config or "command line"))
-    kind = identify(recording)
+    dataset = datasets.open(recording)
     manifest.check(out, overwrite)
-    if kind is Kind.threedtk:
-        return _map_stop_and_go(recording, out, overwrite, as_json)
-    if kind in (Kind.carmen, Kind.urg04lx):
-        return _map_single_robot(recording, out, cfg.single_robot, overwrite, as_json)
+    if dataset.kind is not datasets.Kind.bag:
+        return _map_other(dataset, out, cfg, overwrite, as_json)
     again = " ".join(
         ["platoon-slam map", str(recording), "--out", str(out)]
         + (["--config", str(config)] if config else [])
         + (["--method", method.value] if method else [])
         + ["--resume"]
     )
-    _map_platoon(recording, out, cfg, resume, overwrite, as_json, again)
+    _map_platoon(dataset, out, cfg, resume, overwrite, as_json, again)
 
 
-def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool, as_json: bool, again: str) -> None:
+def _map_platoon(dataset, out: Path, cfg, resume: bool, overwrite: bool, as_json: bool, again: str) -> None:
+    from .. import modes, outputs
     from ..formats import manifest
-    from ..outputs.platoon import summary as summarize_run
-    from ..outputs.platoon import write_outputs
-    from ..mapper import map_recording
 
     checkpoints = out / manifest.CHECKPOINT
     try:
         with PhaseBars() as bars:
-            result = map_recording(recording, cfg, checkpoints=checkpoints, resume=resume, progress=bars)
+            mapped = modes.run(dataset, cfg, bars, checkpoints=checkpoints, resume=resume)
     except KeyboardInterrupt:
         if checkpoints.is_dir():
             raise Interrupted(
@@ -95,106 +93,107 @@ def _map_platoon(recording: Path, out: Path, cfg, resume: bool, overwrite: bool,
             f"nothing was written (a checkpoint is kept every {cfg.checkpoint_every} cycles; none was due yet)"
         ) from None
     with status(f"writing the outputs to {out}"):
-        paths = write_outputs(result, out, overwrite, source=str(recording))
+        paths = outputs.write(mapped, out, overwrite)
     manifest.drop_checkpoint(out)  # the outputs are complete: nothing to resume
-    s = summarize_run(result)
+    result, s = mapped.estimate, outputs.summary(mapped)
     written = {key: str(path) for key, path in paths.items()}
-
-    def table() -> None:
-        t = Table(title=f"map of {recording}", show_header=False)
-        t.add_row("method", s["method"] + (" (6-DoF)" if s["dof"] == 6 else ""))
-        t.add_row("cycles", str(s["cycles"]))
-        if result.recovered is not None:
-            t.add_row("recording", str(result.recovered))
-        refused = (
-            f" ({s['panel_refused_by_gyro']} more refused: the gyro contradicts them)"
-            if s["panel_refused_by_gyro"]
-            else ""
-        )
-        t.add_row("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}{refused}")
-        if s["dof"] == 6:
-            t.add_row("3D registrations used", f"{s['registration3d_used']} of {s['cycles'] - 1}")
-        else:
-            t.add_row("ICP results used", str(s["icp_used"]))
-        if s["loop_closures"]:
-            accepted = sum(lc["accepted"] for lc in s["loop_closures"])
-            t.add_row("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)")
-        if s["faults_noticed"]:
-            t.add_row(
-                "faults noticed (cycles)",
-                ", ".join(f"{k.replace('_', ' ')} {len(found)}" for k, found in s["faults_noticed"].items()),
-            )
-        t.add_row("lead path", f"{s['lead_path_m']:.2f} m")
-        t.add_row("map points", str(s["map_points"]))
-        t.add_row("time", f"{s['seconds_total']:.1f} s ({1000 * s['seconds_per_cycle_median']:.0f} ms per cycle)")
-        stdout.print(t)
-        stdout.print(f"outputs in {out}: " + ", ".join(Path(p).name for p in written.values()), highlight=False)
-
-    emit({"summary": s, "written": written}, as_json, table)
+    emit(
+        {"summary": s, "written": written},
+        as_json,
+        lambda: _show(f"map of {dataset.path}", _platoon_rows(result, s), out, written),
+    )
     if result.recovered is not None:
-        warn(f"{recording} was {result.recovered}; the map holds what it kept")
+        warn(f"{dataset.path} was {result.recovered}; the map holds what it kept")
     if result.stopped:
         fail(f"mapping stopped after {len(result.cycles)} cycles ({result.stopped}); the cycles before were written", 3)
 
 
-def _map_stop_and_go(folder: Path, out: Path, overwrite: bool, as_json: bool) -> None:
-    """A folder of 3DTK scans (scanNNN.3d/.asc with .pose): the stop-and-go 3D mode."""
-    from ..datasets import threedtk
-    from ..modes.stop_and_go import map_scans
-    from ..outputs.stop_and_go import summary, write_outputs
+def _platoon_rows(result, s: dict) -> list[tuple[str, str]]:
+    rows = [("method", s["method"] + (" (6-DoF)" if s["dof"] == 6 else "")), ("cycles", str(s["cycles"]))]
+    if result.recovered is not None:
+        rows.append(("recording", str(result.recovered)))
+    refused = (
+        f" ({s['panel_refused_by_gyro']} more refused: the gyro contradicts them)" if s["panel_refused_by_gyro"] else ""
+    )
+    rows.append(("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}{refused}"))
+    if s["dof"] == 6:
+        rows.append(("3D registrations used", f"{s['registration3d_used']} of {s['cycles'] - 1}"))
+    else:
+        rows.append(("ICP results used", str(s["icp_used"])))
+    if s["loop_closures"]:
+        accepted = sum(lc["accepted"] for lc in s["loop_closures"])
+        rows.append(("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)"))
+    if s["faults_noticed"]:
+        noticed = ", ".join(f"{k.replace('_', ' ')} {len(found)}" for k, found in s["faults_noticed"].items())
+        rows.append(("faults noticed (cycles)", noticed))
+    rows.append(("lead path", f"{s['lead_path_m']:.2f} m"))
+    rows.append(("map points", str(s["map_points"])))
+    rows.append(("time", f"{s['seconds_total']:.1f} s ({1000 * s['seconds_per_cycle_median']:.0f} ms per cycle)"))
+    return rows
 
-    scans = threedtk.scans(folder)
+
+def _map_other(dataset, out: Path, cfg, overwrite: bool, as_json: bool) -> None:
+    """A single robot's 2D log, a folder of 3DTK scans or an MR.CLAM data set: the mode its kind needs."""
+    from .. import modes, outputs
+    from ..modes.result import COOPERATIVE, SINGLE_ROBOT, STOP_AND_GO
+
     with PhaseBars() as bars:
-        result = map_scans(scans, progress=bars)
-    paths = write_outputs(result, scans, folder, out, overwrite)
-    s = summary(result, folder)
-    written = {key: str(path) for key, path in paths.items()}
+        mapped = modes.run(dataset, cfg, bars)
+    paths = outputs.write(mapped, out, overwrite)
+    s = outputs.summary(mapped)
+    written = {key: str(p) for key, p in paths.items()}
+    rows_of = {SINGLE_ROBOT: _single_robot_rows, STOP_AND_GO: _stop_and_go_rows, COOPERATIVE: _cooperative_rows}
+    title, rows = rows_of[mapped.mode](mapped, s)
+    emit({"summary": s, "written": written}, as_json, lambda: _show(title, rows, out, written))
 
-    def table() -> None:
-        t = Table(title=f"map of {folder} (3DTK, stop and go)", show_header=False)
-        t.add_row("scans", f"{s['scans']} ({s['points_read']:,} points)")
-        t.add_row("registrations used", f"{s['registrations_used']} of {s['scans'] - 1}")
-        t.add_row("loop closures", f"{len(result.closures)} accepted of {result.candidates} candidates")
-        for name, c in s["consistency"].items():
-            t.add_row(
+
+def _single_robot_rows(mapped, s: dict) -> tuple[str, list[tuple[str, str]]]:
+    accepted = sum(lc["accepted"] for lc in s["loop_closures"])
+    return f"map of {mapped.inputs.path} ({mapped.inputs.kind}, single robot)", [
+        ("scans", f"{s['scans']} ({s['with_odometry']} with wheel odometry)"),
+        ("ICP results used", f"{s['icp_used']} of {s['scans'] - 1}"),
+        ("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)"),
+        ("path", f"{s['path_m']:.1f} m"),
+        ("time", f"{s['seconds_total']:.1f} s"),
+    ]
+
+
+def _stop_and_go_rows(mapped, s: dict) -> tuple[str, list[tuple[str, str]]]:
+    result = mapped.estimate
+    rows = [
+        ("scans", f"{s['scans']} ({s['points_read']:,} points)"),
+        ("registrations used", f"{s['registrations_used']} of {s['scans'] - 1}"),
+        ("loop closures", f"{len(result.closures)} accepted of {result.candidates} candidates"),
+    ]
+    for name, c in s["consistency"].items():
+        rows.append(
+            (
                 f"consistency, {name} poses",
                 f"median residual {c['median_residual_m']:.3f} m, "
                 f"{100 * c['matched_fraction']:.0f} % of points on the previous scan's surface",
             )
-        t.add_row("time", f"{s['seconds_total']:.1f} s")
-        stdout.print(t)
-        stdout.print(f"outputs in {out}: " + ", ".join(Path(p).name for p in written.values()), highlight=False)
-
-    emit({"summary": s, "written": written}, as_json, table)
-
-
-def _map_single_robot(path: Path, out: Path, cfg, overwrite: bool, as_json: bool) -> None:
-    from ..modes.single_robot import map_scans, read_log
-    from ..outputs.single_robot import summary, write_outputs
-
-    with status(f"reading {path}"):
-        scan_log = read_log(path, cfg)
-    assert scan_log is not None, "only a log identified as CARMEN or URG-04LX comes here"
-    with PhaseBars() as bars:
-        result = map_scans(
-            scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, progress=bars, calibrate=scan_log.nominal_odometry
         )
-    paths = write_outputs(result, scan_log, out, overwrite=overwrite)
-    s = summary(result, scan_log)
-    written = {key: str(p) for key, p in paths.items()}
+    rows.append(("time", f"{s['seconds_total']:.1f} s"))
+    return f"map of {mapped.dataset.path} (3DTK, stop and go)", rows
 
-    def table() -> None:
-        t = Table(title=f"map of {scan_log.path} ({scan_log.kind}, single robot)", show_header=False)
-        t.add_row("scans", f"{s['scans']} ({s['with_odometry']} with wheel odometry)")
-        t.add_row("ICP results used", f"{s['icp_used']} of {s['scans'] - 1}")
-        accepted = sum(lc["accepted"] for lc in s["loop_closures"])
-        t.add_row("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)")
-        t.add_row("path", f"{s['path_m']:.1f} m")
-        t.add_row("time", f"{s['seconds_total']:.1f} s")
-        stdout.print(t)
-        stdout.print(f"outputs in {out}: " + ", ".join(Path(p).name for p in written.values()), highlight=False)
 
-    emit({"summary": s, "written": written}, as_json, table)
+def _cooperative_rows(mapped, s: dict) -> tuple[str, list[tuple[str, str]]]:
+    rows = [
+        ("robots", f"{s['robots']} ({s['ticks']:,} poses each)"),
+        ("measurements used", f"{s['measurements_used']:,}"),
+    ]
+    for e in s["rms_error_against_vicon"]:
+        rows.append((f"robot {e['robot']} against Vicon (RMS)", f"{e['position_m']:.2f} m, {e['heading_deg']:.1f}°"))
+    rows.append(("time", f"{s['seconds_total']:.1f} s"))
+    return f"{mapped.dataset.path} (MR.CLAM, cooperative localisation)", rows
+
+
+def _show(title: str, rows: list[tuple[str, str]], out: Path, written: dict) -> None:
+    t = Table(title=title, show_header=False)
+    for row in rows:
+        t.add_row(*row)
+    stdout.print(t)
+    stdout.print(f"outputs in {out}: " + ", ".join(Path(p).name for p in written.values()), highlight=False)
 
 
 class G2oWeights(str, Enum):

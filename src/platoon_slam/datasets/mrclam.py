@@ -57,6 +57,12 @@ def _table(path: Path, columns: int, timed: bool = True) -> np.ndarray:
     return table
 
 
+def is_mrclam(folder: Path | str) -> bool:
+    """Whether ``folder`` holds an MR.CLAM data set's barcodes and first robot's odometry."""
+    folder = Path(folder)
+    return (folder / "Barcodes.dat").is_file() and (folder / "newRobot1_Odometry.txt").is_file()
+
+
 def read(folder: Path | str) -> DataSet:
     folder = Path(folder)
     barcodes = {int(b): int(s) for s, b in _table(folder / "Barcodes.dat", 2, timed=False)}

@@ -21,7 +21,7 @@ from ..errors import PlatoonSlamError
 from ..geometry import rotations, se3
 from ..geometry.polyline import path_lengths
 from ..formats import tum
-from ..outputs.map_folder import PLATOON, SINGLE_ROBOT
+from ..modes.result import PLATOON, SINGLE_ROBOT
 from ..outputs.map_folder import read as read_map_folder
 from . import metrics
 

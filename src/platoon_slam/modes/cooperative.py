@@ -22,9 +22,13 @@ import gtsam
 from gtsam.symbol_shorthand import M
 import numpy as np
 
+from ..config import CooperativeConfig, MappingConfig
+from ..datasets import Dataset, mrclam
 from ..datasets.mrclam import DataSet
 from ..geometry import se2
 from ..graph.platoon_graph import odometry_noise
+from ..progress import Progress, silent
+from .result import COOPERATIVE, MapResult
 
 log = logging.getLogger(__name__)
 
@@ -35,18 +39,6 @@ def P(robot: int, k: int) -> int:
 
 
 LM = M  # LM(s): landmark s
-
-
-@dataclass(frozen=True)
-class CooperativeConfig:
-    dt: float = 0.2  # s between poses
-    odometry_sigma_fraction: float = 0.1  # of the interval's distance, per axis
-    odometry_sigma_m: float = 0.005  # ... at least
-    odometry_sigma_rad: float = 0.01  # per interval, plus 10 % of the turn
-    range_sigma_m: float = 0.08
-    bearing_sigma_rad: float = 0.05
-    cauchy: float = 2.0  # kernel on measurements (in sigmas): misread barcodes, occlusions
-    landmarks: bool = False
 
 
 @dataclass
@@ -69,7 +61,9 @@ def dead_reckoning(odometry: np.ndarray, start: np.ndarray, stamps: np.ndarray) 
     return np.column_stack([x[at], y[at], theta[at]])
 
 
-def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooperative: bool = True) -> Localisation:
+def localise(
+    data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooperative: bool = True, progress: Progress = silent
+) -> Localisation:
     """Every robot's poses on the common clock. The graph grows in time order through iSAM2,
     each new pose started from the current estimate and its odometry, so that measurements
     are linearised near the truth (a batch start from dead reckoning, wrong by tens of
@@ -103,6 +97,8 @@ def localise(data: DataSet, cfg: CooperativeConfig = CooperativeConfig(), cooper
         isam.update(graph, values)
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         current = isam.calculateEstimate() if k % 25 == 0 or k == len(stamps) - 1 else _extend(current, isam, k, robots)
+        if k % 100 == 0 or k == len(stamps) - 1:
+            progress("localising", k + 1, len(stamps), f"{used:,} measurements")
     poses = [
         np.array(
             [
@@ -184,3 +180,11 @@ def errors(loc: Localisation, data: DataSet) -> list[tuple[float, float]]:
         h = se2.wrap_angle(loc.poses[r][:, 2] - truth[:, 2])
         out.append((float(np.sqrt(np.mean(d**2))), float(np.degrees(np.sqrt(np.mean(h**2))))))
     return out
+
+
+def run(dataset: Dataset, cfg: MappingConfig, progress: Progress = silent) -> MapResult:
+    """Localise an MR.CLAM data set's robots with ``cfg.cooperative``."""
+    progress("reading the data set", 0, None, str(dataset.path))
+    data = mrclam.read(dataset.path)
+    progress("reading the data set", 1, 1)
+    return MapResult(dataset, COOPERATIVE, localise(data, cfg.cooperative, progress=progress), data)

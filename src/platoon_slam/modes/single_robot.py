@@ -23,12 +23,15 @@ import gtsam
 from gtsam.symbol_shorthand import X  # X(k): the robot at scan k
 import numpy as np
 
-from ..config import ScanMappingConfig
+from ..config import MappingConfig, ScanMappingConfig
+from ..datasets import Dataset
+from ..errors import RecordingError
 from ..geometry import se2
 from ..graph import platoon_graph as pg
 from ..mapping.point_map import voxel_downsample
 from ..progress import Progress, silent
 from ..registration.icp2d import icp2d, usable
+from .result import SINGLE_ROBOT, MapResult
 
 log = logging.getLogger(__name__)
 
@@ -246,7 +249,6 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
     from pathlib import Path
 
     from ..datasets import carmen, urg04lx
-    from ..errors import RecordingError
 
     def near(points: np.ndarray) -> np.ndarray:
         return points[np.linalg.norm(points, axis=1) < cfg.max_range]
@@ -280,3 +282,15 @@ def read_log(path, cfg: ScanMappingConfig = ScanMappingConfig()) -> Optional[Sca
         )
         return ScanLog(str(path), "URG-04LX", scans, list(odometry), urg.stamps_ns, nominal_odometry=True)
     return None
+
+
+def run(dataset: Dataset, cfg: MappingConfig, progress: Progress = silent) -> MapResult:
+    """Map a CARMEN or URG-04LX log with ``cfg.single_robot``; tick odometry is scaled onto ICP."""
+    progress("reading the log", 0, None, str(dataset.path))
+    scan_log = read_log(dataset.path, cfg.single_robot)
+    if scan_log is None:
+        raise RecordingError(f"{dataset.path}: neither a CARMEN nor a URG-04LX log")
+    progress("reading the log", 1, 1)
+    calibrate = scan_log.nominal_odometry
+    result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg.single_robot, progress, calibrate)
+    return MapResult(dataset, SINGLE_ROBOT, result, scan_log)

@@ -14,58 +14,21 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Optional
 
 import gtsam
 from gtsam.symbol_shorthand import X  # X(k): the scanner at scan k
 import numpy as np
 
-from ..config import Registration3DConfig
+from ..config import MappingConfig, Registration3DConfig, StopAndGoConfig
+from ..datasets import Dataset, threedtk
 from ..geometry import rotations, se3
 from ..graph.platoon_graph import conditioning
 from ..mapping.point_map import voxel_downsample
 from ..progress import Progress, silent
 from ..registration.icp3d import Cloud3D, register3d, residuals
+from .result import STOP_AND_GO, MapResult
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class StopAndGoConfig:
-    registration: Registration3DConfig = Registration3DConfig(
-        voxel=0.2,
-        target_voxel=0.1,
-        normal_radius=0.6,
-        max_distance=1.0,
-        inlier_distance=0.15,
-        huber=0.1,
-        min_fitness=0.3,
-        max_correction=1.5,
-        max_correction_deg=15.0,
-    )
-    information_scale: float = 0.05  # as the 6-DoF graph's registration_information_scale
-    cauchy: float = 2.0
-    # The initial poses' steps as priors: planar estimates, so loose, and looser out of plane.
-    prior_sigma_m: float = 0.5
-    prior_sigma_z_m: float = 1.0
-    prior_sigma_yaw_deg: float = 5.0
-    prior_sigma_tilt_deg: float = 10.0
-    # 3DTK files carry no IMU: the scanner's roll and pitch are taken as small (a robot on
-    # roads and paths), this sigma each, absolute; None for rough ground.
-    level_sigma_deg: Optional[float] = 3.0
-    map_voxel: float = 0.1
-    consistency_gate_m: float = 0.2
-    # Loop closure: every other scan against the nearest scan at least this many scans earlier
-    # within this radius of it in the estimate; kept if the registration settles, overlaps,
-    # fits tightly, pins every direction (not a corridor) and moves it at most this far.
-    loop_closure: bool = True
-    loop_min_separation: int = 30
-    loop_radius_m: float = 6.0
-    loop_min_fitness: float = 0.5
-    loop_max_rmse_m: float = 0.05
-    loop_max_correction_m: float = 5.0  # the drift a loop may have to undo
-    loop_max_correction_deg: float = 30.0
-    loop_min_conditioning: float = 0.05
 
 
 @dataclass
@@ -257,3 +220,9 @@ def _consistency(
         errors.append(np.abs(e))
         matched, total = matched + int(ok.sum()), total + len(ok)
     return float(np.median(np.concatenate(errors))), matched / max(total, 1)
+
+
+def run(dataset: Dataset, cfg: MappingConfig, progress: Progress = silent) -> MapResult:
+    """Map a folder of 3DTK scans with ``cfg.stop_and_go``."""
+    scans = threedtk.scans(dataset.path)
+    return MapResult(dataset, STOP_AND_GO, map_scans(scans, cfg.stop_and_go, progress), scans)

@@ -19,9 +19,9 @@ import numpy as np
 from .. import config as cfgmod
 from ..errors import PlatoonSlamError
 from ..formats import manifest, pointcloud, tum
+from ..modes.result import COOPERATIVE, PLATOON, SINGLE_ROBOT, STOP_AND_GO
 
-PLATOON, SINGLE_ROBOT, STOP_AND_GO = "platoon", "single robot 2D", "stop and go 3D"
-_BY_FILE = {"lead.tum": PLATOON, "robot.tum": SINGLE_ROBOT, "scanner.tum": STOP_AND_GO}
+_BY_FILE = {"lead.tum": PLATOON, "robot.tum": SINGLE_ROBOT, "scanner.tum": STOP_AND_GO, "robot1.tum": COOPERATIVE}
 
 
 @dataclass
@@ -51,7 +51,7 @@ class MapFolder:
 
 def mode_of(folder: Path) -> str:
     known = manifest.read(folder).get("mode") or _summary(folder).get("mode")
-    if known in (PLATOON, SINGLE_ROBOT, STOP_AND_GO):
+    if known in (PLATOON, SINGLE_ROBOT, STOP_AND_GO, COOPERATIVE):
         return known
     for name, mode in _BY_FILE.items():
         if (folder / name).is_file():
@@ -68,6 +68,8 @@ def read(folder: Path | str) -> MapFolder:
     if not folder.is_dir():
         raise PlatoonSlamError(f"{folder}: no such map folder")
     mode = mode_of(folder)
+    if mode == COOPERATIVE:
+        raise PlatoonSlamError(f"{folder}: cooperative localisation's trajectories (robotK.tum), no map")
     cloud = pointcloud.read_ply(_need(folder, "map.ply"))
     summary = _summary(folder)
     if mode == PLATOON:

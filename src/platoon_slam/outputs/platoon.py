@@ -1,4 +1,4 @@
-"""Everything `platoon-slam map` writes into its output folder."""
+"""The platoon mode's map folder: everything `platoon-slam map` writes for a platoon recording."""
 
 from __future__ import annotations
 
@@ -13,8 +13,7 @@ from ..geometry import rotations, se3
 from ..mapper.methods import method_of
 from ..formats import atomic, manifest, pointcloud, tum
 from ..formats.bag_writer import BagRecorder, T, header_ns, pose_msg, tf_message, transform_msg
-
-MODE = "platoon"  # summary.json's and the manifest's name for a platoon map folder
+from ..modes.result import PLATOON
 
 
 def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: str = "") -> dict[str, Path]:
@@ -58,7 +57,7 @@ def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: 
     atomic.write_text(paths["config"], cfgmod.dump(cfg))
     paths["summary"] = out_dir / "summary.json"
     atomic.write_text(paths["summary"], json.dumps(summary(result), indent=2) + "\n")
-    paths["manifest"] = manifest.start(out_dir, paths, MODE, source)
+    paths["manifest"] = manifest.start(out_dir, paths, PLATOON, source)
     return paths
 
 
@@ -114,7 +113,7 @@ def summary(result) -> dict:
     tenth = max(10, len(cycles) // 10)  # time per cycle at the start and the end of the run
     lead = result.trajectory(result.config.lead)[1]
     return {
-        "mode": MODE,
+        "mode": PLATOON,
         "version": __version__,
         "method": result.config.method,
         "cycles": len(cycles),

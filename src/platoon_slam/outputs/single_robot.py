@@ -12,7 +12,7 @@ from . import figures
 from ..formats import atomic, manifest, pointcloud, tum
 from ..geometry import se2
 from ..modes.single_robot import ScanLog, ScanMap
-from .map_folder import SINGLE_ROBOT
+from ..modes.result import SINGLE_ROBOT
 
 
 def write_outputs(result: ScanMap, scan_log: ScanLog, out, robot: str = "robot", overwrite: bool = False) -> dict:

@@ -11,7 +11,7 @@ from .. import __version__
 from . import figures
 from ..formats import atomic, manifest, pointcloud, tum
 from ..modes.stop_and_go import StopAndGoMap
-from .map_folder import STOP_AND_GO
+from ..modes.result import STOP_AND_GO
 
 
 def write_outputs(result: StopAndGoMap, scans: list, source, out, overwrite: bool = False) -> dict:
