@@ -24,6 +24,7 @@ DEFAULT_DATA = (
 
 
 def main() -> None:
+    from platoon_slam.config import CooperativeConfig
     from platoon_slam.modes import cooperative as co
     from platoon_slam.datasets import mrclam
 
@@ -34,7 +35,7 @@ def main() -> None:
     runs = {
         "odometry only": co.localise(data, cooperative=False),
         "robot-robot measurements": co.localise(data),
-        "robot-robot and landmarks": co.localise(data, co.CooperativeConfig(landmarks=True)),
+        "robot-robot and landmarks": co.localise(data, CooperativeConfig(landmarks=True)),
     }
     table = {name: co.errors(loc, data) for name, loc in runs.items()}
     rows = [
