@@ -58,7 +58,7 @@ def main() -> None:
     parser.add_argument("logs", nargs="*", default=LOGS)
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--local-map-scans", type=int, help="override single_robot.local_map_scans")
-    parser.add_argument("--loop-max-rmse", type=float, help="override single_robot.graph.loop_max_rmse (m)")
+    parser.add_argument("--loop-max-rmse", type=float, help="override single_robot.graph.loop.max_rmse_m (m)")
     parser.add_argument("--images", type=Path, help="write each log's map beside the map at its corrected poses here")
     parser.add_argument(
         "--calibrate", action="store_true", help="scale ODOM onto ICP's steps first (as for URG encoder ticks)"
@@ -70,7 +70,8 @@ def main() -> None:
     if args.local_map_scans is not None:
         cfg = cfg.model_copy(update={"local_map_scans": args.local_map_scans})
     if args.loop_max_rmse is not None:
-        cfg = cfg.model_copy(update={"graph": cfg.graph.model_copy(update={"loop_max_rmse": args.loop_max_rmse})})
+        loop = cfg.graph.loop.model_copy(update={"max_rmse_m": args.loop_max_rmse})
+        cfg = cfg.model_copy(update={"graph": cfg.graph.model_copy(update={"loop": loop})})
     rows = []
     for name in args.logs:
         scan_log = read_log(args.data / f"{name}-corrected.log.gz")
@@ -99,7 +100,7 @@ def main() -> None:
     ]
     results.table(columns, rows)
     results.note(
-        f"local_map_scans {cfg.local_map_scans}, loop_max_rmse {cfg.graph.loop_max_rmse} m, "
+        f"local_map_scans {cfg.local_map_scans}, loop.max_rmse_m {cfg.graph.loop.max_rmse_m} m, "
         f"odometry scaled onto ICP: {'yes' if args.calibrate else 'no'}."
     )
     results.save()

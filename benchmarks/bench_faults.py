@@ -49,7 +49,7 @@ FALSE_APART_M = 3.0  # a proposed pair truly this far apart is a false candidate
 
 def run(args) -> list[dict]:
     world_name, seed, mix = args
-    from platoon_slam.config import GraphConfig, MappingConfig, validate
+    from platoon_slam.config import GraphConfig, LoopClosureConfig, MappingConfig, validate
     from platoon_slam.datasets import Recording
     from platoon_slam.evaluation.report import associate, evaluate, ground_truth_poses
     from platoon_slam.outputs.platoon import write_outputs
@@ -67,7 +67,7 @@ def run(args) -> list[dict]:
         for label, bag in (("clean", clean), ("faulty", faulty)):
             out = Path(tmp) / label
             proposed = [tuple(pair) for pair in where["false_closure"]] if label == "faulty" else []
-            result = map_recording(bag, MappingConfig(graph=GraphConfig(loop_candidates=proposed)))
+            result = map_recording(bag, MappingConfig(graph=GraphConfig(loop=LoopClosureConfig(candidates=proposed))))
             write_outputs(result, out, overwrite=True)
             lead = evaluate(clean, out)["lead"]  # ground truth from the clean copy (the same)
             at = associate(np.array([c.stamp for c in result.cycles]), *truth)[:, :3, 3]

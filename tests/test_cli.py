@@ -293,9 +293,9 @@ def test_unknown_keys_get_the_nearest_known_key_at_their_place():
         with pytest.raises(ConfigError, match=f"unknown key '{where}' \\(did you mean '{suggestion}'\\?\\)"):
             cfgmod.validate(data)
     with pytest.raises(
-        ConfigError, match=r"unknown key 'single_robot.graph.loop_radiuss' \(did you mean 'loop_radius'\?\)"
+        ConfigError, match=r"unknown key 'single_robot.graph.loop.radiuss' \(did you mean 'radius_m'\?\)"
     ):
-        cfgmod.validate_mapping({"single_robot": {"graph": {"loop_radiuss": 3}}})
+        cfgmod.validate_mapping({"single_robot": {"graph": {"loop": {"radiuss": 3}}}})
     with pytest.raises(ConfigError) as err:
         cfgmod.validate({"zzz": 1})
     assert "did you mean" not in str(err.value)  # nothing near: no guess

@@ -28,7 +28,7 @@ def files(tmp_path_factory):
     (d / "cut.ply").write_bytes(text[: int(len(text) * 0.8)])
     (d / "simulation.yaml").write_text(dump(SimulationConfig()))
     (d / "mapping.yaml").write_text(dump(MappingConfig()))
-    (d / "typo.yaml").write_text("graph:\n  loop_closur: false\n")
+    (d / "typo.yaml").write_text("graph:\n  loop:\n    enabld: false\n")
     with gzip.open(d / "room.log.gz", "wt") as f:
         f.write("ODOM 0 0 0 0 0 0 1.0 host 1.0\n")
     (d / "garbage.g2o").write_text("VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 x\n")
@@ -57,7 +57,7 @@ CASES = [
     (["map", "{d}/empty.txt"], "empty.txt: the file is empty"),
     (["map", "{d}/notes.txt"], "not a CARMEN log"),
     (["map", "{d}/pit.mcap", "--config", "{d}/simulation.yaml"], "this looks like a simulation configuration"),
-    (["map", "{d}/pit.mcap", "--config", "{d}/typo.yaml"], "did you mean 'loop_closure'?"),
+    (["map", "{d}/pit.mcap", "--config", "{d}/typo.yaml"], "did you mean 'enabled'?"),
     (["map", "{d}/pit.mcap", "--out", "{d}/run"], "--overwrite"),
     (["map", "{d}/pit.mcap", "--method", "magic"], "--method"),
     (["info", "{d}/empty_dir"], "no metadata.yaml"),

@@ -100,7 +100,7 @@ def test_sandpit_experiment_fits_the_model_the_graph_can_use(tmp_path):
     for r in saved["results"]:
         assert len(r["rows"]) == len(SEPARATIONS) * len(BEARINGS) * 5 and r["near"]["found"] > 0.95
         assert r["near"]["position_rms_m"] < 0.02  # the paper's figure, for a rigid panel
-    model = validate_mapping(read_yaml(tmp_path / "panel_error.yaml")).graph.panel_error_model
+    model = validate_mapping(read_yaml(tmp_path / "panel_error.yaml")).graph.panel.error_model
     assert model.order == 4 and len(model.position) == 15
     text = md.read_text()
     assert "≈ 0.02" in text and (tmp_path / "figures" / "sandpit_error.svg").is_file()

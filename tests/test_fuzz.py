@@ -105,7 +105,7 @@ def _seeds(folder: Path) -> list[tuple[str, Path, object]]:
     )
     add("run.mcap", _cycles)
     (folder / "mapping.yaml").write_text(
-        "method: graph\nlead: lead\ngraph:\n  loop_radius: 4.0\nsingle_robot:\n  max_range: 30\n"
+        "method: graph\nlead: lead\ngraph:\n  loop:\n    radius_m: 4.0\nsingle_robot:\n  max_range: 30\n"
     )
     add("mapping.yaml", _config)
     if (SHARED / "carmen").is_dir():  # real files, cut to a size that keeps the run short

@@ -42,11 +42,11 @@ def test_sand_pit_calibration_matches_its_own_measurements():
 
 
 def test_the_default_model_is_the_shipped_calibration_and_can_be_switched_off():
-    assert MappingConfig().graph.panel_error_model is not None
-    plain = validate_mapping({"graph": {"panel_error_model": None}}).graph
+    assert MappingConfig().graph.panel.error_model is not None
+    plain = validate_mapping({"graph": {"panel": {"error_model": None}}}).graph.panel
     assert error_model.panel_sigmas(plain, se2.from_xytheta(2.0, 0.0, 0.1)) == (
-        plain.panel_sigma_m,
-        math.radians(plain.panel_sigma_deg),
+        plain.sigma_m,
+        math.radians(plain.sigma_deg),
     )
 
 
@@ -60,7 +60,7 @@ def test_calibrate_command_writes_a_mapping_configuration(tmp_path):
     res = CliRunner().invoke(app, ["calibrate", "--placements", "2", "--out", str(out)])
     assert res.exit_code == 0, res.stdout
     cfg = validate_mapping(read_yaml(out))
-    assert isinstance(cfg.graph, GraphConfig) and len(cfg.graph.panel_error_model.position) == 15
+    assert isinstance(cfg.graph, GraphConfig) and len(cfg.graph.panel.error_model.position) == 15
 
 
 def test_the_shipped_default_model_is_what_calibrate_fits_today(tmp_path):

@@ -112,9 +112,9 @@ def test_the_graph_is_written_as_g2o_that_gtsam_reads(results, tmp_path):
     panel = next(e for e in graph.edges if (e.i, e.j) == (1, 0))
     c, cfg = result.cycles[0], result.config.graph
     np.testing.assert_allclose(planar(panel.measurement), c.T_F_L_2, atol=1e-9)
-    position, heading = panel_sigmas(cfg, c.T_F_L_2)
-    tilt = np.radians(cfg.panel_sigma_tilt_deg)
-    expected = 1 / np.square([position, position, cfg.panel_sigma_z, tilt / 2, tilt / 2, heading / 2])
+    position, heading = panel_sigmas(cfg.panel, c.T_F_L_2)
+    tilt = np.radians(cfg.panel.sigma_tilt_deg)
+    expected = 1 / np.square([position, position, cfg.panel.sigma_z_m, tilt / 2, tilt / 2, heading / 2])
     np.testing.assert_allclose(np.diag(panel.information), expected, rtol=1e-6)
     factors, values = gtsam.readG2o(str(paths["graph_g2o"]), True)
     assert values.size() == 2 * cycles and factors.size() == len(graph.edges)

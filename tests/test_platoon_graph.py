@@ -5,12 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from platoon_slam.config import GraphConfig, ICPConfig
+from platoon_slam.config import GraphConfig, ICPConfig, LoopClosureConfig, PanelNoiseConfig
 from platoon_slam.geometry import se2
 from platoon_slam.graph.platoon_graph import optimize_cycles
 from platoon_slam.mapper import CycleEstimate
 from platoon_slam.geometry.se3 import planar
 from platoon_slam.registration.icp2d import ICPResult
+
+CONSTANT_PANEL = PanelNoiseConfig(error_model=None, sigma_m=0.01, sigma_deg=0.5)
 
 
 def _straight_run(n=12, step=0.9, gap=1.0):
@@ -39,9 +41,7 @@ def test_along_a_straight_tube_the_panel_decides_and_across_icp_helps():
     icp_T = se2.from_xytheta(0.7, 0.0, 0.0)
     info = np.diag([1e-2, 1e6, 1e7])
     cycles = _cycles(lead, follower, icp_T, info, start_error=np.array([0.05, 0.03, 0.01]))
-    optimize_cycles(
-        cycles, GraphConfig(panel_error_model=None, panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0)
-    )
+    optimize_cycles(cycles, GraphConfig(panel=CONSTANT_PANEL, icp_information_scale=1.0))
     end = se2.to_xytheta(cycles[-1].T_world_lead)
     np.testing.assert_allclose(end, se2.to_xytheta(lead[-1]), atol=0.02)  # x from the panel, not ICP's 0.7 m steps
 
@@ -94,7 +94,7 @@ def test_hallway_loop_closes(hallway_bag, dof):
 
 @pytest.mark.parametrize("dof", [3, 6])
 def test_false_loop_closure_candidates_are_rejected(tmp_path, dof):
-    from platoon_slam.config import GraphConfig, MappingConfig, validate
+    from platoon_slam.config import GraphConfig, LoopClosureConfig, MappingConfig, validate
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.run import simulate
 
@@ -102,7 +102,9 @@ def test_false_loop_closure_candidates_are_rejected(tmp_path, dof):
     simulate(validate({"seed": 2, "world": {"type": "lava-tube", "length": 20.0}}), bag)
     # Every scan is offered an earlier one 5+ cycles back, anywhere within 30 m: in a tube
     # without loops each such candidate is a different place.
-    cfg = MappingConfig(method="graph", graph=GraphConfig(loop_radius=30.0, loop_min_separation=5, dof=dof))
+    cfg = MappingConfig(
+        method="graph", graph=GraphConfig(loop=LoopClosureConfig(radius_m=30.0, min_separation=5), dof=dof)
+    )
     result = map_recording(bag, cfg)
     assert len(result.loop_closures) >= 5
     stamps = [c.stamp for c in result.cycles]
@@ -124,9 +126,7 @@ def test_reported_covariance_matches_monte_carlo():
     positions over many noisy realisations of the same run."""
     rng = np.random.default_rng(1)
     lead, follower = _straight_run(n=10)
-    cfg = GraphConfig(
-        panel_error_model=None, panel_sigma_m=0.01, panel_sigma_deg=0.5, icp_information_scale=1.0, loop_closure=False
-    )
+    cfg = GraphConfig(panel=CONSTANT_PANEL, icp_information_scale=1.0, loop=LoopClosureConfig(enabled=False))
     icp_sigma = np.array([0.05, 0.005, math.radians(0.2)])  # weak along the axis
     icp_info = np.diag(1 / icp_sigma**2)
     panel_sigma = np.array([0.01, 0.01, math.radians(0.5)])

@@ -6,7 +6,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from platoon_slam.config import GraphConfig
+from platoon_slam.config import GraphConfig, OdometryFactorConfig
 from platoon_slam.geometry import rotations, se3
 from platoon_slam.graph import platoon_graph3d as g3
 from platoon_slam.mapper import CycleEstimate
@@ -153,7 +153,9 @@ def test_odometry_and_gyro_factors_bridge_a_cycle_without_panel_or_registration(
     gap.set_pose3(gap.T3_world_lead @ se3.from_xyz_rpy(0.4, 0.3, 0, 0, 0, 0.1), gap.T3_world_follower)
     ends = {}
     for on in (False, True):
-        graph, values = g3.build_graph(cycles, GraphConfig(odometry_factors=on, registration_information_scale=1.0))
+        graph, values = g3.build_graph(
+            cycles, GraphConfig(odometry=OdometryFactorConfig(enabled=on), registration_information_scale=1.0)
+        )
         result = g3.optimize(graph, values)
         ends[on] = np.linalg.norm(result.atPose3(g3.L(7)).translation() - poses[7][:3, 3])
     # The loose fallback still pulls toward the bad guess, but the gyro fixes the heading and

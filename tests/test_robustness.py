@@ -294,7 +294,7 @@ def test_garbage_returns_are_found_in_a_corrupted_sweep_and_none_in_a_clean_one(
 def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(tmp_path):
     """The injection plan is the truth: each fault is found where it was put, by consistency
     alone (repeated IMU readings; wheels against panels; proposed closures the sweeps refute)."""
-    from platoon_slam.config import GraphConfig, MappingConfig, validate
+    from platoon_slam.config import GraphConfig, LoopClosureConfig, MappingConfig, validate
     from platoon_slam.outputs.platoon import summary
     from platoon_slam.mapper import map_recording
     from platoon_slam.simulation.faults import FaultPlan, inject
@@ -309,7 +309,9 @@ def test_a_stuck_imu_slip_bursts_and_false_loop_candidates_are_noticed_by_cycle(
     )
     assert len(where["false_closure"]) == 2 and where["stuck_imu"] and len(where["slip_burst"]) == 3
     assert all(later - earlier >= 15 for earlier, later in where["false_closure"])  # > 10 m apart in a straight tube
-    cfg = MappingConfig(graph=GraphConfig(loop_candidates=[tuple(p) for p in where["false_closure"]]))
+    cfg = MappingConfig(
+        graph=GraphConfig(loop=LoopClosureConfig(candidates=[tuple(p) for p in where["false_closure"]]))
+    )
     mapped = summary(map_recording(faulty, cfg))
     noticed = mapped["faults_noticed"]
     assert noticed["imu_stuck"] == where["stuck_imu"]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import logging
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union, get_args, get_origin
 
@@ -15,6 +16,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError
+
+log = logging.getLogger(__name__)
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -25,6 +28,45 @@ Material = Literal["sand", "rock", "concrete"]
 
 class Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _moved(data, where: str, moves: dict[str, tuple[str, ...]]):
+    """A configuration written before its keys moved (``moves``: old key -> new path below the
+    same section), read as it is now; each old key is logged. A new key given too wins."""
+    if not isinstance(data, dict) or not set(data) & set(moves):
+        return data
+    data = dict(data)
+    for old in [key for key in data if key in moves]:
+        value, path = data.pop(old), moves[old]
+        node = data
+        for part in path[:-1]:
+            node[part] = dict(node.get(part) or {})
+            node = node[part]
+        node.setdefault(path[-1], value)
+        log.warning("%s.%s is now %s.%s: read as that", where, old, where, ".".join(path))
+    return data
+
+
+def _lifted(data, where: str, moves: dict[str, Optional[tuple[str, ...]]]):
+    """As _moved, for keys that left the ``graph`` subsection for this section (None: dropped);
+    ``where``: the section's own prefix in messages ("single_robot." or "")."""
+    graph = data.get("graph") if isinstance(data, dict) else None
+    if not isinstance(graph, dict) or not set(graph) & set(moves):
+        return data
+    data, graph = dict(data), dict(graph)
+    for old in [key for key in graph if key in moves]:
+        value, path = graph.pop(old), moves[old]
+        if path is None:
+            log.warning("%sgraph.%s is no longer used: ignored", where, old)
+            continue
+        node = data
+        for part in path[:-1]:
+            node[part] = dict(node.get(part) or {})
+            node = node[part]
+        node.setdefault(path[-1], value)
+        log.warning("%sgraph.%s is now %s%s: read as that", where, old, where, ".".join(path))
+    data["graph"] = graph
+    return data
 
 
 def _check_range(name: str, pair: tuple[float, float]) -> None:
@@ -419,6 +461,7 @@ class ICPConfig(Section):
     min_distance: Positive = 0.08
     iterations: Annotated[int, Field(ge=1)] = 60
     tolerance: Positive = 1e-4  # stop when the update is below this (m and rad)
+    settled_step: Positive = 1e-3  # a last update below this counts as settled (creeping along a corridor)
     huber: Positive = 0.03
     normal_neighbours: Annotated[int, Field(ge=3)] = 8
     min_inliers: Annotated[int, Field(ge=3)] = 30
@@ -485,65 +528,117 @@ def _default_panel_error_model() -> PanelErrorModel:
 def _shipped_panel_error_model() -> PanelErrorModel:
     """Read once: every MappingConfig() would otherwise read and validate the file again."""
     path = Path(__file__).parent / "data" / "panel_error_default.yaml"
-    return PanelErrorModel.model_validate(yaml.safe_load(path.read_text())["graph"]["panel_error_model"])
+    return PanelErrorModel.model_validate(yaml.safe_load(path.read_text())["graph"]["panel"]["error_model"])
+
+
+class PanelNoiseConfig(Section):
+    """The panel factors' noise (graph.panel): the calibrated error model, or constants."""
+
+    # From the calibrated error model (default: the one `platoon-slam calibrate` fits for the
+    # default simulated laser and panel), or the constants below if null.
+    error_model: Optional[PanelErrorModel] = Field(default_factory=lambda: _default_panel_error_model())
+    sigma_m: Positive = 0.01  # per axis; the sand-pit benchmark measures 5 mm rigid, 2 cm swaying
+    sigma_deg: Positive = 0.5
+    sigma_z_m: Positive = 0.10  # the planar panel measurement says little about height
+    sigma_tilt_deg: Positive = 5.0  # ... or about the robots' relative roll and pitch
+
+
+class ImuNoiseConfig(Section):
+    """The IMUs as the 6-DoF graph and the heading gate take them (graph.imu)."""
+
+    sigma_deg: Positive = 0.3  # roll/pitch noise of one IMU reading
+    # Both robots stand still during the sweep: the median of its n readings is good to
+    # 1.25 sigma / sqrt(n), but no better than this floor (vibration, correlated noise).
+    sigma_floor_deg: Positive = 0.05
+    bias_sigma_deg: Positive = 0.5  # prior on each IMU's constant roll/pitch bias (estimated)
+    gyro_sigma_deg: Positive = 0.5  # a turn between cycles (the simulated yaw drift is 1 degree a minute)
+
+
+class OdometryFactorConfig(Section):
+    """Wheel odometry (distance) and gyro (turn) between cycles as weak factors (6-DoF graph):
+    optional, never required; on sand the tracks slip 25 +- 10 %, hence the wide sigma."""
+
+    enabled: bool = False
+    sigma_fraction: Positive = 0.3  # of the distance travelled, per axis
+
+
+class LoopClosureConfig(Section):
+    """Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one)."""
+
+    enabled: bool = True
+    radius_m: Positive = 2.0  # candidates: earlier lead poses this close in the estimate
+    min_separation: Annotated[int, Field(ge=2)] = 15  # ... and at least this many cycles back
+    min_fitness: Probability = 0.2  # the two scans may overlap only in part
+    # Candidate pairs (earlier, later: positions in the mapped cycles, as summary.json's
+    # loop_closures number them) proposed from elsewhere (place recognition, an operator);
+    # each is verified like the graph's own, seeded with the estimate, and refused if wrong.
+    candidates: list[tuple[NonNegativeInt, NonNegativeInt]] = Field(default_factory=list)
+    # Added to a closure's covariance: its registration's own bias, which no residual shows
+    # (accepted hallway closures were off by 2-22 mm and up to 0.18 degrees over 5 seeds).
+    sigma_floor_m: Positive = 0.01
+    sigma_floor_deg: Positive = 0.1
+    max_rmse_m: Positive = 0.01  # the 2D registration's RMSE
+    # Where the estimate's 3-sigma uncertainty is wider than ICP's reach, ICP also starts from a
+    # grid over it (this step, up to this radius) and the tightest settled result is taken.
+    search_step_m: Positive = 0.25
+    search_max_m: Positive = 1.5
+    max_rmse_3d_m: Positive = 0.02  # the 3D registration's point-to-plane RMSE
+    # A 2D closure whose ICP pins one direction less than this times the other is refused (a
+    # corridor): off for the platoon, on for real single-robot logs (ScanMappingConfig).
+    min_conditioning: Probability = 0.0
 
 
 class GraphConfig(Section):
     """The fused estimate (beyond the paper): panel and ICP measurements weighed by their
     uncertainty in one factor graph (GTSAM), instead of ICP overriding the panel."""
 
-    # Panel factor sigmas: from the calibrated error model (default: the one `platoon-slam
-    # calibrate` fits for the default simulated laser and panel), or these constants if null.
-    panel_error_model: Optional[PanelErrorModel] = Field(default_factory=lambda: _default_panel_error_model())
-    panel_sigma_m: Positive = 0.01  # per axis; the sand-pit benchmark measures 5 mm rigid, 2 cm swaying
-    panel_sigma_deg: Positive = 0.5
-    icp_information_scale: Positive = 0.05  # ICP's J^T J / sigma^2 ignores correlated errors: deflate it
-    icp_cauchy: Positive = 2.0  # Cauchy kernel on ICP factors (in sigmas): a wrong match barely pulls
     # 6-DoF (Pose3, point-to-plane ICP of whole sweeps, IMU roll/pitch) or 3-DoF (Pose2, ICP on the slice).
     dof: Literal[3, 6] = 6
-    registration: Registration3DConfig = Field(default_factory=Registration3DConfig)
+    panel: PanelNoiseConfig = Field(default_factory=PanelNoiseConfig)
+    imu: ImuNoiseConfig = Field(default_factory=ImuNoiseConfig)
+    odometry: OdometryFactorConfig = Field(default_factory=OdometryFactorConfig)
+    loop: LoopClosureConfig = Field(default_factory=LoopClosureConfig)
+    icp_information_scale: Positive = 0.05  # ICP's J^T J / sigma^2 ignores correlated errors: deflate it
+    icp_cauchy: Positive = 2.0  # Cauchy kernel on ICP factors (in sigmas): a wrong match barely pulls
     registration_information_scale: Positive = 0.05  # as icp_information_scale, for the 3D registration
-    imu_sigma_deg: Positive = 0.3  # roll/pitch noise of one IMU reading
-    # Both robots stand still during the sweep: the median of its n readings is good to
-    # 1.25 sigma / sqrt(n), but no better than this floor (vibration, correlated noise).
-    imu_sigma_floor_deg: Positive = 0.05
     # Each robot's step between cycles is perpendicular to its mean floor normal, to within
     # the floor's roughness under the tracks (m).
     ground_sigma_m: Positive = 0.02
-    imu_bias_sigma_deg: Positive = 0.5  # prior on each IMU's constant roll/pitch bias (estimated)
-    # Wheel odometry (distance) and gyro (turn) between cycles as weak factors (6-DoF graph):
-    # optional, never required; on sand the tracks slip 25 +- 10 %, hence the wide sigma.
-    odometry_factors: bool = False
-    odometry_sigma_fraction: Positive = 0.3  # of the distance travelled, per axis
-    gyro_sigma_deg: Positive = 0.5  # per cycle (the simulated yaw drift is 1 degree a minute)
-    panel_sigma_z: Positive = 0.10  # the planar panel measurement says little about height (m)
-    panel_sigma_tilt_deg: Positive = 5.0  # ... or about the robots' relative roll and pitch
     # The online form (PlatoonMapper(online=True)) smooths over this many cycles, so a cycle's
     # cost stays bounded; null: iSAM2 over every pose so far, at a cost growing with the run.
     online_window: Optional[Annotated[int, Field(ge=2)]] = 50
-    # Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one).
-    loop_closure: bool = True
-    loop_radius: Positive = 2.0  # candidates: earlier lead poses this close in the estimate (m)
-    loop_min_separation: Annotated[int, Field(ge=2)] = 15  # ... and at least this many cycles back
-    loop_min_fitness: Probability = 0.2  # the two scans may overlap only in part
-    # Candidate pairs (earlier, later: positions in the mapped cycles, as summary.json's
-    # loop_closures number them) proposed from elsewhere (place recognition, an operator);
-    # each is verified like the graph's own, seeded with the estimate, and refused if wrong.
-    loop_candidates: list[tuple[NonNegativeInt, NonNegativeInt]] = Field(default_factory=list)
-    # Added to a closure's covariance: its registration's own bias, which no residual shows
-    # (accepted hallway closures were off by 2-22 mm and up to 0.18 degrees over 5 seeds).
-    loop_sigma_floor_m: Positive = 0.01
-    loop_sigma_floor_deg: Positive = 0.1
-    loop_max_rmse: Positive = 0.01  # m
-    loop_max_step: Positive = 1e-3  # an ICP still creeping by less than this counts as settled
-    # Where the estimate's 3-sigma uncertainty is wider than ICP's reach, ICP also starts from a
-    # grid over it (this step, up to this radius) and the tightest settled result is taken.
-    loop_search_step: Positive = 0.25  # m
-    loop_search_max: Positive = 1.5  # m
-    loop_max_rmse_3d: Positive = 0.02  # the 3D registration's point-to-plane RMSE (m)
-    # A 2D closure whose ICP pins one direction less than this times the other is refused (a
-    # corridor): off for the platoon, on for real single-robot logs (ScanMappingConfig).
-    loop_min_conditioning: Probability = 0.0
+
+    @model_validator(mode="before")
+    @classmethod
+    def _earlier_keys(cls, data):
+        return _moved(data, "graph", GRAPH_KEYS_MOVED)
+
+
+GRAPH_KEYS_MOVED = {
+    "panel_error_model": ("panel", "error_model"),
+    "panel_sigma_m": ("panel", "sigma_m"),
+    "panel_sigma_deg": ("panel", "sigma_deg"),
+    "panel_sigma_z": ("panel", "sigma_z_m"),
+    "panel_sigma_tilt_deg": ("panel", "sigma_tilt_deg"),
+    "imu_sigma_deg": ("imu", "sigma_deg"),
+    "imu_sigma_floor_deg": ("imu", "sigma_floor_deg"),
+    "imu_bias_sigma_deg": ("imu", "bias_sigma_deg"),
+    "gyro_sigma_deg": ("imu", "gyro_sigma_deg"),
+    "odometry_factors": ("odometry", "enabled"),
+    "odometry_sigma_fraction": ("odometry", "sigma_fraction"),
+    "loop_closure": ("loop", "enabled"),
+    "loop_radius": ("loop", "radius_m"),
+    "loop_min_separation": ("loop", "min_separation"),
+    "loop_min_fitness": ("loop", "min_fitness"),
+    "loop_candidates": ("loop", "candidates"),
+    "loop_sigma_floor_m": ("loop", "sigma_floor_m"),
+    "loop_sigma_floor_deg": ("loop", "sigma_floor_deg"),
+    "loop_max_rmse": ("loop", "max_rmse_m"),
+    "loop_search_step": ("loop", "search_step_m"),
+    "loop_search_max": ("loop", "search_max_m"),
+    "loop_max_rmse_3d": ("loop", "max_rmse_3d_m"),
+    "loop_min_conditioning": ("loop", "min_conditioning"),
+}
 
 
 def _scan_icp() -> "ICPConfig":
@@ -553,15 +648,16 @@ def _scan_icp() -> "ICPConfig":
 
 def _scan_graph() -> "GraphConfig":
     # Real laser noise (1-3 cm) and long loops: looser RMSE, wider candidates, a wider search.
-    return GraphConfig(
-        loop_radius=6.0,
-        loop_min_separation=30,
-        loop_max_rmse=0.06,
-        loop_min_fitness=0.3,
-        loop_search_max=3.0,
-        loop_search_step=0.5,
-        loop_min_conditioning=0.1,
+    loop = LoopClosureConfig(
+        radius_m=6.0,
+        min_separation=30,
+        max_rmse_m=0.06,
+        min_fitness=0.3,
+        search_max_m=3.0,
+        search_step_m=0.5,
+        min_conditioning=0.1,
     )
+    return GraphConfig(loop=loop)
 
 
 class WheelOdometryConfig(Section):
@@ -600,6 +696,11 @@ class ScanMappingConfig(Section):
     max_range: Positive = 40.0  # longer returns are too sparse to register (m)
     map_voxel: Positive = 0.05
     wheels: WheelOdometryConfig = Field(default_factory=WheelOdometryConfig)  # URG-04LX logs' encoders
+
+    @model_validator(mode="before")
+    @classmethod
+    def _earlier_keys(cls, data):
+        return _lifted(data, "single_robot.", {"loop_max_step": ("icp", "settled_step"), "registration": None})
 
 
 def _scan_registration() -> Registration3DConfig:
@@ -672,6 +773,7 @@ class MappingConfig(Section):
     panel: PanelConfig = Field(default_factory=PanelConfig)
     detector: PanelDetectorConfig = Field(default_factory=PanelDetectorConfig)
     icp: ICPConfig = Field(default_factory=ICPConfig)
+    registration: Registration3DConfig = Field(default_factory=Registration3DConfig)  # whole sweeps (6-DoF)
     graph: GraphConfig = Field(default_factory=GraphConfig)
     slice_band: Positive = 0.10  # half-height of the horizontal slice around the sensor (m)
     # The paper's method is planar (z = 0, "none"). "imu-pitch" adds height from the lead's
@@ -695,6 +797,11 @@ class MappingConfig(Section):
     stop_and_go: StopAndGoConfig = Field(default_factory=StopAndGoConfig)  # folders of 3DTK scans
     cooperative: CooperativeConfig = Field(default_factory=CooperativeConfig)  # MR.CLAM
     checkpoint_every: Annotated[int, Field(ge=1)] = 50  # cycles between checkpoints (`map --resume`)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _earlier_keys(cls, data):
+        return _lifted(data, "", {"registration": ("registration",), "loop_max_step": ("icp", "settled_step")})
 
     @field_validator("topics")
     @classmethod

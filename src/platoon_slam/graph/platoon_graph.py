@@ -61,7 +61,7 @@ class LoopClosure:
 def closure_factor(cfg: GraphConfig, key=L):
     """A 2D loop closure's factor between ``key(earlier)`` and ``key(later)``: its ICP step,
     robust, its sigmas floored."""
-    floor = np.array([cfg.loop_sigma_floor_m, cfg.loop_sigma_floor_m, math.radians(cfg.loop_sigma_floor_deg)])
+    floor = np.array([cfg.loop.sigma_floor_m, cfg.loop.sigma_floor_m, math.radians(cfg.loop.sigma_floor_deg)])
 
     def factor(lc: LoopClosure):
         noise = robust_noise(lc.information, cfg.icp_information_scale, cfg.icp_cauchy, floor)
@@ -71,7 +71,7 @@ def closure_factor(cfg: GraphConfig, key=L):
 
 
 def _panel_noise(cfg: GraphConfig, T_follower_lead: np.ndarray):
-    position, heading = panel_sigmas(cfg, T_follower_lead)
+    position, heading = panel_sigmas(cfg.panel, T_follower_lead)
     return gtsam.noiseModel.Diagonal.Sigmas(np.array([position, position, heading]))
 
 
@@ -127,7 +127,7 @@ def optimize_cycles(
     progress("optimising the graph", 0, None)
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
-    if cfg.loop_closure and slices is not None:
+    if cfg.loop.enabled and slices is not None:
         closures = slice_closures(slices, len(cycles), L, graph, result, cfg, icp_cfg, progress=progress)
         progress("optimising with the loop closures", 0, None)
         result = close_loops(graph, result, closures, closure_factor(cfg))
@@ -188,7 +188,7 @@ def closures_along(
 ) -> list[LoopClosure]:
     """``closure_for(t, None)`` (a judged LoopClosure, or None without a candidate) for each
     cycle t, skipping the cycles just after an accepted one; then ``closure_for(t, s)`` for
-    each proposed pair (s, t) (``loop_candidates``: from place recognition or an operator,
+    each proposed pair (s, t) (``loop.candidates``: from place recognition or an operator,
     which may be wrong), verified the same way. ``progress`` hears of each pose checked."""
     out, last_closed, closed = [], -np.inf, 0
     total = count + len(proposed)
@@ -278,26 +278,26 @@ def optimize(graph, values):
 
 
 def nearest_earlier(positions: np.ndarray, t: int, cfg: GraphConfig) -> Optional[int]:
-    """The loop-closure candidate for pose t: the nearest pose at least ``loop_min_separation``
-    cycles earlier, if within ``loop_radius`` in the current estimate."""
-    earlier = np.arange(0, t - cfg.loop_min_separation + 1)
+    """The loop-closure candidate for pose t: the nearest pose at least ``loop.min_separation``
+    cycles earlier, if within ``loop.radius_m`` in the current estimate."""
+    earlier = np.arange(0, t - cfg.loop.min_separation + 1)
     if not len(earlier):
         return None
     d = np.linalg.norm(positions[earlier] - positions[t], axis=1)
-    return int(earlier[np.argmin(d)]) if d.min() <= cfg.loop_radius else None
+    return int(earlier[np.argmin(d)]) if d.min() <= cfg.loop.radius_m else None
 
 
 def verify_slice_closure(
     source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig, search: tuple[float, float] = (0.0, 0.0)
 ):
     """ICP of one horizontal slice to an earlier one, and whether it is a closure: settled,
-    overlapping, tight, consistent with the estimate and (``loop_min_conditioning``) not
+    overlapping, tight, consistent with the estimate and (``loop.min_conditioning``) not
     degenerate. ``search`` is the estimate's 3-sigma uncertainty (m, rad): where it is wider
     than ICP's reach, ICP also starts from a grid over it and the tightest settled result is
     taken. Returns (result, accepted, reason)."""
     res, ok, reason = _register_closure(source, target, seed, cfg, icp_cfg, search)
     ratio = conditioning(res.information[:2, :2])
-    if ok and ratio < cfg.loop_min_conditioning:
+    if ok and ratio < cfg.loop.min_conditioning:
         # A corridor registers anywhere along its axis: such a closure says nothing there but
         # lets a wrong match through (ACES: 28 of 61 closures wrong without this).
         ok, reason = False, f"degenerate (translation information ratio {ratio:.3f})"
@@ -313,30 +313,30 @@ def conditioning(information: np.ndarray) -> float:
 
 def _register_closure(source, target, seed, cfg: GraphConfig, icp_cfg: ICPConfig, search: tuple[float, float]):
     reach = (
-        max(2 * icp_cfg.max_correction, min(search[0], cfg.loop_search_max)),
+        max(2 * icp_cfg.max_correction, min(search[0], cfg.loop.search_max_m)),
         max(math.radians(icp_cfg.max_correction_deg), search[1]),
     )
     res = icp2d(source, target, seed, icp_cfg)
-    ok, reason = _judge(res, seed, cfg, reach)
+    ok, reason = _judge(res, seed, cfg, icp_cfg, reach)
     if ok or reach[0] <= 2 * icp_cfg.max_correction:
         return res, ok, reason
     best = None
-    for start in _best_starts(source, target, seed, reach, cfg.loop_search_step, icp_cfg):
+    for start in _best_starts(source, target, seed, reach, cfg.loop.search_step_m, icp_cfg):
         candidate = icp2d(source, target, start, icp_cfg)
-        if _judge(candidate, seed, cfg, reach)[0] and (best is None or candidate.rmse < best.rmse):
+        if _judge(candidate, seed, cfg, icp_cfg, reach)[0] and (best is None or candidate.rmse < best.rmse):
             best = candidate
     if best is None:
         return res, False, reason + f" (also from {reach[0]:.2f} m around the estimate)"
     return best, True, f"registered after a search {reach[0]:.2f} m around the estimate"
 
 
-def _judge(res, seed, cfg: GraphConfig, reach: tuple[float, float]) -> tuple[bool, str]:
+def _judge(res, seed, cfg: GraphConfig, icp_cfg: ICPConfig, reach: tuple[float, float]) -> tuple[bool, str]:
     jump = se2.to_xytheta(se2.inverse(seed) @ res.T)
-    if not (res.converged or res.last_step < cfg.loop_max_step):
+    if not (res.converged or res.last_step < icp_cfg.settled_step):
         return False, "did not converge"
-    if res.fitness < cfg.loop_min_fitness:
+    if res.fitness < cfg.loop.min_fitness:
         return False, f"fitness {res.fitness:.2f}"
-    if res.rmse > cfg.loop_max_rmse:
+    if res.rmse > cfg.loop.max_rmse_m:
         return False, f"rmse {res.rmse:.3f} m"
     if np.hypot(jump[0], jump[1]) > reach[0] or abs(jump[2]) > reach[1]:
         return False, (
@@ -411,4 +411,4 @@ def slice_closures(
         log.info("loop closure %d -> %d: %s (%s)", s, t, "accepted" if ok else "rejected", reason)
         return LoopClosure(s, t, ok, reason, res.T, res.information)
 
-    return closures_along(count, closure_for, cfg.loop_candidates, progress, phase)
+    return closures_along(count, closure_for, cfg.loop.candidates, progress, phase)

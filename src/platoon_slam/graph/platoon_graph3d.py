@@ -24,7 +24,7 @@ import gtsam
 from gtsam.symbol_shorthand import B, F, L
 import numpy as np
 
-from ..config import GraphConfig, ICPConfig
+from ..config import GraphConfig, ICPConfig, Registration3DConfig
 from ..geometry import rotations, se2, se3
 from ..platoon.error_model import panel_sigmas
 from ..registration.icp3d import Cloud3D, register3d
@@ -56,8 +56,8 @@ def _robust(cfg: GraphConfig, information: np.ndarray):
 def attitude_sigma(cfg: GraphConfig, samples: int) -> float:
     """Roll/pitch noise (rad) of the median of ``samples`` IMU readings taken standing still:
     1.25 sigma / sqrt(n) (the median's efficiency), floored for what averaging cannot remove."""
-    spread = cfg.imu_sigma_deg if samples < 3 else 1.2533 * cfg.imu_sigma_deg / math.sqrt(samples)
-    return math.radians(max(spread, cfg.imu_sigma_floor_deg))
+    spread = cfg.imu.sigma_deg if samples < 3 else 1.2533 * cfg.imu.sigma_deg / math.sqrt(samples)
+    return math.radians(max(spread, cfg.imu.sigma_floor_deg))
 
 
 def _attitude(pose_key, bias_key, roll_pitch, sigma: float) -> gtsam.CustomFactor:
@@ -93,9 +93,9 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
 
 
 def _panel_noise(cfg: GraphConfig, T_follower_lead: np.ndarray):
-    position, heading = panel_sigmas(cfg, T_follower_lead)
-    tilt = math.radians(cfg.panel_sigma_tilt_deg)
-    return gtsam.noiseModel.Diagonal.Sigmas(np.array([tilt, tilt, heading, position, position, cfg.panel_sigma_z]))
+    position, heading = panel_sigmas(cfg.panel, T_follower_lead)
+    tilt = math.radians(cfg.panel.sigma_tilt_deg)
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([tilt, tilt, heading, position, position, cfg.panel.sigma_z_m]))
 
 
 _LOOSE = gtsam.noiseModel.Isotropic.Sigma(6, 0.5)  # an estimate kept where nothing measured it
@@ -106,7 +106,7 @@ def _add_gauge(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, c, cfg: 
     to estimate like every other pose's. And the IMUs' bias rotations."""
     gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
     graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(c.T3_world_lead), gauge))
-    bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.imu_bias_sigma_deg)] * 2 + [1e-3]))
+    bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.imu.bias_sigma_deg)] * 2 + [1e-3]))
     for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
         values.insert(key, gtsam.Rot3())
         graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
@@ -145,7 +145,7 @@ def _add_steps(graph: gtsam.NonlinearFactorGraph, cycles: list, t: int, cfg: Gra
         graph.add(gtsam.BetweenFactorPose3(L(t - 2), L(t), gtsam.Pose3(c.reg3d_skip.T), noise))
     for key in (L, F):
         graph.add(_ground_contact(key(t - 1), key(t), cfg.ground_sigma_m))
-    if cfg.odometry_factors:
+    if cfg.odometry.enabled:
         for robot, key in (("lead", L), ("follower", F)):
             step = c.dead_reckoned.get(robot)
             if step is not None:
@@ -162,7 +162,7 @@ def _planar_icp_noise(cfg: GraphConfig, information: np.ndarray):
     """A planar ICP's (x, y, heading) information in a Pose3 factor, roll, pitch and height as
     loose as the panel's (the IMU and the ground contact hold those)."""
     info = np.diag(
-        np.square(1.0 / np.array([math.radians(cfg.panel_sigma_tilt_deg)] * 2 + [1.0, 1.0, 1.0, cfg.panel_sigma_z]))
+        np.square(1.0 / np.array([math.radians(cfg.panel.sigma_tilt_deg)] * 2 + [1.0, 1.0, 1.0, cfg.panel.sigma_z_m]))
     )
     axes = [3, 4, 2]  # GTSAM's tangent: rotation (roll, pitch, yaw), translation (x, y, z)
     info[np.ix_(axes, axes)] = information
@@ -172,8 +172,10 @@ def _planar_icp_noise(cfg: GraphConfig, information: np.ndarray):
 def _odometry_noise(cfg: GraphConfig, step: np.ndarray):
     """Wheel distance (sigma a fraction of it), gyro turn; roll, pitch and height are the IMU's
     and the registration's to say."""
-    along = cfg.odometry_sigma_fraction * float(np.hypot(*step[:2, 2])) + 0.01
-    return gtsam.noiseModel.Diagonal.Sigmas(np.array([0.2, 0.2, math.radians(cfg.gyro_sigma_deg), along, along, 0.5]))
+    along = cfg.odometry.sigma_fraction * float(np.hypot(*step[:2, 2])) + 0.01
+    return gtsam.noiseModel.Diagonal.Sigmas(
+        np.array([0.2, 0.2, math.radians(cfg.imu.gyro_sigma_deg), along, along, 0.5])
+    )
 
 
 def _ground_contact(key_1, key_2, sigma: float) -> gtsam.CustomFactor:
@@ -208,7 +210,7 @@ def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGr
 
 
 def _closure_factor(lc: LoopClosure, cfg: GraphConfig):
-    floor = np.array([math.radians(cfg.loop_sigma_floor_deg)] * 3 + [cfg.loop_sigma_floor_m] * 3)
+    floor = np.array([math.radians(cfg.loop.sigma_floor_deg)] * 3 + [cfg.loop.sigma_floor_m] * 3)
     noise = robust_noise(lc.information, cfg.registration_information_scale, cfg.icp_cauchy, floor)
     return gtsam.BetweenFactorPose3(L(lc.earlier), L(lc.later), gtsam.Pose3(lc.T), noise)
 
@@ -221,9 +223,9 @@ class OnlineGraph3D:
     far: after each cycle all are the current optimum, at a cost growing with the run.
     Loop closures are tried as the cycles come (with a window: to sweeps still in it)."""
 
-    def __init__(self, cfg: GraphConfig, icp_cfg: ICPConfig, blocks):
+    def __init__(self, cfg: GraphConfig, icp_cfg: ICPConfig, reg_cfg: Registration3DConfig, blocks):
         """``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register."""
-        self.cfg, self.icp_cfg, self.blocks = cfg, icp_cfg, blocks
+        self.cfg, self.icp_cfg, self.reg_cfg, self.blocks = cfg, icp_cfg, reg_cfg, blocks
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(0.01)
         # QR, not Cholesky: on the 1 km tube Cholesky met a nearly singular system at cycle 540
@@ -246,7 +248,7 @@ class OnlineGraph3D:
         add_cycle(graph, values, cycles, t, self.cfg)
         estimate = self._update(graph, values, t)
         first = 0 if self.window is None else max(0, t - self.window)  # the poses the update may change
-        if self.cfg.loop_closure and t - self._last_closed >= CLOSURE_SPACING:
+        if self.cfg.loop.enabled and t - self._last_closed >= CLOSURE_SPACING:
             poses = [c.T3_world_lead for c in cycles[:first]] + [
                 estimate.atPose3(L(k)).matrix() for k in range(first, t + 1)
             ]
@@ -257,6 +259,7 @@ class OnlineGraph3D:
                 t,
                 self.cfg,
                 self.icp_cfg,
+                self.reg_cfg,
                 lambda key: uncertainty(self.marginals, key, slice(3, 6), 2),
             )
             if lc is not None and lc.earlier < first:
@@ -287,7 +290,12 @@ class OnlineGraph3D:
 
 
 def optimize_cycles_3d(
-    cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig, blocks, progress: Progress = silent
+    cycles: list,
+    cfg: GraphConfig,
+    icp_cfg: ICPConfig,
+    reg_cfg: Registration3DConfig,
+    blocks,
+    progress: Progress = silent,
 ) -> tuple[list[LoopClosure], Optional[np.ndarray], object]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place);
     ``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register.
@@ -297,8 +305,8 @@ def optimize_cycles_3d(
     graph, values = build_graph(cycles, cfg)
     result = optimize(graph, values)
     closures: list[LoopClosure] = []
-    if cfg.loop_closure:
-        closures = _loop_closures(cycles, blocks, graph, result, cfg, icp_cfg, progress)
+    if cfg.loop.enabled:
+        closures = _loop_closures(cycles, blocks, graph, result, cfg, icp_cfg, reg_cfg, progress)
         progress("optimising with the loop closures", 0, None)
         result = close_loops(graph, result, closures, lambda lc: _closure_factor(lc, cfg))
     log.info(
@@ -319,7 +327,14 @@ def optimize_cycles_3d(
 
 
 def _loop_closures(
-    cycles, blocks, graph, result, cfg: GraphConfig, icp_cfg: ICPConfig, progress: Progress = silent
+    cycles,
+    blocks,
+    graph,
+    result,
+    cfg: GraphConfig,
+    icp_cfg: ICPConfig,
+    reg_cfg: Registration3DConfig,
+    progress: Progress = silent,
 ) -> list[LoopClosure]:
     """Each later sweep against the nearest earlier one far enough back (see _closure_for)."""
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
@@ -327,14 +342,22 @@ def _loop_closures(
     search = lazy_uncertainty(graph, result, slice(3, 6), 2)
     return closures_along(
         len(cycles),
-        lambda t, s: _closure_for(blocks, poses, positions, t, cfg, icp_cfg, search, s),
-        cfg.loop_candidates,
+        lambda t, s: _closure_for(blocks, poses, positions, t, cfg, icp_cfg, reg_cfg, search, s),
+        cfg.loop.candidates,
         progress,
     )
 
 
 def _closure_for(
-    blocks, poses, positions, t: int, cfg: GraphConfig, icp_cfg: ICPConfig, search, s: Optional[int] = None
+    blocks,
+    poses,
+    positions,
+    t: int,
+    cfg: GraphConfig,
+    icp_cfg: ICPConfig,
+    reg: Registration3DConfig,
+    search,
+    s: Optional[int] = None,
 ):
     """The loop-closure candidate of cycle t (with sweep s, else the nearest earlier one),
     judged, or None when it has none; ``blocks`` gives each cycle's block (its sweeps and
@@ -343,7 +366,6 @@ def _closure_for(
     the 3D registration's reach, and the dense slice sees the door frames and pillars that fix
     it; the 3D registration, seeded with that, then adds height, roll and pitch. ``search(key)``
     gives the estimate's 3-sigma uncertainty of a pose (m, rad)."""
-    reg = cfg.registration
     s = nearest_earlier(positions, t, cfg) if s is None else s
     if s is None:
         return None
@@ -359,7 +381,7 @@ def _closure_for(
         moved_m, moved_deg = res.correction(seed3)
         if not res.settled(reg):
             reason, ok = "3D registration did not converge", False
-        elif res.fitness < cfg.loop_min_fitness or res.rmse > cfg.loop_max_rmse_3d:
+        elif res.fitness < cfg.loop.min_fitness or res.rmse > cfg.loop.max_rmse_3d_m:
             reason, ok = f"3D registration fitness {res.fitness:.2f}, rmse {res.rmse:.3f} m", False
         elif moved_m > reg.max_correction or moved_deg > reg.max_correction_deg:
             reason, ok = f"3D registration {moved_m:.2f} m, {moved_deg:.1f} deg from the slices' result", False

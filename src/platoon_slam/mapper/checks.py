@@ -91,9 +91,9 @@ class HeadingGate:
         off = abs(float(se2.wrap_angle(change - gyro)))
         graph = cfg.graph
         sigma = math.hypot(
-            panel_sigmas(graph, T_F_L)[1],
-            panel_sigmas(graph, self.T_F_L)[1],
-            math.radians(graph.gyro_sigma_deg) * math.sqrt(max(self.motions, 1)),
+            panel_sigmas(graph.panel, T_F_L)[1],
+            panel_sigmas(graph.panel, self.T_F_L)[1],
+            math.radians(graph.imu.gyro_sigma_deg) * math.sqrt(max(self.motions, 1)),
         )
         if off <= cfg.detector.max_turn_sigmas * sigma:
             self.accept(T_F_L, yaw_lead, yaw_follower)

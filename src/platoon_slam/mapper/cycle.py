@@ -66,7 +66,7 @@ class PlatoonMapper:
                 raise ValueError("the online form is the 6-DoF graph's (method: graph, graph.dof: 6)")
             from ..graph.platoon_graph3d import OnlineGraph3D
 
-            self.online = OnlineGraph3D(cfg.graph, cfg.icp, self.blocks)
+            self.online = OnlineGraph3D(cfg.graph, cfg.icp, cfg.registration, self.blocks)
         # Snapshots read the blocks from another thread: they change under the graph's lock.
         self._blocks_lock = self.online.lock if self.online is not None else nullcontext()
         self.T_base_tilt = mounts.T_base_tilt(cfg.platform)
@@ -74,7 +74,7 @@ class PlatoonMapper:
         self.steps = PanelSteps(cfg, meter, self.method.graph) if self.method.panels else OdometrySteps(cfg, meter)
         self.map = PointMap(cfg.voxel)
         self.state = MapperState()
-        self._registrar = Registrar(cfg.graph.registration, background and not online)
+        self._registrar = Registrar(cfg.registration, background and not online)
 
     def process(self, cycle: Cycle) -> CycleEstimate:
         started = time.perf_counter()

@@ -34,5 +34,5 @@ def method_of(cfg: MappingConfig) -> Method:
         graph=graph,
         six_dof=six_dof,
         height_from_pitch=cfg.vertical == "imu-pitch" or six_dof,
-        odometry_factors=six_dof and cfg.graph.odometry_factors,
+        odometry_factors=six_dof and cfg.graph.odometry.enabled,
     )

@@ -149,7 +149,7 @@ def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress:
             for c in result.cycles:
                 c.set_pose3(*c.lifted())
             follow_registrations(result.cycles)
-            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, mapper.blocks, progress)
+            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, cfg.registration, mapper.blocks, progress)
         else:
             from ..graph.platoon_graph import optimize_cycles
 

@@ -236,8 +236,8 @@ class PanelSteps:
         seed = se2.inverse(T_follower_prev) @ state.T_world_follower
         icp = self.cfg.icp
         result = icp2d(points, state.prev_follower_scan, seed, icp)
-        settled = result.converged or result.last_step < self.cfg.graph.loop_max_step  # creeping along a tube
-        if not usable(result, seed, icp, self.cfg.graph.registration.dead_reckoning_factor, settled):
+        settled = result.converged or result.last_step < self.cfg.icp.settled_step  # creeping along a tube
+        if not usable(result, seed, icp, self.cfg.registration.dead_reckoning_factor, settled):
             return None
         jump = se2.to_xytheta(se2.inverse(seed) @ result.T)
         log.info(

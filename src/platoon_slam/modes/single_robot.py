@@ -7,7 +7,7 @@ point-to-line ICP (registration/icp2d.py) to the last few scans, seeded by odome
 result, if it converged and stayed near its seed, is a robust between factor with ICP's own
 information; loop closures are found and verified as in the platoon graph
 (graph/platoon_graph.py: nearest earlier pose, ICP, search over the estimate's uncertainty,
-Cauchy kernel, and here the corridor gate ``graph.loop_min_conditioning``), in several
+Cauchy kernel, and here the corridor gate ``graph.loop.min_conditioning``), in several
 passes, since each closure tightens the estimate the next search starts from.
 """
 
@@ -86,11 +86,11 @@ def closure_rmse(step_rmse: list[float], cfg: ScanMappingConfig) -> float:
     """The loop closures' RMSE gate: ``loop_rmse_factor`` times the median RMSE of consecutive
     scans' registrations — a closure should fit nearly as well as neighbours do, which depends
     on the laser and the place (URG-04LX logs 1.0 cm, seattle 0.9 cm, edmonton 4.9 cm) — and
-    never looser than ``graph.loop_max_rmse``. On URG-04LX exp1 the fixed 6 cm let a second
+    never looser than ``graph.loop.max_rmse_m``. On URG-04LX exp1 the fixed 6 cm let a second
     minimum through (5.1 cm against the true match's 2.8 cm)."""
     if not step_rmse:
-        return cfg.graph.loop_max_rmse
-    return min(cfg.graph.loop_max_rmse, cfg.loop_rmse_factor * float(np.median(step_rmse)))
+        return cfg.graph.loop.max_rmse_m
+    return min(cfg.graph.loop.max_rmse_m, cfg.loop_rmse_factor * float(np.median(step_rmse)))
 
 
 def _scaled(delta: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
@@ -121,7 +121,8 @@ def map_scans(
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(delta), _odometry_noise(delta, cfg)))
     progress("optimising the graph", 0, None)
     result = pg.optimize(graph, values)
-    closure_cfg = cfg.graph.model_copy(update={"loop_max_rmse": closure_rmse(step_rmse, cfg)})
+    loop = cfg.graph.loop.model_copy(update={"max_rmse_m": closure_rmse(step_rmse, cfg)})
+    closure_cfg = cfg.graph.model_copy(update={"loop": loop})
     result, closures = _close_loops(scans, graph, result, cfg, closure_cfg, progress)
     progress("building the map", 0, None)
     final = np.array([pg._matrix(result.atPose2(X(k))) for k in range(len(scans))])
@@ -145,7 +146,7 @@ def map_scans(
         closures,
         time.perf_counter() - started,
         scale,
-        closure_cfg.loop_max_rmse,
+        closure_cfg.loop.max_rmse_m,
     )
 
 
@@ -207,7 +208,7 @@ def _close_loops(scans: list[np.ndarray], graph, result, cfg: ScanMappingConfig,
     """Up to ``loop_passes`` passes of loop closure, each from the optimum of the one before;
     the optimum and every candidate, judged."""
     closures: list = []
-    passes = cfg.loop_passes if cfg.graph.loop_closure else 0
+    passes = cfg.loop_passes if cfg.graph.loop.enabled else 0
     factor = pg.closure_factor(cfg.graph, X)
     for number in range(1, passes + 1):
         found = pg.slice_closures(

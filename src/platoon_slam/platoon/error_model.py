@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..config import GraphConfig, PanelErrorModel
+from ..config import GraphConfig, PanelErrorModel, PanelNoiseConfig
 from ..geometry import se2
 
 
@@ -53,12 +53,12 @@ def sigmas(model: PanelErrorModel, T_follower_lead: np.ndarray) -> tuple[float, 
     return position / math.sqrt(2.0), math.radians(heading_deg)  # the norm's RMS spread over x and y
 
 
-def panel_sigmas(cfg: GraphConfig, T_follower_lead: np.ndarray) -> tuple[float, float]:
+def panel_sigmas(panel: PanelNoiseConfig, T_follower_lead: np.ndarray) -> tuple[float, float]:
     """The graph's (per-axis position, heading) sigmas for one panel measurement: from the
     calibrated model where there is one, else the configured constants."""
-    if cfg.panel_error_model is not None:
-        return sigmas(cfg.panel_error_model, T_follower_lead)
-    return cfg.panel_sigma_m, math.radians(cfg.panel_sigma_deg)
+    if panel.error_model is not None:
+        return sigmas(panel.error_model, T_follower_lead)
+    return panel.sigma_m, math.radians(panel.sigma_deg)
 
 
 def _compose_jacobians(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -79,7 +79,7 @@ def _inverse_jacobian(T: np.ndarray) -> np.ndarray:
 
 def measurement_covariance(cfg: GraphConfig, T_follower_lead: np.ndarray) -> np.ndarray:
     """diag(position sigma^2 per axis, twice, heading sigma^2) of one panel measurement."""
-    position, heading = panel_sigmas(cfg, T_follower_lead)
+    position, heading = panel_sigmas(cfg.panel, T_follower_lead)
     return np.diag([position**2, position**2, heading**2])
 
 

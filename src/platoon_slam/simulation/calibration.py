@@ -97,5 +97,5 @@ def write_model(path: Path, model: PanelErrorModel, made_by: str) -> None:
     atomic.write_text(
         path,
         f"# panel error model: {made_by}\n"
-        + yaml.safe_dump({"graph": {"panel_error_model": model.model_dump(mode="json")}}, sort_keys=False),
+        + yaml.safe_dump({"graph": {"panel": {"error_model": model.model_dump(mode="json")}}}, sort_keys=False),
     )

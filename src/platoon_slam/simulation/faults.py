@@ -16,7 +16,7 @@ The faults, per cycle (cycle numbers from /platoon/phase):
 - ``stuck_imu``: the lead's IMU orientation frozen at its reading when the cycle starts, for
   the whole cycle (a driver that stopped updating);
 - ``false_closure``: pairs of cycles (earlier, later) 15 cycles or more apart proposed to the
-  mapper as loop-closure candidates (``graph.loop_candidates``); nothing in the bag changes.
+  mapper as loop-closure candidates (``graph.loop.candidates``); nothing in the bag changes.
   They are drawn blind: on a loop, a pair may by chance be the same place, which a benchmark
   checks against ground truth.
 Ground truth topics are copied untouched.
@@ -49,7 +49,7 @@ KINDS = (
     "stuck_imu",
     "false_closure",
 )
-CLOSURE_GAP = 15  # false closures pair cycles at least this far apart (graph.loop_min_separation)
+CLOSURE_GAP = 15  # false closures pair cycles at least this far apart (graph.loop.min_separation)
 
 
 class FaultPlan(Section):
