@@ -48,3 +48,61 @@ def test_the_dump_has_the_sections_and_reads_back_equal():
     assert set(data["graph"]) >= {"panel", "imu", "odometry", "loop"} and "registration" in data
     assert not set(data["graph"]) & set(GRAPH_KEYS_MOVED)
     assert cfgmod.validate_mapping(data) == cfg
+
+
+def _sections():
+    """Every configuration section class."""
+    found, todo = set(), [cfgmod.Section]
+    while todo:
+        for sub in todo.pop().__subclasses__():
+            if sub not in found:
+                found.add(sub)
+                todo.append(sub)
+    return found
+
+
+def test_every_setting_has_a_description():
+    """`config dump` prints them and the JSON Schema carries them: a setting added without one fails here."""
+    missing = [f"{s.__name__}.{name}" for s in _sections() for name, f in s.model_fields.items() if not f.description]
+    assert len(_sections()) > 25 and not missing, missing
+
+
+def test_the_commented_dump_reads_back_to_the_same_configuration():
+    import yaml
+
+    for cfg in (
+        MappingConfig(),
+        MappingConfig.model_validate({"topics": {"/lead/scan": "/husky/scan"}, "graph": {"online_window": None}}),
+        cfgmod.validate({}),
+        cfgmod.validate({"world": {"type": "hallway"}}),
+        cfgmod.validate({"world": {"type": "sandpit", "rectangle": [6, 4]}}),
+        cfgmod.validate({"world": {"type": "mesh", "path": "cave.ply"}}),
+        cfgmod.validate({"world": {"type": "lava-tube", "featureless": {"start": 5}, "branch": {"at": 12}}}),
+    ):
+        data = yaml.safe_load(cfgmod.dump(cfg, comments=True))
+        assert data == cfgmod.to_dict(cfg)
+        read = cfgmod.validate_mapping if isinstance(cfg, MappingConfig) else cfgmod.validate
+        assert read(data) == cfg
+    lines = cfgmod.dump(MappingConfig(), comments=True).splitlines()
+    at = lines.index("  loop:")
+    assert lines[at - 1] == "  # Loop closure." and "radius_m: 2.0" in lines[at + 4]
+    assert "    # Candidates: earlier lead poses this close in the estimate (m) ..." in lines
+
+
+def test_config_dump_prints_the_comments_unless_asked_not_to():
+    from typer.testing import CliRunner
+
+    from platoon_slam.cli import app
+
+    commented = CliRunner().invoke(app, ["config", "dump", "--mapping"])
+    plain = CliRunner().invoke(app, ["config", "dump", "--mapping", "--no-comments"])
+    assert commented.exit_code == plain.exit_code == 0
+    assert commented.stdout == cfgmod.dump(MappingConfig(), comments=True)
+    assert plain.stdout == cfgmod.dump(MappingConfig()) and "#" not in plain.stdout
+
+
+def test_the_json_schema_describes_every_setting():
+    schema = MappingConfig.model_json_schema()
+    for name, definition in schema["$defs"].items():
+        for key, prop in definition.get("properties", {}).items():
+            assert prop.get("description"), f"{name}.{key}"

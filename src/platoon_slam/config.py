@@ -9,6 +9,7 @@ from __future__ import annotations
 import difflib
 import functools
 import logging
+import textwrap
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union, get_args, get_origin
 
@@ -27,7 +28,7 @@ Material = Literal["sand", "rock", "concrete"]
 
 
 class Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
 
 
 def _moved(data, where: str, moves: dict[str, tuple[str, ...]]):
@@ -81,63 +82,97 @@ def _check_range(name: str, pair: tuple[float, float]) -> None:
 class FeaturelessSection(Section):
     """A straight stretch with smooth walls: the degenerate case for ICP along the axis."""
 
-    start: NonNegative = 10.0  # metres along the centreline
+    start: NonNegative = 10.0
+    """Where the stretch begins, metres along the centreline."""
     length: Positive = 10.0
-    roughness_scale: NonNegative = 0.05  # multiplies the wall roughness inside the stretch
+    """Its length (m)."""
+    roughness_scale: NonNegative = 0.05
+    """Multiplies the wall roughness inside the stretch (1: as elsewhere, 0: smooth)."""
 
 
 class Collapse(Section):
     """A breakdown pile: a mound of rubble on the floor the robots climb over."""
 
     at: NonNegative = 20.0
+    """Where the pile begins, metres along the centreline."""
     length: Positive = 4.0
+    """Its length along the tube (m)."""
     height: Positive = 0.4
+    """Its peak above the floor (m)."""
     boulders: Annotated[int, Field(ge=0)] = 25
+    """Boulders scattered on it."""
 
 
 class Skylight(Section):
     """An opening in the ceiling with a shaft to the surface: rays escape through it."""
 
     at: NonNegative = 16.0
+    """Where the opening begins, metres along the centreline."""
     length: Positive = 2.0
-    width_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.5  # of the local tube width
-    depth: Positive = 6.0  # the shaft's height above the ceiling (Pisgah: 6 m to the surface)
+    """Its length along the tube (m)."""
+    width_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    """Its width, as a fraction of the local tube width."""
+    depth: Positive = 6.0
+    """The shaft's height above the ceiling (m; Pisgah: 6 m to the surface)."""
 
 
 class Branch(Section):
     """A side passage leaving the main tube; the robots stay in the main tube."""
 
     at: NonNegative = 12.0
+    """Where the side passage leaves, metres along the centreline."""
     angle_deg: Annotated[float, Field(ge=20, le=90)] = 45.0
+    """Its angle to the main tube (degrees)."""
     side: Literal["left", "right"] = "left"
+    """Which wall it leaves through, looking along the tube."""
     length: Positive = 8.0
+    """Its length (m)."""
     width: Positive = 1.8
+    """Its width (m)."""
     height: Positive = 1.5
+    """Its floor-to-roof height (m)."""
 
 
 class LavaTubeWorld(Section):
     """A procedural lava tube like Pisgah's (paper Sec. 4.3)."""
 
     type: Literal["lava-tube"] = "lava-tube"
-    seed: Optional[NonNegativeInt] = None  # defaults to the run's seed
+    """The world's kind."""
+    seed: Optional[NonNegativeInt] = None
+    """The world's own random seed; null: the run's seed."""
     length: Positive = 32.0
+    """Centreline length (m)."""
     width_range: tuple[float, float] = (2.0, 4.0)
-    # Floor-to-roof height anywhere in a cross-section; the roof curves down to the walls,
-    # so the low end of the range is reached at the sides.
+    """[least, greatest] tube width (m)."""
     height_range: tuple[float, float] = (0.30, 3.0)
-    clearance: Positive = 0.9  # least floor-to-roof height on the centreline (robots pass)
-    floor_elevation_change: NonNegative = 0.5  # peak to peak of the undulation about the slope
-    slope_deg: Annotated[float, Field(ge=-30, le=30)] = 0.0  # mean floor grade (positive: uphill)
+    """[least, greatest] floor-to-roof height anywhere in a cross-section (m); the roof curves down to the
+    walls, so the least is reached at the sides."""
+    clearance: Positive = 0.9
+    """Least floor-to-roof height on the centreline, where the robots drive (m)."""
+    floor_elevation_change: NonNegative = 0.5
+    """Peak-to-peak undulation of the floor about its slope (m)."""
+    slope_deg: Annotated[float, Field(ge=-30, le=30)] = 0.0
+    """Mean floor grade (degrees; positive: uphill)."""
     max_pitch_deg: Annotated[float, Field(gt=0, le=45)] = 20.0
-    meander_deg: NonNegative = 30.0  # amplitude of the centreline's heading variation
-    bend_wavelength: Positive = 14.0  # metres between bends
-    roughness: NonNegative = 1.0  # multiplies the multi-scale wall roughness
+    """Steepest floor pitch allowed anywhere (degrees)."""
+    meander_deg: NonNegative = 30.0
+    """Amplitude of the centreline's heading variation (degrees)."""
+    bend_wavelength: Positive = 14.0
+    """Distance between bends (m)."""
+    roughness: NonNegative = 1.0
+    """Multiplies the multi-scale wall roughness (1: Pisgah-like)."""
     rocks_per_metre: NonNegative = 1.5
+    """Loose rocks on the floor per metre of tube."""
     station_spacing: Annotated[float, Field(gt=0.01, le=1.0)] = 0.1
+    """Spacing of the cross-sections the mesh is built from (m)."""
     featureless: Optional[FeaturelessSection] = None
+    """A straight stretch with smooth walls (null: none)."""
     collapse: Optional[Collapse] = None
+    """A breakdown pile on the floor (null: none)."""
     skylight: Optional[Skylight] = None
+    """An opening in the ceiling (null: none)."""
     branch: Optional[Branch] = None
+    """A side passage (null: none)."""
 
     @model_validator(mode="after")
     def _check(self) -> "LavaTubeWorld":
@@ -167,13 +202,21 @@ class HallwayWorld(Section):
     """The paper's rectangular hallway loop (Sec. 4.1), measured along the corridor centreline."""
 
     type: Literal["hallway"] = "hallway"
+    """The world's kind."""
     seed: Optional[NonNegativeInt] = None
+    """The world's own random seed; null: the run's seed."""
     size_x: Positive = 21.96
+    """Loop side along x, measured along the corridor centreline (m; the paper's 21.96)."""
     size_y: Positive = 17.86
+    """Loop side along y (m; the paper's 17.86)."""
     width: Positive = 2.0
+    """Corridor width (m)."""
     height: Positive = 3.0
-    door_spacing: Positive = 4.0  # metres between door recesses along the walls
+    """Corridor height (m)."""
+    door_spacing: Positive = 4.0
+    """Distance between door recesses along the walls (m)."""
     pillar_spacing: Positive = 6.0
+    """Distance between pillars along the walls (m)."""
 
     @model_validator(mode="after")
     def _check(self) -> "HallwayWorld":
@@ -186,12 +229,18 @@ class SandpitWorld(Section):
     """An open, flat sand area for calibration experiments (Sec. 4.2)."""
 
     type: Literal["sandpit"] = "sandpit"
+    """The world's kind."""
     seed: Optional[NonNegativeInt] = None
+    """The world's own random seed; null: the run's seed."""
     size: Positive = 20.0
+    """Side of the square pit (m)."""
     ripple_amplitude: NonNegative = 0.005
-    path_length: Positive = 10.0  # a straight run along +x through the middle ...
-    # ... or, given (x, y) sides in metres, a closed rectangular loop around the middle (Sec. 4.2's error growth)
+    """Height of the sand's ripples (m)."""
+    path_length: Positive = 10.0
+    """Length of the straight run along +x through the middle (m), unless `rectangle` is given."""
     rectangle: Optional[tuple[Positive, Positive]] = None
+    """[x, y] sides (m) of a closed rectangular loop around the middle instead (Sec. 4.2's error growth); null:
+    the straight run."""
 
     @model_validator(mode="after")
     def _check(self) -> "SandpitWorld":
@@ -204,17 +253,26 @@ class MeshWorld(Section):
     """A user's own mesh (PLY/OBJ/STL) as a world."""
 
     type: Literal["mesh"] = "mesh"
+    """The world's kind."""
     seed: Optional[NonNegativeInt] = None
+    """The world's own random seed; null: the run's seed."""
     path: Optional[Path] = None
-    scale: Positive = 1.0  # multiply vertex coordinates (e.g. 0.01 for a mesh in cm)
-    start: Optional[tuple[float, float, float]] = None  # x, y, initial yaw (rad); default: computed
-    waypoints: Optional[list[tuple[float, float]]] = None  # default: computed along free space
+    """The mesh file (PLY, OBJ or STL)."""
+    scale: Positive = 1.0
+    """Multiplies the vertex coordinates (e.g. 0.01 for a mesh in centimetres)."""
+    start: Optional[tuple[float, float, float]] = None
+    """[x (m), y (m), yaw (rad)] the platoon starts at; null: computed from free space."""
+    waypoints: Optional[list[tuple[float, float]]] = None
+    """[[x, y], ...] the lead drives through (m); null: computed along free space."""
     floor_material: Material = "rock"
+    """The floor's material (its slip: `slip`)."""
     grid_resolution: Annotated[float, Field(gt=0.02, le=1.0)] = 0.2
-    # The floor-to-roof room and the half width a robot needs to pass (m); default: the
-    # platform's (`robot_passage`), so a lower robot passes a lower crawlway.
+    """Cell size of the free-space grid the path is planned on (m)."""
     passage_height: Optional[Positive] = None
+    """Floor-to-roof room a robot needs to pass (m); null: the platform's (`robot_passage`), so a lower robot
+    passes a lower crawlway."""
     passage_half_width: Optional[Positive] = None
+    """Half the width a robot needs to pass (m); null: the platform's."""
 
     @model_validator(mode="after")
     def _check(self) -> "MeshWorld":
@@ -238,16 +296,26 @@ WORLD_TYPES: dict[str, type[Section]] = {
 class PlatformConfig(Section):
     """Dr. Robot Jaguar Lite (paper Sec. 4): tracked differential drive."""
 
-    length: Positive = 0.64  # vendor footprint 640 x 538 x 176 mm
+    length: Positive = 0.64
+    """Body length (m; vendor footprint 640 × 538 × 176 mm)."""
     width: Positive = 0.538
+    """Body width (m)."""
     body_height: Positive = 0.176
-    track_width: Positive = 0.45  # between track centre lines
+    """Body height above the ground (m)."""
+    track_width: Positive = 0.45
+    """Distance between the track centre lines (m)."""
     sprocket_radius: Positive = 0.0825
+    """Drive sprocket radius (m)."""
     encoder_ticks_per_rev: Annotated[int, Field(gt=0)] = 2048
-    speed: Positive = 0.3  # m/s
-    turn_rate: Positive = 0.5  # rad/s
-    laser_mount: tuple[float, float, float] = (0.12, 0.0, 0.28)  # tilt axis in base_link
+    """Encoder ticks per sprocket revolution."""
+    speed: Positive = 0.3
+    """Driving speed (m/s)."""
+    turn_rate: Positive = 0.5
+    """Turning rate on the spot (rad/s)."""
+    laser_mount: tuple[float, float, float] = (0.12, 0.0, 0.28)
+    """[x, y, z] of the laser's tilt axis in base_link (m)."""
     imu_mount: tuple[float, float, float] = (0.0, 0.0, 0.10)
+    """[x, y, z] of the IMU in base_link (m)."""
 
 
 LASER_HEAD_M = 0.05  # a URG-04LX class head reaches this far above (and round) its tilt axis
@@ -265,24 +333,36 @@ class LaserConfig(Section):
     """Hokuyo URG-04LX class (20-4000 mm, 240 deg, 683 steps of 360/1024 deg)."""
 
     beams: Annotated[int, Field(gt=1)] = 683
+    """Beams per scan."""
     angle_increment_deg: Positive = 360.0 / 1024.0
+    """Angle between beams (degrees; 360/1024)."""
     range_min: Positive = 0.02
+    """Shortest range reported (m)."""
     range_max: Positive = 4.0
+    """Longest range reported (m)."""
     scan_time: Positive = 0.1
-    # "urg04lx": random noise fitted to real URG-04LX logs, sigma = 1.0 mm + 1.2 mm per metre;
-    # "datasheet": the accuracy bound (10 mm below 1 m, 1 % of range above) taken as 1 sigma;
-    # "percent": sigma = noise_percent % of range (the paper's "3% error"); "none": exact.
+    """Time of one scan (s)."""
     noise: Literal["urg04lx", "datasheet", "percent", "none"] = "urg04lx"
+    """Range noise: urg04lx, random noise fitted to real URG-04LX logs (σ = 1.0 mm + 1.2 mm per metre);
+    datasheet, the accuracy bound (10 mm below 1 m, 1 % of the range above) as 1 σ; percent, σ =
+    noise_percent % of the range (the paper's "3 % error"); none, exact."""
     noise_percent: NonNegative = 3.0
-    range_resolution: NonNegative = 0.001  # the sensor reports whole millimetres
-    dropout_probability: Probability = 0.0027  # invalid readings on smooth surfaces (real logs)
-    max_incidence_deg: Annotated[float, Field(gt=0, le=90)] = 82.0  # grazing beams return nothing
-    # At a depth step inside the beam footprint the return may mix both surfaces or be lost;
-    # the defaults reproduce the rates in real URG-04LX logs (docs/simulation.md).
+    """σ as a percentage of the range, for noise: percent."""
+    range_resolution: NonNegative = 0.001
+    """Ranges are rounded to this (m; the sensor reports whole millimetres)."""
+    dropout_probability: Probability = 0.0027
+    """Probability of an invalid reading on a smooth surface (real logs: 0.27 %)."""
+    max_incidence_deg: Annotated[float, Field(gt=0, le=90)] = 82.0
+    """Beams striking a surface more obliquely than this return nothing (degrees from the normal)."""
     mixed_pixel_probability: Probability = 0.15
+    """At a depth step inside the beam's footprint, probability that the return mixes both surfaces (the
+    defaults reproduce real URG-04LX logs' rates; docs/simulation.md)."""
     edge_dropout_probability: Probability = 0.04
-    mixed_pixel_edge: Positive = 0.05  # depth jump within one beam footprint that mixes returns
-    beam_footprint_deg: NonNegative = 0.25  # half-width of the beam footprint in the scan plane
+    """... and probability that it is lost."""
+    mixed_pixel_edge: Positive = 0.05
+    """Depth step within one footprint that mixes returns (m)."""
+    beam_footprint_deg: NonNegative = 0.25
+    """Half-width of the beam's footprint in the scan plane (degrees)."""
 
     @model_validator(mode="after")
     def _check(self) -> "LaserConfig":
@@ -295,13 +375,21 @@ class ServoConfig(Section):
     """Tilt servo under the laser; positive tilt raises the scan plane (joint axis -y)."""
 
     sweep_min_deg: float = -30.0
+    """Lowest tilt of a 3D sweep (degrees; positive raises the scan plane)."""
     sweep_max_deg: float = 90.0
-    step_deg: Positive = 5.0  # paper Sec. 4.4
-    resolution_deg: Positive = 300.0 / 1024.0  # a Dynamixel-class 10-bit servo
-    backlash_deg: NonNegative = 0.1  # 1 sigma of the true angle about the commanded one
+    """Highest tilt of a 3D sweep (degrees)."""
+    step_deg: Positive = 5.0
+    """Tilt step between the sweep's scans (degrees; paper Sec. 4.4)."""
+    resolution_deg: Positive = 300.0 / 1024.0
+    """Servo resolution (degrees; a Dynamixel-class 10-bit servo)."""
+    backlash_deg: NonNegative = 0.1
+    """1 σ of the true angle about the commanded one (degrees)."""
     speed_dps: Positive = 60.0
+    """Servo speed (degrees per second)."""
     settle_time: NonNegative = 0.2
+    """Wait after each move before scanning (s)."""
     panel_scan_tilt_deg: float = 0.0
+    """Tilt of the follower's laser while it measures the panel (degrees)."""
 
     @model_validator(mode="after")
     def _check(self) -> "ServoConfig":
@@ -313,25 +401,39 @@ class ServoConfig(Section):
 class ImuConfig(Section):
     """9-DoF IMU (SparkFun Razor class); its AHRS yaw drifts underground."""
 
-    rate: Annotated[float, Field(gt=0, le=200)] = 10.0  # also the odometry and ground-truth rate
-    roll_pitch_bias_deg: NonNegative = 0.5  # constant per run, per axis (1 sigma)
+    rate: Annotated[float, Field(gt=0, le=200)] = 10.0
+    """IMU rate, also the odometry and ground-truth rate (Hz)."""
+    roll_pitch_bias_deg: NonNegative = 0.5
+    """Roll and pitch bias, constant per run and per axis (1 σ, degrees)."""
     roll_pitch_noise_deg: NonNegative = 0.3
-    yaw_drift_deg_per_min: NonNegative = 1.0  # 1 sigma of a constant drift rate
-    yaw_random_walk_deg: NonNegative = 0.05  # per sqrt(s)
+    """Noise of one roll or pitch reading (1 σ, degrees)."""
+    yaw_drift_deg_per_min: NonNegative = 1.0
+    """1 σ of the AHRS yaw's constant drift rate (degrees per minute)."""
+    yaw_random_walk_deg: NonNegative = 0.05
+    """Yaw random walk (degrees per √s)."""
     gyro_bias_dps: NonNegative = 0.2
+    """Gyro bias (1 σ, degrees per second)."""
     gyro_noise_dps: NonNegative = 0.1
-    accel_noise: NonNegative = 0.05  # m/s^2
+    """Gyro noise (1 σ, degrees per second)."""
+    accel_noise: NonNegative = 0.05
+    """Accelerometer noise (1 σ, m/s²)."""
 
 
 class SlipConfig(Section):
     """Terrain-dependent slip of tracks (fractions; yaw terms in degrees per metre)."""
 
     slip_mean: Annotated[float, Field(ge=0, lt=1)]
+    """Mean forward slip (fraction of the commanded distance lost)."""
     slip_sigma: NonNegative
+    """Its spread (1 σ, fraction)."""
     yaw_bias_deg_per_m: float
+    """Heading bias while driving straight (degrees per metre)."""
     yaw_sigma_deg_per_m: NonNegative
+    """Its spread (1 σ, degrees per metre)."""
     turn_slip_mean: Annotated[float, Field(ge=0, lt=1)]
+    """Mean slip of a turn on the spot (fraction of the commanded turn lost)."""
     turn_slip_sigma: NonNegative
+    """Its spread (1 σ, fraction)."""
 
 
 def _default_slip() -> dict[Material, SlipConfig]:
@@ -370,37 +472,56 @@ class PanelConfig(Section):
     """Target panel on the lead, facing backwards (paper Sec. 3)."""
 
     width: Positive = 0.40
+    """Panel width (m)."""
     height: Positive = 0.30
-    centre_height: Positive = 0.28  # above base_link: the follower's laser height
-    offset_x: float = -0.34  # behind base_link, just past the rear of the body
-    # A panel on a real mast is not rigid: it sways, and each scan of it catches it at a random
-    # offset from its nominal mount (1 sigma, independent between scans). 0 = rigid.
-    # `configs/paper.yaml` sets values that give the paper's ~2 cm relative-position error.
+    """Panel height (m)."""
+    centre_height: Positive = 0.28
+    """Height of its centre above base_link: the follower's laser height (m)."""
+    offset_x: float = -0.34
+    """Its position along x in the lead's base_link (m; negative: behind, just past the rear of the body)."""
     sway_m: NonNegative = 0.0
+    """A panel on a real mast sways: each scan catches it this far from its nominal mount (1 σ, m, independent
+    between scans; 0: rigid; configs/paper.yaml gives the paper's ≈ 2 cm error)."""
     sway_deg: NonNegative = 0.0
+    """... and turned this much about the vertical (1 σ, degrees)."""
 
 
 class PlatoonConfig(Section):
     """The 3-step platoon cycle (paper Sec. 3.1)."""
 
     robots: Annotated[int, Field(ge=2, le=8)] = 2
-    lead_step: Positive = 0.85  # distance the lead moves in step 1 (37 scans in 32 m, Sec. 4.3)
-    follow_gap: Positive = 1.0  # centre-to-centre distance behind the robot ahead after step 2
-    max_separation: Positive = 2.5  # paper Sec. 4.2: error stays ~2 cm below this
+    """Robots in the platoon (the first leads)."""
+    lead_step: Positive = 0.85
+    """Distance the lead moves in step 1 (m; 37 scans in 32 m, Sec. 4.3)."""
+    follow_gap: Positive = 1.0
+    """Centre-to-centre distance behind the robot ahead after step 2 (m)."""
+    max_separation: Positive = 2.5
+    """Farthest the follower lets the lead get (m; Sec. 4.2: the error stays ≈ 2 cm below it)."""
     max_relative_angle_deg: Positive = 30.0
-    cycles: Optional[Annotated[int, Field(ge=1)]] = None  # default: as far as the path goes
+    """Largest angle of the lead seen from the follower (degrees)."""
+    cycles: Optional[Annotated[int, Field(ge=1)]] = None
+    """Cycles to run; null: as far as the path goes."""
 
 
 class SimulationConfig(Section):
     seed: NonNegativeInt = 0
+    """Random seed of the run (noise, slip; and the world's unless it has its own)."""
     world: WorldConfig = Field(default_factory=LavaTubeWorld)
+    """The world: lava-tube, hallway, sandpit or mesh (its `type`)."""
     platform: PlatformConfig = Field(default_factory=PlatformConfig)
+    """The robots' body, tracks and mounts."""
     laser: LaserConfig = Field(default_factory=LaserConfig)
+    """The tilting 2D laser."""
     servo: ServoConfig = Field(default_factory=ServoConfig)
+    """The laser's tilt servo."""
     imu: ImuConfig = Field(default_factory=ImuConfig)
+    """The IMU."""
     slip: dict[Material, SlipConfig] = Field(default_factory=_default_slip)
+    """Track slip per floor material (sand, rock, concrete); an entry need only hold what it changes."""
     panel: PanelConfig = Field(default_factory=PanelConfig)
+    """The target panel on the lead."""
     platoon: PlatoonConfig = Field(default_factory=PlatoonConfig)
+    """The platoon's cycle."""
 
     @field_validator("slip", mode="before")
     @classmethod
@@ -440,63 +561,101 @@ class SimulationConfig(Section):
 class PanelDetectorConfig(Section):
     """Finding the panel in a follower scan (paper Sec. 3.2); its width comes from `panel`."""
 
-    width_tolerance: Positive = 0.04  # tight: a 0.35 m pillar face must not pass for the panel
-    jump: Positive = 0.04  # a range step above jump + jump_fraction * range breaks a run
+    width_tolerance: Positive = 0.04
+    """A run of points is the panel if its length is within this of the panel's width (m; tight: a 0.35 m pillar
+    face must not pass)."""
+    jump: Positive = 0.04
+    """A range step above jump + jump_fraction × range breaks a run (m)."""
     jump_fraction: NonNegative = 0.03
-    max_rms: Positive = 0.012  # straightness: RMS distance of the points to their line
+    """... (fraction of the range)."""
+    max_rms: Positive = 0.012
+    """Straightness: RMS distance of the run's points to their line (m)."""
     min_points: Annotated[int, Field(ge=3)] = 4
-    max_gap: Annotated[int, Field(ge=0)] = 2  # invalid beams a run may bridge
+    """Fewest points in a run."""
+    max_gap: Annotated[int, Field(ge=0)] = 2
+    """Invalid beams a run may bridge."""
     max_range: Positive = 4.0
-    gate: Positive = 0.5  # candidates further than this from the predicted position are refused
-    wide_gate: Positive = 1.2  # ... unless none is nearer: then this far, and no further
-    # A detection is refused when the turn it implies (against the last accepted measurement)
-    # is off the two gyros' by more than this many of their combined sigmas.
+    """Farthest a panel is looked for (m)."""
+    gate: Positive = 0.5
+    """Candidates farther than this from the predicted position are refused (m) ..."""
+    wide_gate: Positive = 1.2
+    """... unless none is nearer: then up to this far (m)."""
     max_turn_sigmas: Positive = 5.0
+    """A detection is refused when the turn it implies (against the last accepted one) is off the two gyros' by
+    more than this many of their combined σ."""
 
 
 class ICPConfig(Section):
     """Robust point-to-line ICP between consecutive horizontal slices (paper Sec. 3.3)."""
 
     max_distance: Positive = 0.5
+    """Correspondences farther apart than this are ignored at the start (m)."""
     min_distance: Positive = 0.08
+    """... and the gate shrinks to no less than this as the fit tightens (m)."""
     iterations: Annotated[int, Field(ge=1)] = 60
-    tolerance: Positive = 1e-4  # stop when the update is below this (m and rad)
-    settled_step: Positive = 1e-3  # a last update below this counts as settled (creeping along a corridor)
+    """Iterations at most."""
+    tolerance: Positive = 1e-4
+    """Stop when an update is smaller than this (m and rad)."""
+    settled_step: Positive = 1e-3
+    """A last update smaller than this counts as settled although not converged (m and rad; creeping along a
+    corridor)."""
     huber: Positive = 0.03
+    """Huber kernel width on point-to-line residuals (m)."""
     normal_neighbours: Annotated[int, Field(ge=3)] = 8
+    """Neighbours a target point's line normal is fitted to."""
     min_inliers: Annotated[int, Field(ge=3)] = 30
-    min_fitness: Probability = 0.5  # below this the ICP result is not used (logged)
-    max_correction: Positive = 0.3  # an ICP result further than this (m) from its seed is refused
+    """Fewest correspondences for a usable result."""
+    min_fitness: Probability = 0.5
+    """Below this fraction of points matched, the result is not used (logged)."""
+    max_correction: Positive = 0.3
+    """A result farther than this from its seed is refused (m)."""
     max_correction_deg: Positive = 10.0
+    """... or turned more than this from it (degrees)."""
 
 
 class Registration3DConfig(Section):
     """Scan-to-scan registration of whole lead sweeps, for the 6-DoF graph (see registration/icp3d.py)."""
 
-    voxel: Positive = 0.10  # source points (m)
-    target_voxel: Positive = 0.05  # target points, whose normals need the denser cloud (m)
-    normal_radius: Positive = 0.50  # neighbours for a normal: wider than the gap between scan lines (m)
-    min_planarity: Probability = 0.05  # middle / largest eigenvalue; below it the points form a line
-    max_curvature: Probability = 1.0  # smallest eigenvalue / their sum; above it, an edge or corner
-    max_normal_angle_deg: Annotated[float, Field(gt=0, le=90)] = 30.0  # a pair beyond it is two surfaces
-    max_distance: Positive = 0.5  # first correspondence gate (m), shrinking as the fit tightens
-    inlier_distance: Positive = 0.10  # a point this close to the target surface is an inlier (m)
+    voxel: Positive = 0.10
+    """Voxel size of the source points (m)."""
+    target_voxel: Positive = 0.05
+    """Voxel size of the target points, whose normals need the denser cloud (m)."""
+    normal_radius: Positive = 0.50
+    """Neighbours within this radius give a point's normal: wider than the gap between scan lines (m)."""
+    min_planarity: Probability = 0.05
+    """Middle over largest eigenvalue of the neighbours; below it the points form a line, not a surface."""
+    max_curvature: Probability = 1.0
+    """Smallest eigenvalue over their sum; above it, an edge or corner."""
+    max_normal_angle_deg: Annotated[float, Field(gt=0, le=90)] = 30.0
+    """A pair whose normals differ by more than this is two surfaces (degrees)."""
+    max_distance: Positive = 0.5
+    """First correspondence gate, shrinking as the fit tightens (m)."""
+    inlier_distance: Positive = 0.10
+    """A point this close to the target surface is an inlier (m)."""
     huber: Positive = 0.05
+    """Huber kernel width on point-to-plane residuals (m)."""
     iterations: Annotated[int, Field(ge=1)] = 40
-    tolerance: Positive = 5e-4  # stop when the update is below this (m and rad)
-    settled_step: Positive = 3e-3  # a last update below this counts as settled (creeping on a weak axis)
+    """Iterations at most."""
+    tolerance: Positive = 5e-4
+    """Stop when an update is smaller than this (m and rad)."""
+    settled_step: Positive = 3e-3
+    """A last update smaller than this counts as settled although not converged (m and rad; creeping on a weak
+    axis)."""
     min_points: Annotated[int, Field(ge=6)] = 200
-    min_fitness: Probability = 0.5  # below this the result is not used (logged)
-    max_correction: Positive = 0.3  # a result further than this (m) from its seed is refused
+    """Fewest points with a normal for a usable result."""
+    min_fitness: Probability = 0.5
+    """Below this fraction of inliers the result is not used (logged)."""
+    max_correction: Positive = 0.3
+    """A result farther than this from its seed is refused (m) ..."""
     max_correction_deg: Positive = 10.0
-    dead_reckoning_factor: Positive = 3.0  # ... times this when the seed was dead-reckoned (no panel)
-    # Where the previous sweep is missing (its servo stuck), the registration to the one two back
-    # is the step's only one, and overlaps less (fitness 0.44-0.6 where consecutive sweeps give
-    # 0.7 in the simulated tube). Alongside a first registration it keeps min_fitness: at 0.35
-    # there too, a 200 m tube's faulty runs ended 1.16 m off on average instead of 1.09.
+    """... or turned more than this from it (degrees)."""
+    dead_reckoning_factor: Positive = 3.0
+    """... each times this when the seed was dead-reckoned (no panel)."""
     skip_min_fitness: Probability = 0.35
-    # Directions with less information than this times the strongest keep the seed's value.
+    """Fitness floor of the registration to the sweep two back where the previous sweep is missing (a stuck
+    servo): it overlaps less (fitness 0.44–0.6 where consecutive sweeps give 0.7 in the simulated tube)."""
     weak_ratio: Positive = 1e-4
+    """Directions with less information than this times the strongest keep the seed's value."""
 
 
 class PanelErrorModel(Section):
@@ -505,12 +664,19 @@ class PanelErrorModel(Section):
     platoon/error_model.py). Coefficients follow error_model.terms."""
 
     order: Annotated[int, Field(ge=0, le=6)] = 4
+    """Order of the polynomials in separation and relative heading."""
     separation_range: tuple[float, float]
+    """[least, greatest] separation the fit covers (m); outside it the model is clamped."""
     angle_range: tuple[float, float]
-    position: list[float]  # RMS of the position error's norm (m)
+    """[least, greatest] |relative heading| the fit covers (rad)."""
+    position: list[float]
+    """Coefficients of the RMS of the position error's norm (m), in error_model.terms' order."""
     heading_deg: list[float]
+    """Coefficients of the RMS heading error (degrees)."""
     floor_m: Positive
+    """The position error is never taken below this (m)."""
     floor_deg: Positive
+    """The heading error is never taken below this (degrees)."""
 
     @model_validator(mode="after")
     def _check(self) -> "PanelErrorModel":
@@ -534,24 +700,31 @@ def _shipped_panel_error_model() -> PanelErrorModel:
 class PanelNoiseConfig(Section):
     """The panel factors' noise (graph.panel): the calibrated error model, or constants."""
 
-    # From the calibrated error model (default: the one `platoon-slam calibrate` fits for the
-    # default simulated laser and panel), or the constants below if null.
     error_model: Optional[PanelErrorModel] = Field(default_factory=lambda: _default_panel_error_model())
-    sigma_m: Positive = 0.01  # per axis; the sand-pit benchmark measures 5 mm rigid, 2 cm swaying
+    """The panel measurement's error against separation and relative heading, as `platoon-slam calibrate` fits
+    it (default: fitted for the default simulated laser and panel); null: the constants below."""
+    sigma_m: Positive = 0.01
+    """Position σ per axis without an error model (m; the sand-pit benchmark measures 5 mm rigid, 2 cm swaying)."""
     sigma_deg: Positive = 0.5
-    sigma_z_m: Positive = 0.10  # the planar panel measurement says little about height
-    sigma_tilt_deg: Positive = 5.0  # ... or about the robots' relative roll and pitch
+    """Heading σ without an error model (degrees)."""
+    sigma_z_m: Positive = 0.10
+    """Height σ of a panel factor: the planar measurement says little about height (m)."""
+    sigma_tilt_deg: Positive = 5.0
+    """Relative roll and pitch σ of a panel factor (degrees)."""
 
 
 class ImuNoiseConfig(Section):
     """The IMUs as the 6-DoF graph and the heading gate take them (graph.imu)."""
 
-    sigma_deg: Positive = 0.3  # roll/pitch noise of one IMU reading
-    # Both robots stand still during the sweep: the median of its n readings is good to
-    # 1.25 sigma / sqrt(n), but no better than this floor (vibration, correlated noise).
+    sigma_deg: Positive = 0.3
+    """Roll/pitch noise of one IMU reading (1 σ, degrees)."""
     sigma_floor_deg: Positive = 0.05
-    bias_sigma_deg: Positive = 0.5  # prior on each IMU's constant roll/pitch bias (estimated)
-    gyro_sigma_deg: Positive = 0.5  # a turn between cycles (the simulated yaw drift is 1 degree a minute)
+    """The robots stand still during a sweep: the median of its n readings is good to 1.25 σ / √n, but no better
+    than this (degrees; vibration, correlated noise)."""
+    bias_sigma_deg: Positive = 0.5
+    """Prior σ of each IMU's constant roll/pitch bias, which the graph estimates (degrees)."""
+    gyro_sigma_deg: Positive = 0.5
+    """σ of the gyro's turn between cycles (degrees; the simulated yaw drifts 1° a minute)."""
 
 
 class OdometryFactorConfig(Section):
@@ -559,54 +732,70 @@ class OdometryFactorConfig(Section):
     optional, never required; on sand the tracks slip 25 +- 10 %, hence the wide sigma."""
 
     enabled: bool = False
-    sigma_fraction: Positive = 0.3  # of the distance travelled, per axis
+    """Add each robot's wheel-odometry step and gyro turn between cycles as weak factors (6-DoF graph)."""
+    sigma_fraction: Positive = 0.3
+    """Their position σ per axis, as a fraction of the distance travelled (on sand the tracks slip 25 ± 10 %)."""
 
 
 class LoopClosureConfig(Section):
     """Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one)."""
 
     enabled: bool = True
-    radius_m: Positive = 2.0  # candidates: earlier lead poses this close in the estimate
-    min_separation: Annotated[int, Field(ge=2)] = 15  # ... and at least this many cycles back
-    min_fitness: Probability = 0.2  # the two scans may overlap only in part
-    # Candidate pairs (earlier, later: positions in the mapped cycles, as summary.json's
-    # loop_closures number them) proposed from elsewhere (place recognition, an operator);
-    # each is verified like the graph's own, seeded with the estimate, and refused if wrong.
+    """Look for loop closures (paper Sec. 4.1: a new scan that also registers to an earlier one)."""
+    radius_m: Positive = 2.0
+    """Candidates: earlier lead poses this close in the estimate (m) ..."""
+    min_separation: Annotated[int, Field(ge=2)] = 15
+    """... and at least this many cycles back."""
+    min_fitness: Probability = 0.2
+    """Fewest fraction of points matched: the two scans may overlap only in part."""
     candidates: list[tuple[NonNegativeInt, NonNegativeInt]] = Field(default_factory=list)
-    # Added to a closure's covariance: its registration's own bias, which no residual shows
-    # (accepted hallway closures were off by 2-22 mm and up to 0.18 degrees over 5 seeds).
+    """[earlier, later] cycle pairs proposed from elsewhere (place recognition, an operator; numbered as
+    summary.json's loop_closures); each is verified like the graph's own and refused if wrong."""
     sigma_floor_m: Positive = 0.01
+    """Added to a closure's position σ: its registration's own bias, which no residual shows (m; accepted
+    hallway closures were off by 2–22 mm)."""
     sigma_floor_deg: Positive = 0.1
-    max_rmse_m: Positive = 0.01  # the 2D registration's RMSE
-    # Where the estimate's 3-sigma uncertainty is wider than ICP's reach, ICP also starts from a
-    # grid over it (this step, up to this radius) and the tightest settled result is taken.
+    """... and to its rotation σ (degrees; up to 0.18° off)."""
+    max_rmse_m: Positive = 0.01
+    """Largest RMSE of the 2D registration (m)."""
     search_step_m: Positive = 0.25
+    """Where the estimate's 3σ uncertainty is wider than ICP's reach, ICP also starts from a grid over it with
+    this step (m) ..."""
     search_max_m: Positive = 1.5
-    max_rmse_3d_m: Positive = 0.02  # the 3D registration's point-to-plane RMSE
-    # A 2D closure whose ICP pins one direction less than this times the other is refused (a
-    # corridor): off for the platoon, on for real single-robot logs (ScanMappingConfig).
+    """... up to this radius, and the tightest settled result is taken (m)."""
+    max_rmse_3d_m: Positive = 0.02
+    """Largest point-to-plane RMSE of the 3D registration (m)."""
     min_conditioning: Probability = 0.0
+    """A 2D closure whose ICP pins one direction less than this times the other is refused (a corridor); 0: off."""
 
 
 class GraphConfig(Section):
     """The fused estimate (beyond the paper): panel and ICP measurements weighed by their
     uncertainty in one factor graph (GTSAM), instead of ICP overriding the panel."""
 
-    # 6-DoF (Pose3, point-to-plane ICP of whole sweeps, IMU roll/pitch) or 3-DoF (Pose2, ICP on the slice).
     dof: Literal[3, 6] = 6
+    """6: Pose3, point-to-plane registration of whole sweeps, IMU roll/pitch; 3: Pose2, ICP on the horizontal
+    slice."""
     panel: PanelNoiseConfig = Field(default_factory=PanelNoiseConfig)
+    """The panel factors' noise."""
     imu: ImuNoiseConfig = Field(default_factory=ImuNoiseConfig)
+    """The IMUs' noise as the graph (and the panel's heading gate) takes it."""
     odometry: OdometryFactorConfig = Field(default_factory=OdometryFactorConfig)
+    """Wheel odometry and gyro between cycles as factors (off by default)."""
     loop: LoopClosureConfig = Field(default_factory=LoopClosureConfig)
-    icp_information_scale: Positive = 0.05  # ICP's J^T J / sigma^2 ignores correlated errors: deflate it
-    icp_cauchy: Positive = 2.0  # Cauchy kernel on ICP factors (in sigmas): a wrong match barely pulls
-    registration_information_scale: Positive = 0.05  # as icp_information_scale, for the 3D registration
-    # Each robot's step between cycles is perpendicular to its mean floor normal, to within
-    # the floor's roughness under the tracks (m).
+    """Loop closure."""
+    icp_information_scale: Positive = 0.05
+    """ICP's JᵀJ/σ² ignores correlated errors: its information is multiplied by this."""
+    icp_cauchy: Positive = 2.0
+    """Cauchy kernel on ICP factors (in σ): a wrong match barely pulls."""
+    registration_information_scale: Positive = 0.05
+    """As icp_information_scale, for the 3D registration."""
     ground_sigma_m: Positive = 0.02
-    # The online form (PlatoonMapper(online=True)) smooths over this many cycles, so a cycle's
-    # cost stays bounded; null: iSAM2 over every pose so far, at a cost growing with the run.
+    """Each robot's step between cycles lies in its mean floor plane to within this (m; the floor's roughness
+    under the tracks)."""
     online_window: Optional[Annotated[int, Field(ge=2)]] = 50
+    """The online form smooths over this many cycles, so a cycle's cost stays bounded; null: iSAM2 over every
+    pose so far, at a cost growing with the run."""
 
     @model_validator(mode="before")
     @classmethod
@@ -666,9 +855,13 @@ class WheelOdometryConfig(Section):
     them (its Rover and MinesURG04LX classes)."""
 
     wheel_radius_m: Positive = 0.077
+    """Wheel radius (m)."""
     half_axle_m: Positive = 0.165
+    """Half the distance between the wheels (m)."""
     ticks_per_revolution: Positive = 2000
-    laser_offset_m: float = 0.145  # the laser ahead of the wheel axle's centre
+    """Encoder ticks per wheel revolution."""
+    laser_offset_m: float = 0.145
+    """The laser ahead of the wheel axle's centre (m)."""
 
 
 RobotName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
@@ -680,22 +873,31 @@ class ScanMappingConfig(Section):
     and back-end as the platoon graph."""
 
     icp: ICPConfig = Field(default_factory=_scan_icp)
+    """ICP between scans (wider than the platoon's: real odometry between subsampled scans is off by decimetres)."""
     graph: GraphConfig = Field(default_factory=_scan_graph)
-    local_map_scans: Annotated[int, Field(ge=1)] = (
-        10  # each scan registers to the last this many (CARMEN: 10 beat 3 on 5 of 8 logs)
-    )
-    odometry_sigma_fraction: Positive = 0.1  # of the step's length, per axis
-    odometry_sigma_m: Positive = 0.05  # ... at least
-    odometry_sigma_deg: Positive = 3.0  # per step, plus 10 % of the turn
-    # Scale odometry made from encoder ticks through a nominal geometry (URG-04LX logs) onto
-    # ICP's steps (single_robot.odometry_scale). Not CARMEN's ODOM, which its robot calibrated:
-    # there it moved ATE by -8 % to +8 % on four logs, RPE over 10 m up to +60 % (aces).
+    """The back-end (real laser noise and long loops: looser RMSE, wider candidates and search)."""
+    local_map_scans: Annotated[int, Field(ge=1)] = 10
+    """Each scan registers to the last this many (CARMEN: 10 beat 3 on 5 of 8 logs)."""
+    odometry_sigma_fraction: Positive = 0.1
+    """Odometry σ per axis, as a fraction of the step's length ..."""
+    odometry_sigma_m: Positive = 0.05
+    """... at least this (m)."""
+    odometry_sigma_deg: Positive = 3.0
+    """Odometry heading σ per step, plus 10 % of the turn (degrees)."""
     calibrate_odometry: bool = True
-    loop_passes: Annotated[int, Field(ge=0)] = 3  # search, close, optimise, search again
-    loop_rmse_factor: Positive = 4.0  # closure RMSE gate: this times consecutive scans' median (closure_rmse)
-    max_range: Positive = 40.0  # longer returns are too sparse to register (m)
+    """Scale odometry made from encoder ticks through a nominal geometry (URG-04LX logs) onto ICP's steps; never
+    CARMEN's ODOM, which its robot calibrated."""
+    loop_passes: Annotated[int, Field(ge=0)] = 3
+    """Rounds of search, close, optimise."""
+    loop_rmse_factor: Positive = 4.0
+    """A closure's RMSE must be under this times the median of consecutive scans' registrations (and under
+    graph.loop.max_rmse_m)."""
+    max_range: Positive = 40.0
+    """Longer returns are dropped: too sparse to register (m)."""
     map_voxel: Positive = 0.05
-    wheels: WheelOdometryConfig = Field(default_factory=WheelOdometryConfig)  # URG-04LX logs' encoders
+    """Voxel size of the map (m)."""
+    wheels: WheelOdometryConfig = Field(default_factory=WheelOdometryConfig)
+    """The geometry that turns a URG-04LX log's encoder ticks into odometry."""
 
     @model_validator(mode="before")
     @classmethod
@@ -723,80 +925,117 @@ class StopAndGoConfig(Section):
     to the previous one, the file's initial poses as loose priors, loop closures between scans."""
 
     registration: Registration3DConfig = Field(default_factory=_scan_registration)
-    information_scale: Positive = 0.05  # as the 6-DoF graph's registration_information_scale
-    cauchy: Positive = 2.0  # kernel on registration factors (in sigmas)
-    # The initial poses' steps as priors: planar estimates, so loose, and looser out of plane.
+    """Scan-to-scan registration (coarser and wider than the platoon's: whole scans of buildings and trees, up
+    to 30 m away)."""
+    information_scale: Positive = 0.05
+    """The registration's information is multiplied by this (correlated errors)."""
+    cauchy: Positive = 2.0
+    """Cauchy kernel on registration factors (in σ)."""
     prior_sigma_m: Positive = 0.5
+    """The initial poses' steps as priors: position σ in the plane (m; planar estimates, so loose) ..."""
     prior_sigma_z_m: Positive = 1.0
+    """... in height (m) ..."""
     prior_sigma_yaw_deg: Positive = 5.0
+    """... in heading (degrees) ..."""
     prior_sigma_tilt_deg: Positive = 10.0
-    # 3DTK files carry no IMU: the scanner's roll and pitch are taken as small (a robot on
-    # roads and paths), this sigma each, absolute; null for rough ground.
+    """... and in roll and pitch (degrees)."""
     level_sigma_deg: Optional[Positive] = 3.0
-    map_voxel: Positive = 0.1  # m
-    consistency_gate_m: Positive = 0.2  # a point this close to the previous scan's surface agrees with it
-    # Loop closure: every other scan against the nearest scan at least this many scans earlier
-    # within this radius of it in the estimate; kept if the registration settles, overlaps,
-    # fits tightly, pins every direction (not a corridor) and moves it at most this far.
+    """3DTK files carry no IMU: the scanner's roll and pitch are taken as level to within this, absolute
+    (degrees); null for rough ground."""
+    map_voxel: Positive = 0.1
+    """Voxel size of the map (m)."""
+    consistency_gate_m: Positive = 0.2
+    """A point this close to the previous scan's surface agrees with it, in the consistency figure (m)."""
     loop_closure: bool = True
+    """Look for loop closures: every other scan against the nearest scan far enough back within loop_radius_m of
+    it in the estimate."""
     loop_min_separation: Annotated[int, Field(ge=1)] = 30
+    """Scans back a closure's earlier scan must be at least."""
     loop_radius_m: Positive = 6.0
+    """Candidates: earlier scans this close in the estimate (m)."""
     loop_min_fitness: Probability = 0.5
+    """Fewest fraction of inliers of a closure's registration."""
     loop_max_rmse_m: Positive = 0.05
-    loop_max_correction_m: Positive = 5.0  # the drift a loop may have to undo
+    """Largest point-to-plane RMSE of a closure's registration (m)."""
+    loop_max_correction_m: Positive = 5.0
+    """Largest move a closure may make from the estimate: the drift a loop may undo (m) ..."""
     loop_max_correction_deg: Positive = 30.0
+    """... and turn (degrees)."""
     loop_min_conditioning: Probability = 0.05
+    """A closure that pins one direction less than this times the strongest is refused (a corridor)."""
 
 
 class CooperativeConfig(Section):
     """Cooperative localisation of robots that measure each other (MR.CLAM; modes/cooperative.py)."""
 
-    dt: Positive = 0.2  # s between poses
-    odometry_sigma_fraction: Positive = 0.1  # of the interval's distance, per axis
-    odometry_sigma_m: Positive = 0.005  # ... at least
-    odometry_sigma_rad: Positive = 0.01  # per interval, plus 10 % of the turn
+    dt: Positive = 0.2
+    """Time between poses on the common clock (s)."""
+    odometry_sigma_fraction: Positive = 0.1
+    """Odometry σ per axis, as a fraction of the interval's distance ..."""
+    odometry_sigma_m: Positive = 0.005
+    """... at least this (m)."""
+    odometry_sigma_rad: Positive = 0.01
+    """Odometry heading σ per interval, plus 10 % of the turn (rad)."""
     range_sigma_m: Positive = 0.08
+    """σ of a robot-to-robot or landmark range (m)."""
     bearing_sigma_rad: Positive = 0.05
-    cauchy: Positive = 2.0  # kernel on measurements (in sigmas): misread barcodes, occlusions
-    landmarks: bool = False  # the landmarks' surveyed positions as priors too
+    """σ of a bearing (rad)."""
+    cauchy: Positive = 2.0
+    """Cauchy kernel on the measurements (in σ): misread barcodes, occlusions."""
+    landmarks: bool = False
+    """Use the landmarks' measurements too, their surveyed positions as priors."""
 
 
 class MappingConfig(Section):
     """How a recording is mapped; robot names and mounting default to the simulator's."""
 
     method: Literal["odometry", "platoon", "platoon-icp", "graph"] = "graph"
-    # Robot names become topic and file names (lead.tum): letters, digits, _ and - only, so a
-    # configuration from elsewhere cannot point an output outside the output folder.
+    """odometry, platoon (Eqs. 1–4), platoon-icp (the paper's method) or graph (the fused factor graph, beyond
+    the paper)."""
     lead: RobotName = "lead"
+    """The lead robot's name, as in its topics (/lead/scan) and files (lead.tum): letters, digits, _ and -."""
     follower: RobotName = "follower"
+    """The follower robot's name."""
     platform: PlatformConfig = Field(default_factory=PlatformConfig)
+    """The robots' body and mounts, as recorded."""
     panel: PanelConfig = Field(default_factory=PanelConfig)
+    """The lead's panel, as built."""
     detector: PanelDetectorConfig = Field(default_factory=PanelDetectorConfig)
+    """Finding the panel in a follower scan (paper Sec. 3.2)."""
     icp: ICPConfig = Field(default_factory=ICPConfig)
-    registration: Registration3DConfig = Field(default_factory=Registration3DConfig)  # whole sweeps (6-DoF)
+    """ICP between horizontal slices (paper Sec. 3.3)."""
+    registration: Registration3DConfig = Field(default_factory=Registration3DConfig)
+    """Registration of whole lead sweeps (the 6-DoF graph)."""
     graph: GraphConfig = Field(default_factory=GraphConfig)
-    slice_band: Positive = 0.10  # half-height of the horizontal slice around the sensor (m)
-    # The paper's method is planar (z = 0, "none"). "imu-pitch" adds height from the lead's
-    # pitch times its step (beyond the paper); an IMU pitch bias b tilts it by b: 0.5 degrees
-    # lifts an 80 m loop's end by 0.7 m, so it is not the default.
+    """The fused factor graph (method: graph)."""
+    slice_band: Positive = 0.10
+    """Half-height of the horizontal slice about the laser (m)."""
     vertical: Literal["imu-pitch", "none"] = "none"
-    voxel: Positive = 0.05  # map voxel size (m)
-    # The graph's map keeps every this many consecutive sweeps merged in one voxel cloud
-    # (mapping/blocks.py): memory grows with the surface mapped, not with the sweeps.
+    """Height for the planar methods: none (the paper's, z = 0) or imu-pitch (the lead's pitch times its step;
+    an IMU pitch bias b tilts it by b: 0.5° lifts an 80 m loop's end by 0.7 m)."""
+    voxel: Positive = 0.05
+    """Voxel size of the map (m)."""
     block_cycles: Annotated[int, Field(ge=1)] = 5
-    self_filter_margin: NonNegative = 0.08  # drop returns this close to either robot's body
-    # A sweep return whose range agrees with neither neighbour ray's to within (m, fraction of
-    # the range) stands alone; a sweep with more than garbage_fraction of those has garbage in
-    # it, and they are dropped (a clean simulated sweep has 0.1 %, one 40 % garbage 48 %).
+    """The graph's map keeps this many consecutive sweeps merged in one voxel cloud, so memory grows with the
+    surface mapped, not with the sweeps."""
+    self_filter_margin: NonNegative = 0.08
+    """Returns this close to either robot's body are dropped (m)."""
     lone_tolerance: tuple[NonNegative, NonNegative] = (0.02, 0.02)
+    """[m, fraction of the range]: a sweep return whose range agrees with neither neighbour ray's to within this
+    stands alone ..."""
     garbage_fraction: Probability = 0.10
-    # Our topic names (docs/recording.md) -> the names a real robot recorded them under, e.g.
-    # {/lead/scan: /husky1/front_laser, /platoon/phase: /mission/phase}.
+    """... and a sweep with more than this fraction of those has garbage in it: they are dropped (a clean
+    simulated sweep has 0.1 %)."""
     topics: dict[str, str] = Field(default_factory=dict)
-    single_robot: ScanMappingConfig = Field(default_factory=ScanMappingConfig)  # CARMEN, URG-04LX logs
-    stop_and_go: StopAndGoConfig = Field(default_factory=StopAndGoConfig)  # folders of 3DTK scans
-    cooperative: CooperativeConfig = Field(default_factory=CooperativeConfig)  # MR.CLAM
-    checkpoint_every: Annotated[int, Field(ge=1)] = 50  # cycles between checkpoints (`map --resume`)
+    """Our topic names to the names a real robot recorded them under, e.g. {/lead/scan: /husky1/front_laser}."""
+    single_robot: ScanMappingConfig = Field(default_factory=ScanMappingConfig)
+    """The single-robot 2D mode (CARMEN and URG-04LX logs)."""
+    stop_and_go: StopAndGoConfig = Field(default_factory=StopAndGoConfig)
+    """The stop-and-go 3D mode (folders of 3DTK scans)."""
+    cooperative: CooperativeConfig = Field(default_factory=CooperativeConfig)
+    """Cooperative localisation (MR.CLAM data sets)."""
+    checkpoint_every: Annotated[int, Field(ge=1)] = 50
+    """Cycles between checkpoints (`map --resume`)."""
 
     @model_validator(mode="before")
     @classmethod
@@ -944,6 +1183,28 @@ def to_dict(config: BaseModel) -> dict:
     return config.model_dump(mode="json")
 
 
-def dump(config: BaseModel) -> str:
-    """YAML text that `load` reads back to an equal configuration."""
-    return yaml.safe_dump(to_dict(config), sort_keys=False)
+def dump(config: BaseModel, comments: bool = False) -> str:
+    """YAML text that `load` reads back to an equal configuration; with ``comments``, each key
+    under its description (with its unit), as `config dump` prints it."""
+    if not comments:
+        return yaml.safe_dump(to_dict(config), sort_keys=False)
+    return "\n".join(_commented(config, to_dict(config), "")) + "\n"
+
+
+def _commented(model: BaseModel, data: dict, pad: str) -> list[str]:
+    lines = []
+    for name, field in type(model).model_fields.items():
+        if field.description:
+            text = " ".join(field.description.split())
+            lines += [f"{pad}# {line}" for line in textwrap.wrap(text, max(40, 98 - len(pad)))]
+        value = getattr(model, name)
+        if isinstance(value, BaseModel):
+            lines += [f"{pad}{name}:", *_commented(value, data[name], pad + "  ")]
+        elif isinstance(value, dict) and value and all(isinstance(v, BaseModel) for v in value.values()):
+            lines.append(f"{pad}{name}:")
+            for key, entry in value.items():
+                lines += [f"{pad}  {key}:", *_commented(entry, data[name][key], pad + "    ")]
+        else:
+            text = yaml.safe_dump(data[name], default_flow_style=True, width=float("inf"))
+            lines.append(f"{pad}{name}: {text.removesuffix('...' + chr(10)).strip()}")
+    return lines

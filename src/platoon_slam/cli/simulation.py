@@ -215,17 +215,18 @@ def calibrate(
 def config_dump(
     world: WorldType = typer.Option(WorldType.lava_tube, "--world", help="World section to show."),
     mapping: bool = typer.Option(False, "--mapping", help="The mapping configuration instead of the simulation's."),
+    comments: bool = typer.Option(True, "--comments/--no-comments", help="Each key under its description and unit."),
 ):
     """Print the full default configuration as YAML (edit it and pass it with --config)."""
     from .. import config as cfgmod
 
     if mapping:
-        typer.echo(cfgmod.dump(cfgmod.MappingConfig()), nl=False)
+        typer.echo(cfgmod.dump(cfgmod.MappingConfig(), comments), nl=False)
         return
     data = {"world": {"type": world.value}}
     if world is WorldType.mesh:
         data["world"]["path"] = "my_cave.ply"
-    typer.echo(cfgmod.dump(cfgmod.validate(data)), nl=False)
+    typer.echo(cfgmod.dump(cfgmod.validate(data), comments), nl=False)
 
 
 @config_app.command("schema")
