@@ -63,6 +63,12 @@ class CycleEstimate:
             se3.lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch),
         )
 
+    def poses3(self) -> tuple[np.ndarray, np.ndarray]:
+        """The SE(3) lead and follower poses, once set_pose3 has set them."""
+        if self.T3_world_lead is None or self.T3_world_follower is None:
+            raise ValueError(f"cycle {self.index}: no SE(3) poses set yet")
+        return self.T3_world_lead, self.T3_world_follower
+
     def set_pose3(self, lead: np.ndarray, follower: np.ndarray) -> None:
         """Set the SE(3) poses and their planar projections (x, y, heading; z)."""
         self.T3_world_lead, self.T3_world_follower = lead, follower

@@ -3,8 +3,6 @@ a registration knows better."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from ..geometry import se3
@@ -23,14 +21,16 @@ def place_online(estimate: CycleEstimate, placed: list) -> tuple[np.ndarray, np.
     return lead, follower
 
 
-def stepped(before: Any, step: np.ndarray, lead: Any, follower: Any) -> tuple:
+def stepped(
+    before: np.ndarray, step: np.ndarray, lead: np.ndarray, follower: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The lead placed ``step`` after the pose ``before``, and the follower moved with it
     (its pose relative to the lead kept)."""
     placed = before @ step
     return placed, placed @ se3.inverse(lead) @ follower
 
 
-def follow_registrations(cycles: list[Any]) -> None:
+def follow_registrations(cycles: list[CycleEstimate]) -> None:
     """The graph's initial values: where a cycle's platoon estimate was dead-reckoned (no
     panel), the used 3D registration places it instead (or, without one, the registration to
     the sweep two back), and every later cycle moves with it.
@@ -39,10 +39,11 @@ def follow_registrations(cycles: list[Any]) -> None:
     faults ended 23 m off, its registrations all within 3 cm of the truth; a hallway's step
     after a left-out sweep kept 0.8 m of wheel slip, its registration past it within 1 cm)."""
     # Re-chained step by step (never a product of corrections, whose rounding compounds).
-    placed, was, placed_before = cycles[0].T3_world_lead, cycles[0].T3_world_lead, None
+    placed = was = cycles[0].poses3()[0]
+    placed_before: np.ndarray | None = None
     moved = False  # nothing to change until the first such cycle
     for c in cycles[1:]:
-        old_lead = c.T3_world_lead
+        old_lead, old_follower = c.poses3()
         if c.seed_dead_reckoned and c.reg3d_used and c.reg3d is not None:
             step, moved = c.reg3d.T, True
         elif c.seed_dead_reckoned and c.reg3d_skip is not None and placed_before is not None:
@@ -50,5 +51,5 @@ def follow_registrations(cycles: list[Any]) -> None:
         else:
             step = se3.inverse(was) @ old_lead
         if moved:
-            c.set_pose3(*stepped(placed, step, old_lead, c.T3_world_follower))
-        placed_before, placed, was = placed, c.T3_world_lead, old_lead
+            c.set_pose3(*stepped(placed, step, old_lead, old_follower))
+        placed_before, placed, was = placed, c.poses3()[0], old_lead
