@@ -23,15 +23,15 @@ from results import Results
 
 ABOUT = """Each seed simulates the hallway loop (85 lead scans), the default 32 m lava tube (37 scans) and
 a 100 m tube sloping at 12° (climbing ≈ 21 m); each recording is mapped by every method and by the
-peers, and evaluated against ground truth: mean ± std over the seeds, lead robot, two worker
+peers and evaluated against ground truth: mean ± std over the seeds, lead robot, two worker
 processes. `odometry`, `platoon` (Eqs. 1–4) and `platoon-icp` are the paper's methods, the graphs
 go beyond it (6-DoF is the default); KISS-ICP and small_gicp get the lead's 3D sweeps alone
 (`benchmarks/peers.py`). "vertical max" is the largest height error (the planar methods map at
-z = 0). "tube length error" is against the true centreline (a perfect map scores ≈ −0.22 m on
-the 32 m tube: the robots never see its ends); "… vs same scans at true poses" is the
-estimator's own error. "rectangle error" is the hallway's larger side error as the paper measured
-it. "map median" is the distance of map points to the true surface, anchored at the start;
-"… fitted" after a rigid fit (the map's shape alone)."""
+z = 0); "rectangle error" the hallway's larger side error as the paper measured it; "length error"
+the tube's mapped length against the same sweeps placed at the true poses (the estimator's own
+error); "map fitted median" the distance of map points to the true surface after a rigid fit (the
+map's shape). The per-seed figures, with RPE, the length against the centreline, the anchored map
+median and the time per cycle, are in the results' data."""
 PROFILE_ABOUT = """The benchmark above with the simulation profile and mapping configuration named in the notes:
 `configs/paper.yaml` gives the paper's panel error (the panel swaying on its mast, ≈ 2 cm), and
 `configs/paper-mapping.yaml` is the graph's panel error model calibrated for it."""
@@ -217,7 +217,7 @@ def main() -> None:
     rows = rows_of(run_seed, jobs, args.workers)
     results = Results(args.name, TITLES.get(args.name, args.name), PROFILE_ABOUT if args.profile else ABOUT)
     for world in args.worlds:
-        results.table(COLUMNS, world_rows(rows, world), title=world)
+        results.table(columns(world), world_rows(rows, world), title=world)
     results.note(
         f"Seeds 0–{args.seeds - 1}; profile {args.profile or 'default (rigid panel)'}, "
         f"mapping {args.mapping or 'default'}."
@@ -226,21 +226,22 @@ def main() -> None:
     results.save()
 
 
-COLUMNS = [
-    "method",
-    "end error (m)",
-    "vertical max (m)",
-    "ATE (m)",
-    "RPE 1 m (m)",
-    "tube length error (m)",
-    "… vs same scans at true poses (m)",
-    "rectangle error (m)",
-    "map median (m)",
-    "… fitted (m)",
-    "map time (s)",
-    "ms/cycle first → last tenth",
-    "target",
-]
+# The table's figures (mean ± std): the hallway's shape is its rectangle, a tube's its length. Every
+# other figure (RPE, length against the centreline, the anchored map median, time per cycle) is
+# in the results' data, per seed.
+FIGURES = {"end error (m)": "end_error_m", "vertical max (m)": "vertical_m", "ATE (m)": "ate_m"}
+SHAPE = {
+    "hallway": ("rectangle error (m)", "rectangle_error_m"),
+    "tube": ("length error vs same scans at true poses (m)", "length_vs_reference_m"),
+}
+AFTER = {"map fitted median (m)": "map_fitted_median_m", "map time (s)": "seconds"}
+
+
+def columns(world: str) -> list[str]:
+    shape = SHAPE["hallway" if world == "hallway" else "tube"][0]
+    return ["method", *FIGURES, shape, *AFTER, "target"]
+
+
 TITLES = {
     "methods": "Every method and its peers on the same recordings",
     "methods_paper": "Every method with the paper's panel error (configs/paper.yaml)",
@@ -256,21 +257,9 @@ def world_rows(rows: list[dict], world: str) -> list[list[str]]:
         if not sel:
             continue
         failed = f" ({len(every) - len(sel)} of {len(every)} runs failed)" if len(every) > len(sel) else ""
-        first_ms, last_ms = (statistics.median(r[k] for r in sel) for k in ("ms_per_cycle_first", "ms_per_cycle_last"))
-        keys = (
-            "end_error_m",
-            "vertical_m",
-            "ate_m",
-            "rpe_m",
-            "tube_length_error_m",
-            "length_vs_reference_m",
-            "rectangle_error_m",
-            "map_median_m",
-            "map_fitted_median_m",
-            "seconds",
-        )
+        keys = [*FIGURES.values(), SHAPE["hallway" if world == "hallway" else "tube"][1], *AFTER.values()]
         figures = [mean_std([r[k] for r in sel]) for k in keys]
-        table.append([method, *figures, f"{first_ms:.0f} → {last_ms:.0f}", PAPER.get((world, method), "") + failed])
+        table.append([method, *figures, PAPER.get((world, method), "") + failed])
     return table
 
 
