@@ -31,7 +31,8 @@ bench: $(STAMP)  # each writes benchmarks/results/NAME.json (then make bench-doc
 	$(BIN)/python benchmarks/bench_panel_error.py
 	$(BIN)/python benchmarks/bench_methods.py
 	$(BIN)/python benchmarks/bench_methods.py --profile configs/paper.yaml --mapping configs/paper-mapping.yaml \
-		--worlds hallway "lava tube 32 m" --name methods_paper
+		--worlds hallway "lava tube 32 m" --methods platoon platoon-icp "graph 3-DoF" "graph 6-DoF" --no-peers \
+		--name methods_paper
 	$(BIN)/python benchmarks/bench_long_runs.py
 	$(BIN)/python benchmarks/bench_speed.py
 	$(BIN)/python benchmarks/bench_g2o.py

@@ -16,12 +16,10 @@ from pathlib import Path
 import numpy as np
 from results import Results
 
-ABOUT = """The single-robot 2D mode (scan-to-map ICP, odometry, 2D loop closures) on the CARMEN logs,
-against each log's corrected FLASER poses — a reference SLAM solution, not ground truth: ATE after
-an SE(2) Umeyama alignment, and the mean translational RPE over pose pairs 1 m and 10 m apart
-along the reference path. "the log's ODOM" is the ODOM line before each scan; in these corrected
-logs it follows the reference to a few centimetres (docs/real-data.md), so it is not raw odometry.
-Maps at the corrected poses beside ours: [seattle](images/carmen_seattle.png),
+ABOUT = """The single-robot 2D mode on the CARMEN logs against each log's corrected poses (a reference
+SLAM solution, not ground truth): ATE after an SE(2) alignment, mean translational RPE over 1 m and
+10 m of path. "the log's ODOM" follows the reference to a few centimetres in these corrected logs
+(docs/real-data.md): it is not raw odometry. Maps: [seattle](images/carmen_seattle.png),
 [aces](images/carmen_aces.png)."""
 
 LOGS = [
@@ -43,11 +41,12 @@ DEFAULT_DATA = (
 )
 
 
-def _row(name: str, label: str, est: np.ndarray, ref: np.ndarray, extra: str) -> list[str]:
+def _errors(est: np.ndarray, ref: np.ndarray) -> tuple[float, float, float]:
+    """ATE, and mean translational RPE over 1 m and 10 m of the reference path (m)."""
     from platoon_slam.evaluation import metrics
 
     rpe1, rpe10 = (float(np.mean(metrics.rpe_translation(est, ref, d))) for d in (1.0, 10.0))
-    return [name, label, f"{metrics.ate_rmse(est, ref):.3f}", f"{rpe1:.3f}", f"{rpe10:.3f}", extra]
+    return metrics.ate_rmse(est, ref), rpe1, rpe10
 
 
 def main() -> None:
@@ -79,9 +78,10 @@ def main() -> None:
         odom = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.odometry]))
         result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, cfg, calibrate=args.calibrate)
         accepted = sum(c.accepted for c in result.closures)
-        rows.append(_row(name, "the log's ODOM", odom, ref, f"{len(scan_log.scans)} scans"))
-        extra = f"ICP {result.icp_used}, closures {accepted}/{len(result.closures)}, {result.seconds:.0f} s"
-        rows.append(_row(name, "ours", se3.from_se2(result.poses), ref, extra))
+        pairs = zip(_errors(odom, ref), _errors(se3.from_se2(result.poses), ref))
+        figures = [f"{theirs:.3f} / {ours:.3f}" for theirs, ours in pairs]
+        extra = f"{result.icp_used}, {accepted}/{len(result.closures)}, {result.seconds:.0f}"
+        rows.append([name, str(len(scan_log.scans)), *figures, extra])
         print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
         if args.images:
             from platoon_slam.outputs.figures import scan_maps
@@ -92,11 +92,11 @@ def main() -> None:
     results = Results("carmen", "Real 2D logs in the single-robot mode (CARMEN)", ABOUT)
     columns = [
         "log",
-        "poses",
-        "ATE (m)",
+        "scans",
+        "ATE (m), ODOM / ours",
         "RPE over 1 m (m)",
         "RPE over 10 m (m)",
-        "scans; ICP used, closures accepted/candidates, seconds",
+        "ours: ICP used, closures accepted/candidates, seconds",
     ]
     results.table(columns, rows)
     results.note(

@@ -20,9 +20,8 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """The same world and seed simulated and mapped (the default method) with zstd chunks (the
-default) and plain ones, interleaved so that a slow spell on the machine hits both; medians of
-the repeats, the 1 km tube once. The rows "zstd / none" are the ratios."""
+ABOUT = """The same world and seed simulated and mapped with zstd chunks (the default) and plain ones,
+interleaved; medians of the repeats, the 1 km tube once. "zstd / none": the ratios."""
 SCENARIOS = {
     "lava tube 32 m (default)": {},
     "hallway loop (85 scans)": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},

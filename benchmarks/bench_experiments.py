@@ -17,11 +17,8 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """Issue 5 asks for all of them in < 30 min. The default profile has a rigid panel (a quarter
-of the paper's panel error, hence slower error growth); `configs/paper.yaml` with its calibrated
-`configs/paper-mapping.yaml` runs them with the paper's noise (the swaying panel). The tube lengths
-are against the true centreline, whose last ≈ 0.2 m no map of these scans contains; the paper's
-32 m came from GPS."""
+ABOUT = """Each experiment with its default seeds, 2 workers; issue 5 asks for all in < 30 min. The tube
+lengths are against the true centreline, whose last ≈ 0.2 m no map of these scans contains."""
 
 
 def main() -> None:

@@ -21,14 +21,11 @@ from bench_methods import mean_std, rows_of, seeded_parser
 from results import Results
 
 ABOUT = {
-    "issue": """Each seed of the hallway loop and of a 200 m tube mapped clean and with faults put into
-the same recording (`simulation/faults.py`): 10 % of the cycles with the panel blinded, 5 % with
-corrupted sweep scans, 2 slip bursts of 3 cycles, and 2 false loop-closure candidates proposed to
-the mapper. The default 6-DoF graph's lead end error clean and faulty; target: the faulty mean
-within +25 % of the clean one, and no false candidate (truly more than 3 m apart) accepted.""",
-    "others": """The same worlds and seeds with the faults outside issue 7's mix, 5 % of the cycles each:
-false panel detections (stale follower scans), scans lost from sweeps, a stuck tilt servo, IMU
-spikes and a stuck IMU. Target as for the mix: the faulty mean within +25 % of the clean one.""",
+    "issue": """The hallway and a 200 m tube per seed, clean and with faults in the same recording: 10 % of
+the cycles with the panel blinded, 5 % with corrupted sweeps, 2 slip bursts, 2 false loop-closure
+candidates. Target: the faulty mean end error within +25 % of the clean one, no false closure.""",
+    "others": """As above with the other faults, 5 % of the cycles each: false panels (stale scans), scans
+lost from sweeps, a stuck tilt servo, IMU spikes, a stuck IMU.""",
 }
 
 WORLDS = {"hallway": {"world": {"type": "hallway"}}, "tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}}}

@@ -28,15 +28,9 @@ PUBLISHED = [
     ("torus3D", "sesync", 2.423e4),
     ("cubicle", "sesync", 7.171e2),
 ]
-ABOUT = """GTSAM 4.2 Levenberg–Marquardt, relative and absolute error tolerances 1e-10 / 1e-12, at
-most 200 iterations; seconds are the median of the repeats and include the chordal start where it
-is used. "SE-Sync" rows weigh the edges as SE-Sync's objective does and report that objective at
-our optimum against Rosen et al.'s (IJRR 2019, Tables 1–2, 4 significant digits, hence small
-negative differences); the "g2o chi²" row weighs them as the file says and reports g2o's chi²
-against the data's published 1.2387. "file" starts from the file's vertices, "odometry" from the
-odometry edges chained (files without vertices), "chordal" from GTSAM's chordal relaxation (LAGO
-in 2D, `InitializePose3` in 3D). torus3D's vertices are its odometry chained, where
-Levenberg–Marquardt stalls in a local minimum: hence `platoon-slam optimize --start chordal`."""
+ABOUT = """GTSAM Levenberg–Marquardt (tolerances 1e-10 / 1e-12, ≤ 200 iterations); "SE-Sync" rows weigh the
+edges as SE-Sync does and compare with Rosen et al.'s optima (IJRR 2019, 4 digits), "g2o chi²" with
+the data's 1.2387. Starts: the file's vertices, the odometry chained, or GTSAM's chordal relaxation."""
 DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "g2o"
 )

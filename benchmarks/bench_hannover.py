@@ -17,11 +17,9 @@ from pathlib import Path
 import numpy as np
 from results import Results
 
-ABOUT = """469 real 3D scans of a campus, recorded stop and go, without IMU or ground truth: the figure is
-consistency, each scan's median absolute point-to-plane residual against the previous scan's
-surfaces and the fraction of its points within 0.2 m of one, with the file's initial poses and
-with ours (registration chain, level prior, 3D loop closures). Top views (points 0.5–3 m high):
-[ours](images/hannover1_mapped.png), [the file's poses](images/hannover1_initial.png)."""
+ABOUT = """469 real stop-and-go 3D scans of a campus, no IMU, no ground truth: consistency of each scan with
+the previous one's surfaces, with the file's initial poses and with ours. Top views:
+[ours](images/hannover1_mapped.png), [the file's](images/hannover1_initial.png)."""
 
 DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))

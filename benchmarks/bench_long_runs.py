@@ -21,13 +21,9 @@ from scipy.stats import chi2
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
-ABOUT = """Open tubes where nothing closes a loop, simulated per seed with the default (rigid panel)
-profile. The featureless 100 m section (a 110 m tube, walls smoothed to 5 % of their roughness)
-asks that the map not collapse along the axis (length error < 1 %) and that the graph's reported
-covariance of the end position cover the true error: the end NEES averaged over the seeds should
-fall in the χ² band for that many seeds. The 200 m meandering tube gives error growth, end error
-per metre travelled (target ≤ 8 mm/m; the paper's 20 mm/m). Mean ± std over the seeds, lead
-robot; two worker processes, so times are under load."""
+ABOUT = """Open tubes, no loop to close: a 110 m tube whose middle 100 m are straight with smooth walls
+(length error < 1 %; the end NEES over the seeds should fall in the χ² band) and a 200 m meandering
+tube (error growth ≤ 8 mm/m; the paper's 20). Mean ± std, lead robot, 2 workers."""
 
 WORLDS = {
     "featureless 100 m": {
@@ -106,7 +102,7 @@ def main() -> None:
                     col("length_error_percent"),
                     nees,
                     band,
-                    col("seconds"),
+                    mean_std([r["seconds"] for r in sel], 1),
                 ]
             )
     results = Results("long_runs", "Long open tubes: error growth and covariance consistency", ABOUT)

@@ -21,20 +21,13 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """Each seed simulates the hallway loop (85 lead scans), the default 32 m lava tube (37 scans) and
-a 100 m tube sloping at 12° (climbing ≈ 21 m); each recording is mapped by every method and by the
-peers and evaluated against ground truth: mean ± std over the seeds, lead robot, two worker
-processes. `odometry`, `platoon` (Eqs. 1–4) and `platoon-icp` are the paper's methods, the graphs
-go beyond it (6-DoF is the default); KISS-ICP and small_gicp get the lead's 3D sweeps alone
-(`benchmarks/peers.py`). "vertical max" is the largest height error (the planar methods map at
-z = 0); "rectangle error" the hallway's larger side error as the paper measured it; "length error"
-the tube's mapped length against the same sweeps placed at the true poses (the estimator's own
-error); "map fitted median" the distance of map points to the true surface after a rigid fit (the
-map's shape). The per-seed figures, with RPE, the length against the centreline, the anchored map
-median and the time per cycle, are in the results' data."""
-PROFILE_ABOUT = """The benchmark above with the simulation profile and mapping configuration named in the notes:
-`configs/paper.yaml` gives the paper's panel error (the panel swaying on its mast, ≈ 2 cm), and
-`configs/paper-mapping.yaml` is the graph's panel error model calibrated for it."""
+ABOUT = """Per seed: the hallway loop, the 32 m tube and a 100 m tube climbing 12°, each mapped by every
+method and by the peers (KISS-ICP, small_gicp: the lead's sweeps alone, `benchmarks/peers.py`),
+against ground truth; mean ± std, lead robot, 2 workers. "rectangle": the hallway's larger side
+error; "length": against the same sweeps at the true poses; "map fitted": map points to the true
+surface after a rigid fit. Per-seed figures (RPE, time per cycle ...) in the results' data."""
+PROFILE_ABOUT = """As above with the paper's panel error (`configs/paper.yaml`: the panel sways, ≈ 2 cm) and the graph's
+error model calibrated for it (`configs/paper-mapping.yaml`); odometry and the peers do not use the panel."""
 WORLDS = {
     "hallway": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},
     "lava tube 32 m": {},
@@ -61,7 +54,7 @@ PAPER = {  # Huang et al., Sec. 4.1 and 4.3
 
 
 def run_seed(args) -> list[dict]:
-    world_name, seed, profile, mapping = args
+    world_name, seed, profile, mapping, peers, methods = args
     from platoon_slam.config import MappingConfig, merge, validate
     from platoon_slam.evaluation.report import evaluate
     from platoon_slam.outputs.platoon import summary, write_outputs
@@ -72,7 +65,7 @@ def run_seed(args) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "run.mcap"
         simulate(validate(merge({"seed": seed, **WORLDS[world_name]}, profile)), bag)
-        for name, method in METHODS.items():
+        for name, method in ((name, METHODS[name]) for name in methods):
             t = time.perf_counter()
             try:
                 result = map_recording(bag, MappingConfig.model_validate(merge(mapping, method)))
@@ -97,7 +90,7 @@ def run_seed(args) -> list[dict]:
                     s["seconds_per_cycle_last_tenth"],
                 )
             )
-        rows += run_peers(world_name, seed, bag)
+        rows += run_peers(world_name, seed, bag) if peers else []
     return rows
 
 
@@ -173,14 +166,14 @@ def run_peers(world_name, seed, bag) -> list[dict]:
     return rows
 
 
-def mean_std(values) -> str:
+def mean_std(values, digits: int = 3) -> str:
     """'mean ± std' of the finite values ('—' if none)."""
     values = [v for v in values if v == v]
     if not values:
         return "—"
     if len(values) == 1:
-        return f"{values[0]:.3f}"
-    return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
+        return f"{values[0]:.{digits}f}"
+    return f"{statistics.mean(values):.{digits}f} ± {statistics.stdev(values):.{digits}f}"
 
 
 def seeded_parser(description: str) -> argparse.ArgumentParser:
@@ -207,13 +200,15 @@ def main() -> None:
         "(e.g. configs/paper-mapping.yaml, the panel error model calibrated for the paper profile)",
     )
     parser.add_argument("--worlds", nargs="+", choices=list(WORLDS), default=list(WORLDS))
+    parser.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(METHODS))
+    parser.add_argument("--no-peers", action="store_true", help="our methods only (KISS-ICP and small_gicp left out)")
     parser.add_argument("--name", default="methods", help="the results' name (benchmarks/results/NAME.json)")
     args = parser.parse_args()
     import yaml
 
     profile = yaml.safe_load(args.profile.read_text()) if args.profile else {}
     mapping = yaml.safe_load(args.mapping.read_text()) if args.mapping else {}
-    jobs = [(w, s, profile, mapping) for w in args.worlds for s in range(args.seeds)]
+    jobs = [(w, s, profile, mapping, not args.no_peers, args.methods) for w in args.worlds for s in range(args.seeds)]
     rows = rows_of(run_seed, jobs, args.workers)
     results = Results(args.name, TITLES.get(args.name, args.name), PROFILE_ABOUT if args.profile else ABOUT)
     for world in args.worlds:
@@ -258,7 +253,7 @@ def world_rows(rows: list[dict], world: str) -> list[list[str]]:
             continue
         failed = f" ({len(every) - len(sel)} of {len(every)} runs failed)" if len(every) > len(sel) else ""
         keys = [*FIGURES.values(), SHAPE["hallway" if world == "hallway" else "tube"][1], *AFTER.values()]
-        figures = [mean_std([r[k] for r in sel]) for k in keys]
+        figures = [mean_std([r[k] for r in sel], 1 if k == "seconds" else 3) for k in keys]
         table.append([method, *figures, PAPER.get((world, method), "") + failed])
     return table
 

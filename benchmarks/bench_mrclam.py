@@ -13,10 +13,9 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """Five real robots for 1,900 s; RMS error against Vicon at every 0.2 s tick, each robot started
-at its first Vicon pose (docs/real-data.md). Range and bearing between the robots fix the
-formation, not where it is or which way it faces: the group's common drift is left, which the
-landmarks fix. The graph is grown in time order through iSAM2."""
+ABOUT = """Five real robots for 1,900 s: RMS error against Vicon at every 0.2 s tick, each robot started at
+its first Vicon pose. Range and bearing between the robots fix the formation; the landmarks fix
+where it is."""
 
 DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "mrclam"

@@ -18,10 +18,8 @@ from pathlib import Path
 import numpy as np
 from results import Results
 
-ABOUT = """The online form on the 1 km tube: the 6-DoF graph kept current one platoon cycle at a time
-by a fixed-lag smoother (iSAM2 over the last `graph.online_window` cycles), while a second thread
-takes a snapshot (poses and map) every few seconds. The latency must stay bounded and flat from
-the first tenth of the run to the last."""
+ABOUT = """The 6-DoF graph kept current cycle by cycle (a fixed-lag smoother over `graph.online_window`
+cycles) while another thread takes snapshots: the latency must stay bounded and flat."""
 
 
 def main() -> None:

@@ -19,12 +19,9 @@ from results import Results
 from platoon_slam.config import validate
 from platoon_slam.simulation.calibration import BEARINGS, SEPARATIONS, sand_pit_errors
 
-ABOUT = """The lead stands still in the sand pit; the follower is placed at 49 positions (separations
-0.8–3.2 m × bearings −45…45°), each several times with a random heading error of 5°, and measures
-the lead's relative pose (Eqs. 1–4). The paper reports about 0.02 m within 2.5 m and 30°. The
-default laser is fitted to real URG-04LX logs (1–5 mm); `configs/paper.yaml` adds the panel
-swaying on its mast (1.5 cm, 1°, independent per scan), our model of where the paper's error
-comes from; the third profile reads the paper's "3 % error" as random range noise."""
+ABOUT = """The follower measures the standing lead's pose from 49 positions (0.8–3.2 m × −45…45°), each with
+a random 5° heading error; the paper reports ≈ 0.02 m within 2.5 m and 30°. Profiles: our laser fitted
+to real URG-04LX logs; `configs/paper.yaml` (the panel sways on its mast); the paper's "3 %" as noise."""
 
 
 def main() -> None:

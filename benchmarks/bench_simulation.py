@@ -21,12 +21,9 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """Each scenario runs in its own subprocess, so its peak memory is its own; medians over the
-repeats (the 1 km tube runs once). The ray-casting baseline is trimesh's pure-numpy intersector
-on the same mesh and rays, in the same run. Targets: the hallway simulated in < 30 s, the 1 km tube
-in < 10 min and < 2 GB. Most of a run's time is building and serialising the 10 Hz IMU, encoder,
-odometry, `/tf` and ground-truth messages of both robots (rosbags CDR + MCAP, zstd chunks), then
-resting the robots on the terrain; ray casting is under a tenth."""
+ABOUT = """Each scenario in its own subprocess (its own peak memory), medians of the repeats, the 1 km tube
+once; the ray-casting baseline is trimesh's numpy intersector on the same rays. Targets: the
+hallway in < 30 s, 1 km in < 10 min and < 2 GB."""
 TARGETS = {"hallway (85 scans)": (30.0, None), "lava tube 1 km": (600.0, 2000.0)}
 SCENARIOS = {
     "hallway (85 scans)": {"world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}},

@@ -16,12 +16,8 @@ from pathlib import Path
 import numpy as np
 from results import Results
 
-ABOUT = """A 2 km tube (the default lava tube, `length: 2000`) mapped with the default graph method,
-sampling the mapper's resident memory and time per cycle as it goes: neither may grow with the
-distance but for the map itself (a voxel map in blocks). Pass a recording simulated beforehand
-(`--recording`) so that the simulator's memory is not counted. What the memory holds at the end
-is read from the block map: its points (float32) and the thinned horizontal slices kept for the
-2D loop-closure check."""
+ABOUT = """A 2 km tube mapped with the default method from a recording simulated beforehand: memory may grow
+only with the map (a voxel map in blocks), time per cycle must stay flat."""
 
 
 def rss_mb() -> float:
@@ -83,8 +79,10 @@ def main() -> None:
     rows = [
         [k, int(part[-1, 0]) + 1, f"{part[-1, 1]:.0f}", f"{1000 * np.median(part[:, 2]):.0f}", f"{part[-1, 3]:.0f}"]
         for k, part in enumerate(np.array_split(s, 10), start=1)
+        if k % 2 == 0
     ]
-    results.table(["tenth", "cycles", "lead path (m)", "ms per cycle (median)", "RSS at its end (MB)"], rows)
+    columns = ["tenth (every other)", "cycles", "lead path (m)", "ms per cycle (median)", "RSS at its end (MB)"]
+    results.table(columns, rows)
     stages = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in result.stage_seconds.items())
     results.note(
         f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({stages}), {len(result.cloud):,} map points, "

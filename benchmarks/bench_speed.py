@@ -28,16 +28,9 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """Where the default 6-DoF graph's mapping time goes on the 1 km tube, against the slower ways
-it replaced, measured in the same run; each row the median of the repeats, ratios against the
-row above. Cycles: the mapper over every cycle, the recording read in a thread or in a child
-process, the 3D registrations in turn (as the streaming mapper does) or on the two background
-threads, a sweep's preparation and registration as two tasks or as one (what `map_recording`
-does). Graph: the batch optimisation of the same graph by GTSAM's LevenbergMarquardtOptimizer
-(which copies its whole `Values` into every Python factor call) and by `graph/solver.py`. End to
-end: `platoon-slam map` in a subprocess; its peak memory is of it and its reader process together,
-sampled every 0.1 s from /proc (shared pages count twice, so it errs high). Target: ≤ 60 s,
-≤ 1.5 GB, time per cycle flat."""
+ABOUT = """The default method's time on the 1 km tube, against the slower ways it replaced, in the same run:
+medians of the repeats, ratios to the row above. Peak memory counts `platoon-slam map` and its reader
+process together. Target: ≤ 60 s, ≤ 1.5 GB."""
 
 
 def _add_as_two_tasks(self, estimate, points_base, seeds, skip=None) -> None:

@@ -21,15 +21,9 @@ DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
     / "urg04lx"
 )
-ABOUT = """Both BreezySLAM / CoreSLAM logs (exp1 756 scans, exp2 641; 240°, 4 m range) in the
-single-robot mode with the encoder ticks as odometry, scaled onto ICP before fusing
-(`single_robot.odometry_scale`: BreezySLAM's published rover geometry is off by 0.91 forward and
-0.71 turning on exp1). No ground truth: the figure is loop consistency where the path returns —
-for each pair of scans at least 30 s apart whose poses (ours) are within 1 m and 60°, the
-fraction of the later scan's points within 0.1 m of the earlier scan's, both placed by the
-trajectory assessed; the same pairs for every row. The pairs are chosen by our trajectory, which
-favours it (pairs it places wrongly far apart are not scored). The end-to-start distance is not
-an error: neither path ends where it started. Maps beside the wheel odometry's:
+ABOUT = """The two BreezySLAM URG-04LX logs in the single-robot mode, encoder odometry scaled onto ICP. No
+ground truth: loop consistency, the fraction of a scan's points within 0.1 m of an earlier scan's
+(≥ 30 s apart, poses within 1 m and 60° by ours), the same pairs for every row. Maps:
 [exp1](images/urg04lx_exp1.png), [exp2](images/urg04lx_exp2.png)."""
 GATE_M, APART_S, NEAR_M, NEAR_DEG = 0.1, 30.0, 1.0, 60.0
 

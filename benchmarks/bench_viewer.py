@@ -16,12 +16,8 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """The viewer page (`platoon-slam view`) on the 1 km tube's map, decimated to the page's point
-budget, in headless Debian chromium at 1280 × 800. This machine has no GPU: chromium draws with
-SwiftShader (software GL), so the draw times are an upper bound of a laptop's. While the view
-moves the page draws only the first 250 k points (stored in random order, so any prefix is a
-uniform sample), the whole budget when it rests; the pick is the measuring tool's search over
-every point."""
+ABOUT = """`platoon-slam view` on the 1 km map in headless chromium, 1280 × 800, software GL (no GPU here:
+an upper bound of a laptop's draw times)."""
 
 
 def main() -> None:

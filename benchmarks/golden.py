@@ -195,12 +195,9 @@ def cpu() -> str:
     return platform.machine()
 
 
-ABOUT = """`make golden` maps the hallway and the 32 m tube with all four methods, a sloping and a
-faulty tube, CARMEN orebro, URG exp2, hannover1's first 8 scans, g2o CSAIL and smallGrid3D, and
-MR.CLAM; it also runs mesh, export, view and evaluate. It then compares the sha256 of every file
-written with `benchmarks/golden.sha256`, the list written before the mapper was restructured
-(issue 19: a refactor keeps every output byte for byte). The table keeps every run against the
-same list; a new list starts a new table."""
+ABOUT = """Every mode's outputs (both tubes and the hallway with every method, faults, CARMEN, URG, hannover1,
+g2o, MR.CLAM; mesh, export, view, evaluate) hashed against `benchmarks/golden.sha256`, written before
+the mapper was restructured; every run against that list."""
 
 
 def record_run(verdict: str, minutes: float) -> None:

@@ -57,7 +57,7 @@ def section(record: dict[str, Any]) -> str:
     took = f", {_duration(record['seconds'])}" if record.get("seconds") is not None else ""
     lines += [f"`{record['command']}` — commit {record['commit']}, {record['date']}, {record['machine']}{took}.", ""]
     if record.get("carried_over"):
-        lines += [f"*Carried over from {record['carried_over']}, not re-run since.*", ""]
+        lines += [f"*Carried over from {record['carried_over']}; not re-run since.*", ""]
     if record["about"]:
         lines += [record["about"], ""]
     for table in record["tables"]:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 RESULTS = Path(__file__).resolve().parent / "results"
+STARTED = time.perf_counter()  # a benchmark imports this module first thing: its run's start
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -31,7 +32,6 @@ class Results:
         self.tables: list[dict[str, Any]] = []
         self.notes: list[str] = []
         self.data: Any = None
-        self._started = time.perf_counter()
 
     def table(self, columns: list[str], rows: list[list[Any]], title: str = "") -> None:
         if any(len(row) != len(columns) for row in rows):
@@ -52,7 +52,7 @@ class Results:
             "commit": commit(),
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "machine": machine(),
-            "seconds": round(time.perf_counter() - self._started, 1),
+            "seconds": round(time.perf_counter() - STARTED, 1),
             "tables": self.tables,
             "notes": self.notes,
             "data": self.data,
