@@ -200,7 +200,7 @@ g2o, MR.CLAM; mesh, export, view, evaluate) hashed against `benchmarks/golden.sh
 the mapper was restructured; every run against that list."""
 
 
-def record_run(verdict: str, minutes: float) -> None:
+def record_run(verdict: str, minutes: float, differ: list[str]) -> None:
     """This run's row in results/golden.json, after the earlier runs against the same stored list."""
     import json
 
@@ -212,7 +212,12 @@ def record_run(verdict: str, minutes: float) -> None:
     rows = earlier["tables"][0]["rows"] if (earlier.get("data") or {}).get("list") == listed else []
     results = Results("golden", "Refactoring guard: every output byte for byte", ABOUT)
     results.table(["commit", "files", "time"], [*rows, [commit(), verdict, f"{minutes:.1f} min"]])
+    if differ:
+        results.note(
+            f"Not identical at {commit()}: " + ", ".join(differ[:20]) + (" ..." if len(differ) > 20 else "") + "."
+        )
     results.data = {"list": listed}
+    results.seconds = 60 * minutes
     results.save()
 
 
@@ -267,7 +272,7 @@ def main() -> int:
         f"; {len(changed)} differ, {len(missing)} missing, {len(new)} new" if changed or missing or new else ""
     )
     print(f"{verdict} ({minutes:.1f} min)")
-    record_run(verdict, minutes)
+    record_run(verdict, minutes, changed + missing + new)
     return 1 if changed or missing or new else 0
 
 

@@ -32,6 +32,7 @@ class Results:
         self.tables: list[dict[str, Any]] = []
         self.notes: list[str] = []
         self.data: Any = None
+        self.seconds: float | None = None  # the run's length, where the script measures it itself
 
     def table(self, columns: list[str], rows: list[list[Any]], title: str = "") -> None:
         if any(len(row) != len(columns) for row in rows):
@@ -52,7 +53,7 @@ class Results:
             "commit": commit(),
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "machine": machine(),
-            "seconds": round(time.perf_counter() - STARTED, 1),
+            "seconds": round(time.perf_counter() - STARTED if self.seconds is None else self.seconds, 1),
             "tables": self.tables,
             "notes": self.notes,
             "data": self.data,
