@@ -106,3 +106,14 @@ def test_the_json_schema_describes_every_setting():
     for name, definition in schema["$defs"].items():
         for key, prop in definition.get("properties", {}).items():
             assert prop.get("description"), f"{name}.{key}"
+
+
+def test_a_map_folders_config_yaml_from_before_the_sections_reads_as_todays():
+    """tests/data/config_yaml_before_sections.yaml is the config.yaml `map --method graph` wrote
+    before the sections (its sha256 is the refactoring guard's stored hash, fe641225...)."""
+    import hashlib
+    from pathlib import Path
+
+    old = Path(__file__).parent / "data" / "config_yaml_before_sections.yaml"
+    assert hashlib.sha256(old.read_bytes()).hexdigest().startswith("fe6412255c0bdb70")
+    assert cfgmod.validate_mapping(cfgmod.read_yaml(old)) == MappingConfig(method="graph")

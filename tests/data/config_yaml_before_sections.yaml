@@ -1,0 +1,270 @@
+method: graph
+lead: lead
+follower: follower
+platform:
+  length: 0.64
+  width: 0.538
+  body_height: 0.176
+  track_width: 0.45
+  sprocket_radius: 0.0825
+  encoder_ticks_per_rev: 2048
+  speed: 0.3
+  turn_rate: 0.5
+  laser_mount:
+  - 0.12
+  - 0.0
+  - 0.28
+  imu_mount:
+  - 0.0
+  - 0.0
+  - 0.1
+panel:
+  width: 0.4
+  height: 0.3
+  centre_height: 0.28
+  offset_x: -0.34
+  sway_m: 0.0
+  sway_deg: 0.0
+detector:
+  width_tolerance: 0.04
+  jump: 0.04
+  jump_fraction: 0.03
+  max_rms: 0.012
+  min_points: 4
+  max_gap: 2
+  max_range: 4.0
+  gate: 0.5
+  wide_gate: 1.2
+  max_turn_sigmas: 5.0
+icp:
+  max_distance: 0.5
+  min_distance: 0.08
+  iterations: 60
+  tolerance: 0.0001
+  huber: 0.03
+  normal_neighbours: 8
+  min_inliers: 30
+  min_fitness: 0.5
+  max_correction: 0.3
+  max_correction_deg: 10.0
+graph:
+  panel_error_model:
+    order: 4
+    separation_range:
+    - 0.8
+    - 3.2
+    angle_range:
+    - 0.048430661822857525
+    - 0.8331734733772759
+    position:
+    - 0.0342761032917987
+    - -0.10941128329371116
+    - 0.2727439901970047
+    - -0.3764320727861176
+    - 0.20409822256244112
+    - -0.05480899295752073
+    - 0.08690610300904492
+    - -0.06421225365286164
+    - 0.009755677238472248
+    - 0.038216394394065975
+    - -0.031173521090075085
+    - 0.01293066048771878
+    - -0.011244950421455822
+    - 0.003400541333846565
+    - 0.0011945241684964776
+    heading_deg:
+    - -0.6679137575571982
+    - 3.4161399558867935
+    - -10.094213331315418
+    - 19.60503153773484
+    - -11.950903169538538
+    - 1.1485927740420698
+    - -2.963355724332549
+    - 0.18660679474533298
+    - 0.35487869281078604
+    - -0.5820925607495941
+    - 1.5632962863517135
+    - -0.3256711869676707
+    - 0.10864722612212205
+    - -0.20851311553386254
+    - -0.0032290278796225326
+    floor_m: 0.001171205737752522
+    floor_deg: 0.011886206413307138
+  panel_sigma_m: 0.01
+  panel_sigma_deg: 0.5
+  icp_information_scale: 0.05
+  icp_cauchy: 2.0
+  dof: 6
+  registration:
+    voxel: 0.1
+    target_voxel: 0.05
+    normal_radius: 0.5
+    min_planarity: 0.05
+    max_curvature: 1.0
+    max_normal_angle_deg: 30.0
+    max_distance: 0.5
+    inlier_distance: 0.1
+    huber: 0.05
+    iterations: 40
+    tolerance: 0.0005
+    settled_step: 0.003
+    min_points: 200
+    min_fitness: 0.5
+    max_correction: 0.3
+    max_correction_deg: 10.0
+    dead_reckoning_factor: 3.0
+    skip_min_fitness: 0.35
+    weak_ratio: 0.0001
+  registration_information_scale: 0.05
+  imu_sigma_deg: 0.3
+  imu_sigma_floor_deg: 0.05
+  ground_sigma_m: 0.02
+  imu_bias_sigma_deg: 0.5
+  odometry_factors: false
+  odometry_sigma_fraction: 0.3
+  gyro_sigma_deg: 0.5
+  panel_sigma_z: 0.1
+  panel_sigma_tilt_deg: 5.0
+  online_window: 50
+  loop_closure: true
+  loop_radius: 2.0
+  loop_min_separation: 15
+  loop_min_fitness: 0.2
+  loop_candidates: []
+  loop_sigma_floor_m: 0.01
+  loop_sigma_floor_deg: 0.1
+  loop_max_rmse: 0.01
+  loop_max_step: 0.001
+  loop_search_step: 0.25
+  loop_search_max: 1.5
+  loop_max_rmse_3d: 0.02
+  loop_min_conditioning: 0.0
+slice_band: 0.1
+vertical: none
+voxel: 0.05
+block_cycles: 5
+self_filter_margin: 0.08
+lone_tolerance:
+- 0.02
+- 0.02
+garbage_fraction: 0.1
+topics: {}
+single_robot:
+  icp:
+    max_distance: 1.0
+    min_distance: 0.08
+    iterations: 60
+    tolerance: 0.0001
+    huber: 0.05
+    normal_neighbours: 8
+    min_inliers: 30
+    min_fitness: 0.5
+    max_correction: 1.0
+    max_correction_deg: 20.0
+  graph:
+    panel_error_model:
+      order: 4
+      separation_range:
+      - 0.8
+      - 3.2
+      angle_range:
+      - 0.048430661822857525
+      - 0.8331734733772759
+      position:
+      - 0.0342761032917987
+      - -0.10941128329371116
+      - 0.2727439901970047
+      - -0.3764320727861176
+      - 0.20409822256244112
+      - -0.05480899295752073
+      - 0.08690610300904492
+      - -0.06421225365286164
+      - 0.009755677238472248
+      - 0.038216394394065975
+      - -0.031173521090075085
+      - 0.01293066048771878
+      - -0.011244950421455822
+      - 0.003400541333846565
+      - 0.0011945241684964776
+      heading_deg:
+      - -0.6679137575571982
+      - 3.4161399558867935
+      - -10.094213331315418
+      - 19.60503153773484
+      - -11.950903169538538
+      - 1.1485927740420698
+      - -2.963355724332549
+      - 0.18660679474533298
+      - 0.35487869281078604
+      - -0.5820925607495941
+      - 1.5632962863517135
+      - -0.3256711869676707
+      - 0.10864722612212205
+      - -0.20851311553386254
+      - -0.0032290278796225326
+      floor_m: 0.001171205737752522
+      floor_deg: 0.011886206413307138
+    panel_sigma_m: 0.01
+    panel_sigma_deg: 0.5
+    icp_information_scale: 0.05
+    icp_cauchy: 2.0
+    dof: 6
+    registration:
+      voxel: 0.1
+      target_voxel: 0.05
+      normal_radius: 0.5
+      min_planarity: 0.05
+      max_curvature: 1.0
+      max_normal_angle_deg: 30.0
+      max_distance: 0.5
+      inlier_distance: 0.1
+      huber: 0.05
+      iterations: 40
+      tolerance: 0.0005
+      settled_step: 0.003
+      min_points: 200
+      min_fitness: 0.5
+      max_correction: 0.3
+      max_correction_deg: 10.0
+      dead_reckoning_factor: 3.0
+      skip_min_fitness: 0.35
+      weak_ratio: 0.0001
+    registration_information_scale: 0.05
+    imu_sigma_deg: 0.3
+    imu_sigma_floor_deg: 0.05
+    ground_sigma_m: 0.02
+    imu_bias_sigma_deg: 0.5
+    odometry_factors: false
+    odometry_sigma_fraction: 0.3
+    gyro_sigma_deg: 0.5
+    panel_sigma_z: 0.1
+    panel_sigma_tilt_deg: 5.0
+    online_window: 50
+    loop_closure: true
+    loop_radius: 6.0
+    loop_min_separation: 30
+    loop_min_fitness: 0.3
+    loop_candidates: []
+    loop_sigma_floor_m: 0.01
+    loop_sigma_floor_deg: 0.1
+    loop_max_rmse: 0.06
+    loop_max_step: 0.001
+    loop_search_step: 0.5
+    loop_search_max: 3.0
+    loop_max_rmse_3d: 0.02
+    loop_min_conditioning: 0.1
+  local_map_scans: 10
+  odometry_sigma_fraction: 0.1
+  odometry_sigma_m: 0.05
+  odometry_sigma_deg: 3.0
+  calibrate_odometry: true
+  loop_passes: 3
+  loop_rmse_factor: 4.0
+  max_range: 40.0
+  map_voxel: 0.05
+  wheels:
+    wheel_radius_m: 0.077
+    half_axle_m: 0.165
+    ticks_per_revolution: 2000.0
+    laser_offset_m: 0.145
+checkpoint_every: 50
