@@ -39,7 +39,6 @@ bench: $(STAMP)  # each writes benchmarks/results/NAME.json (then make bench-doc
 	$(BIN)/python benchmarks/bench_faults.py
 	$(BIN)/python benchmarks/bench_faults.py --mix others
 	$(BIN)/python benchmarks/bench_experiments.py
-	$(BIN)/python benchmarks/bench_experiments.py --config configs/paper.yaml --mapping configs/paper-mapping.yaml
 
 bench-real: $(STAMP)  # the real data sets in ../shared/data (docs/real-data.md); about two hours
 	$(BIN)/python benchmarks/bench_carmen.py

@@ -1,8 +1,9 @@
 """The paper's experiments as a user runs them: `platoon-slam experiment all` (hallway, sand pit,
-error growth, lava tube, each with its default seeds, 2 worker processes), its wall time and the
-index's headline figures beside the paper's.
+error growth, lava tube, each with its default seeds, 2 worker processes), with the default
+(rigid panel) settings and with the paper's panel error, their wall times and the index's
+headline figures beside the paper's.
 
-    python benchmarks/bench_experiments.py [--config configs/paper.yaml --mapping configs/paper-mapping.yaml]
+    python benchmarks/bench_experiments.py
 """
 
 from __future__ import annotations
@@ -17,21 +18,20 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """Each experiment with its default seeds, 2 workers; issue 5 asks for all in < 30 min. The tube
-lengths are against the true centreline, whose last ≈ 0.2 m no map of these scans contains."""
+ABOUT = """Each experiment with its default seeds, 2 workers; issue 5 asks for all in < 30 min. "paper's
+noise": `--config configs/paper.yaml --mapping configs/paper-mapping.yaml` (the panel sways, ≈ 2 cm).
+The tube lengths are against the true centreline, whose last ≈ 0.2 m no map of these scans contains."""
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+PROFILES = {
+    "default": [],
+    "paper's noise": ["--config", str(CONFIGS / "paper.yaml"), "--mapping", str(CONFIGS / "paper-mapping.yaml")],
+}
 
 
-def main() -> None:
+def run_all(extra: list[str]) -> tuple[float, list[list[str]], str]:
+    """Wall seconds, the headline rows (figure, ours, the paper's) and each experiment's seeds and time."""
     from platoon_slam import experiments
 
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", type=Path, help="simulation settings for every experiment")
-    parser.add_argument("--mapping", type=Path, help="mapping settings for every experiment")
-    args = parser.parse_args()
-    extra = [
-        *(["--config", str(args.config)] if args.config else []),
-        *(["--mapping", str(args.mapping)] if args.mapping else []),
-    ]
     with tempfile.TemporaryDirectory() as out:
         cli = Path(sys.executable).with_name("platoon-slam")
         started = time.perf_counter()
@@ -42,17 +42,20 @@ def main() -> None:
         rows, took = [], []
         for name in experiments.names():
             saved = json.loads((Path(out) / name / experiments.RESULTS).read_text())
-            rows += [[label, ours, paper] for label, ours, paper in experiments.get(name).headline(saved)]
+            rows += [list(row) for row in experiments.get(name).headline(saved)]
             took.append(f"{name} {len(saved['seeds'])} seeds {saved['seconds']:.0f} s")
-    profile = "paper" if args.config else "default"
-    results = Results(
-        "experiments" if profile == "default" else "experiments_paper",
-        "The paper's experiments: `platoon-slam experiment all`"
-        + (" with the paper's noise" if profile == "paper" else ""),
-        ABOUT,
-    )
-    results.table(["figure", "ours (mean ± std over seeds)", "the paper"], rows)
-    results.note(f"{wall:.0f} s wall ({'; '.join(took)}); target < 30 min {'✔' if wall < 1800 else '✘'}.")
+    return wall, rows, "; ".join(took)
+
+
+def main() -> None:
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args()
+    runs = {profile: run_all(extra) for profile, extra in PROFILES.items()}
+    (_, default, _), (_, paper, _) = runs.values()
+    rows = [[figure, ours, noisy, published] for (figure, ours, published), (_, noisy, _) in zip(default, paper)]
+    results = Results("experiments", "The paper's experiments: `platoon-slam experiment all`", ABOUT)
+    results.table(["figure", "ours (mean ± std over seeds)", "ours, paper's noise", "the paper"], rows)
+    for profile, (wall, _, took) in runs.items():
+        results.note(f"{profile}: {wall:.0f} s wall ({took}); target < 30 min {'✔' if wall < 1800 else '✘'}.")
     results.save()
 
 

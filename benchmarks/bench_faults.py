@@ -21,9 +21,9 @@ from bench_methods import mean_std, rows_of, seeded_parser
 from results import Results
 
 ABOUT = {
-    "issue": """The hallway and a 200 m tube per seed, clean and with faults in the same recording: 10 % of
-the cycles with the panel blinded, 5 % with corrupted sweeps, 2 slip bursts, 2 false loop-closure
-candidates. Target: the faulty mean end error within +25 % of the clean one, no false closure.""",
+    "issue": """The hallway and a 200 m tube per seed, clean and with faults: 10 % of the cycles with the panel
+blinded, 5 % with corrupted sweeps, 2 slip bursts, 2 false closure candidates. Target: the faulty mean
+end error within +25 % of the clean one, no false closure accepted.""",
     "others": """As above with the other faults, 5 % of the cycles each: false panels (stale scans), scans
 lost from sweeps, a stuck tilt servo, IMU spikes, a stuck IMU.""",
 }
@@ -107,7 +107,6 @@ def main() -> None:
                 mean_std([r["end_error_m"] for r in faulty]),
                 f"× {ratio:.2f} {'✔' if ratio <= 1.25 else '✘'}",
                 ", ".join(f"{r['end_error_m']:.3f}" for r in faulty),
-                f"{sum(r['faults'] for r in faulty)}",
                 f"{sum(r['false_accepted'] for r in faulty)} of {sum(r['false_closures'] for r in faulty)}",
             ]
         )
@@ -123,7 +122,6 @@ def main() -> None:
         "faulty",
         "faulty / clean (≤ 1.25)",
         "faulty per seed (m)",
-        "faults injected",
         "false closures accepted",
     ]
     results.table(columns, table)

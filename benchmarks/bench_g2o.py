@@ -48,29 +48,18 @@ def main() -> None:
     for name, weights, published in PUBLISHED:
         graph = g2o.read(args.data / f"{name}.g2o")
         measure = pose_graph.sesync_objective if weights == "sesync" else pose_graph.g2o_chi2
-        label = "SE-Sync" if weights == "sesync" else "g2o chi²"
         own = "odometry" if graph.chained else "file"
-        for start in dict.fromkeys([own, "chordal"]):
+        cells, poses = [], 0
+        for start in (own, "chordal"):
             runs = [pose_graph.optimize(graph, weights, start) for _ in range(args.repeats)]
-            reached = measure(graph, runs[0].poses)
+            difference = 100 * (measure(graph, runs[0].poses) - published) / published
             seconds = statistics.median(r.seconds for r in runs)
-            difference = 100 * (reached - published) / published
+            cells.append(f"{runs[0].iterations}, {seconds:.2f} s, {difference:+.3f} %")
+            poses = len(runs[0].poses)
             worst = max(worst, abs(difference)) if start == "chordal" else worst
-            rows.append(
-                [
-                    name,
-                    graph.dim,
-                    len(runs[0].poses),
-                    len(graph.edges),
-                    label,
-                    start,
-                    runs[0].iterations,
-                    f"{seconds:.2f}",
-                    f"{reached:.6g}",
-                    f"{published:g}",
-                    f"{difference:+.3f} %",
-                ]
-            )
+        label = "SE-Sync" if weights == "sesync" else "g2o chi²"
+        row = [name, graph.dim, poses, len(graph.edges), label, f"{published:g}", own, *cells]
+        rows.append(row)
     results = Results("g2o", "Pose-graph back-end on the g2o benchmarks", ABOUT)
     columns = [
         "graph",
@@ -78,17 +67,15 @@ def main() -> None:
         "poses",
         "edges",
         "objective",
-        "start",
-        "iterations",
-        "seconds",
-        "reached",
         "published",
-        "difference",
+        "start",
+        "iterations, time, difference",
+        "from chordal: iterations, time, difference",
     ]
     results.table(columns, rows)
     results.note(
         f"From the chordal start every graph is within {worst:.3f} % of its published optimum; "
-        f"seconds are medians of {args.repeats} runs."
+        f"times are medians of {args.repeats} runs."
     )
     results.save()
 

@@ -21,9 +21,8 @@ from scipy.stats import chi2
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
-ABOUT = """Open tubes, no loop to close: a 110 m tube whose middle 100 m are straight with smooth walls
-(length error < 1 %; the end NEES over the seeds should fall in the χ² band) and a 200 m meandering
-tube (error growth ≤ 8 mm/m; the paper's 20). Mean ± std, lead robot, 2 workers."""
+ABOUT = """No loop to close: a 110 m tube with a straight, smooth 100 m (length error < 1 %; the mean end NEES in
+its χ² band) and a 200 m meandering tube (growth ≤ 8 mm/m; the paper's 20). Mean ± std, lead robot."""
 
 WORLDS = {
     "featureless 100 m": {

@@ -21,11 +21,10 @@ from pathlib import Path
 
 from results import Results
 
-ABOUT = """Per seed: the hallway loop, the 32 m tube and a 100 m tube climbing 12°, each mapped by every
-method and by the peers (KISS-ICP, small_gicp: the lead's sweeps alone, `benchmarks/peers.py`),
-against ground truth; mean ± std, lead robot, 2 workers. "rectangle": the hallway's larger side
-error; "length": against the same sweeps at the true poses; "map fitted": map points to the true
-surface after a rigid fit. Per-seed figures (RPE, time per cycle ...) in the results' data."""
+ABOUT = """Per seed, the hallway, the 32 m tube and a 100 m tube climbing 12°, mapped by every method and by
+the peers (the lead's sweeps alone: `benchmarks/peers.py`), against ground truth; mean ± std, lead
+robot. "length": against the same sweeps at the true poses; "map fitted": map points to the true
+surface after a rigid fit. More figures per seed in the results' data."""
 PROFILE_ABOUT = """As above with the paper's panel error (`configs/paper.yaml`: the panel sways, ≈ 2 cm) and the graph's
 error model calibrated for it (`configs/paper-mapping.yaml`); odometry and the peers do not use the panel."""
 WORLDS = {
@@ -166,14 +165,22 @@ def run_peers(world_name, seed, bag) -> list[dict]:
     return rows
 
 
-def mean_std(values, digits: int = 3) -> str:
-    """'mean ± std' of the finite values ('—' if none)."""
+def mean_std(values, digits: int | None = None) -> str:
+    """'mean ± std' of the finite values ('—' if none), to ``digits`` decimals (default: three
+    significant digits of the mean, at most three decimals)."""
     values = [v for v in values if v == v]
     if not values:
         return "—"
+    mean = statistics.mean(values)
+    digits = decimals(mean) if digits is None else digits
     if len(values) == 1:
-        return f"{values[0]:.{digits}f}"
-    return f"{statistics.mean(values):.{digits}f} ± {statistics.stdev(values):.{digits}f}"
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {statistics.stdev(values):.{digits}f}"
+
+
+def decimals(value: float) -> int:
+    """Three significant digits, at most three decimals: 0.007, 2.46, 26.7, 106."""
+    return 3 if abs(value) < 1 else max(0, 3 - len(str(int(abs(value)))))
 
 
 def seeded_parser(description: str) -> argparse.ArgumentParser:

@@ -32,9 +32,9 @@ def main() -> None:
 
     paper = yaml.safe_load((Path(__file__).parents[1] / "configs" / "paper.yaml").read_text())
     profiles = (
-        ("default: urg04lx noise (fitted to real logs), rigid panel", {}),
-        ("configs/paper.yaml: urg04lx noise, swaying panel", paper),
-        ("laser 'percent' 3 % (the paper's sensor figure)", {"laser": {"noise": "percent", "noise_percent": 3.0}}),
+        ("default (rigid panel)", {}),
+        ("configs/paper.yaml (swaying panel)", paper),
+        ("3 % range noise", {"laser": {"noise": "percent", "noise_percent": 3.0}}),
     )
     results = Results("panel_error", "The panel measurement in the sand pit (paper Sec. 4.2)", ABOUT)
     rows = []
@@ -43,15 +43,15 @@ def main() -> None:
         errors = sand_pit_errors(cfg, args.placements, seed=0)
         errors[:, 1], errors[:, 3] = np.degrees(errors[:, 1]), np.degrees(errors[:, 3])
         for region, sel in (
-            ("< 2.5 m and < 30°", (errors[:, 0] < 2.5) & (errors[:, 1] < 30)),
             ("all", np.ones(len(errors), bool)),
+            ("< 2.5 m and < 30°", (errors[:, 0] < 2.5) & (errors[:, 1] < 30)),
         ):
             r = errors[sel]
             ok = np.isfinite(r[:, 2])
             pos, ang = r[ok, 2], r[ok, 3]
             rows.append(
                 [
-                    label,
+                    label if region == "all" else "",
                     region,
                     f"{ok.mean():.0%}",
                     f"{np.median(pos):.4f} / {np.percentile(pos, 95):.4f}",

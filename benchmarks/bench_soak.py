@@ -73,7 +73,7 @@ def main() -> None:
         started = time.perf_counter()
         result = map_recording(recording, MappingConfig(), on_cycle=on_cycle)
         wall = time.perf_counter() - started
-        after = rss_mb()
+        after = rss_mb()  # after the graph and the final map
     s = np.array(samples)
     results = Results("soak", "Soak: a 2 km tube", ABOUT)
     rows = [
@@ -83,18 +83,14 @@ def main() -> None:
     ]
     columns = ["tenth (every other)", "cycles", "lead path (m)", "ms per cycle (median)", "RSS at its end (MB)"]
     results.table(columns, rows)
-    stages = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in result.stage_seconds.items())
-    results.note(
-        f"{len(s)} cycles, {s[-1, 1]:.0f} m, {wall:.0f} s ({stages}), {len(result.cloud):,} map points, "
-        f"RSS after the graph and the map {after:.0f} MB."
-    )
     blocks = made[-1].blocks
     points = sum(b.points.nbytes for b in blocks) / 2**20
     slices = sum(s.nbytes for b in blocks for s in b.slices) / 2**20
     per_cycle = array_bytes(result.cycles) / len(result.cycles) / 1024
     results.note(
-        f"Memory growth over the run: {s[-1, 3] - s[0, 3]:.0f} MB. The block map holds {len(blocks)} blocks, "
-        f"points {points:.1f} MiB, slices {slices:.1f} MiB; each cycle's estimate keeps {per_cycle:.1f} kB of arrays."
+        f"{len(s)} cycles, {s[-1, 1]:,.0f} m, mapping {wall:.0f} s, {len(result.cloud) / 1e6:.2f} M map points. Memory "
+        f"grew {s[-1, 3] - s[0, 3]:.0f} MB: the block map's points {points:.1f} MiB, its slices {slices:.1f} MiB, "
+        f"each cycle's estimate {per_cycle:.1f} kB; {after:.0f} MB after the graph and the map."
     )
     results.save()
 

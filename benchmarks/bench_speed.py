@@ -159,16 +159,16 @@ def main() -> None:
                 ()
                 if args.end_to_end_only
                 else (
-                    ("cycles: read in a thread, registered in turn", False, "thread", False),
-                    ("cycles: read in a process, registered in turn", False, "process", False),
+                    ("cycles: reader thread, registrations in turn", False, "thread", False),
+                    ("cycles: reader process, registrations in turn", False, "process", False),
                     (
-                        "cycles: read in a process, registered in the background as two tasks a sweep",
+                        "cycles: reader process, background registrations, two tasks a sweep",
                         True,
                         "process",
                         True,
                     ),
                     (
-                        "cycles: read in a process, registered in the background as one task a sweep",
+                        "cycles: reader process, background registrations, one task a sweep",
                         True,
                         "process",
                         False,
@@ -186,12 +186,14 @@ def main() -> None:
             cycles = None
             gc.collect()
             seconds, mapping, peak_mb = time_end_to_end(recording)
-            times.setdefault("platoon-slam map: its mapping time (summary.json)", []).append(mapping)
-            times.setdefault("platoon-slam map: wall, with start-up and writing the outputs", []).append(seconds)
+            times.setdefault("`platoon-slam map`: mapping (summary.json)", []).append(mapping)
+            times.setdefault("`platoon-slam map`: wall, with start-up and outputs", []).append(seconds)
     rows, previous = [], None
     for name, values in times.items():
         median = statistics.median(values)
-        ratio = "" if previous is None or name.startswith(("graph, GTSAM", "platoon")) else f"{median / previous:.2f}"
+        ratio = (
+            "" if previous is None or name.startswith(("graph, GTSAM", "`platoon-slam")) else f"{median / previous:.2f}"
+        )
         rows.append([name, f"{median:.1f}", f"{1000 * median / n:.0f}", ratio])
         previous = median
     results = Results("speed", "Speed: mapping the 1 km tube", ABOUT)

@@ -21,10 +21,9 @@ DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
     / "urg04lx"
 )
-ABOUT = """The two BreezySLAM URG-04LX logs in the single-robot mode, encoder odometry scaled onto ICP. No
-ground truth: loop consistency, the fraction of a scan's points within 0.1 m of an earlier scan's
-(≥ 30 s apart, poses within 1 m and 60° by ours), the same pairs for every row. Maps:
-[exp1](images/urg04lx_exp1.png), [exp2](images/urg04lx_exp2.png)."""
+ABOUT = """The BreezySLAM URG-04LX logs, single-robot mode. No ground truth: loop consistency, the share of
+a scan's points within 0.1 m of an earlier scan's (≥ 30 s apart, within 1 m and 60° by our poses), the
+same pairs for every row. Maps: [exp1](images/urg04lx_exp1.png), [exp2](images/urg04lx_exp2.png)."""
 GATE_M, APART_S, NEAR_M, NEAR_DEG = 0.1, 30.0, 1.0, 60.0
 
 
@@ -72,7 +71,7 @@ def main() -> None:
         for label, poses, result in (
             ("wheel odometry", wheels, None),
             ("ICP alone", icp_only.poses, icp_only),
-            ("ours (odometry + ICP + loop closures)", ours.poses, ours),
+            ("ours (odometry, ICP, closures)", ours.poses, ours),
         ):
             path = float(np.linalg.norm(np.diff(poses[:, :2, 2], axis=0), axis=1).sum())
             gap = float(np.linalg.norm(poses[-1, :2, 2] - poses[0, :2, 2]))

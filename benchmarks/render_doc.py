@@ -25,7 +25,6 @@ ORDER = [  # the page's order: simulation, the methods, their speed and robustne
     "long_runs",
     "panel_error",
     "experiments",
-    "experiments_paper",
     "speed",
     "soak",
     "online",
@@ -42,12 +41,10 @@ ORDER = [  # the page's order: simulation, the methods, their speed and robustne
 INTRO = """\
 # Benchmarks
 
-The latest run of every benchmark, rendered by `make bench-doc` from `benchmarks/results/*.json`
-(each written by the script named under its heading, with the commit, machine and date it measured);
-do not edit this page by hand. Earlier runs are in git's history of those files. The machines are
-shared and noisy: compare figures measured in the same run (ratios, rows of one table), not across
-sections. `make bench`, `make bench-real` and `make bench-long` run them all (about 3.5 hours on 2
-cores).
+The latest run of every benchmark: `make bench-doc` renders this page from `benchmarks/results/*.json`,
+which the script named under each heading writes with the commit, machine and date it measured (and
+its per-seed data); earlier runs are in git's history. Do not edit it by hand. The machines are shared
+and noisy: compare figures within one table, not across sections.
 """
 NUMBER = re.compile(r"^[*(]*[-−+~≈<>≤]?\s?[\d.,]+")
 
@@ -55,9 +52,11 @@ NUMBER = re.compile(r"^[*(]*[-−+~≈<>≤]?\s?[\d.,]+")
 def section(record: dict[str, Any]) -> str:
     lines = [f"## {record['title']}", ""]
     took = f", {_duration(record['seconds'])}" if record.get("seconds") is not None else ""
-    lines += [f"`{record['command']}` — commit {record['commit']}, {record['date']}, {record['machine']}{took}.", ""]
-    if record.get("carried_over"):
-        lines += [f"*Carried over from {record['carried_over']}; not re-run since.*", ""]
+    carried = " (carried over, not re-run)" if record.get("carried_over") else ""
+    lines += [
+        f"`{record['command']}` — commit {record['commit']}{carried}, {record['date']}, {record['machine']}{took}.",
+        "",
+    ]
     if record["about"]:
         lines += [record["about"], ""]
     for table in record["tables"]:

@@ -89,7 +89,7 @@ def commit() -> str:
 
 
 def machine() -> str:
-    """Cores, CPU model, memory and Python: what decides the timings."""
+    """Cores, CPU model and memory: what decides the timings."""
     model = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -99,4 +99,4 @@ def machine() -> str:
         memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
     except (OSError, ValueError):
         memory = float("nan")
-    return f"{os.cpu_count()} cores ({model}), {memory:.0f} GiB, Python {platform.python_version()}"
+    return f"{os.cpu_count()} cores ({model}), {memory:.0f} GiB"
