@@ -24,7 +24,7 @@ test: $(STAMP)  # the code gates first (ruff: lint and format; the layer contrac
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
-bench: $(STAMP)  # each writes benchmarks/results/NAME.json (then make bench-doc); together about an hour on 2 cores
+bench: $(STAMP)  # each writes benchmarks/results/NAME.json (then make bench-doc); together about three hours on 2 cores
 	$(BIN)/pip install --quiet -e '.[bench]'
 	$(BIN)/python benchmarks/bench_simulation.py
 	$(BIN)/python benchmarks/bench_compression.py
@@ -40,7 +40,7 @@ bench: $(STAMP)  # each writes benchmarks/results/NAME.json (then make bench-doc
 	$(BIN)/python benchmarks/bench_faults.py --mix others
 	$(BIN)/python benchmarks/bench_experiments.py
 
-bench-real: $(STAMP)  # the real data sets in ../shared/data (docs/real-data.md); about two hours
+bench-real: $(STAMP)  # the real data sets in ../shared/data (docs/real-data.md); about two hours; bench_viewer.py MAP_DIR by hand
 	$(BIN)/python benchmarks/bench_carmen.py
 	$(BIN)/python benchmarks/bench_urg.py
 	$(BIN)/python benchmarks/bench_mrclam.py
