@@ -51,7 +51,15 @@ def test_the_dump_has_the_sections_and_reads_back_equal():
 
 
 def _sections():
-    """Every configuration section class."""
+    """Every configuration section class, once every module of the package is imported."""
+    import importlib
+    import pkgutil
+
+    import platoon_slam
+
+    for module in pkgutil.walk_packages(platoon_slam.__path__, "platoon_slam."):
+        if not module.name.endswith("__main__"):
+            importlib.import_module(module.name)
     found, todo = set(), [cfgmod.Section]
     while todo:
         for sub in todo.pop().__subclasses__():

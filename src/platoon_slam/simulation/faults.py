@@ -56,15 +56,25 @@ class FaultPlan(Section):
     """Which fraction of the cycles gets each fault (drawn without overlap where possible)."""
 
     panel_dropout: float = 0.10
+    """Fraction of the cycles whose follower panel scans see nothing ahead (dust, a rock, the panel turned away)."""
     false_panel: float = 0.0
+    """Fraction whose step-1 panel scan is the cycle before's (a stale detection)."""
     corrupt_scan: float = 0.05
+    """Fraction whose lead sweep scans have 40 % of their ranges replaced by garbage."""
     dropped_scans: float = 0.0
+    """Fraction whose lead sweep loses every third scan."""
     stuck_servo: float = 0.0
-    slip_bursts: int = 2  # bursts of three cycles
+    """Fraction whose tilt readings freeze at the sweep's first angle."""
+    slip_bursts: int = 2
+    """Bursts of three cycles whose wheel odometry reports 3 times the step made (tracks spinning)."""
     imu_spike: float = 0.0
+    """Fraction with 20° of roll added to the lead's IMU readings during the sweep."""
     stuck_imu: float = 0.0
-    false_closures: int = 0  # candidate pairs
+    """Fraction whose lead IMU orientation freezes for the cycle."""
+    false_closures: int = 0
+    """Cycle pairs 15 or more apart proposed to the mapper as loop-closure candidates."""
     seed: int = 0
+    """Random seed of the plan."""
 
 
 def plan_cycles(plan: FaultPlan, cycles: int) -> dict[str, list[int]]:
