@@ -106,7 +106,6 @@ def main() -> None:
                 mean_std([r["end_error_m"] for r in clean]),
                 mean_std([r["end_error_m"] for r in faulty]),
                 f"× {ratio:.2f} {'✔' if ratio <= 1.25 else '✘'}",
-                ", ".join(f"{r['end_error_m']:.3f}" for r in faulty),
                 f"{sum(r['false_accepted'] for r in faulty)} of {sum(r['false_closures'] for r in faulty)}",
             ]
         )
@@ -121,11 +120,10 @@ def main() -> None:
         "clean end error (m)",
         "faulty",
         "faulty / clean (≤ 1.25)",
-        "faulty per seed (m)",
         "false closures accepted",
     ]
     results.table(columns, table)
-    results.note(f"Seeds 0–{args.seeds - 1}; mean ± std. Per seed and run: the JSON's data.")
+    results.note(f"Seeds 0–{args.seeds - 1}; mean ± std; every seed's run in the results' data.")
     results.data = rows
     results.save()
 
