@@ -186,13 +186,10 @@ def read_stored() -> tuple[dict[str, str], Path]:
 
 def cpu() -> str:
     """The processor's model name (the list holds for it alone)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return f"{platform.machine()} {line.split(':', 1)[1].strip()}"
-    except OSError:
-        pass
-    return platform.machine()
+    from results import cpu_model
+
+    model = cpu_model()
+    return f"{platform.machine()} {model}" if model else platform.machine()
 
 
 ABOUT = """Every mode's outputs (both tubes and the hallway with every method, faults, CARMEN, URG, hannover1,

@@ -88,14 +88,21 @@ def commit() -> str:
     return head + ("+changes" if changed else "")
 
 
-def machine() -> str:
-    """Cores, CPU model and memory: what decides the timings."""
-    model = platform.processor() or platform.machine()
+def cpu_model() -> str | None:
+    """The processor's model name, as /proc/cpuinfo gives it (None where there is none)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
+def machine() -> str:
+    """Cores, CPU model and memory: what decides the timings."""
+    model = cpu_model() or platform.processor() or platform.machine()
+    try:
         memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
     except (OSError, ValueError):
         memory = float("nan")

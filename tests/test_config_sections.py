@@ -71,8 +71,9 @@ def _sections():
 
 def test_every_setting_has_a_description():
     """`config dump` prints them and the JSON Schema carries them: a setting added without one fails here."""
-    missing = [f"{s.__name__}.{name}" for s in _sections() for name, f in s.model_fields.items() if not f.description]
-    assert len(_sections()) > 25 and not missing, missing
+    sections = _sections()
+    missing = [f"{s.__name__}.{name}" for s in sections for name, f in s.model_fields.items() if not f.description]
+    assert len(sections) > 25 and not missing, missing
 
 
 def test_the_commented_dump_reads_back_to_the_same_configuration():

@@ -38,13 +38,8 @@ def _moved(data, where: str, moves: dict[str, tuple[str, ...]]):
         return data
     data = dict(data)
     for old in [key for key in data if key in moves]:
-        value, path = data.pop(old), moves[old]
-        node = data
-        for part in path[:-1]:
-            node[part] = dict(node.get(part) or {})
-            node = node[part]
-        node.setdefault(path[-1], value)
-        log.warning("%s.%s is now %s.%s: read as that", where, old, where, ".".join(path))
+        _put(data, moves[old], data.pop(old))
+        log.warning("%s.%s is now %s.%s: read as that", where, old, where, ".".join(moves[old]))
     return data
 
 
@@ -60,14 +55,19 @@ def _lifted(data, where: str, moves: dict[str, Optional[tuple[str, ...]]]):
         if path is None:
             log.warning("%sgraph.%s is no longer used: ignored", where, old)
             continue
-        node = data
-        for part in path[:-1]:
-            node[part] = dict(node.get(part) or {})
-            node = node[part]
-        node.setdefault(path[-1], value)
+        _put(data, path, value)
         log.warning("%sgraph.%s is now %s%s: read as that", where, old, where, ".".join(path))
     data["graph"] = graph
     return data
+
+
+def _put(data: dict, path: tuple[str, ...], value) -> None:
+    """``value`` at ``path`` in ``data``, the sections on the way copied (or made); a value already there wins."""
+    node = data
+    for part in path[:-1]:
+        node[part] = dict(node.get(part) or {})
+        node = node[part]
+    node.setdefault(path[-1], value)
 
 
 def _check_range(name: str, pair: tuple[float, float]) -> None:
