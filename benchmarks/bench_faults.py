@@ -73,7 +73,7 @@ def run(args) -> list[dict]:
                 for lc in result.loop_closures
                 if lc.reason.startswith("proposed") and np.linalg.norm(at[lc.earlier] - at[lc.later]) > FALSE_APART_M
             ]
-            missing = sorted(c.index for c in result.cycles if c.T_F_L_1 is None and c.index > 0)
+            missing = sorted(c.index for c in result.cycles if c.measured.T_F_L_1 is None and c.index > 0)
             rows.append(
                 {
                     "world": world_name,

@@ -63,8 +63,8 @@ def main() -> None:
 
         def on_cycle(c):
             if last[0] is not None:
-                path[0] += float(np.linalg.norm(c.T_world_lead[:2, 2] - last[0]))
-            last[0] = c.T_world_lead[:2, 2].copy()
+                path[0] += float(np.linalg.norm(c.poses.T_world_lead[:2, 2] - last[0]))
+            last[0] = c.poses.T_world_lead[:2, 2].copy()
             samples.append((c.index, path[0], c.seconds, rss_mb()))
 
         made = []  # the mapper's block map, kept to say what its memory holds at the end

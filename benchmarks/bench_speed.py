@@ -33,7 +33,7 @@ medians of the repeats, ratios to the row above. Peak memory counts `platoon-sla
 process together. Target: ≤ 60 s, ≤ 1.5 GB."""
 
 
-def _add_as_two_tasks(self, estimate, points_base, seeds, skip=None) -> None:
+def _add_as_two_tasks(self, estimate, points_base, seeds, skip=None, alone=False) -> None:
     """The other way to schedule the background registrar, for comparison: a sweep's preparation
     and its registration as separate tasks (the registration waits on the other worker)."""
     from platoon_slam.mapper.registrar import _register_pair
@@ -78,7 +78,7 @@ def time_graph(cycles: list, ours: bool) -> float:
     from platoon_slam.graph.solver import levenberg_marquardt
 
     for c in cycles:
-        c.set_pose3(*c.lifted())
+        c.poses.set3(*c.lifted())
     graph, values = platoon_graph3d.build_graph(cycles, MappingConfig().graph)
     started = time.perf_counter()
     if ours:

@@ -96,8 +96,8 @@ def test_consecutive_simulated_sweeps_register_without_the_scan_line_bias(tmp_pa
         gt = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "lead"))
     errors = []
     for t, c in enumerate(result.cycles):
-        if c.reg3d is not None and c.reg3d_used:
-            errors.append((se3.inverse(se3.inverse(gt[t - 1]) @ gt[t]) @ c.reg3d.T)[:3, 3])
+        if c.measured.reg3d is not None and c.measured.reg3d_used:
+            errors.append((se3.inverse(se3.inverse(gt[t - 1]) @ gt[t]) @ c.measured.reg3d.T)[:3, 3])
     errors = np.array(errors)
     assert len(errors) >= 0.8 * (len(result.cycles) - 1)
     assert abs(errors[:, 0].mean()) < 0.005  # along the direction of travel: no shortening

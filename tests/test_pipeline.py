@@ -55,8 +55,8 @@ def test_platoon_beats_odometry_on_sand(results):
 def test_every_cycle_is_mapped_and_panels_found(results):
     result, _ = results["platoon-icp"]
     assert [c.index for c in result.cycles] == list(range(len(result.cycles)))
-    assert sum(c.panel_1 for c in result.cycles[1:]) >= 0.8 * (len(result.cycles) - 1)
-    assert sum(c.icp_used for c in result.cycles) >= 0.6 * (len(result.cycles) - 1)
+    assert sum(c.measured.panel_1 for c in result.cycles[1:]) >= 0.8 * (len(result.cycles) - 1)
+    assert sum(c.measured.icp_used for c in result.cycles) >= 0.6 * (len(result.cycles) - 1)
 
 
 def test_map_lies_on_the_tube_walls(results):
@@ -111,8 +111,8 @@ def test_the_graph_is_written_as_g2o_that_gtsam_reads(results, tmp_path):
     # information of the panel's sigmas in g2o's order (translation; quaternion vector = angle / 2).
     panel = next(e for e in graph.edges if (e.i, e.j) == (1, 0))
     c, cfg = result.cycles[0], result.config.graph
-    np.testing.assert_allclose(planar(panel.measurement), c.T_F_L_2, atol=1e-9)
-    position, heading = panel_sigmas(cfg.panel, c.T_F_L_2)
+    np.testing.assert_allclose(planar(panel.measurement), c.measured.T_F_L_2, atol=1e-9)
+    position, heading = panel_sigmas(cfg.panel, c.measured.T_F_L_2)
     tilt = np.radians(cfg.panel.sigma_tilt_deg)
     expected = 1 / np.square([position, position, cfg.panel.sigma_z_m, tilt / 2, tilt / 2, heading / 2])
     np.testing.assert_allclose(np.diag(panel.information), expected, rtol=1e-6)
@@ -143,7 +143,7 @@ def test_mapping_never_reads_ground_truth(tube, results, tmp_path):
     full, _ = results["graph"]
     np.testing.assert_array_equal(stripped.cloud, full.cloud)
     for a, b in zip(stripped.cycles, full.cycles):
-        np.testing.assert_array_equal(a.T3_world_lead, b.T3_world_lead)
+        np.testing.assert_array_equal(a.poses.T3_world_lead, b.poses.T3_world_lead)
 
 
 def test_streaming_equals_batch(tube, results):
@@ -152,7 +152,7 @@ def test_streaming_equals_batch(tube, results):
         streamed = [mapper.process(c) for c in read_cycles(rec)]
     batch, _ = results["platoon-icp"]
     for a, b in zip(streamed, batch.cycles):
-        np.testing.assert_array_equal(a.T_world_follower, b.T_world_follower)
+        np.testing.assert_array_equal(a.poses.T_world_follower, b.poses.T_world_follower)
 
 
 def test_background_registration_equals_registering_in_turn(tube, results):
@@ -162,11 +162,11 @@ def test_background_registration_equals_registering_in_turn(tube, results):
     with Recording(tube) as rec:
         streamed = [mapper.process(c) for c in read_cycles(rec)]
     batch, _ = results["graph"]
-    assert sum(c.reg3d is not None for c in streamed) == len(streamed) - 1
+    assert sum(c.measured.reg3d is not None for c in streamed) == len(streamed) - 1
     for a, b in zip(streamed[1:], batch.cycles[1:]):
-        np.testing.assert_array_equal(a.reg3d.T, b.reg3d.T)
-        np.testing.assert_array_equal(a.reg3d.information, b.reg3d.information)
-        assert a.reg3d_used == b.reg3d_used
+        np.testing.assert_array_equal(a.measured.reg3d.T, b.measured.reg3d.T)
+        np.testing.assert_array_equal(a.measured.reg3d.information, b.measured.reg3d.information)
+        assert a.measured.reg3d_used == b.measured.reg3d_used
 
 
 @pytest.mark.timeout(300)
@@ -219,7 +219,7 @@ def _lead_steps(tube, cfg, falsify=None):
         true = planar(
             np.linalg.inv(associate(np.array([a.stamp]), *truth)[0]) @ associate(np.array([b.stamp]), *truth)[0]
         )
-        errors.append(float(np.hypot(*(np.linalg.inv(a.T_world_lead) @ b.T_world_lead - true)[:2, 2])))
+        errors.append(float(np.hypot(*(np.linalg.inv(a.poses.T_world_lead) @ b.poses.T_world_lead - true)[:2, 2])))
     return estimates, errors
 
 
@@ -233,14 +233,14 @@ def test_a_panel_detection_the_gyro_contradicts_is_refused(tube):
 
     false = (6, se2.from_xytheta(0.8, 0.6, math.radians(20.0)))
     estimates, errors = _lead_steps(tube, MappingConfig(method="platoon"), false)
-    assert estimates[6].T_F_L_1 is None and [e.panels_refused for e in estimates].count(1) == 1
-    assert sum(e.panels_refused for e in estimates) == 1
+    assert estimates[6].measured.T_F_L_1 is None and [e.faults.panels_refused for e in estimates].count(1) == 1
+    assert sum(e.faults.panels_refused for e in estimates) == 1
     assert errors[5] < 0.3
     let_through, errors_unchecked = _lead_steps(
         tube, MappingConfig(method="platoon", detector={"max_turn_sigmas": 1e6}), false
     )
-    assert let_through[6].T_F_L_1 is not None and errors_unchecked[5] > 0.8
-    assert sum(e.panels_refused for e in _lead_steps(tube, MappingConfig(method="platoon"))[0]) == 0
+    assert let_through[6].measured.T_F_L_1 is not None and errors_unchecked[5] > 0.8
+    assert sum(e.faults.panels_refused for e in _lead_steps(tube, MappingConfig(method="platoon"))[0]) == 0
 
 
 def test_recording_without_needed_topics(tmp_path):
@@ -367,10 +367,10 @@ def test_online_form_follows_the_batch_optimum(tube):
             if i == 3:
                 snap = mapper.snapshot()
                 assert len(snap.lead) == len(snap.follower) == len(snap.stamps) == 4 and len(snap.cloud) > 1000
-                np.testing.assert_array_equal(snap.lead[-1], returned[-1].T3_world_lead)
+                np.testing.assert_array_equal(snap.lead[-1], returned[-1].poses.T3_world_lead)
     batch = map_recording(tube, MappingConfig())
     for a, b in zip(returned, batch.cycles):  # the returned estimates were updated in place
-        assert np.linalg.norm(a.T3_world_lead[:3, 3] - b.T3_world_lead[:3, 3]) < 0.1
+        assert np.linalg.norm(a.poses.T3_world_lead[:3, 3] - b.poses.T3_world_lead[:3, 3]) < 0.1
     with pytest.raises(ValueError, match="6-DoF"):
         PlatoonMapper(MappingConfig(method="platoon-icp"), online=True)
 
@@ -387,13 +387,16 @@ def test_the_online_window_freezes_poses_that_leave_it_and_stays_near_the_batch_
             returned.append(mapper.process(cycle))
             if len(returned) > 5:
                 old = returned[-6]  # out of the window after this cycle
-                left_at.setdefault(old.index, old.T3_world_lead.copy())
+                left_at.setdefault(old.index, old.poses.T3_world_lead.copy())
     assert len(left_at) >= 5
     for c in returned:
         if c.index in left_at:
-            np.testing.assert_array_equal(c.T3_world_lead, left_at[c.index])
+            np.testing.assert_array_equal(c.poses.T3_world_lead, left_at[c.index])
     batch = map_recording(tube, MappingConfig())
-    worst = max(np.linalg.norm(a.T3_world_lead[:3, 3] - b.T3_world_lead[:3, 3]) for a, b in zip(returned, batch.cycles))
+    worst = max(
+        np.linalg.norm(a.poses.T3_world_lead[:3, 3] - b.poses.T3_world_lead[:3, 3])
+        for a, b in zip(returned, batch.cycles)
+    )
     assert worst < 0.1
 
 
@@ -431,7 +434,7 @@ def test_a_ros1_bag_with_its_own_topic_names_maps_with_only_a_topic_map(tube, re
         map_recording(bag)
     result = map_recording(bag, MappingConfig(topics=RENAMED))
     for a, b in zip(result.cycles, results["graph"][0].cycles, strict=True):
-        np.testing.assert_allclose(a.T_world_lead, b.T_world_lead, atol=1e-9)
+        np.testing.assert_allclose(a.poses.T_world_lead, b.poses.T_world_lead, atol=1e-9)
     wrong = {**RENAMED, "/lead/scan": "/husky1/scan"}
     with pytest.raises(RecordingError, match=r"the topic map names /husky1/scan \(as /lead/scan\), which is not in"):
         map_recording(bag, MappingConfig(topics=wrong))
@@ -481,4 +484,4 @@ def test_snapshots_from_another_thread_while_mapping_online(tube):
     assert len(set(sizes)) >= 3 and sizes == sorted(sizes)  # taken all along, never going back
     assert all(np.isfinite(s.lead).all() and len(s.cloud) for s in snaps)
     final = mapper.snapshot()
-    np.testing.assert_array_equal(final.lead[-1], returned[-1].T3_world_lead)
+    np.testing.assert_array_equal(final.lead[-1], returned[-1].poses.T3_world_lead)

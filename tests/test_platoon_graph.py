@@ -8,7 +8,7 @@ import pytest
 from platoon_slam.config import GraphConfig, ICPConfig, LoopClosureConfig, PanelNoiseConfig
 from platoon_slam.geometry import se2
 from platoon_slam.graph.platoon_graph import optimize_cycles
-from platoon_slam.mapper import CycleEstimate
+from platoon_slam.mapper import CycleEstimate, CycleMeasurements, CyclePoses
 from platoon_slam.geometry.se3 import planar
 from platoon_slam.registration.icp2d import ICPResult
 
@@ -21,6 +21,12 @@ def _straight_run(n=12, step=0.9, gap=1.0):
     return lead, follower
 
 
+def _cycle(t, lead, follower, m1, m2, icp):
+    """A cycle with both panels measured (m1, m2) and its ICP result used."""
+    measured = CycleMeasurements(m1, m2, icp, icp_used=t > 0)
+    return CycleEstimate(t, float(t), CyclePoses(lead, follower, 0.0), measured)
+
+
 def _cycles(lead, follower, icp_T, icp_info, start_error):
     cycles = []
     for t in range(len(lead)):
@@ -30,7 +36,7 @@ def _cycles(lead, follower, icp_T, icp_info, start_error):
         icp = ICPResult(T, True, 5, 0.003, 500, 0.95, icp_info) if t else None
         # The initial values are off: the graph has to find the poses from its factors.
         guess = se2.from_xytheta(*(se2.to_xytheta(lead[t]) + (start_error * t if t else 0)))
-        cycles.append(CycleEstimate(t, float(t), guess, guess @ se2.inverse(m2), 0.0, m1, m2, icp, t > 0, 0.0))
+        cycles.append(_cycle(t, guess, guess @ se2.inverse(m2), m1, m2, icp))
     return cycles
 
 
@@ -42,7 +48,7 @@ def test_along_a_straight_tube_the_panel_decides_and_across_icp_helps():
     info = np.diag([1e-2, 1e6, 1e7])
     cycles = _cycles(lead, follower, icp_T, info, start_error=np.array([0.05, 0.03, 0.01]))
     optimize_cycles(cycles, GraphConfig(panel=CONSTANT_PANEL, icp_information_scale=1.0))
-    end = se2.to_xytheta(cycles[-1].T_world_lead)
+    end = se2.to_xytheta(cycles[-1].poses.T_world_lead)
     np.testing.assert_allclose(end, se2.to_xytheta(lead[-1]), atol=0.02)  # x from the panel, not ICP's 0.7 m steps
 
 
@@ -53,9 +59,11 @@ def test_one_wrong_icp_result_does_not_bend_the_map():
         lead, follower, lambda t: wrong if t == 5 else right, np.diag([1e4, 1e4, 1e5]), start_error=np.zeros(3)
     )
     optimize_cycles(cycles, GraphConfig())
-    heading = [abs(se2.to_xytheta(c.T_world_lead)[2]) for c in cycles]
+    heading = [abs(se2.to_xytheta(c.poses.T_world_lead)[2]) for c in cycles]
     assert max(heading) < math.radians(0.5)  # the robust kernel and the panel factors hold it
-    np.testing.assert_allclose(se2.to_xytheta(cycles[-1].T_world_lead)[:2], se2.to_xytheta(lead[-1])[:2], atol=0.02)
+    np.testing.assert_allclose(
+        se2.to_xytheta(cycles[-1].poses.T_world_lead)[:2], se2.to_xytheta(lead[-1])[:2], atol=0.02
+    )
 
 
 def _true_lead_poses(bag, stamps):
@@ -145,9 +153,9 @@ def test_reported_covariance_matches_monte_carlo():
                 if t
                 else None
             )
-            cycles.append(CycleEstimate(t, float(t), lead[t].copy(), follower[t].copy(), 0.0, m1, m2, icp, t > 0, 0.0))
+            cycles.append(_cycle(t, lead[t].copy(), follower[t].copy(), m1, m2, icp))
         _, cov, _ = optimize_cycles(cycles, cfg)
-        ends.append(cycles[-1].T_world_lead[:2, 2])
+        ends.append(cycles[-1].poses.T_world_lead[:2, 2])
         reported.append(cov)
     sample = np.cov(np.array(ends).T)
     reported = np.mean(reported, axis=0)

@@ -9,7 +9,7 @@ import pytest
 from platoon_slam.config import GraphConfig, OdometryFactorConfig
 from platoon_slam.geometry import rotations, se3
 from platoon_slam.graph import platoon_graph3d as g3
-from platoon_slam.mapper import CycleEstimate
+from platoon_slam.mapper import CycleEstimate, CycleMeasurements, CyclePoses
 from platoon_slam.geometry.se3 import planar
 from platoon_slam.registration.icp3d import Registration3D
 
@@ -68,24 +68,11 @@ def _cycles(poses, imu_bias_pitch, rng):
             reg = Registration3D(
                 se3.inverse(poses[t - 1]) @ T, True, 5, 0.005, 1000, 0.9, np.diag([4e6] * 3 + [1e6] * 3)
             )
-        c = CycleEstimate(
-            t,
-            float(t),
-            planar(T),
-            planar(T @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0)),
-            0.0,
-            None,
-            None,
-            None,
-            False,
-            0.0,
-            roll_pitch=rp,
-            reg3d=reg,
-            reg3d_used=t > 0,
-        )
+        planar_poses = CyclePoses(planar(T), planar(T @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0)), 0.0)
+        c = CycleEstimate(t, float(t), planar_poses, CycleMeasurements(roll_pitch=rp, reg3d=reg, reg3d_used=t > 0))
         guess = T.copy()
         guess[2, 3] = -0.9 * t * math.sin(imu_bias_pitch)  # nose-down positive: a negative bias climbs
-        c.set_pose3(guess @ se3.from_xyz_rpy(0, 0, 0, *rp, 0), guess @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0))
+        c.poses.set3(guess @ se3.from_xyz_rpy(0, 0, 0, *rp, 0), guess @ se3.from_xyz_rpy(-1.0, 0, 0, 0, 0, 0))
         out.append(c)
     return out
 
@@ -147,10 +134,10 @@ def test_odometry_and_gyro_factors_bridge_a_cycle_without_panel_or_registration(
     cycles = _cycles(poses, 0.0, rng)
     for t, c in enumerate(cycles[1:], start=1):
         true_step = planar(se3.inverse(poses[t - 1]) @ poses[t])
-        c.dead_reckoned = {"lead": true_step @ se2_step(0.02, 0.0, 0.0)}  # 2 cm wheel error
+        c.measured.dead_reckoned = {"lead": true_step @ se2_step(0.02, 0.0, 0.0)}  # 2 cm wheel error
     gap = cycles[4]
-    gap.reg3d_used, gap.T_F_L_1 = False, None
-    gap.set_pose3(gap.T3_world_lead @ se3.from_xyz_rpy(0.4, 0.3, 0, 0, 0, 0.1), gap.T3_world_follower)
+    gap.measured.reg3d_used, gap.measured.T_F_L_1 = False, None
+    gap.poses.set3(gap.poses.T3_world_lead @ se3.from_xyz_rpy(0.4, 0.3, 0, 0, 0, 0.1), gap.poses.T3_world_follower)
     ends = {}
     for on in (False, True):
         graph, values = g3.build_graph(

@@ -236,21 +236,21 @@ def test_faults_are_injected_where_planned_and_the_mapper_notices_missing_panels
 
     with Recording(clean) as rec:
         truth = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "follower"))
-    bridged = [t for t, c in enumerate(result.cycles) if c.follower_icp is not None]
+    bridged = [t for t, c in enumerate(result.cycles) if c.measured.follower_icp is not None]
     assert [result.cycles[t].index for t in bridged] == where["panel_dropout"]
     for t in bridged:
         error = se2.to_xytheta(
-            se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t])) @ result.cycles[t].follower_icp.T
+            se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t])) @ result.cycles[t].measured.follower_icp.T
         )
         assert np.hypot(*error[:2]) < 0.05 and abs(np.degrees(error[2])) < 0.5
     # ... and the lead's dead-reckoned steps were registered past the previous sweep too, as truly.
     with Recording(clean) as rec:
         lead = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "lead"))
-    skipped = [t for t, c in enumerate(result.cycles) if c.reg3d_skip is not None]
-    dead_reckoned = [t for t, c in enumerate(result.cycles) if c.seed_dead_reckoned]
+    skipped = [t for t, c in enumerate(result.cycles) if c.measured.reg3d_skip is not None]
+    dead_reckoned = [t for t, c in enumerate(result.cycles) if c.faults.seed_dead_reckoned]
     assert set(skipped) <= set(dead_reckoned) and len(skipped) >= len(dead_reckoned) / 2  # some overlap too little
     for t in skipped:
-        error = np.linalg.inv(np.linalg.inv(lead[t - 2]) @ lead[t]) @ result.cycles[t].reg3d_skip.T
+        error = np.linalg.inv(np.linalg.inv(lead[t - 2]) @ lead[t]) @ result.cycles[t].measured.reg3d_skip.T
         assert np.linalg.norm(error[:3, 3]) < 0.03
 
 
@@ -358,20 +358,20 @@ def test_a_stuck_servo_an_imu_spike_and_lost_sweep_scans_are_noticed_by_cycle_an
     result = map_recording(faulty, MappingConfig())
     noticed = summary(result)["faults_noticed"]
     assert noticed["imu_jumped"] == where["imu_spike"]
-    assert [c.index for c in result.cycles if "servo stuck" in c.skipped_scans] == where["stuck_servo"]
+    assert [c.index for c in result.cycles if "servo stuck" in c.faults.skipped_scans] == where["stuck_servo"]
     assert [c.index for c in result.cycles] == list(range(len(result.cycles)))  # no cycle lost
     with Recording(clean) as rec:
         truth = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "lead"))
     for t, c in enumerate(result.cycles):
         if c.index in where["imu_spike"]:
-            assert c.roll_pitch is None
+            assert c.measured.roll_pitch is None
         if c.index - 1 in where["stuck_servo"] and not {c.index, c.index - 2} & set(where["stuck_servo"]):
-            assert c.reg3d_skip is not None  # the only registration that ties this step
-            error = np.linalg.inv(np.linalg.inv(truth[t - 2]) @ truth[t]) @ c.reg3d_skip.T
+            assert c.measured.reg3d_skip is not None  # the only registration that ties this step
+            error = np.linalg.inv(np.linalg.inv(truth[t - 2]) @ truth[t]) @ c.measured.reg3d_skip.T
             assert np.linalg.norm(error[:3, 3]) < 0.03
     clean_result = map_recording(clean, MappingConfig())
     assert "imu_jumped" not in summary(clean_result)["faults_noticed"]
-    assert not any(c.skipped_scans for c in clean_result.cycles)
+    assert not any(c.faults.skipped_scans for c in clean_result.cycles)
     ends = [metrics.end_error(r.trajectory("lead")[1], truth) for r in (clean_result, result)]
     assert ends[1] < ends[0] + 0.10
 
@@ -419,10 +419,10 @@ def test_a_stale_follower_scan_is_noticed_its_panel_left_out_and_the_step_bridge
         truth = associate(np.array([c.stamp for c in result.cycles]), *ground_truth_poses(rec, "lead"))
     for t, c in enumerate(result.cycles):
         if c.index in stale:
-            assert c.T_F_L_1 is None and c.stale_scans == [1] and c.follower_icp is not None
+            assert c.measured.T_F_L_1 is None and c.faults.stale_scans == [1] and c.measured.follower_icp is not None
             error = se2.to_xytheta(
                 se2.inverse(planar(np.linalg.inv(truth[t - 1]) @ truth[t]))
-                @ planar(np.linalg.inv(result.cycles[t - 1].T3_world_lead) @ c.T3_world_lead)
+                @ planar(np.linalg.inv(result.cycles[t - 1].poses.T3_world_lead) @ c.poses.T3_world_lead)
             )
             assert np.hypot(*error[:2]) < 0.03 and abs(np.degrees(error[2])) < 0.3
     ends = [metrics.end_error(r.trajectory("lead")[1], truth) for r in (clean_result, result)]
@@ -458,7 +458,7 @@ def test_a_dead_reckoned_step_without_a_registration_starts_where_the_one_two_ba
     out) but did to the one two back; cycles 3-5 start at the true poses, each follower kept
     where it was relative to its lead."""
     from platoon_slam.geometry import se3
-    from platoon_slam.mapper import CycleEstimate
+    from platoon_slam.mapper import CycleEstimate, CyclePoses
     from platoon_slam.mapper.initial_values import follow_registrations
     from platoon_slam.registration.icp3d import Registration3D
 
@@ -468,15 +468,17 @@ def test_a_dead_reckoned_step_without_a_registration_starts_where_the_one_two_ba
     cycles = []
     for k, lead in enumerate(truth):
         estimated = lead if k < 3 else truth[2] @ slipped @ se3.inverse(truth[2]) @ lead  # 3-5 chained from it
-        c = CycleEstimate(k, float(k), np.eye(3), np.eye(3), 0.0, None, None, None, False, 0.0)
-        c.set_pose3(estimated, estimated @ behind)
+        c = CycleEstimate(k, float(k), CyclePoses(np.eye(3), np.eye(3), 0.0))
+        c.poses.set3(estimated, estimated @ behind)
         cycles.append(c)
-    cycles[3].seed_dead_reckoned = True
-    cycles[3].reg3d_skip = Registration3D(se3.inverse(truth[1]) @ truth[3], True, 5, 0.01, 500, 0.45, np.eye(6))
+    cycles[3].faults.seed_dead_reckoned = True
+    cycles[3].measured.reg3d_skip = Registration3D(
+        se3.inverse(truth[1]) @ truth[3], True, 5, 0.01, 500, 0.45, np.eye(6)
+    )
     follow_registrations(cycles)
     for c, lead in zip(cycles, truth):
-        np.testing.assert_allclose(c.T3_world_lead, lead, atol=1e-9)
-        np.testing.assert_allclose(se3.inverse(c.T3_world_lead) @ c.T3_world_follower, behind, atol=1e-9)
+        np.testing.assert_allclose(c.poses.T3_world_lead, lead, atol=1e-9)
+        np.testing.assert_allclose(se3.inverse(c.poses.T3_world_lead) @ c.poses.T3_world_follower, behind, atol=1e-9)
 
 
 def test_the_gyro_drift_is_learnt_from_the_panels(tmp_path):

@@ -41,7 +41,7 @@ def run_seed(seed: int, recording: Path, folder: Path, mapping: dict, sim: dict)
     travelled = path_lengths(truth[:, :2])
     error = np.linalg.norm(estimate[:, :2] - truth[:, :2], axis=1)
     # The prediction follows the same measurements; a cycle without both panels breaks the chain there.
-    steps = [(c.T_F_L_1, c.T_F_L_2) for c in result.cycles[1:]]
+    steps = [(c.measured.T_F_L_1, c.measured.T_F_L_2) for c in result.cycles[1:]]
     complete = next((k for k, (a, b) in enumerate(steps) if a is None or b is None), len(steps))
     covariances = propagate(cfg.graph, [(a, b) for a, b in steps[:complete] if a is not None and b is not None])
     predicted = [0.0] + [float(np.sqrt(np.trace(P[:2, :2]))) for P in covariances]

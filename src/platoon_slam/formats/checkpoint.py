@@ -28,7 +28,7 @@ from ..errors import PlatoonSlamError
 from . import atomic
 
 log = logging.getLogger(__name__)
-FORMAT = 4  # 3: cycles keep their stamps in nanoseconds; 4: the mapper's state is one record
+FORMAT = 5  # 4: the mapper's state is one record; 5: a cycle's poses, measurements and faults apart
 
 
 class _Packer:

@@ -78,22 +78,22 @@ def _panel_noise(cfg: GraphConfig, T_follower_lead: np.ndarray):
 def _add_cycle(graph, cycles: list, t: int, cfg: GraphConfig) -> int:
     """Cycle t's factors: its panel measurements, its ICP step (1 if used) and, without a
     step-1 panel, its dead-reckoned step."""
-    c = cycles[t]
-    if c.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
-        graph.add(gtsam.BetweenFactorPose2(F(t), L(t), _pose(c.T_F_L_2), _panel_noise(cfg, c.T_F_L_2)))
+    c, m = cycles[t], cycles[t].measured
+    if m.T_F_L_2 is not None:  # step 2: lead(t) seen from follower(t)
+        graph.add(gtsam.BetweenFactorPose2(F(t), L(t), _pose(m.T_F_L_2), _panel_noise(cfg, m.T_F_L_2)))
     if t == 0:
         return 0
-    if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
-        graph.add(gtsam.BetweenFactorPose2(F(t - 1), L(t), _pose(c.T_F_L_1), _panel_noise(cfg, c.T_F_L_1)))
+    if m.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
+        graph.add(gtsam.BetweenFactorPose2(F(t - 1), L(t), _pose(m.T_F_L_1), _panel_noise(cfg, m.T_F_L_1)))
     used = 0
-    if c.icp is not None and c.icp_used:
-        noise = robust_noise(c.icp.information, cfg.icp_information_scale, cfg.icp_cauchy)
-        graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(c.icp.T), noise))
+    if m.icp is not None and m.icp_used:
+        noise = robust_noise(m.icp.information, cfg.icp_information_scale, cfg.icp_cauchy)
+        graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(m.icp.T), noise))
         used = 1
-    if c.T_F_L_1 is None:
+    if m.T_F_L_1 is None:
         # Without the step-1 panel only ICP ties this cycle to the last, and its robust
         # kernel may let go: keep the dead-reckoned step too, loosely.
-        step = se2.inverse(cycles[t - 1].T_world_lead) @ c.T_world_lead
+        step = se2.inverse(cycles[t - 1].poses.T_world_lead) @ c.poses.T_world_lead
         graph.add(gtsam.BetweenFactorPose2(L(t - 1), L(t), _pose(step), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
     return used
 
@@ -108,19 +108,19 @@ def optimize_cycles(
     solved graph as a g2o pose graph (vertex_ids)."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     for t, c in enumerate(cycles):
-        values.insert(L(t), _pose(c.T_world_lead))
-        values.insert(F(t), _pose(c.T_world_follower))
+        values.insert(L(t), _pose(c.poses.T_world_lead))
+        values.insert(F(t), _pose(c.poses.T_world_follower))
     graph.add(
-        gtsam.PriorFactorPose2(L(0), _pose(cycles[0].T_world_lead), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
+        gtsam.PriorFactorPose2(L(0), _pose(cycles[0].poses.T_world_lead), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
     )  # the gauge
     used_icp = sum(_add_cycle(graph, cycles, t, cfg) for t in range(len(cycles)))
     for t, c in enumerate(cycles):  # a follower seen in neither step keeps its estimate, loosely
-        if c.T_F_L_2 is None and (t + 1 >= len(cycles) or cycles[t + 1].T_F_L_1 is None):
+        if c.measured.T_F_L_2 is None and (t + 1 >= len(cycles) or cycles[t + 1].measured.T_F_L_1 is None):
             graph.add(
                 gtsam.BetweenFactorPose2(
                     L(t),
                     F(t),
-                    _pose(se2.inverse(c.T_world_lead) @ c.T_world_follower),
+                    _pose(se2.inverse(c.poses.T_world_lead) @ c.poses.T_world_follower),
                     gtsam.noiseModel.Isotropic.Sigma(3, 0.5),
                 )
             )
@@ -140,12 +140,12 @@ def optimize_cycles(
         len(closures),
     )
     for t, c in enumerate(cycles):
-        c.T_world_lead = _matrix(result.atPose2(L(t)))
-        c.T_world_follower = _matrix(result.atPose2(F(t)))
+        c.poses.T_world_lead = _matrix(result.atPose2(L(t)))
+        c.poses.T_world_follower = _matrix(result.atPose2(F(t)))
     last = len(cycles) - 1
     progress("the end pose's covariance", 0, None)
     body = end_covariance(graph, result, L(last))
-    R = cycles[last].T_world_lead[:2, :2]
+    R = cycles[last].poses.T_world_lead[:2, :2]
     solved = to_pose_graph(graph, result, vertex_ids(len(cycles)))
     return closures, None if body is None else R @ body[:2, :2] @ R.T, solved  # tangent: [x, y, theta]
 

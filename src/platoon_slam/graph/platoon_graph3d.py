@@ -83,8 +83,8 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
     """Add cycle t's variables (initial values: its 3D estimates) and factors; cycle t-1 must
     be in already. The same for the batch graph and, one cycle at a time, for iSAM2."""
     c = cycles[t]
-    values.insert(L(t), gtsam.Pose3(c.T3_world_lead))
-    values.insert(F(t), gtsam.Pose3(c.T3_world_follower))
+    values.insert(L(t), gtsam.Pose3(c.poses.T3_world_lead))
+    values.insert(F(t), gtsam.Pose3(c.poses.T3_world_follower))
     if t == 0:
         _add_gauge(graph, values, c, cfg)
     _add_within_cycle(graph, c, t, cfg)
@@ -105,7 +105,7 @@ def _add_gauge(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, c, cfg: 
     """The map frame: the lead's first position and heading; its roll and pitch are the IMU's
     to estimate like every other pose's. And the IMUs' bias rotations."""
     gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
-    graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(c.T3_world_lead), gauge))
+    graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(c.poses.T3_world_lead), gauge))
     bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.imu.bias_sigma_deg)] * 2 + [1e-3]))
     for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
         values.insert(key, gtsam.Rot3())
@@ -114,47 +114,48 @@ def _add_gauge(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, c, cfg: 
 
 def _add_within_cycle(graph: gtsam.NonlinearFactorGraph, c, t: int, cfg: GraphConfig) -> None:
     """Both robots' IMU attitudes and the step-2 panel: lead(t) seen from follower(t)."""
-    for robot, key, roll_pitch in (("lead", L, c.roll_pitch), ("follower", F, c.follower_roll_pitch)):
+    m = c.measured
+    for robot, key, roll_pitch in (("lead", L, m.roll_pitch), ("follower", F, m.follower_roll_pitch)):
         if roll_pitch is not None:
-            graph.add(_attitude(key(t), BIAS[robot], roll_pitch, attitude_sigma(cfg, c.imu_samples.get(robot, 1))))
-    if c.T_F_L_2 is not None:
+            graph.add(_attitude(key(t), BIAS[robot], roll_pitch, attitude_sigma(cfg, m.imu_samples.get(robot, 1))))
+    if m.T_F_L_2 is not None:
         graph.add(
             gtsam.BetweenFactorPose3(
-                F(t), L(t), gtsam.Pose3(se3.lift(c.T_F_L_2, 0.0, None)), _panel_noise(cfg, c.T_F_L_2)
+                F(t), L(t), gtsam.Pose3(se3.lift(m.T_F_L_2, 0.0, None)), _panel_noise(cfg, m.T_F_L_2)
             )
         )
     else:  # the follower keeps its estimate relative to the lead, loosely
-        rel = se3.inverse(c.T3_world_lead) @ c.T3_world_follower
+        rel = se3.inverse(c.poses.T3_world_lead) @ c.poses.T3_world_follower
         graph.add(gtsam.BetweenFactorPose3(L(t), F(t), gtsam.Pose3(rel), _LOOSE))
 
 
 def _add_steps(graph: gtsam.NonlinearFactorGraph, cycles: list, t: int, cfg: GraphConfig) -> None:
     """What ties cycle t to the ones before: the step-1 panel, the registrations, the
     follower's own scans, the ground contact, the wheels and gyros."""
-    c = cycles[t]
-    if c.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
-        T = gtsam.Pose3(se3.lift(c.T_F_L_1, 0.0, None))
-        graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), T, _panel_noise(cfg, c.T_F_L_1)))
-    if c.reg3d is not None and c.reg3d_used:
-        graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(c.reg3d.T), _robust(cfg, c.reg3d.information)))
-    if c.follower_icp is not None:  # a panel missed: the follower's own scans measured its step
-        T = gtsam.Pose3(se3.lift(c.follower_icp.T, 0.0, None))
-        graph.add(gtsam.BetweenFactorPose3(F(t - 1), F(t), T, _planar_icp_noise(cfg, c.follower_icp.information)))
-    if c.reg3d_skip is not None and t >= 2:
-        noise = _robust(cfg, c.reg3d_skip.information)
-        graph.add(gtsam.BetweenFactorPose3(L(t - 2), L(t), gtsam.Pose3(c.reg3d_skip.T), noise))
+    c, m = cycles[t], cycles[t].measured
+    if m.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
+        T = gtsam.Pose3(se3.lift(m.T_F_L_1, 0.0, None))
+        graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), T, _panel_noise(cfg, m.T_F_L_1)))
+    if m.reg3d is not None and m.reg3d_used:
+        graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(m.reg3d.T), _robust(cfg, m.reg3d.information)))
+    if m.follower_icp is not None:  # a panel missed: the follower's own scans measured its step
+        T = gtsam.Pose3(se3.lift(m.follower_icp.T, 0.0, None))
+        graph.add(gtsam.BetweenFactorPose3(F(t - 1), F(t), T, _planar_icp_noise(cfg, m.follower_icp.information)))
+    if m.reg3d_skip is not None and t >= 2:
+        noise = _robust(cfg, m.reg3d_skip.information)
+        graph.add(gtsam.BetweenFactorPose3(L(t - 2), L(t), gtsam.Pose3(m.reg3d_skip.T), noise))
     for key in (L, F):
         graph.add(_ground_contact(key(t - 1), key(t), cfg.ground_sigma_m))
     if cfg.odometry.enabled:
         for robot, key in (("lead", L), ("follower", F)):
-            step = c.dead_reckoned.get(robot)
+            step = m.dead_reckoned.get(robot)
             if step is not None:
                 T = gtsam.Pose3(se3.lift(step, 0.0, None))
                 graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), T, _odometry_noise(cfg, step)))
-    if c.T_F_L_1 is None:
+    if m.T_F_L_1 is None:
         # Without the step-1 panel only the registration ties this cycle to the last, and its
         # robust kernel may let go: keep the dead-reckoned step too, loosely.
-        step = se3.inverse(cycles[t - 1].T3_world_lead) @ c.T3_world_lead
+        step = se3.inverse(cycles[t - 1].poses.T3_world_lead) @ c.poses.T3_world_lead
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), _LOOSE))
 
 
@@ -249,7 +250,7 @@ class OnlineGraph3D:
         estimate = self._update(graph, values, t)
         first = 0 if self.window is None else max(0, t - self.window)  # the poses the update may change
         if self.cfg.loop.enabled and t - self._last_closed >= CLOSURE_SPACING:
-            poses = [c.T3_world_lead for c in cycles[:first]] + [
+            poses = [c.poses.T3_world_lead for c in cycles[:first]] + [
                 estimate.atPose3(L(k)).matrix() for k in range(first, t + 1)
             ]
             lc = _closure_for(
@@ -275,7 +276,7 @@ class OnlineGraph3D:
         with self.lock:
             for k in range(first, t + 1):
                 if estimate.exists(L(k)):
-                    cycles[k].set_pose3(estimate.atPose3(L(k)).matrix(), estimate.atPose3(F(k)).matrix())
+                    cycles[k].poses.set3(estimate.atPose3(L(k)).matrix(), estimate.atPose3(F(k)).matrix())
             self.cycles = cycles
 
     def _update(self, graph, values, t: int) -> gtsam.Values:
@@ -317,7 +318,7 @@ def optimize_cycles_3d(
         len(closures),
     )
     for t, c in enumerate(cycles):
-        c.set_pose3(result.atPose3(L(t)).matrix(), result.atPose3(F(t)).matrix())
+        c.poses.set3(result.atPose3(L(t)).matrix(), result.atPose3(F(t)).matrix())
     last = len(cycles) - 1
     R = result.atPose3(L(last)).rotation().matrix()
     progress("the end pose's covariance", 0, None)

@@ -2,7 +2,16 @@
 takes one cycle at a time (cycle.py reads as the paper's steps)."""
 
 from .cycle import PlatoonMapper
-from .estimate import CycleEstimate, MappingResult, Snapshot
+from .estimate import CycleEstimate, CycleFaults, CycleMeasurements, CyclePoses, MappingResult, Snapshot
 from .run import map_recording
 
-__all__ = ["CycleEstimate", "MappingResult", "PlatoonMapper", "Snapshot", "map_recording"]
+__all__ = [
+    "CycleEstimate",
+    "CycleFaults",
+    "CycleMeasurements",
+    "CyclePoses",
+    "MappingResult",
+    "PlatoonMapper",
+    "Snapshot",
+    "map_recording",
+]

@@ -30,7 +30,7 @@ from ..platoon import estimator
 from ..platoon.meter import PanelMeter
 from ..registration.icp2d import ICPResult, icp2d, usable
 from .dead_reckoning import dead_reckoning
-from .estimate import CycleEstimate, Snapshot
+from .estimate import CycleEstimate, CycleFaults, CycleMeasurements, CyclePoses, Snapshot
 from .initial_values import place_online
 from .methods import method_of
 from .registrar import Registrar, register_sweep
@@ -120,38 +120,34 @@ class PlatoonMapper:
                 "lead": dead_reckoning(cycle, state, cfg.lead),
                 "follower": dead_reckoning(cycle, state, cfg.follower),
             }
-        estimate = CycleEstimate(
-            cycle.index,
-            cycle.stamp,
-            state.T_world_lead.copy(),
-            state.T_world_follower.copy(),
-            state.z,
+        measured = CycleMeasurements(
             steps.T_F_L_1,
             steps.T_F_L_2,
             icp_result,
             used,
-            0.0,
             roll_pitch=cycle.lead_roll_pitch,  # None: no IMU, no factor
-            level_roll_pitch=(sweep.roll, sweep.pitch),
             follower_roll_pitch=cycle.follower_roll_pitch,
+            level_roll_pitch=(sweep.roll, sweep.pitch),
             imu_samples={
                 "lead": cycle.imu_samples.get(cfg.lead, 1),
                 "follower": cycle.imu_samples.get(cfg.follower, 1),
             },
-            stamp_ns=cycle.stamp_ns,
+            follower_icp=steps.follower_icp,
+            dead_reckoned={r: d for r, d in dead_reckoned.items() if d is not None},
             odometry=dict(cycle.odometry_poses),
         )
-        estimate.dead_reckoned = {r: d for r, d in dead_reckoned.items() if d is not None}
-        estimate.panels_refused = steps.refused
-        estimate.stale_scans = steps.stale
-        estimate.skipped_scans = dict(cycle.skipped_scans)
-        estimate.garbage_returns = sweep.garbage
-        estimate.imu_stuck = list(cycle.imu_stuck)
-        estimate.imu_jumped = list(cycle.imu_jumped)
-        estimate.wheel_slip = steps.slip
-        estimate.follower_icp = steps.follower_icp
-        estimate.seed_dead_reckoned = not first and (steps.T_F_L_1 is None or follower_guessed)
-        return estimate
+        faults = CycleFaults(
+            panels_refused=steps.refused,
+            stale_scans=steps.stale,
+            skipped_scans=dict(cycle.skipped_scans),
+            garbage_returns=sweep.garbage,
+            imu_stuck=list(cycle.imu_stuck),
+            imu_jumped=list(cycle.imu_jumped),
+            wheel_slip=steps.slip,
+            seed_dead_reckoned=not first and (steps.T_F_L_1 is None or follower_guessed),
+        )
+        poses = CyclePoses(state.T_world_lead.copy(), state.T_world_follower.copy(), state.z)
+        return CycleEstimate(cycle.index, cycle.stamp, poses, measured, faults, stamp_ns=cycle.stamp_ns)
 
     def _place(self, cycle: Cycle, estimate: CycleEstimate, sweep: Sweep) -> None:
         """Step 5: the sweep into the map, or (the graph) into its blocks, registered first."""
@@ -180,12 +176,15 @@ class PlatoonMapper:
         """iSAM2 with this cycle; the platoon chain then continues from the optimum."""
         online = self.online
         assert online is not None
-        estimate.set_pose3(*place_online(estimate, online.cycles))
+        estimate.poses.set3(*place_online(estimate, online.cycles))
         online.add(estimate)
         state = self.state
-        state.T_world_lead, state.T_world_follower = estimate.T_world_lead.copy(), estimate.T_world_follower.copy()
-        state.z = estimate.z_lead
-        state.prev_T3 = estimate.T3_world_lead
+        state.T_world_lead, state.T_world_follower = (
+            estimate.poses.T_world_lead.copy(),
+            estimate.poses.T_world_follower.copy(),
+        )
+        state.z = estimate.poses.z_lead
+        state.prev_T3 = estimate.poses.T3_world_lead
 
     def snapshot(self) -> Snapshot:
         """The poses so far and the map rebuilt from them (online form). It may be called from
@@ -195,8 +194,8 @@ class PlatoonMapper:
             raise ValueError("snapshot() needs the online form (PlatoonMapper(cfg, online=True))")
         with self.online.lock:
             cycles = self.online.cycles
-            lead = np.array([c.T3_world_lead for c in cycles]).reshape(-1, 4, 4)
-            follower = np.array([c.T3_world_follower for c in cycles]).reshape(-1, 4, 4)
+            lead = np.array([c.poses.T3_world_lead for c in cycles]).reshape(-1, 4, 4)
+            follower = np.array([c.poses.T3_world_follower for c in cycles]).reshape(-1, 4, 4)
             stamps = np.array([c.stamp for c in cycles])
             blocks = replace(self.blocks, blocks=list(self.blocks.blocks), open=list(self.blocks.open))
         return Snapshot(stamps, lead, follower, blocks.map(lead))

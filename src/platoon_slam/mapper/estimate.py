@@ -14,27 +14,61 @@ from ..registration.icp3d import Registration3D
 
 
 @dataclass
-class CycleEstimate:
-    index: int
-    stamp: float
+class CyclePoses:
+    """Where the robots stood during the cycle's sweep, in the world frame."""
+
     T_world_lead: np.ndarray  # SE(2)
     T_world_follower: np.ndarray
     z_lead: float
-    T_F_L_1: Optional[np.ndarray]  # step-1 panel measurement (None: not found)
-    T_F_L_2: Optional[np.ndarray]  # step-2 panel measurement
-    icp: Optional[ICPResult]
-    icp_used: bool  # the ICP result passed its checks
-    seconds: float  # the mapper's wall time on this cycle (with background registration: its pace)
+    T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
+    T3_world_follower: Optional[np.ndarray] = None
+
+    def pair3(self) -> tuple[np.ndarray, np.ndarray]:
+        """The SE(3) lead and follower poses, once set3 has set them."""
+        if self.T3_world_lead is None or self.T3_world_follower is None:
+            raise ValueError("no SE(3) poses set yet")
+        return self.T3_world_lead, self.T3_world_follower
+
+    def set3(self, lead: np.ndarray, follower: np.ndarray) -> None:
+        """Set the SE(3) poses and their planar projections (x, y, heading; z)."""
+        self.T3_world_lead, self.T3_world_follower = lead, follower
+        self.T_world_lead, self.T_world_follower = se3.planar(lead), se3.planar(follower)
+        self.z_lead = float(lead[2, 3])
+
+
+@dataclass
+class CycleMeasurements:
+    """What the sensors and the registrations gave in the cycle: the factors' inputs."""
+
+    T_F_L_1: Optional[np.ndarray] = None  # step-1 panel measurement (None: not found)
+    T_F_L_2: Optional[np.ndarray] = None  # step-2 panel measurement
+    icp: Optional[ICPResult] = None  # the 2D slice ICP to the previous cycle's
+    icp_used: bool = False  # the ICP result passed its checks
     roll_pitch: Optional[tuple[float, float]] = None  # the lead's IMU during the sweep
     follower_roll_pitch: Optional[tuple[float, float]] = None
+    level_roll_pitch: Optional[tuple[float, float]] = None  # the lead's attitude its sweep was levelled with
     imu_samples: dict = field(default_factory=dict)  # "lead"/"follower" -> IMU readings behind its roll/pitch
     reg3d: Optional[Registration3D] = None  # 6-DoF graph: 3D registration to the previous sweep
     reg3d_used: bool = False
     reg3d_skip: Optional[Registration3D] = None  # dead-reckoned cycles: registered to the sweep two back too
-    level_roll_pitch: Optional[tuple[float, float]] = None  # the lead's attitude its sweep was levelled with
+    # Where the step-2 panel was missed: the follower's step from ICP of its own step-2 scans
+    follower_icp: Optional[ICPResult] = None
     dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
-    T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
-    T3_world_follower: Optional[np.ndarray] = None
+    odometry: dict = field(default_factory=dict)  # robot -> its odometry pose (4, 4) as the sweep starts
+
+    @property
+    def panel_1(self) -> bool:
+        return self.T_F_L_1 is not None
+
+    @property
+    def panel_2(self) -> bool:
+        return self.T_F_L_2 is not None
+
+
+@dataclass
+class CycleFaults:
+    """What the cycle's checks noticed and left out (docs/robustness.md)."""
+
     panels_refused: int = 0  # panel detections refused because the gyro contradicts them
     # Steps whose follower scan was stale: a repeat of an earlier one, or seeing the walls from
     # elsewhere than where the follower stood (its panel left out).
@@ -46,42 +80,32 @@ class CycleEstimate:
     # "lead"/"follower" -> (wheel odometry's, panels' step in m) where the two disagree
     wheel_slip: dict = field(default_factory=dict)
     reg3d_reseeded: bool = False  # registered from the last panel-measured step (dead reckoning was off)
-    # Where the step-2 panel was missed: the follower's step from ICP of its own step-2 scans
-    follower_icp: Optional[ICPResult] = None
     # The platoon estimate (the registration's seed) rests on dead reckoning: no step-1 panel,
     # or a follower that had no step-2 panel the cycle before.
     seed_dead_reckoned: bool = False
+
+
+@dataclass
+class CycleEstimate:
+    """One platoon cycle: its poses, what was measured, and what its checks noticed."""
+
+    index: int
+    stamp: float
+    poses: CyclePoses
+    measured: CycleMeasurements = field(default_factory=CycleMeasurements)
+    faults: CycleFaults = field(default_factory=CycleFaults)
+    seconds: float = 0.0  # the mapper's wall time on this cycle (with background registration: its pace)
     stamp_ns: int = 0  # ``stamp`` exactly, as the recording has it (stamps.py)
-    odometry: dict = field(default_factory=dict)  # robot -> its odometry pose (4, 4) as the sweep starts
 
     def lifted(self) -> tuple[np.ndarray, np.ndarray]:
         """SE(3) lead and follower poses from the planar ones, the height and the IMU roll/pitch."""
         # Where the IMU's attitude was left out (a spike), the reading the sweep was levelled with.
-        lead = self.roll_pitch if self.roll_pitch is not None else self.level_roll_pitch
+        m, p = self.measured, self.poses
+        lead = m.roll_pitch if m.roll_pitch is not None else m.level_roll_pitch
         return (
-            se3.lift(self.T_world_lead, self.z_lead, lead),
-            se3.lift(self.T_world_follower, self.z_lead, self.follower_roll_pitch),
+            se3.lift(p.T_world_lead, p.z_lead, lead),
+            se3.lift(p.T_world_follower, p.z_lead, m.follower_roll_pitch),
         )
-
-    def poses3(self) -> tuple[np.ndarray, np.ndarray]:
-        """The SE(3) lead and follower poses, once set_pose3 has set them."""
-        if self.T3_world_lead is None or self.T3_world_follower is None:
-            raise ValueError(f"cycle {self.index}: no SE(3) poses set yet")
-        return self.T3_world_lead, self.T3_world_follower
-
-    def set_pose3(self, lead: np.ndarray, follower: np.ndarray) -> None:
-        """Set the SE(3) poses and their planar projections (x, y, heading; z)."""
-        self.T3_world_lead, self.T3_world_follower = lead, follower
-        self.T_world_lead, self.T_world_follower = se3.planar(lead), se3.planar(follower)
-        self.z_lead = float(lead[2, 3])
-
-    @property
-    def panel_1(self) -> bool:
-        return self.T_F_L_1 is not None
-
-    @property
-    def panel_2(self) -> bool:
-        return self.T_F_L_2 is not None
 
 
 @dataclass
@@ -115,9 +139,10 @@ class MappingResult:
         poses = []
         lead = robot == self.config.lead
         for c in self.cycles:
-            if c.T3_world_lead is not None:
-                poses.append(c.T3_world_lead if lead else c.T3_world_follower)
+            p = c.poses
+            if p.T3_world_lead is not None:
+                poses.append(p.T3_world_lead if lead else p.T3_world_follower)
                 continue
-            T2 = c.T_world_lead if lead else c.T_world_follower
-            poses.append(se3.from_planar(T2, c.z_lead))
+            T2 = p.T_world_lead if lead else p.T_world_follower
+            poses.append(se3.from_planar(T2, p.z_lead))
         return np.array([c.stamp_ns for c in self.cycles], dtype=np.int64), np.array(poses).reshape(-1, 4, 4)

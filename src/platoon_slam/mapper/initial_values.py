@@ -14,10 +14,11 @@ def place_online(estimate: CycleEstimate, placed: list) -> tuple[np.ndarray, np.
     (their optimum): a dead-reckoned cycle starts where its registration puts it (see
     follow_registrations)."""
     lead, follower = estimate.lifted()
-    if estimate.seed_dead_reckoned and estimate.reg3d_used and estimate.reg3d is not None and placed:
-        lead, follower = stepped(placed[-1].T3_world_lead, estimate.reg3d.T, lead, follower)
-    elif estimate.seed_dead_reckoned and estimate.reg3d_skip is not None and len(placed) >= 2:
-        lead, follower = stepped(placed[-2].T3_world_lead, estimate.reg3d_skip.T, lead, follower)
+    measured, dead_reckoned = estimate.measured, estimate.faults.seed_dead_reckoned
+    if dead_reckoned and measured.reg3d_used and measured.reg3d is not None and placed:
+        lead, follower = stepped(placed[-1].poses.T3_world_lead, measured.reg3d.T, lead, follower)
+    elif dead_reckoned and measured.reg3d_skip is not None and len(placed) >= 2:
+        lead, follower = stepped(placed[-2].poses.T3_world_lead, measured.reg3d_skip.T, lead, follower)
     return lead, follower
 
 
@@ -39,17 +40,18 @@ def follow_registrations(cycles: list[CycleEstimate]) -> None:
     faults ended 23 m off, its registrations all within 3 cm of the truth; a hallway's step
     after a left-out sweep kept 0.8 m of wheel slip, its registration past it within 1 cm)."""
     # Re-chained step by step (never a product of corrections, whose rounding compounds).
-    placed = was = cycles[0].poses3()[0]
+    placed = was = cycles[0].poses.pair3()[0]
     placed_before: np.ndarray | None = None
     moved = False  # nothing to change until the first such cycle
     for c in cycles[1:]:
-        old_lead, old_follower = c.poses3()
-        if c.seed_dead_reckoned and c.reg3d_used and c.reg3d is not None:
-            step, moved = c.reg3d.T, True
-        elif c.seed_dead_reckoned and c.reg3d_skip is not None and placed_before is not None:
-            step, moved = se3.inverse(placed) @ placed_before @ c.reg3d_skip.T, True
+        old_lead, old_follower = c.poses.pair3()
+        measured, dead_reckoned = c.measured, c.faults.seed_dead_reckoned
+        if dead_reckoned and measured.reg3d_used and measured.reg3d is not None:
+            step, moved = measured.reg3d.T, True
+        elif dead_reckoned and measured.reg3d_skip is not None and placed_before is not None:
+            step, moved = se3.inverse(placed) @ placed_before @ measured.reg3d_skip.T, True
         else:
             step = se3.inverse(was) @ old_lead
         if moved:
-            c.set_pose3(*stepped(placed, step, old_lead, old_follower))
-        placed_before, placed, was = placed, c.poses3()[0], old_lead
+            c.poses.set3(*stepped(placed, step, old_lead, old_follower))
+        placed_before, placed, was = placed, c.poses.pair3()[0], old_lead

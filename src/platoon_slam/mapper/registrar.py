@@ -29,13 +29,13 @@ def register_sweep(
     seeds, skip = [], None
     # The previous cycle had no sweep (its servo stuck): this one registers past it too.
     previous_missing = bool(registrar.last_sweeps) and not len(registrar.last_sweeps[-1])
-    if (estimate.seed_dead_reckoned or previous_missing) and state.prev2_T3 is not None:
+    if (estimate.faults.seed_dead_reckoned or previous_missing) and state.prev2_T3 is not None:
         skip = se3.inverse(state.prev2_T3) @ state.prev_T3
     if state.prev_T3 is not None:
         seeds.append(se3.inverse(state.prev_T3) @ T3)
-        if estimate.seed_dead_reckoned and state.last_measured_step is not None:
+        if estimate.faults.seed_dead_reckoned and state.last_measured_step is not None:
             seeds.append(state.last_measured_step)
-        elif not estimate.seed_dead_reckoned:
+        elif not estimate.faults.seed_dead_reckoned:
             state.last_measured_step = seeds[0]
     registrar.add(estimate, points_base, seeds, skip, alone=previous_missing)
     state.prev2_T3, state.prev_T3 = state.prev_T3, T3
@@ -158,12 +158,13 @@ def _register_skip(
     to the sweep two back, is an independent measurement of it (their errors average in the
     graph); where the previous sweep is missing (its servo stuck), it is the only one. Seeded
     through the previous pose and the first registration (or the platoon seed)."""
-    step = estimate.reg3d.T if estimate.reg3d_used and estimate.reg3d is not None else seed
+    measured = estimate.measured
+    step = measured.reg3d.T if measured.reg3d_used and measured.reg3d is not None else seed
     start = skip @ step
     reg = register3d(cloud, earlier, start, cfg)
     # ``skip`` is the platoon's estimate, dead-reckoned itself after a missed panel.
     if reg.usable(start, cfg, cfg.dead_reckoning_factor, min_fitness):
-        estimate.reg3d_skip = reg
+        estimate.measured.reg3d_skip = reg
 
 
 def _register_pair(
@@ -173,7 +174,7 @@ def _register_pair(
     is used, else the first seed's is kept, unused, for the record."""
     # A seed from dead reckoning (a panel missed this cycle or the last) may be far off: allow
     # a larger correction.
-    allow = cfg.dead_reckoning_factor if estimate.seed_dead_reckoned else 1.0
+    allow = cfg.dead_reckoning_factor if estimate.faults.seed_dead_reckoned else 1.0
     results = []
     for k, seed in enumerate(seeds):
         reg = register3d(cloud, previous, seed, cfg)
@@ -184,7 +185,8 @@ def _register_pair(
             break
     best = max(results, key=lambda r: r[:3]) if any(r[0] for r in results) else results[0]
     usable, _, k, reg, moved_m, moved_deg = best
-    estimate.reg3d, estimate.reg3d_used, estimate.reg3d_reseeded = reg, usable, usable and k != 0
+    estimate.measured.reg3d, estimate.measured.reg3d_used = reg, usable
+    estimate.faults.reg3d_reseeded = usable and k != 0
     if not usable:
         log.info(
             "cycle %d: 3D registration not used (converged=%s, fitness=%.2f, correction %.2f m %.1f deg)",

@@ -19,7 +19,7 @@ from ..registration.icp2d import ICPResult
 from ..registration.icp3d import Registration3D
 from .checks import GyroDrift, HeadingGate, RepeatedScans
 from .cycle import PlatoonMapper
-from .estimate import CycleEstimate, MappingResult
+from .estimate import CycleEstimate, CycleFaults, CycleMeasurements, CyclePoses, MappingResult
 from .initial_values import follow_registrations
 from .state import MapperState
 
@@ -27,7 +27,19 @@ log = logging.getLogger(__name__)
 
 
 # The record types a checkpoint holds (it rebuilds no other).
-RECORD_TYPES = (CycleEstimate, ICPResult, Registration3D, Block, MapperState, HeadingGate, GyroDrift, RepeatedScans)
+RECORD_TYPES = (
+    CycleEstimate,
+    CyclePoses,
+    CycleMeasurements,
+    CycleFaults,
+    ICPResult,
+    Registration3D,
+    Block,
+    MapperState,
+    HeadingGate,
+    GyroDrift,
+    RepeatedScans,
+)
 
 
 def map_recording(
@@ -147,7 +159,7 @@ def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress:
             from ..graph.platoon_graph3d import optimize_cycles_3d
 
             for c in result.cycles:
-                c.set_pose3(*c.lifted())
+                c.poses.set3(*c.lifted())
             follow_registrations(result.cycles)
             solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, cfg.registration, mapper.blocks, progress)
         else:
@@ -159,7 +171,7 @@ def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress:
         stage = time.perf_counter()
         progress("building the map", 0, None)
         result.cloud = mapper.blocks.map(
-            [c.T3_world_lead if c.T3_world_lead is not None else c.lifted()[0] for c in result.cycles]
+            [c.poses.T3_world_lead if c.poses.T3_world_lead is not None else c.lifted()[0] for c in result.cycles]
         )
     else:
         result.cloud = mapper.map.points()

@@ -60,7 +60,7 @@ class BlockMap:
             return
         poses = [np.eye(4)]
         for before, e in zip(estimates, estimates[1:]):
-            step = e.reg3d.T if e.reg3d_used else se3.inverse(_lead_pose(before)) @ _lead_pose(e)
+            step = e.measured.reg3d.T if e.measured.reg3d_used else se3.inverse(_lead_pose(before)) @ _lead_pose(e)
             poses.append(poses[-1] @ step)
         points = np.vstack([se3.transform_points(P, cloud) for P, (_, cloud, _) in zip(poses, self.open)])
         members = [position for position, _, _ in self.open]
@@ -110,4 +110,4 @@ class BlockMap:
 
 
 def _lead_pose(estimate) -> np.ndarray:
-    return estimate.T3_world_lead if estimate.T3_world_lead is not None else estimate.lifted()[0]
+    return estimate.poses.T3_world_lead if estimate.poses.T3_world_lead is not None else estimate.lifted()[0]

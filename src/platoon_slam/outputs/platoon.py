@@ -69,10 +69,13 @@ def map_transforms(result):
     for robot in (result.config.lead, result.config.follower):
         stamps, poses = result.trajectory(robot)
         frames = result.odometry_frames.get(robot)
-        with_odometry = frames is not None and all(robot in c.odometry for c in result.cycles)
+        with_odometry = frames is not None and all(robot in c.measured.odometry for c in result.cycles)
         for ns, pose, cycle in zip(stamps, poses, result.cycles):
             if with_odometry:
-                yield ns, transform_msg(header_ns(ns, "map"), frames[0], pose @ se3.inverse(cycle.odometry[robot]))
+                yield (
+                    ns,
+                    transform_msg(header_ns(ns, "map"), frames[0], pose @ se3.inverse(cycle.measured.odometry[robot])),
+                )
             else:
                 yield ns, transform_msg(header_ns(ns, "map"), f"{robot}/base_link", pose)
 
@@ -80,7 +83,7 @@ def map_transforms(result):
 def _count_skipped(cycles) -> dict[str, int]:
     counts: dict[str, int] = {}
     for c in cycles:
-        for reason, n in c.skipped_scans.items():
+        for reason, n in c.faults.skipped_scans.items():
             counts[reason] = counts.get(reason, 0) + n
     return counts
 
@@ -89,18 +92,21 @@ def faults_noticed(result) -> dict[str, list]:
     """What the mapper noticed, from consistency between the measurements, by cycle number."""
     cycles = result.cycles
     by_cycle = {
-        "panel_missed": [c.index for t, c in enumerate(cycles) if c.T_F_L_2 is None or (t and c.T_F_L_1 is None)],
-        "panel_refused": [c.index for c in cycles if c.panels_refused],
-        "panel_scan_stale": [c.index for c in cycles if c.stale_scans],
-        "garbage_sweep": [c.index for c in cycles if c.garbage_returns],
-        "sweep_scans_skipped": [c.index for c in cycles if c.skipped_scans],
-        "imu_stuck": [c.index for c in cycles if c.imu_stuck],
-        "imu_jumped": [c.index for c in cycles if c.imu_jumped],
-        "wheel_slip": [c.index for c in cycles if c.wheel_slip or c.reg3d_reseeded],
+        "panel_missed": [
+            c.index for t, c in enumerate(cycles) if not c.measured.panel_2 or (t and not c.measured.panel_1)
+        ],
+        "panel_refused": [c.index for c in cycles if c.faults.panels_refused],
+        "panel_scan_stale": [c.index for c in cycles if c.faults.stale_scans],
+        "garbage_sweep": [c.index for c in cycles if c.faults.garbage_returns],
+        "sweep_scans_skipped": [c.index for c in cycles if c.faults.skipped_scans],
+        "imu_stuck": [c.index for c in cycles if c.faults.imu_stuck],
+        "imu_jumped": [c.index for c in cycles if c.faults.imu_jumped],
+        "wheel_slip": [c.index for c in cycles if c.faults.wheel_slip or c.faults.reg3d_reseeded],
         "registration_refused": [
             c.index
             for c in cycles[1:]
-            if (c.reg3d is not None and not c.reg3d_used) or (c.icp is not None and not c.icp_used)
+            if (c.measured.reg3d is not None and not c.measured.reg3d_used)
+            or (c.measured.icp is not None and not c.measured.icp_used)
         ],
         "loop_closure_refused": [cycles[lc.later].index for lc in result.loop_closures if not lc.accepted],
     }
@@ -119,17 +125,17 @@ def summary(result) -> dict:
         "cycles": len(cycles),
         "stopped": result.stopped,
         "recording_cut_short": None if result.recovered is None else result.recovered.as_dict(),
-        "panel_found_step1": int(sum(c.panel_1 for c in cycles[1:])),
-        "panel_found_step2": int(sum(c.panel_2 for c in cycles)),
-        "panel_refused_by_gyro": int(sum(c.panels_refused for c in cycles)),
+        "panel_found_step1": int(sum(c.measured.panel_1 for c in cycles[1:])),
+        "panel_found_step2": int(sum(c.measured.panel_2 for c in cycles)),
+        "panel_refused_by_gyro": int(sum(c.faults.panels_refused for c in cycles)),
         "sweep_scans_skipped": _count_skipped(cycles),
         # Where a robot moved by dead reckoning for want of a panel (missed, or refused).
-        "cycles_without_step1_panel": [c.index for c in cycles[1:] if c.T_F_L_1 is None],
-        "cycles_without_step2_panel": [c.index for c in cycles if c.T_F_L_2 is None],
+        "cycles_without_step1_panel": [c.index for c in cycles[1:] if c.measured.T_F_L_1 is None],
+        "cycles_without_step2_panel": [c.index for c in cycles if c.measured.T_F_L_2 is None],
         "faults_noticed": faults_noticed(result),
         "dof": method_of(result.config).dof,
-        "icp_used": int(sum(c.icp_used for c in cycles)),  # 2D slice ICP
-        "registration3d_used": int(sum(c.reg3d_used for c in cycles)),  # 6-DoF graph
+        "icp_used": int(sum(c.measured.icp_used for c in cycles)),  # 2D slice ICP
+        "registration3d_used": int(sum(c.measured.reg3d_used for c in cycles)),  # 6-DoF graph
         "map_points": int(len(result.cloud)),
         "loop_closures": [
             {"earlier": lc.earlier, "later": lc.later, "accepted": lc.accepted, "reason": lc.reason}
