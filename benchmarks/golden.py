@@ -197,6 +197,20 @@ g2o, MR.CLAM; mesh, export, view, evaluate) hashed against `benchmarks/golden.sh
 the mapper was restructured; every run against that list."""
 
 
+def _by_name(paths: list[str]) -> str:
+    """The differing files by name: 'config.yaml in 12 folders (a/b, ...)'."""
+    folders: dict[str, list[str]] = {}
+    for path in paths:
+        folder, _, name = path.rpartition("/")
+        folders.setdefault(name, []).append(folder or ".")
+    return "; ".join(f"{name} in {_folders(where)}" for name, where in folders.items())
+
+
+def _folders(where: list[str]) -> str:
+    shown = ", ".join(where[:3]) + (", ..." if len(where) > 3 else "")
+    return f"{len(where)} folder{'s' if len(where) > 1 else ''} ({shown})"
+
+
 def record_run(verdict: str, minutes: float, differ: list[str]) -> None:
     """This run's row in results/golden.json, after the earlier runs against the same stored list."""
     import json
@@ -206,13 +220,12 @@ def record_run(verdict: str, minutes: float, differ: list[str]) -> None:
     listed = STORED.read_text().splitlines()[0]
     path = RESULTS / "golden.json"
     earlier = json.loads(path.read_text()) if path.is_file() else {}
-    rows = earlier["tables"][0]["rows"] if (earlier.get("data") or {}).get("list") == listed else []
+    # The run that wrote the list, and this one (the runs between are git's history).
+    rows = earlier["tables"][0]["rows"][:1] if (earlier.get("data") or {}).get("list") == listed else []
     results = Results("golden", "Refactoring guard: every output byte for byte", ABOUT)
     results.table(["commit", "files", "time"], [*rows, [commit(), verdict, f"{minutes:.1f} min"]])
     if differ:
-        results.note(
-            f"Not identical at {commit()}: " + ", ".join(differ[:20]) + (" ..." if len(differ) > 20 else "") + "."
-        )
+        results.note(f"Not identical at {commit()}: {_by_name(differ)}.")
     results.data = {"list": listed}
     results.seconds = 60 * minutes
     results.save()

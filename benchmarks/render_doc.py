@@ -23,6 +23,7 @@ ORDER = [  # the page's order: simulation, the methods, their speed and robustne
     "methods",
     "methods_paper",
     "long_runs",
+    "heading",
     "panel_error",
     "experiments",
     "speed",

@@ -1,9 +1,6 @@
 """The graph's block map (mapping/blocks.py) against a known scene: sweeps cut from one point
 set at known poses."""
 
-from dataclasses import dataclass
-from typing import Optional
-
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -13,16 +10,18 @@ from platoon_slam.mapping.blocks import SLICE_VOXEL, BlockMap
 from platoon_slam.geometry.se3 import planar
 from platoon_slam.registration.icp2d import icp2d
 from platoon_slam.mapping.point_map import voxel_downsample
+from platoon_slam.mapper import CycleEstimate, CycleMeasurements, CyclePoses
+from platoon_slam.registration.icp3d import Registration3D
 
 VOXEL = 0.05
 SLICE_HEIGHT, BAND = 1.0, 0.1  # the horizontal slice: points this high, within the band
 
 
-@dataclass
-class _Estimate:  # what BlockMap.close reads of a CycleEstimate
-    T3_world_lead: np.ndarray
-    reg3d: Optional[object] = None
-    reg3d_used: bool = False
+def _estimate(T3_world_lead: np.ndarray, reg3d=None, reg3d_used: bool = False) -> CycleEstimate:
+    """A cycle at a lead pose, with its registration to the previous one."""
+    poses = CyclePoses(np.eye(3), np.eye(3), 0.0)
+    poses.set3(T3_world_lead, T3_world_lead)
+    return CycleEstimate(0, 0.0, poses, CycleMeasurements(reg3d=reg3d, reg3d_used=reg3d_used))
 
 
 def _corridor(rng) -> np.ndarray:
@@ -53,12 +52,12 @@ def _slices(world: np.ndarray, poses: list) -> list:
     ]
 
 
-def _blocks(sweeps: list, poses: list, size: int, slices: Optional[list] = None) -> BlockMap:
+def _blocks(sweeps: list, poses: list, size: int, slices: list | None = None) -> BlockMap:
     blocks, estimates = BlockMap(VOXEL, size), []
     slices = slices or [np.zeros((0, 2))] * len(sweeps)
     for k, (cloud, T) in enumerate(zip(sweeps, poses)):
         blocks.add(k, voxel_downsample(cloud, VOXEL), slices[k])
-        estimates.append(_Estimate(T))
+        estimates.append(_estimate(T))
         if blocks.ready():
             blocks.close(estimates)
             estimates = []
@@ -161,15 +160,13 @@ def test_a_moved_anchor_moves_its_block_rigidly_and_registered_steps_place_the_m
         poses[3] @ se3.from_xyz_rpy(1.5, 0.5, 0.0, 0.0, 0.0, 0.0),
     ]
 
-    @dataclass
-    class _Registration:
-        T: np.ndarray
-
     blocks, estimates = BlockMap(VOXEL, 4), []
     for k, cloud in enumerate(_sweeps(world, poses)):
         blocks.add(k, voxel_downsample(cloud, VOXEL), np.zeros((0, 2)))
-        step = _Registration(se3.inverse(poses[k - 1]) @ poses[k]) if k == 2 else None
-        estimates.append(_Estimate(wrong[k], step, step is not None))
+        step = (
+            Registration3D(se3.inverse(poses[k - 1]) @ poses[k], True, 5, 0.01, 500, 0.9, np.eye(6)) if k == 2 else None
+        )
+        estimates.append(_estimate(wrong[k], step, step is not None))
     blocks.close(estimates)
     np.testing.assert_allclose(blocks.blocks[0].T_anchor_member[3], se3.inverse(poses[0]) @ poses[3], atol=1e-12)
     shift = se3.from_xyz_rpy(0.3, -0.2, 0.1, 0.0, 0.0, 0.2)

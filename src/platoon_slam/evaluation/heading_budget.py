@@ -1,0 +1,90 @@
+"""Where the heading goes: each step's heading change as every source measured it, against the
+truth a simulated recording holds.
+
+A platoon cycle's lead step (lead(t-1) -> lead(t)) is measured by the panels (the follower, where
+it stood, saw the lead before and after its step: ``T_F_L_2(t-1)^-1 T_F_L_1(t)``), by the 2D
+slice ICP and by the 3D registration of the sweeps; the solution is what the graph made of them.
+A source's heading error in a step is the heading change it implies in the world (from the
+true pose before the step) minus the true one. A random walk of
+σ per step over n steps ends ≈ σ √n off in heading, and the lateral error grows with the path
+(issue 20: σ 0.06° over 1,175 steps of 0.85 m ≈ 21 m at 1 km).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import se2
+from ..mapper import MappingResult
+
+SOURCES = ("panels", "slice ICP", "registration 3D", "solution")
+
+
+@dataclass
+class HeadingErrors:
+    """One source's heading errors (rad) and the true heading changes of the same steps."""
+
+    steps: np.ndarray  # the cycle index ending each step
+    errors: np.ndarray
+    true_turns: np.ndarray
+
+    def summary(self) -> dict:
+        """Mean, σ, lag-1 autocorrelation and correlation with the true turn (degrees)."""
+        e = self.errors
+        return {
+            "steps": int(len(e)),
+            "mean_deg": math.degrees(float(np.mean(e))) if len(e) else None,
+            "sigma_deg": math.degrees(float(np.std(e))) if len(e) > 1 else None,
+            "lag1": _correlation(e[:-1], e[1:]),
+            "with_turn": _correlation(e, self.true_turns),
+            "sum_deg": math.degrees(float(np.sum(e))),
+        }
+
+
+def _correlation(a: np.ndarray, b: np.ndarray) -> float | None:
+    if len(a) < 3 or np.std(a) == 0 or np.std(b) == 0:
+        return None
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def _yaw(T3: np.ndarray) -> float:
+    return math.atan2(T3[1, 0], T3[0, 0])
+
+
+def _planar_turn(T2: np.ndarray) -> float:
+    """The heading change of a planar step (the panels' and the slice ICP's: levelled frames)."""
+    return math.atan2(T2[1, 0], T2[0, 0])
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def heading_errors(result: MappingResult, true_lead: np.ndarray) -> dict[str, HeadingErrors]:
+    """Each source's per-step heading errors; ``true_lead``: the lead's true SE(3) pose at each
+    cycle's stamp. Steps a source did not measure (a panel missed, a registration not used) are
+    left out of its errors."""
+    cycles = result.cycles
+    _, estimated = result.trajectory(result.config.lead)
+    measured: dict[str, list[tuple[int, float, float]]] = {name: [] for name in SOURCES}
+    for t in range(1, len(cycles)):
+        start = true_lead[t - 1]
+        truth = _yaw(true_lead[t]) - _yaw(start)
+        before, now = cycles[t - 1].measured, cycles[t].measured
+        if before.T_F_L_2 is not None and now.T_F_L_1 is not None:
+            measured["panels"].append((t, _planar_turn(se2.inverse(before.T_F_L_2) @ now.T_F_L_1), truth))
+        if now.icp is not None and now.icp_used:
+            measured["slice ICP"].append((t, _planar_turn(now.icp.T), truth))
+        if now.reg3d is not None and now.reg3d_used:  # from the true start, the heading it leads to
+            measured["registration 3D"].append((t, _yaw(start @ now.reg3d.T) - _yaw(start), truth))
+        measured["solution"].append((t, _yaw(estimated[t]) - _yaw(estimated[t - 1]), truth))
+    out = {}
+    for name, rows in measured.items():
+        if not rows:
+            continue
+        steps, turns, truths = (np.array(column) for column in zip(*rows))
+        out[name] = HeadingErrors(steps.astype(int), _wrap(turns - truths), _wrap(truths))
+    return out
