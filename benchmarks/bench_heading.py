@@ -2,7 +2,7 @@
 (the panels, the slice ICP, the 3D registration) and as the default graph solved it, against
 the simulator's truth, over seeds and tube lengths.
 
-    python benchmarks/bench_heading.py [--seeds 3] [--workers 2] [--worlds "lava tube 32 m" ...]
+    python benchmarks/bench_heading.py [--seeds 5] [--long-seeds 3] [--workers 2] [--worlds "lava tube 32 m" ...]
 
 A random walk of σ per step ends ≈ σ √n off in heading; "lag-1" near 0 and "with turn" near 0
 say the error is a random walk and not a bias or a scale error of the turns.
@@ -27,6 +27,7 @@ WORLDS = {
     "open tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}},
     "lava tube 1 km": {"world": {"type": "lava-tube", "length": 1000.0}},
 }
+LONG = "lava tube 1 km"  # the longest first, so that the workers finish together
 FIGURES = ("steps", "mean_deg", "sigma_deg", "lag1", "with_turn", "sum_deg")
 
 
@@ -63,10 +64,11 @@ def _cell(values: list, key: str) -> str:
 
 def main() -> None:
     parser = seeded_parser(__doc__)
-    parser.set_defaults(seeds=3)
+    parser.add_argument("--long-seeds", type=int, default=3, help=f"seeds of the {LONG}")
     parser.add_argument("--worlds", nargs="+", default=list(WORLDS), choices=list(WORLDS))
     args = parser.parse_args()
-    jobs = [(w, s) for w in args.worlds for s in range(args.seeds)]
+    seeds = {w: args.long_seeds if w == LONG else args.seeds for w in args.worlds}
+    jobs = sorted(((w, s) for w in args.worlds for s in range(seeds[w])), key=lambda job: job[0] != LONG)
     rows = rows_of(run, jobs, args.workers)
     table = []
     for world in args.worlds:
@@ -77,7 +79,9 @@ def main() -> None:
     results = Results("heading", "Where the heading goes: each step's heading error by source", ABOUT)
     columns = ["world", "source", "seeds", "steps", "mean (°)", "σ (°)", "lag-1", "with turn", "sum at the end (°)"]
     results.table(columns, table)
-    results.note(f"Seeds 0–{args.seeds - 1}; the figures of each seed are in the results' data.")
+    results.note(
+        f"Seeds 0–{args.seeds - 1} (the 1 km tube 0–{args.long_seeds - 1}); each seed's figures in the results' data."
+    )
     results.data = rows
     results.save()
 
