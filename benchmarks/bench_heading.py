@@ -21,14 +21,15 @@ from bench_methods import mean_std, rows_of, seeded_parser
 
 ABOUT = """Each lead step's heading error (the heading change a source implies, from the true pose before the
 step, minus the true change), per source, on the default method (6-DoF graph); mean ± std over the
-seeds of each run's figures. The solution's σ and the steps set the end's heading walk (≈ σ √n)."""
+seeds of each run's figures. "σ assumed": the RMS of the σ the graph gives the factors (before the robust
+kernel). The solution's σ and the steps set the end's heading walk (≈ σ √n)."""
 WORLDS = {
     "lava tube 32 m": {},
     "open tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}},
     "lava tube 1 km": {"world": {"type": "lava-tube", "length": 1000.0}},
 }
 LONG = "lava tube 1 km"  # the longest first, so that the workers finish together
-FIGURES = ("steps", "mean_deg", "sigma_deg", "lag1", "with_turn", "sum_deg")
+FIGURES = ("steps", "mean_deg", "sigma_deg", "assumed_sigma_deg", "lag1", "with_turn", "sum_deg")
 
 
 def run(args) -> list[dict]:
@@ -77,7 +78,18 @@ def main() -> None:
             if sel:
                 table.append([world, source, len(sel)] + [_cell([r[k] for r in sel], k) for k in FIGURES])
     results = Results("heading", "Where the heading goes: each step's heading error by source", ABOUT)
-    columns = ["world", "source", "seeds", "steps", "mean (°)", "σ (°)", "lag-1", "with turn", "sum at the end (°)"]
+    columns = [
+        "world",
+        "source",
+        "seeds",
+        "steps",
+        "mean (°)",
+        "σ (°)",
+        "σ assumed (°)",
+        "lag-1",
+        "with turn",
+        "end sum (°)",
+    ]
     results.table(columns, table)
     results.note(
         f"Seeds 0–{args.seeds - 1} (the 1 km tube 0–{args.long_seeds - 1}); each seed's figures in the results' data."

@@ -12,6 +12,9 @@ from platoon_slam.mapper import CycleEstimate, CycleMeasurements, CyclePoses, Ma
 from platoon_slam.registration.icp3d import Registration3D
 
 BEHIND = se2.from_xytheta(-1.0, 0.1, 0.05)  # the follower, seen from its lead
+INFORMATION = np.diag([4e8, 4e8, 1e8, 1e6, 1e6, 1e6])  # a registration's: [rotation, translation]
+# Constant panel sigmas (no error model): 0.5° per measurement.
+CONFIG = MappingConfig.model_validate({"graph": {"panel": {"error_model": None, "sigma_deg": 0.5}}})
 
 
 def _pose(k: int, extra_yaw: float = 0.0) -> np.ndarray:
@@ -36,11 +39,11 @@ def _result(n: int, panel: float, registration: float, solution: float) -> tuple
             step = se2.from_xytheta(dx, dy, _yaw(truth[t]) - _yaw(truth[t - 1]) + panel)
             m.T_F_L_1 = se2.inverse(BEHIND) @ step
             reg = se3.inverse(truth[t - 1]) @ _pose(t, registration)
-            m.reg3d, m.reg3d_used = Registration3D(reg, True, 5, 0.01, 500, 0.9, np.eye(6)), t % 3 != 0
+            m.reg3d, m.reg3d_used = Registration3D(reg, True, 5, 0.01, 500, 0.9, INFORMATION), t % 3 != 0
         poses = CyclePoses(np.eye(3), np.eye(3), 0.0)
         poses.set3(_pose(t, t * solution), _pose(t, t * solution))
         cycles.append(CycleEstimate(t, float(t), poses, m))
-    return MappingResult(MappingConfig(), cycles), truth
+    return MappingResult(CONFIG, cycles), truth
 
 
 def test_each_source_gets_the_error_it_was_given():
@@ -54,6 +57,12 @@ def test_each_source_gets_the_error_it_was_given():
     summary = errors["panels"].summary()
     assert summary["steps"] == 11 and summary["mean_deg"] == pytest.approx(math.degrees(0.002))
     assert summary["sum_deg"] == pytest.approx(11 * math.degrees(0.002))
+    # The σ the graph assumes: two panels of 0.5° make a step; the registration's deflated information.
+    assert summary["assumed_sigma_deg"] == pytest.approx(math.hypot(0.5, 0.5))
+    scale = CONFIG.graph.registration_information_scale
+    assumed = errors["registration 3D"].summary()["assumed_sigma_deg"]
+    assert assumed == pytest.approx(math.degrees(1 / math.sqrt(scale * 1e8)))
+    assert errors["solution"].summary()["assumed_sigma_deg"] is None
 
 
 def test_exact_measurements_have_no_error_and_the_turns_are_the_true_ones():

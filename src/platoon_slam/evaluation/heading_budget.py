@@ -17,8 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import GraphConfig
 from ..geometry import se2
 from ..mapper import MappingResult
+from ..platoon.error_model import panel_sigmas
 
 SOURCES = ("panels", "slice ICP", "registration 3D", "solution")
 
@@ -30,6 +32,7 @@ class HeadingErrors:
     steps: np.ndarray  # the cycle index ending each step
     errors: np.ndarray
     true_turns: np.ndarray
+    assumed: np.ndarray  # the heading σ the graph gives each step's factor (NaN: none)
 
     def summary(self) -> dict:
         """Mean, σ, lag-1 autocorrelation and correlation with the true turn (degrees)."""
@@ -41,7 +44,14 @@ class HeadingErrors:
             "lag1": _correlation(e[:-1], e[1:]),
             "with_turn": _correlation(e, self.true_turns),
             "sum_deg": math.degrees(float(np.sum(e))),
+            # RMS of the σ the graph assumes: beside sigma_deg, whether its factors are honest
+            "assumed_sigma_deg": _rms_deg(self.assumed),
         }
+
+
+def _rms_deg(sigmas: np.ndarray) -> float | None:
+    finite = sigmas[np.isfinite(sigmas)]
+    return math.degrees(float(np.sqrt(np.mean(finite**2)))) if len(finite) else None
 
 
 def _correlation(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -63,28 +73,42 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
+def _panel_sigma(cfg: GraphConfig, T_F_L_2: np.ndarray, T_F_L_1: np.ndarray) -> float:
+    """The lead step's heading σ from the two panel factors that make it."""
+    return math.hypot(panel_sigmas(cfg.panel, T_F_L_2)[1], panel_sigmas(cfg.panel, T_F_L_1)[1])
+
+
+def _registration_sigma(cfg: GraphConfig, information: np.ndarray) -> float:
+    """The heading (rotation about the body's z) σ of a 3D registration's factor, before its
+    robust kernel: the information deflated as the graph deflates it."""
+    return math.sqrt(np.linalg.inv(cfg.registration_information_scale * information)[2, 2])
+
+
 def heading_errors(result: MappingResult, true_lead: np.ndarray) -> dict[str, HeadingErrors]:
     """Each source's per-step heading errors; ``true_lead``: the lead's true SE(3) pose at each
     cycle's stamp. Steps a source did not measure (a panel missed, a registration not used) are
     left out of its errors."""
-    cycles = result.cycles
+    cycles, cfg = result.cycles, result.config.graph
     _, estimated = result.trajectory(result.config.lead)
-    measured: dict[str, list[tuple[int, float, float]]] = {name: [] for name in SOURCES}
+    measured: dict[str, list[tuple[int, float, float, float]]] = {name: [] for name in SOURCES}
     for t in range(1, len(cycles)):
         start = true_lead[t - 1]
         truth = _yaw(true_lead[t]) - _yaw(start)
         before, now = cycles[t - 1].measured, cycles[t].measured
         if before.T_F_L_2 is not None and now.T_F_L_1 is not None:
-            measured["panels"].append((t, _planar_turn(se2.inverse(before.T_F_L_2) @ now.T_F_L_1), truth))
+            turn = _planar_turn(se2.inverse(before.T_F_L_2) @ now.T_F_L_1)
+            measured["panels"].append((t, turn, truth, _panel_sigma(cfg, before.T_F_L_2, now.T_F_L_1)))
         if now.icp is not None and now.icp_used:
-            measured["slice ICP"].append((t, _planar_turn(now.icp.T), truth))
+            measured["slice ICP"].append((t, _planar_turn(now.icp.T), truth, math.nan))
         if now.reg3d is not None and now.reg3d_used:  # from the true start, the heading it leads to
-            measured["registration 3D"].append((t, _yaw(start @ now.reg3d.T) - _yaw(start), truth))
-        measured["solution"].append((t, _yaw(estimated[t]) - _yaw(estimated[t - 1]), truth))
+            turn = _yaw(start @ now.reg3d.T) - _yaw(start)
+            measured["registration 3D"].append((t, turn, truth, _registration_sigma(cfg, now.reg3d.information)))
+        turn = _yaw(estimated[t]) - _yaw(estimated[t - 1])
+        measured["solution"].append((t, turn, truth, math.nan))
     out = {}
     for name, rows in measured.items():
         if not rows:
             continue
-        steps, turns, truths = (np.array(column) for column in zip(*rows))
-        out[name] = HeadingErrors(steps.astype(int), _wrap(turns - truths), _wrap(truths))
+        steps, turns, truths, assumed = (np.array(column) for column in zip(*rows))
+        out[name] = HeadingErrors(steps.astype(int), _wrap(turns - truths), _wrap(truths), assumed)
     return out
