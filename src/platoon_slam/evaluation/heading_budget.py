@@ -5,9 +5,9 @@ A platoon cycle's lead step (lead(t-1) -> lead(t)) is measured by the panels (th
 it stood, saw the lead before and after its step: ``T_F_L_2(t-1)^-1 T_F_L_1(t)``), by the 2D
 slice ICP and by the 3D registration of the sweeps; the solution is what the graph made of them.
 A source's heading error in a step is the heading change it implies in the world (from the
-true pose before the step) minus the true one. A random walk of
-σ per step over n steps ends ≈ σ √n off in heading, and the lateral error grows with the path
-(issue 20: σ 0.06° over 1,175 steps of 0.85 m ≈ 21 m at 1 km).
+true pose before the step) minus the true one. A random walk of σ per step over n steps ends
+≈ σ √n off in heading, and the lateral error grows with the path (σ 0.06° over 1,175 steps of
+0.85 m: ≈ 21 m at 1 km).
 """
 
 from __future__ import annotations

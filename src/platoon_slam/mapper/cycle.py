@@ -178,13 +178,9 @@ class PlatoonMapper:
         assert online is not None
         estimate.poses.set3(*place_online(estimate, online.cycles))
         online.add(estimate)
-        state = self.state
-        state.T_world_lead, state.T_world_follower = (
-            estimate.poses.T_world_lead.copy(),
-            estimate.poses.T_world_follower.copy(),
-        )
-        state.z = estimate.poses.z_lead
-        state.prev_T3 = estimate.poses.T3_world_lead
+        state, poses = self.state, estimate.poses
+        state.T_world_lead, state.T_world_follower = poses.T_world_lead.copy(), poses.T_world_follower.copy()
+        state.z, state.prev_T3 = poses.z_lead, poses.T3_world_lead
 
     def snapshot(self) -> Snapshot:
         """The poses so far and the map rebuilt from them (online form). It may be called from

@@ -72,10 +72,8 @@ def map_transforms(result):
         with_odometry = frames is not None and all(robot in c.measured.odometry for c in result.cycles)
         for ns, pose, cycle in zip(stamps, poses, result.cycles):
             if with_odometry:
-                yield (
-                    ns,
-                    transform_msg(header_ns(ns, "map"), frames[0], pose @ se3.inverse(cycle.measured.odometry[robot])),
-                )
+                T_map_odom = pose @ se3.inverse(cycle.measured.odometry[robot])
+                yield ns, transform_msg(header_ns(ns, "map"), frames[0], T_map_odom)
             else:
                 yield ns, transform_msg(header_ns(ns, "map"), f"{robot}/base_link", pose)
 
