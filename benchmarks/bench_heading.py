@@ -11,7 +11,6 @@ say the error is a random walk and not a bias or a scale error of the turns.
 from __future__ import annotations
 
 import math
-import statistics
 import tempfile
 from pathlib import Path
 
@@ -19,17 +18,18 @@ from results import Results
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
-ABOUT = """Each lead step's heading error (the heading change a source implies, from the true pose before the
-step, minus the true change), per source, on the default method (6-DoF graph); mean ± std over the
-seeds of each run's figures. "σ assumed": the RMS of the σ the graph gives the factors (before the robust
-kernel). The solution's σ and the steps set the end's heading walk (≈ σ √n)."""
+ABOUT = """Each lead step's heading error by source (from the true pose before it), default method, mean ± std over
+seeds; "assumed": the σ the graph gives that source."""
 WORLDS = {
     "lava tube 32 m": {},
     "open tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}},
     "lava tube 1 km": {"world": {"type": "lava-tube", "length": 1000.0}},
 }
 LONG = "lava tube 1 km"  # the longest first, so that the workers finish together
-FIGURES = ("steps", "mean_deg", "sigma_deg", "assumed_sigma_deg", "lag1", "with_turn", "sum_deg")
+LONG_TUBES = ["open tube 200 m", LONG]  # by default: where the walk matters (the 32 m tube on request)
+FIGURES = ("mean_deg", "sigma_deg", "assumed_sigma_deg", "lag1", "sum_deg")  # with_turn: in the data
+COLUMNS = ["world", "source", "mean (°)", "σ (°)", "assumed (°)", "lag-1", "end sum (°)"]
+DECIMALS = {"mean_deg": 4, "lag1": 2, "sum_deg": 1}  # else 3
 
 
 def run(args) -> list[dict]:
@@ -58,41 +58,32 @@ def run(args) -> list[dict]:
 
 def _cell(values: list, key: str) -> str:
     numbers = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
-    if key == "steps":
-        return f"{statistics.mean(numbers):.0f}" if numbers else "—"
-    return mean_std(numbers, 2 if key in ("lag1", "with_turn") else 4 if key != "sum_deg" else 2)
+    return mean_std(numbers, DECIMALS.get(key, 3))
+
+
+def table(rows: list[dict], worlds: list[str]) -> list[list]:
+    """One row per world and source: the seeds' figures as mean ± std."""
+    out = []
+    for world in worlds:
+        for source in ("panels", "slice ICP", "registration 3D", "solution"):
+            sel = [r for r in rows if r["world"] == world and r["source"] == source]
+            if sel:
+                out.append([world, source] + [_cell([r[k] for r in sel], k) for k in FIGURES])
+    return out
 
 
 def main() -> None:
     parser = seeded_parser(__doc__)
     parser.add_argument("--long-seeds", type=int, default=3, help=f"seeds of the {LONG}")
-    parser.add_argument("--worlds", nargs="+", default=list(WORLDS), choices=list(WORLDS))
+    parser.add_argument("--worlds", nargs="+", default=LONG_TUBES, choices=list(WORLDS))
     args = parser.parse_args()
     seeds = {w: args.long_seeds if w == LONG else args.seeds for w in args.worlds}
     jobs = sorted(((w, s) for w in args.worlds for s in range(seeds[w])), key=lambda job: job[0] != LONG)
     rows = rows_of(run, jobs, args.workers)
-    table = []
-    for world in args.worlds:
-        for source in ("panels", "slice ICP", "registration 3D", "solution"):
-            sel = [r for r in rows if r["world"] == world and r["source"] == source]
-            if sel:
-                table.append([world, source, len(sel)] + [_cell([r[k] for r in sel], k) for k in FIGURES])
-    results = Results("heading", "Where the heading goes: each step's heading error by source", ABOUT)
-    columns = [
-        "world",
-        "source",
-        "seeds",
-        "steps",
-        "mean (°)",
-        "σ (°)",
-        "σ assumed (°)",
-        "lag-1",
-        "with turn",
-        "end sum (°)",
-    ]
-    results.table(columns, table)
+    results = Results("heading", "Heading error per step, by source", ABOUT)
+    results.table(COLUMNS, table(rows, args.worlds))
     results.note(
-        f"Seeds 0–{args.seeds - 1} (the 1 km tube 0–{args.long_seeds - 1}); each seed's figures in the results' data."
+        f"Seeds 0–{args.seeds - 1} (1 km: 0–{args.long_seeds - 1}); per seed, and other worlds run, in the data."
     )
     results.data = rows
     results.save()

@@ -192,9 +192,8 @@ def cpu() -> str:
     return f"{platform.machine()} {model}" if model else platform.machine()
 
 
-ABOUT = """Every mode's outputs (both tubes and the hallway with every method, faults, CARMEN, URG, hannover1,
-g2o, MR.CLAM; mesh, export, view, evaluate) hashed against `benchmarks/golden.sha256`, written before
-the mapper was restructured; every run against that list."""
+ABOUT = """Every mode's outputs (every method on both tubes and the hallway, faults, CARMEN, URG, hannover1, g2o,
+MR.CLAM; mesh, export, view, evaluate) against the sha256 list `benchmarks/golden.sha256`."""
 
 
 def _by_name(paths: list[str]) -> str:

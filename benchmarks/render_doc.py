@@ -42,10 +42,9 @@ ORDER = [  # the page's order: simulation, the methods, their speed and robustne
 INTRO = """\
 # Benchmarks
 
-The latest run of every benchmark: `make bench-doc` renders this page from `benchmarks/results/*.json`,
-which the script named under each heading writes with the commit, machine and date it measured (and
-its per-seed data); earlier runs are in git's history. Do not edit it by hand. The machines are shared
-and noisy: compare figures within one table, not across sections.
+The latest run of every benchmark, rendered by `make bench-doc` from `benchmarks/results/*.json` (each
+written by the script under its heading, with commit, machine, date and per-seed data; history is git's).
+The machines are shared and noisy: compare figures within a table, not across sections.
 """
 NUMBER = re.compile(r"^[*(]*[-−+~≈<>≤]?\s?[\d.,]+")
 
