@@ -10,6 +10,7 @@ import difflib
 import functools
 import logging
 import textwrap
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union, get_args, get_origin
 
@@ -31,7 +32,7 @@ class Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
 
 
-def _moved(data, where: str, moves: dict[str, tuple[str, ...]]):
+def _moved(data, where: str, moves: Mapping[str, tuple[str, ...]]):
     """A configuration written before its keys moved (``moves``: old key -> new path below the
     same section), read as it is now; each old key is logged. A new key given too wins."""
     if not isinstance(data, dict) or not set(data) & set(moves):
