@@ -4,19 +4,19 @@ the simulator's truth, over seeds and tube lengths.
 
     python benchmarks/bench_heading.py [--seeds 5] [--long-seeds 3] [--workers 2] [--worlds "lava tube 32 m" ...]
 
-A random walk of σ per step ends ≈ σ √n off in heading; "lag-1" near 0 and "with turn" near 0
-say the error is a random walk and not a bias or a scale error of the turns.
+A random walk of σ per step ends ≈ σ √n off in heading; "lag-1" near 0 (and, in the data,
+"with_turn" near 0) say the error is a random walk, not a bias or a scale error of the turns.
 """
 
 from __future__ import annotations
 
-import math
 import tempfile
 from pathlib import Path
 
 from results import Results
 
 from bench_methods import mean_std, rows_of, seeded_parser
+from platoon_slam.evaluation.heading_budget import SOURCES
 
 ABOUT = """Each lead step's heading error by source (from the true pose before it), default method, mean ± std over
 seeds; "assumed": the σ the graph gives that source."""
@@ -57,15 +57,14 @@ def run(args) -> list[dict]:
 
 
 def _cell(values: list, key: str) -> str:
-    numbers = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
-    return mean_std(numbers, DECIMALS.get(key, 3))
+    return mean_std([v for v in values if v is not None], DECIMALS.get(key, 3))  # mean_std drops NaN
 
 
 def table(rows: list[dict], worlds: list[str]) -> list[list]:
     """One row per world and source: the seeds' figures as mean ± std."""
     out = []
     for world in worlds:
-        for source in ("panels", "slice ICP", "registration 3D", "solution"):
+        for source in SOURCES:
             sel = [r for r in rows if r["world"] == world and r["source"] == source]
             if sel:
                 out.append([world, source] + [_cell([r[k] for r in sel], k) for k in FIGURES])
