@@ -5,7 +5,7 @@ import pytest
 
 from platoon_slam.config import Registration3DConfig
 from platoon_slam.geometry import rotations, se3
-from platoon_slam.registration.icp3d import Cloud3D, register3d, surface_normals
+from platoon_slam.registration.icp3d import Cloud3D, _subsample, register3d, surface_normals
 
 
 def _tube(length=8.0, radius=1.5, bumps=True, spacing=0.03, seed=0):
@@ -62,6 +62,36 @@ def test_a_smooth_straight_tube_leaves_its_axis_to_the_seed():
     # Across the axis the scans decide; along it the seed's 0.1 m is kept, not slid away.
     assert abs(res.T[1, 3]) < 0.003 and abs(res.T[2, 3]) < 0.003
     assert res.T[0, 3] == pytest.approx(0.1, abs=0.01)
+
+
+def test_the_source_keeps_the_point_nearest_each_voxel_centre():
+    points = np.random.default_rng(3).uniform(-0.5, 0.5, (400, 3))
+    voxel = 0.2
+    cells = np.floor(points / voxel)
+    expected = set()
+    for cell in np.unique(cells, axis=0):  # brute force, one voxel at a time
+        inside = np.flatnonzero(np.all(cells == cell, axis=1))
+        expected.add(int(inside[np.argmin(np.linalg.norm(points[inside] - (cell + 0.5) * voxel, axis=1))]))
+    assert set(_subsample(points, voxel).tolist()) == expected
+
+
+def test_a_mirrored_scene_registers_to_the_mirrored_pose():
+    """Nothing in the registration may prefer one side: mirrored left to right, the clouds give
+    the mirrored result (a side preference turned range noise into a heading bias)."""
+    cfg = Registration3DConfig()
+    rng = np.random.default_rng(5)
+    target = _tube()
+    source = se3.transform_points(se3.inverse(TRUTH), _tube(seed=1))
+    # noise along the beams from a sensor at the origin, as a range finder's
+    source = source * (1 + rng.normal(0, 0.003, (len(source), 1)))
+    mirror = np.diag([1.0, -1.0, 1.0, 1.0])
+    seed = TRUTH @ se3.from_xyz_rpy(0.05, 0.03, -0.02, 0.01, 0.01, -0.02)
+    res = register3d(Cloud3D.prepare(source, cfg), Cloud3D.prepare(target, cfg), seed, cfg)
+    flipped = register3d(
+        Cloud3D.prepare(source @ mirror[:3, :3], cfg), Cloud3D.prepare(target @ mirror[:3, :3], cfg),
+        mirror @ seed @ mirror, cfg,
+    )
+    np.testing.assert_allclose(flipped.T, mirror @ res.T @ mirror, atol=1e-8)
 
 
 def test_points_along_a_scan_line_get_no_normal_and_a_corner_none_either():

@@ -62,12 +62,19 @@ class Cloud3D:
 
 
 def _subsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Index of one point per voxel."""
+    """Index of one point per voxel: the one nearest its centre. (The first in array order
+    would favour one side of every voxel, and with range noise the points whose noise moved
+    them there: a clockwise bias of 0.003 degrees a step, docs/method.md.)"""
     if not len(points):
         return np.zeros(0, int)
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
-    return np.sort(first)
+    cells = np.floor(points / voxel)
+    off_centre = np.linalg.norm(points - (cells + 0.5) * voxel, axis=1)
+    keys = cells.astype(np.int64)
+    order = np.lexsort((off_centre, keys[:, 2], keys[:, 1], keys[:, 0]))
+    ordered = keys[order]
+    new_cell = np.ones(len(order), bool)
+    new_cell[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    return np.sort(order[new_cell])
 
 
 def surface_normals(
