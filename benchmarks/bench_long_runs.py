@@ -1,40 +1,63 @@
-"""Long open tubes, where nothing closes a loop (issue 4's targets):
+"""Long open tubes, where nothing closes a loop (issues 4 and 20):
 
 - a 100 m straight, nearly featureless section (110 m tube, walls smoothed to 5 % of their
   roughness): no collapse along the axis (tube length error < 1 %), and the graph's reported
   covariance of the end position covers the true error (NEES over the seeds);
-- a 200 m meandering tube: error growth in mm per metre travelled (target <= 8 mm/m; the
-  paper's 20 mm/m).
+- a 200 m meandering tube: error growth in mm per metre travelled (issue 20: <= 3 mm/m; the
+  paper's 20 mm/m);
+- a 1 km tube (issue 20: end error <= 5 m, NEES in its band);
+- two tubes made outside the project's generators (a smooth 60 m and a rough 250 m, a new one
+  per seed), where no setting was tuned.
 
-    python benchmarks/bench_long_runs.py [--seeds 5] [--workers 2]
+    python benchmarks/bench_long_runs.py [--seeds 5] [--long-seeds 3] [--workers 2] [--worlds ...]
 """
 
 from __future__ import annotations
 
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from results import Results
+from results import REPO, Results
 from scipy.stats import chi2
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
-ABOUT = """No loop to close: a 110 m tube with a straight, smooth 100 m (length error < 1 %; the mean end NEES in
-its χ² band) and a 200 m meandering tube (growth ≤ 8 mm/m; the paper's 20). Mean ± std, lead robot."""
+ABOUT = """No loop to close: a 110 m tube with a straight, smooth 100 m (length error < 1 %), a 200 m meandering tube
+(≤ 3 mm/m; the paper's 20), a 1 km tube (≤ 5 m), and tubes made outside the project's generators. The mean end NEES
+should lie in its χ² band. Mean ± std, lead robot."""
 
 WORLDS = {
     "featureless 100 m": {
         "world": {"type": "lava-tube", "length": 110.0, "featureless": {"start": 5.0, "length": 100.0}}
     },
     "open tube 200 m": {"world": {"type": "lava-tube", "length": 200.0}},
+    "lava tube 1 km": {"world": {"type": "lava-tube", "length": 1000.0}},
 }
+# Tubes made outside the project's generators (tests/outside_meshes.py: a random floor line and
+# sections swept by trimesh, a flat sandy floor), a new one for each seed: (length m, wall roughness m).
+OUTSIDE = {"outside, smooth 60 m": (60.0, 0.0), "outside, rough 250 m": (250.0, 0.05)}
+LONG = "lava tube 1 km"  # fewer seeds (--long-seeds), started first so that the workers finish together
 METHODS = {
     "platoon-icp": {"method": "platoon-icp"},
     "graph 3-DoF": {"method": "graph", "graph": {"dof": 3}},
     "graph 6-DoF": {"method": "graph"},
 }
+
+
+def _world(name: str, seed: int, tmp: Path) -> dict:
+    """The simulation's world section; an outside tube's mesh is written to ``tmp``."""
+    if name not in OUTSIDE:
+        return WORLDS[name]
+    sys.path.insert(0, str(REPO / "tests"))
+    from outside_meshes import random_tube
+
+    length, roughness = OUTSIDE[name]
+    path = tmp / "tube.ply"
+    random_tube(length, seed, roughness).export(path)
+    return {"world": {"type": "mesh", "path": str(path), "floor_material": "sand"}}
 
 
 def run(args) -> list[dict]:
@@ -48,7 +71,7 @@ def run(args) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "run.mcap"
-        simulate(validate({"seed": seed, **WORLDS[world_name]}), bag)
+        simulate(validate({"seed": seed, **_world(world_name, seed, Path(tmp))}), bag)
         for name, method in METHODS.items():
             t = time.perf_counter()
             try:
@@ -79,11 +102,15 @@ def run(args) -> list[dict]:
 
 
 def main() -> None:
-    args = seeded_parser(__doc__).parse_args()
-    jobs = [(w, s) for w in WORLDS for s in range(args.seeds)]
+    parser = seeded_parser(__doc__)
+    parser.add_argument("--long-seeds", type=int, default=3, help=f"seeds of the {LONG}")
+    parser.add_argument("--worlds", nargs="+", default=[*WORLDS, *OUTSIDE], choices=[*WORLDS, *OUTSIDE])
+    args = parser.parse_args()
+    seeds = {w: args.long_seeds if w == LONG else args.seeds for w in args.worlds}
+    jobs = sorted(((w, s) for w in args.worlds for s in range(seeds[w])), key=lambda job: job[0] != LONG)
     rows = rows_of(run, jobs, args.workers)
     table = []
-    for world in WORLDS:
+    for world in args.worlds:
         for method in METHODS:
             sel = [r for r in rows if r["world"] == world and r["method"] == method]
             if not sel:
@@ -116,7 +143,7 @@ def main() -> None:
         "map time (s)",
     ]
     results.table(columns, table)
-    results.note(f"Seeds 0–{args.seeds - 1}.")
+    results.note(f"Seeds 0–{args.seeds - 1} (1 km: 0–{args.long_seeds - 1}).")
     results.data = rows
     results.save()
 

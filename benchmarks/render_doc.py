@@ -24,6 +24,7 @@ ORDER = [  # the page's order: simulation, the methods, their speed and robustne
     "methods_paper",
     "long_runs",
     "heading",
+    "registration",
     "panel_error",
     "experiments",
     "speed",

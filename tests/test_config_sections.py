@@ -125,4 +125,6 @@ def test_a_map_folders_config_yaml_from_before_the_sections_reads_as_todays():
 
     old = Path(__file__).parent / "data" / "config_yaml_before_sections.yaml"
     assert hashlib.sha256(old.read_bytes()).hexdigest().startswith("fe6412255c0bdb70")
-    assert cfgmod.validate_mapping(cfgmod.read_yaml(old)) == MappingConfig(method="graph")
+    # the one default changed since: the registration's source voxel (0.10 m then)
+    today = MappingConfig.model_validate({"method": "graph", "registration": {"voxel": 0.10}})
+    assert cfgmod.validate_mapping(cfgmod.read_yaml(old)) == today

@@ -88,8 +88,10 @@ def test_a_mirrored_scene_registers_to_the_mirrored_pose():
     seed = TRUTH @ se3.from_xyz_rpy(0.05, 0.03, -0.02, 0.01, 0.01, -0.02)
     res = register3d(Cloud3D.prepare(source, cfg), Cloud3D.prepare(target, cfg), seed, cfg)
     flipped = register3d(
-        Cloud3D.prepare(source @ mirror[:3, :3], cfg), Cloud3D.prepare(target @ mirror[:3, :3], cfg),
-        mirror @ seed @ mirror, cfg,
+        Cloud3D.prepare(source @ mirror[:3, :3], cfg),
+        Cloud3D.prepare(target @ mirror[:3, :3], cfg),
+        mirror @ seed @ mirror,
+        cfg,
     )
     np.testing.assert_allclose(flipped.T, mirror @ res.T @ mirror, atol=1e-8)
 

@@ -198,8 +198,9 @@ def test_imu_orientation_read_from_cdr_bytes_equals_the_full_decode(tmp_path):
                 header=header(1.0 + i, frame),
                 orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
                 orientation_covariance=np.zeros(9),
-                angular_velocity=Vector3(x=0.1, y=0.2, z=0.3),
-                angular_velocity_covariance=np.zeros(9),
+                angular_velocity=Vector3(x=0.1 * i, y=-0.2, z=0.3 + i),
+                # the last message has no rates (the ROS convention: covariance -1)
+                angular_velocity_covariance=np.eye(3).ravel() * (-1.0 if i == len(quats) - 1 else 0.01),
                 linear_acceleration=Vector3(x=0.0, y=0.0, z=9.8),
                 linear_acceleration_covariance=np.zeros(9),
             )
@@ -213,6 +214,9 @@ def test_imu_orientation_read_from_cdr_bytes_equals_the_full_decode(tmp_path):
         np.testing.assert_array_equal([[o.x, o.y, o.z, o.w] for o in full], quats)
         np.testing.assert_array_equal([lazy.imu_orientation() for lazy in lazies], quats)
         assert _cdr_imu_orientation(lazies[0].raw[:40]) is None  # cut short: not this layout
+        rates = [lazy.imu_angular_velocity() for lazy in lazies]
+        assert rates[-1] is None
+        np.testing.assert_array_equal(rates[:-1], [[0.1 * i, -0.2, 0.3 + i] for i in range(len(quats) - 1)])
     # ... and the many-at-once roll, pitch, yaw equal the matrix route.
     expected = [rotations.to_rpy(rotations.from_quaternion(q)) for q in quats]
     np.testing.assert_allclose(rotations.rpy_of_quaternions(quats), expected, atol=1e-12)

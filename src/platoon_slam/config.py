@@ -617,8 +617,9 @@ class ICPConfig(Section):
 class Registration3DConfig(Section):
     """Scan-to-scan registration of whole lead sweeps, for the 6-DoF graph (see registration/icp3d.py)."""
 
-    voxel: Positive = 0.10
-    """Voxel size of the source points (m)."""
+    voxel: Positive = 0.05
+    """Voxel size of the source points (m); at target_voxel every target point is a source point (a step's
+    heading 0.054 degrees against 0.068 from 0.10 m voxels, docs/method.md)."""
     target_voxel: Positive = 0.05
     """Voxel size of the target points, whose normals need the denser cloud (m)."""
     normal_radius: Positive = 0.50
@@ -738,6 +739,20 @@ class OdometryFactorConfig(Section):
     """Their position σ per axis, as a fraction of the distance travelled (on sand the tracks slip 25 ± 10 %)."""
 
 
+class GyroFactorConfig(Section):
+    """Each robot's gyro over its own move, as a rotation factor between its poses at consecutive sweeps (6-DoF
+    graph): the bias from every stand-still, the σ from the stand-stills' spread (datasets/gyro.py)."""
+
+    enabled: bool = True
+    """Add the gyro factors."""
+    sigma_floor_deg: NonNegative = 0.01
+    """Added to each factor's σ per axis: what the stand-stills cannot show (vibration, timing; degrees)."""
+    scale_sigma: NonNegative = 0.005
+    """The gyro's scale-factor error, as a fraction of the turn, added to the σ (a calibrated MEMS gyro: 0.5 %)."""
+    huber: Positive = 3.0
+    """Huber kernel on the factors (in σ): a gyro that misread (a stuck driver, a knock) pulls only linearly."""
+
+
 class LoopClosureConfig(Section):
     """Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one)."""
 
@@ -783,6 +798,8 @@ class GraphConfig(Section):
     """The IMUs' noise as the graph (and the panel's heading gate) takes it."""
     odometry: OdometryFactorConfig = Field(default_factory=OdometryFactorConfig)
     """Wheel odometry and gyro between cycles as factors (off by default)."""
+    gyro: GyroFactorConfig = Field(default_factory=GyroFactorConfig)
+    """Each robot's gyro over its move as a rotation factor (6-DoF graph)."""
     loop: LoopClosureConfig = Field(default_factory=LoopClosureConfig)
     """Loop closure."""
     icp_information_scale: Positive = 0.05

@@ -27,6 +27,7 @@ from .. import topics
 from ..errors import RecordingError
 from ..geometry import rotations, se3
 from ..types import LaserScan
+from .gyro import GyroIntegrator, GyroTurn
 from .rosbag import Recording, scan_from_msg, stamp_seconds
 
 log = logging.getLogger(__name__)
@@ -62,6 +63,7 @@ class Cycle:
     skipped_scans: dict[str, int] = field(default_factory=dict)
     imu_stuck: list[str] = field(default_factory=list)  # robots whose IMU was stuck (left out)
     imu_jumped: list[str] = field(default_factory=list)  # robots whose attitude jumped in the sweep (left out)
+    gyro_turns: dict[str, GyroTurn] = field(default_factory=dict)  # each robot's gyro over its move (gyro.py)
 
     def skip(self, reason: str) -> None:
         self.skipped_scans[reason] = self.skipped_scans.get(reason, 0) + 1
@@ -189,12 +191,17 @@ class _CycleReader:
         self.odom: dict = {}  # robot -> the latest odometry message, decoded only when a sweep starts
         self.imu: dict = {}  # robot -> the latest IMU message, likewise
         self.rp: dict[str, list] = {lead: [], follower: []}  # IMU roll/pitch during the lead's sweep
+        self.gyros = {lead: GyroIntegrator(), follower: GyroIntegrator()}
+        self.moving: Optional[str] = None  # the robot whose move phase this is
 
     def state(self, topic: str, t: float, lazy) -> None:
         """An odometry or IMU message: kept, undecoded; during the sweep the IMU's attitude too."""
         robot = topic.split("/")[1]
         (self.odom if topic in self.odom_topics else self.imu)[robot] = (t, lazy)
-        if topic in self.imu_topics and self.phase == "lead_3d_scan" and self.cycle is not None:
+        if topic not in self.imu_topics:
+            return
+        self.gyros[robot].add(t, lazy.imu_angular_velocity(), moving=robot == self.moving)
+        if self.phase == "lead_3d_scan" and self.cycle is not None:
             self.rp[robot].append(lazy.imu_orientation())  # both robots stand still: average the noise
 
     def message(self, topic: str, t: float, msg) -> Optional[Cycle]:
@@ -225,11 +232,13 @@ class _CycleReader:
         if event["event"] == "start":
             if cycle is None or event["cycle"] != cycle.index:
                 cycle = self.cycle = Cycle(event["cycle"])
-            self.phase = event["phase"]
-            if self.phase == "lead_3d_scan":
+            phase = self.phase = event["phase"]
+            if phase.endswith("_move"):
+                self.moving = event.get("robot")
+            if phase == "lead_3d_scan":
                 self._sweep_starts(cycle, t)
             return None
-        self.phase = None
+        self.phase = self.moving = None
         if event["phase"] == "lead_3d_scan" and cycle is not None:
             self._sweep_ends(cycle)
             return cycle
@@ -265,6 +274,9 @@ class _CycleReader:
             cycle.imu_yaw.pop(name, None)
             cycle.imu_roll_pitch.pop(name, None)
         cycle.imu_samples = {name: len(r) for name, r in rp.items() if r}
+        turns = {name: gyro.turn() for name, gyro in self.gyros.items()}
+        # a stuck IMU's rates are suspect too
+        cycle.gyro_turns = {name: t for name, t in turns.items() if t is not None and name not in cycle.imu_stuck}
         if rp[lead]:
             cycle.lead_roll_pitch = _median_roll_pitch(rp[lead])
             _check_attitude(cycle, lead)

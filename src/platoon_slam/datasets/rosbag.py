@@ -58,21 +58,42 @@ class LazyMessage:
         o = self.get().orientation
         return np.array([o.x, o.y, o.z, o.w])
 
+    def imu_angular_velocity(self) -> Optional[np.ndarray]:
+        """[x, y, z] (rad/s) of a sensor_msgs/Imu, read like ``imu_orientation``; None where the
+        message says it has none (its covariance's first entry -1, the ROS convention)."""
+        values = None
+        if self.rec.reader.is2 and self.conn.msgtype == "sensor_msgs/msg/Imu":
+            values = _cdr_imu_doubles(self.raw, _ANGULAR_VELOCITY, 4)
+        if values is None:
+            msg = self.get()
+            w = msg.angular_velocity
+            values = np.array([w.x, w.y, w.z, msg.angular_velocity_covariance[0]])
+        return None if values[3] == -1.0 else values[:3]
+
+
+# sensor_msgs/Imu after its header, in float64s: orientation (4), its covariance (9), angular
+# velocity (3), its covariance (9), ...
+_ORIENTATION, _ANGULAR_VELOCITY = 0, 13
+
 
 def _cdr_imu_orientation(raw: bytes) -> Optional[np.ndarray]:
-    """The orientation of a CDR-encoded sensor_msgs/Imu: after the 4-byte encapsulation header,
-    header.stamp (2 x 4 bytes), header.frame_id (uint32 length, then that many bytes), then
-    four float64 aligned to 8 from the end of the encapsulation header. None if the bytes do
-    not fit that layout."""
+    return _cdr_imu_doubles(raw, _ORIENTATION, 4)
+
+
+def _cdr_imu_doubles(raw: bytes, first: int, count: int) -> Optional[np.ndarray]:
+    """``count`` float64s from the ``first`` after the header of a CDR-encoded sensor_msgs/Imu:
+    after the 4-byte encapsulation header, header.stamp (2 x 4 bytes), header.frame_id (uint32
+    length, then that many bytes), then the float64s aligned to 8 from the end of the
+    encapsulation header. None if the bytes do not fit that layout."""
     if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
         return None
     order = "<" if raw[1] == 1 else ">"
     (length,) = struct.unpack_from(order + "I", raw, 12)
     start = 16 + length
-    start += -(start - 4) % 8
-    if start + 32 > len(raw):
+    start += -(start - 4) % 8 + 8 * first
+    if start + 8 * count > len(raw):
         return None
-    return np.array(struct.unpack_from(order + "4d", raw, start))
+    return np.array(struct.unpack_from(f"{order}{count}d", raw, start))
 
 
 class Recording:

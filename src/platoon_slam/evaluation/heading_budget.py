@@ -3,7 +3,8 @@ truth a simulated recording holds.
 
 A platoon cycle's lead step (lead(t-1) -> lead(t)) is measured by the panels (the follower, where
 it stood, saw the lead before and after its step: ``T_F_L_2(t-1)^-1 T_F_L_1(t)``), by the 2D
-slice ICP and by the 3D registration of the sweeps; the solution is what the graph made of them.
+slice ICP, by the 3D registration of the sweeps and by the lead's gyro over its move; the
+solution is what the graph made of them.
 A source's heading error in a step is the heading change it implies in the world (from the
 true pose before the step) minus the true one. A random walk of σ per step over n steps ends
 ≈ σ √n off in heading, and the lateral error grows with the path (σ 0.06° over 1,175 steps of
@@ -18,11 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import GraphConfig
-from ..geometry import se2
+from ..geometry import se2, se3
+from ..graph.platoon_graph3d import gyro_sigmas
 from ..mapper import MappingResult
 from ..platoon.error_model import panel_sigmas
 
-SOURCES = ("panels", "slice ICP", "registration 3D", "solution")
+SOURCES = ("panels", "slice ICP", "registration 3D", "gyro", "solution")
 
 
 @dataclass
@@ -103,6 +105,10 @@ def heading_errors(result: MappingResult, true_lead: np.ndarray) -> dict[str, He
         if now.reg3d is not None and now.reg3d_used:  # from the true start, the heading it leads to
             turn = _yaw(start @ now.reg3d.T) - _yaw(start)
             measured["registration 3D"].append((t, turn, truth, _registration_sigma(cfg, now.reg3d.information)))
+        gyro = now.gyro_turns.get("lead")
+        if gyro is not None:
+            turn = _yaw(start @ se3.from_rt(gyro.rotation, np.zeros(3))) - _yaw(start)
+            measured["gyro"].append((t, turn, truth, float(gyro_sigmas(cfg, gyro)[2])))
         turn = _yaw(estimated[t]) - _yaw(estimated[t - 1])
         measured["solution"].append((t, turn, truth, math.nan))
     out = {}

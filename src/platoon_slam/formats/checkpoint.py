@@ -28,7 +28,7 @@ from ..errors import PlatoonSlamError
 from . import atomic
 
 log = logging.getLogger(__name__)
-FORMAT = 5  # 4: the mapper's state is one record; 5: a cycle's poses, measurements and faults apart
+FORMAT = 6  # 4: the mapper's state is one record; 5: a cycle's poses, measurements and faults apart; 6: gyro turns
 
 
 class _Packer:

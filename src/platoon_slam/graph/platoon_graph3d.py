@@ -25,6 +25,7 @@ from gtsam.symbol_shorthand import B, F, L
 import numpy as np
 
 from ..config import GraphConfig, ICPConfig, Registration3DConfig
+from ..datasets.gyro import GyroTurn
 from ..geometry import rotations, se2, se3
 from ..platoon.error_model import panel_sigmas
 from ..registration.icp3d import Cloud3D, register3d
@@ -146,17 +147,42 @@ def _add_steps(graph: gtsam.NonlinearFactorGraph, cycles: list, t: int, cfg: Gra
         graph.add(gtsam.BetweenFactorPose3(L(t - 2), L(t), gtsam.Pose3(m.reg3d_skip.T), noise))
     for key in (L, F):
         graph.add(_ground_contact(key(t - 1), key(t), cfg.ground_sigma_m))
-    if cfg.odometry.enabled:
-        for robot, key in (("lead", L), ("follower", F)):
-            step = m.dead_reckoned.get(robot)
-            if step is not None:
-                T = gtsam.Pose3(se3.lift(step, 0.0, None))
-                graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), T, _odometry_noise(cfg, step)))
+    _add_motion_sensors(graph, m, t, cfg)
     if m.T_F_L_1 is None:
         # Without the step-1 panel only the registration ties this cycle to the last, and its
         # robust kernel may let go: keep the dead-reckoned step too, loosely.
         step = se3.inverse(cycles[t - 1].poses.T3_world_lead) @ c.poses.T3_world_lead
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(step), _LOOSE))
+
+
+def gyro_sigmas(cfg: GraphConfig, turn: GyroTurn) -> np.ndarray:
+    """A gyro factor's rotation σ per axis (rad): the turn's own, a floor, the scale factor's
+    share of the turn."""
+    return np.sqrt(
+        turn.sigma**2 + math.radians(cfg.gyro.sigma_floor_deg) ** 2 + (cfg.gyro.scale_sigma * turn.angle) ** 2
+    )
+
+
+def _add_motion_sensors(graph: gtsam.NonlinearFactorGraph, m, t: int, cfg: GraphConfig) -> None:
+    """Each robot's gyro over its move; the wheels too where asked for."""
+    for robot, key in (("lead", L), ("follower", F)):
+        turn = m.gyro_turns.get(robot)
+        if cfg.gyro.enabled and turn is not None:
+            measured = gtsam.Pose3(gtsam.Rot3(turn.rotation), np.zeros(3))
+            graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), measured, _gyro_noise(cfg, turn)))
+        step = m.dead_reckoned.get(robot)
+        if cfg.odometry.enabled and step is not None:
+            T = gtsam.Pose3(se3.lift(step, 0.0, None))
+            graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), T, _odometry_noise(cfg, step)))
+
+
+def _gyro_noise(cfg: GraphConfig, turn: GyroTurn):
+    """The gyro's rotation σ; the translation it does not measure: zero precision, so its
+    measured zero carries no weight."""
+    precisions = np.concatenate([1.0 / gyro_sigmas(cfg, turn) ** 2, np.zeros(3)])
+    return gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(cfg.gyro.huber), gtsam.noiseModel.Diagonal.Precisions(precisions)
+    )
 
 
 def _planar_icp_noise(cfg: GraphConfig, information: np.ndarray):

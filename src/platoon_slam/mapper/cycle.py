@@ -135,6 +135,11 @@ class PlatoonMapper:
             follower_icp=steps.follower_icp,
             dead_reckoned={r: d for r, d in dead_reckoned.items() if d is not None},
             odometry=dict(cycle.odometry_poses),
+            gyro_turns={
+                role: cycle.gyro_turns[name]
+                for role, name in (("lead", cfg.lead), ("follower", cfg.follower))
+                if name in cycle.gyro_turns
+            },
         )
         faults = CycleFaults(
             panels_refused=steps.refused,

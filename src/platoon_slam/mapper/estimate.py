@@ -54,6 +54,7 @@ class CycleMeasurements:
     # Where the step-2 panel was missed: the follower's step from ICP of its own step-2 scans
     follower_icp: Optional[ICPResult] = None
     dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
+    gyro_turns: dict = field(default_factory=dict)  # "lead"/"follower" -> GyroTurn over its move
     odometry: dict = field(default_factory=dict)  # robot -> its odometry pose (4, 4) as the sweep starts
 
     @property

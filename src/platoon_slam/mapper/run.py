@@ -11,6 +11,7 @@ from .. import config as cfgmod
 from ..config import MappingConfig
 from ..datasets import Recording
 from ..datasets.cycles import read_ahead
+from ..datasets.gyro import GyroTurn
 from ..errors import RecordingError, StartPanelMissing
 from ..formats.checkpoint import Checkpointer, identity
 from ..mapping.blocks import Block
@@ -34,6 +35,7 @@ RECORD_TYPES = (
     CycleFaults,
     ICPResult,
     Registration3D,
+    GyroTurn,
     Block,
     MapperState,
     HeadingGate,
