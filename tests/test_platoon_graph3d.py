@@ -211,3 +211,25 @@ def test_loop_closure_takes_the_plane_from_the_slices_and_the_rest_from_the_swee
     # Roll, pitch, height keep the sweeps' information; x, y, heading take the slices'.
     np.testing.assert_allclose(np.diag(information), [1e4, 2e4, 9e4, 7e4, 8e4, 6e4])
     assert se2.to_xytheta(slice_T)[0] > 0.5  # a real step, not a trivial case
+
+
+def test_the_end_covariance_is_gtsams_marginal_where_cholesky_copes():
+    """By QR with the end pose last (a 1 km run defeats Cholesky); the same numbers as GTSAM's
+    Marginals on a chain it can factor."""
+    from gtsam.symbol_shorthand import L
+
+    from platoon_slam.graph.platoon_graph import end_covariance
+
+    rng = np.random.default_rng(0)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    graph.add(
+        gtsam.PriorFactorPose3(L(0), gtsam.Pose3(), gtsam.noiseModel.Diagonal.Sigmas(np.r_[[1e-3] * 3, [1e-2] * 3]))
+    )
+    values.insert(L(0), gtsam.Pose3())
+    for k in range(1, 30):
+        step = gtsam.Pose3(gtsam.Rot3.Ypr(*rng.normal(0, 0.05, 3)), rng.normal(0, 1, 3))
+        noise = gtsam.noiseModel.Diagonal.Sigmas(rng.uniform(0.01, 0.1, 6))
+        graph.add(gtsam.BetweenFactorPose3(L(k - 1), L(k), step, noise))
+        values.insert(L(k), values.atPose3(L(k - 1)).compose(step))
+    expected = gtsam.Marginals(graph, values).marginalCovariance(L(29))
+    np.testing.assert_allclose(end_covariance(graph, values, L(29)), expected, rtol=1e-8, atol=1e-12)

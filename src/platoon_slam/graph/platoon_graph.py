@@ -267,9 +267,20 @@ def _weak_prior(values: gtsam.Values, key: int, sigma: float):
 
 
 def end_covariance(graph, result, key) -> Optional[np.ndarray]:
-    """The marginal covariance of one variable (None if there are no marginals)."""
-    m = marginals(graph, result)
-    return None if m is None else m.marginalCovariance(key)
+    """The marginal covariance of one variable: the linearised graph eliminated by QR with that
+    variable last, so its own conditional is its marginal. (GTSAM's Marginals factor by
+    Cholesky, which a 1 km run's conditioning defeats, weak priors or not.) None (logged) if
+    even that fails."""
+    linear = graph.linearize(result)
+    ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(linear, [key])
+    try:
+        conditional = linear.eliminateSequential(ordering, gtsam.EliminateQR).back()
+        return np.linalg.inv(conditional.information())
+    except (RuntimeError, np.linalg.LinAlgError) as err:
+        log.warning(
+            "no end covariance: %s", str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        )
+        return None
 
 
 def optimize(graph, values):
