@@ -25,9 +25,9 @@ from scipy.stats import chi2
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
-ABOUT = """No loop to close: a 110 m tube with a straight, smooth 100 m (length error < 1 %), a 200 m meandering tube
-(≤ 3 mm/m; the paper's 20), a 1 km tube (≤ 5 m), and tubes made outside the project's generators. The mean end NEES
-should lie in its χ² band. Mean ± std, lead robot."""
+ABOUT = """No loop to close: a 110 m tube with a straight, smooth 100 m (length error against the same scans at the
+true poses < 1 %), a 200 m meandering tube (≤ 3 mm/m; the paper's 20), a 1 km tube (≤ 5 m), and tubes made outside
+the project's generators. The mean end NEES should lie in its χ² band. Mean ± std, lead robot."""
 
 WORLDS = {
     "featureless 100 m": {
@@ -101,6 +101,30 @@ def run(args) -> list[dict]:
     return rows
 
 
+COLUMNS = ["world", "method", "end error (m)", "growth (mm/m)", "length error (%)", "end NEES (dof)", "its 95 % band"]
+COLUMNS += ["map time (s)"]
+ALL_METHODS = ("featureless 100 m", "open tube 200 m")  # issue 4's worlds: every method in the table
+BRIEF = "elsewhere the paper's method and the default only (every method in the data)"
+
+
+def table(rows: list[dict], worlds: list[str]) -> list[list[str]]:
+    """One row per world and method: mean ± std over the seeds; the NEES against its χ² band."""
+    out = []
+    for world in worlds:
+        for method in METHODS if world in ALL_METHODS else ("platoon-icp", "graph 6-DoF"):
+            sel = [r for r in rows if r["world"] == world and r["method"] == method]
+            if not sel:
+                continue
+            dof, n = sel[0]["nees_dof"], len(sel)
+            band = f"{chi2.ppf(0.025, n * dof) / n:.2f} – {chi2.ppf(0.975, n * dof) / n:.2f}" if dof else "—"
+            nees = f"{statistics.mean(r['nees'] for r in sel):.2f} ({dof})" if dof else "—"
+            figures = [
+                mean_std([r[k] for r in sel]) for k in ("end_error_m", "growth_mm_per_m", "length_error_percent")
+            ]
+            out.append([world, method, *figures, nees, band, mean_std([r["seconds"] for r in sel], 1)])
+    return out
+
+
 def main() -> None:
     parser = seeded_parser(__doc__)
     parser.add_argument("--long-seeds", type=int, default=3, help=f"seeds of the {LONG}")
@@ -109,41 +133,9 @@ def main() -> None:
     seeds = {w: args.long_seeds if w == LONG else args.seeds for w in args.worlds}
     jobs = sorted(((w, s) for w in args.worlds for s in range(seeds[w])), key=lambda job: job[0] != LONG)
     rows = rows_of(run, jobs, args.workers)
-    table = []
-    for world in args.worlds:
-        for method in METHODS:
-            sel = [r for r in rows if r["world"] == world and r["method"] == method]
-            if not sel:
-                continue
-            col = lambda k: mean_std([r[k] for r in sel])  # noqa: E731
-            dof, n = sel[0]["nees_dof"], len(sel)
-            band = f"{chi2.ppf(0.025, n * dof) / n:.2f} – {chi2.ppf(0.975, n * dof) / n:.2f}" if dof else "—"
-            nees = f"{statistics.mean(r['nees'] for r in sel):.2f} ({dof})" if dof else "—"
-            table.append(
-                [
-                    world,
-                    method,
-                    col("end_error_m"),
-                    col("growth_mm_per_m"),
-                    col("length_error_percent"),
-                    nees,
-                    band,
-                    mean_std([r["seconds"] for r in sel], 1),
-                ]
-            )
     results = Results("long_runs", "Long open tubes: error growth and covariance consistency", ABOUT)
-    columns = [
-        "world",
-        "method",
-        "end error (m)",
-        "growth (mm/m)",
-        "length error vs same scans at true poses (%)",
-        "end NEES mean (dof)",
-        "NEES 95 % band for the mean",
-        "map time (s)",
-    ]
-    results.table(columns, table)
-    results.note(f"Seeds 0–{args.seeds - 1} (1 km: 0–{args.long_seeds - 1}).")
+    results.table(COLUMNS, table(rows, args.worlds))
+    results.note(f"Seeds 0–{args.seeds - 1} (1 km: 0–{args.long_seeds - 1}); {BRIEF}.")
     results.data = rows
     results.save()
 

@@ -45,8 +45,7 @@ PIPELINES = {
     "local map of 3, 0.30 m normals": ({"normal_radius": 0.30}, 3, False, False),
 }
 FIGURE = REPO / "docs" / "images" / "registration_heading.png"
-ABOUT = """Each lead step's 3D registration from the true step, heading error by variant (200 m tube; mean ± std
-over seeds): σ a step, mean, the sum at the end. Sensor variants are new runs; pipeline variants the same run."""
+ABOUT = """Each lead step's 3D registration from the true step: its heading error by variant, mean ± std over seeds."""
 
 
 def _first_per_voxel(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -172,6 +171,21 @@ def _figure(rows: list[dict]) -> None:
     fig.savefig(FIGURE)
 
 
+COLUMNS = ["variant (pipeline; sensors: a new run)", "σ a step (°)", "mean (°)", "end sum (°)"]
+
+
+def table(rows: list[dict]) -> list[list[str]]:
+    """One row per variant, the pipeline's first: mean ± std over the seeds."""
+    out = []
+    for variant in [*PIPELINES, *list(SENSORS)[1:]]:
+        sel = [r for r in rows if r["variant"] == variant]
+        if sel:
+            name = variant if sel[0]["kind"] == "pipeline" else f"sensors: {variant}"
+            figures = [mean_std([r[k] for r in sel], d) for k, d in (("sigma_deg", 3), ("mean_deg", 4), ("sum_deg", 2))]
+            out.append([name, *figures])
+    return out
+
+
 def main() -> None:
     parser = seeded_parser(__doc__)
     parser.set_defaults(seeds=3)
@@ -179,21 +193,8 @@ def main() -> None:
     args = parser.parse_args()
     jobs = [(sensors, seed, args.length) for seed in range(args.seeds) for sensors in SENSORS]
     rows = rows_of(run, jobs, args.workers)
-    table = []
-    for variant in [*PIPELINES, *list(SENSORS)[1:]]:
-        sel = [r for r in rows if r["variant"] == variant]
-        kind = sel[0]["kind"]
-        table.append(
-            [
-                kind,
-                variant,
-                mean_std([r["sigma_deg"] for r in sel], 3),
-                mean_std([r["mean_deg"] for r in sel], 4),
-                mean_std([r["sum_deg"] for r in sel], 2),
-            ]
-        )
     results = Results("registration", "Where the 3D registration's heading precision goes", ABOUT)
-    results.table(["kind", "variant", "σ a step (°)", "mean (°)", "end sum (°)"], table)
+    results.table(COLUMNS, table(rows))
     results.note(f"Seeds 0–{args.seeds - 1}, {args.length:.0f} m tube; per seed in the data; figure: {FIGURE.name}.")
     results.data = [{k: v for k, v in r.items() if k != "cumulative_deg"} for r in rows]
     _figure(rows)

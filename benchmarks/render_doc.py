@@ -53,7 +53,7 @@ NUMBER = re.compile(r"^[*(]*[-−+~≈<>≤]?\s?[\d.,]+")
 def section(record: dict[str, Any]) -> str:
     lines = [f"## {record['title']}", ""]
     took = f", {_duration(record['seconds'])}" if record.get("seconds") is not None else ""
-    carried = " (carried over, not re-run)" if record.get("carried_over") else ""
+    carried = " (not re-run)" if record.get("carried_over") else ""
     lines += [
         f"`{record['command']}` — commit {record['commit']}{carried}, {record['date']}, {record['machine']}{took}.",
         "",
@@ -76,7 +76,11 @@ def _table(table: dict[str, Any]) -> list[str]:
     lines = [f"{table['title']}:", ""] if table["title"] else []
     lines.append("| " + " | ".join(columns) + " |")
     lines.append("|" + "|".join("---:" if r else "---" for r in right) + "|")
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    previous = None
+    for row in rows:  # a first cell repeating the row above's is left blank (a table grouped by it)
+        first = "" if row[0] == previous else row[0]
+        lines.append("| " + " | ".join([first, *row[1:]]) + " |")
+        previous = row[0]
     return lines + [""]
 
 
