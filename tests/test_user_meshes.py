@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 from typer.testing import CliRunner
 
-from outside_meshes import swept_tube
+from outside_meshes import random_tube, swept_tube
 from platoon_slam.cli import app
 from platoon_slam.config import MeshWorld, PanelConfig, PlatformConfig, robot_passage, validate
 from platoon_slam.simulation.worlds import build_world
@@ -54,6 +54,17 @@ def test_the_path_is_found_along_any_closed_tube(tmp_path, case):
     np.testing.assert_allclose(world.centreline[:, 2], line[nearest, 2], atol=0.12)  # on the floor
     for x, y, _, r in spec.get("boulders", ()):
         assert np.hypot(world.centreline[:, 0] - x, world.centreline[:, 1] - y).min() > r  # round them
+
+
+@pytest.mark.parametrize("roughness", [0.0, 0.05])
+def test_the_benchmarks_random_tubes_are_closed_and_passable(tmp_path, roughness):
+    """bench_long_runs' outside tubes: closed, and the robots' path found nearly end to end."""
+    mesh = random_tube(40.0, seed=3, roughness=roughness)
+    assert mesh.is_watertight
+    path = tmp_path / "random.ply"
+    mesh.export(path)
+    world = build_world(MeshWorld(path=path), seed=0)
+    assert world.length > 0.8 * 40.0
 
 
 def test_simulate_runs_on_a_tube_made_elsewhere(tmp_path):
