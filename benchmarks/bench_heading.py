@@ -27,8 +27,8 @@ WORLDS = {
 }
 LONG = "lava tube 1 km"  # the longest first, so that the workers finish together
 LONG_TUBES = ["open tube 200 m", LONG]  # by default: where the walk matters (the 32 m tube on request)
-FIGURES = ("mean_deg", "sigma_deg", "assumed_sigma_deg", "lag1", "sum_deg")  # with_turn: in the data
-COLUMNS = ["world", "source", "mean (°)", "σ (°)", "assumed (°)", "lag-1", "end sum (°)"]
+FIGURES = ("sigma_deg", "assumed_sigma_deg", "lag1", "sum_deg")  # the mean (sum / steps), with_turn: in the data
+COLUMNS = ["world", "source", "σ (°)", "assumed (°)", "lag-1", "end sum (°)"]
 DECIMALS = {"mean_deg": 4, "lag1": 2, "sum_deg": 1}  # else 3
 
 

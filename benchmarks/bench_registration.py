@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from results import REPO, Results
+from results import REPO, RESULTS, Results
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
@@ -45,6 +45,7 @@ PIPELINES = {
     "local map of 3, 0.30 m normals": ({"normal_radius": 0.30}, 3, False, False),
 }
 FIGURE = REPO / "docs" / "images" / "registration_heading.png"
+STUDIES = RESULTS / "studies"  # an investigation, whose findings docs/method.md gives: not on the dashboard
 ABOUT = """Each lead step's 3D registration from the true step: its heading error by variant, mean ± std over seeds."""
 
 
@@ -171,7 +172,7 @@ def _figure(rows: list[dict]) -> None:
     fig.savefig(FIGURE)
 
 
-COLUMNS = ["variant (pipeline; sensors: a new run)", "σ a step (°)", "mean (°)", "end sum (°)"]
+COLUMNS = ["variant (pipeline; sensors: a new run)", "σ a step (°)", "end sum (°)"]  # the mean: in the data
 
 
 def table(rows: list[dict]) -> list[list[str]]:
@@ -181,7 +182,7 @@ def table(rows: list[dict]) -> list[list[str]]:
         sel = [r for r in rows if r["variant"] == variant]
         if sel:
             name = variant if sel[0]["kind"] == "pipeline" else f"sensors: {variant}"
-            figures = [mean_std([r[k] for r in sel], d) for k, d in (("sigma_deg", 3), ("mean_deg", 4), ("sum_deg", 2))]
+            figures = [mean_std([r[k] for r in sel], d) for k, d in (("sigma_deg", 3), ("sum_deg", 2))]
             out.append([name, *figures])
     return out
 
@@ -198,7 +199,7 @@ def main() -> None:
     results.note(f"Seeds 0–{args.seeds - 1}, {args.length:.0f} m tube; per seed in the data; figure: {FIGURE.name}.")
     results.data = [{k: v for k, v in r.items() if k != "cumulative_deg"} for r in rows]
     _figure(rows)
-    results.save()
+    results.save(STUDIES)
 
 
 if __name__ == "__main__":

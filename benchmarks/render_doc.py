@@ -24,7 +24,6 @@ ORDER = [  # the page's order: simulation, the methods, their speed and robustne
     "methods_paper",
     "long_runs",
     "heading",
-    "registration",
     "panel_error",
     "experiments",
     "speed",
@@ -43,9 +42,8 @@ ORDER = [  # the page's order: simulation, the methods, their speed and robustne
 INTRO = """\
 # Benchmarks
 
-The latest run of every benchmark, rendered by `make bench-doc` from `benchmarks/results/*.json` (each
-written by the script under its heading, with commit, machine, date and per-seed data; history is git's).
-The machines are shared and noisy: compare figures within a table, not across sections.
+The latest run of every benchmark (`make bench-doc` renders `benchmarks/results/*.json`, which also hold the
+per-seed data). Shared, noisy machines: compare figures within a table, not across sections.
 """
 NUMBER = re.compile(r"^[*(]*[-−+~≈<>≤]?\s?[\d.,]+")
 
@@ -54,10 +52,10 @@ def section(record: dict[str, Any]) -> str:
     lines = [f"## {record['title']}", ""]
     took = f", {_duration(record['seconds'])}" if record.get("seconds") is not None else ""
     carried = " (not re-run)" if record.get("carried_over") else ""
-    lines += [
-        f"`{record['command']}` — commit {record['commit']}{carried}, {record['date']}, {record['machine']}{took}.",
-        "",
-    ]
+    # the workers and the memory (24 GiB on every machine so far) do not change the figures
+    command = re.sub(r" --workers \d+", "", record["command"])
+    machine = re.sub(r", \d+ GiB$", "", record["machine"])
+    lines += [f"`{command}` — commit {record['commit']}{carried}, {record['date']}, {machine}{took}.", ""]
     if record["about"]:
         lines += [record["about"], ""]
     for table in record["tables"]:
