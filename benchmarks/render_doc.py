@@ -3,6 +3,7 @@
     python benchmarks/render_doc.py [--check]      (make bench-doc)
 
 The page is generated: edit a benchmark's `about` text in its script, or re-run the benchmark.
+Studies (benchmarks/results/studies/) are not on it: their findings are in docs/method.md.
 `--check` exits 1 if the page differs from what the JSON renders to.
 """
 

@@ -63,6 +63,21 @@ def test_no_turn_without_a_move_a_known_bias_or_every_reading():
     assert gyro.turn() is not None  # each move is judged on its own
 
 
+def test_a_corrupt_reading_is_no_reading():
+    rng = np.random.default_rng(4)
+    gyro = GyroIntegrator()
+    t = _readings(gyro, rng, 0.0, 10.0, np.zeros(3), False)
+    gyro.add(t + DT, np.array([np.nan, 0.0, 0.0]), False)  # standing still: left out of the bias
+    gyro.add(t + 2 * DT, np.array([1e300, 0.0, 0.0]), False)
+    t = _readings(gyro, rng, t + 2 * DT, 10.0, np.zeros(3), False)
+    t = _readings(gyro, rng, t, 2.0, np.radians([0.0, 0.0, 10.0]), True)
+    turn = gyro.turn()
+    assert turn is not None and np.all(np.isfinite(turn.sigma)) and np.all(np.isfinite(turn.rotation))
+    assert abs(math.degrees(rotations.so3_log(turn.rotation)[2]) - 20.0) < 0.5
+    gyro.add(t + DT, np.array([0.0, np.inf, 0.0]), True)  # inside a move: the move is not known
+    assert gyro.turn() is None
+
+
 def test_the_bias_follows_the_stand_stills_of_the_window_only():
     gyro = GyroIntegrator(window=30.0)
     t = 0.0

@@ -22,6 +22,7 @@ from ..geometry import rotations
 
 MIN_STILL = 20  # stand-still readings needed before a bias is trusted
 MAX_GAP = 0.5  # s between readings in a move beyond which its rotation is not known
+MAX_RATE = 35.0  # rad/s (2000 deg/s, the widest MEMS range): beyond it, or not finite, a corrupt reading
 
 
 @dataclass(frozen=True)
@@ -53,10 +54,11 @@ class GyroIntegrator:
         self._gap = False  # a reading was missing inside the move
 
     def add(self, t: float, rate: Optional[np.ndarray], moving: bool) -> None:
-        """A reading at ``t`` (s); ``rate`` None: the message had none."""
+        """A reading at ``t`` (s); ``rate`` None: the message had none (a corrupt one counts
+        as none, so that it cannot poison the bias)."""
         dt = None if self._last is None else t - self._last
         self._last = t
-        if rate is None:
+        if rate is None or not np.all(np.abs(rate) <= MAX_RATE):  # NaN fails the test too
             self._gap |= moving
             return
         if moving:
