@@ -64,6 +64,12 @@ def test_a_smooth_straight_tube_leaves_its_axis_to_the_seed():
     assert res.T[0, 3] == pytest.approx(0.1, abs=0.01)
 
 
+def test_at_the_target_voxel_every_target_point_is_a_source_point():
+    cloud = Cloud3D.prepare(_tube(), Registration3DConfig())
+    assert len(cloud) == len(cloud.target)
+    np.testing.assert_array_equal(np.sort(_subsample(cloud.target, 0.05)), cloud.source)  # what the pick gives
+
+
 def test_the_source_keeps_the_point_nearest_each_voxel_centre():
     points = np.random.default_rng(3).uniform(-0.5, 0.5, (400, 3))
     voxel = 0.2
@@ -77,8 +83,9 @@ def test_the_source_keeps_the_point_nearest_each_voxel_centre():
 
 def test_a_mirrored_scene_registers_to_the_mirrored_pose():
     """Nothing in the registration may prefer one side: mirrored left to right, the clouds give
-    the mirrored result (a side preference turned range noise into a heading bias)."""
-    cfg = Registration3DConfig()
+    the mirrored result (a side preference turned range noise into a heading bias). Source
+    voxels coarser than the target's, so that the source is picked from it."""
+    cfg = Registration3DConfig(voxel=0.10)
     rng = np.random.default_rng(5)
     target = _tube()
     source = se3.transform_points(se3.inverse(TRUTH), _tube(seed=1))

@@ -276,7 +276,7 @@ class _CycleReader:
         cycle.imu_samples = {name: len(r) for name, r in rp.items() if r}
         turns = {name: gyro.turn() for name, gyro in self.gyros.items()}
         # a stuck IMU's rates are suspect too
-        cycle.gyro_turns = {name: t for name, t in turns.items() if t is not None and name not in cycle.imu_stuck}
+        cycle.gyro_turns = {n: turn for n, turn in turns.items() if turn is not None and n not in cycle.imu_stuck}
         if rp[lead]:
             cycle.lead_roll_pitch = _median_roll_pitch(rp[lead])
             _check_attitude(cycle, lead)

@@ -277,9 +277,7 @@ def end_covariance(graph, result, key) -> Optional[np.ndarray]:
         conditional = linear.eliminateSequential(ordering, gtsam.EliminateQR).back()
         return np.linalg.inv(conditional.information())
     except (RuntimeError, np.linalg.LinAlgError) as err:
-        log.warning(
-            "no end covariance: %s", str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        )
+        log.warning("no end covariance: %s", (str(err).strip().splitlines() or [type(err).__name__])[0])
         return None
 
 

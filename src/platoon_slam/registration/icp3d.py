@@ -49,9 +49,9 @@ class Cloud3D:
         dense = voxel_downsample(points, cfg.target_voxel)
         normals, ok = surface_normals(dense, cfg.normal_radius, cfg.min_planarity, cfg.max_curvature, workers=workers)
         target = dense[ok]
-        return cls(
-            target, normals[ok], cKDTree(target) if len(target) else None, _subsample(target, cfg.voxel), workers
-        )
+        # voxel means are one per target voxel already: at a source voxel no larger, every one is a source point
+        source = np.arange(len(target)) if cfg.voxel <= cfg.target_voxel else _subsample(target, cfg.voxel)
+        return cls(target, normals[ok], cKDTree(target) if len(target) else None, source, workers)
 
     @property
     def points(self) -> np.ndarray:
