@@ -63,3 +63,29 @@ def test_same_optimum_as_gtsams_optimizer_with_robust_and_python_factors():
     for k in range(n):
         np.testing.assert_allclose(ours.atPose3(k).matrix(), reference.atPose3(k).matrix(), atol=1e-6)
     assert graph.error(ours) < 0.01 * graph.error(values)  # and it did optimise
+
+
+def test_a_kilometre_chain_that_bends_at_almost_no_cost_converges():
+    """1,200 steps of 0.85 m whose roll and pitch are known far better than their heading: the
+    chain's bending costs so little against its stiffest directions that the Hessian is
+    numerically singular (Cholesky of it stopped the end 15 m off). Exact measurements, so the
+    optimum is the truth; the start is a 0.15 degree-per-step heading walk, 17 m off at the end."""
+    n, rng = 1200, np.random.default_rng(0)
+    truth = [np.eye(4)]
+    for k in range(n - 1):
+        truth.append(truth[-1] @ se3.from_xyz_rpy(0.85, 0.0, 0.0, 0.0, 0.0, 0.1 * np.sin(k / 40)))
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
+    graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(truth[0]), gauge))
+    step_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-6, 1e-6, np.radians(0.035), 0.01, 0.01, 0.01]))
+    start = truth[0]
+    for k in range(n):
+        if k:
+            step = se3.inverse(truth[k - 1]) @ truth[k]
+            graph.add(gtsam.BetweenFactorPose3(k - 1, k, gtsam.Pose3(step), step_noise))
+            start = start @ step @ se3.from_xyz_rpy(0, 0, 0, 0, 0, np.radians(rng.normal(0, 0.15)))
+        values.insert(k, gtsam.Pose3(start))
+    assert np.linalg.norm(start[:3, 3] - truth[-1][:3, 3]) > 10.0
+    result = levenberg_marquardt(graph, values)
+    for k in (n // 2, n - 1):
+        np.testing.assert_allclose(result.atPose3(k).translation(), truth[k][:3, 3], atol=1e-4)

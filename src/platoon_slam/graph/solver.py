@@ -7,6 +7,12 @@ linearisation grows as (custom factors) x (variables), 2.5 s per step on the 1 k
 owns is passed by reference). So this loop does what GTSAM's does — linearise, damp with
 lambda I, solve, accept the step if the cost falls as the linear model predicts — with every
 call into the graph made from Python; linearisation and elimination stay in GTSAM's C++.
+
+The damped system is solved by QR of the whitened Jacobian, not by Cholesky of its Hessian:
+a kilometre's chain bends at almost no cost, and the Hessian squares that conditioning. With
+Cholesky, small damping found the 1 km tube's system "indeterminate", the damping stayed high,
+and the steps along the bend were too short to cross it: Levenberg-Marquardt stopped after 100
+iterations with the end 29 m off, where QR reaches the optimum (11 m off, a lower cost) in 12.
 tests/test_solver.py checks it against a known optimum and GTSAM's optimizer.
 """
 
@@ -44,7 +50,7 @@ def levenberg_marquardt(
                     damping[lam] = _damping(dims, lam)
                 damped = linear.clone()
                 damped.push_back(damping[lam])
-                delta = damped.optimize()
+                delta = solve_qr(damped)
             except RuntimeError as err:  # numerically indeterminate at this damping: damp more, as GTSAM does
                 if "Indeterminate" not in str(err):
                     raise
@@ -68,6 +74,12 @@ def levenberg_marquardt(
         values, error = candidate, new_error
     log.debug("Levenberg-Marquardt: %d iterations, cost %.6g", iteration + 1, error)
     return values
+
+
+def solve_qr(linear: gtsam.GaussianFactorGraph) -> gtsam.VectorValues:
+    """The least-squares solution of a linear graph, eliminated by QR (COLAMD order)."""
+    ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
+    return linear.eliminateMultifrontal(ordering, gtsam.EliminateQR).optimize()
 
 
 def _dimensions(values: gtsam.Values) -> dict[int, int]:
