@@ -213,12 +213,13 @@ def test_loop_closure_takes_the_plane_from_the_slices_and_the_rest_from_the_swee
     assert se2.to_xytheta(slice_T)[0] > 0.5  # a real step, not a trivial case
 
 
-def test_the_end_covariance_is_gtsams_marginal_where_cholesky_copes():
-    """By QR with the end pose last (a 1 km run defeats Cholesky); the same numbers as GTSAM's
-    Marginals on a chain it can factor."""
+def test_the_end_covariance_and_the_search_marginals_are_gtsams_where_cholesky_copes():
+    """By QR (a 1 km run defeats Cholesky): the end covariance with the end pose last, the loop
+    search's marginals with a weak prior on every pose; the same numbers as GTSAM's Marginals
+    of the same graph on a chain it can factor."""
     from gtsam.symbol_shorthand import L
 
-    from platoon_slam.graph.platoon_graph import end_covariance
+    from platoon_slam.graph.platoon_graph import _weak_prior, end_covariance, marginals
 
     rng = np.random.default_rng(0)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
@@ -233,3 +234,12 @@ def test_the_end_covariance_is_gtsams_marginal_where_cholesky_copes():
         values.insert(L(k), values.atPose3(L(k - 1)).compose(step))
     expected = gtsam.Marginals(graph, values).marginalCovariance(L(29))
     np.testing.assert_allclose(end_covariance(graph, values, L(29)), expected, rtol=1e-8, atol=1e-12)
+    regularised = gtsam.NonlinearFactorGraph(graph)
+    for key in values.keys():
+        regularised.add(_weak_prior(values, key, 100.0))
+    for k in (0, 14, 29):
+        ours = marginals(graph, values).marginalCovariance(L(k))
+        np.testing.assert_allclose(
+            ours, gtsam.Marginals(regularised, values).marginalCovariance(L(k)), rtol=1e-8, atol=1e-12
+        )
+    np.testing.assert_allclose(ours, expected, atol=0.01 * np.abs(expected).max())  # the weak priors barely change it

@@ -232,20 +232,19 @@ def lazy_uncertainty(graph, result, position: slice, heading: int):
     return search
 
 
-def marginals(graph, result) -> Optional[gtsam.Marginals]:
-    """GTSAM marginals at the optimum. Where a robust kernel has all but let go of the only
-    factors along some direction the system is too poorly conditioned to factor; then every
-    variable gets a weak prior (100 m, 100 rad), which caps the covariance of what the data do
-    not determine and leaves the rest as it is. None (logged) if even that fails."""
-    try:
-        return gtsam.Marginals(graph, result)
-    except RuntimeError:
-        pass
+def marginals(graph, result) -> Optional[gtsam.GaussianBayesTree]:
+    """The graph linearised at the optimum and eliminated by QR: its ``marginalCovariance(key)``
+    is a variable's marginal, as GTSAM's Marginals give it (which factor by Cholesky, and a
+    kilometre's conditioning defeats that). Every variable gets a weak prior (100 m, 100 rad):
+    where a robust kernel has all but let go of the only factors along some direction, it caps
+    the covariance of what the data do not determine and leaves the rest as it is. None
+    (logged) if even that fails."""
     regularised = gtsam.NonlinearFactorGraph(graph)
     for key in result.keys():
         regularised.add(_weak_prior(result, key, 100.0))
+    linear = regularised.linearize(result)
     try:
-        return gtsam.Marginals(regularised, result)
+        return linear.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(linear), gtsam.EliminateQR)
     except RuntimeError as err:
         log.warning("no covariances: %s", str(err).strip().splitlines()[0])
         return None
