@@ -207,8 +207,8 @@ def _end_consistency(out_dir: Path, est: np.ndarray, gt: np.ndarray) -> dict:
     cov = json.loads(path.read_text()).get("end_position_covariance_m2") if path.is_file() else None
     if cov is None:
         return {}
-    cov = np.array(cov)
-    error = ((metrics.start_anchor(est, gt) @ est[-1])[:3, 3] - gt[-1][:3, 3])[: len(cov)]
+    cov = np.array(cov)  # in the map's axes: the true end is brought into them, not the estimate out
+    error = (est[-1][:3, 3] - (se3.inverse(metrics.start_anchor(est, gt)) @ gt[-1])[:3, 3])[: len(cov)]
     return {
         "end_position_sigma_m": np.sqrt(np.diag(cov)).tolist(),
         "end_nees": float(error @ np.linalg.solve(cov, error)),
