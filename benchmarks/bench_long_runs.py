@@ -25,9 +25,8 @@ from scipy.stats import chi2
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
-ABOUT = """No loop to close: a 110 m tube with a straight, smooth 100 m (length error against the same scans at the
-true poses < 1 %), a 200 m meandering tube (≤ 3 mm/m; the paper's 20), a 1 km tube (≤ 5 m), and tubes made outside
-the project's generators. The mean end NEES should lie in its χ² band. Mean ± std, lead robot."""
+ABOUT = """No loop to close: a straight, smooth 100 m (length vs the same scans at true poses), a
+meandering 200 m (≤ 3 mm/m; the paper's 20), 1 km (≤ 5 m), tubes made elsewhere. Mean ± std, lead."""
 
 WORLDS = {
     "featureless 100 m": {
