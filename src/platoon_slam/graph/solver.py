@@ -9,10 +9,10 @@ lambda I, solve, accept the step if the cost falls as the linear model predicts 
 call into the graph made from Python; linearisation and elimination stay in GTSAM's C++.
 
 The damped system is solved by QR of the whitened Jacobian, not by Cholesky of its Hessian:
-a kilometre's chain bends at almost no cost, and the Hessian squares that conditioning. With
-Cholesky, small damping found the 1 km tube's system "indeterminate", the damping stayed high,
-and the steps along the bend were too short to cross it: Levenberg-Marquardt stopped after 100
-iterations with the end 29 m off, where QR reaches the optimum (11 m off, a lower cost) in 12.
+a kilometre's chain bends at almost no cost, and the Hessian squares that conditioning. By
+Cholesky the 1 km tube's undamped system is "indeterminate", so only well-damped steps
+succeeded, short along the bend: Levenberg-Marquardt stopped after 100 iterations with the end
+29 m off, where by QR it reaches the optimum (11 m off, a lower cost) in 12.
 tests/test_solver.py checks it against a known optimum and GTSAM's optimizer.
 """
 
