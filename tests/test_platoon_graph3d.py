@@ -237,9 +237,10 @@ def test_the_end_covariance_and_the_search_marginals_are_gtsams_where_cholesky_c
     regularised = gtsam.NonlinearFactorGraph(graph)
     for key in values.keys():
         regularised.add(_weak_prior(values, key, 100.0))
+    ours, reference = marginals(graph, values), gtsam.Marginals(regularised, values)
     for k in (0, 14, 29):
-        ours = marginals(graph, values).marginalCovariance(L(k))
         np.testing.assert_allclose(
-            ours, gtsam.Marginals(regularised, values).marginalCovariance(L(k)), rtol=1e-8, atol=1e-12
+            ours.marginalCovariance(L(k)), reference.marginalCovariance(L(k)), rtol=1e-8, atol=1e-12
         )
-    np.testing.assert_allclose(ours, expected, atol=0.01 * np.abs(expected).max())  # the weak priors barely change it
+    # the weak priors barely change it
+    np.testing.assert_allclose(ours.marginalCovariance(L(29)), expected, atol=0.01 * np.abs(expected).max())

@@ -24,7 +24,7 @@ from ..platoon.error_model import panel_sigmas
 from ..progress import Progress, silent
 from ..registration.icp2d import icp2d
 from .pose_graph import to_pose_graph
-from .solver import levenberg_marquardt
+from .solver import eliminate_qr, levenberg_marquardt
 
 # Keys: L(t), F(t) the lead and the follower at cycle t.
 
@@ -242,9 +242,8 @@ def marginals(graph, result) -> Optional[gtsam.GaussianBayesTree]:
     regularised = gtsam.NonlinearFactorGraph(graph)
     for key in result.keys():
         regularised.add(_weak_prior(result, key, 100.0))
-    linear = regularised.linearize(result)
     try:
-        return linear.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(linear), gtsam.EliminateQR)
+        return eliminate_qr(regularised.linearize(result))
     except RuntimeError as err:
         log.warning("no covariances: %s", str(err).strip().splitlines()[0])
         return None

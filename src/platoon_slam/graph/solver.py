@@ -76,10 +76,14 @@ def levenberg_marquardt(
     return values
 
 
+def eliminate_qr(linear: gtsam.GaussianFactorGraph) -> gtsam.GaussianBayesTree:
+    """A linear graph eliminated by QR (COLAMD order): its Bayes tree."""
+    return linear.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(linear), gtsam.EliminateQR)
+
+
 def solve_qr(linear: gtsam.GaussianFactorGraph) -> gtsam.VectorValues:
-    """The least-squares solution of a linear graph, eliminated by QR (COLAMD order)."""
-    ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
-    return linear.eliminateMultifrontal(ordering, gtsam.EliminateQR).optimize()
+    """The least-squares solution of a linear graph, eliminated by QR."""
+    return eliminate_qr(linear).optimize()
 
 
 def _dimensions(values: gtsam.Values) -> dict[int, int]:
