@@ -71,7 +71,8 @@ def run(args) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "run.mcap"
         simulate(validate({"seed": seed, **_world(world_name, seed, Path(tmp))}), bag)
-        for name, method in METHODS.items():
+        for name in METHODS if world_name in ALL_METHODS else SHOWN:
+            method = METHODS[name]
             t = time.perf_counter()
             try:
                 result = map_recording(bag, MappingConfig.model_validate(method))
@@ -95,22 +96,24 @@ def run(args) -> list[dict]:
                     "length_error_percent": 100 * length["error_vs_reference_m"] / length["reference_m"],
                     "nees": lead.get("end_nees", float("nan")),
                     "nees_dof": lead.get("end_nees_dof", 0),
+                    "fitted_median_m": report["map_fitted"]["median_m"],
                 }
             )
     return rows
 
 
 COLUMNS = ["world", "method", "end error (m)", "growth (mm/m)", "length error (%)", "end NEES (dof)", "its 95 % band"]
-COLUMNS += ["map time (s)"]
-ALL_METHODS = ("featureless 100 m", "open tube 200 m")  # issue 4's worlds: every method in the table
-BRIEF = "elsewhere the paper's method and the default only (every method in the data)"
+COLUMNS += ["fitted map median (cm)", "map time (s)"]
+ALL_METHODS = ("featureless 100 m", "open tube 200 m")  # issue 4's worlds: every method mapped
+SHOWN = ("platoon-icp", "graph 6-DoF")  # elsewhere: the paper's method and the default
+BRIEF = "elsewhere the paper's method and the default only"
 
 
 def table(rows: list[dict], worlds: list[str]) -> list[list[str]]:
     """One row per world and method: mean ± std over the seeds; the NEES against its χ² band."""
     out = []
     for world in worlds:
-        for method in METHODS if world in ALL_METHODS else ("platoon-icp", "graph 6-DoF"):
+        for method in METHODS if world in ALL_METHODS else SHOWN:
             sel = [r for r in rows if r["world"] == world and r["method"] == method]
             if not sel:
                 continue
@@ -120,7 +123,8 @@ def table(rows: list[dict], worlds: list[str]) -> list[list[str]]:
             figures = [
                 mean_std([r[k] for r in sel]) for k in ("end_error_m", "growth_mm_per_m", "length_error_percent")
             ]
-            out.append([world, method, *figures, nees, band, mean_std([r["seconds"] for r in sel], 1)])
+            median = mean_std([100 * r["fitted_median_m"] for r in sel], 1)
+            out.append([world, method, *figures, nees, band, median, mean_std([r["seconds"] for r in sel], 1)])
     return out
 
 

@@ -1,4 +1,4 @@
-"""3D point-to-plane registration of whole sweeps (the 6-DoF graph's scan matcher)."""
+"""3D registration of whole sweeps (the 6-DoF graph's scan matcher)."""
 
 import numpy as np
 import pytest
@@ -101,6 +101,50 @@ def test_a_mirrored_scene_registers_to_the_mirrored_pose():
         cfg,
     )
     np.testing.assert_allclose(flipped.T, mirror @ res.T @ mirror, atol=1e-8)
+
+
+def _wall_radius(x, a):
+    return 1.5 + 0.15 * np.sin(1.1 * x) + 0.08 * np.cos(2 * a + 0.7 * x)
+
+
+def _tilt_sweep(T_world_laser: np.ndarray, floor: float = -0.9, max_range: float = 4.0) -> np.ndarray:
+    """A tilting laser's exact sweep (scan lines 5 degrees apart, as the robots' own) of a tube
+    along x with curved walls (radius ``_wall_radius``) and a flat floor, in the laser frame:
+    each beam's wall range by bisection, the floor's analytically."""
+    tilt = np.radians(np.arange(-30.0, 90.1, 5.0))[:, None]
+    beam = np.radians(np.arange(-120.0, 120.1, 0.5))[None, :]
+    rays = np.stack([np.cos(beam) * np.cos(tilt), np.sin(beam) + 0 * tilt, np.cos(beam) * np.sin(tilt)], -1)
+    R, o = T_world_laser[:3, :3], T_world_laser[:3, 3]
+    d = rays.reshape(-1, 3) @ R.T
+    near, far = np.zeros(len(d)), np.full(len(d), max_range + 1.0)
+    for _ in range(50):
+        mid = (near + far) / 2
+        p = o + mid[:, None] * d
+        out = np.hypot(p[:, 1], p[:, 2]) > _wall_radius(p[:, 0], np.arctan2(p[:, 2], p[:, 1]))
+        far, near = np.where(out, mid, far), np.where(out, near, mid)
+    with np.errstate(divide="ignore"):
+        s = np.minimum(far, np.where(d[:, 2] < 0, (floor - o[2]) / d[:, 2], np.inf))
+    keep = s < max_range
+    return (s[keep, None] * d[keep]) @ R
+
+
+def test_steps_along_a_curved_tube_register_without_the_tangent_plane_bias():
+    """The next sweep sees the walls ahead from closer, and a wall point between the last
+    sweep's sparse far lines lies off the tangent plane at its nearest target point by the
+    wall's curvature: point-to-plane ICP ends short along the tube and turned (in the simulated
+    tube: -0.04 degrees of pitch every step). Both points' normals cancel most of that."""
+    cfg = Registration3DConfig()
+    metres, degrees = [], []
+    for x0, turn_deg in zip(np.arange(0.0, 6.0, 0.75), [1.0, -2.0, 0.5, -1.0, 2.0, 0.0, -0.5, 1.5]):
+        T0 = se3.from_xyz_rpy(x0, 0.1, -0.5, 0.0, np.radians(0.3), 0.0)
+        T1 = se3.from_xyz_rpy(x0 + 0.85, 0.12, -0.5, 0.0, np.radians(-0.2), np.radians(turn_deg))
+        truth = se3.inverse(T0) @ T1
+        res = register3d(Cloud3D.prepare(_tilt_sweep(T1), cfg), Cloud3D.prepare(_tilt_sweep(T0), cfg), truth, cfg)
+        assert res.settled(cfg)
+        metres.append(_error(res.T, truth)[0])
+        degrees.append(_error(res.T, truth)[1])
+    # point-to-plane on the same steps: 3.5 mm and 0.051 degrees
+    assert np.mean(metres) < 0.001 and np.mean(degrees) < 0.04
 
 
 def test_points_along_a_scan_line_get_no_normal_and_a_corner_none_either():

@@ -630,6 +630,9 @@ class Registration3DConfig(Section):
     """Smallest eigenvalue over their sum; above it, an edge or corner."""
     max_normal_angle_deg: Annotated[float, Field(gt=0, le=90)] = 30.0
     """A pair whose normals differ by more than this is two surfaces (degrees)."""
+    objective: Literal["symmetric", "point-to-plane"] = "symmetric"
+    """symmetric: along both points' mean normal, exact on a curved wall; point-to-plane: on the target's
+    tangent plane, which biased the tube's step pitch by -0.04 degrees (docs/method.md)."""
     max_distance: Positive = 0.5
     """First correspondence gate, shrinking as the fit tightens (m)."""
     inlier_distance: Positive = 0.10

@@ -5,13 +5,15 @@ A tilt sweep is a stack of scan lines 5 degrees apart: 13 cm between lines at 1.
 neighbours then describe the line, not the surface, and since the lines sit at the same place
 relative to the robot in every sweep, GICP pulls consecutive sweeps toward zero motion: in the
 32 m tube small_gicp's GICP shortened each 0.85 m step by 3 cm (6 mm at best with 40
-neighbours on 5 cm voxels), where the 2D slice ICP is unbiased. So this is a point-to-plane
-ICP whose target normals come from every neighbour within a radius that spans several lines,
-only where that neighbourhood is a surface (a line-shaped one gives no normal), and whose pairs
-must agree in normal (a wall point beside the sparse ceiling lines is no ceiling match).
-small_gicp's GICP is a peer in the benchmarks (benchmarks/peers.py).
+neighbours on 5 cm voxels), where the 2D slice ICP is unbiased. So this is an ICP whose
+normals come from every neighbour within a radius that spans several lines, only where that
+neighbourhood is a surface (a line-shaped one gives no normal), and whose pairs must agree in
+normal (a wall point beside the sparse ceiling lines is no ceiling match). Its residual is
+taken along the mean of both points' normals (the symmetric objective), not on the target's
+tangent plane alone, which the walls' curvature biases. small_gicp's GICP is a peer in the
+benchmarks (benchmarks/peers.py).
 
-The information matrix is J^T J / sigma^2 of the point-to-plane residuals at the solution, with
+The information matrix is J^T J / sigma^2 of the residuals at the solution, with
 sigma from the residuals, in GTSAM's Pose3 tangent order [rotation (3), translation (3)] with
 right perturbation T exp(xi). Where the scans leave a direction unconstrained (a smooth
 straight tube's axis) the solution keeps the seed's value along it (truncated solve).
@@ -146,23 +148,50 @@ class Registration3D:
         )
 
 
-def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
-    """Residuals n.(T p - q), their Jacobians (N,6) and the mask of matched source points. A
-    pair whose normals disagree is two surfaces (a wall point next to the sparse ceiling
-    lines), not a match."""
-    p = source.points
-    moved = se3.transform_points(T, p)
+def _matches(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
+    """Each source point moved by T, its nearest target point within ``gate`` and which pairs
+    count: a pair whose normals disagree is two surfaces (a wall point next to the sparse
+    ceiling lines), not a match. Returns (moved, target index, mask, source normals turned by
+    T and signed to face the target's)."""
+    moved = se3.transform_points(T, source.points)
     assert target.tree is not None  # an empty target is not registered to
     dist, idx = target.tree.query(moved, distance_upper_bound=gate, workers=target.workers)
     ok = np.isfinite(dist)
-    agree = np.abs(np.einsum("ij,ij->i", source.normals[source.source[ok]] @ T[:3, :3].T, target.normals[idx[ok]]))
-    ok[np.flatnonzero(ok)[agree < min_cos]] = False
+    turned = source.normals[source.source] @ T[:3, :3].T
+    cos = np.zeros(len(moved))
+    cos[ok] = np.einsum("ij,ij->i", turned[ok], target.normals[idx[ok]])
+    ok &= np.abs(cos) >= min_cos
+    return moved, idx, ok, turned * np.where(cos < 0, -1.0, 1.0)[:, None]
+
+
+def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
+    """Residuals n_q.(T p - q) on the target's tangent planes, their Jacobians (N,6) and the
+    mask of matched source points."""
+    moved, idx, ok, _ = _matches(source, target, T, gate, min_cos)
     n, q = target.normals[idx[ok]], target.target[idx[ok]]
     e = np.einsum("ij,ij->i", n, moved[ok] - q)
     nR = n @ T[:3, :3]  # n^T R per point
     # d/d(omega) of n.R(I + [omega]x)p = (p x R^T n) . omega;  d/dv of n.R v = R^T n . v
-    J = np.hstack([np.cross(p[ok], nR), nR])
+    J = np.hstack([np.cross(source.points[ok], nR), nR])
     return e, J, ok
+
+
+def _symmetric(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
+    """Residuals n.(T p - q) along the mean n of both points' normals (Rusinkiewicz 2019), their
+    Jacobians and the mask. Zero for two points of one circular arc, where the tangent plane at
+    q alone misplaces p by the curvature: in a tube, whose next sweep sees the far wall from
+    closer, that biased every step's pitch by -0.04 degrees (docs/method.md). The normals are
+    held for the step, as there: turning them would let a step shrink residuals by pointing the
+    normals across the offsets (a loop closure from a far seed then settled off the truth)."""
+    moved, idx, ok, turned = _matches(source, target, T, gate, min_cos)
+    n = turned[ok] + target.normals[idx[ok]]
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    e = np.einsum("ij,ij->i", n, moved[ok] - target.target[idx[ok]])
+    nR = n @ T[:3, :3]
+    return e, np.hstack([np.cross(source.points[ok], nR), nR]), ok
+
+
+_OBJECTIVES = {"symmetric": _symmetric, "point-to-plane": _point_to_plane}
 
 
 def residuals(
@@ -195,7 +224,7 @@ def register3d(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registra
     if len(source) < cfg.min_points or target.tree is None or len(target.target) < cfg.min_points:
         return Registration3D(seed.copy(), False, 0, np.inf, 0, 0.0, np.zeros((6, 6)))
     T, converged, it, step = _icp(source, target, seed, cfg)
-    e, J, ok = _point_to_plane(source, target, T, cfg.inlier_distance, _min_cos(cfg))
+    e, J, ok = _OBJECTIVES[cfg.objective](source, target, T, cfg.inlier_distance, _min_cos(cfg))
     if ok.sum() < 6:
         return Registration3D(T, False, it, np.inf, int(ok.sum()), float(ok.mean()), np.zeros((6, 6)))
     sigma2 = max(float(np.sum(e**2) / max(len(e) - 6, 1)), 1e-8)
@@ -205,10 +234,15 @@ def register3d(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registra
 
 
 def _icp(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registration3DConfig):
-    """Point-to-plane Gauss-Newton with Huber weights and a shrinking correspondence gate."""
+    """Gauss-Newton with Huber weights and a shrinking correspondence gate: point-to-plane until
+    it settles, then the configured objective until it converges. The symmetric objective alone
+    has a narrow basin in rotation: two planes turned apart fit one curved surface along their
+    mean normal (a loop closure seeded 20 degrees off settled 17 degrees off, where
+    point-to-plane reached the truth)."""
     T, gate, step = seed.copy(), cfg.max_distance, np.inf
+    objective, final = _point_to_plane, _OBJECTIVES[cfg.objective]
     for it in range(1, cfg.iterations + 1):
-        e, J, ok = _point_to_plane(source, target, T, gate, _min_cos(cfg))
+        e, J, ok = objective(source, target, T, gate, _min_cos(cfg))
         if ok.sum() < cfg.min_points:
             return T, False, it, step
         w = np.where(np.abs(e) <= cfg.huber, 1.0, cfg.huber / np.maximum(np.abs(e), 1e-12))
@@ -218,6 +252,8 @@ def _icp(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registration3D
         step = float(np.linalg.norm(delta))
         rmse = float(np.sqrt(np.average(e**2, weights=w)))
         gate = max(cfg.inlier_distance, min(gate, 4.0 * rmse + cfg.inlier_distance))
-        if step < cfg.tolerance:
+        if objective is not final and step < cfg.settled_step:
+            objective = final
+        elif step < cfg.tolerance:
             return T, True, it, step
     return T, False, cfg.iterations, step
