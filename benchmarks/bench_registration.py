@@ -7,9 +7,10 @@ the simulator's truth.
 
 Sensor variants simulate the run again with that error switched off (same world, other noise
 draws); pipeline variants register the default run's sweeps differently (same draws: compare
-them pairwise). "first point per voxel" is the source pick before the fix (icp3d._subsample);
-"exact normals" takes every point's normal from the world mesh; "local map" registers each sweep
-to the previous three merged at their true poses (an ideal local map).
+them pairwise). "first point per voxel" is the source pick before the fix (icp3d._subsample),
+"point-to-plane" the objective before the symmetric one; "exact normals" takes every point's
+normal from the world mesh; "local map" registers each sweep to the previous three merged at
+their true poses (an ideal local map).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ SENSORS["all three ideal"] = {
 # name: (registration overrides, local map sweeps, first point per voxel, exact normals)
 PIPELINES = {
     "default": ({}, 0, False, False),
+    "point-to-plane (before)": ({"objective": "point-to-plane"}, 0, False, False),
     "0.10 m source voxels": ({"voxel": 0.10}, 0, False, False),
     "0.10 m, first point per voxel (before)": ({"voxel": 0.10}, 0, True, False),
     "exact normals": ({}, 0, False, True),

@@ -658,7 +658,11 @@ class Registration3DConfig(Section):
     """... each times this when the seed was dead-reckoned (no panel)."""
     skip_min_fitness: Probability = 0.35
     """Fitness floor of the registration to the sweep two back where the previous sweep is missing (a stuck
-    servo): it overlaps less (fitness 0.44–0.6 where consecutive sweeps give 0.7 in the simulated tube)."""
+    servo), or of every one with two_back: it overlaps less (fitness 0.44–0.6 where consecutive sweeps give 0.7
+    in the simulated tube)."""
+    two_back: bool = False
+    """Also register every sweep to the one two back, not only where a panel or a sweep is missing: a second
+    measurement of the heading, nearly independent of the two single steps' (docs/method.md)."""
     weak_ratio: Positive = 1e-4
     """Directions with less information than this times the strongest keep the seed's value."""
 

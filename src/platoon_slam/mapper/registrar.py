@@ -29,7 +29,8 @@ def register_sweep(
     seeds, skip = [], None
     # The previous cycle had no sweep (its servo stuck): this one registers past it too.
     previous_missing = bool(registrar.last_sweeps) and not len(registrar.last_sweeps[-1])
-    if (estimate.faults.seed_dead_reckoned or previous_missing) and state.prev2_T3 is not None:
+    wanted = registrar.cfg.two_back or estimate.faults.seed_dead_reckoned or previous_missing
+    if wanted and state.prev2_T3 is not None:
         skip = se3.inverse(state.prev2_T3) @ state.prev_T3
     if state.prev_T3 is not None:
         seeds.append(se3.inverse(state.prev_T3) @ T3)
@@ -87,7 +88,7 @@ class Registrar:
                 1 if self.pool else -1,
                 earlier,
                 skip,
-                self.cfg.skip_min_fitness if alone else self.cfg.min_fitness,
+                self.cfg.skip_min_fitness if alone or self.cfg.two_back else self.cfg.min_fitness,
             )
         )
         self._earlier, self._prev = self._prev, cloud
@@ -156,8 +157,9 @@ def _register_skip(
 ) -> None:
     """Where the panels missed, one registration is all that ties the lead's step: a second,
     to the sweep two back, is an independent measurement of it (their errors average in the
-    graph); where the previous sweep is missing (its servo stuck), it is the only one. Seeded
-    through the previous pose and the first registration (or the platoon seed)."""
+    graph); where the previous sweep is missing (its servo stuck), it is the only one; with
+    ``two_back``, every sweep has it. Seeded through the previous pose and the first
+    registration (or the platoon seed)."""
     measured = estimate.measured
     step = measured.reg3d.T if measured.reg3d_used and measured.reg3d is not None else seed
     start = skip @ step
