@@ -181,8 +181,7 @@ def _symmetric(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min
     Jacobians and the mask. Zero for two points of one circular arc, where the tangent plane at
     q alone misplaces p by the curvature: in a tube, whose next sweep sees the far wall from
     closer, that biased every step's pitch by -0.04 degrees (docs/method.md). The normals are
-    held for the step, as there: turning them would let a step shrink residuals by pointing the
-    normals across the offsets (a loop closure from a far seed then settled off the truth)."""
+    held for the step (the Jacobian leaves out their turning), as there."""
     moved, idx, ok, turned = _matches(source, target, T, gate, min_cos)
     n = turned[ok] + target.normals[idx[ok]]
     n /= np.linalg.norm(n, axis=1)[:, None]
