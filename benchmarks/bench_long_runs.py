@@ -71,11 +71,10 @@ def run(args) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "run.mcap"
         simulate(validate({"seed": seed, **_world(world_name, seed, Path(tmp))}), bag)
-        for name in METHODS if world_name in ALL_METHODS else SHOWN:
-            method = METHODS[name]
+        for name in _methods(world_name):
             t = time.perf_counter()
             try:
-                result = map_recording(bag, MappingConfig.model_validate(method))
+                result = map_recording(bag, MappingConfig.model_validate(METHODS[name]))
             except Exception as err:  # reported, not fatal to the table
                 print(f"{name} failed on {world_name} seed {seed}: {err}")
                 continue
@@ -109,11 +108,15 @@ SHOWN = ("platoon-icp", "graph 6-DoF")  # elsewhere: the paper's method and the 
 BRIEF = "elsewhere the paper's method and the default only"
 
 
+def _methods(world: str):
+    return METHODS if world in ALL_METHODS else SHOWN
+
+
 def table(rows: list[dict], worlds: list[str]) -> list[list[str]]:
     """One row per world and method: mean ± std over the seeds; the NEES against its χ² band."""
     out = []
     for world in worlds:
-        for method in METHODS if world in ALL_METHODS else SHOWN:
+        for method in _methods(world):
             sel = [r for r in rows if r["world"] == world and r["method"] == method]
             if not sel:
                 continue

@@ -141,8 +141,9 @@ def test_steps_along_a_curved_tube_register_without_the_tangent_plane_bias():
         truth = se3.inverse(T0) @ T1
         res = register3d(Cloud3D.prepare(_tilt_sweep(T1), cfg), Cloud3D.prepare(_tilt_sweep(T0), cfg), truth, cfg)
         assert res.settled(cfg)
-        metres.append(_error(res.T, truth)[0])
-        degrees.append(_error(res.T, truth)[1])
+        m, d = _error(res.T, truth)
+        metres.append(m)
+        degrees.append(d)
     # point-to-plane on the same steps: 3.5 mm and 0.051 degrees
     assert np.mean(metres) < 0.001 and np.mean(degrees) < 0.04
 

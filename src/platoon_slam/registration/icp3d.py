@@ -151,43 +151,44 @@ class Registration3D:
 def _matches(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
     """Each source point moved by T, its nearest target point within ``gate`` and which pairs
     count: a pair whose normals disagree is two surfaces (a wall point next to the sparse
-    ceiling lines), not a match. Returns (moved, target index, mask, source normals turned by
-    T and signed to face the target's)."""
+    ceiling lines), not a match. Returns (moved, target index, mask, the matched source
+    points' normals turned by T and signed to face their target's)."""
     moved = se3.transform_points(T, source.points)
     assert target.tree is not None  # an empty target is not registered to
     dist, idx = target.tree.query(moved, distance_upper_bound=gate, workers=target.workers)
     ok = np.isfinite(dist)
-    turned = source.normals[source.source] @ T[:3, :3].T
-    cos = np.zeros(len(moved))
-    cos[ok] = np.einsum("ij,ij->i", turned[ok], target.normals[idx[ok]])
-    ok &= np.abs(cos) >= min_cos
-    return moved, idx, ok, turned * np.where(cos < 0, -1.0, 1.0)[:, None]
+    turned = source.normals[source.source[ok]] @ T[:3, :3].T
+    cos = np.einsum("ij,ij->i", turned, target.normals[idx[ok]])
+    agree = np.abs(cos) >= min_cos
+    ok[np.flatnonzero(ok)[~agree]] = False
+    return moved, idx, ok, turned[agree] * np.sign(cos[agree])[:, None]
+
+
+def _along(source: Cloud3D, target: Cloud3D, T: np.ndarray, moved, idx, ok, n: np.ndarray):
+    """Residuals n.(T p - q) of the matched pairs along their unit normals n, and their
+    Jacobians (N,6)."""
+    e = np.einsum("ij,ij->i", n, moved[ok] - target.target[idx[ok]])
+    nR = n @ T[:3, :3]  # n^T R per point
+    # d/d(omega) of n.R(I + [omega]x)p = (p x R^T n) . omega;  d/dv of n.R v = R^T n . v
+    return e, np.hstack([np.cross(source.points[ok], nR), nR])
 
 
 def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
-    """Residuals n_q.(T p - q) on the target's tangent planes, their Jacobians (N,6) and the
-    mask of matched source points."""
+    """Residuals on the target's tangent planes, their Jacobians and the mask of matched
+    source points."""
     moved, idx, ok, _ = _matches(source, target, T, gate, min_cos)
-    n, q = target.normals[idx[ok]], target.target[idx[ok]]
-    e = np.einsum("ij,ij->i", n, moved[ok] - q)
-    nR = n @ T[:3, :3]  # n^T R per point
-    # d/d(omega) of n.R(I + [omega]x)p = (p x R^T n) . omega;  d/dv of n.R v = R^T n . v
-    J = np.hstack([np.cross(source.points[ok], nR), nR])
-    return e, J, ok
+    return (*_along(source, target, T, moved, idx, ok, target.normals[idx[ok]]), ok)
 
 
 def _symmetric(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
-    """Residuals n.(T p - q) along the mean n of both points' normals (Rusinkiewicz 2019), their
-    Jacobians and the mask. Zero for two points of one circular arc, where the tangent plane at
-    q alone misplaces p by the curvature: in a tube, whose next sweep sees the far wall from
-    closer, that biased every step's pitch by -0.04 degrees (docs/method.md). The normals are
-    held for the step (the Jacobian leaves out their turning), as there."""
+    """Residuals along the mean of both points' normals (Rusinkiewicz 2019), their Jacobians
+    and the mask. Zero for two points of one circular arc, where the tangent plane at q alone
+    misplaces p by the curvature: in a tube, whose next sweep sees the far wall from closer,
+    that biased every step's pitch by -0.04 degrees (docs/method.md). The normals are held for
+    the step (the Jacobian leaves out their turning), as there."""
     moved, idx, ok, turned = _matches(source, target, T, gate, min_cos)
-    n = turned[ok] + target.normals[idx[ok]]
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    e = np.einsum("ij,ij->i", n, moved[ok] - target.target[idx[ok]])
-    nR = n @ T[:3, :3]
-    return e, np.hstack([np.cross(source.points[ok], nR), nR]), ok
+    n = turned + target.normals[idx[ok]]
+    return (*_along(source, target, T, moved, idx, ok, n / np.linalg.norm(n, axis=1)[:, None]), ok)
 
 
 _OBJECTIVES = {"symmetric": _symmetric, "point-to-plane": _point_to_plane}
