@@ -665,6 +665,12 @@ class Registration3DConfig(Section):
     measurement of the heading, nearly independent of the two single steps' (docs/method.md)."""
     weak_ratio: Positive = 1e-4
     """Directions with less information than this times the strongest keep the seed's value."""
+    neighbours: Annotated[int, Field(ge=0)] = 2
+    """After the 6-DoF graph is solved, every sweep is registered again to the union of this many sweeps on each
+    side at the solved poses, and the graph solved again with those in place of the pairwise registrations: its
+    points find nearer ones among several sweeps' scan lines (registration/neighbourhood.py); 0: off."""
+    neighbour_passes: Annotated[int, Field(ge=1)] = 1
+    """How often to do that, each from the last solution."""
 
 
 class PanelErrorModel(Section):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import Optional
 
 import gtsam
@@ -29,6 +30,7 @@ from ..datasets.gyro import GyroTurn
 from ..geometry import rotations, se2, se3
 from ..platoon.error_model import panel_sigmas
 from ..registration.icp3d import Cloud3D, register3d
+from ..registration.neighbourhood import NeighbourFit, neighbour_fits, union_normals
 from ..progress import Progress, silent
 from .platoon_graph import (
     CLOSURE_SPACING,
@@ -80,9 +82,18 @@ def _attitude(pose_key, bias_key, roll_pitch, sigma: float) -> gtsam.CustomFacto
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, sigma), [pose_key, bias_key], error)
 
 
-def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: list, t: int, cfg: GraphConfig) -> None:
+def add_cycle(
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    cycles: list,
+    t: int,
+    cfg: GraphConfig,
+    pairwise: bool = True,
+) -> None:
     """Add cycle t's variables (initial values: its 3D estimates) and factors; cycle t-1 must
-    be in already. The same for the batch graph and, one cycle at a time, for iSAM2."""
+    be in already. The same for the batch graph and, one cycle at a time, for iSAM2. Without
+    ``pairwise``, its sweep's pairwise registrations are left out (neighbourhood factors
+    replace them)."""
     c = cycles[t]
     values.insert(L(t), gtsam.Pose3(c.poses.T3_world_lead))
     values.insert(F(t), gtsam.Pose3(c.poses.T3_world_follower))
@@ -90,7 +101,7 @@ def add_cycle(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: l
         _add_gauge(graph, values, c, cfg)
     _add_within_cycle(graph, c, t, cfg)
     if t > 0:
-        _add_steps(graph, cycles, t, cfg)
+        _add_steps(graph, cycles, t, cfg, pairwise)
 
 
 def _panel_noise(cfg: GraphConfig, T_follower_lead: np.ndarray):
@@ -130,19 +141,19 @@ def _add_within_cycle(graph: gtsam.NonlinearFactorGraph, c, t: int, cfg: GraphCo
         graph.add(gtsam.BetweenFactorPose3(L(t), F(t), gtsam.Pose3(rel), _LOOSE))
 
 
-def _add_steps(graph: gtsam.NonlinearFactorGraph, cycles: list, t: int, cfg: GraphConfig) -> None:
+def _add_steps(graph: gtsam.NonlinearFactorGraph, cycles: list, t: int, cfg: GraphConfig, pairwise: bool) -> None:
     """What ties cycle t to the ones before: the step-1 panel, the registrations, the
     follower's own scans, the ground contact, the wheels and gyros."""
     c, m = cycles[t], cycles[t].measured
     if m.T_F_L_1 is not None:  # step 1: lead(t) seen from follower(t-1)
         T = gtsam.Pose3(se3.lift(m.T_F_L_1, 0.0, None))
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), L(t), T, _panel_noise(cfg, m.T_F_L_1)))
-    if m.reg3d is not None and m.reg3d_used:
+    if pairwise and m.reg3d is not None and m.reg3d_used:
         graph.add(gtsam.BetweenFactorPose3(L(t - 1), L(t), gtsam.Pose3(m.reg3d.T), _robust(cfg, m.reg3d.information)))
     if m.follower_icp is not None:  # a panel missed: the follower's own scans measured its step
         T = gtsam.Pose3(se3.lift(m.follower_icp.T, 0.0, None))
         graph.add(gtsam.BetweenFactorPose3(F(t - 1), F(t), T, _planar_icp_noise(cfg, m.follower_icp.information)))
-    if m.reg3d_skip is not None and t >= 2:
+    if pairwise and m.reg3d_skip is not None and t >= 2:
         noise = _robust(cfg, m.reg3d_skip.information)
         graph.add(gtsam.BetweenFactorPose3(L(t - 2), L(t), gtsam.Pose3(m.reg3d_skip.T), noise))
     for key in (L, F):
@@ -228,11 +239,14 @@ def _ground_contact(key_1, key_2, sigma: float) -> gtsam.CustomFactor:
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, sigma), [key_1, key_2], error)
 
 
-def build_graph(cycles: list, cfg: GraphConfig) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
-    """The factor graph of all cycles and its initial values."""
+def build_graph(
+    cycles: list, cfg: GraphConfig, replaced: frozenset[int] = frozenset()
+) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """The factor graph of all cycles and its initial values; the cycles in ``replaced``
+    without their pairwise registrations."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     for t in range(len(cycles)):
-        add_cycle(graph, values, cycles, t, cfg)
+        add_cycle(graph, values, cycles, t, cfg, t not in replaced)
     return graph, values
 
 
@@ -323,9 +337,12 @@ def optimize_cycles_3d(
     reg_cfg: Registration3DConfig,
     blocks,
     progress: Progress = silent,
+    clouds: Optional[list[Optional[Cloud3D]]] = None,
 ) -> tuple[list[LoopClosure], Optional[np.ndarray], object]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place);
-    ``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register.
+    ``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register;
+    ``clouds``: each cycle's prepared sweep, for the neighbourhood registrations
+    (``reg_cfg.neighbours``) that then replace the pairwise ones.
     Returns the loop closures, the (3,3) covariance of the last lead position (world axes) and
     the solved pose-to-pose factors as a g2o pose graph (IMU and level factors left out)."""
     progress("optimising the graph", 0, None)
@@ -336,6 +353,9 @@ def optimize_cycles_3d(
         closures = _loop_closures(cycles, blocks, graph, result, cfg, icp_cfg, reg_cfg, progress)
         progress("optimising with the loop closures", 0, None)
         result = close_loops(graph, result, closures, lambda lc: _closure_factor(lc, cfg))
+    if clouds is not None and reg_cfg.neighbours:
+        for _ in range(reg_cfg.neighbour_passes):
+            graph, result = _with_neighbours(cycles, clouds, result, closures, cfg, reg_cfg, progress)
     log.info(
         "6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
         len(cycles),
@@ -351,6 +371,63 @@ def optimize_cycles_3d(
     body = end_covariance(graph, result, L(last))
     solved = to_pose_graph(graph, result, vertex_ids(len(cycles)))
     return closures, None if body is None else R @ body[3:, 3:] @ R.T, solved  # tangent: [rot, trans]
+
+
+def _with_neighbours(
+    cycles: list,
+    clouds: list,
+    result: gtsam.Values,
+    closures: list[LoopClosure],
+    cfg: GraphConfig,
+    reg_cfg: Registration3DConfig,
+    progress: Progress,
+) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """The graph again, every sweep registered to the union of its neighbours at the solved
+    poses (registration/neighbourhood.py) in place of its pairwise registrations, solved from
+    ``result``. Only sweeps whose own registration was used take part: one refused (dust, a
+    stuck servo) is not trusted as a target either."""
+    clouds = [c if t == 0 or _registered(cycles[t].measured) else None for t, c in enumerate(clouds)]
+    poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
+    reach, count = reg_cfg.neighbours, len(cycles)
+    with ThreadPoolExecutor(2, thread_name_prefix="neighbours") as pool:  # NumPy and SciPy release the GIL
+        normals = pool.map(lambda t: union_normals(clouds, poses, t, reach, reg_cfg), range(count))
+        clouds = [
+            _reported(progress, "the sweeps' normals among their neighbours", t, count, c)
+            for t, c in enumerate(normals)
+        ]
+        found = pool.map(lambda t: neighbour_fits(clouds, poses, t, reach, reg_cfg), range(count))
+        fits = {
+            t: _reported(progress, "registering each sweep to its neighbours", t, count, f) for t, f in enumerate(found)
+        }
+    graph, _ = build_graph(cycles, cfg, _tied_back(fits))
+    for t, group in fits.items():
+        for fit in group:
+            graph.add(gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), _robust(cfg, fit.information)))
+    for lc in closures:
+        if lc.accepted:
+            graph.add(_closure_factor(lc, cfg))
+    log.info(
+        "neighbourhood registrations: %d, replacing %d sweeps' pairwise ones",
+        sum(map(len, fits.values())),
+        len(_tied_back(fits)),
+    )
+    progress("optimising with the neighbourhood registrations", 0, None)
+    return graph, optimize(graph, result)
+
+
+def _reported(progress: Progress, phase: str, done: int, total: int, value):
+    progress(phase, done, total)
+    return value
+
+
+def _registered(m) -> bool:
+    return bool(m.reg3d is not None and m.reg3d_used) or m.reg3d_skip is not None
+
+
+def _tied_back(fits: dict[int, list[NeighbourFit]]) -> frozenset[int]:
+    """The sweeps a neighbourhood registration ties to an earlier one: their pairwise
+    registrations are left out (the others keep theirs)."""
+    return frozenset(max(t, f.other) for t, group in fits.items() for f in group)
 
 
 def _loop_closures(

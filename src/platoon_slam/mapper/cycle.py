@@ -74,7 +74,7 @@ class PlatoonMapper:
         self.steps = PanelSteps(cfg, meter, self.method.graph) if self.method.panels else OdometrySteps(cfg, meter)
         self.map = PointMap(cfg.voxel)
         self.state = MapperState()
-        self._registrar = Registrar(cfg.registration, background and not online)
+        self._registrar = Registrar(cfg.registration, background and not online, keep=not online)
 
     def process(self, cycle: Cycle) -> CycleEstimate:
         started = time.perf_counter()
@@ -95,6 +95,7 @@ class PlatoonMapper:
         state.T_world_follower = se2.normalize(state.T_world_follower)
         state.prev_pitch, state.prev_slice = sweep.pitch, sweep.slice
         estimate = self._estimate(cycle, steps, sweep, icp_result, used, first, follower_guessed)
+        estimate.measured.follower_crop = state.T_F_L_prime
         state.prev_odom, state.prev_yaw, state.prev_stamp = dict(cycle.odometry), dict(cycle.imu_yaw), cycle.stamp
         self._place(cycle, estimate, sweep)
         self._position += 1
@@ -200,6 +201,19 @@ class PlatoonMapper:
             stamps = np.array([c.stamp for c in cycles])
             blocks = replace(self.blocks, blocks=list(self.blocks.blocks), open=list(self.blocks.open))
         return Snapshot(stamps, lead, follower, blocks.map(lead))
+
+    def recall_sweep(self, cycle: Cycle, estimate: CycleEstimate) -> None:
+        """A cycle mapped before the checkpoint this run resumed from: its sweep prepared again,
+        as it was then, for the neighbourhood registrations."""
+        if self._registrar.kept is not None and self.method.six_dof:
+            T_F_L = estimate.measured.follower_crop
+            self._registrar.keep(estimate.index, prepare(cycle, self.cfg, self.T_base_tilt, T_F_L).points_base)
+
+    def sweep_clouds(self, cycles: list) -> Optional[list]:
+        """Each cycle's prepared sweep as kept for the neighbourhood registrations (None where
+        it has none); None when none were kept."""
+        kept = self._registrar.kept
+        return None if kept is None else [kept.get(c.index) for c in cycles]
 
     def finish(self) -> None:
         """Wait for the background registrations, end their threads and close the last

@@ -51,6 +51,7 @@ class CycleMeasurements:
     reg3d: Optional[Registration3D] = None  # 6-DoF graph: 3D registration to the previous sweep
     reg3d_used: bool = False
     reg3d_skip: Optional[Registration3D] = None  # dead-reckoned cycles: registered to the sweep two back too
+    follower_crop: Optional[np.ndarray] = None  # the T_F_L its sweep dropped the follower's returns at
     # Where the step-2 panel was missed: the follower's step from ICP of its own step-2 scans
     follower_icp: Optional[ICPResult] = None
     dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro

@@ -13,6 +13,7 @@ import numpy as np
 from ..config import Registration3DConfig
 from ..geometry import se3
 from ..registration.icp3d import Cloud3D, register3d
+from ..registration.neighbourhood import compact
 from .estimate import CycleEstimate
 from .state import MapperState
 
@@ -49,13 +50,17 @@ class Registrar:
 
     AHEAD = 4
 
-    def __init__(self, cfg: Registration3DConfig, background: bool):
+    def __init__(self, cfg: Registration3DConfig, background: bool, keep: bool = False):
+        """``keep``: every sweep's prepared cloud is kept (``kept``) for the neighbourhood
+        registrations after the batch solve (``cfg.neighbours``)."""
         self.cfg = cfg
         self.pool = ThreadPoolExecutor(2, thread_name_prefix="register3d") if background else None
         self._prev: Optional[Future] = None  # the previous sweep, prepared
         self._earlier: Optional[Future] = None  # the one before it
         self._pending: deque[Future] = deque()
         self.last_sweeps: list[np.ndarray] = []  # the last two sweeps' points (checkpoints)
+        # every sweep prepared, by cycle index, for the neighbourhood registrations after the solve
+        self.kept: Optional[dict[int, Cloud3D]] = {} if keep and cfg.neighbours else None
 
     def add(
         self,
@@ -89,11 +94,17 @@ class Registrar:
                 earlier,
                 skip,
                 self.cfg.skip_min_fitness if alone or self.cfg.two_back else self.cfg.min_fitness,
+                self.kept,
             )
         )
         self._earlier, self._prev = self._prev, cloud
         while len(self._pending) > (self.AHEAD if self.pool else 0):
             self._pending.popleft().result()
+
+    def keep(self, index: int, points_base: np.ndarray) -> None:
+        """Keep cycle ``index``'s sweep, prepared, without registering it."""
+        if self.kept is not None and (small := compact(Cloud3D.prepare(points_base, self.cfg))) is not None:
+            self.kept[index] = small
 
     def settle(self) -> None:
         while self._pending:
@@ -134,12 +145,15 @@ def _prepare_and_register(
     earlier: Optional[Future],
     skip: Optional[np.ndarray],
     skip_min_fitness: float,
+    kept: Optional[dict[int, Cloud3D]],
 ) -> None:
     try:
         cloud.set_result(Cloud3D.prepare(points_base, cfg, workers))
     except BaseException as err:  # the next cycle's task waits on this cloud: it must not wait forever
         cloud.set_exception(err)
         raise
+    if kept is not None and (small := compact(cloud.result())) is not None:
+        kept[estimate.index] = small
     if previous is not None:
         _register_pair(estimate, cloud.result(), previous.result(), seeds, cfg)
     if earlier is not None and skip is not None:

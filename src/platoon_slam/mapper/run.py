@@ -121,11 +121,14 @@ def _map_cycles(
     how many cycles before the follower first saw the panel were skipped. A recording that
     breaks off ends the run with what was mapped (``result.stopped`` says why)."""
     cfg = mapper.cfg
-    done = result.cycles[-1].index if result.cycles else -1
+    done = {c.index: c for c in result.cycles}  # mapped before the checkpoint
+    last = result.cycles[-1].index if result.cycles else -1
     try:
         for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics):
             result.odometry_frames.update(cycle.odometry_frames)
-            if cycle.index <= done:  # mapped before the checkpoint
+            if cycle.index <= last:  # before the checkpoint: its sweep is needed again, nothing else
+                if cycle.index in done:
+                    mapper.recall_sweep(cycle, done[cycle.index])
                 continue
             if not cycle.sweep and not result.cycles:  # the map starts with a sweep
                 log.warning("cycle %d has no lead sweep; skipped", cycle.index)
@@ -163,7 +166,15 @@ def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress:
             for c in result.cycles:
                 c.poses.set3(*c.lifted())
             follow_registrations(result.cycles)
-            solved = optimize_cycles_3d(result.cycles, cfg.graph, cfg.icp, cfg.registration, mapper.blocks, progress)
+            solved = optimize_cycles_3d(
+                result.cycles,
+                cfg.graph,
+                cfg.icp,
+                cfg.registration,
+                mapper.blocks,
+                progress,
+                mapper.sweep_clouds(result.cycles),
+            )
         else:
             from ..graph.platoon_graph import optimize_cycles
 

@@ -86,22 +86,26 @@ def surface_normals(
     max_curvature: float,
     max_neighbours: int = 32,
     workers: int = -1,
+    at: Optional[np.ndarray] = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Normals from the neighbours within ``radius`` (PCA), and which of them are surfaces:
     the middle eigenvalue at least ``min_planarity`` times the largest (a line has none), and
-    the smallest at most ``max_curvature`` of their sum (an edge or corner has no one normal)."""
+    the smallest at most ``max_curvature`` of their sum (an edge or corner has no one normal).
+    ``at``: the indices of the points whose normals are wanted (all by default)."""
+    at = np.arange(len(points)) if at is None else at
     if len(points) < 3:
-        return np.zeros((len(points), 3)), np.zeros(len(points), bool)
+        return np.zeros((len(at), 3)), np.zeros(len(at), bool)
     tree = cKDTree(points)
-    dist, idx = tree.query(points, k=min(max_neighbours, len(points)), distance_upper_bound=radius, workers=workers)
+    k = min(max_neighbours, len(points))
+    dist, idx = tree.query(points[at], k=k, distance_upper_bound=radius, workers=workers)
     valid = np.isfinite(dist)
     count = valid.sum(axis=1)
     # Neighbours relative to their query point (no cancellation in the second moments); a
     # missing neighbour is the point itself, which adds zero to every sum.
-    idx = np.where(valid, idx, np.arange(len(points))[:, None])
-    rel = [points[:, i][idx] - points[:, i, None] for i in range(3)]
+    idx = np.where(valid, idx, at[:, None])
+    rel = [points[:, i][idx] - points[at, i, None] for i in range(3)]
     mean = [r.sum(axis=1) / count for r in rel]
-    cov = np.empty((len(points), 3, 3))
+    cov = np.empty((len(at), 3, 3))
     for i in range(3):  # the six distinct entries, each one pass over (N, k)
         for j in range(i, 3):
             cov[:, i, j] = cov[:, j, i] = np.einsum("nk,nk->n", rel[i], rel[j]) / count - mean[i] * mean[j]
@@ -209,13 +213,13 @@ def _min_cos(cfg: Registration3DConfig) -> float:
     return math.cos(math.radians(cfg.max_normal_angle_deg))
 
 
-def _truncated_solve(H: np.ndarray, g: np.ndarray, rel: float) -> np.ndarray:
+def truncated_solve(H: np.ndarray, g: np.ndarray, rel: float) -> np.ndarray:
     vals, vecs = np.linalg.eigh(H)
     keep = vals > rel * max(vals[-1], 1e-12)
     return vecs[:, keep] @ ((vecs[:, keep].T @ g) / vals[keep])
 
 
-def _retract(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
+def retract(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
     return T @ se3.from_rt(rotations.so3_exp(xi[:3]), xi[3:])
 
 
@@ -247,8 +251,8 @@ def _icp(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registration3D
             return T, False, it, step
         w = np.where(np.abs(e) <= cfg.huber, 1.0, cfg.huber / np.maximum(np.abs(e), 1e-12))
         H = J.T @ (w[:, None] * J)
-        delta = -_truncated_solve(H, J.T @ (w * e), cfg.weak_ratio)
-        T = _retract(T, delta)
+        delta = -truncated_solve(H, J.T @ (w * e), cfg.weak_ratio)
+        T = retract(T, delta)
         step = float(np.linalg.norm(delta))
         rmse = float(np.sqrt(np.average(e**2, weights=w)))
         gate = max(cfg.inlier_distance, min(gate, 4.0 * rmse + cfg.inlier_distance))
