@@ -10,13 +10,15 @@ draws); pipeline variants register the default run's sweeps differently (same dr
 them pairwise). "first point per voxel" is the source pick before the fix (icp3d._subsample),
 "point-to-plane" the objective before the symmetric one; "exact normals" takes every point's
 normal from the world mesh; "local map" registers each sweep to the previous three merged at
-their true poses (an ideal local map).
+their true poses (an ideal local map), "t-2 to t+2" to the two on each side so merged, "the mesh
+every 2 cm" to the world mesh densely sampled (a perfect map).
 """
 
 from __future__ import annotations
 
 import math
 import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,15 +38,28 @@ SENSORS["all three ideal"] = {
     "laser": {**SENSORS["exact ranges"]["laser"], **SENSORS["no mixed pixels or dropouts"]["laser"]},
     "servo": SENSORS["exact servo"]["servo"],
 }
-# name: (registration overrides, local map sweeps, first point per voxel, exact normals)
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    overrides: dict = field(default_factory=dict)  # registration settings
+    local: int = 0  # register to the previous this many sweeps merged at their true poses
+    around: int = 0  # ... to the sweeps this many on each side (t excluded) at their true poses
+    first: bool = False  # the source pick before the fix: the first point per voxel
+    exact: bool = False  # every point's normal from the world mesh
+    dense: bool = False  # the target: the world mesh sampled every 2 cm, exact normals
+
+
 PIPELINES = {
-    "default": ({}, 0, False, False),
-    "point-to-plane (before)": ({"objective": "point-to-plane"}, 0, False, False),
-    "0.10 m source voxels": ({"voxel": 0.10}, 0, False, False),
-    "0.10 m, first point per voxel (before)": ({"voxel": 0.10}, 0, True, False),
-    "exact normals": ({}, 0, False, True),
-    "local map of 3": ({}, 3, False, False),
-    "local map of 3, 0.30 m normals": ({"normal_radius": 0.30}, 3, False, False),
+    "default": Pipeline(),
+    "point-to-plane (before)": Pipeline({"objective": "point-to-plane"}),
+    "0.10 m source voxels": Pipeline({"voxel": 0.10}),
+    "0.10 m, first point per voxel (before)": Pipeline({"voxel": 0.10}, first=True),
+    "exact normals": Pipeline(exact=True),
+    "local map of 3": Pipeline(local=3),
+    "local map of 3, 0.30 m normals": Pipeline({"normal_radius": 0.30}, local=3),
+    "the sweeps t-2 to t+2 (t left out)": Pipeline(around=2),
+    "the mesh every 2 cm (a dense ideal target)": Pipeline(dense=True),
 }
 FIGURE = REPO / "docs" / "images" / "registration_heading.png"
 STUDIES = RESULTS / "studies"  # an investigation, whose findings docs/method.md gives: not on the dashboard
@@ -90,34 +105,68 @@ def _heading_errors(sweeps: list, pipeline: str, mesh=None) -> np.ndarray:
     import platoon_slam.registration.icp3d as icp3d
     from platoon_slam.config import MappingConfig
     from platoon_slam.geometry import se3
-    from scipy.spatial import cKDTree
 
-    overrides, local, first, exact = PIPELINES[pipeline]
-    cfg = MappingConfig().registration.model_copy(update=overrides)
+    how = PIPELINES[pipeline]
+    cfg = MappingConfig().registration.model_copy(update=how.overrides)
     pick = icp3d._subsample
-    if first:
+    if how.first:
         icp3d._subsample = _first_per_voxel
-    faces = cKDTree(mesh.triangles_center) if exact else None
     try:
-        clouds = []
-        for T, points in sweeps:
-            cloud = icp3d.Cloud3D.prepare(points, cfg)
-            if faces is not None:  # the normal of the mesh face nearest each point
-                _, face = faces.query(se3.transform_points(T, cloud.target))
-                cloud.normals = mesh.face_normals[face] @ T[:3, :3]
-            clouds.append(cloud)
+        clouds = [_prepared(T, points, cfg, mesh if how.exact else None) for T, points in sweeps]
         errors = []
         for t in range(1, len(sweeps)):
             T0, T1 = sweeps[t - 1][0], sweeps[t][0]
-            target = clouds[t - 1]
-            if local:
-                merged = [se3.transform_points(se3.inverse(T0) @ T, p) for T, p in sweeps[max(0, t - local) : t]]
-                target = icp3d.Cloud3D.prepare(np.vstack(merged), cfg)
-            reg = icp3d.register3d(clouds[t], target, se3.inverse(T0) @ T1, cfg)
+            reg = icp3d.register3d(clouds[t], _target(sweeps, clouds, t, how, cfg, mesh), se3.inverse(T0) @ T1, cfg)
             errors.append((_yaw(T0 @ reg.T) - _yaw(T1) + math.pi) % (2 * math.pi) - math.pi)
         return np.array(errors)
     finally:
         icp3d._subsample = pick
+
+
+def _prepared(T: np.ndarray, points: np.ndarray, cfg, mesh=None):
+    """A sweep prepared as the mapper does; with ``mesh``, its normals the nearest face's."""
+    from platoon_slam.geometry import se3
+    from platoon_slam.registration.icp3d import Cloud3D
+    from scipy.spatial import cKDTree
+
+    cloud = Cloud3D.prepare(points, cfg)
+    if mesh is not None:
+        _, face = cKDTree(mesh.triangles_center).query(se3.transform_points(T, cloud.target))
+        cloud.normals = mesh.face_normals[face] @ T[:3, :3]
+    return cloud
+
+
+def _target(sweeps: list, clouds: list, t: int, how: Pipeline, cfg, mesh):
+    """What sweep t registers to: the previous sweep, or several merged at their true poses
+    (in the previous one's frame), or the world mesh sampled densely around it."""
+    from platoon_slam.geometry import se3
+    from platoon_slam.registration.icp3d import Cloud3D
+
+    T0 = sweeps[t - 1][0]
+    near = range(max(0, t - how.local), t) if how.local else range(max(0, t - how.around), t + how.around + 1)
+    if how.dense:
+        return _dense_mesh_target(mesh, T0)
+    if not (how.local or how.around):
+        return clouds[t - 1]
+    merged = [
+        se3.transform_points(se3.inverse(T0) @ sweeps[i][0], sweeps[i][1]) for i in near if i != t and i < len(sweeps)
+    ]
+    return Cloud3D.prepare(np.vstack(merged), cfg)
+
+
+def _dense_mesh_target(mesh, T0: np.ndarray, radius: float = 7.0, spacing: float = 0.02):
+    """The world mesh within ``radius`` of the pose, sampled every ``spacing`` (seeded), with
+    its faces' normals, in the pose's frame: what a registration would have with a perfect map."""
+    import trimesh
+    from platoon_slam.geometry import se3
+    from platoon_slam.registration.icp3d import Cloud3D
+    from scipy.spatial import cKDTree
+
+    near = np.flatnonzero(np.linalg.norm(mesh.triangles_center - T0[:3, 3], axis=1) < radius)
+    part = mesh.submesh([near], append=True)
+    points, face = trimesh.sample.sample_surface(part, int(part.area / spacing**2), seed=1)
+    local = se3.transform_points(se3.inverse(T0), points)
+    return Cloud3D(local, part.face_normals[face] @ T0[:3, :3], cKDTree(local), np.arange(len(local)))
 
 
 def run(args) -> list[dict]:

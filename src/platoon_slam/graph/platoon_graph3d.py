@@ -8,7 +8,9 @@ Factors:
 - point-to-plane ICP between consecutive lead sweeps with the information its residuals imply
   (Cauchy kernel), so a featureless stretch constrains little along its axis;
 - IMU roll/pitch of each robot through its constant bias (estimated);
-- loop closures, the slices first and then the sweeps in 3D.
+- loop closures, the slices first and then the sweeps in 3D;
+- once solved, each sweep registered to the union of its neighbours at the solved poses, in
+  place of the pairwise registrations, and solved again (batch only).
 The map frame is the lead's first position and heading. Batch (Levenberg-Marquardt) or one
 cycle at a time (iSAM2, OnlineGraph3D); docs/method.md explains each choice.
 """
