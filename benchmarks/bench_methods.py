@@ -40,7 +40,10 @@ METHODS = {
     "platoon-icp": {"method": "platoon-icp"},
     "graph 3-DoF": {"method": "graph", "graph": {"dof": 3}},
     "graph 6-DoF": {"method": "graph"},  # the default
+    # before the neighbourhood registrations (issue 20); not in the default run
+    "graph 6-DoF, pairwise registrations": {"method": "graph", "registration": {"neighbours": 0}},
 }
+DEFAULT_METHODS = list(METHODS)[:5]
 PEERS = ("KISS-ICP", "small_gicp GICP")
 PAPER = {  # Huang et al., Sec. 4.1 and 4.3
     ("hallway", "platoon"): "≈ 5 m end error",
@@ -207,7 +210,7 @@ def main() -> None:
         "(e.g. configs/paper-mapping.yaml, the panel error model calibrated for the paper profile)",
     )
     parser.add_argument("--worlds", nargs="+", choices=list(WORLDS), default=list(WORLDS))
-    parser.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(METHODS))
+    parser.add_argument("--methods", nargs="+", choices=list(METHODS), default=DEFAULT_METHODS)
     parser.add_argument("--no-peers", action="store_true", help="our methods only (KISS-ICP and small_gicp left out)")
     parser.add_argument("--name", default="methods", help="the results' name (benchmarks/results/NAME.json)")
     args = parser.parse_args()
