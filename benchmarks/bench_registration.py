@@ -75,25 +75,9 @@ def _first_per_voxel(points: np.ndarray, voxel: float) -> np.ndarray:
 
 
 def _sweeps(bag: Path):
-    """Each cycle's sweep as the mapper prepares it (garbage and robots dropped; the follower
-    where it truly is) and the lead's true pose."""
-    from platoon_slam.config import MappingConfig
-    from platoon_slam.datasets import Recording
-    from platoon_slam.datasets.cycles import read_cycles
-    from platoon_slam.evaluation.report import associate, ground_truth_poses
-    from platoon_slam.geometry import se2, se3
-    from platoon_slam.mapper.sweep import without_garbage, without_robots
-    from platoon_slam.mounts import T_base_tilt
+    from platoon_slam.evaluation.heading_budget import sweeps_at_true_poses
 
-    cfg = MappingConfig()
-    T_base = T_base_tilt(cfg.platform)
-    with Recording(bag) as rec:
-        lead, follower = ground_truth_poses(rec, cfg.lead), ground_truth_poses(rec, cfg.follower)
-        for cycle in read_cycles(rec, cfg.lead, cfg.follower):
-            TL, TF = (associate(np.array([cycle.stamp]), *gt)[0] for gt in (lead, follower))
-            rel = se3.inverse(TF) @ TL
-            T_F_L = se2.from_xytheta(rel[0, 3], rel[1, 3], math.atan2(rel[1, 0], rel[0, 0]))
-            yield TL, without_robots(without_garbage(cycle, cfg, T_base)[0], cfg, T_F_L)
+    return sweeps_at_true_poses(bag)
 
 
 def _yaw(T: np.ndarray) -> float:

@@ -9,12 +9,10 @@ import pytest
 
 from platoon_slam.config import MappingConfig, validate
 from platoon_slam.datasets import Recording
-from platoon_slam.datasets.cycles import read_cycles
+from platoon_slam.evaluation.heading_budget import sweeps_at_true_poses
 from platoon_slam.evaluation.report import associate, ground_truth_poses
-from platoon_slam.geometry import rotations, se2, se3
+from platoon_slam.geometry import rotations, se3
 from platoon_slam.mapper import map_recording
-from platoon_slam.mapper.sweep import without_garbage, without_robots
-from platoon_slam.mounts import T_base_tilt
 from platoon_slam.registration.icp3d import Cloud3D, register3d
 from platoon_slam.registration.neighbourhood import compact, neighbour_fits
 from platoon_slam.simulation.run import simulate
@@ -28,17 +26,10 @@ def tube(tmp_path_factory):
 
 
 def _true_sweeps(bag):
-    """Each cycle's lead sweep as the mapper prepares it (the follower cropped where it truly
-    is) and the lead's true pose."""
-    cfg = MappingConfig()
-    with Recording(bag) as rec:
-        lead, follower = ground_truth_poses(rec, cfg.lead), ground_truth_poses(rec, cfg.follower)
-        for cycle in read_cycles(rec, cfg.lead, cfg.follower):
-            TL, TF = (associate(np.array([cycle.stamp]), *gt)[0] for gt in (lead, follower))
-            rel = se3.inverse(TF) @ TL
-            T_F_L = se2.from_xytheta(rel[0, 3], rel[1, 3], math.atan2(rel[1, 0], rel[0, 0]))
-            points = without_robots(without_garbage(cycle, cfg, T_base_tilt(cfg.platform))[0], cfg, T_F_L)
-            yield TL, Cloud3D.prepare(points, cfg.registration)
+    """Each cycle's sweep prepared for registration, with the lead's true pose."""
+    cfg = MappingConfig().registration
+    for TL, points in sweeps_at_true_poses(bag):
+        yield TL, Cloud3D.prepare(points, cfg)
 
 
 def _yaw_deg(T):

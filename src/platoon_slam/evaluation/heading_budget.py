@@ -15,14 +15,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
-from ..config import GraphConfig
+from ..config import GraphConfig, MappingConfig
+from ..datasets import Recording
+from ..datasets.cycles import read_cycles
 from ..geometry import se2, se3
 from ..graph.platoon_graph3d import gyro_sigmas
 from ..mapper import MappingResult
+from ..mapper.sweep import without_garbage, without_robots
+from ..mounts import T_base_tilt
 from ..platoon.error_model import panel_sigmas
+from .report import associate, ground_truth_poses
 
 SOURCES = ("panels", "slice ICP", "registration 3D", "gyro", "solution")
 
@@ -49,6 +56,20 @@ class HeadingErrors:
             # RMS of the σ the graph assumes: beside sigma_deg, whether its factors are honest
             "assumed_sigma_deg": _rms_deg(self.assumed),
         }
+
+
+def sweeps_at_true_poses(recording: Path, cfg: MappingConfig = MappingConfig()) -> Iterator[tuple]:
+    """Each cycle's lead sweep as the mapper prepares it (garbage and the robots dropped, the
+    follower where it truly is), in the lead's base frame, with the lead's true pose: the
+    registration's input without the estimator's errors."""
+    T_base = T_base_tilt(cfg.platform)
+    with Recording(recording) as rec:
+        lead, follower = ground_truth_poses(rec, cfg.lead), ground_truth_poses(rec, cfg.follower)
+        for cycle in read_cycles(rec, cfg.lead, cfg.follower):
+            TL, TF = (associate(np.array([cycle.stamp]), *gt)[0] for gt in (lead, follower))
+            rel = se3.inverse(TF) @ TL
+            T_F_L = se2.from_xytheta(rel[0, 3], rel[1, 3], math.atan2(rel[1, 0], rel[0, 0]))
+            yield TL, without_robots(without_garbage(cycle, cfg, T_base)[0], cfg, T_F_L)
 
 
 def _rms_deg(sigmas: np.ndarray) -> float | None:

@@ -401,7 +401,8 @@ def _with_neighbours(
         fits = {
             t: _reported(progress, "registering each sweep to its neighbours", t, count, f) for t, f in enumerate(found)
         }
-    graph, _ = build_graph(cycles, cfg, _tied_back(fits))
+    replaced = _tied_back(fits)
+    graph, _ = build_graph(cycles, cfg, replaced)
     for t, group in fits.items():
         for fit in group:
             graph.add(gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), _robust(cfg, fit.information)))
@@ -411,7 +412,7 @@ def _with_neighbours(
     log.info(
         "neighbourhood registrations: %d, replacing %d sweeps' pairwise ones",
         sum(map(len, fits.values())),
-        len(_tied_back(fits)),
+        len(replaced),
     )
     progress("optimising with the neighbourhood registrations", 0, None)
     return graph, optimize(graph, result)

@@ -171,10 +171,20 @@ def _matches(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_c
 def _along(source: Cloud3D, target: Cloud3D, T: np.ndarray, moved, idx, ok, n: np.ndarray):
     """Residuals n.(T p - q) of the matched pairs along their unit normals n, and their
     Jacobians (N,6)."""
-    e = np.einsum("ij,ij->i", n, moved[ok] - target.target[idx[ok]])
-    nR = n @ T[:3, :3]  # n^T R per point
+    return residuals_along(n, moved[ok], target.target[idx[ok]], source.points[ok], T[:3, :3])
+
+
+def residuals_along(n: np.ndarray, moved: np.ndarray, q: np.ndarray, p: np.ndarray, R: np.ndarray):
+    """Residuals n.(moved - q) of pairs (p moved to ``moved`` by a pose of rotation R, q)
+    along unit normals n, and their Jacobians (N,6) for a right perturbation of the pose."""
+    e = np.einsum("ij,ij->i", n, moved - q)
+    nR = n @ R  # n^T R per point
     # d/d(omega) of n.R(I + [omega]x)p = (p x R^T n) . omega;  d/dv of n.R v = R^T n . v
-    return e, np.hstack([np.cross(source.points[ok], nR), nR])
+    return e, np.hstack([np.cross(p, nR), nR])
+
+
+def huber_weights(e: np.ndarray, width: float) -> np.ndarray:
+    return np.where(np.abs(e) <= width, 1.0, width / np.maximum(np.abs(e), 1e-12))
 
 
 def _point_to_plane(source: Cloud3D, target: Cloud3D, T: np.ndarray, gate: float, min_cos: float):
@@ -249,7 +259,7 @@ def _icp(source: Cloud3D, target: Cloud3D, seed: np.ndarray, cfg: Registration3D
         e, J, ok = objective(source, target, T, gate, _min_cos(cfg))
         if ok.sum() < cfg.min_points:
             return T, False, it, step
-        w = np.where(np.abs(e) <= cfg.huber, 1.0, cfg.huber / np.maximum(np.abs(e), 1e-12))
+        w = huber_weights(e, cfg.huber)
         H = J.T @ (w[:, None] * J)
         delta = -truncated_solve(H, J.T @ (w * e), cfg.weak_ratio)
         T = retract(T, delta)

@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 
 from ..config import Registration3DConfig
 from ..geometry import rotations, se3
-from .icp3d import Cloud3D, retract, surface_normals, truncated_solve
+from .icp3d import Cloud3D, huber_weights, residuals_along, retract, surface_normals, truncated_solve
 
 ITERATIONS = 3  # Gauss-Newton steps on fixed pairs: the poses start within millimetres of their optimum
 
@@ -130,10 +130,8 @@ def _fit_group(
     n /= np.linalg.norm(n, axis=1)[:, None]
     start = T
     for _ in range(ITERATIONS):
-        e = np.einsum("ij,ij->i", n, se3.transform_points(T, p) - q)
-        nR = n @ T[:3, :3]
-        J = np.hstack([np.cross(p, nR), nR])
-        w = np.where(np.abs(e) <= cfg.huber, 1.0, cfg.huber / np.maximum(np.abs(e), 1e-12))
+        e, J = residuals_along(n, se3.transform_points(T, p), q, p, T[:3, :3])
+        w = huber_weights(e, cfg.huber)
         H = J.T @ (w[:, None] * J)
         T = retract(T, -truncated_solve(H, J.T @ (w * e), cfg.weak_ratio))
     moved = se3.inverse(start) @ T
