@@ -37,6 +37,9 @@ def folders(tmp_path_factory):
     _write_scans(d / "scans", truth_3d, truth_3d, np.random.default_rng(6))
     _ok("map", d / "scans", "--out", d / "yard")
     tum.write(d / "yard_truth.tum", np.arange(6.0), np.array(truth_3d))
+    for kind in ("platoon", "room", "yard"):  # here, so that no test depends on another having run
+        _ok("mesh", d / kind, *(["--voxel", "0.25"] if kind == "yard" else []))  # a 0.08 m voxel's yard: 0.6 M faces
+        _ok("export", d / kind)
     return d, truth_2d
 
 
@@ -44,13 +47,8 @@ def folders(tmp_path_factory):
 def test_mesh_export_and_view_work_on_every_kind_of_folder(folders, kind):
     d, _ = folders
     out = d / kind
-    _ok(
-        "mesh", out, *(["--voxel", "0.25"] if kind == "yard" else [])
-    )  # a 30 x 20 m yard: a 0.08 m voxel's mesh has 0.6 M faces
     mesh = trimesh.load(out / "mesh.ply", process=False)
     assert mesh.is_watertight
-    _passes_open3d(mesh)
-    _ok("export", out)
     plan = yaml.safe_load((out / "floor.yaml").read_text())
     assert plan["image"] == "floor.pgm" and plan["resolution"] > 0
     header = (out / "floor.pgm").read_bytes()[:40].split(b"\n")
@@ -62,6 +60,7 @@ def test_mesh_export_and_view_work_on_every_kind_of_folder(folders, kind):
     assert data["flat"] == (kind == "room") and data["scans"] > 2
     listed = json.loads((out / "manifest.json").read_text())["files"]
     assert {"mesh.ply", "floor.pgm", "map.laz", "view.html"} <= set(listed)
+    _passes_open3d(mesh)  # last: it skips where Open3D cannot be loaded
 
 
 def test_a_2d_maps_mesh_and_floor_plan_are_the_room(folders):
