@@ -6,15 +6,16 @@ import math
 import gtsam
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from platoon_slam.config import MappingConfig, validate
 from platoon_slam.datasets import Recording
 from platoon_slam.evaluation.heading_budget import sweeps_at_true_poses
-from platoon_slam.evaluation.report import associate, ground_truth_poses
+from platoon_slam.evaluation.report import associate, ground_truth_poses, world_of
 from platoon_slam.geometry import rotations, se3
 from platoon_slam.mapper import map_recording
 from platoon_slam.registration.icp3d import Cloud3D, register3d
-from platoon_slam.registration.neighbourhood import compact, neighbour_fits
+from platoon_slam.registration.neighbourhood import compact, neighbour_fits, union_normals
 from platoon_slam.simulation.run import simulate
 
 
@@ -59,7 +60,8 @@ def test_the_fits_are_true_and_together_they_halve_the_step_heading_error(tube):
     # The same sweeps registered pairwise, each to the last, from the true step.
     pairwise = [_yaw_deg(se3.inverse(s) @ register3d(clouds[t + 1], clouds[t], s, cfg).T) for t, s in enumerate(steps)]
     rms_together, rms_pairwise = np.sqrt(np.mean(np.square(together))), np.sqrt(np.mean(np.square(pairwise)))
-    assert rms_together < 0.7 * rms_pairwise, (rms_together, rms_pairwise)  # 0.032 and 0.058 degrees
+    # 0.026 and 0.058 degrees (0.032 with pairs up to inlier_distance apart, not neighbour_distance)
+    assert rms_together < 0.5 * rms_pairwise, (rms_together, rms_pairwise)
 
 
 def test_the_mapper_solves_the_heading_better_with_them(tube):
@@ -77,4 +79,26 @@ def test_the_mapper_solves_the_heading_better_with_them(tube):
         return np.sqrt(np.mean(np.square(errors)))
 
     without = step_heading_rms(MappingConfig.model_validate({"registration": {"neighbours": 0}}))
-    assert step_heading_rms(MappingConfig()) < 0.85 * without  # 0.021 and 0.033 degrees
+    with_them = step_heading_rms(MappingConfig())
+    assert with_them < 0.65 * without, (with_them, without)  # 0.018 and 0.033 degrees
+
+
+def test_normals_among_the_neighbours_lie_nearer_the_true_walls(tube):
+    """Each sweep's normals taken again among five sweeps' points at the true poses, against
+    the world mesh's (the nearest face's): closer than the sweep's own."""
+    cfg = MappingConfig().registration
+    truth, clouds = zip(*_true_sweeps(tube))
+    kept = [compact(c) for c in clouds]
+    with Recording(tube) as rec:
+        mesh = world_of(rec).mesh
+    faces = cKDTree(mesh.triangles_center)
+
+    def median_error_deg(t, normals):
+        _, face = faces.query(se3.transform_points(truth[t], kept[t].target.astype(float)))
+        cos = np.abs(np.einsum("ij,ij->i", normals.astype(float) @ truth[t][:3, :3].T, mesh.face_normals[face]))
+        return np.degrees(np.arccos(np.clip(np.median(cos), 0, 1)))
+
+    middle = range(cfg.neighbours, len(kept) - cfg.neighbours)
+    own = [median_error_deg(t, kept[t].normals) for t in middle]
+    union = [median_error_deg(t, union_normals(kept, truth, t, cfg.neighbours, cfg).normals) for t in middle]
+    assert np.median(union) < 0.8 * np.median(own), (np.median(union), np.median(own))  # 3.9 and 6.1 degrees

@@ -669,6 +669,16 @@ class Registration3DConfig(Section):
     """After the 6-DoF graph is solved, every sweep is registered again to the union of this many sweeps on each
     side at the solved poses, and the graph solved again with those in place of the pairwise registrations: its
     points find nearer ones among several sweeps' scan lines (registration/neighbourhood.py); 0: off."""
+    neighbour_distance: Positive = 0.04
+    """A neighbourhood registration pairs a point with the nearest of its neighbours' points only within this
+    (m), tighter than inlier_distance: pairs farther apart span a gap between scan lines, where the wall's
+    roughness, not the pose, sets the residual (from the true poses of a 200 m tube a step's heading 0.019 ->
+    0.017 degrees, its length 0.3 -> 0.0 mm too long, docs/method.md)."""
+    neighbour_normal_points: Annotated[int, Field(ge=6)] = 10
+    """The neighbourhood registration takes every normal from this many nearest points (within normal_radius)
+    of the five sweeps' union, not from the 32 one sweep needs to span several scan lines: the union's points
+    lie closer, and fewer of them fit the wall where it is rather than smoothed over its roughness (a step's
+    heading 0.0157 -> 0.0144 degrees over the 1 km tube, docs/method.md)."""
     neighbour_passes: Annotated[int, Field(ge=1)] = 1
     """How often to do that, each from the last solution."""
 

@@ -56,8 +56,8 @@ def union_normals(
 ) -> Optional[Cloud3D]:
     """Sweep t with its normals taken again among its neighbours' points too, at the current
     poses: the nearest points of one sweep span several scan lines and smooth the wall over
-    ``normal_radius``, those of five sweeps lie closer (0.022 -> 0.016 degrees a step from
-    the true poses, docs/method.md). Where the union has no surface, the sweep's own normal stays."""
+    ``normal_radius``, the ``neighbour_normal_points`` nearest of five sweeps lie closer
+    (docs/method.md). Where the union has no surface, the sweep's own normal stays."""
     cloud = clouds[t]
     if cloud is None:
         return None
@@ -68,7 +68,13 @@ def union_normals(
     ]
     at = np.arange(len(cloud.target))
     normals, ok = surface_normals(
-        np.vstack(parts), cfg.normal_radius, cfg.min_planarity, cfg.max_curvature, workers=1, at=at
+        np.vstack(parts),
+        cfg.normal_radius,
+        cfg.min_planarity,
+        cfg.max_curvature,
+        cfg.neighbour_normal_points,
+        workers=1,
+        at=at,
     )
     kept = np.where(ok[:, None], normals, cloud.normals).astype(np.float32)
     return Cloud3D(cloud.target, kept, None, cloud.source)
@@ -78,7 +84,7 @@ def neighbour_fits(
     clouds: Sequence[Optional[Cloud3D]], poses: Sequence[np.ndarray], t: int, reach: int, cfg: Registration3DConfig
 ) -> list[NeighbourFit]:
     """Sweep t's source points matched at the current ``poses`` (world from each sweep's frame)
-    to the nearest point of the sweeps within ``reach`` on each side; per neighbour, the
+    to the nearest point of the sweeps within ``reach`` on each side (``neighbour_distance``); per neighbour, the
     relative pose its pairs fit and their information. A group with fewer than
     ``cfg.min_points`` pairs, or whose fit moves more than ``max_correction`` from the current
     relative pose, gives none."""
@@ -100,14 +106,14 @@ def neighbour_fits(
 
 
 def _union_pairs(source: Cloud3D, others: list, T_t_others: list, cfg: Registration3DConfig):
-    """Each source point's nearest point of the union within ``inlier_distance`` whose normal
+    """Each source point's nearest point of the union within ``neighbour_distance`` whose normal
     agrees: (which neighbour owns it, its index there, the source point's index), the matched
     ones only."""
     points = np.vstack([se3.transform_points(T, c.target.astype(float)) for c, T in zip(others, T_t_others)])
     normals = np.vstack([c.normals.astype(float) @ T[:3, :3].T for c, T in zip(others, T_t_others)])
     owner = np.concatenate([np.full(len(c.target), k) for k, c in enumerate(others)])
     local = np.concatenate([np.arange(len(c.target)) for c in others])
-    dist, idx = cKDTree(points).query(source.points.astype(float), distance_upper_bound=cfg.inlier_distance)
+    dist, idx = cKDTree(points).query(source.points.astype(float), distance_upper_bound=cfg.neighbour_distance)
     found = np.flatnonzero(np.isfinite(dist))
     cos = np.einsum("ij,ij->i", source.normals[source.source[found]], normals[idx[found]])
     keep = np.abs(cos) >= math.cos(math.radians(cfg.max_normal_angle_deg))
