@@ -831,6 +831,9 @@ class GraphConfig(Section):
     """Cauchy kernel on ICP factors (in σ): a wrong match barely pulls."""
     registration_information_scale: Positive = 0.05
     """As icp_information_scale, for the 3D registration."""
+    neighbour_information_scale: Positive = 0.1
+    """As registration_information_scale, for the neighbourhood registrations (registration.neighbours), which
+    are more precise: with 0.05 the 200 m and 1 km tubes' end NEES fell below their band (docs/method.md)."""
     ground_sigma_m: Positive = 0.02
     """Each robot's step between cycles lies in its mean floor plane to within this (m; the floor's roughness
     under the tracks)."""

@@ -405,7 +405,8 @@ def _with_neighbours(
     graph, _ = build_graph(cycles, cfg, replaced)
     for t, group in fits.items():
         for fit in group:
-            graph.add(gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), _robust(cfg, fit.information)))
+            noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy)
+            graph.add(gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), noise))
     for lc in closures:
         if lc.accepted:
             graph.add(_closure_factor(lc, cfg))
