@@ -102,3 +102,31 @@ def test_normals_among_the_neighbours_lie_nearer_the_true_walls(tube):
     own = [median_error_deg(t, kept[t].normals) for t in middle]
     union = [median_error_deg(t, union_normals(kept, truth, t, cfg.neighbours, cfg).normals) for t in middle]
     assert np.median(union) < 0.8 * np.median(own), (np.median(union), np.median(own))  # 3.9 and 6.1 degrees
+
+
+def test_a_loop_blinded_on_some_steps_still_closes(tmp_path):
+    """The hallway loop with the panel blinded on 10 % of the cycles: the steps it missed rest on
+    registrations that slide along the corridor by centimetres, which the neighbourhood fits,
+    pairing within 4 cm, cannot see. Loosened in translation there, they let the loop closure
+    pull the slide out: the end is as near the truth as with every panel."""
+    from platoon_slam.simulation.faults import FaultPlan, inject
+
+    clean, blind = tmp_path / "hallway.mcap", tmp_path / "blind.mcap"
+    simulate(validate({"seed": 0, "world": {"type": "hallway"}}), clean)
+    inject(clean, blind, FaultPlan(seed=0, panel_dropout=0.1, corrupt_scan=0.0, slip_bursts=0))
+    with Recording(clean) as rec:
+        gt = ground_truth_poses(rec, "lead")
+
+    def end_error(bag, cfg):
+        result = map_recording(bag, cfg)
+        truth = associate(np.array([c.stamp for c in result.cycles]), *gt)
+        est = [c.poses.T3_world_lead for c in result.cycles]
+        aligned = truth[0] @ se3.inverse(est[0]) @ est[-1]
+        return float(np.linalg.norm(aligned[:3, 3] - truth[-1][:3, 3]))
+
+    reference = end_error(clean, MappingConfig())
+    blinded = end_error(blind, MappingConfig())
+    unloosened = end_error(blind, MappingConfig.model_validate({"graph": {"neighbour_gap_sigma_m": 0.0}}))
+    # 0.007 m with every panel, 0.008 blinded, 0.082 blinded with the fits as firm as elsewhere
+    assert unloosened > 3 * reference, (unloosened, reference)  # the case still tells them apart
+    assert blinded < 1.5 * reference, (blinded, reference)

@@ -403,9 +403,11 @@ def _with_neighbours(
         }
     replaced = _tied_back(fits)
     graph, _ = build_graph(cycles, cfg, replaced)
+    unmeasured = [t for t, c in enumerate(cycles) if t > 0 and c.measured.T_F_L_1 is None]
     for t, group in fits.items():
         for fit in group:
-            noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy)
+            floor = _gap_floor(cfg, t, fit.other, unmeasured)
+            noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy, floor)
             graph.add(gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), noise))
     for lc in closures:
         if lc.accepted:
@@ -417,6 +419,18 @@ def _with_neighbours(
     )
     progress("optimising with the neighbourhood registrations", 0, None)
     return graph, optimize(graph, result)
+
+
+def _gap_floor(cfg: GraphConfig, t: int, other: int, unmeasured: list[int]) -> Optional[np.ndarray]:
+    """The σ floor of a neighbourhood registration between sweeps t and other (tangent order):
+    ``neighbour_gap_sigma_m`` on its translation where a step between them had no step-1
+    panel, none elsewhere. Such a fit starts from a solved pose that rests on registrations
+    alone, which slide along a corridor further than the fit pairs points (docs/method.md):
+    it would confirm their slide and hold it against a loop closure. Its rotation stays."""
+    lo, hi = sorted((t, other))
+    if not cfg.neighbour_gap_sigma_m or not any(lo < k <= hi for k in unmeasured):
+        return None
+    return np.array([0.0] * 3 + [cfg.neighbour_gap_sigma_m] * 3)
 
 
 def _reported(progress: Progress, phase: str, done: int, total: int, value):
