@@ -107,8 +107,8 @@ def test_normals_among_the_neighbours_lie_nearer_the_true_walls(tube):
 def test_a_loop_blinded_on_some_steps_still_closes(tmp_path):
     """The hallway loop with the panel blinded on 10 % of the cycles: the steps it missed rest on
     registrations that slide along the corridor by centimetres, which the neighbourhood fits,
-    pairing within 4 cm, cannot see. Loosened in translation there, they let the loop closure
-    pull the slide out: the end is as near the truth as with every panel."""
+    pairing within 4 cm, cannot see. Loosened along the way the robot went there, they let the
+    loop closure pull the slide out: the end is about as near the truth as with every panel."""
     from platoon_slam.simulation.faults import FaultPlan, inject
 
     clean, blind = tmp_path / "hallway.mcap", tmp_path / "blind.mcap"
@@ -127,6 +127,6 @@ def test_a_loop_blinded_on_some_steps_still_closes(tmp_path):
     reference = end_error(clean, MappingConfig())
     blinded = end_error(blind, MappingConfig())
     unloosened = end_error(blind, MappingConfig.model_validate({"graph": {"neighbour_gap_sigma_m": 0.0}}))
-    # 0.007 m with every panel, 0.008 blinded, 0.082 blinded with the fits as firm as elsewhere
+    # 0.0074 m with every panel, 0.0095 blinded, 0.082 blinded with the fits as firm as elsewhere
     assert unloosened > 3 * reference, (unloosened, reference)  # the case still tells them apart
     assert blinded < 1.5 * reference, (blinded, reference)

@@ -835,9 +835,10 @@ class GraphConfig(Section):
     """As registration_information_scale, for the neighbourhood registrations (registration.neighbours), which
     are more precise: with 0.05 the 200 m and 1 km tubes' end NEES fell below their band (docs/method.md)."""
     neighbour_gap_sigma_m: NonNegative = 0.05
-    """Added to the translation σ of a neighbourhood registration across a step no panel measured (m): it starts
-    from poses that rest on registrations alone, which slide along a corridor (4–22 cm in the hallway) beyond the
-    fit's 4 cm pairing distance, so it cannot see their error (docs/method.md). 0: as every other fit."""
+    """Added to the σ of a neighbourhood registration across a step no panel measured, along the way the robot went
+    (m): it starts from poses that rest on registrations alone, which slide along a corridor (4–22 cm in the
+    hallway) beyond the fits' pairing distance (registration.neighbour_distance), so it cannot see their error
+    (docs/method.md). 0: as firm as every other fit."""
     ground_sigma_m: Positive = 0.02
     """Each robot's step between cycles lies in its mean floor plane to within this (m; the floor's roughness
     under the tracks)."""

@@ -61,7 +61,7 @@ class LoopClosure:
 def closure_factor(cfg: GraphConfig, key=L):
     """A 2D loop closure's factor between ``key(earlier)`` and ``key(later)``: its ICP step,
     robust, its sigmas floored."""
-    floor = np.array([cfg.loop.sigma_floor_m, cfg.loop.sigma_floor_m, math.radians(cfg.loop.sigma_floor_deg)])
+    floor = sigma_floor([cfg.loop.sigma_floor_m, cfg.loop.sigma_floor_m, math.radians(cfg.loop.sigma_floor_deg)])
 
     def factor(lc: LoopClosure):
         noise = robust_noise(lc.information, cfg.icp_information_scale, cfg.icp_cauchy, floor)
@@ -157,14 +157,19 @@ def odometry_noise(distance: float, turn: float, fraction: float, floor_m: float
     return gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_xy, sigma_xy, floor_rad + 0.1 * abs(turn)]))
 
 
+def sigma_floor(sigmas) -> np.ndarray:
+    """The covariance of independent floors, one σ per tangent axis (for ``robust_noise``)."""
+    return np.diag(np.square(sigmas))
+
+
 def robust_noise(information: np.ndarray, scale: float, cauchy: float, floor: Optional[np.ndarray] = None):
     """A registration's information, deflated by ``scale`` (J^T J / sigma^2 treats correlated
     residuals as independent), under a Cauchy kernel so that a wrong match barely pulls.
-    ``floor`` (sigmas in the tangent's order) is added to its covariance: what no residual
-    shows, such as a bias of the registration itself."""
+    ``floor`` (a covariance in the tangent's order; ``sigma_floor`` makes one from sigmas) is
+    added to its covariance: what no residual shows, such as a bias of the registration itself."""
     info = scale * information + 1e-9 * np.eye(len(information))
     if floor is not None:  # (info^-1 + D)^-1 = info (I + D info)^-1, without inverting info
-        info = info @ np.linalg.inv(np.eye(len(info)) + np.diag(np.square(floor)) @ info)
+        info = info @ np.linalg.inv(np.eye(len(info)) + floor @ info)
         info = 0.5 * (info + info.T)
     return gtsam.noiseModel.Robust.Create(
         gtsam.noiseModel.mEstimator.Cauchy.Create(cauchy), gtsam.noiseModel.Gaussian.Information(info)

@@ -44,6 +44,7 @@ from .platoon_graph import (
     nearest_earlier,
     optimize,
     robust_noise,
+    sigma_floor,
     uncertainty,
     verify_slice_closure,
     vertex_ids,
@@ -253,7 +254,7 @@ def build_graph(
 
 
 def _closure_factor(lc: LoopClosure, cfg: GraphConfig):
-    floor = np.array([math.radians(cfg.loop.sigma_floor_deg)] * 3 + [cfg.loop.sigma_floor_m] * 3)
+    floor = sigma_floor([math.radians(cfg.loop.sigma_floor_deg)] * 3 + [cfg.loop.sigma_floor_m] * 3)
     noise = robust_noise(lc.information, cfg.registration_information_scale, cfg.icp_cauchy, floor)
     return gtsam.BetweenFactorPose3(L(lc.earlier), L(lc.later), gtsam.Pose3(lc.T), noise)
 
@@ -406,7 +407,7 @@ def _with_neighbours(
     unmeasured = [t for t, c in enumerate(cycles) if t > 0 and c.measured.T_F_L_1 is None]
     for t, group in fits.items():
         for fit in group:
-            floor = _gap_floor(cfg, t, fit.other, unmeasured)
+            floor = _gap_floor(cfg, fit, t, unmeasured)
             noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy, floor)
             graph.add(gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), noise))
     for lc in closures:
@@ -421,16 +422,21 @@ def _with_neighbours(
     return graph, optimize(graph, result)
 
 
-def _gap_floor(cfg: GraphConfig, t: int, other: int, unmeasured: list[int]) -> Optional[np.ndarray]:
-    """The σ floor of a neighbourhood registration between sweeps t and other (tangent order):
-    ``neighbour_gap_sigma_m`` on its translation where a step between them had no step-1
-    panel, none elsewhere. Such a fit starts from a solved pose that rests on registrations
-    alone, which slide along a corridor further than the fit pairs points (docs/method.md):
-    it would confirm their slide and hold it against a loop closure. Its rotation stays."""
-    lo, hi = sorted((t, other))
+def _gap_floor(cfg: GraphConfig, fit: NeighbourFit, t: int, unmeasured: list[int]) -> Optional[np.ndarray]:
+    """The covariance floor of sweep t's neighbourhood registration ``fit`` (tangent order):
+    ``neighbour_gap_sigma_m`` along the chord between the two sweeps where a step between them
+    had no step-1 panel, none elsewhere. Such a fit starts from a solved pose that rests on
+    registrations alone, which slide along the corridor (the way the robot went) further than
+    the fit pairs points (docs/method.md): it would confirm their slide and hold it against a
+    loop closure. Across the corridor, in height and in rotation it stays as firm."""
+    lo, hi = sorted((t, fit.other))
     if not cfg.neighbour_gap_sigma_m or not any(lo < k <= hi for k in unmeasured):
         return None
-    return np.array([0.0] * 3 + [cfg.neighbour_gap_sigma_m] * 3)
+    chord = se3.inverse(fit.T)[:3, 3]  # from sweep t to the other, in t's frame (the factor's)
+    along = chord / max(float(np.linalg.norm(chord)), 1e-9)
+    floor = np.zeros((6, 6))
+    floor[3:, 3:] = cfg.neighbour_gap_sigma_m**2 * np.outer(along, along)
+    return floor
 
 
 def _reported(progress: Progress, phase: str, done: int, total: int, value):

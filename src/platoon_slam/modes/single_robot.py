@@ -194,7 +194,7 @@ def _chain(
 def _step_noise(res, cfg: ScanMappingConfig):
     """A registered step's noise: ICP's information in the scan's frame, deflated, with
     ``step_sigma_floor`` added to its σ, under the Cauchy kernel."""
-    floor = np.array([cfg.step_sigma_floor[0], cfg.step_sigma_floor[0], math.radians(cfg.step_sigma_floor[1])])
+    floor = pg.sigma_floor([cfg.step_sigma_floor[0], cfg.step_sigma_floor[0], math.radians(cfg.step_sigma_floor[1])])
     return pg.robust_noise(local_information(res), cfg.graph.icp_information_scale, cfg.graph.icp_cauchy, floor)
 
 
