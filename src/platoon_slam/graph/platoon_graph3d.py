@@ -10,7 +10,8 @@ Factors:
 - IMU roll/pitch of each robot through its constant bias (estimated);
 - loop closures, the slices first and then the sweeps in 3D;
 - once solved, each sweep registered to the union of its neighbours at the solved poses, in
-  place of the pairwise registrations, and solved again (batch only).
+  place of the pairwise registrations (loosened along the way the robot went across a step no
+  panel measured), and solved again (batch only).
 The map frame is the lead's first position and heading. Batch (Levenberg-Marquardt) or one
 cycle at a time (iSAM2, OnlineGraph3D); docs/method.md explains each choice.
 """
