@@ -193,11 +193,18 @@ def test_a_loop_closure_beyond_icp_reach_is_found_by_searching_the_uncertainty()
 
 
 def test_robust_noise_floor_adds_to_the_covariance():
-    from platoon_slam.graph.platoon_graph import robust_noise
+    from platoon_slam.graph.platoon_graph import robust_noise, sigma_floor
 
     information = np.diag([4e6, 1e4, 0.0])  # the third direction unconstrained
-    noise = robust_noise(information, 0.25, 2.0, floor=np.array([0.01, 0.01, 0.02]))
+    noise = robust_noise(information, 0.25, 2.0, floor=sigma_floor([0.01, 0.01, 0.02]))
     cov = np.linalg.inv(noise.noise().information())
     # 1 / (0.25 * 4e6) + 0.01^2, 1 / (0.25 * 1e4) + 0.01^2; the free direction stays free.
     np.testing.assert_allclose(np.diag(cov)[:2], [1e-6 + 1e-4, 4e-4 + 1e-4], rtol=1e-6)
     assert cov[2, 2] > 1e6
+    # A floor along one direction only (as a neighbourhood fit across a blinded step gets):
+    # the covariance grows by s^2 v v^T, and not across v.
+    along = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    firm = np.diag([1e6, 1e6, 1e6])
+    cov = np.linalg.inv(robust_noise(firm, 1.0, 2.0, floor=0.05**2 * np.outer(along, along)).noise().information())
+    expected = np.linalg.inv(firm + 1e-9 * np.eye(3)) + 0.05**2 * np.outer(along, along)
+    np.testing.assert_allclose(cov, expected, rtol=1e-6, atol=1e-12)
