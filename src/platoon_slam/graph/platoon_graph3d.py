@@ -405,10 +405,10 @@ def _with_neighbours(
         }
     replaced = _tied_back(fits)
     graph, _ = build_graph(cycles, cfg, replaced)
-    unmeasured = [t for t, c in enumerate(cycles) if t > 0 and c.measured.T_F_L_1 is None]
+    blind = np.array([t > 0 and c.measured.T_F_L_1 is None for t, c in enumerate(cycles)])  # no step-1 panel
     for t, group in fits.items():
         for fit in group:
-            floor = _gap_floor(cfg, fit, t, unmeasured)
+            floor = _gap_floor(cfg, fit, t, blind)
             noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy, floor)
             graph.add(gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), noise))
     for lc in closures:
@@ -423,15 +423,15 @@ def _with_neighbours(
     return graph, optimize(graph, result)
 
 
-def _gap_floor(cfg: GraphConfig, fit: NeighbourFit, t: int, unmeasured: list[int]) -> Optional[np.ndarray]:
+def _gap_floor(cfg: GraphConfig, fit: NeighbourFit, t: int, blind: np.ndarray) -> Optional[np.ndarray]:
     """The covariance floor of sweep t's neighbourhood registration ``fit`` (tangent order):
     ``neighbour_gap_sigma_m`` along the chord between the two sweeps where a step between them
-    had no step-1 panel, none elsewhere. Such a fit starts from a solved pose that rests on
+    had no step-1 panel (``blind``, by cycle), none elsewhere. Such a fit starts from a solved pose that rests on
     registrations alone, which slide along the corridor (the way the robot went) further than
     the fit pairs points (docs/method.md): it would confirm their slide and hold it against a
     loop closure. Across the corridor, in height and in rotation it stays as firm."""
     lo, hi = sorted((t, fit.other))
-    if not cfg.neighbour_gap_sigma_m or not any(lo < k <= hi for k in unmeasured):
+    if not cfg.neighbour_gap_sigma_m or not blind[lo + 1 : hi + 1].any():
         return None
     chord = se3.inverse(fit.T)[:3, 3]  # from sweep t to the other, in t's frame (the factor's)
     along = chord / max(float(np.linalg.norm(chord)), 1e-9)
