@@ -107,26 +107,37 @@ def test_normals_among_the_neighbours_lie_nearer_the_true_walls(tube):
 def test_a_loop_blinded_on_some_steps_still_closes(tmp_path):
     """The hallway loop with the panel blinded on 10 % of the cycles: the steps it missed rest on
     registrations that slide along the corridor by centimetres, which the neighbourhood fits,
-    pairing within 4 cm, cannot see. Loosened along the way the robot went there, they let the
-    loop closure pull the slide out: the end is about as near the truth as with every panel."""
+    pairing within 4 cm, cannot see. Loosened along the way the robot went there, and the loop
+    closure registered to the neighbourhood too, they let the closure pull the slide out: the end
+    is about as near the truth as with every panel."""
     from platoon_slam.simulation.faults import FaultPlan, inject
 
     clean, blind = tmp_path / "hallway.mcap", tmp_path / "blind.mcap"
     simulate(validate({"seed": 0, "world": {"type": "hallway"}}), clean)
     inject(clean, blind, FaultPlan(seed=0, panel_dropout=0.1, corrupt_scan=0.0, slip_bursts=0))
-    with Recording(clean) as rec:
-        gt = ground_truth_poses(rec, "lead")
-
-    def end_error(bag, cfg):
-        result = map_recording(bag, cfg)
-        truth = associate(np.array([c.stamp for c in result.cycles]), *gt)
-        est = [c.poses.T3_world_lead for c in result.cycles]
-        aligned = truth[0] @ se3.inverse(est[0]) @ est[-1]
-        return float(np.linalg.norm(aligned[:3, 3] - truth[-1][:3, 3]))
-
-    reference = end_error(clean, MappingConfig())
-    blinded = end_error(blind, MappingConfig())
-    unloosened = end_error(blind, MappingConfig.model_validate({"graph": {"neighbour_gap_sigma_m": 0.0}}))
-    # 0.0074 m with every panel, 0.0095 blinded, 0.082 blinded with the fits as firm as elsewhere
-    assert unloosened > 3 * reference, (unloosened, reference)  # the case still tells them apart
+    reference = _end_error(clean, clean)
+    blinded = _end_error(blind, clean)
+    # 0.0062 m with every panel, 0.0060 blinded; 0.082 blinded with neither the loosening nor
+    # the closure's neighbourhood fit, 0.0095 with the loosening alone, 0.0046 with the fit alone
     assert blinded < 1.5 * reference, (blinded, reference)
+
+
+def _end_error(bag, truth_bag, cfg=None):
+    """How far from the truth the lead's last pose is, the first one aligned."""
+    with Recording(truth_bag) as rec:
+        gt = ground_truth_poses(rec, "lead")
+    result = map_recording(bag, cfg or MappingConfig())
+    truth = associate(np.array([c.stamp for c in result.cycles]), *gt)
+    est = [c.poses.T3_world_lead for c in result.cycles]
+    aligned = truth[0] @ se3.inverse(est[0]) @ est[-1]
+    return float(np.linalg.norm(aligned[:3, 3] - truth[-1][:3, 3]))
+
+
+def test_the_loop_closure_is_registered_to_the_neighbourhood_too(tmp_path):
+    """The hallway loop (seed 0) closed by a pairwise registration 14 mm from the truth against a
+    chain of neighbourhood fits, each firmer than it: the closure gives way, and the end is 0.033 m
+    off. Registered, like the chain, to the union of the earlier sweep's neighbours (6 mm from the
+    truth), it holds: 0.008 m, as near as with pairwise registrations throughout (0.004 m)."""
+    bag = tmp_path / "hallway.mcap"
+    simulate(validate({"seed": 0, "world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}}), bag)
+    assert _end_error(bag, bag) < 0.015

@@ -33,7 +33,7 @@ from ..datasets.gyro import GyroTurn
 from ..geometry import rotations, se2, se3
 from ..platoon.error_model import panel_sigmas
 from ..registration.icp3d import Cloud3D, register3d
-from ..registration.neighbourhood import NeighbourFit, neighbour_fits, union_normals
+from ..registration.neighbourhood import NeighbourFit, around, fits_among, neighbour_fits, union_normals
 from ..progress import Progress, silent
 from .platoon_graph import (
     CLOSURE_SPACING,
@@ -387,9 +387,10 @@ def _with_neighbours(
     progress: Progress,
 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The graph again, every sweep registered to the union of its neighbours at the solved
-    poses (registration/neighbourhood.py) in place of its pairwise registrations, solved from
-    ``result``. Only sweeps whose own registration was used take part: one refused (dust, a
-    stuck servo) is not trusted as a target either."""
+    poses (registration/neighbourhood.py) in place of its pairwise registrations, and each
+    accepted loop closure to the union of its earlier sweep's, solved from ``result``. Only
+    sweeps whose own registration was used take part: one refused (dust, a stuck servo) is not
+    trusted as a target either."""
     clouds = [c if t == 0 or _registered(cycles[t].measured) else None for t, c in enumerate(clouds)]
     poses = [result.atPose3(L(t)).matrix() for t in range(len(cycles))]
     reach, count = reg_cfg.neighbours, len(cycles)
@@ -408,12 +409,14 @@ def _with_neighbours(
     blind = np.array([t > 0 and c.measured.T_F_L_1 is None for t, c in enumerate(cycles)])  # no step-1 panel
     for t, group in fits.items():
         for fit in group:
-            floor = _gap_floor(cfg, fit, t, blind)
-            noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy, floor)
-            graph.add(gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), noise))
+            graph.add(_fit_factor(cfg, fit, t, _gap_floor(cfg, fit, t, blind)))
     for lc in closures:
         if lc.accepted:
-            graph.add(_closure_factor(lc, cfg))
+            closing = _closure_fits(clouds, poses, lc, reach, reg_cfg)
+            for fit in closing:
+                graph.add(_fit_factor(cfg, fit, lc.later))
+            if not closing:
+                graph.add(_closure_factor(lc, cfg))
     log.info(
         "neighbourhood registrations: %d, replacing %d sweeps' pairwise ones",
         sum(map(len, fits.values())),
@@ -421,6 +424,25 @@ def _with_neighbours(
     )
     progress("optimising with the neighbourhood registrations", 0, None)
     return graph, optimize(graph, result)
+
+
+def _fit_factor(cfg: GraphConfig, fit: NeighbourFit, t: int, floor: Optional[np.ndarray] = None):
+    noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy, floor)
+    return gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), noise)
+
+
+def _closure_fits(clouds, poses, lc: LoopClosure, reach: int, reg_cfg: Registration3DConfig) -> list[NeighbourFit]:
+    """Loop closure ``lc``'s later sweep registered to the union of the earlier one's neighbours,
+    placed where the closure puts them: the closure as firm as the chain's links, with their
+    consistent information, where a pairwise closure is as firm as the chain only in sum and
+    gives way to it (docs/method.md). It starts from the closure, not from the solution (which
+    the chain may hold centimetres off), so it takes no gap floor."""
+    span = around(lc.earlier, reach, len(clouds))
+    placed = list(poses)
+    to_later = poses[lc.later] @ se3.inverse(lc.T) @ se3.inverse(poses[lc.earlier])
+    for i in span:
+        placed[i] = to_later @ poses[i]
+    return fits_among(clouds, placed, lc.later, span, reg_cfg)
 
 
 def _gap_floor(cfg: GraphConfig, fit: NeighbourFit, t: int, blind: np.ndarray) -> Optional[np.ndarray]:

@@ -45,9 +45,13 @@ def compact(cloud: Cloud3D) -> Optional[Cloud3D]:
     )
 
 
-def _around(clouds: Sequence[Optional[Cloud3D]], t: int, reach: int) -> list[tuple[int, Cloud3D]]:
-    """The sweeps within ``reach`` of t on each side that have a cloud: (position, cloud)."""
-    span = range(max(0, t - reach), min(len(clouds), t + reach + 1))
+def around(t: int, reach: int, count: int) -> range:
+    """The positions within ``reach`` of t on each side (t too)."""
+    return range(max(0, t - reach), min(count, t + reach + 1))
+
+
+def _with_cloud(clouds: Sequence[Optional[Cloud3D]], span, t: int) -> list[tuple[int, Cloud3D]]:
+    """The sweeps at the positions ``span`` but t that have a cloud: (position, cloud)."""
     return [(i, c) for i in span if i != t and (c := clouds[i]) is not None]
 
 
@@ -64,7 +68,7 @@ def union_normals(
     parts = [cloud.target.astype(float)]
     parts += [
         se3.transform_points(se3.inverse(poses[t]) @ poses[i], other.target.astype(float))
-        for i, other in _around(clouds, t, reach)
+        for i, other in _with_cloud(clouds, around(t, reach, len(clouds)), t)
     ]
     at = np.arange(len(cloud.target))
     normals, ok = surface_normals(
@@ -88,8 +92,15 @@ def neighbour_fits(
     relative pose its pairs fit and their information. A group with fewer than
     ``cfg.min_points`` pairs, or whose fit moves more than ``max_correction`` from the current
     relative pose, gives none."""
+    return fits_among(clouds, poses, t, around(t, reach, len(clouds)), cfg)
+
+
+def fits_among(
+    clouds: Sequence[Optional[Cloud3D]], poses: Sequence[np.ndarray], t: int, span, cfg: Registration3DConfig
+) -> list[NeighbourFit]:
+    """As neighbour_fits, against the sweeps at the positions ``span``."""
     source = clouds[t]
-    others = _around(clouds, t, reach)
+    others = _with_cloud(clouds, span, t)
     if source is None or not others:
         return []
     owner, local, matched = _union_pairs(
