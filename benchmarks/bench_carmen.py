@@ -2,9 +2,10 @@
 the logs' corrected poses (a reference SLAM solution, not ground truth), beside the log's own
 ODOM poses: ATE after an SE(2) alignment, mean translational RPE over 1 m and 10 m of path, the
 loop closures accepted, the time, scans a second and the peak memory of the process that mapped
-the log. The ODOM lines of these logs are the reference plus a little noise, so every log is
-mapped again with its odometry degraded (``degraded``: a seeded scale error of 5 % and a heading
-drift of 2° per metre, and a little noise), and scored the same way.
+the log. The odometry is the wheels' alone (the reader leaves out the ODOM lines' re-anchoring to
+the reference at every scan, docs/real-data.md), and every log is mapped again with it degraded
+(``degraded``: a seeded scale error of 5 % and a heading drift of 2° per metre, and a little
+noise), and scored the same way.
 
     python benchmarks/bench_carmen.py [LOG ...] [--data ../shared/data/carmen] [--workers 2] [--images DIR]
 """
@@ -20,14 +21,15 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 from results import Results
 
 ABOUT = """Each log against its corrected poses (a reference SLAM solution, not ground truth): ATE after an SE(2)
-alignment, RPE over 10 m of path. The logs' ODOM is the reference plus a little noise
-(docs/real-data.md), so each log is mapped again from it degraded by a seeded 5 % scale error and 2°/m
-heading drift; each in a process of its own.
+alignment, RPE over 10 m of path. ODOM: the wheels' odometry alone, the logs' re-anchoring of it to
+the reference at every scan left out (docs/real-data.md; orebro has none); each log is mapped again from
+it degraded by a seeded 5 % scale error and 2°/m heading drift; each in a process of its own.
 Maps: [seattle](images/carmen_seattle.png), [aces](images/carmen_aces.png)."""
 
 LOGS = [
@@ -80,6 +82,17 @@ def _errors(est: np.ndarray, ref: np.ndarray) -> tuple[float, float, float]:
     return metrics.ate_rmse(est, ref), rpe1, rpe10
 
 
+def _odometry_errors(odometry: list, ref: np.ndarray) -> Optional[tuple[float, float, float]]:
+    """The odometry's errors over the scans that have it; None where fewer than half do (orebro's
+    wheel motion is not in the log)."""
+    from platoon_slam.geometry import se2, se3
+
+    have = [k for k, p in enumerate(odometry) if p is not None]
+    if len(have) < len(odometry) / 2:
+        return None
+    return _errors(se3.from_se2(np.array([se2.from_xytheta(*odometry[k]) for k in have])), ref[have])
+
+
 def run(job) -> dict:
     """One log mapped from its ODOM, or from its ODOM degraded: the figures and the run's cost."""
     path, degrade, images = job
@@ -91,7 +104,6 @@ def run(job) -> dict:
     scan_log = read_log(path, cfg)
     odometry = degraded(scan_log.odometry, seed=len(scan_log.scans)) if degrade else scan_log.odometry
     ref = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
-    odom = se3.from_se2(np.array([se2.from_xytheta(*p) for p in odometry]))
     started = time.perf_counter()
     result = map_scans(scan_log.scans, odometry, scan_log.stamps, cfg)
     seconds = time.perf_counter() - started
@@ -104,7 +116,7 @@ def run(job) -> dict:
         scan_maps(Path(images) / f"carmen_{name}", name, scan_log.scans, maps)
     return {
         "scans": len(scan_log.scans),
-        "odometry": _errors(odom, ref),
+        "odometry": _odometry_errors(odometry, ref),
         "ours": _errors(se3.from_se2(result.poses), ref),
         "accepted": sum(c.accepted for c in result.closures),
         "candidates": len(result.closures),
@@ -159,13 +171,17 @@ def rows_of(data: list[dict]) -> list[list[str]]:
             [
                 run["log"],
                 str(run["scans"]),
-                f"{run['odometry'][0]:.3f} / {run['ours'][0]:.3f}",
-                f"{worse['odometry'][0]:.1f} / {worse['ours'][0]:.3f}",
-                f"{run['odometry'][2]:.3f} / {run['ours'][2]:.3f}",
+                f"{_figure(run['odometry'], 0, '.3f')} / {run['ours'][0]:.3f}",
+                f"{_figure(worse['odometry'], 0, '.1f')} / {worse['ours'][0]:.3f}",
+                f"{_figure(run['odometry'], 2, '.3f')} / {run['ours'][2]:.3f}",
                 f"{run['accepted']}/{run['candidates']}, {rate:.0f}/s, {run['peak_mb']:.0f} MB",
             ]
         )
     return rows
+
+
+def _figure(errors: Optional[tuple], at: int, spec: str) -> str:
+    return "—" if errors is None else format(errors[at], spec)
 
 
 def notes_of(data: list[dict]) -> list[str]:

@@ -78,21 +78,34 @@ def _true_path() -> np.ndarray:
 
 
 def _write_log(
-    path: Path, rng, drift_deg_per_m: float = 1.5, scale: float = 1.0, beams: int = 181, odom_lines: bool = True
+    path: Path,
+    rng,
+    drift_deg_per_m: float = 1.5,
+    scale: float = 1.0,
+    beams: int = 181,
+    odom_lines: bool = True,
+    corrected: bool = False,
 ) -> np.ndarray:
     """A log of two laps round the room; its odometry in ODOM lines, or (``odom_lines`` False) only
-    in the FLASER lines' odometry fields, as a raw CARMEN log without ODOM lines carries it."""
+    in the FLASER lines' odometry fields, as a raw CARMEN log without ODOM lines carries it.
+    ``corrected``: as the benchmark logs write the ODOM lines, re-anchored after each laser line
+    to its (true) pose, the wheel motion since added to that."""
     truth = _true_path()
     angles = -math.pi / 2 + np.arange(beams) * (math.pi / (beams - 1))
     odom, lines = truth[0].copy(), ["# synthetic CARMEN log", "PARAM robot_front_laser_max 81.9 pippo 0"]
     for k, pose in enumerate(truth):
+        last = odom
         if k:
             step = se2.to_xytheta(se2.inverse(se2.from_xytheta(*truth[k - 1])) @ se2.from_xytheta(*pose))
             dist = math.hypot(step[0], step[1])
             noisy = step * [1.03, 1.0, 1.0] + [0, 0, math.radians(drift_deg_per_m) * dist]  # slip and a turning bias
             odom = se2.to_xytheta(se2.from_xytheta(*odom) @ se2.from_xytheta(*noisy))
+        written = odom
+        if corrected and k:
+            moved = se2.inverse(se2.from_xytheta(*last)) @ se2.from_xytheta(*odom)
+            written = se2.to_xytheta(se2.from_xytheta(*truth[k - 1]) @ moved)
         if odom_lines:
-            lines.append("ODOM " + " ".join(f"{v:.6f}" for v in odom) + f" 0 0 0 {k:.3f} pippo {k:.3f}")
+            lines.append("ODOM " + " ".join(f"{v:.6f}" for v in written) + f" 0 0 0 {k:.3f} pippo {k:.3f}")
         r = np.minimum(_ranges(pose, angles) + rng.normal(0, 0.01, beams), 81.91) * scale
         lines.append(
             f"FLASER {beams} "
@@ -101,6 +114,8 @@ def _write_log(
             + " ".join(f"{v:.6f}" for v in [*pose, *(pose if odom_lines else odom)])
             + f" {k + 0.5:.3f} pippo {k + 0.5:.3f}"
         )
+        if corrected:
+            lines.append("ODOM " + " ".join(f"{v:.6f}" for v in pose) + " 0 0 0 0 pippo 0")
         lines.append("NEFF 1.0")
     with gzip.open(path, "wt") as f:
         f.write("\n".join(lines) + "\n")
@@ -149,6 +164,31 @@ def test_a_log_without_odom_lines_is_mapped_with_the_laser_lines_odometry(tmp_pa
     assert result.exit_code == 0, result.output
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["with_odometry"] == len(truth) and summary["odometry_source"] == "laser lines"
+
+
+def test_a_corrected_log_s_re_anchored_odom_lines_give_the_wheel_odometry_alone(tmp_path):
+    truth = _write_log(tmp_path / "raw.log", np.random.default_rng(5))
+    _write_log(tmp_path / "corrected.log", np.random.default_rng(5), corrected=True)
+    raw, corrected = carmen.read(tmp_path / "raw.log"), carmen.read(tmp_path / "corrected.log")
+    odometry = np.array([s.odometry for s in corrected.scans])
+    # the same drifting odometry as the raw log's (printed to 6 decimals, chained), not the reference
+    np.testing.assert_allclose(odometry, np.array([s.odometry for s in raw.scans]), atol=1e-4)
+    # read as written, it would be the scan before's true pose plus one step: near the truth
+    assert np.abs(odometry[-1, :2] - truth[-1, :2]).max() > 0.5
+
+
+def test_a_raw_log_s_odometry_is_read_as_written_where_it_stands_still(tmp_path):
+    """A raw log whose laser lines carry the odometry as their pose: an ODOM line equal to the
+    laser line before it is a robot standing still, not a re-anchoring."""
+    ranges = " ".join(["2.0"] * 181)
+    odometry = [(0, 0, 0), (0, 0, 0), (0, 0, 0), (0.5, 0, 0.1), (0.5, 0, 0.1), (1.0, 0.1, 0.2)]
+    lines = []
+    for k, pose in enumerate(odometry):
+        xyt = " ".join(map(str, pose))
+        lines += [f"ODOM {xyt} 0 0 0 {k} pippo {k}", f"FLASER 181 {ranges} {xyt} {xyt} {k + 0.5} pippo {k + 0.5}"]
+    (tmp_path / "raw.log").write_text("\n".join(lines) + "\n")
+    log = carmen.read(tmp_path / "raw.log")
+    np.testing.assert_array_equal(np.array([s.odometry for s in log.scans]), np.array(odometry))
 
 
 def test_map_command_recognises_a_carmen_log_by_content(tmp_path):

@@ -17,6 +17,13 @@ them, the odometry its own line carries (FLASER's ``odom_x odom_y odom_theta``, 
 robot pose), at the scan's own time. Where a log has both, the ODOM lines win: in the
 "corrected" benchmark logs the laser lines' odometry fields were overwritten with the
 reference solution.
+
+Those logs re-anchor their ODOM lines too: each laser line is followed by an ODOM line that
+repeats its (reference) pose, and the wheel odometry goes on from there. The jump to such a
+line is the correction, not a motion, so the ODOM lines are chained without it (RawOdometry):
+what is left is the wheel odometry alone. Taken as written, a scan's odometry would be the
+reference pose of the scan before plus one interval's wheel motion, the reference leaking into
+every step.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from typing import Optional
 import numpy as np
 
 from .. import stamps as timestamps
+from ..geometry import se2
 from ..errors import RecordingError
 
 log = logging.getLogger(__name__)
@@ -70,6 +78,37 @@ class CarmenLog:
         if self.odometry_lines:
             return "ODOM lines"
         return "laser lines" if any(s.line_odometry is not None for s in self.scans) else "none"
+
+
+class RawOdometry:
+    """The ODOM lines chained without the jumps to re-anchoring lines: an ODOM line that jumps
+    to the pose of the laser line just before it (see the module's notes). One that repeats
+    the line before it is no jump (a robot standing still, whose laser line says where)."""
+
+    def __init__(self):
+        self.pose: Optional[np.ndarray] = None  # [x, y, theta]
+        self.reanchored = 0
+        self._line: Optional[np.ndarray] = None  # the last ODOM line as written
+        self._offset: Optional[np.ndarray] = None  # (3, 3): chained pose from the line's own
+        self._fresh = False  # a wheel reading since the last re-anchoring
+
+    def add(self, odom: np.ndarray, laser_pose: Optional[np.ndarray]) -> None:
+        """An ODOM line; ``laser_pose``: the pose field of the laser line just before it, if any."""
+        jumped = self._line is not None and not np.array_equal(odom, self._line)
+        self._line = odom
+        if jumped and self.pose is not None and laser_pose is not None and np.array_equal(odom, laser_pose):
+            self._offset = se2.from_xytheta(*self.pose) @ se2.inverse(se2.from_xytheta(*odom))
+            self.reanchored += 1
+            self._fresh = False
+            return
+        self.pose = odom if self._offset is None else se2.to_xytheta(self._offset @ se2.from_xytheta(*odom))
+        self._fresh = True
+
+    def at_scan(self) -> Optional[np.ndarray]:
+        """The odometry at a laser line; None where none was read, or where nothing but the
+        re-anchoring line came since the scan before (orebro's: the wheels' motion is not in
+        the log, and standing still would be a false reading)."""
+        return self.pose.copy() if self.pose is not None and self._fresh else None
 
 
 def is_carmen(path: Path | str) -> bool:
@@ -190,7 +229,7 @@ def _read_lines(lines, path: Path) -> tuple[list[CarmenScan], int, dict[str, int
     it has, and the other lines skipped, by tag."""
     scans: list[CarmenScan] = []
     skipped: dict[str, int] = {}
-    odometry, odom_lines = None, 0
+    odometry, odom_lines, laser_pose = RawOdometry(), 0, None
     for number, line in enumerate(lines, start=1):
         fields = line.split()
         if not fields or fields[0].startswith("#"):
@@ -198,11 +237,13 @@ def _read_lines(lines, path: Path) -> tuple[list[CarmenScan], int, dict[str, int
         tag = fields[0]
         if tag == "ODOM":
             _need(fields, 4, path, number, tag)
-            odometry = np.array(_floats(fields[1:4], path, number, tag))
+            odometry.add(np.array(_floats(fields[1:4], path, number, tag)), laser_pose)
             odom_lines += 1
+            laser_pose = None
         elif tag in TAGS:
             ranges, angles, max_range, pose, own, stamp = _laser(tag, fields, path, number)
-            odom = None if odometry is None else odometry.copy()
+            laser_pose = pose
+            odom = odometry.at_scan()
             scans.append(
                 CarmenScan(
                     number, float(stamp), ranges, angles, max_range, odom, pose, timestamps.from_text(stamp), own
@@ -210,4 +251,10 @@ def _read_lines(lines, path: Path) -> tuple[list[CarmenScan], int, dict[str, int
             )
         else:
             skipped[tag] = skipped.get(tag, 0) + 1
+    if odometry.reanchored:
+        log.info(
+            "%s: %d ODOM lines re-anchor the odometry to a laser line's pose: their jumps left out",
+            path,
+            odometry.reanchored,
+        )
     return scans, odom_lines, skipped
