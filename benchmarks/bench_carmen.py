@@ -26,10 +26,10 @@ from typing import Optional
 import numpy as np
 from results import Results
 
-ABOUT = """Each log against its corrected poses (a reference SLAM solution, not ground truth): ATE after an SE(2)
-alignment, RPE over 10 m of path. ODOM: the wheels' odometry alone, the logs' re-anchoring of it to
-the reference at every scan left out (docs/real-data.md; orebro has none); each log is mapped again from
-it degraded by a seeded 5 % scale error and 2°/m heading drift; each in a process of its own.
+ABOUT = """Each log against its corrected poses (a reference SLAM solution, not truth): ATE after an SE(2)
+alignment, RPE over 10 m of path. ODOM: the wheels' alone, without the logs' re-anchoring to the
+reference at each scan (docs/real-data.md; orebro has none); mapped again from it degraded by a seeded
+5 % scale error and 2°/m heading drift; a process each.
 Maps: [seattle](images/carmen_seattle.png), [aces](images/carmen_aces.png)."""
 
 LOGS = [

@@ -244,10 +244,13 @@ def test_the_real_logs_have_the_scans_and_beams_the_data_readme_lists():
         "edmonton": (340, 180),
         "acapulco": (861, 181),
     }
+    # scans with nothing but a re-anchoring ODOM line since the one before: no wheel odometry
+    without_odometry = {"orebro": 219, "seattle": 1}
     for name, (scans, beams) in listed.items():
         log = carmen.read(SHARED / "carmen" / f"{name}-corrected.log.gz")
         assert (len(log.scans), len(log.scans[0].ranges)) == (scans, beams), name
-        assert all(s.odometry is not None and s.pose is not None for s in log.scans)
+        assert all(s.pose is not None for s in log.scans)
+        assert sum(s.odometry is None for s in log.scans) == without_odometry.get(name, 0), name
 
 
 @needs_data
