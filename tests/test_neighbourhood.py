@@ -122,11 +122,11 @@ def test_a_loop_blinded_on_some_steps_still_closes(tmp_path):
     assert blinded < 1.5 * reference, (blinded, reference)
 
 
-def _end_error(bag, truth_bag, cfg=None):
-    """How far from the truth the lead's last pose is, the first one aligned."""
+def _end_error(bag, truth_bag):
+    """How far from the truth the lead's last pose is, the first one aligned (default mapping)."""
     with Recording(truth_bag) as rec:
         gt = ground_truth_poses(rec, "lead")
-    result = map_recording(bag, cfg or MappingConfig())
+    result = map_recording(bag, MappingConfig())
     truth = associate(np.array([c.stamp for c in result.cycles]), *gt)
     est = [c.poses.T3_world_lead for c in result.cycles]
     aligned = truth[0] @ se3.inverse(est[0]) @ est[-1]

@@ -439,19 +439,20 @@ def _closure_fits(clouds, poses, lc: LoopClosure, reach: int, reg_cfg: Registrat
     the chain may hold centimetres off), so it takes no gap floor."""
     span = around(lc.earlier, reach, len(clouds))
     placed = list(poses)
-    to_later = poses[lc.later] @ se3.inverse(lc.T) @ se3.inverse(poses[lc.earlier])
+    moved = poses[lc.later] @ se3.inverse(lc.T) @ se3.inverse(poses[lc.earlier])  # earlier: where lc puts it
     for i in span:
-        placed[i] = to_later @ poses[i]
+        placed[i] = moved @ poses[i]
     return fits_among(clouds, placed, lc.later, span, reg_cfg)
 
 
 def _gap_floor(cfg: GraphConfig, fit: NeighbourFit, t: int, blind: np.ndarray) -> Optional[np.ndarray]:
     """The covariance floor of sweep t's neighbourhood registration ``fit`` (tangent order):
     ``neighbour_gap_sigma_m`` along the chord between the two sweeps where a step between them
-    had no step-1 panel (``blind``, by cycle), none elsewhere. Such a fit starts from a solved pose that rests on
-    registrations alone, which slide along the corridor (the way the robot went) further than
-    the fit pairs points (docs/method.md): it would confirm their slide and hold it against a
-    loop closure. Across the corridor, in height and in rotation it stays as firm."""
+    had no step-1 panel (``blind``, by cycle), none elsewhere. Such a fit starts from a solved
+    pose that rests on registrations alone, which slide along the corridor (the way the robot
+    went) further than the fit pairs points (docs/method.md): it would confirm their slide and
+    hold it against a loop closure. Across the corridor, in height and in rotation it stays as
+    firm."""
     lo, hi = sorted((t, fit.other))
     if not cfg.neighbour_gap_sigma_m or not blind[lo + 1 : hi + 1].any():
         return None
