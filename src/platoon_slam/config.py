@@ -956,11 +956,31 @@ class SubmapConfig(Section):
     """After the final solve, a closure further than this from the estimate (m, degrees) is dropped."""
     huber: Positive = 1.345
     """The closures' Huber kernel (in σ): a kernel whose pull does not fade with the error."""
+    wide_window_m: Positive = 50.0
+    """Where 3σ of a scan's position passes ``window_m``'s bound (a long way since the last closure), the
+    search reaches 3σ, within this (m) ..."""
+    wide_window_deg: Positive = 60.0
+    """... and 3σ of its heading, within this (degrees), ..."""
+    wide_resolution: Annotated[float, Field(gt=0.005, le=1.0)] = 0.2
+    """... on coarse grids of this cell (m, σ too), whose best pose is then searched and verified as any
+    other (``window_m``'s and ``window_deg``'s lower bounds about it, on the fine grid), ..."""
+    wide_submaps: Annotated[int, Field(ge=1)] = 8
+    """... against at most this many submaps, the nearest, ..."""
+    wide_every: Annotated[int, Field(ge=1)] = 5
+    """... on every this many scans. A closure so found counts only once one of another scan agrees with it:"""
+    wide_confirm_scans: Annotated[int, Field(ge=1)] = 20
+    """at most this many scans before it, ..."""
+    wide_agree: tuple[Positive, Positive] = (0.5, 2.0)
+    """... putting the two scans where the chain between them does, within this (m, degrees)."""
 
     @model_validator(mode="after")
     def _ranges(self):
         _check_range("submaps.window_m", self.window_m)
         _check_range("submaps.window_deg", self.window_deg)
+        if self.wide_window_m < self.window_m[1] or self.wide_window_deg < self.window_deg[1]:
+            raise ValueError(
+                "submaps.wide_window_m and wide_window_deg must be at least window_m's and window_deg's upper bounds"
+            )
         return self
 
 

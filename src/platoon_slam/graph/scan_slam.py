@@ -2,7 +2,10 @@
 
 The registration chain (its factors and poses) is fed to iSAM2 scan by scan. Each scan is then
 searched against the finished submaps near its current estimate (mapping/submaps.py), over 3σ
-of its pose's marginal (bounded by ``submaps.window_m`` and ``window_deg``), and an accepted
+of its pose's marginal (bounded by ``submaps.window_m`` and ``window_deg``; where 3σ passes that
+bound, a long way since the last closure, every few scans over 3σ within ``wide_window_m`` and
+``wide_window_deg`` on coarse grids first, whose best pose is then searched again on the fine
+one within the narrowest window and verified as any other), and an accepted
 closure (graph/closures2d.py) goes into iSAM2 at once under a Huber kernel, whose pull does not
 fade with the error: the drift at a loop is only the drift since the last closure, and the next
 search starts from the corrected estimate. At the end one batch solve by graduated
@@ -26,12 +29,15 @@ from ..config import ScanMappingConfig
 from ..errors import PlatoonSlamError
 from ..geometry import se2
 from ..mapping import submaps as submap_of
+from ..mapping.point_map import voxel_downsample
+from ..registration import correlative2d
 from ..progress import Progress, silent
 from .closures2d import Closure, search
 from .platoon_graph import _matrix, _pose
 
 log = logging.getLogger(__name__)
 GRIDS_KEPT = 24  # submap grids kept built (the nearest are searched again and again)
+PENDING = "no second wide match agreed; "  # the reason of a wide closure not (yet) confirmed
 
 
 @dataclass
@@ -58,6 +64,7 @@ class ScanSlam:
         self.submaps: list = []
         self.grids: OrderedDict = OrderedDict()
         self.closures: list[Closure] = []
+        self.pending: list[int] = []  # indices in closures of wide closures awaiting a second
 
     def run(self, progress: Progress = silent) -> SlamResult:
         phase = "closing loops as it goes (scans)"
@@ -94,43 +101,102 @@ class ScanSlam:
 
     def _close(self, k: int) -> None:
         """Search scan k against the nearest eligible submaps; accepted closures into iSAM2."""
-        window = self._window(k)
+        sub = self.cfg.submaps
+        reach = self._reach(k)
         here = self._estimate(k)
+        wide = reach[0] > sub.window_m[1] and k % sub.wide_every == 0
+        window = self._window(reach, wide)
+        found = []
+        for submap in self._candidates(k, here, window[0], sub.wide_submaps if wide else sub.max_submaps):
+            seed = se2.inverse(self._estimate(submap.anchor)) @ here
+            closure = self._wide_match(k, submap, seed, window) if wide else self._match(k, submap, seed, window)
+            if closure is not None:
+                found.append(closure)
+        found, confirmed = self._confirmed(k, found) if wide else (found, [])
+        self.closures += found
         accepted = gtsam.NonlinearFactorGraph()
-        for submap in self._candidates(k, here, window[0]):
-            anchor = self._estimate(submap.anchor)
-            grid, target = self._grid(submap)
-            found = search(grid, target, self.scans[k], se2.inverse(anchor) @ here, window, self.cfg)
-            if found is None:
-                continue
-            ok, reason, T, covariance, score = found
-            member = int(np.argmin(np.linalg.norm(submap.poses[:, :2, 2] - T[:2, 2], axis=1)))
-            T = se2.inverse(submap.poses[member]) @ T  # from the submap's scan nearest it
-            closure = Closure(submap.index, submap.nodes[member], k, ok, reason, T, covariance, score, window)
-            self.closures.append(closure)
-            if ok:
-                accepted.add(self._factor(closure, robust=True))
+        for closure in confirmed + [c for c in found if c.accepted]:
+            accepted.add(self._factor(closure, robust=True))
         if accepted.size():
             self.isam.update(accepted, gtsam.Values())
             self.isam.update()
 
-    def _window(self, k: int) -> tuple[float, float]:
-        """3σ of scan k's marginal, position and heading, within the configured bounds."""
+    def _match(self, k: int, submap, seed: np.ndarray, window: tuple[float, float]) -> Closure | None:
+        """Scan k searched and verified against ``submap`` within ``window`` of ``seed`` (the scan
+        in the submap's anchor frame); None if nothing there scores."""
+        grid, target = self._grid(submap)
+        found = search(grid, target, self.scans[k], seed, window, self.cfg)
+        if found is None:
+            return None
+        ok, reason, T, covariance, score = found
+        member = int(np.argmin(np.linalg.norm(submap.poses[:, :2, 2] - T[:2, 2], axis=1)))
+        T = se2.inverse(submap.poses[member]) @ T  # from the submap's scan nearest it
+        return Closure(submap.index, submap.nodes[member], k, ok, reason, T, covariance, score, window)
+
+    def _wide_match(self, k: int, submap, seed: np.ndarray, window: tuple[float, float]) -> Closure | None:
+        """The wide search: the best pose on the submap's coarse grid within ``window``, if one peak,
+        then searched and verified as any other within the narrowest window about it."""
         sub = self.cfg.submaps
+        coarse = self._grid(submap, sub.wide_resolution)[0]
+        points = voxel_downsample(self.scans[k], sub.wide_resolution)
+        found = correlative2d.match(coarse, points, seed, window[0], window[1], sub.min_score, sub.keep)
+        if found is None or found.rival:
+            return None
+        closure = self._match(k, submap, found.T, (sub.window_m[0], math.radians(sub.window_deg[0])))
+        return None if closure is None else replace(closure, window=window)
+
+    def _confirmed(self, k: int, found: list) -> tuple[list, list]:
+        """The wide search's closures of scan k, each accepted only once a wide closure of another
+        scan, at most ``wide_confirm_scans`` before, agrees with it (a corridor's doors or a row of
+        rooms can fool one search, seldom two from different places alike); one not yet confirmed
+        is refused, pending. Returns scan k's closures as judged and the earlier ones they confirm."""
+        self.pending = [i for i in self.pending if k - self.closures[i].later <= self.cfg.submaps.wide_confirm_scans]
+        judged, confirmed, waiting = [], [], []
+        for closure in found:
+            agree = [i for i in self.pending if closure.accepted and self._agree(self.closures[i], closure)]
+            for i in agree:
+                earlier = self.closures[i]
+                self.closures[i] = replace(earlier, accepted=True, reason=earlier.reason.removeprefix(PENDING))
+                confirmed.append(self.closures[i])
+            self.pending = [i for i in self.pending if i not in agree]
+            if closure.accepted and not agree:
+                closure = replace(closure, accepted=False, reason=PENDING + closure.reason)
+                waiting.append(len(self.closures) + len(judged))  # its index once kept
+            judged.append(closure)
+        self.pending += waiting
+        return judged, confirmed
+
+    def _agree(self, a: Closure, b: Closure) -> bool:
+        """Whether closures of two different scans put them where the chain between them does."""
+        if a.later == b.later:
+            return False
+        implied = se2.inverse(self._estimate(a.earlier) @ a.T) @ self._estimate(b.earlier) @ b.T
+        chain = se2.inverse(self._estimate(a.later)) @ self._estimate(b.later)
+        error = se2.to_xytheta(se2.inverse(chain) @ implied)
+        limit_m, limit_deg = self.cfg.submaps.wide_agree
+        return math.hypot(error[0], error[1]) <= limit_m and abs(math.degrees(error[2])) <= limit_deg
+
+    def _window(self, reach: tuple[float, float], wide: bool) -> tuple[float, float]:
+        """``reach`` (m, rad) within the search's bounds, the wide search's if ``wide``."""
+        sub = self.cfg.submaps
+        top_m, top_deg = (sub.wide_window_m, sub.wide_window_deg) if wide else (sub.window_m[1], sub.window_deg[1])
+        return (
+            float(np.clip(reach[0], sub.window_m[0], top_m)),
+            float(np.clip(reach[1], math.radians(sub.window_deg[0]), math.radians(top_deg))),
+        )
+
+    def _reach(self, k: int) -> tuple[float, float]:
+        """3σ of scan k's marginal, position (its widest direction) and heading (m, rad)."""
         try:
             cov = self.isam.marginalCovariance(X(k))
         except RuntimeError:
-            return sub.window_m[1], math.radians(sub.window_deg[1])
+            return self.cfg.submaps.window_m[1], math.radians(self.cfg.submaps.window_deg[1])
         position = 3 * math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2]).max()), 0.0))
-        heading = 3 * math.sqrt(max(float(cov[2, 2]), 0.0))
-        return (
-            float(np.clip(position, *sub.window_m)),
-            float(np.clip(heading, *np.radians(sub.window_deg))),
-        )
+        return position, 3 * math.sqrt(max(float(cov[2, 2]), 0.0))
 
-    def _candidates(self, k: int, here: np.ndarray, reach: float) -> list:
+    def _candidates(self, k: int, here: np.ndarray, reach: float, count: int) -> list:
         """The finished submaps clear of the last ``recent_scans`` scans whose scans lie within
-        ``reach`` of scan k's estimate, nearest first, at most ``max_submaps``."""
+        ``reach`` of scan k's estimate, nearest first, at most ``count``."""
         sub = self.cfg.submaps
         near = []
         for submap in self.submaps:
@@ -142,22 +208,26 @@ class ScanSlam:
             if distance <= submap.radius + reach:
                 near.append((distance, submap))
         near.sort(key=lambda pair: pair[0])
-        return [submap for _, submap in near[: sub.max_submaps]]
+        return [submap for _, submap in near[:count]]
 
     def _estimate(self, k: int) -> np.ndarray:
         """Scan k's pose in iSAM2's current estimate."""
         return _matrix(self.isam.calculateEstimatePose2(X(k)))
 
-    def _grid(self, submap):
-        if submap.index in self.grids:
-            self.grids.move_to_end(submap.index)
-            return self.grids[submap.index]
+    def _grid(self, submap, resolution: float | None = None):
+        """(likelihood grid, ICP points) of ``submap``: the fine grid, or the coarse one of cell and
+        σ ``resolution`` (no points: nothing is refined on it); the last few built are kept."""
         sub = self.cfg.submaps
+        key = (submap.index, resolution)
+        if key in self.grids:
+            self.grids.move_to_end(key)
+            return self.grids[key]
+        cell, sigma = (sub.resolution, sub.sigma) if resolution is None else (resolution, resolution)
         built = (
-            submap.grid(self.scans, sub.resolution, sub.sigma, sub.levels),
-            submap.points(self.scans, self.cfg.map_voxel),
+            submap.grid(self.scans, cell, sigma, sub.levels),
+            submap.points(self.scans, self.cfg.map_voxel) if resolution is None else None,
         )
-        self.grids[submap.index] = built
+        self.grids[key] = built
         if len(self.grids) > GRIDS_KEPT:
             self.grids.popitem(last=False)
         return built

@@ -1,0 +1,130 @@
+"""The submap back-end against ground truth: a loop that returns further off than the usual
+closure search reaches is closed by the wide search, and only by it; a wide closure counts once
+a second one agrees with it, a lookalike along a corridor never."""
+
+import math
+
+import gtsam
+from gtsam.symbol_shorthand import X
+import numpy as np
+
+from platoon_slam.config import ScanMappingConfig
+from platoon_slam.geometry import se2
+from platoon_slam.graph.closures2d import Closure
+from platoon_slam.graph.scan_slam import PENDING, ScanSlam
+
+from test_correlative import _box, _scan
+
+STEP_M = 1.5
+DRIFT_DEG = 0.25  # the chain's heading error each step: 33 degrees over the loop
+SIGMA_DEG = 1.2  # what the chain claims per step: the return lies within 3 sigma, past 7 m
+
+
+def _campus(rng) -> np.ndarray:
+    """Buildings of random sizes strewn round a 60 x 40 m loop, none on its path."""
+    walls = []
+    for _ in range(150):
+        x, y = rng.uniform(-15, 75), rng.uniform(-15, 55)
+        w, h = rng.uniform(1, 5, 2)
+        if -3 < x + w and x < 63 and -3 < y + h and y < 43 and not (3 < x and x + w < 57 and 3 < y and y + h < 37):
+            continue  # on the path's band
+        walls += _box(x, y, x + w, y + h)
+    return np.array(walls, float)
+
+
+LAP_SCANS = 134  # the scans of one lap: scan k + LAP_SCANS passes where scan k did
+
+
+def _loop() -> np.ndarray:
+    """Round the 60 x 40 m rectangle once and along its first side again, a scan every 1.5 m."""
+    corners = np.array([[0, 0], [60, 0], [60, 40], [0, 40], [0, 0], [60, 0]], float)
+    points = []
+    for p, q in zip(corners[:-1], corners[1:]):
+        n = round(np.linalg.norm(q - p) / STEP_M)
+        points += [p + (q - p) * k / n for k in range(n)]
+    points = np.array(points)
+    heading = np.arctan2(*np.roll(points, -1, 0).T[::-1] - points.T[::-1])
+    heading[-1] = heading[-2]
+    return np.array([se2.from_xytheta(x, y, t) for (x, y), t in zip(points, np.unwrap(heading))])
+
+
+def _drifted_chain(truth: np.ndarray):
+    """The true steps each turned by DRIFT_DEG: the chain and its factors."""
+    turn = se2.from_xytheta(0.0, 0.0, math.radians(DRIFT_DEG))
+    chain = [truth[0]]
+    factors = gtsam.NonlinearFactorGraph()
+    factors.add(
+        gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*se2.to_xytheta(truth[0])), gtsam.noiseModel.Constrained.All(3))
+    )
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([0.05, 0.05, math.radians(SIGMA_DEG)]))
+    for k in range(1, len(truth)):
+        step = se2.inverse(truth[k - 1]) @ truth[k] @ turn
+        chain.append(chain[-1] @ step)
+        factors.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(*se2.to_xytheta(step)), noise))
+    return chain, factors
+
+
+def _mapped(cfg: ScanMappingConfig, seed: int = 0):
+    """The back-end's result, and how far apart it puts the two passes of each place the loop
+    passes twice (median, m), and how far apart the chain put them."""
+    rng = np.random.default_rng(seed)
+    walls, truth = _campus(rng), _loop()
+    scans = [_scan(walls, se2.to_xytheta(T), rng) for T in truth]
+    chain, factors = _drifted_chain(truth)
+    result = ScanSlam(scans, chain, factors, cfg).run()
+    return result, _apart(result.poses, truth), _apart(np.array(chain), truth)
+
+
+def _apart(poses: np.ndarray, truth: np.ndarray) -> float:
+    errors = []
+    for k in range(LAP_SCANS, len(truth)):
+        got = se2.inverse(poses[k - LAP_SCANS]) @ poses[k]
+        true = se2.inverse(truth[k - LAP_SCANS]) @ truth[k]
+        errors.append(np.linalg.norm((got - true)[:2, 2]))
+    return float(np.median(errors))
+
+
+def test_a_loop_that_returns_beyond_the_usual_search_is_closed_by_the_wide_search():
+    cfg = ScanMappingConfig()
+    result, apart, drift = _mapped(cfg)
+    wide = [c for c in result.closures if c.accepted and c.window[0] > cfg.submaps.window_m[1]]
+    assert drift > cfg.submaps.window_m[1]  # the return is further off than the usual search reaches
+    assert wide, "no closure from the wide search"
+    assert apart < 0.3, f"the two passes lie {apart:.2f} m apart (the chain's {drift:.1f} m)"
+    truth = _loop()
+    for c in (c for c in result.closures if c.accepted):  # each against the truth, not the solution
+        true = se2.inverse(truth[c.earlier]) @ truth[c.later]
+        assert np.linalg.norm((c.T - true)[:2, 2]) < 0.3
+
+
+def test_without_the_wide_search_the_same_loop_stays_open():
+    cfg = ScanMappingConfig.model_validate({"submaps": {"wide_every": 10_000}})
+    result, apart, drift = _mapped(cfg)
+    assert not any(c.accepted for c in result.closures)
+    assert apart > 0.5 * drift
+
+
+def test_a_wide_closure_counts_once_a_second_one_agrees_and_a_lookalike_never():
+    truth = np.array([se2.from_xytheta(float(k), 0.0, 0.0) for k in range(20)])  # down a corridor, 1 m a scan
+    chain, factors = _drifted_chain(truth)
+    slam = ScanSlam([np.zeros((0, 2))] * 20, list(chain), factors, ScanMappingConfig())
+    for k in range(20):
+        slam._add_scan(k)
+
+    def closure(later, earlier, shift=0.0):
+        T = se2.inverse(chain[earlier]) @ chain[later] @ se2.from_xytheta(shift, 0.0, 0.0)
+        return Closure(0, earlier, later, True, "score 0.8", T, np.eye(3) * 1e-4, 0.8, (20.0, 1.0))
+
+    def judge(k, found):
+        judged, confirmed = slam._confirmed(k, found)
+        slam.closures += judged
+        return judged, confirmed
+
+    first, _ = judge(12, [closure(12, 2)])
+    assert not first[0].accepted and first[0].reason.startswith(PENDING)
+    lookalike, confirmed = judge(17, [closure(17, 7, shift=3.0)])  # the next door along
+    assert not lookalike[0].accepted and not confirmed
+    second, confirmed = judge(18, [closure(18, 8)])
+    assert second[0].accepted and [c.later for c in confirmed] == [12]
+    assert slam.closures[0].accepted and slam.closures[0].reason == "score 0.8"
+    assert not slam.closures[1].accepted  # the lookalike agrees with neither
