@@ -964,9 +964,9 @@ class SubmapConfig(Section):
     wide_resolution: Annotated[float, Field(gt=0.005, le=1.0)] = 0.2
     """... on coarse grids of this cell (m, σ too), whose best pose is then searched and verified as any
     other (``window_m``'s and ``window_deg``'s lower bounds about it, on the fine grid), ..."""
-    wide_submaps: Annotated[int, Field(ge=1)] = 8
+    wide_submaps: Annotated[int, Field(ge=1)] = 4
     """... against at most this many submaps, the nearest, ..."""
-    wide_every: Annotated[int, Field(ge=1)] = 5
+    wide_every: Annotated[int, Field(ge=1)] = 10
     """... on every this many scans. A closure so found counts only once one of another scan agrees with it:"""
     wide_confirm_scans: Annotated[int, Field(ge=1)] = 20
     """at most this many scans before it, ..."""
