@@ -110,21 +110,24 @@ def test_a_wide_closure_counts_once_a_second_one_agrees_and_a_lookalike_never():
     slam = ScanSlam([np.zeros((0, 2))] * 20, list(chain), factors, ScanMappingConfig())
     for k in range(20):
         slam._add_scan(k)
+    narrow = (1.0, math.radians(10.0))  # the usual search's window
 
-    def closure(later, earlier, shift=0.0):
-        T = se2.inverse(chain[earlier]) @ chain[later] @ se2.from_xytheta(shift, 0.0, 0.0)
+    def closure(later, earlier, moves):  # a closure moving the later scan this far along the corridor
+        T = se2.inverse(chain[earlier]) @ chain[later] @ se2.from_xytheta(moves, 0.0, 0.0)
         return Closure(0, earlier, later, True, "score 0.8", T, np.eye(3) * 1e-4, 0.8, (20.0, 1.0))
 
     def judge(k, found):
-        judged, confirmed = slam._confirmed(k, found)
+        judged, confirmed = slam._confirmed(k, found, narrow)
         slam.closures += judged
         return judged, confirmed
 
-    first, _ = judge(12, [closure(12, 2)])
+    near, _ = judge(10, [closure(10, 0, 0.5)])  # what the usual search would have found stands
+    assert near[0].accepted
+    first, _ = judge(12, [closure(12, 2, 5.0)])
     assert not first[0].accepted and first[0].reason.startswith(PENDING)
-    lookalike, confirmed = judge(17, [closure(17, 7, shift=3.0)])  # the next door along
+    lookalike, confirmed = judge(17, [closure(17, 7, 8.0)])  # the next door along
     assert not lookalike[0].accepted and not confirmed
-    second, confirmed = judge(18, [closure(18, 8)])
+    second, confirmed = judge(18, [closure(18, 8, 5.0)])
     assert second[0].accepted and [c.later for c in confirmed] == [12]
-    assert slam.closures[0].accepted and slam.closures[0].reason == "score 0.8"
-    assert not slam.closures[1].accepted  # the lookalike agrees with neither
+    assert slam.closures[1].accepted and slam.closures[1].reason == "score 0.8"
+    assert not slam.closures[2].accepted  # the lookalike agrees with neither

@@ -112,7 +112,7 @@ class ScanSlam:
             closure = self._wide_match(k, submap, seed, window) if wide else self._match(k, submap, seed, window)
             if closure is not None:
                 found.append(closure)
-        found, confirmed = self._confirmed(k, found) if wide else (found, [])
+        found, confirmed = self._confirmed(k, found, self._window(reach, False)) if wide else (found, [])
         self.closures += found
         accepted = gtsam.NonlinearFactorGraph()
         for closure in confirmed + [c for c in found if c.accepted]:
@@ -145,11 +145,13 @@ class ScanSlam:
         closure = self._match(k, submap, found.T, (sub.window_m[0], math.radians(sub.window_deg[0])))
         return None if closure is None else replace(closure, window=window)
 
-    def _confirmed(self, k: int, found: list) -> tuple[list, list]:
-        """The wide search's closures of scan k, each accepted only once a wide closure of another
-        scan, at most ``wide_confirm_scans`` before, agrees with it (a corridor's doors or a row of
-        rooms can fool one search, seldom two from different places alike); one not yet confirmed
-        is refused, pending. Returns scan k's closures as judged and the earlier ones they confirm."""
+    def _confirmed(self, k: int, found: list, narrow: tuple[float, float]) -> tuple[list, list]:
+        """The wide search's closures of scan k: one that moves the scan no further than the usual
+        search's window ``narrow`` would have been found by it, and stands; one beyond is accepted
+        only once a wide closure of another scan, at most ``wide_confirm_scans`` before, agrees
+        with it (a corridor's doors or a row of rooms can fool one search, seldom two from
+        different places alike), and is refused, pending, until then. Returns scan k's closures
+        as judged and the earlier ones they confirm."""
         self.pending = [i for i in self.pending if k - self.closures[i].later <= self.cfg.submaps.wide_confirm_scans]
         judged, confirmed, waiting = [], [], []
         for closure in found:
@@ -159,12 +161,18 @@ class ScanSlam:
                 self.closures[i] = replace(earlier, accepted=True, reason=earlier.reason.removeprefix(PENDING))
                 confirmed.append(self.closures[i])
             self.pending = [i for i in self.pending if i not in agree]
-            if closure.accepted and not agree:
+            if closure.accepted and not agree and not self._within(closure, narrow):
                 closure = replace(closure, accepted=False, reason=PENDING + closure.reason)
                 waiting.append(len(self.closures) + len(judged))  # its index once kept
             judged.append(closure)
         self.pending += waiting
         return judged, confirmed
+
+    def _within(self, closure: Closure, window: tuple[float, float]) -> bool:
+        """Whether ``closure`` moves its later scan from its estimate by no more than ``window``."""
+        implied = self._estimate(closure.earlier) @ closure.T
+        shift = se2.to_xytheta(se2.inverse(self._estimate(closure.later)) @ implied)
+        return math.hypot(shift[0], shift[1]) <= window[0] and abs(shift[2]) <= window[1]
 
     def _agree(self, a: Closure, b: Closure) -> bool:
         """Whether closures of two different scans put them where the chain between them does."""
