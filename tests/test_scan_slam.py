@@ -7,6 +7,8 @@ import math
 import gtsam
 from gtsam.symbol_shorthand import X
 import numpy as np
+from pydantic import ValidationError
+import pytest
 
 from platoon_slam.config import ScanMappingConfig
 from platoon_slam.geometry import se2
@@ -131,3 +133,8 @@ def test_a_wide_closure_counts_once_a_second_one_agrees_and_a_lookalike_never():
     assert second[0].accepted and [c.later for c in confirmed] == [12]
     assert slam.closures[1].accepted and slam.closures[1].reason == "score 0.8"
     assert not slam.closures[2].accepted  # the lookalike agrees with neither
+
+
+def test_a_wide_window_narrower_than_the_usual_one_is_refused():
+    with pytest.raises(ValidationError, match="wide_window_m"):
+        ScanMappingConfig.model_validate({"submaps": {"wide_window_m": 3.0}})

@@ -967,7 +967,8 @@ class SubmapConfig(Section):
     wide_submaps: Annotated[int, Field(ge=1)] = 4
     """... against at most this many submaps, the nearest, ..."""
     wide_every: Annotated[int, Field(ge=1)] = 10
-    """... on every this many scans. A closure so found counts only once one of another scan agrees with it:"""
+    """... on every this many scans. A closure so found that moves its scan beyond the usual window counts only
+    once one of another scan agrees with it:"""
     wide_confirm_scans: Annotated[int, Field(ge=1)] = 20
     """at most this many scans before it, ..."""
     wide_agree: tuple[Positive, Positive] = (0.5, 2.0)

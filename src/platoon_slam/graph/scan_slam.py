@@ -153,7 +153,9 @@ class ScanSlam:
         different places alike), and is refused, pending, until then. Returns scan k's closures
         as judged and the earlier ones they confirm."""
         self.pending = [i for i in self.pending if k - self.closures[i].later <= self.cfg.submaps.wide_confirm_scans]
-        judged, confirmed, waiting = [], [], []
+        judged: list[Closure] = []
+        confirmed: list[Closure] = []
+        waiting: list[int] = []
         for closure in found:
             agree = [i for i in self.pending if closure.accepted and self._agree(self.closures[i], closure)]
             for i in agree:
