@@ -106,10 +106,15 @@ class ScanSlam:
         here = self._estimate(k)
         wide = reach[0] > sub.window_m[1] and k % sub.wide_every == 0
         window = self._window(reach, wide)
+        coarse = voxel_downsample(self.scans[k], sub.wide_resolution) if wide else None  # once, for every submap
         found = []
         for submap in self._candidates(k, here, window[0], sub.wide_submaps if wide else sub.max_submaps):
             seed = se2.inverse(self._estimate(submap.anchor)) @ here
-            closure = self._wide_match(k, submap, seed, window) if wide else self._match(k, submap, seed, window)
+            closure = (
+                self._wide_match(k, coarse, submap, seed, window)
+                if coarse is not None
+                else self._match(k, submap, seed, window)
+            )
             if closure is not None:
                 found.append(closure)
         found, confirmed = self._confirmed(k, found, self._window(reach, False)) if wide else (found, [])
@@ -133,13 +138,15 @@ class ScanSlam:
         T = se2.inverse(submap.poses[member]) @ T  # from the submap's scan nearest it
         return Closure(submap.index, submap.nodes[member], k, ok, reason, T, covariance, score, window)
 
-    def _wide_match(self, k: int, submap, seed: np.ndarray, window: tuple[float, float]) -> Closure | None:
-        """The wide search: the best pose on the submap's coarse grid within ``window``, if one peak,
-        then searched and verified as any other within the narrowest window about it."""
+    def _wide_match(
+        self, k: int, points: np.ndarray, submap, seed: np.ndarray, window: tuple[float, float]
+    ) -> Closure | None:
+        """The wide search: the best pose of scan k's ``points`` (thinned to the coarse cell) on the
+        submap's coarse grid within ``window``, if one peak, then scan k searched and verified as
+        any other within the narrowest window about it."""
         sub = self.cfg.submaps
-        coarse = self._grid(submap, sub.wide_resolution)[0]
-        points = voxel_downsample(self.scans[k], sub.wide_resolution)
-        found = correlative2d.match(coarse, points, seed, window[0], window[1], sub.min_score, sub.keep)
+        grid = self._grid(submap, sub.wide_resolution)[0]
+        found = correlative2d.match(grid, points, seed, window[0], window[1], sub.min_score, sub.keep)
         if found is None or found.rival:
             return None
         closure = self._match(k, submap, found.T, (sub.window_m[0], math.radians(sub.window_deg[0])))
@@ -172,19 +179,22 @@ class ScanSlam:
 
     def _within(self, closure: Closure, window: tuple[float, float]) -> bool:
         """Whether ``closure`` moves its later scan from its estimate by no more than ``window``."""
-        implied = self._estimate(closure.earlier) @ closure.T
-        shift = se2.to_xytheta(se2.inverse(self._estimate(closure.later)) @ implied)
+        shift = se2.to_xytheta(se2.inverse(self._estimate(closure.later)) @ self._implied(closure))
         return math.hypot(shift[0], shift[1]) <= window[0] and abs(shift[2]) <= window[1]
 
     def _agree(self, a: Closure, b: Closure) -> bool:
         """Whether closures of two different scans put them where the chain between them does."""
         if a.later == b.later:
             return False
-        implied = se2.inverse(self._estimate(a.earlier) @ a.T) @ self._estimate(b.earlier) @ b.T
+        implied = se2.inverse(self._implied(a)) @ self._implied(b)
         chain = se2.inverse(self._estimate(a.later)) @ self._estimate(b.later)
         error = se2.to_xytheta(se2.inverse(chain) @ implied)
         limit_m, limit_deg = self.cfg.submaps.wide_agree
         return math.hypot(error[0], error[1]) <= limit_m and abs(math.degrees(error[2])) <= limit_deg
+
+    def _implied(self, closure: Closure) -> np.ndarray:
+        """Where ``closure`` puts its later scan: from its earlier scan's current estimate."""
+        return self._estimate(closure.earlier) @ closure.T
 
     def _window(self, reach: tuple[float, float], wide: bool) -> tuple[float, float]:
         """``reach`` (m, rad) within the search's bounds, the wide search's if ``wide``."""
