@@ -25,7 +25,7 @@ import gtsam
 from gtsam.symbol_shorthand import X  # X(k): the robot at scan k
 import numpy as np
 
-from ..config import ScanMappingConfig
+from ..config import ScanMappingConfig, SubmapConfig
 from ..errors import PlatoonSlamError
 from ..geometry import se2
 from ..mapping import submaps as submap_of
@@ -105,7 +105,7 @@ class ScanSlam:
         reach = self._reach(k)
         here = self._estimate(k)
         wide = reach[0] > sub.window_m[1] and k % sub.wide_every == 0
-        window = self._window(reach, wide)
+        window = _window(sub, reach, wide)
         coarse = voxel_downsample(self.scans[k], sub.wide_resolution) if wide else None  # once, for every submap
         found = []
         for submap in self._candidates(k, here, window[0], sub.wide_submaps if wide else sub.max_submaps):
@@ -117,7 +117,7 @@ class ScanSlam:
             )
             if closure is not None:
                 found.append(closure)
-        found, confirmed = self._confirmed(k, found, self._window(reach, False)) if wide else (found, [])
+        found, confirmed = self._confirmed(k, found, _window(sub, reach, False)) if wide else (found, [])
         self.closures += found
         accepted = gtsam.NonlinearFactorGraph()
         for closure in confirmed + [c for c in found if c.accepted]:
@@ -195,15 +195,6 @@ class ScanSlam:
     def _implied(self, closure: Closure) -> np.ndarray:
         """Where ``closure`` puts its later scan: from its earlier scan's current estimate."""
         return self._estimate(closure.earlier) @ closure.T
-
-    def _window(self, reach: tuple[float, float], wide: bool) -> tuple[float, float]:
-        """``reach`` (m, rad) within the search's bounds, the wide search's if ``wide``."""
-        sub = self.cfg.submaps
-        top_m, top_deg = (sub.wide_window_m, sub.wide_window_deg) if wide else (sub.window_m[1], sub.window_deg[1])
-        return (
-            float(np.clip(reach[0], sub.window_m[0], top_m)),
-            float(np.clip(reach[1], math.radians(sub.window_deg[0]), math.radians(top_deg))),
-        )
 
     def _reach(self, k: int) -> tuple[float, float]:
         """3σ of scan k's marginal, position (its widest direction) and heading (m, rad)."""
@@ -304,3 +295,12 @@ class ScanSlam:
 
     def _poses(self, values) -> np.ndarray:
         return np.array([_matrix(values.atPose2(X(k))) for k in range(len(self.scans))])
+
+
+def _window(sub: SubmapConfig, reach: tuple[float, float], wide: bool) -> tuple[float, float]:
+    """``reach`` (m, rad) within the search's bounds, the wide search's if ``wide``."""
+    top_m, top_deg = (sub.wide_window_m, sub.wide_window_deg) if wide else (sub.window_m[1], sub.window_deg[1])
+    return (
+        float(np.clip(reach[0], sub.window_m[0], top_m)),
+        float(np.clip(reach[1], math.radians(sub.window_deg[0]), math.radians(top_deg))),
+    )
