@@ -50,6 +50,10 @@ DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "carmen"
 )
 SCALE, DRIFT_DEG_PER_M = 0.05, 2.0
+# An accepted closure off the reference's relative pose by more than this is counted false (m, degrees):
+# well above the reference's own error between two passes, well below a lookalike's (a door, a corridor bay).
+FALSE_M, FALSE_DEG = 0.5, 3.0
+RESIDUAL_M, RESIDUAL_DEG = 0.2, 1.0  # issue 21: every accepted closure within this of the solution
 
 
 def degraded(odometry: list, seed: int) -> list:
@@ -93,6 +97,26 @@ def _odometry_errors(odometry: list, ref: np.ndarray) -> Optional[tuple[float, f
     return _errors(se3.from_se2(np.array([se2.from_xytheta(*odometry[k]) for k in have])), ref[have])
 
 
+def closure_checks(closures: list, poses: np.ndarray, reference: np.ndarray) -> dict:
+    """The accepted closures (graph.closures2d.Closure) against the reference, ``false`` where
+    off it by more than FALSE_M or FALSE_DEG, and against the solved ``poses`` (SE(2)): how many
+    are off them by more than RESIDUAL_M or RESIDUAL_DEG, and the largest offsets (m, degrees)."""
+    from platoon_slam.geometry import se2
+
+    def off(c, poses: np.ndarray) -> tuple[float, float]:
+        x, y, th = se2.to_xytheta(se2.inverse(se2.inverse(poses[c.earlier]) @ poses[c.later]) @ c.T)
+        return math.hypot(x, y), abs(math.degrees(th))
+
+    accepted = [c for c in closures if c.accepted]
+    wrong = [off(c, reference) for c in accepted]
+    residual = [off(c, poses) for c in accepted]
+    return {
+        "false": sum(m > FALSE_M or d > FALSE_DEG for m, d in wrong),
+        "residual_over": sum(m > RESIDUAL_M or d > RESIDUAL_DEG for m, d in residual),
+        "residual_max": [max((m for m, _ in residual), default=0.0), max((d for _, d in residual), default=0.0)],
+    }
+
+
 def run(job) -> dict:
     """One log mapped from its ODOM, or from its ODOM degraded: the figures and the run's cost."""
     path, degrade, images = job
@@ -103,7 +127,8 @@ def run(job) -> dict:
     cfg = ScanMappingConfig()
     scan_log = read_log(path, cfg)
     odometry = degraded(scan_log.odometry, seed=len(scan_log.scans)) if degrade else scan_log.odometry
-    ref = se3.from_se2(np.array([se2.from_xytheta(*p) for p in scan_log.reference]))
+    reference = np.array([se2.from_xytheta(*p) for p in scan_log.reference])
+    ref = se3.from_se2(reference)
     started = time.perf_counter()
     result = map_scans(scan_log.scans, odometry, scan_log.stamps, cfg)
     seconds = time.perf_counter() - started
@@ -111,8 +136,7 @@ def run(job) -> dict:
         from platoon_slam.outputs.figures import scan_maps
 
         name = Path(path).name.split("-corrected")[0]
-        corrected = np.array([se2.from_xytheta(*p) for p in scan_log.reference])
-        maps = {"the log's corrected poses": corrected, "ours": result.poses}
+        maps = {"the log's corrected poses": reference, "ours": result.poses}
         scan_maps(Path(images) / f"carmen_{name}", name, scan_log.scans, maps)
     return {
         "scans": len(scan_log.scans),
@@ -120,6 +144,7 @@ def run(job) -> dict:
         "ours": _errors(se3.from_se2(result.poses), ref),
         "accepted": sum(c.accepted for c in result.closures),
         "candidates": len(result.closures),
+        "closure_checks": closure_checks(result.closures, result.poses, reference),
         "seconds": seconds,
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -157,7 +182,7 @@ COLUMNS = [
     "ATE (m), ODOM / ours",
     "from degraded ODOM",
     "RPE 10 m (m), ODOM / ours",
-    "closures, scans a second, peak",
+    "closures (false), scans a second, peak",
 ]
 
 
@@ -174,7 +199,8 @@ def rows_of(data: list[dict]) -> list[list[str]]:
                 f"{_figure(run['odometry'], 0, '.3f')} / {run['ours'][0]:.3f}",
                 f"{_figure(worse['odometry'], 0, '.1f')} / {worse['ours'][0]:.3f}",
                 f"{_figure(run['odometry'], 2, '.3f')} / {run['ours'][2]:.3f}",
-                f"{run['accepted']}/{run['candidates']}, {rate:.0f}/s, {run['peak_mb']:.0f} MB",
+                f"{run['accepted']}/{run['candidates']} ({run['closure_checks']['false']}), {rate:.0f}/s, "
+                f"{run['peak_mb']:.0f} MB",
             ]
         )
     return rows
@@ -185,14 +211,18 @@ def _figure(errors: Optional[tuple], at: int, spec: str) -> str:
 
 
 def notes_of(data: list[dict]) -> list[str]:
-    medians, rates = [], []
+    medians, rates, checks = [], [], []
     for degrade in (False, True):
         runs = [d for d in data if d["degraded"] == degrade]
         medians.append(statistics.median(d["ours"][0] for d in runs))
         rates.append(sum(d["scans"] for d in runs) / sum(d["seconds"] for d in runs))
+        checks.append([d["closure_checks"] for d in runs])
+    false, over = ([sum(c[key] for c in runs) for runs in checks] for key in ("false", "residual_over"))
     return [
         f"Median ATE {medians[0]:.3f} m from the ODOM, {medians[1]:.3f} m from the degraded ODOM; "
-        f"{rates[0]:.1f} scans and {rates[1]:.1f} scans a second."
+        f"{rates[0]:.1f} scans and {rates[1]:.1f} scans a second.",
+        f"False closures (off the reference by > {FALSE_M} m or {FALSE_DEG:.0f}°): {false[0]}, degraded {false[1]}; "
+        f"off the solution by > {RESIDUAL_M} m or {RESIDUAL_DEG:.0f}°: {over[0]}, degraded {over[1]}.",
     ]
 
 
