@@ -839,6 +839,10 @@ class GraphConfig(Section):
     (m): it starts from poses that rest on registrations alone, which slide along a corridor (4–22 cm in the
     hallway) beyond the fits' pairing distance (registration.neighbour_distance), so it cannot see their error
     (docs/method.md). 0: as firm as every other fit."""
+    neighbour_weak_sigma_m: NonNegative = 0.0
+    """Added to the σ of every neighbourhood registration along its weakest direction in translation (m): there
+    (a smooth tube's axis) its estimate rests less on the points' noise than on where they lie, which lengthened
+    the featureless tube's steps (docs/method.md). 0: none."""
     ground_sigma_m: Positive = 0.02
     """Each robot's step between cycles lies in its mean floor plane to within this (m; the floor's roughness
     under the tracks)."""

@@ -427,8 +427,23 @@ def _with_neighbours(
 
 
 def _fit_factor(cfg: GraphConfig, fit: NeighbourFit, t: int, floor: Optional[np.ndarray] = None):
+    weak = _weak_floor(cfg, fit)
+    if weak is not None:
+        floor = weak if floor is None else floor + weak
     noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy, floor)
     return gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), noise)
+
+
+def _weak_floor(cfg: GraphConfig, fit: NeighbourFit) -> Optional[np.ndarray]:
+    """``neighbour_weak_sigma_m`` along the direction in which the fit's translation is least
+    certain (the largest eigenvector of its marginal covariance; tangent order); None if 0."""
+    if not cfg.neighbour_weak_sigma_m:
+        return None
+    covariance = np.linalg.inv(fit.information + 1e-9 * np.eye(6))[3:, 3:]
+    weakest = np.linalg.eigh(covariance)[1][:, -1]
+    floor = np.zeros((6, 6))
+    floor[3:, 3:] = cfg.neighbour_weak_sigma_m**2 * np.outer(weakest, weakest)
+    return floor
 
 
 def _closure_fits(clouds, poses, lc: LoopClosure, reach: int, reg_cfg: Registration3DConfig) -> list[NeighbourFit]:
