@@ -141,3 +141,26 @@ def test_the_loop_closure_is_registered_to_the_neighbourhood_too(tmp_path):
     bag = tmp_path / "hallway.mcap"
     simulate(validate({"seed": 0, "world": {"type": "hallway"}, "platoon": {"lead_step": 79.64 / 84}}), bag)
     assert _end_error(bag, bag) < 0.015
+
+
+def test_the_weak_floor_loosens_a_fit_along_its_weakest_translation_only():
+    """A chain fit's covariance, in a frame turned off the axes, gains the floor's σ² along the
+    translation it pins least and nothing elsewhere (the analytic inverse plus a rank-one term);
+    a fit given no floor (a loop closure's) keeps its own."""
+    from platoon_slam.config import GraphConfig
+    from platoon_slam.graph.platoon_graph3d import _chain_floor, _fit_factor
+    from platoon_slam.registration.neighbourhood import NeighbourFit
+
+    R = rotations.so3_exp(np.array([0.3, -0.5, 0.9]))
+    turned = np.zeros((6, 6))
+    turned[:3, :3] = turned[3:, 3:] = R
+    covariance = turned @ np.diag([1e-6, 2e-6, 1e-6, 4e-4, 1e-6, 3e-6]) @ turned.T  # 2 cm along R's x
+    fit = NeighbourFit(0, np.eye(4), np.linalg.inv(covariance), 100)
+    cfg = GraphConfig(neighbour_information_scale=1.0, neighbour_weak_sigma_m=0.05)
+    panels = np.zeros(2, bool)  # every step measured by the panel: no gap floor
+    loosened = _fit_factor(cfg, fit, 1, _chain_floor(cfg, fit, 1, panels)).noiseModel().noise().covariance()
+    expected = covariance.copy()
+    expected[3:, 3:] += 0.05**2 * np.outer(R[:, 0], R[:, 0])
+    np.testing.assert_allclose(loosened, expected, atol=1e-9)
+    assert _chain_floor(cfg.model_copy(update={"neighbour_weak_sigma_m": 0.0}), fit, 1, panels) is None
+    np.testing.assert_allclose(_fit_factor(cfg, fit, 1).noiseModel().noise().covariance(), covariance, atol=1e-9)

@@ -831,18 +831,18 @@ class GraphConfig(Section):
     """Cauchy kernel on ICP factors (in σ): a wrong match barely pulls."""
     registration_information_scale: Positive = 0.05
     """As icp_information_scale, for the 3D registration."""
-    neighbour_information_scale: Positive = 0.1
+    neighbour_information_scale: Positive = 0.2
     """As registration_information_scale, for the neighbourhood registrations (registration.neighbours), which
-    are more precise: with 0.05 the 200 m and 1 km tubes' end NEES fell below their band (docs/method.md)."""
+    are more precise: with 0.05 or 0.1 the 1 km tube's end NEES fell below its band (docs/method.md)."""
     neighbour_gap_sigma_m: NonNegative = 0.05
     """Added to the σ of a neighbourhood registration across a step no panel measured, along the way the robot went
     (m): it starts from poses that rest on registrations alone, which slide along a corridor (4–22 cm in the
     hallway) beyond the fits' pairing distance (registration.neighbour_distance), so it cannot see their error
     (docs/method.md). 0: as firm as every other fit."""
-    neighbour_weak_sigma_m: NonNegative = 0.0
-    """Added to the σ of every neighbourhood registration along its weakest direction in translation (m): there
-    (a smooth tube's axis) its estimate rests less on the points' noise than on where they lie, which lengthened
-    the featureless tube's steps (docs/method.md). 0: none."""
+    neighbour_weak_sigma_m: NonNegative = 0.05
+    """Added to the σ of every neighbourhood registration of the chain along its weakest direction in translation
+    (m): there (a smooth tube's axis) its estimate rests less on the points' noise than on where they lie, which
+    lengthened every step of the featureless tube alike (docs/method.md). 0: none."""
     ground_sigma_m: Positive = 0.02
     """Each robot's step between cycles lies in its mean floor plane to within this (m; the floor's roughness
     under the tracks)."""

@@ -409,7 +409,7 @@ def _with_neighbours(
     blind = np.array([t > 0 and c.measured.T_F_L_1 is None for t, c in enumerate(cycles)])  # no step-1 panel
     for t, group in fits.items():
         for fit in group:
-            graph.add(_fit_factor(cfg, fit, t, _gap_floor(cfg, fit, t, blind)))
+            graph.add(_fit_factor(cfg, fit, t, _chain_floor(cfg, fit, t, blind)))
     for lc in closures:
         if lc.accepted:
             closing = _closure_fits(clouds, poses, lc, reach, reg_cfg)
@@ -427,11 +427,17 @@ def _with_neighbours(
 
 
 def _fit_factor(cfg: GraphConfig, fit: NeighbourFit, t: int, floor: Optional[np.ndarray] = None):
-    weak = _weak_floor(cfg, fit)
-    if weak is not None:
-        floor = weak if floor is None else floor + weak
     noise = robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy, floor)
     return gtsam.BetweenFactorPose3(L(fit.other), L(t), gtsam.Pose3(fit.T), noise)
+
+
+def _chain_floor(cfg: GraphConfig, fit: NeighbourFit, t: int, blind: np.ndarray) -> Optional[np.ndarray]:
+    """The covariance floor of a chain's neighbourhood registration: the gap floor and the weak
+    floor (None if neither). A loop closure's fits take neither: one closure's bias along its
+    weakest direction does not add up step after step as the chain's does, and there it is what
+    pins the drift (a hallway seed ended 0.037 m off with the weak floor on them, 0.005 without)."""
+    floors = [f for f in (_gap_floor(cfg, fit, t, blind), _weak_floor(cfg, fit)) if f is not None]
+    return sum(floors) if floors else None
 
 
 def _weak_floor(cfg: GraphConfig, fit: NeighbourFit) -> Optional[np.ndarray]:
