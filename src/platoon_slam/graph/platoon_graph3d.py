@@ -436,8 +436,10 @@ def _chain_floor(cfg: GraphConfig, fit: NeighbourFit, t: int, blind: np.ndarray)
     floor (None if neither). A loop closure's fits take neither: one closure's bias along its
     weakest direction does not add up step after step as the chain's does, and there it is what
     pins the drift (a hallway seed ended 0.037 m off with the weak floor on them, 0.005 without)."""
-    floors = [f for f in (_gap_floor(cfg, fit, t, blind), _weak_floor(cfg, fit)) if f is not None]
-    return sum(floors) if floors else None
+    gap, weak = _gap_floor(cfg, fit, t, blind), _weak_floor(cfg, fit)
+    if gap is None or weak is None:
+        return weak if gap is None else gap
+    return gap + weak
 
 
 def _weak_floor(cfg: GraphConfig, fit: NeighbourFit) -> Optional[np.ndarray]:
