@@ -98,22 +98,27 @@ def _odometry_errors(odometry: list, ref: np.ndarray) -> Optional[tuple[float, f
 
 
 def closure_checks(closures: list, poses: np.ndarray, reference: np.ndarray) -> dict:
-    """The accepted closures (graph.closures2d.Closure) against the reference, ``false`` where
-    off it by more than FALSE_M or FALSE_DEG, and against the solved ``poses`` (SE(2)): how many
-    are off them by more than RESIDUAL_M or RESIDUAL_DEG, and the largest offsets (m, degrees)."""
-    from platoon_slam.geometry import se2
-
-    def off(c, poses: np.ndarray) -> tuple[float, float]:
-        x, y, th = se2.to_xytheta(se2.inverse(se2.inverse(poses[c.earlier]) @ poses[c.later]) @ c.T)
-        return math.hypot(x, y), abs(math.degrees(th))
+    """The accepted closures (graph.closures2d.Closure) as relations (metrics.relation_errors)
+    against the reference, ``false`` where off it by more than FALSE_M or FALSE_DEG, and against
+    the solved ``poses`` (SE(2)): how many are off them by more than RESIDUAL_M or RESIDUAL_DEG,
+    and the largest offsets (m, degrees)."""
+    from platoon_slam.evaluation import metrics
+    from platoon_slam.geometry import se3
 
     accepted = [c for c in closures if c.accepted]
-    wrong = [off(c, reference) for c in accepted]
-    residual = [off(c, poses) for c in accepted]
+    if not accepted:
+        return {"false": 0, "residual_over": 0, "residual_max": [0.0, 0.0]}
+    first, second = (np.array([getattr(c, end) for c in accepted]) for end in ("earlier", "later"))
+    relative = se3.from_se2(np.array([c.T for c in accepted]))
+
+    def off(trajectory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return metrics.relation_errors(np.arange(len(trajectory)), se3.from_se2(trajectory), first, second, relative)
+
+    (wrong_m, wrong_deg), (residual_m, residual_deg) = off(reference), off(poses)
     return {
-        "false": sum(m > FALSE_M or d > FALSE_DEG for m, d in wrong),
-        "residual_over": sum(m > RESIDUAL_M or d > RESIDUAL_DEG for m, d in residual),
-        "residual_max": [max((m for m, _ in residual), default=0.0), max((d for _, d in residual), default=0.0)],
+        "false": int(np.sum((wrong_m > FALSE_M) | (wrong_deg > FALSE_DEG))),
+        "residual_over": int(np.sum((residual_m > RESIDUAL_M) | (residual_deg > RESIDUAL_DEG))),
+        "residual_max": [float(residual_m.max()), float(residual_deg.max())],
     }
 
 
