@@ -831,9 +831,10 @@ class GraphConfig(Section):
     """Cauchy kernel on ICP factors (in σ): a wrong match barely pulls."""
     registration_information_scale: Positive = 0.05
     """As icp_information_scale, for the 3D registration."""
-    neighbour_information_scale: Positive = 0.2
+    neighbour_information_scale: Positive = 0.4
     """As registration_information_scale, for the neighbourhood registrations (registration.neighbours), which
-    are more precise: with 0.05 or 0.1 the 1 km tube's end NEES fell below its band (docs/method.md)."""
+    are more precise: with 0.05 to 0.2 the end NEES of the 1 km and the smooth tubes fell below their band
+    (docs/method.md)."""
     neighbour_gap_sigma_m: NonNegative = 0.05
     """Added to the σ of a neighbourhood registration across a step no panel measured, along the way the robot went
     (m): it starts from poses that rest on registrations alone, which slide along a corridor (4–22 cm in the
