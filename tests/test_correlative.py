@@ -79,6 +79,28 @@ def test_branch_and_bound_finds_the_best_pose_brute_force_finds(seed):
     assert found.scored < len(every) / 8  # and it scored a small part of the window to know it
 
 
+def test_a_score_is_the_mean_likelihood_where_the_pose_puts_the_points_on_the_grid_or_off_it():
+    rng = np.random.default_rng(7)
+    grid = _grid(ROOM, VIEWS, rng)
+    points = rng.uniform(-10, 10, (200, 2))  # many land off the grid for some offsets, some for all
+    seed = se2.from_xytheta(5.0, 3.5, 0.4)
+    window, level = 30, 3
+    search_ = correlative2d._prepare(grid, points, seed, window, math.radians(6), 2**level)
+    assert search_.outer.shape[1] > 30 and search_.inner.shape[1] > 30  # both of _score's paths
+    cand = np.column_stack(
+        [rng.integers(0, len(search_.angles), 300), rng.integers(-window, window + 1, (300, 2))]
+    ).astype(np.int32)
+    scores = correlative2d._score(search_, level, cand)
+    layer = grid.pyramid[level]
+    for (r, i, j), score in zip(cand, scores):
+        # the cells at the candidate's heading, moved by its offset in whole cells, looked up one by one
+        cells = grid.cells(se2.transform_points(se2.from_xytheta(seed[0, 2], seed[1, 2], search_.angles[r]), points))
+        cells += [i, j]
+        on = np.all((cells >= 0) & (cells < layer.shape), axis=1)
+        expected = layer[cells[on, 0], cells[on, 1]].astype(float).sum() / (likelihood_grid.LEVELS * len(points))
+        assert score == pytest.approx(expected, abs=1e-12), (r, i, j)
+
+
 def test_a_seed_metres_and_degrees_off_comes_back_to_the_true_pose():
     rng = np.random.default_rng(4)
     grid = _grid(ROOM, VIEWS, rng)

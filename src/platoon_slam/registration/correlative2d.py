@@ -152,8 +152,8 @@ def _score(search: _Search, level: int, cand: np.ndarray) -> np.ndarray:
             cells = search.outer[part[:, 0]]
             i = cells[..., 0] + part[:, 1, None]
             j = cells[..., 1] + part[:, 2, None]
-            inside = (i >= 0) & (i < grid.shape[0]) & (j >= 0) & (j < grid.shape[1])
-            total += np.where(inside, grid[np.where(inside, i, 0), np.where(inside, j, 0)], 0).sum(axis=1)
+            inside = (i.view(np.uint32) < grid.shape[0]) & (j.view(np.uint32) < grid.shape[1])  # negative: past the end
+            total += (flat[np.where(inside, i * grid.shape[1] + j, 0)] * inside).sum(axis=1, dtype=np.int64)
         out[at : at + per_call] = total / (LEVELS * search.count)
     return out
 
