@@ -147,7 +147,9 @@ def test_single_robot_mode_maps_the_room_far_better_than_its_odometry(tmp_path):
     ours, theirs = metrics.ate_rmse(se3.from_se2(result.poses), gt), metrics.ate_rmse(odometry, gt)
     assert theirs > 0.5 and ours < 0.05, (ours, theirs)
     assert any(c.accepted for c in result.closures)  # the second lap closes on the first
-    assert result.odometry_scale[0] == pytest.approx(1 / 1.03, abs=0.01)  # the log's 3 % slip, found by ICP
+    step_scale, drift = result.wheels  # the log's 3 % slip and 1.5°/m turning bias, found against ICP
+    assert step_scale == pytest.approx(1.03, abs=0.01) and math.degrees(drift) == pytest.approx(1.5, abs=0.15)
+    assert result.odometry_scale[0] == pytest.approx(1.0, abs=0.01)  # nothing left for the final scaling
 
 
 def test_a_log_without_odom_lines_is_mapped_with_the_laser_lines_odometry(tmp_path):
@@ -315,3 +317,43 @@ def test_progress_counts_the_work_of_every_phase_in_order(tmp_path):
     assert all(max(d for p, d, _ in heard if p == phase) == n for phase in passes)
     contiguous = [p for k, (p, _, _) in enumerate(heard) if k == 0 or heard[k - 1][0] != p]
     assert contiguous == phases  # no phase comes back after another began
+
+
+def _steps(rng, n: int) -> list:
+    """Forward steps of 0.2-1 m with turns of a few degrees, as a robot drives."""
+    return [se2.from_xytheta(rng.uniform(0.2, 1.0), rng.normal(0, 0.02), rng.normal(0, 0.1)) for _ in range(n)]
+
+
+def test_wheel_drift_learns_the_wheels_systematic_error_and_takes_it_out():
+    from platoon_slam.modes.wheel_drift import WheelDrift
+
+    rng = np.random.default_rng(3)
+    truth = _steps(rng, 150)
+    drift = math.radians(2.0)  # the wheels' heading drifts 2°/m, their steps 5 % long
+    wheels = [se2.from_xytheta(1.05 * x, 1.05 * y, th + drift * x) for x, y, th in map(se2.to_xytheta, truth)]
+    icp = [T @ se2.from_xytheta(rng.normal(0, 0.005), rng.normal(0, 0.005), rng.normal(0, 0.002)) for T in truth]
+    icp[10] = se2.from_xytheta(0.0, 0.0, 0.5)  # one registration in a wrong minimum
+    fit = WheelDrift(200)
+    for o, i in zip(wheels[:100], icp[:100]):
+        fit.add(o, i)
+    assert fit.scale == pytest.approx(1.05, abs=0.01)
+    assert math.degrees(fit.drift_per_m) == pytest.approx(2.0, abs=0.1)
+    errors = [se2.to_xytheta(se2.inverse(t) @ fit.corrected(o)) for t, o in zip(truth[100:], wheels[100:])]
+    raw = [se2.to_xytheta(se2.inverse(t) @ o) for t, o in zip(truth[100:], wheels[100:])]
+    # the steps ICP did not see, corrected to ICP's own noise (the raw ones are off by 1.2° RMS)
+    rms_raw = np.degrees(np.sqrt(np.mean(np.array(raw)[:, 2] ** 2)))
+    assert np.degrees(np.abs(np.array(errors)[:, 2])).max() < 0.2 and rms_raw > 1.0
+
+
+def test_wheel_drift_leaves_calibrated_wheels_as_they_are():
+    from platoon_slam.modes.wheel_drift import WheelDrift
+
+    rng = np.random.default_rng(4)
+    truth = _steps(rng, 200)
+    # noisy wheels (1 cm and 3° a step), calibrated
+    wheels = [T @ se2.from_xytheta(rng.normal(0, 0.01), rng.normal(0, 0.01), rng.normal(0, 0.05)) for T in truth]
+    fit = WheelDrift(200)
+    for o, t in zip(wheels, truth):
+        fit.add(o, t)
+    assert (fit.scale, fit.drift_per_m) == (1.0, 0.0)  # nothing stands clear of the noise
+    np.testing.assert_array_equal(fit.corrected(wheels[0]), se2.from_xytheta(*se2.to_xytheta(wheels[0])))

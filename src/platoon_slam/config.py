@@ -1022,6 +1022,9 @@ class ScanMappingConfig(Section):
     """... over the local map's points within this of the scan (m)."""
     odometry_huber: Positive = 2.0
     """The odometry factors' Huber kernel (in σ): a log's odometry glitches (ACES: single scans 8-24° off)."""
+    wheel_drift_steps: Annotated[int, Field(ge=0)] = 200
+    """The wheels' systematic error (step scale, heading drift per metre) is fit over the last this
+    many registered steps and taken out of each step's odometry (modes/wheel_drift.py); 0: off."""
     calibrate_odometry: bool = True
     """Scale odometry made from encoder ticks through a nominal geometry (URG-04LX logs) onto ICP's steps; never
     CARMEN's ODOM, which its robot calibrated."""

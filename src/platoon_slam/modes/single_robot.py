@@ -1,8 +1,9 @@
 """The single-robot 2D mode: one robot's laser scans and wheel odometry (CARMEN or URG-04LX
 logs), a registration chain and a submap back-end that closes loops as it goes.
 
-The chain: wheel odometry between consecutive scans is a robust between factor whose sigma
-grows with the step; each scan is registered to the last few scans (its local map) by an
+The chain: wheel odometry between consecutive scans, its systematic error as ICP measured it
+so far taken out (modes/wheel_drift.py), is a robust between factor whose sigma grows with
+the step; each scan is registered to the last few scans (its local map) by an
 exhaustive search on a coarse grid around the odometry's step, then point-to-line ICP
 (registration/correlative2d.py, registration/icp2d.py), searched again wider where ICP fails
 or fits far worse than the steps before; the result is a robust between factor with ICP's own
@@ -34,6 +35,7 @@ from ..registration import correlative2d
 from ..registration.icp2d import icp2d, local_information, usable
 from ..graph.scan_slam import ScanSlam
 from .result import SINGLE_ROBOT, MapResult
+from .wheel_drift import WheelDrift
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +48,8 @@ class ScanMap:
     icp_used: int
     closures: list = field(default_factory=list)  # graph.closures2d.Closure, accepted or not
     seconds: float = 0.0
-    odometry_scale: tuple = (1.0, 1.0)  # forward, turning (odometry_scale)
+    odometry_scale: tuple = (1.0, 1.0)  # forward, turning (odometry_scale), after the wheels' drift taken out
+    wheels: tuple = (1.0, 0.0)  # their error at the end (WheelDrift): step scale, heading drift (rad/m)
 
 
 def _odometry_noise(delta: np.ndarray, cfg: ScanMappingConfig):
@@ -102,7 +105,7 @@ def map_scans(
     hears of each phase: the scans registered, the scans searched for closures, the last solve."""
     started = time.perf_counter()
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    odometry_steps, icp_steps = _chain(scans, odometry, cfg, graph, values, progress)
+    odometry_steps, icp_steps, wheels = _chain(scans, odometry, cfg, graph, values, progress)
     scale = odometry_scale(odometry_steps, icp_steps) if calibrate and cfg.calibrate_odometry else (1.0, 1.0)
     log.info("odometry scaled by %.3f forward, %.3f turning to agree with ICP", *scale)
     for k, step in enumerate(odometry_steps, start=1):
@@ -137,6 +140,7 @@ def map_scans(
         closures,
         time.perf_counter() - started,
         scale,
+        (wheels.scale, wheels.drift_per_m),
     )
 
 
@@ -147,10 +151,12 @@ def _chain(
     graph,
     values,
     progress: Progress,
-) -> tuple[list[Optional[np.ndarray]], list[Optional[np.ndarray]]]:
+) -> tuple[list[Optional[np.ndarray]], list[Optional[np.ndarray]], WheelDrift]:
     """Each scan registered to the local map of the scans before it, seeded with the wheels'
-    step: the ICP factors (the odometry's are added once it is scaled) and the initial values.
-    Returns the odometry steps and the ICP steps used (None where absent or refused)."""
+    step, their systematic error so far taken out (wheel_drift.py): the ICP factors (the
+    odometry's are added once it is scaled) and the initial values. Returns the odometry steps
+    (corrected), the ICP steps used (None where absent or refused) and the wheels' error as
+    last fitted."""
     first = se2.from_xytheta(*odometry[0]) if odometry[0] is not None else np.eye(3)
     poses = [first]
     graph.add(gtsam.PriorFactorPose2(X(0), pg._pose(first), gtsam.noiseModel.Constrained.All(3)))
@@ -158,6 +164,7 @@ def _chain(
     odometry_steps: list[Optional[np.ndarray]] = []  # per step k-1 -> k; None where absent or refused
     icp_steps: list[Optional[np.ndarray]] = []
     step_rmse: list[float] = []  # of the ICP steps used
+    drift = WheelDrift(cfg.wheel_drift_steps)
     for k in range(1, len(scans)):
         before, now = odometry[k - 1], odometry[k]
         have_odometry = before is not None and now is not None
@@ -166,16 +173,19 @@ def _chain(
             if before is not None and now is not None
             else np.eye(3)
         )
-        odometry_steps.append(delta if have_odometry else None)
+        wheels = drift.corrected(delta) if have_odometry else delta
+        odometry_steps.append(wheels if have_odometry else None)
         local = _local_map(scans, poses, k, cfg.local_map_scans)
-        res, used = _registered(scans[k], local, delta, cfg, step_rmse)
+        res, used = _registered(scans[k], local, wheels, cfg, step_rmse)
         icp_steps.append(res.T if used else None)
+        if used and have_odometry and cfg.wheel_drift_steps:
+            drift.add(delta, res.T)
         if used:
             step_rmse.append(res.rmse)
             noise = _step_noise(res, cfg)
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(res.T), noise))
         else:
-            moved = se2.to_xytheta(se2.inverse(delta) @ res.T)
+            moved = se2.to_xytheta(se2.inverse(wheels) @ res.T)
             log.info(
                 "scan %d: ICP not used (converged=%s, fitness=%.2f, moved %.2f m)",
                 k,
@@ -183,12 +193,17 @@ def _chain(
                 res.fitness,
                 math.hypot(moved[0], moved[1]),
             )
-        step = res.T if used else delta
+        step = res.T if used else wheels
         graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), pg._pose(step), _tie(step, cfg)))
         poses.append(poses[-1] @ step)
         values.insert(X(k), pg._pose(poses[-1]))
         progress("registering scans", k + 1, len(scans))
-    return odometry_steps, icp_steps
+    log.info(
+        "the wheels at the end, against ICP: steps %.3f times as long, heading drifting %.2f°/m",
+        drift.scale,
+        math.degrees(drift.drift_per_m),
+    )
+    return odometry_steps, icp_steps, drift
 
 
 def _step_noise(res, cfg: ScanMappingConfig):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,10 @@ def summary(result: ScanMap, scan_log: ScanLog) -> dict:
         "odometry_source": scan_log.odometry_source,
         "icp_used": result.icp_used,
         "odometry_scale": {"forward": result.odometry_scale[0], "turning": result.odometry_scale[1]},
+        "wheels_against_icp": {
+            "step_scale": result.wheels[0],
+            "heading_drift_deg_per_m": math.degrees(result.wheels[1]),
+        },
         "loop_closures": [
             {"earlier": c.earlier, "later": c.later, "accepted": c.accepted, "reason": c.reason}
             for c in result.closures
