@@ -27,9 +27,8 @@ import numpy as np
 from results import Results
 
 ABOUT = """Each log against its corrected poses (a reference SLAM solution, not truth): ATE after an SE(2)
-alignment, RPE over 10 m of path. ODOM: the wheels' alone, without the logs' re-anchoring to the
-reference at each scan (docs/real-data.md; orebro has none); mapped again from it degraded by a seeded
-5 % scale error and 2°/m heading drift; a process each.
+alignment, RPE over 10 m of path. ODOM: the wheels' alone (docs/real-data.md; orebro has
+none); mapped again from it degraded by a seeded 5 % scale error and 2°/m heading drift; a process each.
 Maps: [seattle](images/carmen_seattle.png), [aces](images/carmen_aces.png)."""
 
 LOGS = [
