@@ -3,12 +3,12 @@
 Slip in sand, a tyre worn or loaded unlike the other, a wheel radius off the spec sheet: wheel
 odometry errs the same way step after step (Borenstein and Feng's systematic errors, UMBmark
 1996): its steps too long or too short by a ratio, its heading drifting by so much per metre
-driven. Where ICP registers a step the difference is measured; where
-ICP is refused (an open field, a blinded scan) the step is the wheels' alone, and their systematic
-part is what breaks a map: a 2°/m drift over the refused steps of a long run turns its loops by
-tens of degrees. So each step's odometry is corrected by a fit of the step scale and the heading
-drift over the last steps that have both, each term only where it stands clear of its own
-uncertainty: calibrated wheels are left as they are.
+driven. Where ICP registers a step the difference is measured; where ICP is refused (an open
+field, a blinded scan) the step is the wheels' alone, and their systematic part is what breaks a
+map: a 2°/m drift over the refused steps of a long run turns its loops by tens of degrees. So
+each step's odometry is corrected by a fit of the step scale and the heading drift over the last
+steps that have both, each term only where it stands clear of its own uncertainty: calibrated
+wheels are left as they are.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ class WheelDrift:
 def _clear_terms(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Least squares b ≈ A c, refit without the residuals beyond 3 robust σ (an ICP in a wrong
     minimum, a wheel glitch); each coefficient zeroed unless CLEAR standard errors from zero, or
-    where its column is empty (no turns, no forward motion)."""
+    where its column is empty (the robot turned on the spot only)."""
     c = np.zeros(A.shape[1])
     present = np.einsum("ij,ij->j", A, A) > 1e-8
     if present.any():
