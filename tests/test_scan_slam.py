@@ -138,3 +138,20 @@ def test_a_wide_closure_counts_once_a_second_one_agrees_and_a_lookalike_never():
 def test_a_wide_window_narrower_than_the_usual_one_is_refused():
     with pytest.raises(ValidationError, match="wide_window_m"):
         ScanMappingConfig.model_validate({"submaps": {"wide_window_m": 3.0}})
+
+
+def test_the_wide_search_takes_beside_the_nearest_submaps_those_that_look_like_the_scan():
+    from types import SimpleNamespace
+
+    from platoon_slam.graph.scan_slam import _alike, _look
+
+    rng = np.random.default_rng(0)
+    room = rng.uniform(1, 30, (300, 2))  # a place's returns, robot frame
+    corridor = np.column_stack([rng.uniform(0, 40, 300), rng.choice([-1.0, 1.0], 300)])
+    turned = se2.transform_points(se2.from_xytheta(0.0, 0.0, math.radians(35)), room)
+    np.testing.assert_allclose(_look(turned, 40.0), _look(room, 40.0))  # the look ignores the heading
+    looks = np.array([_look(corridor, 40.0)] * 6 + [_look(room, 40.0)] * 2)
+    ranked = [SimpleNamespace(index=i, nodes=(2 * i, 2 * i + 1)) for i in range(4)]  # nearest first
+    # of four, the two nearest, then the one whose scans look like the room (submap 3), then the nearer
+    assert [s.index for s in _alike(ranked, 4, _look(room, 40.0), looks)] == [0, 1, 3, 2]
+    assert [s.index for s in _alike(ranked, 3, _look(room, 40.0), looks)] == [0, 3, 1]

@@ -52,6 +52,7 @@ class ScanSlam:
 
     def __init__(self, scans: list, chain: list, factors, cfg: ScanMappingConfig):
         self.scans, self.chain, self.cfg = scans, chain, cfg
+        self.looks = np.array([_look(s, cfg.max_range) for s in scans])  # what each place looks like
         self.by_node: list[list] = [[] for _ in scans]
         for i in range(factors.size()):
             factor = factors.at(i)
@@ -108,7 +109,7 @@ class ScanSlam:
         window = _window(sub, reach, wide)
         coarse = voxel_downsample(self.scans[k], sub.wide_resolution) if wide else None  # once, for every submap
         found = []
-        for submap in self._candidates(k, here, window[0], sub.wide_submaps if wide else sub.max_submaps):
+        for submap in self._candidates(k, here, window[0], sub.wide_submaps if wide else sub.max_submaps, wide):
             seed = se2.inverse(self._estimate(submap.anchor)) @ here
             closure = (
                 self._wide_match(k, coarse, submap, seed, window)
@@ -205,9 +206,9 @@ class ScanSlam:
         position = 3 * math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2]).max()), 0.0))
         return position, 3 * math.sqrt(max(float(cov[2, 2]), 0.0))
 
-    def _candidates(self, k: int, here: np.ndarray, reach: float, count: int) -> list:
+    def _candidates(self, k: int, here: np.ndarray, reach: float, count: int, wide: bool = False) -> list:
         """The finished submaps clear of the last ``recent_scans`` scans whose scans lie within
-        ``reach`` of scan k's estimate, nearest first, at most ``count``."""
+        ``reach`` of scan k's estimate, nearest first, at most ``count`` (wide: half by look)."""
         sub = self.cfg.submaps
         near = []
         for submap in self.submaps:
@@ -218,8 +219,8 @@ class ScanSlam:
             distance = float(np.linalg.norm(centre - here[:2, 2]))
             if distance <= submap.radius + reach:
                 near.append((distance, submap))
-        near.sort(key=lambda pair: pair[0])
-        return [submap for _, submap in near[:count]]
+        ranked = [submap for _, submap in sorted(near, key=lambda pair: pair[0])]
+        return _alike(ranked, count, self.looks[k], self.looks) if wide else ranked[:count]
 
     def _estimate(self, k: int) -> np.ndarray:
         """Scan k's pose in iSAM2's current estimate."""
@@ -295,6 +296,22 @@ class ScanSlam:
 
     def _poses(self, values) -> np.ndarray:
         return np.array([_matrix(values.atPose2(X(k))) for k in range(len(self.scans))])
+
+
+def _look(points: np.ndarray, max_range: float, bins: int = 20) -> np.ndarray:
+    """A scan's ranges as a histogram, summing to 1: what a place looks like whichever way the
+    chain believes the robot stands there (a chain turned 35° puts the submaps it revisits tens
+    of metres from its estimate, not among the nearest; freiburg-campus, docs/real-data.md)."""
+    counts, _ = np.histogram(np.linalg.norm(points, axis=1), bins=bins, range=(0.0, max_range))
+    return counts / max(int(counts.sum()), 1)
+
+
+def _alike(ranked: list, count: int, look: np.ndarray, looks: np.ndarray) -> list:
+    """The first half of ``count`` of ``ranked`` (the nearest), then those of the rest whose
+    scans look most like ``look`` (the L1 distance of the histograms, the closest scan's)."""
+    nearest, others = ranked[: count // 2], ranked[count // 2 :]
+    unlike = [float(np.abs(looks[list(submap.nodes)] - look).sum(axis=1).min()) for submap in others]
+    return nearest + [others[i] for i in np.argsort(unlike, kind="stable")[: count - len(nearest)]]
 
 
 def _window(sub: SubmapConfig, reach: tuple[float, float], wide: bool) -> tuple[float, float]:
