@@ -970,7 +970,8 @@ class SubmapConfig(Section):
     """... on coarse grids of this cell (m, σ too), whose best pose is then searched and verified as any
     other (``window_m``'s and ``window_deg``'s lower bounds about it, on the fine grid), ..."""
     wide_submaps: Annotated[int, Field(ge=1)] = 4
-    """... against at most this many submaps, the nearest, ..."""
+    """... against at most this many submaps, half the nearest, half those whose scans' ranges look most like
+    the scan's (a chain turned tens of degrees puts what it revisits far from its estimate), ..."""
     wide_every: Annotated[int, Field(ge=1)] = 10
     """... on every this many scans. A closure so found that moves its scan beyond the usual window counts only
     once one of another scan agrees with it:"""

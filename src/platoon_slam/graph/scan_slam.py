@@ -4,8 +4,9 @@ The registration chain (its factors and poses) is fed to iSAM2 scan by scan. Eac
 searched against the finished submaps near its current estimate (mapping/submaps.py), over 3σ
 of its pose's marginal (bounded by ``submaps.window_m`` and ``window_deg``; where 3σ passes that
 bound, a long way since the last closure, every few scans over 3σ within ``wide_window_m`` and
-``wide_window_deg`` on coarse grids first, whose best pose is then searched again on the fine
-one within the narrowest window and verified as any other), and an accepted
+``wide_window_deg`` on coarse grids first, against the nearest submaps and those whose scans
+look like it, whose best pose is then searched again on the fine one within the narrowest
+window and verified as any other), and an accepted
 closure (graph/closures2d.py) goes into iSAM2 at once under a Huber kernel, whose pull does not
 fade with the error: the drift at a loop is only the drift since the last closure, and the next
 search starts from the corrected estimate. At the end one batch solve by graduated
