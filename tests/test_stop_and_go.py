@@ -191,9 +191,11 @@ def test_loop_closure_brings_a_returning_path_back_onto_its_start(tmp_path):
     _write_scans(tmp_path, truth, initial, rng)
     scans = threedtk.scans(tmp_path)
     # Registrations trusted no more than the initial steps: the drift stays unless a loop closes.
+    # The steps' heading sigma (2 deg) puts the drift (23 deg at the end) within the 3 sigma the
+    # closure search reaches.
     from platoon_slam.config import StopAndGoConfig
 
-    weak = dict(information_scale=1e-6, prior_sigma_yaw_deg=0.5, loop_min_separation=20, loop_radius_m=3.0)
+    weak = dict(information_scale=1e-6, prior_sigma_yaw_deg=2.0)
     open_loop = map_scans(scans, StopAndGoConfig(loop_closure=False, **weak))
     closed = map_scans(scans, StopAndGoConfig(**weak))
     end_open = np.linalg.norm(open_loop.poses[-1][:3, 3] - truth[-1][:3, 3])

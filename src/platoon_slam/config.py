@@ -1049,6 +1049,22 @@ class ScanMappingConfig(Section):
         return _lifted(data, "single_robot.", {"loop_max_step": ("icp", "settled_step"), "registration": None})
 
 
+LOOP_KEYS_DROPPED = (
+    "loop_min_separation",
+    "loop_radius_m",
+    "loop_min_fitness",
+    "loop_max_rmse_m",
+    "loop_max_correction_m",
+    "loop_max_correction_deg",
+    "loop_min_conditioning",
+)
+
+
+def _scan_submaps() -> SubmapConfig:
+    # 3D scans 2 m apart, each seeing 30 m round: a submap of 6 spans a place as 20 of a 2D log's do.
+    return SubmapConfig(scans=6, resolution=0.1, sigma=0.1, recent_scans=10, wide_every=3, wide_confirm_scans=6)
+
+
 def _scan_registration() -> Registration3DConfig:
     # Whole 3D scans of buildings and trees, 2 cm to 30 m away: coarser voxels, a wider reach.
     return Registration3DConfig(
@@ -1091,22 +1107,32 @@ class StopAndGoConfig(Section):
     consistency_gate_m: Positive = 0.2
     """A point this close to the previous scan's surface agrees with it, in the consistency figure (m)."""
     loop_closure: bool = True
-    """Look for loop closures: every other scan against the nearest scan far enough back within loop_radius_m of
-    it in the estimate."""
-    loop_min_separation: Annotated[int, Field(ge=1)] = 30
-    """Scans back a closure's earlier scan must be at least."""
-    loop_radius_m: Positive = 6.0
-    """Candidates: earlier scans this close in the estimate (m)."""
-    loop_min_fitness: Probability = 0.5
-    """Fewest fraction of inliers of a closure's registration."""
-    loop_max_rmse_m: Positive = 0.05
-    """Largest point-to-plane RMSE of a closure's registration (m)."""
-    loop_max_correction_m: Positive = 5.0
-    """Largest move a closure may make from the estimate: the drift a loop may undo (m) ..."""
-    loop_max_correction_deg: Positive = 30.0
-    """... and turn (degrees)."""
-    loop_min_conditioning: Probability = 0.05
-    """A closure that pins one direction less than this times the strongest is refused (a corridor)."""
+    """Close loops: the scans' vertical structure searched against submaps in the plane, the closures found
+    there refined in 3D (modes/stop_and_go.py)."""
+    structure_band_m: tuple[float, Positive] = (0.3, 3.0)
+    """A scan's vertical structure is looked for between these heights above the scanner, level (m) ..."""
+    structure_range_m: Positive = 30.0
+    """... within this of it (m) ..."""
+    structure_cell_m: Positive = 0.1
+    """... in cells of this (m): ..."""
+    structure_height_m: Positive = 0.5
+    """... a cell whose points there span this much height or more stands (a wall, a trunk, a post; m)."""
+    submaps: SubmapConfig = Field(default_factory=_scan_submaps)
+    """The plane's submaps and closure search (the single-robot mode's back end, scaled to scans metres
+    apart: submaps of 6 scans, on 0.1 m cells)."""
+    closure_agree: tuple[Positive, Positive] = (0.5, 3.0)
+    """A closure found in the plane is kept if its 3D registration settles within this of it (m, degrees)."""
+    revisit_radius_m: Positive = 3.0
+    """In the revisit consistency figure, a scan is scored against the nearest scan of an earlier pass within
+    this (m; at least ``submaps.recent_scans`` scans back)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _earlier_keys(cls, data):
+        dropped = [key for key in LOOP_KEYS_DROPPED if isinstance(data, dict) and key in data]
+        for key in dropped:
+            log.warning("stop_and_go.%s is no longer used (loops are closed on submaps): ignored", key)
+        return {k: v for k, v in data.items() if k not in dropped} if dropped else data
 
 
 class CooperativeConfig(Section):

@@ -4,8 +4,18 @@ files, e.g. hannover1), registered scan to scan with the 6-DoF graph's point-to-
 poses' steps fused in a Pose3 graph (GTSAM), the initial steps as weak priors (they are 2D
 odometry-like estimates: the scans decide roll, pitch and height).
 
+Loops are closed in the plane, by the single-robot mode's back end (graph/scan_slam.py): each
+scan's vertical structure (walls, trunks, posts: the cells where its points rise over a
+height band, seen level) is a 2D scan; the chain's steps, their covariance taken from the 3D
+factors, its chain; submaps, branch-and-bound search over the estimate's uncertainty,
+verification and closing as it goes find the closures there. Each accepted closure is lifted
+to 3D (height and tilt from the chain), refined by the scans' point-to-plane ICP and, if it
+settles near the plane's, added to the Pose3 graph under a Huber kernel; the graph is solved
+again from the plane's solution.
+
 Map consistency, without ground truth: each scan's point-to-plane residual against the
-previous scan's surfaces, with the final poses and with the initial ones.
+previous scan's surfaces, and against an earlier pass's scan where the path returns, with the
+final poses, the chain's and the initial ones.
 """
 
 from __future__ import annotations
@@ -19,10 +29,11 @@ import gtsam
 from gtsam.symbol_shorthand import X  # X(k): the scanner at scan k
 import numpy as np
 
-from ..config import MappingConfig, Registration3DConfig, StopAndGoConfig
+from ..config import MappingConfig, Registration3DConfig, ScanMappingConfig, StopAndGoConfig
 from ..datasets import Dataset, threedtk
-from ..geometry import rotations, se3
-from ..graph.platoon_graph import conditioning
+from ..geometry import rotations, se2, se3
+from ..graph.platoon_graph import _pose as _pose2
+from ..graph.scan_slam import ScanSlam
 from ..mapping.point_map import voxel_downsample
 from ..progress import Progress, silent
 from ..registration.icp3d import Cloud3D, register3d, residuals
@@ -38,10 +49,13 @@ class StopAndGoMap:
     used: int  # registrations used
     cloud: np.ndarray
     points: int  # points read, all scans
-    consistency: dict  # "initial" / "mapped" -> (median |residual| m, matched fraction)
+    consistency: dict  # "initial" / "chain" / "mapped" -> (median |residual| m, matched fraction)
     seconds: float
     closures: list = field(default_factory=list)  # (earlier, later) scan pairs accepted
-    candidates: int = 0
+    candidates: int = 0  # closures judged in the plane
+    chain: np.ndarray | None = None  # (N, 4, 4) the poses before loop closure
+    revisits: dict = field(default_factory=dict)  # "initial" / "chain" / "mapped" -> as consistency
+    revisit_pairs: list = field(default_factory=list)  # (earlier, later) scored in revisits
 
 
 def _level(T: np.ndarray) -> np.ndarray:
@@ -56,37 +70,51 @@ def _pose3(T: np.ndarray) -> gtsam.Pose3:
 
 def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: Progress = silent) -> StopAndGoMap:
     """``scans``: objects with ``points()`` ((N, 3), scanner frame, m) and ``initial`` (4, 4);
-    ``progress`` hears of each phase (scans registered, loop candidates, consistency)."""
+    ``progress`` hears of each phase (scans registered, loops closed, consistency)."""
     started = time.perf_counter()
     reg = cfg.registration
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     initial = np.array([s.initial for s in scans])
-    clouds, local, used, total = _chain(scans, initial, cfg, graph, values, progress)
+    clouds, local, used, total, steps = _chain(scans, initial, cfg, graph, values, progress)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(100)
     progress("optimising the graph", 0, None)
     result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-    poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
-    closures = _loop_closures(clouds, poses, cfg, progress) if cfg.loop_closure else []
-    for j, k, T, info in (c for c in closures if c[2] is not None):
-        graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), _robust(cfg, info)))
-    if any(c[2] is not None for c in closures):
-        progress("optimising with the loop closures", 0, None)
-        result = gtsam.LevenbergMarquardtOptimizer(graph, result, params).optimize()
-        poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
+    chain = poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
+    closures, judged = [], 0
+    if cfg.loop_closure and len(scans) > 1:
+        plane = _close_in_plane(local, chain, steps, cfg, progress)
+        judged = len(plane.closures)
+        closures = _lifted_closures(plane, clouds, chain, cfg, progress)
+        huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.submaps.huber)  # a pull that does not fade
+        for j, k, T, information in closures:
+            graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), _robust(cfg, information, huber)))
+        if closures:
+            progress("optimising with the loop closures", 0, None)
+            start = _from_plane(chain, plane.poses)
+            result = gtsam.LevenbergMarquardtOptimizer(graph, start, params).optimize()
+            poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
     cloud = voxel_downsample(np.vstack([se3.transform_points(T, p) for T, p in zip(poses, local)]), cfg.map_voxel)
+    named = (("initial", initial), ("chain", chain), ("mapped", poses))
+    previous, gate = [(k - 1, k) for k in range(1, len(scans))], cfg.consistency_gate_m
     consistency = {
-        name: _consistency(clouds, P, reg, cfg.consistency_gate_m, progress, f"consistency of the {name} poses")
-        for name, P in (("initial", initial), ("mapped", poses))
+        name: _consistency(
+            clouds, P, previous, reg, cfg.consistency_gate_m, progress, f"consistency of the {name} poses"
+        )
+        for name, P in named
     }
-    accepted = sum(c[2] is not None for c in closures)
+    pairs = revisit_pairs(poses, cfg.submaps.recent_scans, cfg.revisit_radius_m)
+    revisits = {
+        name: _consistency(clouds, P, pairs, reg, gate, progress, f"revisits by the {name} poses") for name, P in named
+    }
     log.info(
-        "%d scans, %d registrations used, %d of %d loop closures; residual %s",
+        "%d scans, %d registrations used, %d loop closures (%d judged in the plane); residual %s, revisits %s",
         len(scans),
         used,
-        accepted,
         len(closures),
+        judged,
         consistency,
+        revisits,
     )
     return StopAndGoMap(
         poses,
@@ -96,22 +124,26 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
         total,
         consistency,
         time.perf_counter() - started,
-        [(j, k) for j, k, T, _ in closures if T is not None],
-        len(closures),
+        [(j, k) for j, k, _, _ in closures],
+        judged,
+        chain,
+        revisits,
+        pairs,
     )
 
 
-def _robust(cfg: StopAndGoConfig, information: np.ndarray):
+def _robust(cfg: StopAndGoConfig, information: np.ndarray, kernel=None):
+    """A registration's noise: its information scaled, under a Cauchy kernel (the chain's) or ``kernel``."""
     info = cfg.information_scale * information + 1e-9 * np.eye(6)
-    return gtsam.noiseModel.Robust.Create(
-        gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy), gtsam.noiseModel.Gaussian.Information(info)
-    )
+    kernel = kernel or gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.cauchy)
+    return gtsam.noiseModel.Robust.Create(kernel, gtsam.noiseModel.Gaussian.Information(info))
 
 
 def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values, progress: Progress):
     """Each scan prepared and registered to the one before, seeded with their initial poses
     (which are also a loose prior on each step, and a level prior if asked); returns the
-    prepared scans, each thinned for the map, the registrations used and the points read."""
+    prepared scans, each thinned for the map, the registrations used, the points read and each
+    step's information (6 x 6, [rotation, translation]: its factors' together)."""
     reg = cfg.registration
     prior = gtsam.noiseModel.Diagonal.Sigmas(
         np.array(
@@ -127,7 +159,7 @@ def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values
     # it sees: by 5 % at 60 degrees. GTSAM's attitude factor is not in its Python wrapper.)
     free = 1e4
     level = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.level_sigma_deg or 1.0)] * 2 + [free] * 4))
-    clouds, local, used, total = [], [], 0, 0
+    clouds, local, used, total, steps = [], [], 0, 0, []
     for k, scan in enumerate(scans):
         points = scan.points()
         total += len(points)
@@ -139,9 +171,11 @@ def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values
         if k:
             seed = se3.inverse(initial[k - 1]) @ initial[k]
             graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(seed), prior))
+            steps.append(np.diag(1.0 / prior.sigmas() ** 2))
             res = register3d(clouds[k], clouds[k - 1], seed, reg)
             if res.usable(seed, reg):
                 graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(res.T), _robust(cfg, res.information)))
+                steps[-1] = steps[-1] + cfg.information_scale * res.information
                 used += 1
             else:
                 moved_m, moved_deg = res.correction(seed)
@@ -153,72 +187,139 @@ def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values
                     moved_deg,
                 )
         progress("registering scans", k + 1, len(scans))
-    return clouds, local, used, total
+    return clouds, local, used, total, steps
 
 
-def _loop_closures(clouds: list, poses: np.ndarray, cfg: StopAndGoConfig, progress: Progress = silent) -> list:
-    """(earlier, later, T_earlier_later or None if refused, information) for each candidate."""
-    reg = cfg.registration.model_copy(update={"max_distance": max(cfg.registration.max_distance, 1.0)})
-    xyz, out = poses[:, :3, 3], list[tuple]()
-    for k in range(cfg.loop_min_separation, len(clouds), 2):
-        progress(
-            "closing loops (scans checked)",
-            k - cfg.loop_min_separation,
-            len(clouds) - cfg.loop_min_separation,
-            f"{sum(c[2] is not None for c in out)} closed",
-        )
-        earlier = np.arange(k - cfg.loop_min_separation + 1)
-        d = np.linalg.norm(xyz[earlier] - xyz[k], axis=1)
-        if d.min() > cfg.loop_radius_m:
-            continue
-        j = int(earlier[np.argmin(d)])
-        seed = se3.inverse(poses[j]) @ poses[k]
+def structure(points: np.ndarray, T: np.ndarray, cfg: StopAndGoConfig) -> np.ndarray:
+    """The vertical structure of a scan (``points``, scanner frame) taken at pose ``T``, as a 2D
+    scan: the centres (level frame, heading kept, m) of the cells of ``structure_cell_m`` within
+    ``structure_range_m`` where its points between the heights of ``structure_band_m`` (above
+    the scanner, level) span ``structure_height_m`` or more. Walls and trunks stand the same
+    from every side; the ground, cars' roofs and bushes' tops, which a slice cuts differently
+    from each place, do not."""
+    yaw = math.atan2(T[1, 0], T[0, 0])
+    level = points @ (rotations.rot_z(yaw).T @ T[:3, :3]).T
+    low, high = cfg.structure_band_m
+    keep = (level[:, 2] > low) & (level[:, 2] < high)
+    keep &= np.linalg.norm(level[:, :2], axis=1) < cfg.structure_range_m
+    level = level[keep]
+    cells = np.floor(level[:, :2] / cfg.structure_cell_m).astype(np.int64)
+    found, which = np.unique(cells, axis=0, return_inverse=True)
+    which = which.ravel()
+    bottom, top = np.full(len(found), np.inf), np.full(len(found), -np.inf)
+    np.minimum.at(bottom, which, level[:, 2])
+    np.maximum.at(top, which, level[:, 2])
+    return (found[top - bottom >= cfg.structure_height_m] + 0.5) * cfg.structure_cell_m
+
+
+def _plane_chain(poses: np.ndarray, steps: list) -> tuple[list, gtsam.NonlinearFactorGraph]:
+    """The chain in the plane: each pose's x, y and heading, and its steps as Pose2 factors whose
+    covariance is the 3D steps' marginal in x, y and heading (the tilt of a step ignored)."""
+    chain = [se2.from_xytheta(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])) for T in poses]
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.PriorFactorPose2(X(0), _pose2(chain[0]), gtsam.noiseModel.Constrained.All(3)))
+    planar = [3, 4, 2]  # x, y, yaw in Pose3's [rotation, translation] tangent
+    for k, information in enumerate(steps, start=1):
+        covariance = np.linalg.inv(information)[np.ix_(planar, planar)]
+        step = se2.inverse(chain[k - 1]) @ chain[k]
+        noise = gtsam.noiseModel.Gaussian.Covariance(covariance)
+        graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), _pose2(step), noise))
+    return chain, graph
+
+
+def _close_in_plane(local: list, poses: np.ndarray, steps: list, cfg: StopAndGoConfig, progress: Progress):
+    """The single-robot 2D back end on the scans' vertical structure (SlamResult)."""
+    flat = [structure(points, T, cfg) for points, T in zip(local, poses)]
+    chain, factors = _plane_chain(poses, steps)
+    plane = ScanMappingConfig(max_range=cfg.structure_range_m, map_voxel=cfg.structure_cell_m, submaps=cfg.submaps)
+    found = ScanSlam(flat, chain, factors, plane).run(progress)
+    log.info(
+        "loops in the plane: %d of %d closures accepted", sum(c.accepted for c in found.closures), len(found.closures)
+    )
+    return found
+
+
+def _tilt(T: np.ndarray) -> np.ndarray:
+    """T's roll and pitch: T with its heading and position taken out (T = _level(T) @ _tilt(T))."""
+    return se3.inverse(_level(T)) @ T
+
+
+def _lifted_closures(plane, clouds: list, chain: np.ndarray, cfg: StopAndGoConfig, progress: Progress) -> list:
+    """(earlier, later, T_earlier_later, information) of each closure the plane accepted whose
+    3D registration, seeded with it (height and tilt from the chain), settles within
+    ``closure_agree`` of it."""
+    reg = cfg.registration
+    accepted = [c for c in plane.closures if c.accepted]
+    out = []
+    for n, closure in enumerate(accepted):
+        j, k = closure.earlier, closure.later
+        x, y, theta = se2.to_xytheta(closure.T)
+        height = chain[k][2, 3] - chain[j][2, 3]
+        level = se3.from_rt(rotations.rot_z(theta), np.array([x, y, height]))
+        seed = se3.inverse(_tilt(chain[j])) @ level @ _tilt(chain[k])
         res = register3d(clouds[k], clouds[j], seed, reg)
         moved_m, moved_deg = res.correction(seed)
-        ok = (
-            res.settled(reg)
-            and res.fitness >= cfg.loop_min_fitness
-            and res.rmse <= cfg.loop_max_rmse_m
-            and moved_m <= cfg.loop_max_correction_m
-            and moved_deg <= cfg.loop_max_correction_deg
-            and conditioning(res.information[3:, 3:]) >= cfg.loop_min_conditioning
-        )
+        ok = res.settled(reg) and moved_m <= cfg.closure_agree[0] and moved_deg <= cfg.closure_agree[1]
         log.info(
-            "loop closure %d -> %d: %s (fitness %.2f, rmse %.3f m, moved %.2f m %.1f deg)",
+            "loop closure %d -> %d in 3D: %s (fitness %.2f, moved %.2f m %.1f deg from the plane's)",
             j,
             k,
-            "accepted" if ok else "refused",
+            "kept" if ok else "dropped",
             res.fitness,
-            res.rmse,
             moved_m,
             moved_deg,
         )
-        out.append((j, k, res.T if ok else None, res.information))
+        if ok:
+            out.append((j, k, res.T, res.information))
+        progress("loop closures in 3D", n + 1, len(accepted), f"{len(out)} kept")
     return out
+
+
+def _from_plane(chain: np.ndarray, plane: np.ndarray) -> gtsam.Values:
+    """The chain's poses moved to the plane's solution in x, y and heading (height and tilt kept)."""
+    values = gtsam.Values()
+    for k, (T, P) in enumerate(zip(chain, plane)):
+        level = se3.from_rt(rotations.rot_z(math.atan2(P[1, 0], P[0, 0])), np.array([P[0, 2], P[1, 2], T[2, 3]]))
+        values.insert(X(k), _pose3(level @ _tilt(T)))
+    return values
+
+
+def revisit_pairs(poses: np.ndarray, separation: int, radius: float) -> list:
+    """(earlier, later) for each scan with an earlier one at least ``separation`` scans back within
+    ``radius`` (m) of it by ``poses``: the nearest such."""
+    xyz, pairs = poses[:, :3, 3], []
+    for k in range(separation, len(poses)):
+        d = np.linalg.norm(xyz[: k - separation + 1] - xyz[k], axis=1)
+        if d.min() <= radius:
+            pairs.append((int(np.argmin(d)), k))
+    return pairs
 
 
 def _consistency(
     clouds: list,
     poses: np.ndarray,
+    pairs: list,
     reg: Registration3DConfig,
     gate: float,
     progress: Progress = silent,
     phase: str = "consistency",
 ) -> tuple[float, float]:
-    """Median |point-to-plane residual| (m) of each scan against the previous one, and the
-    fraction of its points within ``gate`` of a surface there."""
+    """Median |point-to-plane residual| (m) of each pair's later scan against its earlier one, and
+    the fraction of its points within ``gate`` of a surface there (nan, 0 without pairs)."""
     errors, matched, total = [], 0, 0
-    for k in range(1, len(clouds)):
-        progress(phase, k, len(clouds) - 1)
+    for n, (j, k) in enumerate(pairs):
+        progress(phase, n + 1, len(pairs))
         e, ok = residuals(
             clouds[k],
-            clouds[k - 1],
-            se3.inverse(poses[k - 1]) @ poses[k],
+            clouds[j],
+            se3.inverse(poses[j]) @ poses[k],
             gate,
             math.cos(math.radians(reg.max_normal_angle_deg)),
         )
         errors.append(np.abs(e))
         matched, total = matched + int(ok.sum()), total + len(ok)
+    if not errors:
+        return float("nan"), 0.0
     return float(np.median(np.concatenate(errors))), matched / max(total, 1)
 
 
