@@ -202,3 +202,34 @@ def test_loop_closure_brings_a_returning_path_back_onto_its_start(tmp_path):
     end_closed = np.linalg.norm(closed.poses[-1][:3, 3] - truth[-1][:3, 3])
     # The closures are as weak as the registrations here, and still pull the end more than half way back.
     assert closed.closures and end_open > 1.0 and end_closed < 0.5 * end_open, (end_open, end_closed, closed.closures)
+
+
+def test_vertical_structure_is_what_stands_seen_level_whatever_the_scanner_tilt():
+    """A wall stands out of the ground and a car's flat roof from any tilt of the scanner: only the
+    wall's cells come back, on its line in the level frame with the scanner's heading."""
+    from platoon_slam.config import StopAndGoConfig
+    from platoon_slam.modes.stop_and_go import structure
+
+    rng = np.random.default_rng(7)
+    ground = np.column_stack([rng.uniform(-15, 15, 40_000), rng.uniform(-15, 15, 40_000), np.full(40_000, -0.5)])
+    wall = np.column_stack([np.full(8000, 5.0), rng.uniform(-4, 4, 8000), rng.uniform(-0.5, 2.5, 8000)])
+    roof = np.column_stack([rng.uniform(-4, -2, 4000), rng.uniform(1, 3, 4000), rng.uniform(0.9, 1.1, 4000)])
+    level_world = np.vstack([ground, wall, roof])
+    yaw = math.radians(30.0)
+    T = se3.from_xyz_rpy(10.0, -3.0, 0.5, math.radians(8.0), math.radians(-5.0), yaw)
+    level = se3.from_xyz_rpy(10.0, -3.0, 0.5, 0.0, 0.0, yaw)
+    # The points as the tilted scanner sees them: the level world (in the level frame) moved into T's.
+    points = se3.transform_points(se3.inverse(T) @ level, level_world)
+    found = structure(points, T, StopAndGoConfig())
+    assert len(found) > 50
+    assert np.all(np.abs(found[:, 0] - 5.0) < 0.15), "only the wall stands"
+    assert found[:, 1].min() < -3.5 and found[:, 1].max() > 3.5
+
+
+def test_the_earlier_loop_keys_are_read_and_ignored_with_a_warning(caplog):
+    from platoon_slam.config import StopAndGoConfig
+
+    with caplog.at_level("WARNING"):
+        cfg = StopAndGoConfig.model_validate({"loop_radius_m": 3.0, "map_voxel": 0.2})
+    assert cfg.map_voxel == 0.2
+    assert "stop_and_go.loop_radius_m is no longer used" in caplog.text

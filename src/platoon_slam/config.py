@@ -1120,6 +1120,10 @@ class StopAndGoConfig(Section):
     submaps: SubmapConfig = Field(default_factory=_scan_submaps)
     """The plane's submaps and closure search (the single-robot mode's back end, scaled to scans metres
     apart: submaps of 6 scans, on 0.1 m cells)."""
+    plane_step_floor: tuple[NonNegative, NonNegative, NonNegative] = (0.02, 0.02, 0.5)
+    """Added to each step's σ in the plane, beyond what its factors say (m, fraction of the step's length,
+    degrees): the registration's own error, which its fit does not show (on hannover1 the factors give
+    0.09° a step; the chain turns 0.27° a step, rms, from the closed solution, and 17° over 100 scans)."""
     closure_agree: tuple[Positive, Positive] = (0.5, 3.0)
     """A closure found in the plane is kept if its 3D registration settles within this of it (m, degrees)."""
     revisit_radius_m: Positive = 3.0

@@ -212,16 +212,20 @@ def structure(points: np.ndarray, T: np.ndarray, cfg: StopAndGoConfig) -> np.nda
     return (found[top - bottom >= cfg.structure_height_m] + 0.5) * cfg.structure_cell_m
 
 
-def _plane_chain(poses: np.ndarray, steps: list) -> tuple[list, gtsam.NonlinearFactorGraph]:
+def _plane_chain(poses: np.ndarray, steps: list, cfg: StopAndGoConfig) -> tuple[list, gtsam.NonlinearFactorGraph]:
     """The chain in the plane: each pose's x, y and heading, and its steps as Pose2 factors whose
-    covariance is the 3D steps' marginal in x, y and heading (the tilt of a step ignored)."""
+    covariance is the 3D steps' marginal in x, y and heading (the tilt of a step ignored) with
+    ``plane_step_floor`` added."""
     chain = [se2.from_xytheta(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])) for T in poses]
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gtsam.PriorFactorPose2(X(0), _pose2(chain[0]), gtsam.noiseModel.Constrained.All(3)))
     planar = [3, 4, 2]  # x, y, yaw in Pose3's [rotation, translation] tangent
+    floor_m, floor_fraction, floor_deg = cfg.plane_step_floor
     for k, information in enumerate(steps, start=1):
-        covariance = np.linalg.inv(information)[np.ix_(planar, planar)]
         step = se2.inverse(chain[k - 1]) @ chain[k]
+        position = floor_m + floor_fraction * float(np.linalg.norm(step[:2, 2]))
+        floor = np.diag([position**2, position**2, math.radians(floor_deg) ** 2])
+        covariance = np.linalg.inv(information)[np.ix_(planar, planar)] + floor
         noise = gtsam.noiseModel.Gaussian.Covariance(covariance)
         graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), _pose2(step), noise))
     return chain, graph
@@ -230,7 +234,7 @@ def _plane_chain(poses: np.ndarray, steps: list) -> tuple[list, gtsam.NonlinearF
 def _close_in_plane(local: list, poses: np.ndarray, steps: list, cfg: StopAndGoConfig, progress: Progress):
     """The single-robot 2D back end on the scans' vertical structure (SlamResult)."""
     flat = [structure(points, T, cfg) for points, T in zip(local, poses)]
-    chain, factors = _plane_chain(poses, steps)
+    chain, factors = _plane_chain(poses, steps, cfg)
     plane = ScanMappingConfig(max_range=cfg.structure_range_m, map_voxel=cfg.structure_cell_m, submaps=cfg.submaps)
     found = ScanSlam(flat, chain, factors, plane).run(progress)
     log.info(
@@ -249,7 +253,8 @@ def _lifted_closures(plane, clouds: list, chain: np.ndarray, cfg: StopAndGoConfi
     3D registration, seeded with it (height and tilt from the chain), settles within
     ``closure_agree`` of it."""
     reg = cfg.registration
-    accepted = [c for c in plane.closures if c.accepted]
+    pairs = {(c.earlier, c.later): c for c in plane.closures if c.accepted}  # two submaps may hold the same scan
+    accepted = list(pairs.values())
     out = []
     for n, closure in enumerate(accepted):
         j, k = closure.earlier, closure.later
@@ -258,7 +263,7 @@ def _lifted_closures(plane, clouds: list, chain: np.ndarray, cfg: StopAndGoConfi
         level = se3.from_rt(rotations.rot_z(theta), np.array([x, y, height]))
         seed = se3.inverse(_tilt(chain[j])) @ level @ _tilt(chain[k])
         res = register3d(clouds[k], clouds[j], seed, reg)
-        moved_m, moved_deg = res.correction(seed)
+        moved_m, moved_deg = _planar_move(seed, res.T)
         ok = res.settled(reg) and moved_m <= cfg.closure_agree[0] and moved_deg <= cfg.closure_agree[1]
         log.info(
             "loop closure %d -> %d in 3D: %s (fitness %.2f, moved %.2f m %.1f deg from the plane's)",
@@ -273,6 +278,14 @@ def _lifted_closures(plane, clouds: list, chain: np.ndarray, cfg: StopAndGoConfi
             out.append((j, k, res.T, res.information))
         progress("loop closures in 3D", n + 1, len(accepted), f"{len(out)} kept")
     return out
+
+
+def _planar_move(seed: np.ndarray, T: np.ndarray) -> tuple[float, float]:
+    """How far ``T`` moves from ``seed`` in the plane (m) and heading (degrees): what the plane's
+    closure said. Height and tilt are the 3D registration's to set (the chain's tilt is only
+    level within a few degrees)."""
+    D = se3.inverse(seed) @ T
+    return float(np.linalg.norm(D[:2, 3])), abs(math.degrees(math.atan2(D[1, 0], D[0, 0])))
 
 
 def _from_plane(chain: np.ndarray, plane: np.ndarray) -> gtsam.Values:

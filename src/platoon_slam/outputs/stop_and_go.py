@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -52,11 +53,17 @@ def summary(result: StopAndGoMap, source) -> dict:
         "points_read": result.points,
         "registrations_used": result.used,
         "loop_closures": {"accepted": [list(c) for c in result.closures], "candidates": result.candidates},
-        "consistency": {
-            name: {"median_residual_m": median, "matched_fraction": matched}
-            for name, (median, matched) in result.consistency.items()
-        },
+        "consistency": _figures(result.consistency),
+        "revisits": {"pairs": [list(p) for p in result.revisit_pairs], **_figures(result.revisits)},
         "map_points": int(len(result.cloud)),
         "path_m": float(steps.sum()),
         "seconds_total": result.seconds,
+    }
+
+
+def _figures(consistency: dict) -> dict:
+    """Each pose set's (median |residual|, matched fraction), named; a figure without pairs is null."""
+    return {
+        name: {"median_residual_m": None if math.isnan(median) else median, "matched_fraction": matched}
+        for name, (median, matched) in consistency.items()
     }
