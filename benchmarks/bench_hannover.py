@@ -18,10 +18,9 @@ from pathlib import Path
 import numpy as np
 from results import Results
 
-ABOUT = """469 real stop-and-go 3D scans of a campus, no IMU, no ground truth: consistency of each scan with
-the previous one's surfaces, and with an earlier pass's scan where the path returns (the nearest within 3 m
-by our final poses, at least 10 scans back: the same pairs for every row), with the file's initial poses,
-our registration chain's and ours after loop closure. Top views: [ours](images/hannover1_mapped.png),
+ABOUT = """469 real 3D scans of a campus, no IMU, no ground truth: each scan's point-to-plane residual against
+the previous scan's surfaces, and against an earlier pass's scan where the path returns (the nearest within 3 m
+by our poses, 10+ scans back; the same pairs in every row). Top views: [ours](images/hannover1_mapped.png),
 [the chain's](images/hannover1_chain.png), [the file's](images/hannover1_initial.png)."""
 
 DEFAULT_DATA = (
@@ -46,16 +45,15 @@ def main() -> None:
     result = map_scans(scans)
     seconds = time.perf_counter() - started
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    moved = np.linalg.norm(result.poses[:, :3, 3] - result.initial[:, :3, 3], axis=1)
     results = Results("hannover", "hannover1: real 3D scans in the stop-and-go 3D mode", ABOUT)
     names = {"initial": "initial (the file's)", "chain": "registration chain", "mapped": "ours, loops closed"}
     rows = [[label, *_cells(result.consistency[name]), *_cells(result.revisits[name])] for name, label in names.items()]
     columns = [
         "poses",
-        "previous scan: median abs point-to-plane residual (m)",
-        "points within 0.2 m of its surface",
-        "earlier pass: median abs residual (m)",
-        "points within 0.2 m",
+        "previous scan: median residual (m)",
+        "within 0.2 m",
+        "earlier pass: median residual (m)",
+        "within 0.2 m",
     ]
     results.table(columns, rows)
     results.note(
@@ -65,9 +63,6 @@ def main() -> None:
     results.note(
         f"Loop closures: {len(result.closures)} kept in 3D of {result.candidates} judged in the plane; "
         f"{len(result.revisit_pairs)} revisit pairs scored."
-    )
-    results.note(
-        f"Our poses lie {np.median(moved):.1f} m (median), {moved.max():.0f} m at most from the file's initial ones."
     )
     results.save()
     if args.out is not None:
