@@ -165,3 +165,12 @@ def test_submaps_hold_overlapping_runs_of_scans_in_their_first_scans_frame():
     assert one.nodes == tuple(range(10, 30)) and one.anchor == 10
     np.testing.assert_allclose(one.poses[0], np.eye(3), atol=1e-12)
     np.testing.assert_allclose(one.poses[5], se2.inverse(chain[10]) @ chain[15], atol=1e-12)
+
+
+def test_a_scan_without_points_matches_nowhere():
+    """A 3D scan in the open has no vertical structure: its empty 2D scan finds no closure."""
+    rng = np.random.default_rng(3)
+    walls = rng.uniform(-5, 5, (300, 2))
+    grid = likelihood_grid.build([walls], np.eye(3)[None], 0.1, 0.1, 5)
+    assert correlative2d.match(grid, np.zeros((0, 2)), np.eye(3), 1.0, 0.2, 0.1) is None
+    assert search(grid, walls, np.zeros((0, 2)), np.eye(3), (1.0, 0.2), ScanMappingConfig()) is None

@@ -80,27 +80,15 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
     params.setMaxIterations(100)
     progress("optimising the graph", 0, None)
     result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-    chain = poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
-    closures, judged = [], 0
+    chain = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
+    poses, closures, judged = chain, [], 0
     if cfg.loop_closure and len(scans) > 1:
-        plane = _close_in_plane(local, chain, steps, cfg, progress)
-        judged = len(plane.closures)
-        closures = _lifted_closures(plane, clouds, chain, cfg, progress)
-        huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.submaps.huber)  # a pull that does not fade
-        for j, k, T, information in closures:
-            graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), _robust(cfg, information, huber)))
-        if closures:
-            progress("optimising with the loop closures", 0, None)
-            start = _from_plane(chain, plane.poses)
-            result = gtsam.LevenbergMarquardtOptimizer(graph, start, params).optimize()
-            poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(scans))])
+        poses, closures, judged = _close_loops(graph, local, clouds, chain, steps, cfg, params, progress)
     cloud = voxel_downsample(np.vstack([se3.transform_points(T, p) for T, p in zip(poses, local)]), cfg.map_voxel)
     named = (("initial", initial), ("chain", chain), ("mapped", poses))
     previous, gate = [(k - 1, k) for k in range(1, len(scans))], cfg.consistency_gate_m
     consistency = {
-        name: _consistency(
-            clouds, P, previous, reg, cfg.consistency_gate_m, progress, f"consistency of the {name} poses"
-        )
+        name: _consistency(clouds, P, previous, reg, gate, progress, f"consistency of the {name} poses")
         for name, P in named
     }
     pairs = revisit_pairs(poses, cfg.submaps.recent_scans, cfg.revisit_radius_m)
@@ -130,6 +118,22 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
         revisits,
         pairs,
     )
+
+
+def _close_loops(graph, local: list, clouds: list, chain: np.ndarray, steps: list, cfg, params, progress):
+    """Loops closed in the plane, lifted to 3D and added to ``graph``, solved from the plane's
+    solution: (the poses, the closures kept, the closures judged in the plane)."""
+    plane = _close_in_plane(local, chain, steps, cfg, progress)
+    closures = _lifted_closures(plane, clouds, chain, cfg, progress)
+    if not closures:
+        return chain, closures, len(plane.closures)
+    huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.submaps.huber)  # a pull that does not fade
+    for j, k, T, information in closures:
+        graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), _robust(cfg, information, huber)))
+    progress("optimising with the loop closures", 0, None)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, _from_plane(chain, plane.poses), params).optimize()
+    poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(chain))])
+    return poses, closures, len(plane.closures)
 
 
 def _robust(cfg: StopAndGoConfig, information: np.ndarray, kernel=None):

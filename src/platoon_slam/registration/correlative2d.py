@@ -78,6 +78,8 @@ def match(
     frame), if it scores at least ``min_score``; with ``nearest``, the pose of the top nearest
     the seed instead (relative to the window): along a corridor's ridge, where the seed (the
     wheels) knows better than the walls."""
+    if len(points) == 0:  # a scan without points (a 3D scan without vertical structure) matches nowhere
+        return None
     levels = len(grid.pyramid)
     window = max(0, math.ceil(linear_window / grid.resolution))
     top = min(levels - 1, max(0, math.ceil(math.log2(2 * window + 1))))
