@@ -163,18 +163,22 @@ def _stop_and_go_rows(mapped, s: dict) -> tuple[str, list[tuple[str, str]]]:
     rows = [
         ("scans", f"{s['scans']} ({s['points_read']:,} points)"),
         ("registrations used", f"{s['registrations_used']} of {s['scans'] - 1}"),
-        ("loop closures", f"{len(result.closures)} accepted of {result.candidates} candidates"),
+        ("loop closures", f"{len(result.closures)} kept in 3D of {result.candidates} judged in the plane"),
     ]
-    for name, c in s["consistency"].items():
-        rows.append(
-            (
-                f"consistency, {name} poses",
-                f"median residual {c['median_residual_m']:.3f} m, "
-                f"{100 * c['matched_fraction']:.0f} % of points on the previous scan's surface",
-            )
-        )
+    revisits = s["revisits"]
+    for figures, what in ((s["consistency"], "the previous scan's"), (revisits, "an earlier pass's")):
+        for name, c in ((n, c) for n, c in figures.items() if n != "pairs"):
+            rows.append((f"consistency with {what} surface, {name} poses", _consistency_cell(c)))
+    rows.append(("revisits scored", f"{len(revisits['pairs'])} scans with an earlier pass within reach"))
     rows.append(("time", f"{s['seconds_total']:.1f} s"))
     return f"map of {mapped.dataset.path} (3DTK, stop and go)", rows
+
+
+def _consistency_cell(c: dict) -> str:
+    if c["median_residual_m"] is None:
+        return "no scans to compare"
+    median, share = c["median_residual_m"], 100 * c["matched_fraction"]
+    return f"median residual {median:.3f} m, {share:.0f} % of points within consistency_gate_m"
 
 
 def _cooperative_rows(mapped, s: dict) -> tuple[str, list[tuple[str, str]]]:
