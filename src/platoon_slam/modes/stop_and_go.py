@@ -31,7 +31,7 @@ import numpy as np
 
 from ..config import MappingConfig, Registration3DConfig, ScanMappingConfig, StopAndGoConfig
 from ..datasets import Dataset, threedtk
-from ..geometry import rotations, se2, se3
+from ..geometry import se2, se3
 from ..graph.platoon_graph import _pose as _pose2
 from ..graph.scan_slam import ScanSlam
 from ..mapping.point_map import voxel_downsample
@@ -56,12 +56,6 @@ class StopAndGoMap:
     chain: np.ndarray | None = None  # (N, 4, 4) the poses before loop closure
     revisits: dict = field(default_factory=dict)  # "initial" / "chain" / "mapped" -> as consistency
     revisit_pairs: list = field(default_factory=list)  # (earlier, later) scored in revisits
-
-
-def _level(T: np.ndarray) -> np.ndarray:
-    """T with its roll and pitch removed (its heading kept)."""
-    yaw = math.atan2(T[1, 0], T[0, 0])
-    return se3.from_rt(rotations.rot_z(yaw), T[:3, 3])
 
 
 def _pose3(T: np.ndarray) -> gtsam.Pose3:
@@ -171,7 +165,7 @@ def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values
         clouds.append(Cloud3D.prepare(points, reg, workers=-1))
         values.insert(X(k), _pose3(initial[k]))
         if cfg.level_sigma_deg is not None:
-            graph.add(gtsam.PriorFactorPose3(X(k), _pose3(_level(initial[k])), level))
+            graph.add(gtsam.PriorFactorPose3(X(k), _pose3(se3.heading_frame(initial[k])), level))
         if k:
             seed = se3.inverse(initial[k - 1]) @ initial[k]
             graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(seed), prior))
@@ -201,8 +195,7 @@ def structure(points: np.ndarray, T: np.ndarray, cfg: StopAndGoConfig) -> np.nda
     the scanner, level) span ``structure_height_m`` or more. Walls and trunks stand the same
     from every side; the ground, cars' roofs and bushes' tops, which a slice cuts differently
     from each place, do not."""
-    yaw = math.atan2(T[1, 0], T[0, 0])
-    level = points @ (rotations.rot_z(yaw).T @ T[:3, :3]).T
+    level = points @ _tilt(T)[:3, :3].T
     low, high = cfg.structure_band_m
     keep = (level[:, 2] > low) & (level[:, 2] < high)
     keep &= np.linalg.norm(level[:, :2], axis=1) < cfg.structure_range_m
@@ -220,7 +213,7 @@ def _plane_chain(poses: np.ndarray, steps: list, cfg: StopAndGoConfig) -> tuple[
     """The chain in the plane: each pose's x, y and heading, and its steps as Pose2 factors whose
     covariance is the 3D steps' marginal in x, y and heading (the tilt of a step ignored) with
     ``plane_step_floor`` added."""
-    chain = [se2.from_xytheta(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])) for T in poses]
+    chain = [se3.planar(T) for T in poses]
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gtsam.PriorFactorPose2(X(0), _pose2(chain[0]), gtsam.noiseModel.Constrained.All(3)))
     planar = [3, 4, 2]  # x, y, yaw in Pose3's [rotation, translation] tangent
@@ -248,8 +241,8 @@ def _close_in_plane(local: list, poses: np.ndarray, steps: list, cfg: StopAndGoC
 
 
 def _tilt(T: np.ndarray) -> np.ndarray:
-    """T's roll and pitch: T with its heading and position taken out (T = _level(T) @ _tilt(T))."""
-    return se3.inverse(_level(T)) @ T
+    """T's roll and pitch: T with its heading and position taken out (T = heading_frame(T) @ _tilt(T))."""
+    return se3.inverse(se3.heading_frame(T)) @ T
 
 
 def _lifted_closures(plane, clouds: list, chain: np.ndarray, cfg: StopAndGoConfig, progress: Progress) -> list:
@@ -262,9 +255,7 @@ def _lifted_closures(plane, clouds: list, chain: np.ndarray, cfg: StopAndGoConfi
     out = []
     for n, closure in enumerate(accepted):
         j, k = closure.earlier, closure.later
-        x, y, theta = se2.to_xytheta(closure.T)
-        height = chain[k][2, 3] - chain[j][2, 3]
-        level = se3.from_rt(rotations.rot_z(theta), np.array([x, y, height]))
+        level = se3.from_planar(closure.T, chain[k][2, 3] - chain[j][2, 3])
         seed = se3.inverse(_tilt(chain[j])) @ level @ _tilt(chain[k])
         res = register3d(clouds[k], clouds[j], seed, reg)
         moved_m, moved_deg = _planar_move(seed, res.T)
@@ -296,8 +287,7 @@ def _from_plane(chain: np.ndarray, plane: np.ndarray) -> gtsam.Values:
     """The chain's poses moved to the plane's solution in x, y and heading (height and tilt kept)."""
     values = gtsam.Values()
     for k, (T, P) in enumerate(zip(chain, plane)):
-        level = se3.from_rt(rotations.rot_z(math.atan2(P[1, 0], P[0, 0])), np.array([P[0, 2], P[1, 2], T[2, 3]]))
-        values.insert(X(k), _pose3(level @ _tilt(T)))
+        values.insert(X(k), _pose3(se3.from_planar(P, T[2, 3]) @ _tilt(T)))
     return values
 
 
