@@ -207,8 +207,8 @@ def test_loop_closure_brings_a_returning_path_back_onto_its_start(tmp_path):
 def test_vertical_structure_is_what_stands_seen_level_whatever_the_scanner_tilt():
     """A wall stands out of the ground and a car's flat roof from any tilt of the scanner: only the
     wall's cells come back, on its line in the level frame with the scanner's heading."""
-    from platoon_slam.config import StopAndGoConfig
-    from platoon_slam.modes.stop_and_go import structure
+    from platoon_slam.config import PlaneClosureConfig
+    from platoon_slam.graph.plane_closures import structure
 
     rng = np.random.default_rng(7)
     ground = np.column_stack([rng.uniform(-15, 15, 40_000), rng.uniform(-15, 15, 40_000), np.full(40_000, -0.5)])
@@ -220,7 +220,7 @@ def test_vertical_structure_is_what_stands_seen_level_whatever_the_scanner_tilt(
     level = se3.from_xyz_rpy(10.0, -3.0, 0.5, 0.0, 0.0, yaw)
     # The points as the tilted scanner sees them: the level world (in the level frame) moved into T's.
     points = se3.transform_points(se3.inverse(T) @ level, level_world)
-    found = structure(points, T, StopAndGoConfig())
+    found = structure(points, T, PlaneClosureConfig())
     assert len(found) > 50
     assert np.all(np.abs(found[:, 0] - 5.0) < 0.15), "only the wall stands"
     assert found[:, 1].min() < -3.5 and found[:, 1].max() > 3.5

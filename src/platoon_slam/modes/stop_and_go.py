@@ -4,14 +4,11 @@ files, e.g. hannover1), registered scan to scan with the 6-DoF graph's point-to-
 poses' steps fused in a Pose3 graph (GTSAM), the initial steps as weak priors (they are 2D
 odometry-like estimates: the scans decide roll, pitch and height).
 
-Loops are closed in the plane, by the single-robot mode's back end (graph/scan_slam.py): each
-scan's vertical structure (walls, trunks, posts: the cells where its points rise over a
-height band, seen level) is a 2D scan; the chain's steps, their covariance taken from the 3D
-factors, its chain; submaps, branch-and-bound search over the estimate's uncertainty,
-verification and closing as it goes find the closures there. Each accepted closure is lifted
-to 3D (height and tilt from the chain), refined by the scans' point-to-plane ICP and, if it
-settles near the plane's, added to the Pose3 graph under a Huber kernel; the graph is solved
-again from the plane's solution.
+Loops are closed in the plane (graph/plane_closures.py: the single-robot mode's back end on
+each scan's vertical structure, the chain's steps with the covariance the 3D factors give).
+Each accepted closure is lifted to 3D (height and tilt from the chain), refined by the scans'
+point-to-plane ICP and, if it settles near the plane's, added to the Pose3 graph under a Huber
+kernel; the graph is solved again from the plane's solution.
 
 Map consistency, without ground truth: each scan's point-to-plane residual against the
 previous scan's surfaces, and against an earlier pass's scan where the path returns, with the
@@ -29,11 +26,10 @@ import gtsam
 from gtsam.symbol_shorthand import X  # X(k): the scanner at scan k
 import numpy as np
 
-from ..config import MappingConfig, Registration3DConfig, ScanMappingConfig, StopAndGoConfig
+from ..config import MappingConfig, Registration3DConfig, StopAndGoConfig
 from ..datasets import Dataset, threedtk
-from ..geometry import se2, se3
-from ..graph.platoon_graph import _pose as _pose2
-from ..graph.scan_slam import ScanSlam
+from ..geometry import se3
+from ..graph import plane_closures
 from ..mapping.point_map import voxel_downsample
 from ..progress import Progress, silent
 from ..registration.icp3d import Cloud3D, register3d, residuals
@@ -85,7 +81,7 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
         name: _consistency(clouds, P, previous, reg, gate, progress, f"consistency of the {name} poses")
         for name, P in named
     }
-    pairs = revisit_pairs(poses, cfg.submaps.recent_scans, cfg.revisit_radius_m)
+    pairs = revisit_pairs(poses, cfg.plane.submaps.recent_scans, cfg.revisit_radius_m)
     revisits = {
         name: _consistency(clouds, P, pairs, reg, gate, progress, f"revisits by the {name} poses") for name, P in named
     }
@@ -117,11 +113,11 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
 def _close_loops(graph, local: list, clouds: list, chain: np.ndarray, steps: list, cfg, params, progress):
     """Loops closed in the plane, lifted to 3D and added to ``graph``, solved from the plane's
     solution: (the poses, the closures kept, the closures judged in the plane)."""
-    plane = _close_in_plane(local, chain, steps, cfg, progress)
+    plane = plane_closures.close_in_plane(local, chain, steps, cfg.plane, progress)
     closures = _lifted_closures(plane, clouds, chain, cfg, progress)
     if not closures:
         return chain, closures, len(plane.closures)
-    huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.submaps.huber)  # a pull that does not fade
+    huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.plane.submaps.huber)  # a pull that does not fade
     for j, k, T, information in closures:
         graph.add(gtsam.BetweenFactorPose3(X(j), X(k), _pose3(T), _robust(cfg, information, huber)))
     progress("optimising with the loop closures", 0, None)
@@ -188,78 +184,19 @@ def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values
     return clouds, local, used, total, steps
 
 
-def structure(points: np.ndarray, T: np.ndarray, cfg: StopAndGoConfig) -> np.ndarray:
-    """The vertical structure of a scan (``points``, scanner frame) taken at pose ``T``, as a 2D
-    scan: the centres (level frame, heading kept, m) of the cells of ``structure_cell_m`` within
-    ``structure_range_m`` where its points between the heights of ``structure_band_m`` (above
-    the scanner, level) span ``structure_height_m`` or more. Walls and trunks stand the same
-    from every side; the ground, cars' roofs and bushes' tops, which a slice cuts differently
-    from each place, do not."""
-    level = points @ _tilt(T)[:3, :3].T
-    low, high = cfg.structure_band_m
-    keep = (level[:, 2] > low) & (level[:, 2] < high)
-    keep &= np.linalg.norm(level[:, :2], axis=1) < cfg.structure_range_m
-    level = level[keep]
-    cells = np.floor(level[:, :2] / cfg.structure_cell_m).astype(np.int64)
-    found, which = np.unique(cells, axis=0, return_inverse=True)
-    which = which.ravel()
-    bottom, top = np.full(len(found), np.inf), np.full(len(found), -np.inf)
-    np.minimum.at(bottom, which, level[:, 2])
-    np.maximum.at(top, which, level[:, 2])
-    return (found[top - bottom >= cfg.structure_height_m] + 0.5) * cfg.structure_cell_m
-
-
-def _plane_chain(poses: np.ndarray, steps: list, cfg: StopAndGoConfig) -> tuple[list, gtsam.NonlinearFactorGraph]:
-    """The chain in the plane: each pose's x, y and heading, and its steps as Pose2 factors whose
-    covariance is the 3D steps' marginal in x, y and heading (the tilt of a step ignored) with
-    ``plane_step_floor`` added."""
-    chain = [se3.planar(T) for T in poses]
-    graph = gtsam.NonlinearFactorGraph()
-    graph.add(gtsam.PriorFactorPose2(X(0), _pose2(chain[0]), gtsam.noiseModel.Constrained.All(3)))
-    planar = [3, 4, 2]  # x, y, yaw in Pose3's [rotation, translation] tangent
-    floor_m, floor_fraction, floor_deg = cfg.plane_step_floor
-    for k, information in enumerate(steps, start=1):
-        step = se2.inverse(chain[k - 1]) @ chain[k]
-        position = floor_m + floor_fraction * float(np.linalg.norm(step[:2, 2]))
-        floor = np.diag([position**2, position**2, math.radians(floor_deg) ** 2])
-        covariance = np.linalg.inv(information)[np.ix_(planar, planar)] + floor
-        noise = gtsam.noiseModel.Gaussian.Covariance(covariance)
-        graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), _pose2(step), noise))
-    return chain, graph
-
-
-def _close_in_plane(local: list, poses: np.ndarray, steps: list, cfg: StopAndGoConfig, progress: Progress):
-    """The single-robot 2D back end on the scans' vertical structure (SlamResult)."""
-    flat = [structure(points, T, cfg) for points, T in zip(local, poses)]
-    chain, factors = _plane_chain(poses, steps, cfg)
-    plane = ScanMappingConfig(max_range=cfg.structure_range_m, map_voxel=cfg.structure_cell_m, submaps=cfg.submaps)
-    found = ScanSlam(flat, chain, factors, plane).run(progress)
-    log.info(
-        "loops in the plane: %d of %d closures accepted", sum(c.accepted for c in found.closures), len(found.closures)
-    )
-    return found
-
-
-def _tilt(T: np.ndarray) -> np.ndarray:
-    """T's roll and pitch: T with its heading and position taken out (T = heading_frame(T) @ _tilt(T))."""
-    return se3.inverse(se3.heading_frame(T)) @ T
-
-
 def _lifted_closures(plane, clouds: list, chain: np.ndarray, cfg: StopAndGoConfig, progress: Progress) -> list:
     """(earlier, later, T_earlier_later, information) of each closure the plane accepted whose
     3D registration, seeded with it (height and tilt from the chain), settles within
-    ``closure_agree`` of it."""
-    reg = cfg.registration
-    pairs = {(c.earlier, c.later): c for c in plane.closures if c.accepted}  # two submaps may hold the same scan
-    accepted = list(pairs.values())
+    ``plane.agree`` of it in the plane."""
+    reg, (agree_m, agree_deg) = cfg.registration, cfg.plane.agree
+    accepted = plane_closures.accepted_pairs(plane)
     out = []
     for n, closure in enumerate(accepted):
         j, k = closure.earlier, closure.later
-        level = se3.from_planar(closure.T, chain[k][2, 3] - chain[j][2, 3])
-        seed = se3.inverse(_tilt(chain[j])) @ level @ _tilt(chain[k])
+        seed = plane_closures.seed(closure, chain[j], chain[k])
         res = register3d(clouds[k], clouds[j], seed, reg)
-        moved_m, moved_deg = _planar_move(seed, res.T)
-        ok = res.settled(reg) and moved_m <= cfg.closure_agree[0] and moved_deg <= cfg.closure_agree[1]
+        moved_m, moved_deg = plane_closures.planar_move(seed, res.T)
+        ok = res.settled(reg) and moved_m <= agree_m and moved_deg <= agree_deg
         log.info(
             "loop closure %d -> %d in 3D: %s (fitness %.2f, moved %.2f m %.1f deg from the plane's)",
             j,
@@ -275,19 +212,11 @@ def _lifted_closures(plane, clouds: list, chain: np.ndarray, cfg: StopAndGoConfi
     return out
 
 
-def _planar_move(seed: np.ndarray, T: np.ndarray) -> tuple[float, float]:
-    """How far ``T`` moves from ``seed`` in the plane (m) and heading (degrees): what the plane's
-    closure said. Height and tilt are the 3D registration's to set (the chain's tilt is only
-    level within a few degrees)."""
-    D = se3.inverse(seed) @ T
-    return float(np.linalg.norm(D[:2, 3])), abs(math.degrees(math.atan2(D[1, 0], D[0, 0])))
-
-
 def _from_plane(chain: np.ndarray, plane: np.ndarray) -> gtsam.Values:
     """The chain's poses moved to the plane's solution in x, y and heading (height and tilt kept)."""
     values = gtsam.Values()
     for k, (T, P) in enumerate(zip(chain, plane)):
-        values.insert(X(k), _pose3(se3.from_planar(P, T[2, 3]) @ _tilt(T)))
+        values.insert(X(k), _pose3(se3.from_planar(P, T[2, 3]) @ plane_closures.tilt(T)))
     return values
 
 
