@@ -776,104 +776,6 @@ class GyroFactorConfig(Section):
     """Huber kernel on the factors (in σ): a gyro that misread (a stuck driver, a knock) pulls only linearly."""
 
 
-class SubmapConfig(Section):
-    """Submaps and global loop closure of the single-robot 2D mode (graph/scan_slam.py): scans grouped
-    into submaps along the registration chain, each later scan matched against the finished submaps
-    near it by branch and bound over its pose's uncertainty, verified, and closed as the run goes."""
-
-    scans: Annotated[int, Field(ge=2)] = 20
-    """A submap's scans; a new one starts every half as many, so each scan is in two."""
-    resolution: Annotated[float, Field(gt=0.005, le=0.5)] = 0.05
-    """A submap grid's cell (m)."""
-    sigma: Positive = 0.05
-    """The likelihood field's σ about the cells beams ended in (m)."""
-    levels: Annotated[int, Field(ge=1, le=12)] = 7
-    """Levels of the max-pooled pyramid: the coarsest block is 2^(levels-1) cells."""
-    match_voxel: Positive = 0.1
-    """A scan is thinned to one point per this voxel before it is matched (m)."""
-    min_score: Probability = 0.55
-    """A match's mean likelihood must reach this."""
-    keep: Annotated[float, Field(gt=0, lt=1)] = 0.9
-    """The response surface's top: the poses scoring at least this fraction of the best give the match's
-    covariance, and one of them far from the best is a rival."""
-    window_m: tuple[Positive, Positive] = (1.0, 7.0)
-    """The search reaches 3σ of the scan's position, within [min, max] (m)."""
-    window_deg: tuple[Positive, Positive] = (10.0, 30.0)
-    """... and 3σ of its heading, within [min, max] (degrees)."""
-    max_submaps: Annotated[int, Field(ge=1)] = 2
-    """At most this many submaps, the nearest, are searched for each scan."""
-    every: Annotated[int, Field(ge=1)] = 1
-    """Every this many scans is searched for closures."""
-    recent_scans: Annotated[int, Field(ge=0)] = 30
-    """Submaps holding one of the last this many scans are not searched: the chain links them already."""
-    max_free: Probability = 0.2
-    """A closure is refused if more of its points than this fall where the submap saw free space."""
-    ridge_m: Positive = 0.3
-    """A match whose top spreads wider than this (m, σ) across its narrowest direction too, or whose rival
-    lies off that spread, is ambiguous and refused; one spread along a single direction (a corridor) is
-    kept with its covariance."""
-    max_residual: tuple[Positive, Positive] = (0.2, 1.0)
-    """After the final solve, a closure further than this from the estimate (m, degrees) is dropped."""
-    huber: Positive = 1.345
-    """The closures' Huber kernel (in σ): a kernel whose pull does not fade with the error."""
-    wide_window_m: Positive = 50.0
-    """Where 3σ of a scan's position passes ``window_m``'s bound (a long way since the last closure), the
-    search reaches 3σ, within this (m) ..."""
-    wide_window_deg: Positive = 60.0
-    """... and 3σ of its heading, within this (degrees), ..."""
-    wide_resolution: Annotated[float, Field(gt=0.005, le=1.0)] = 0.2
-    """... on coarse grids of this cell (m, σ too), whose best pose is then searched and verified as any
-    other (``window_m``'s and ``window_deg``'s lower bounds about it, on the fine grid), ..."""
-    wide_submaps: Annotated[int, Field(ge=1)] = 4
-    """... against at most this many submaps, half the nearest, half those whose scans' ranges look most like
-    the scan's (a chain turned tens of degrees puts what it revisits far from its estimate), ..."""
-    wide_every: Annotated[int, Field(ge=1)] = 10
-    """... on every this many scans. A closure so found that moves its scan beyond the usual window counts only
-    once one of another scan agrees with it:"""
-    wide_confirm_scans: Annotated[int, Field(ge=1)] = 20
-    """at most this many scans before it, ..."""
-    wide_agree: tuple[Positive, Positive] = (0.5, 2.0)
-    """... putting the two scans where the chain between them does, within this (m, degrees)."""
-
-    @model_validator(mode="after")
-    def _ranges(self):
-        _check_range("submaps.window_m", self.window_m)
-        _check_range("submaps.window_deg", self.window_deg)
-        if self.wide_window_m < self.window_m[1] or self.wide_window_deg < self.window_deg[1]:
-            raise ValueError(
-                "submaps.wide_window_m and wide_window_deg must be at least window_m's and window_deg's upper bounds"
-            )
-        return self
-
-
-def _scan_submaps() -> SubmapConfig:
-    # 3D scans 2 m apart, each seeing 30 m round: a submap of 6 spans a place as 20 of a 2D log's do.
-    return SubmapConfig(scans=6, resolution=0.1, sigma=0.1, recent_scans=10, wide_every=3, wide_confirm_scans=6)
-
-
-class PlaneClosureConfig(Section):
-    """Loops closed in the plane on 3D scans' vertical structure (graph/plane_closures.py): the single-robot
-    mode's submaps and closure search on each scan's walls and trunks, each closure then refined in 3D."""
-
-    structure_band_m: tuple[float, Positive] = (0.3, 3.0)
-    """A scan's vertical structure is looked for between these heights above the scanner, level (m) ..."""
-    structure_range_m: Positive = 30.0
-    """... within this of it (m) ..."""
-    structure_cell_m: Positive = 0.1
-    """... in cells of this (m): ..."""
-    structure_height_m: Positive = 0.5
-    """... a cell whose points there span this much height or more stands (a wall, a trunk, a post; m)."""
-    submaps: SubmapConfig = Field(default_factory=_scan_submaps)
-    """The submaps and closure search (the single-robot mode's back end, scaled to scans metres apart:
-    submaps of 6 scans, on 0.1 m cells)."""
-    step_floor: tuple[NonNegative, NonNegative, NonNegative] = (0.02, 0.02, 0.5)
-    """Added to each step's σ in the plane, beyond what its factors say (m, fraction of the step's length,
-    degrees): the registration's own error, which its fit does not show (on hannover1 the factors give
-    0.09° a step; the chain turns 0.27° a step, rms, from the closed solution, and 17° over 100 scans)."""
-    agree: tuple[Positive, Positive] = (0.5, 3.0)
-    """A closure found in the plane is kept if its 3D registration settles within this of it (m, degrees)."""
-
-
 class LoopClosureConfig(Section):
     """Loop closure (paper Sec. 4.1: a new scan that also registers to an earlier one)."""
 
@@ -1019,6 +921,76 @@ class WheelOdometryConfig(Section):
 RobotName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
 
 
+class SubmapConfig(Section):
+    """Submaps and global loop closure of the single-robot 2D mode (graph/scan_slam.py): scans grouped
+    into submaps along the registration chain, each later scan matched against the finished submaps
+    near it by branch and bound over its pose's uncertainty, verified, and closed as the run goes."""
+
+    scans: Annotated[int, Field(ge=2)] = 20
+    """A submap's scans; a new one starts every half as many, so each scan is in two."""
+    resolution: Annotated[float, Field(gt=0.005, le=0.5)] = 0.05
+    """A submap grid's cell (m)."""
+    sigma: Positive = 0.05
+    """The likelihood field's σ about the cells beams ended in (m)."""
+    levels: Annotated[int, Field(ge=1, le=12)] = 7
+    """Levels of the max-pooled pyramid: the coarsest block is 2^(levels-1) cells."""
+    match_voxel: Positive = 0.1
+    """A scan is thinned to one point per this voxel before it is matched (m)."""
+    min_score: Probability = 0.55
+    """A match's mean likelihood must reach this."""
+    keep: Annotated[float, Field(gt=0, lt=1)] = 0.9
+    """The response surface's top: the poses scoring at least this fraction of the best give the match's
+    covariance, and one of them far from the best is a rival."""
+    window_m: tuple[Positive, Positive] = (1.0, 7.0)
+    """The search reaches 3σ of the scan's position, within [min, max] (m)."""
+    window_deg: tuple[Positive, Positive] = (10.0, 30.0)
+    """... and 3σ of its heading, within [min, max] (degrees)."""
+    max_submaps: Annotated[int, Field(ge=1)] = 2
+    """At most this many submaps, the nearest, are searched for each scan."""
+    every: Annotated[int, Field(ge=1)] = 1
+    """Every this many scans is searched for closures."""
+    recent_scans: Annotated[int, Field(ge=0)] = 30
+    """Submaps holding one of the last this many scans are not searched: the chain links them already."""
+    max_free: Probability = 0.2
+    """A closure is refused if more of its points than this fall where the submap saw free space."""
+    ridge_m: Positive = 0.3
+    """A match whose top spreads wider than this (m, σ) across its narrowest direction too, or whose rival
+    lies off that spread, is ambiguous and refused; one spread along a single direction (a corridor) is
+    kept with its covariance."""
+    max_residual: tuple[Positive, Positive] = (0.2, 1.0)
+    """After the final solve, a closure further than this from the estimate (m, degrees) is dropped."""
+    huber: Positive = 1.345
+    """The closures' Huber kernel (in σ): a kernel whose pull does not fade with the error."""
+    wide_window_m: Positive = 50.0
+    """Where 3σ of a scan's position passes ``window_m``'s bound (a long way since the last closure), the
+    search reaches 3σ, within this (m) ..."""
+    wide_window_deg: Positive = 60.0
+    """... and 3σ of its heading, within this (degrees), ..."""
+    wide_resolution: Annotated[float, Field(gt=0.005, le=1.0)] = 0.2
+    """... on coarse grids of this cell (m, σ too), whose best pose is then searched and verified as any
+    other (``window_m``'s and ``window_deg``'s lower bounds about it, on the fine grid), ..."""
+    wide_submaps: Annotated[int, Field(ge=1)] = 4
+    """... against at most this many submaps, half the nearest, half those whose scans' ranges look most like
+    the scan's (a chain turned tens of degrees puts what it revisits far from its estimate), ..."""
+    wide_every: Annotated[int, Field(ge=1)] = 10
+    """... on every this many scans. A closure so found that moves its scan beyond the usual window counts only
+    once one of another scan agrees with it:"""
+    wide_confirm_scans: Annotated[int, Field(ge=1)] = 20
+    """at most this many scans before it, ..."""
+    wide_agree: tuple[Positive, Positive] = (0.5, 2.0)
+    """... putting the two scans where the chain between them does, within this (m, degrees)."""
+
+    @model_validator(mode="after")
+    def _ranges(self):
+        _check_range("submaps.window_m", self.window_m)
+        _check_range("submaps.window_deg", self.window_deg)
+        if self.wide_window_m < self.window_m[1] or self.wide_window_deg < self.window_deg[1]:
+            raise ValueError(
+                "submaps.wide_window_m and wide_window_deg must be at least window_m's and window_deg's upper bounds"
+            )
+        return self
+
+
 class ScanMappingConfig(Section):
     """The single-robot 2D mode (CARMEN and URG-04LX logs; modes/single_robot.py): each scan registered to
     the scans before it, wheel odometry beside it in place of the panel, and loops closed against submaps
@@ -1086,6 +1058,34 @@ LOOP_KEYS_DROPPED = (
     "loop_max_correction_deg",
     "loop_min_conditioning",
 )
+
+
+def _scan_submaps() -> SubmapConfig:
+    # 3D scans 2 m apart, each seeing 30 m round: a submap of 6 spans a place as 20 of a 2D log's do.
+    return SubmapConfig(scans=6, resolution=0.1, sigma=0.1, recent_scans=10, wide_every=3, wide_confirm_scans=6)
+
+
+class PlaneClosureConfig(Section):
+    """Loops closed in the plane on 3D scans' vertical structure (graph/plane_closures.py): the single-robot
+    mode's submaps and closure search on each scan's walls and trunks, each closure then refined in 3D."""
+
+    structure_band_m: tuple[float, Positive] = (0.3, 3.0)
+    """A scan's vertical structure is looked for between these heights above the scanner, level (m) ..."""
+    structure_range_m: Positive = 30.0
+    """... within this of it (m) ..."""
+    structure_cell_m: Positive = 0.1
+    """... in cells of this (m): ..."""
+    structure_height_m: Positive = 0.5
+    """... a cell whose points there span this much height or more stands (a wall, a trunk, a post; m)."""
+    submaps: SubmapConfig = Field(default_factory=_scan_submaps)
+    """The submaps and closure search (the single-robot mode's back end, scaled to scans metres apart:
+    submaps of 6 scans, on 0.1 m cells)."""
+    step_floor: tuple[NonNegative, NonNegative, NonNegative] = (0.02, 0.02, 0.5)
+    """Added to each step's σ in the plane, beyond what its factors say (m, fraction of the step's length,
+    degrees): the registration's own error, which its fit does not show (on hannover1 the factors give
+    0.09° a step; the chain turns 0.27° a step, rms, from the closed solution, and 17° over 100 scans)."""
+    agree: tuple[Positive, Positive] = (0.5, 3.0)
+    """A closure found in the plane is kept if its 3D registration settles within this of it (m, degrees)."""
 
 
 def _scan_registration() -> Registration3DConfig:
