@@ -233,3 +233,22 @@ def test_the_earlier_loop_keys_are_read_and_ignored_with_a_warning(caplog):
         cfg = StopAndGoConfig.model_validate({"loop_radius_m": 3.0, "map_voxel": 0.2})
     assert cfg.map_voxel == 0.2
     assert "stop_and_go.loop_radius_m is no longer used" in caplog.text
+
+
+def test_a_closure_in_the_plane_lifts_to_the_exact_3d_step_between_tilted_scans():
+    """The plane relates two heading frames; with each scan's height and tilt, the lift is the
+    3D step itself, and its move in the plane is zero (a tilt change alone is not one)."""
+    from types import SimpleNamespace
+
+    from platoon_slam.graph import plane_closures
+
+    earlier = se3.from_xyz_rpy(3.0, -1.0, 0.4, math.radians(2.0), math.radians(-3.0), math.radians(40.0))
+    later = se3.from_xyz_rpy(-2.0, 5.0, 1.1, math.radians(-1.5), math.radians(2.5), math.radians(-120.0))
+    planar = se3.planar(se3.inverse(se3.heading_frame(earlier)) @ se3.heading_frame(later))
+    lifted = plane_closures.seed(SimpleNamespace(T=planar), earlier, later)
+    np.testing.assert_allclose(lifted, se3.inverse(earlier) @ later, atol=1e-12)
+    retilted = lifted @ se3.from_xyz_rpy(0, 0, 0, math.radians(3.0), 0, 0)
+    moved_m, moved_deg = plane_closures.planar_move(lifted, retilted)
+    assert moved_m < 1e-12 and moved_deg < 1e-9
+    moved_m, moved_deg = plane_closures.planar_move(lifted, lifted @ se3.from_xyz_rpy(0.3, 0.4, 0, 0, 0, 0.1))
+    assert abs(moved_m - 0.5) < 1e-12 and abs(moved_deg - math.degrees(0.1)) < 1e-9
