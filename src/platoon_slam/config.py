@@ -948,11 +948,7 @@ class SubmapConfig(Section):
     max_submaps: Annotated[int, Field(ge=1)] = 2
     """At most this many submaps, the nearest, are searched for each scan."""
     every: Annotated[int, Field(ge=1)] = 1
-    """Every this many scans is searched for closures ..."""
-    far_every: Annotated[int, Field(ge=1)] = 3
-    """... and every this many, where 3σ passes ``window_m``'s bound (the search then covers only part of the
-    drift, at its widest and dearest: on orebro 327 of 336 searches, two thirds of its time, for 2 closures),
-    besides the wide search."""
+    """Every this many scans is searched for closures."""
     recent_scans: Annotated[int, Field(ge=0)] = 30
     """Submaps holding one of the last this many scans are not searched: the chain links them already."""
     max_free: Probability = 0.2
@@ -1066,9 +1062,7 @@ LOOP_KEYS_DROPPED = (
 
 def _scan_submaps() -> SubmapConfig:
     # 3D scans 2 m apart, each seeing 30 m round: a submap of 6 spans a place as 20 of a 2D log's do.
-    return SubmapConfig(
-        scans=6, resolution=0.1, sigma=0.1, recent_scans=10, wide_every=3, wide_confirm_scans=6, far_every=1
-    )
+    return SubmapConfig(scans=6, resolution=0.1, sigma=0.1, recent_scans=10, wide_every=3, wide_confirm_scans=6)
 
 
 class PlaneClosureConfig(Section):

@@ -3,10 +3,10 @@
 The registration chain (its factors and poses) is fed to iSAM2 scan by scan. Each scan is then
 searched against the finished submaps near its current estimate (mapping/submaps.py), over 3σ
 of its pose's marginal (bounded by ``submaps.window_m`` and ``window_deg``; where 3σ passes that
-bound, a long way since the last closure, only every ``far_every`` scans, and every few scans
-over 3σ within ``wide_window_m`` and ``wide_window_deg`` on coarse grids first, against the
-nearest submaps and those whose scans look like it, whose best pose is then searched again on
-the fine one within the narrowest window and verified as any other), and an accepted
+bound, a long way since the last closure, every few scans over 3σ within ``wide_window_m`` and
+``wide_window_deg`` on coarse grids first, against the nearest submaps and those whose scans
+look like it, whose best pose is then searched again on the fine one within the narrowest
+window and verified as any other), and an accepted
 closure (graph/closures2d.py) goes into iSAM2 at once under a Huber kernel, whose pull does not
 fade with the error: the drift at a loop is only the drift since the last closure, and the next
 search starts from the corrected estimate. At the end one batch solve by graduated
@@ -105,11 +105,8 @@ class ScanSlam:
         """Search scan k against the nearest eligible submaps; accepted closures into iSAM2."""
         sub = self.cfg.submaps
         reach = self._reach(k)
-        far = reach[0] > sub.window_m[1]
-        wide = far and k % sub.wide_every == 0
-        if far and not wide and k % sub.far_every:
-            return
         here = self._estimate(k)
+        wide = reach[0] > sub.window_m[1] and k % sub.wide_every == 0
         window = _window(sub, reach, wide)
         coarse = voxel_downsample(self.scans[k], sub.wide_resolution) if wide else None  # once, for every submap
         found = []
