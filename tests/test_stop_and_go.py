@@ -153,6 +153,12 @@ def test_map_command_maps_a_folder_of_3dtk_scans(tmp_path):
     for T, E in zip(truth, poses):
         assert np.linalg.norm(E[:3, 3] - T[:3, 3]) < 0.03
     assert (tmp_path / "out" / "map.ply").stat().st_size > 1000
+    import json
+
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    # Three scans never revisit an earlier pass: no pairs, and the figure says so (null), not 0 m.
+    assert summary["revisit_pairs"] == [] and summary["revisits"]["mapped"]["median_residual_m"] is None
+    assert summary["consistency"]["mapped"]["matched_fraction"] > 0.5
 
 
 def test_map_command_reads_the_stop_and_go_settings_from_config(tmp_path):

@@ -165,11 +165,10 @@ def _stop_and_go_rows(mapped, s: dict) -> tuple[str, list[tuple[str, str]]]:
         ("registrations used", f"{s['registrations_used']} of {s['scans'] - 1}"),
         ("loop closures", f"{len(result.closures)} kept in 3D of {result.candidates} judged in the plane"),
     ]
-    revisits = s["revisits"]
-    for figures, what in ((s["consistency"], "the previous scan's"), (revisits, "an earlier pass's")):
-        for name, c in ((n, c) for n, c in figures.items() if n != "pairs"):
+    for figures, what in ((s["consistency"], "the previous scan's"), (s["revisits"], "an earlier pass's")):
+        for name, c in figures.items():
             rows.append((f"consistency with {what} surface, {name} poses", _consistency_cell(c)))
-    rows.append(("revisits scored", f"{len(revisits['pairs'])} scans with an earlier pass within reach"))
+    rows.append(("revisits scored", f"{len(s['revisit_pairs'])} scans with an earlier pass within reach"))
     rows.append(("time", f"{s['seconds_total']:.1f} s"))
     return f"map of {mapped.dataset.path} (3DTK, stop and go)", rows
 
