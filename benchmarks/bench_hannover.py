@@ -4,7 +4,7 @@ its points within 0.2 m of one; the same against an earlier pass's scan where th
 with the file's initial poses, our chain's before loop closure and ours, registrations and loop
 closures used, time and peak memory.
 
-    python benchmarks/bench_hannover.py [--data ../shared/data/scans3d/hannover1] [--scans N]
+    python benchmarks/bench_hannover.py [--data DIR] [--scans N] [--out DIR] [--images docs/images]
 """
 
 from __future__ import annotations
