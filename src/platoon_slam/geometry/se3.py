@@ -33,6 +33,12 @@ def heading_frame(pose: np.ndarray) -> np.ndarray:
     return from_xyz_rpy(pose[0, 3], pose[1, 3], pose[2, 3], 0.0, 0.0, np.arctan2(pose[1, 0], pose[0, 0]))
 
 
+def tilt(pose: np.ndarray) -> np.ndarray:
+    """The pose's roll and pitch: the pose with its heading and position taken out
+    (pose = heading_frame(pose) @ tilt(pose))."""
+    return inverse(heading_frame(pose)) @ pose
+
+
 def inverse(pose: np.ndarray) -> np.ndarray:
     rot_t = pose[:3, :3].T
     return from_rt(rot_t, -rot_t @ pose[:3, 3])

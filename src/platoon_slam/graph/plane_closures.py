@@ -29,11 +29,6 @@ log = logging.getLogger(__name__)
 PLANAR = [3, 4, 2]  # x, y, yaw in Pose3's [rotation, translation] tangent
 
 
-def tilt(T: np.ndarray) -> np.ndarray:
-    """T's roll and pitch: T with its heading and position taken out (T = heading_frame(T) @ tilt(T))."""
-    return se3.inverse(se3.heading_frame(T)) @ T
-
-
 def structure(points: np.ndarray, T: np.ndarray, cfg: PlaneClosureConfig) -> np.ndarray:
     """The vertical structure of a scan (``points``, scanner frame) taken at pose ``T``, as a 2D
     scan: the centres (heading frame, m) of the cells of ``structure_cell_m`` within
@@ -41,7 +36,7 @@ def structure(points: np.ndarray, T: np.ndarray, cfg: PlaneClosureConfig) -> np.
     the scanner, level) span ``structure_height_m`` or more. Walls and trunks stand the same
     from every side; the ground, cars' roofs and bushes' tops, which a slice cuts differently
     from each place, do not."""
-    level = points @ tilt(T)[:3, :3].T
+    level = points @ se3.tilt(T)[:3, :3].T
     low, high = cfg.structure_band_m
     keep = (level[:, 2] > low) & (level[:, 2] < high)
     keep &= np.linalg.norm(level[:, :2], axis=1) < cfg.structure_range_m
@@ -100,7 +95,7 @@ def seed(closure, earlier: np.ndarray, later: np.ndarray) -> np.ndarray:
     """``closure`` (between two heading frames) as the 3D pose of its later scan in its earlier
     scan's frame, the height and tilt from their poses ``earlier`` and ``later``."""
     level = se3.from_planar(closure.T, later[2, 3] - earlier[2, 3])
-    return se3.inverse(tilt(earlier)) @ level @ tilt(later)
+    return se3.inverse(se3.tilt(earlier)) @ level @ se3.tilt(later)
 
 
 def planar_move(seed_T: np.ndarray, T: np.ndarray) -> tuple[float, float]:

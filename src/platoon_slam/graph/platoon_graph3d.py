@@ -571,8 +571,7 @@ def _slices_and_sweeps(sweeps, slices, pose_s: np.ndarray, pose_t: np.ndarray) -
     horizontal slices, height, roll and pitch from the whole sweeps. Along a corridor the
     sweeps' scan lines, 5 degrees apart, barely sample the door frames that fix the axis: on a
     simulated hallway the 3D optimum lay 7 cm along it where the slices' was within 2 mm."""
-    tilt_s = se3.inverse(se3.heading_frame(pose_s)) @ pose_s  # each pose's roll and pitch
-    tilt_t = se3.inverse(se3.heading_frame(pose_t)) @ pose_t
+    tilt_s, tilt_t = se3.tilt(pose_s), se3.tilt(pose_t)  # each pose's roll and pitch
     between_headings = tilt_s @ sweeps.T @ se3.inverse(tilt_t)
     x, y, yaw = se2.to_xytheta(slices.T)
     roll, pitch, _ = rotations.to_rpy(between_headings[:3, :3])

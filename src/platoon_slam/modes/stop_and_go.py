@@ -62,7 +62,6 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
     """``scans``: objects with ``points()`` ((N, 3), scanner frame, m) and ``initial`` (4, 4);
     ``progress`` hears of each phase (scans registered, loops closed, consistency)."""
     started = time.perf_counter()
-    reg = cfg.registration
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     initial = np.array([s.initial for s in scans])
     clouds, local, used, total, steps = _chain(scans, initial, cfg, graph, values, progress)
@@ -75,16 +74,11 @@ def map_scans(scans: list, cfg: StopAndGoConfig = StopAndGoConfig(), progress: P
     if cfg.loop_closure and len(scans) > 1:
         poses, closures, judged = _close_loops(graph, local, clouds, chain, steps, cfg, params, progress)
     cloud = voxel_downsample(np.vstack([se3.transform_points(T, p) for T, p in zip(poses, local)]), cfg.map_voxel)
-    named = (("initial", initial), ("chain", chain), ("mapped", poses))
-    previous, gate = [(k - 1, k) for k in range(1, len(scans))], cfg.consistency_gate_m
-    consistency = {
-        name: _consistency(clouds, P, previous, reg, gate, progress, f"consistency of the {name} poses")
-        for name, P in named
-    }
+    named = {"initial": initial, "chain": chain, "mapped": poses}
+    previous = [(k - 1, k) for k in range(1, len(scans))]
+    consistency = _each(named, clouds, previous, cfg, progress, "consistency of the {} poses")
     pairs = revisit_pairs(poses, cfg.plane.submaps.recent_scans, cfg.revisit_radius_m)
-    revisits = {
-        name: _consistency(clouds, P, pairs, reg, gate, progress, f"revisits by the {name} poses") for name, P in named
-    }
+    revisits = _each(named, clouds, pairs, cfg, progress, "revisits by the {} poses")
     log.info(
         "%d scans, %d registrations used, %d loop closures (%d judged in the plane); residual %s, revisits %s",
         len(scans),
@@ -153,6 +147,7 @@ def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values
     # it sees: by 5 % at 60 degrees. GTSAM's attitude factor is not in its Python wrapper.)
     free = 1e4
     level = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.level_sigma_deg or 1.0)] * 2 + [free] * 4))
+    prior_information = np.diag(1.0 / prior.sigmas() ** 2)
     clouds, local, used, total, steps = [], [], 0, 0, []
     for k, scan in enumerate(scans):
         points = scan.points()
@@ -165,7 +160,7 @@ def _chain(scans: list, initial: np.ndarray, cfg: StopAndGoConfig, graph, values
         if k:
             seed = se3.inverse(initial[k - 1]) @ initial[k]
             graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(seed), prior))
-            steps.append(np.diag(1.0 / prior.sigmas() ** 2))
+            steps.append(prior_information)
             res = register3d(clouds[k], clouds[k - 1], seed, reg)
             if res.usable(seed, reg):
                 graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), _pose3(res.T), _robust(cfg, res.information)))
@@ -216,7 +211,7 @@ def _from_plane(chain: np.ndarray, plane: np.ndarray) -> gtsam.Values:
     """The chain's poses moved to the plane's solution in x, y and heading (height and tilt kept)."""
     values = gtsam.Values()
     for k, (T, P) in enumerate(zip(chain, plane)):
-        values.insert(X(k), _pose3(se3.from_planar(P, T[2, 3]) @ plane_closures.tilt(T)))
+        values.insert(X(k), _pose3(se3.from_planar(P, T[2, 3]) @ se3.tilt(T)))
     return values
 
 
@@ -229,6 +224,20 @@ def revisit_pairs(poses: np.ndarray, separation: int, radius: float) -> list:
         if d.min() <= radius:
             pairs.append((int(np.argmin(d)), k))
     return pairs
+
+
+def _each(named: dict, clouds: list, pairs: list, cfg: StopAndGoConfig, progress: Progress, phase: str) -> dict:
+    """_consistency of each named pose set; a set that is another's (no loop closed: the mapped
+    poses are the chain's) is not scored twice."""
+    figures, scored = {}, []  # scored: (poses, figure) of each distinct pose set
+    for name, P in named.items():
+        figure = next((f for Q, f in scored if Q is P), None)
+        if figure is None:
+            gate = cfg.consistency_gate_m
+            figure = _consistency(clouds, P, pairs, cfg.registration, gate, progress, phase.format(name))
+            scored.append((P, figure))
+        figures[name] = figure
+    return figures
 
 
 def _consistency(
