@@ -229,7 +229,8 @@ def revisit_pairs(poses: np.ndarray, separation: int, radius: float) -> list:
 def _each(named: dict, clouds: list, pairs: list, cfg: StopAndGoConfig, progress: Progress, phase: str) -> dict:
     """_consistency of each named pose set; a set that is another's (no loop closed: the mapped
     poses are the chain's) is not scored twice."""
-    figures, scored = {}, []  # scored: (poses, figure) of each distinct pose set
+    figures: dict = {}
+    scored: list[tuple[np.ndarray, tuple[float, float]]] = []  # (poses, figure) of each distinct pose set
     for name, P in named.items():
         figure = next((f for Q, f in scored if Q is P), None)
         if figure is None:
