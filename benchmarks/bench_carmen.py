@@ -29,6 +29,8 @@ from results import Results
 ABOUT = """Each log against its corrected poses (a reference SLAM solution, not truth): ATE after an SE(2)
 alignment, RPE over 10 m of path. ODOM: the wheels' alone (docs/real-data.md; orebro has
 none); mapped again from it degraded by a seeded 5 % scale error and 2°/m heading drift; a process each.
+Revisits: scans ≥ 30 s apart within 1 m and 60° by the reference, the share of the later's points within
+5 cm of the earlier's, placed by the reference's poses and by ours (a self-consistency neither owns).
 Maps: [seattle](images/carmen_seattle.png), [aces](images/carmen_aces.png)."""
 
 LOGS = [
@@ -53,6 +55,9 @@ SCALE, DRIFT_DEG_PER_M = 0.05, 2.0
 # well above the reference's own error between two passes, well below a lookalike's (a door, a corridor bay).
 FALSE_M, FALSE_DEG = 0.5, 3.0
 RESIDUAL_M, RESIDUAL_DEG = 0.2, 1.0  # issue 21: every accepted closure within this of the solution
+# Revisit consistency: a SICK LMS's ranges are good to about a centimetre, so two passes of a wall
+# placed right lie within a few (the URG-04LX bench gates at 0.1 m for its noisier ranges).
+REVISIT_GATE_M = 0.05
 
 
 def degraded(odometry: list, seed: int) -> list:
@@ -96,17 +101,18 @@ def _odometry_errors(odometry: list, ref: np.ndarray) -> Optional[tuple[float, f
     return _errors(se3.from_se2(np.array([se2.from_xytheta(*odometry[k]) for k in have])), ref[have])
 
 
-def closure_checks(closures: list, poses: np.ndarray, reference: np.ndarray) -> dict:
+def closure_checks(closures: list, poses: np.ndarray, reference: np.ndarray, scans: list) -> dict:
     """The accepted closures (graph.closures2d.Closure) as relations (metrics.relation_errors)
-    against the reference, ``false`` where off it by more than FALSE_M or FALSE_DEG, and against
-    the solved ``poses`` (SE(2)): how many are off them by more than RESIDUAL_M or RESIDUAL_DEG,
-    and the largest offsets (m, degrees)."""
+    against the reference, ``false`` where off it by more than FALSE_M or FALSE_DEG, ``scans_back``
+    those of them whose later scan fits the earlier's place better at the closure's pose than at the
+    reference's (where the reference is the one off), and against the solved ``poses`` (SE(2)):
+    how many are off them by more than RESIDUAL_M or RESIDUAL_DEG, and the largest offsets (m, degrees)."""
     from platoon_slam.evaluation import metrics
     from platoon_slam.geometry import se3
 
     accepted = [c for c in closures if c.accepted]
     if not accepted:
-        return {"false": 0, "residual_over": 0, "residual_max": [0.0, 0.0]}
+        return {"false": 0, "scans_back": 0, "residual_over": 0, "residual_max": [0.0, 0.0]}
     first, second = (np.array([getattr(c, end) for c in accepted]) for end in ("earlier", "later"))
     relative = se3.from_se2(np.array([c.T for c in accepted]))
 
@@ -114,17 +120,40 @@ def closure_checks(closures: list, poses: np.ndarray, reference: np.ndarray) -> 
         return metrics.relation_errors(np.arange(len(trajectory)), se3.from_se2(trajectory), first, second, relative)
 
     (wrong_m, wrong_deg), (residual_m, residual_deg) = off(reference), off(poses)
+    false = np.nonzero((wrong_m > FALSE_M) | (wrong_deg > FALSE_DEG))[0]
     return {
-        "false": int(np.sum((wrong_m > FALSE_M) | (wrong_deg > FALSE_DEG))),
+        "false": len(false),
+        "scans_back": sum(_fits_better(scans, reference, accepted[i]) for i in false),
         "residual_over": int(np.sum((residual_m > RESIDUAL_M) | (residual_deg > RESIDUAL_DEG))),
         "residual_max": [float(residual_m.max()), float(residual_deg.max())],
     }
+
+
+def _fits_better(scans: list, reference: np.ndarray, closure, around: int = 10) -> bool:
+    """Whether the closure's later scan lands on the earlier scan's place (the scans ``around`` it,
+    placed by the reference) with more points within REVISIT_GATE_M at the closure's relative pose
+    than at the reference's."""
+    from scipy.spatial import cKDTree
+
+    from platoon_slam.geometry import se2
+
+    j, k = closure.earlier, closure.later
+    home = se2.inverse(reference[j])
+    near = range(max(0, j - around), min(len(scans), j + around + 1))
+    place = cKDTree(np.vstack([se2.transform_points(home @ reference[i], scans[i]) for i in near]))
+
+    def share(T: np.ndarray) -> float:
+        d, _ = place.query(se2.transform_points(T, scans[k]), distance_upper_bound=REVISIT_GATE_M)
+        return float(np.isfinite(d).mean())
+
+    return share(closure.T) > share(home @ reference[k])
 
 
 def run(job) -> dict:
     """One log mapped from its ODOM, or from its ODOM degraded: the figures and the run's cost."""
     path, degrade, images = job
     from platoon_slam.config import ScanMappingConfig
+    from platoon_slam.evaluation.scan_consistency import consistency, revisit_pairs
     from platoon_slam.geometry import se2, se3
     from platoon_slam.modes.single_robot import map_scans, read_log
 
@@ -133,6 +162,7 @@ def run(job) -> dict:
     odometry = degraded(scan_log.odometry, seed=len(scan_log.scans)) if degrade else scan_log.odometry
     reference = np.array([se2.from_xytheta(*p) for p in scan_log.reference])
     ref = se3.from_se2(reference)
+    pairs = revisit_pairs(reference, scan_log.stamps * 1e-9)
     started = time.perf_counter()
     result = map_scans(scan_log.scans, odometry, scan_log.stamps, cfg)
     seconds = time.perf_counter() - started
@@ -148,7 +178,13 @@ def run(job) -> dict:
         "ours": _errors(se3.from_se2(result.poses), ref),
         "accepted": sum(c.accepted for c in result.closures),
         "candidates": len(result.closures),
-        "closure_checks": closure_checks(result.closures, result.poses, reference),
+        "closure_checks": closure_checks(result.closures, result.poses, reference, scan_log.scans),
+        # the pairs found by the reference's poses, scored at the reference's and at ours
+        "revisits": {
+            "pairs": len(pairs),
+            "reference": consistency(scan_log.scans, reference, pairs, REVISIT_GATE_M),
+            "ours": consistency(scan_log.scans, result.poses, pairs, REVISIT_GATE_M),
+        },
         "seconds": seconds,
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -186,6 +222,7 @@ COLUMNS = [
     "ATE (m), ODOM / ours",
     "from degraded ODOM",
     "RPE 10 m (m), ODOM / ours",
+    "revisits within 5 cm, reference / ours (pairs)",
     "closures (false), scans a second, peak",
 ]
 
@@ -203,11 +240,18 @@ def rows_of(data: list[dict]) -> list[list[str]]:
                 f"{_figure(run['odometry'], 0, '.3f')} / {run['ours'][0]:.3f}",
                 f"{_figure(worse['odometry'], 0, '.1f')} / {worse['ours'][0]:.3f}",
                 f"{_figure(run['odometry'], 2, '.3f')} / {run['ours'][2]:.3f}",
+                _revisit_cell(run["revisits"]),
                 f"{run['accepted']}/{run['candidates']} ({run['closure_checks']['false']}), {rate:.0f}/s, "
                 f"{run['peak_mb']:.0f} MB",
             ]
         )
     return rows
+
+
+def _revisit_cell(revisits: dict) -> str:
+    if not revisits["pairs"]:
+        return "—"
+    return f"{revisits['reference']:.0%} / {revisits['ours']:.0%} ({revisits['pairs']})"
 
 
 def _figure(errors: Optional[tuple], at: int, spec: str) -> str:
@@ -221,12 +265,18 @@ def notes_of(data: list[dict]) -> list[str]:
         medians.append(statistics.median(d["ours"][0] for d in runs))
         rates.append(sum(d["scans"] for d in runs) / sum(d["seconds"] for d in runs))
         checks.append([d["closure_checks"] for d in runs])
-    false, over = ([sum(c[key] for c in runs) for runs in checks] for key in ("false", "residual_over"))
+    false, back, over = (
+        [sum(c[key] for c in runs) for runs in checks] for key in ("false", "scans_back", "residual_over")
+    )
+    revisited = [d["revisits"] for d in data if not d["degraded"] and d["revisits"]["pairs"]]
+    held = sum(r["ours"] >= r["reference"] for r in revisited)
     return [
         f"Median ATE {medians[0]:.3f} m from the ODOM, {medians[1]:.3f} m from the degraded ODOM; "
         f"{rates[0]:.1f} scans and {rates[1]:.1f} scans a second.",
-        f"False closures (off the reference by > {FALSE_M} m or {FALSE_DEG:.0f}°): {false[0]}, degraded {false[1]}; "
+        f"False closures (off the reference by > {FALSE_M} m or {FALSE_DEG:.0f}°): {false[0]}, degraded {false[1]}, "
+        f"of which the scans fit the closure better than the reference: {back[0]}, degraded {back[1]}; "
         f"off the solution by > {RESIDUAL_M} m or {RESIDUAL_DEG:.0f}°: {over[0]}, degraded {over[1]}.",
+        f"Revisits: ours at least as consistent as the reference on {held} of the {len(revisited)} logs with pairs.",
     ]
 
 

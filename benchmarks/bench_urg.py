@@ -24,34 +24,11 @@ DEFAULT_DATA = (
 ABOUT = """The BreezySLAM URG-04LX logs, single-robot mode. No ground truth: loop consistency, the share of
 a scan's points within 0.1 m of an earlier scan's (≥ 30 s apart, within 1 m and 60° by our poses), the
 same pairs for every row. Maps: [exp1](images/urg04lx_exp1.png), [exp2](images/urg04lx_exp2.png)."""
-GATE_M, APART_S, NEAR_M, NEAR_DEG = 0.1, 30.0, 1.0, 60.0
-
-
-def revisits(poses: np.ndarray, stamps: np.ndarray) -> list[tuple[int, int]]:
-    heading = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
-    pairs = []
-    for k in range(len(poses)):
-        earlier = np.nonzero(stamps <= stamps[k] - APART_S)[0]
-        near = np.linalg.norm(poses[earlier, :2, 2] - poses[k, :2, 2], axis=1) < NEAR_M
-        turn = np.degrees(np.abs(np.angle(np.exp(1j * (heading[earlier] - heading[k])))))
-        pairs += [(int(j), k) for j in earlier[near & (turn < NEAR_DEG)]]
-    return pairs
-
-
-def consistency(scans: list, poses: np.ndarray, pairs: list[tuple[int, int]]) -> float:
-    from scipy.spatial import cKDTree
-
-    from platoon_slam.geometry import se2
-
-    matched = total = 0
-    for j, k in pairs:
-        later = se2.transform_points(se2.inverse(poses[j]) @ poses[k], scans[k])
-        d, _ = cKDTree(scans[j]).query(later, distance_upper_bound=GATE_M)
-        matched, total = matched + int(np.isfinite(d).sum()), total + len(d)
-    return matched / max(total, 1)
+GATE_M = 0.1
 
 
 def main() -> None:
+    from platoon_slam.evaluation.scan_consistency import consistency, revisit_pairs
     from platoon_slam.geometry import se2
     from platoon_slam.modes.single_robot import map_scans, read_log
 
@@ -67,7 +44,7 @@ def main() -> None:
         ours = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps, calibrate=True)
         icp_only = map_scans(scan_log.scans, [None] * len(scan_log.scans), scan_log.stamps)
         wheels = np.array([se2.from_xytheta(*p) for p in scan_log.odometry])
-        pairs = revisits(ours.poses, scan_log.stamps * 1e-9)
+        pairs = revisit_pairs(ours.poses, scan_log.stamps * 1e-9)
         for label, poses, result in (
             ("wheel odometry", wheels, None),
             ("ICP alone", icp_only.poses, icp_only),
@@ -78,7 +55,7 @@ def main() -> None:
             closures = "—" if result is None else f"{sum(c.accepted for c in result.closures)} / {len(result.closures)}"
             seconds = "—" if result is None else f"{result.seconds:.0f}"
             log = f"{name} ({len(scan_log.scans)} scans, {len(pairs)} pairs)" if result is None else name
-            score = consistency(scan_log.scans, poses, pairs)
+            score = consistency(scan_log.scans, poses, pairs, GATE_M)
             rows.append([log, label, f"{score:.1%}", f"{path:.1f}", f"{gap:.2f}", closures, seconds])
         if args.images:
             from platoon_slam.outputs.figures import scan_maps

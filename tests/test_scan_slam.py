@@ -155,3 +155,46 @@ def test_the_wide_search_takes_beside_the_nearest_submaps_those_that_look_like_t
     # of four, the two nearest, then the one whose scans look like the room (submap 3), then the nearer
     assert [s.index for s in _alike(ranked, 4, _look(room, 40.0), looks)] == [0, 1, 3, 2]
     assert [s.index for s in _alike(ranked, 3, _look(room, 40.0), looks)] == [0, 3, 1]
+
+
+BENT = 15  # the scan the chain misplaced in the test below
+BENT_DEG = 5.0
+
+
+def _bent(cfg: ScanMappingConfig):
+    """The loop with the chain true but for scan BENT, turned BENT_DEG (a step the wheels alone
+    placed, the next one registered back): the back-end's result and the truth."""
+    rng = np.random.default_rng(1)
+    walls, truth = _campus(rng), _loop()
+    scans = [_scan(walls, se2.to_xytheta(T), rng) for T in truth]
+    chain = list(truth)
+    chain[BENT] = truth[BENT] @ se2.from_xytheta(0.0, 0.0, math.radians(BENT_DEG))
+    factors = gtsam.NonlinearFactorGraph()
+    fixed = gtsam.noiseModel.Constrained.All(3)
+    factors.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*se2.to_xytheta(chain[0])), fixed))
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([0.05, 0.05, math.radians(0.5)]))
+    for k in range(1, len(chain)):
+        step = gtsam.Pose2(*se2.to_xytheta(se2.inverse(chain[k - 1]) @ chain[k]))
+        factors.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), step, noise))
+    return ScanSlam(scans, chain, factors, cfg).run(), truth
+
+
+def _heading_errors(closures: list, truth: np.ndarray) -> list[tuple[int, float]]:
+    """(earlier, degrees) of each accepted closure's heading against the truth's."""
+    out = []
+    for c in (c for c in closures if c.accepted):
+        error = se2.to_xytheta(se2.inverse(se2.inverse(truth[c.earlier]) @ truth[c.later]) @ c.T)[2]
+        out.append((c.earlier, abs(math.degrees(error))))
+    return out
+
+
+def test_a_closure_is_not_tied_to_a_scan_the_chain_misplaced():
+    result, truth = _bent(ScanMappingConfig())
+    errors = _heading_errors(result.closures, truth)
+    near_bent = [c for c in result.closures if c.accepted and abs(c.earlier - BENT) <= 5]
+    assert near_bent, "no closure where the second lap passes the misplaced scan"
+    assert all(earlier != BENT for earlier, _ in errors)
+    assert max(e for _, e in errors) < 1.0
+    # tied to the nearest scan whatever it agrees with, a closure carries the misplaced scan's error
+    careless = _heading_errors(_bent(ScanMappingConfig(submaps={"anchor_agreement": 0.0}))[0].closures, truth)
+    assert any(earlier == BENT and e > BENT_DEG - 1.0 for earlier, e in careless)

@@ -953,6 +953,10 @@ class SubmapConfig(Section):
     """Submaps holding one of the last this many scans are not searched: the chain links them already."""
     max_free: Probability = 0.2
     """A closure is refused if more of its points than this fall where the submap saw free space."""
+    anchor_agreement: Probability = 0.8
+    """A closure ties its scan to the submap's scan nearest the match among those whose points fall in or next
+    to the other scans' cells at least this fraction as often as the best-agreeing one's do: a scan the chain
+    misplaced would carry its error into the closure."""
     ridge_m: Positive = 0.3
     """A match whose top spreads wider than this (m, σ) across its narrowest direction too, or whose rival
     lies off that spread, is ambiguous and refused; one spread along a single direction (a corridor) is

@@ -131,13 +131,13 @@ class ScanSlam:
     def _match(self, k: int, submap, seed: np.ndarray, window: tuple[float, float]) -> Closure | None:
         """Scan k searched and verified against ``submap`` within ``window`` of ``seed`` (the scan
         in the submap's anchor frame); None if nothing there scores."""
-        grid, target = self._grid(submap)
+        grid, target, agreement = self._grid(submap)
         found = search(grid, target, self.scans[k], seed, window, self.cfg)
         if found is None:
             return None
         ok, reason, T, covariance, score = found
-        member = int(np.argmin(np.linalg.norm(submap.poses[:, :2, 2] - T[:2, 2], axis=1)))
-        T = se2.inverse(submap.poses[member]) @ T  # from the submap's scan nearest it
+        member = submap.nearest_agreeing(T[:2, 2], agreement, self.cfg.submaps.anchor_agreement)
+        T = se2.inverse(submap.poses[member]) @ T  # from that scan
         return Closure(submap.index, submap.nodes[member], k, ok, reason, T, covariance, score, window)
 
     def _wide_match(
@@ -228,18 +228,14 @@ class ScanSlam:
         return _matrix(self.isam.calculateEstimatePose2(X(k)))
 
     def _grid(self, submap, resolution: float | None = None):
-        """(likelihood grid, ICP points) of ``submap``: the fine grid, or the coarse one of cell and
-        σ ``resolution`` (no points: nothing is refined on it); the last few built are kept."""
-        sub = self.cfg.submaps
+        """(likelihood grid, ICP points, its scans' agreement) of ``submap``: the fine grid, or the
+        coarse one of cell and σ ``resolution`` (no points: nothing is refined on it, nor tied to
+        one of its scans); the last few built are kept."""
         key = (submap.index, resolution)
         if key in self.grids:
             self.grids.move_to_end(key)
             return self.grids[key]
-        cell, sigma = (sub.resolution, sub.sigma) if resolution is None else (resolution, resolution)
-        built = (
-            submap.grid(self.scans, cell, sigma, sub.levels),
-            submap.points(self.scans, self.cfg.map_voxel) if resolution is None else None,
-        )
+        built = _built(submap, self.scans, self.cfg, resolution)
         self.grids[key] = built
         if len(self.grids) > GRIDS_KEPT:
             self.grids.popitem(last=False)
@@ -297,6 +293,18 @@ class ScanSlam:
 
     def _poses(self, values) -> np.ndarray:
         return np.array([_matrix(values.atPose2(X(k))) for k in range(len(self.scans))])
+
+
+def _built(submap, scans: list, cfg: ScanMappingConfig, resolution: float | None) -> tuple:
+    """ScanSlam._grid's, built."""
+    sub = cfg.submaps
+    cell, sigma = (sub.resolution, sub.sigma) if resolution is None else (resolution, resolution)
+    fine = resolution is None
+    return (
+        submap.grid(scans, cell, sigma, sub.levels),
+        submap.points(scans, cfg.map_voxel) if fine else None,
+        submap.agreement(scans, cell) if fine else None,
+    )
 
 
 def _look(points: np.ndarray, max_range: float, bins: int = 20) -> np.ndarray:

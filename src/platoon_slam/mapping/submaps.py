@@ -30,10 +30,39 @@ class Submap:
     def grid(self, scans: list[np.ndarray], resolution: float, sigma: float, levels: int) -> LikelihoodGrid:
         return build([scans[k] for k in self.nodes], self.poses, resolution, sigma, levels)
 
+    def agreement(self, scans: list[np.ndarray], cell: float) -> np.ndarray:
+        """(K,) the share of each member's points in a ``cell`` that another member's points fall in or
+        next to: a scan the chain misplaced (turned by a step the wheels alone placed, in a turn) agrees
+        with the rest far less than its neighbours do (freiburg-campus: 0.3-0.6 against 0.9)."""
+        near = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)])
+        own, covered = [], []
+        for T, k in zip(self.poses, self.nodes):
+            cells = np.floor(se2.transform_points(T, scans[k]) / cell).astype(np.int64)
+            own.append(_keys(cells))
+            covered.append(np.unique(_keys((cells[:, None, :] + near).reshape(-1, 2))))
+        keys, members = np.unique(np.concatenate(covered), return_counts=True)
+        shares = []
+        for mine in own:
+            at = np.clip(np.searchsorted(keys, mine), 0, len(keys) - 1)
+            shares.append(float(np.mean(members[at] >= 2)) if len(mine) else 0.0)  # itself and another
+        return np.array(shares)
+
+    def nearest_agreeing(self, at: np.ndarray, agreement: np.ndarray, fraction: float) -> int:
+        """The member nearest ``at`` (anchor frame) among those whose ``agreement`` reaches
+        ``fraction`` of the best's."""
+        distance = np.linalg.norm(self.poses[:, :2, 2] - at, axis=1)
+        distance[agreement < fraction * agreement.max()] = np.inf
+        return int(np.argmin(distance))
+
     def points(self, scans: list[np.ndarray], voxel: float) -> np.ndarray:
         """Its scans' points in the anchor's frame, one per ``voxel``: the target ICP refines on."""
         every = np.vstack([se2.transform_points(T, scans[k]) for T, k in zip(self.poses, self.nodes)])
         return voxel_downsample(every, voxel)
+
+
+def _keys(cells: np.ndarray) -> np.ndarray:
+    """One int64 per (i, j) cell (|i|, |j| < 2^31)."""
+    return (cells[:, 0] << 32) + (cells[:, 1] & 0xFFFFFFFF)
 
 
 def finished_by(node: int, size: int) -> int | None:
