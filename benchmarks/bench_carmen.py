@@ -26,11 +26,10 @@ from typing import Optional
 import numpy as np
 from results import Results
 
-ABOUT = """Each log against its corrected poses (a reference SLAM solution, not truth): ATE after an SE(2)
-alignment, RPE over 10 m of path. ODOM: the wheels' alone (docs/real-data.md; orebro has
-none); mapped again from it degraded by a seeded 5 % scale error and 2°/m heading drift; a process each.
-Revisits: scans ≥ 30 s apart within 1 m and 60° by the reference, the share of the later's points within
-5 cm of the earlier's, placed by the reference's poses and by ours (a self-consistency neither owns).
+ABOUT = """Against each log's corrected poses (a reference solution, not truth): ATE after SE(2)
+fit, RPE over 10 m. ODOM: wheels alone (orebro: none); degraded: with a seeded 5 % scale
+error and 2°/m heading drift. Revisits: scans ≥ 30 s apart within 1 m and 60° by the reference; the
+share of the later's points within 5 cm of the earlier's. False: > 0.5 m or 3° off the reference.
 Maps: [seattle](images/carmen_seattle.png), [aces](images/carmen_aces.png)."""
 
 LOGS = [
@@ -217,32 +216,30 @@ def main() -> None:
 
 
 COLUMNS = [
-    "log",
-    "scans",
+    "log (scans)",
     "ATE (m), ODOM / ours",
-    "from degraded ODOM",
+    "degraded ODOM: ours",
     "RPE 10 m (m), ODOM / ours",
-    "revisits within 5 cm, reference / ours (pairs)",
-    "closures (false), scans a second, peak",
+    "revisits ≤ 5 cm, ref / ours (pairs)",
+    "closures (false), scans/s, peak MB",
 ]
 
 
 def rows_of(data: list[dict]) -> list[list[str]]:
-    """A row per log: its ATE from the ODOM and from the degraded ODOM, its RPE and its cost."""
+    """A row per log: its ATE from the ODOM and from the degraded ODOM, its RPE, revisits and cost."""
     rows = []
     for run in (d for d in data if not d["degraded"]):
         worse = next(d for d in data if d["degraded"] and d["log"] == run["log"])
         rate = run["scans"] / run["seconds"]
         rows.append(
             [
-                run["log"],
-                str(run["scans"]),
-                f"{_figure(run['odometry'], 0, '.3f')} / {run['ours'][0]:.3f}",
-                f"{_figure(worse['odometry'], 0, '.1f')} / {worse['ours'][0]:.3f}",
+                f"{run['log']} ({run['scans']})",
+                f"{_figure(run['odometry'], 0, '.2f')} / {run['ours'][0]:.3f}",
+                f"{worse['ours'][0]:.3f}",
                 f"{_figure(run['odometry'], 2, '.3f')} / {run['ours'][2]:.3f}",
                 _revisit_cell(run["revisits"]),
-                f"{run['accepted']}/{run['candidates']} ({run['closure_checks']['false']}), {rate:.0f}/s, "
-                f"{run['peak_mb']:.0f} MB",
+                f"{run['accepted']}/{run['candidates']} ({run['closure_checks']['false']}), {rate:.0f}, "
+                f"{run['peak_mb']:.0f}",
             ]
         )
     return rows
@@ -271,12 +268,12 @@ def notes_of(data: list[dict]) -> list[str]:
     revisited = [d["revisits"] for d in data if not d["degraded"] and d["revisits"]["pairs"]]
     held = sum(r["ours"] >= r["reference"] for r in revisited)
     return [
-        f"Median ATE {medians[0]:.3f} m from the ODOM, {medians[1]:.3f} m from the degraded ODOM; "
-        f"{rates[0]:.1f} scans and {rates[1]:.1f} scans a second.",
-        f"False closures (off the reference by > {FALSE_M} m or {FALSE_DEG:.0f}°): {false[0]}, degraded {false[1]}, "
-        f"of which the scans fit the closure better than the reference: {back[0]}, degraded {back[1]}; "
-        f"off the solution by > {RESIDUAL_M} m or {RESIDUAL_DEG:.0f}°: {over[0]}, degraded {over[1]}.",
-        f"Revisits: ours at least as consistent as the reference on {held} of the {len(revisited)} logs with pairs.",
+        f"Median ATE {medians[0]:.3f} m, degraded {medians[1]:.3f} m; "
+        f"{rates[0]:.1f} and {rates[1]:.1f} scans a second.",
+        f"False closures {false[0]}, degraded {false[1]}; of them fitting the scans better than the reference: "
+        f"{back[0]}, {back[1]}; "
+        f"off the solution by > {RESIDUAL_M} m or {RESIDUAL_DEG:.0f}°: {over[0]}, {over[1]}.",
+        f"Revisits: ours at least as consistent as the reference on {held} of {len(revisited)} logs.",
     ]
 
 

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 from results import Results
 
-ABOUT = """469 real 3D scans of a campus, no IMU, no ground truth: each scan's point-to-plane residual against
-the previous scan's surfaces, and against an earlier pass's scan where the path returns (the nearest within 3 m
-by our poses, 10+ scans back; the same pairs in every row). Top views: [ours](images/hannover1_mapped.png),
+ABOUT = """469 real 3D scans of a campus, no IMU, no ground truth: each scan's point-to-plane residual against the
+previous scan, and against an earlier pass's where the path returns (the nearest within 3 m, 10+ scans
+back, by our poses; the same pairs in every row). Top views: [ours](images/hannover1_mapped.png),
 [the chain's](images/hannover1_chain.png), [the file's](images/hannover1_initial.png)."""
 
 DEFAULT_DATA = (

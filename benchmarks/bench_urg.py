@@ -21,9 +21,9 @@ DEFAULT_DATA = (
     Path(os.environ.get("PLATOON_SLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
     / "urg04lx"
 )
-ABOUT = """The BreezySLAM URG-04LX logs, single-robot mode. No ground truth: loop consistency, the share of
-a scan's points within 0.1 m of an earlier scan's (≥ 30 s apart, within 1 m and 60° by our poses), the
-same pairs for every row. Maps: [exp1](images/urg04lx_exp1.png), [exp2](images/urg04lx_exp2.png)."""
+ABOUT = """The BreezySLAM URG-04LX logs. No ground truth: the share of a scan's points within 0.1 m of an
+earlier scan's (≥ 30 s apart, within 1 m and 60° by our poses), the same pairs in every row.
+Maps: [exp1](images/urg04lx_exp1.png), [exp2](images/urg04lx_exp2.png)."""
 GATE_M = 0.1
 
 
