@@ -86,6 +86,16 @@ def _apart(poses: np.ndarray, truth: np.ndarray) -> float:
     return float(np.median(errors))
 
 
+def _residuals_within(result, cfg: ScanMappingConfig) -> bool:
+    """Whether every accepted closure lies within ``submaps.max_residual`` of the solved poses."""
+    limit_m, limit_deg = cfg.submaps.max_residual
+    for c in (c for c in result.closures if c.accepted):
+        error = se2.to_xytheta(se2.inverse(c.T) @ se2.inverse(result.poses[c.earlier]) @ result.poses[c.later])
+        if math.hypot(error[0], error[1]) > limit_m or abs(math.degrees(error[2])) > limit_deg:
+            return False
+    return True
+
+
 def test_a_loop_that_returns_beyond_the_usual_search_is_closed_by_the_wide_search():
     cfg = ScanMappingConfig()
     result, apart, drift = _mapped(cfg)
@@ -94,6 +104,7 @@ def test_a_loop_that_returns_beyond_the_usual_search_is_closed_by_the_wide_searc
     assert wide, "no closure from the wide search"
     assert apart < 0.3, f"the two passes lie {apart:.2f} m apart (the chain's {drift:.1f} m)"
     truth = _loop()
+    assert _residuals_within(result, cfg)
     for c in (c for c in result.closures if c.accepted):  # each against the truth, not the solution
         true = se2.inverse(truth[c.earlier]) @ truth[c.later]
         assert np.linalg.norm((c.T - true)[:2, 2]) < 0.3
@@ -190,6 +201,7 @@ def _heading_errors(closures: list, truth: np.ndarray) -> list[tuple[int, float]
 
 def test_a_closure_is_not_tied_to_a_scan_the_chain_misplaced():
     result, truth = _bent(ScanMappingConfig())
+    assert _residuals_within(result, ScanMappingConfig())
     errors = _heading_errors(result.closures, truth)
     near_bent = [c for c in result.closures if c.accepted and abs(c.earlier - BENT) <= 5]
     assert near_bent, "no closure where the second lap passes the misplaced scan"

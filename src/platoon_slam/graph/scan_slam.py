@@ -38,6 +38,7 @@ from .platoon_graph import _matrix, _pose
 
 log = logging.getLogger(__name__)
 GRIDS_KEPT = 24  # submap grids kept built (the nearest are searched again and again)
+RESOLVES = 3  # the final solve's rounds of dropping closures too far from it
 PENDING = "no second wide match agreed; "  # the reason of a wide closure not (yet) confirmed
 
 
@@ -249,7 +250,8 @@ class ScanSlam:
 
     def _final_solve(self) -> tuple[np.ndarray, list]:
         """GNC over the chain and the accepted closures (the chain known inliers), then each
-        closure's residual checked; those too far are dropped and the rest solved again."""
+        closure's residual checked; those too far are dropped and the rest solved again, until none is
+        (at most RESOLVES rounds: then the last ones dropped are solved without a last check)."""
         estimate = self.isam.calculateEstimate()
         accepted = [c for c in self.closures if c.accepted]
         if not accepted:
@@ -261,9 +263,17 @@ class ScanSlam:
         optimizer = gtsam.GncLMOptimizer(graph, estimate, params)
         result = optimizer.optimize()
         weights = np.asarray(optimizer.getWeights())[self.chain_factors.size() :]
-        judged = self._judge(accepted, weights, result)
+        limits = self.cfg.submaps.max_residual
+        judged, solved = _judged(accepted, weights, result, limits), len(accepted)
+        for _ in range(RESOLVES):  # a closure dropped moves the rest: judged again until none is
+            kept = [c for c in judged if c.accepted]
+            if len(kept) == solved:
+                break
+            result = gtsam.LevenbergMarquardtOptimizer(self._with(kept), result).optimize()
+            again, solved = iter(_judged(kept, np.ones(len(kept)), result, limits)), len(kept)
+            judged = [next(again) if c.accepted else c for c in judged]
         kept = [c for c in judged if c.accepted]
-        if len(kept) < len(accepted):
+        if len(kept) < solved:
             result = gtsam.LevenbergMarquardtOptimizer(self._with(kept), result).optimize()
         others = [c for c in self.closures if not c.accepted]
         return self._poses(result), others + judged
@@ -275,24 +285,27 @@ class ScanSlam:
             graph.add(self._factor(closure, robust=False))
         return graph
 
-    def _judge(self, accepted: list, weights: np.ndarray, result) -> list:
-        limit_m, limit_deg = self.cfg.submaps.max_residual
-        judged = []
-        for closure, weight in zip(accepted, weights):
-            a, b = _matrix(result.atPose2(X(closure.earlier))), _matrix(result.atPose2(X(closure.later)))
-            error = se2.to_xytheta(se2.inverse(closure.T) @ se2.inverse(a) @ b)
-            moved, turned = math.hypot(error[0], error[1]), abs(math.degrees(error[2]))
-            if weight < 0.5:
-                judged.append(replace(closure, accepted=False, reason="inconsistent with the other closures (GNC)"))
-            elif moved > limit_m or turned > limit_deg:
-                reason = f"{moved:.2f} m, {turned:.1f} deg from the solution"
-                judged.append(replace(closure, accepted=False, reason=reason))
-            else:
-                judged.append(closure)
-        return judged
-
     def _poses(self, values) -> np.ndarray:
         return np.array([_matrix(values.atPose2(X(k))) for k in range(len(self.scans))])
+
+
+def _judged(accepted: list, weights: np.ndarray, result, limits: tuple[float, float]) -> list:
+    """``accepted`` as judged by the solve ``result``: refused where GNC's weight fell below a half
+    or the closure lies further than ``limits`` (m, degrees) from the solution."""
+    limit_m, limit_deg = limits
+    judged = []
+    for closure, weight in zip(accepted, weights):
+        a, b = _matrix(result.atPose2(X(closure.earlier))), _matrix(result.atPose2(X(closure.later)))
+        error = se2.to_xytheta(se2.inverse(closure.T) @ se2.inverse(a) @ b)
+        moved, turned = math.hypot(error[0], error[1]), abs(math.degrees(error[2]))
+        if weight < 0.5:
+            judged.append(replace(closure, accepted=False, reason="inconsistent with the other closures (GNC)"))
+        elif moved > limit_m or turned > limit_deg:
+            reason = f"{moved:.2f} m, {turned:.1f} deg from the solution"
+            judged.append(replace(closure, accepted=False, reason=reason))
+        else:
+            judged.append(closure)
+    return judged
 
 
 def _built(submap, scans: list, cfg: ScanMappingConfig, resolution: float | None) -> tuple:
