@@ -33,7 +33,7 @@ class Submap:
     def agreement(self, scans: list[np.ndarray], cell: float) -> np.ndarray:
         """(K,) the share of each member's points in a ``cell`` that another member's points fall in or
         next to: a scan the chain misplaced (turned by a step the wheels alone placed, in a turn) agrees
-        with the rest far less than its neighbours do (freiburg-campus: 0.3-0.6 against 0.9)."""
+        with the rest far less than its neighbours do (freiburg-campus: 0.27-0.52 against 0.83-0.95)."""
         near = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)])
         own, covered = [], []
         for T, k in zip(self.poses, self.nodes):
