@@ -27,8 +27,8 @@ import numpy as np
 from results import Results
 
 ABOUT = """Against each log's corrected poses (a reference solution, not truth): ATE after SE(2)
-fit, RPE over 10 m. ODOM: wheels alone (orebro: none); degraded: with a seeded 5 % scale
-error and 2°/m heading drift. Revisits: scans ≥ 30 s apart within 1 m and 60° by the reference; the
+fit, RPE over 10 m. ODOM: wheels alone (orebro: none); degraded: seeded 5 % scale error,
+2°/m heading drift. Revisits: scans ≥ 30 s apart within 1 m and 60° by the reference; the
 share of the later's points within 5 cm of the earlier's. False: > 0.5 m or 3° off the reference.
 Maps: [seattle](images/carmen_seattle.png), [aces](images/carmen_aces.png)."""
 
@@ -220,7 +220,7 @@ COLUMNS = [
     "ATE (m), ODOM / ours",
     "degraded ODOM: ours",
     "RPE 10 m (m), ODOM / ours",
-    "revisits ≤ 5 cm, ref / ours (pairs)",
+    "revisits ≤ 5 cm, ref / ours",
     "closures (false), scans/s, peak MB",
 ]
 
@@ -248,7 +248,7 @@ def rows_of(data: list[dict]) -> list[list[str]]:
 def _revisit_cell(revisits: dict) -> str:
     if not revisits["pairs"]:
         return "—"
-    return f"{revisits['reference']:.0%} / {revisits['ours']:.0%} ({revisits['pairs']})"
+    return f"{revisits['reference']:.0%} / {revisits['ours']:.0%}"
 
 
 def _figure(errors: Optional[tuple], at: int, spec: str) -> str:
