@@ -152,7 +152,7 @@ def run(job) -> dict:
     """One log mapped from its ODOM, or from its ODOM degraded: the figures and the run's cost."""
     path, degrade, images = job
     from platoon_slam.config import ScanMappingConfig
-    from platoon_slam.evaluation.scan_consistency import consistency, revisit_pairs
+    from platoon_slam.mapping.scan_consistency import consistency, revisit_pairs
     from platoon_slam.geometry import se2, se3
     from platoon_slam.modes.single_robot import map_scans, read_log
 

@@ -24,11 +24,10 @@ DEFAULT_DATA = (
 ABOUT = """The BreezySLAM URG-04LX logs. No ground truth: the share of a scan's points within 0.1 m of an
 earlier scan's (≥ 30 s apart, within 1 m and 60° by our poses), the same pairs in every row.
 Maps: [exp1](images/urg04lx_exp1.png), [exp2](images/urg04lx_exp2.png)."""
-GATE_M = 0.1
 
 
 def main() -> None:
-    from platoon_slam.evaluation.scan_consistency import consistency, revisit_pairs
+    from platoon_slam.mapping.scan_consistency import consistency, revisit_pairs
     from platoon_slam.geometry import se2
     from platoon_slam.modes.single_robot import map_scans, read_log
 
@@ -55,7 +54,7 @@ def main() -> None:
             closures = "—" if result is None else f"{sum(c.accepted for c in result.closures)} / {len(result.closures)}"
             seconds = "—" if result is None else f"{result.seconds:.0f}"
             log = f"{name} ({len(scan_log.scans)} scans, {len(pairs)} pairs)" if result is None else name
-            score = consistency(scan_log.scans, poses, pairs, GATE_M)
+            score = consistency(scan_log.scans, poses, pairs)  # within scan_consistency.GATE_M, 0.1 m
             rows.append([log, label, f"{score:.1%}", f"{path:.1f}", f"{gap:.2f}", closures, seconds])
         if args.images:
             from platoon_slam.outputs.figures import scan_maps

@@ -3,7 +3,7 @@ points that land on the earlier pass, against geometry worked out by hand."""
 
 import numpy as np
 
-from platoon_slam.evaluation.scan_consistency import consistency, revisit_pairs
+from platoon_slam.mapping.scan_consistency import consistency, revisit_pairs
 from platoon_slam.geometry import se2
 
 

@@ -202,6 +202,13 @@ def test_map_command_recognises_a_carmen_log_by_content(tmp_path):
     ref_stamps, ref = tum.read(tmp_path / "out" / "reference.tum")
     np.testing.assert_allclose(ref[:, :2, 3], truth[:, :2], atol=1e-6)
     assert metrics.ate_rmse(poses, ref) < 0.05
+    # the second lap passes where the first did: at the log's (true) poses its walls land on the
+    # first lap's (within 0.1 m of a sample, which the beams' 1° spacing far off leaves out), at
+    # ours as well as at the truth; the table says so
+    revisits = json.loads((tmp_path / "out" / "summary.json").read_text())["revisits"]
+    assert revisits["pairs"] > 20 and revisits["log_poses"] > 0.85
+    assert abs(revisits["ours"] - revisits["log_poses"]) < 0.03
+    assert "consistency where the path returns" in result.output and f"{revisits['pairs']} pairs" in result.output
 
 
 @pytest.mark.parametrize(

@@ -154,8 +154,18 @@ def _single_robot_rows(mapped, s: dict) -> tuple[str, list[tuple[str, str]]]:
         ("ICP results used", f"{s['icp_used']} of {s['scans'] - 1}"),
         ("loop closures", f"{accepted} accepted of {len(s['loop_closures'])} candidates (summary.json)"),
         ("path", f"{s['path_m']:.1f} m"),
+        ("consistency where the path returns", _revisits_cell(s["revisits"])),
         ("time", f"{s['seconds_total']:.1f} s"),
     ]
+
+
+def _revisits_cell(r: dict) -> str:
+    if not r["pairs"]:
+        from ..mapping import scan_consistency as sc
+
+        return f"the path never returns within {sc.NEAR_M} m and {sc.NEAR_DEG}° of itself {sc.APART_S} s later"
+    logged = "" if r["log_poses"] is None else f" (the log's poses: {100 * r['log_poses']:.0f} %)"
+    return f"{100 * r['ours']:.0f} % of points within {r['gate_m']} m of an earlier pass{logged}, {r['pairs']} pairs"
 
 
 def _stop_and_go_rows(mapped, s: dict) -> tuple[str, list[tuple[str, str]]]:

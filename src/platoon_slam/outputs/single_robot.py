@@ -12,6 +12,7 @@ from .. import __version__
 from . import figures
 from ..formats import atomic, manifest, pointcloud, tum
 from ..geometry import se2
+from ..mapping import scan_consistency
 from ..modes.single_robot import ScanLog, ScanMap
 from ..modes.result import SINGLE_ROBOT
 
@@ -64,5 +65,20 @@ def summary(result: ScanMap, scan_log: ScanLog) -> dict:
             for c in result.closures
         ],
         "path_m": float(steps.sum()),
+        "revisits": revisits(result, scan_log),
         "seconds_total": result.seconds,
     }
+
+
+def revisits(result: ScanMap, scan_log: ScanLog) -> dict:
+    """Where the path returns (scan_consistency.revisit_pairs by our poses), the share of the later
+    scans' points within ``gate_m`` of the earlier's: placed by our poses, and by the poses the log
+    carries where it has them (a corrected log's reference); None without pairs or poses."""
+    pairs = scan_consistency.revisit_pairs(result.poses, scan_log.stamps * 1e-9)
+    gate = scan_consistency.GATE_M
+
+    def share(poses) -> float | None:
+        return scan_consistency.consistency(scan_log.scans, poses, pairs, gate) if pairs else None
+
+    logged = None if scan_log.reference is None else np.array([se2.from_xytheta(*p) for p in scan_log.reference])
+    return {"pairs": len(pairs), "gate_m": gate, "ours": share(result.poses), "log_poses": share(logged)}

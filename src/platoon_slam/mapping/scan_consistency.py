@@ -11,9 +11,16 @@ from scipy.spatial import cKDTree
 
 from ..geometry import se2
 
+GATE_M = 0.1  # two passes of a wall placed right lie within this (a URG-04LX's ranges: ~3 cm)
+APART_S, NEAR_M, NEAR_DEG = 30.0, 1.0, 60.0  # a revisit: this long after, this near in position and heading
+
 
 def revisit_pairs(
-    poses: np.ndarray, stamps_s: np.ndarray, apart_s: float = 30.0, near_m: float = 1.0, near_deg: float = 60.0
+    poses: np.ndarray,
+    stamps_s: np.ndarray,
+    apart_s: float = APART_S,
+    near_m: float = NEAR_M,
+    near_deg: float = NEAR_DEG,
 ) -> list[tuple[int, int]]:
     """(earlier, later) for every two scans at least ``apart_s`` seconds apart whose ``poses``
     (N,3,3) are within ``near_m`` and ``near_deg`` of each other."""
@@ -27,7 +34,7 @@ def revisit_pairs(
     return pairs
 
 
-def consistency(scans: list, poses: np.ndarray, pairs: list[tuple[int, int]], gate_m: float = 0.1) -> float:
+def consistency(scans: list, poses: np.ndarray, pairs: list[tuple[int, int]], gate_m: float = GATE_M) -> float:
     """The share of the later scans' points within ``gate_m`` of their earlier scan's points, each
     scan (robot-frame (n,2) points) placed by ``poses``; 0 without pairs."""
     trees: dict[int, cKDTree] = {}
