@@ -211,6 +211,19 @@ def test_map_command_recognises_a_carmen_log_by_content(tmp_path):
     assert "consistency where the path returns" in result.output and f"{revisits['pairs']} pairs" in result.output
 
 
+def test_a_log_without_poses_of_its_own_scores_its_revisits_at_ours_alone(tmp_path):
+    """A URG-04LX log carries no poses: the revisits are scored at ours, the log's left null."""
+    from dataclasses import replace
+
+    from platoon_slam.outputs.single_robot import revisits
+
+    _write_log(tmp_path / "room.log.gz", np.random.default_rng(2))
+    scan_log = replace(read_log(tmp_path / "room.log.gz"), reference=None)
+    result = map_scans(scan_log.scans, scan_log.odometry, scan_log.stamps)
+    figures = revisits(result, scan_log)
+    assert figures["pairs"] > 20 and figures["ours"] > 0.85 and figures["log_poses"] is None
+
+
 @pytest.mark.parametrize(
     "text, message",
     [

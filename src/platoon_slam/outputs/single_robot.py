@@ -78,7 +78,7 @@ def revisits(result: ScanMap, scan_log: ScanLog) -> dict:
     gate = scan_consistency.GATE_M
 
     def share(poses) -> float | None:
-        return scan_consistency.consistency(scan_log.scans, poses, pairs, gate) if pairs else None
+        return None if poses is None or not pairs else scan_consistency.consistency(scan_log.scans, poses, pairs, gate)
 
     logged = None if scan_log.reference is None else np.array([se2.from_xytheta(*p) for p in scan_log.reference])
     return {"pairs": len(pairs), "gate_m": gate, "ours": share(result.poses), "log_poses": share(logged)}
