@@ -2,13 +2,15 @@
 
 The cycle boundaries come from `/platoon/phase` (docs/recording.md): step-1 and step-2 panel
 scans of the follower, the lead's sweep, the lead's IMU during the sweep (it is stationary)
-and both robots' wheel odometry when the sweep starts. Only sensor topics are read.
+and both robots' wheel odometry when the sweep starts. A longer platoon's followers behind the
+first (``behind``) each measure the robot ahead of them the same way. Only sensor topics are read.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import re
 import logging.handlers
 import os
 import pickle
@@ -19,7 +21,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from queue import Full, Queue
-from typing import Collection, Iterator, Optional, cast
+from typing import Collection, Iterator, Optional, Sequence, cast
 
 import numpy as np
 
@@ -40,6 +42,18 @@ STUCK_TILT_SPAN = np.radians(0.5)
 # rad: the lead stands still through its sweep, so the IMU's attitude over the sweep must match
 # the one when it starts (noise: a tenth of a degree); beyond this it jumped (a spike)
 ATTITUDE_JUMP = np.radians(3.0)
+MAX_ROBOTS = 8  # the longest platoon read (the simulator records 2-8)
+
+
+@dataclass
+class FollowerReadings:
+    """A follower behind the first one in a longer platoon: its panel scans of the robot ahead
+    and its attitude while the lead swept (it stands still)."""
+
+    panel_scan_1: Optional[LaserScan] = None  # after the robot ahead moved
+    panel_scan_2: Optional[LaserScan] = None  # after this one moved
+    roll_pitch: Optional[tuple[float, float]] = None
+    imu_samples: int = 0
 
 
 @dataclass
@@ -64,6 +78,7 @@ class Cycle:
     imu_stuck: list[str] = field(default_factory=list)  # robots whose IMU was stuck (left out)
     imu_jumped: list[str] = field(default_factory=list)  # robots whose attitude jumped in the sweep (left out)
     gyro_turns: dict[str, GyroTurn] = field(default_factory=dict)  # each robot's gyro over its move (gyro.py)
+    behind: dict[str, FollowerReadings] = field(default_factory=dict)  # the followers behind the first, in order
 
     def skip(self, reason: str) -> None:
         self.skipped_scans[reason] = self.skipped_scans.get(reason, 0) + 1
@@ -153,18 +168,40 @@ def _check_gaps(cycle: Cycle) -> None:
             cycle.skip("missing from the sweep")
 
 
-def read_cycles(rec: Recording, lead: str = "lead", follower: str = "follower") -> Iterator[Cycle]:
-    """Cycles in order, each yielded when its lead sweep ends."""
+def platoon_order(available: Collection[str], lead: str = "lead", follower: str = "follower") -> list[str]:
+    """The robots of a recording, lead first, each follower measuring the one ahead: the
+    configured follower and, behind it, those whose names count on from its number
+    (follower1, follower2, ...; docs/recording.md). Where the configured follower has no scan
+    topic but ``<follower>1`` has, the platoon is the simulator's longer one, numbered from 1."""
+    first = follower
+    if topics.scan(follower) not in available and topics.scan(f"{follower}1") in available:
+        first = f"{follower}1"
+    robots = [lead, first]
+    numbered = re.fullmatch(r"(.*?)(\d+)", first)
+    while numbered is not None and len(robots) < MAX_ROBOTS:
+        following = f"{numbered[1]}{int(numbered[2]) + len(robots) - 1}"
+        if topics.scan(following) not in available:
+            break
+        robots.append(following)
+    return robots
+
+
+def read_cycles(
+    rec: Recording, lead: str = "lead", follower: str = "follower", behind: Sequence[str] = ()
+) -> Iterator[Cycle]:
+    """Cycles in order, each yielded when its lead sweep ends; ``behind``: the followers
+    behind ``follower``, in order (platoon_order)."""
     available = rec.topics()
     needed = [topics.PHASE, topics.scan(lead), topics.scan(follower), topics.tilt(lead), topics.imu(lead)]
+    needed += [topics.scan(name) for name in behind]
     for name in needed:
         if name not in available:
             raise RecordingError(
                 f"{rec.path}: topic {name} is missing; mapping needs {', '.join(needed)} (a recording "
                 "that names them otherwise needs a topic map: `topics:` in the mapping configuration)"
             )
-    reader = _CycleReader(rec, lead, follower, available)
-    optional = [t for t in (topics.tilt(follower), topics.imu(follower)) if t in available]
+    reader = _CycleReader(rec, [lead, follower, *behind], available)
+    optional = [t for name in (follower, *behind) for t in (topics.tilt(name), topics.imu(name)) if t in available]
     for topic, t, lazy in rec.messages(needed + reader.odom_topics + optional, lazy=True):
         if topic in reader.state_topics:
             reader.state(topic, t, lazy)
@@ -178,20 +215,23 @@ class _CycleReader:
     """read_cycles' state between messages: the cycle being read, its phase, and the latest
     tilt, odometry and IMU readings."""
 
-    def __init__(self, rec: Recording, lead: str, follower: str, available: Collection[str]):
-        self.path, self.lead, self.follower = rec.path, lead, follower
-        self.odom_topics = [t for t in (topics.odom(lead), topics.odom(follower)) if t in available]
-        self.imu_topics = [t for t in (topics.imu(lead), topics.imu(follower)) if t in available]
+    def __init__(self, rec: Recording, robots: list[str], available: Collection[str]):
+        self.path, self.robots = rec.path, robots
+        self.lead, self.follower, self.behind = robots[0], robots[1], robots[2:]
+        self.odom_topics = [topics.odom(name) for name in robots if topics.odom(name) in available]
+        self.imu_topics = [topics.imu(name) for name in robots if topics.imu(name) in available]
         self.state_topics = set(self.odom_topics) | set(self.imu_topics)
-        self.tilt_topics = (topics.tilt(lead), topics.tilt(follower))
-        self.lead_scan, self.follower_scan = topics.scan(lead), topics.scan(follower)
+        self.tilt_topics = {topics.tilt(name) for name in robots}
+        self.lead_scan = topics.scan(self.lead)
+        self.follower_scans = {topics.scan(name): name for name in robots[1:]}
         self.cycle: Optional[Cycle] = None
         self.phase = None
-        self.tilt = {lead: (-np.inf, 0.0), follower: (-np.inf, 0.0)}  # (stamp, angle) last reported
+        self.phase_robot: Optional[str] = None  # the robot the phase names, where it names one
+        self.tilt = {name: (-np.inf, 0.0) for name in robots}  # (stamp, angle) last reported
         self.odom: dict = {}  # robot -> the latest odometry message, decoded only when a sweep starts
         self.imu: dict = {}  # robot -> the latest IMU message, likewise
-        self.rp: dict[str, list] = {lead: [], follower: []}  # IMU roll/pitch during the lead's sweep
-        self.gyros = {lead: GyroIntegrator(), follower: GyroIntegrator()}
+        self.rp: dict[str, list] = {name: [] for name in robots}  # IMU roll/pitch during the lead's sweep
+        self.gyros = {name: GyroIntegrator() for name in robots}
         self.moving: Optional[str] = None  # the robot whose move phase this is
 
     def state(self, topic: str, t: float, lazy) -> None:
@@ -214,13 +254,28 @@ class _CycleReader:
             return None
         elif topic == self.lead_scan and self.phase == "lead_3d_scan":
             self._sweep_scan(self.cycle, msg)
-        elif topic == self.follower_scan and self.phase in ("follower_scan_1", "follower_scan_2"):
-            scan = scan_from_msg(msg, self.tilt[self.follower][1])
-            if self.phase == "follower_scan_1":
-                self.cycle.panel_scan_1 = scan
-            else:
-                self.cycle.panel_scan_2 = scan
+        elif topic in self.follower_scans and self.phase in ("follower_scan_1", "follower_scan_2"):
+            self._panel_scan(self.cycle, self.follower_scans[topic], msg)
         return None
+
+    def _panel_scan(self, cycle: Cycle, robot: str, msg) -> None:
+        """A follower's scan in a panel phase: its own phase's, where the phase names its robot
+        (in a longer platoon the others' lasers may run on meanwhile)."""
+        if self.phase_robot is not None and self.phase_robot != robot:
+            return
+        scan = scan_from_msg(msg, self.tilt[robot][1])
+        first = self.phase == "follower_scan_1"
+        if robot == self.follower:
+            if first:
+                cycle.panel_scan_1 = scan
+            else:
+                cycle.panel_scan_2 = scan
+            return
+        readings = cycle.behind.setdefault(robot, FollowerReadings())
+        if first:
+            readings.panel_scan_1 = scan
+        else:
+            readings.panel_scan_2 = scan
 
     def _phase(self, t: float, event: dict) -> Optional[Cycle]:
         cycle = self.cycle
@@ -233,12 +288,13 @@ class _CycleReader:
             if cycle is None or event["cycle"] != cycle.index:
                 cycle = self.cycle = Cycle(event["cycle"])
             phase = self.phase = event["phase"]
+            self.phase_robot = event.get("robot") if self.behind else None
             if phase.endswith("_move"):
                 self.moving = event.get("robot")
             if phase == "lead_3d_scan":
                 self._sweep_starts(cycle, t)
             return None
-        self.phase = self.moving = None
+        self.phase = self.moving = self.phase_robot = None
         if event["phase"] == "lead_3d_scan" and cycle is not None:
             self._sweep_ends(cycle)
             return cycle
@@ -257,7 +313,7 @@ class _CycleReader:
         }
         cycle.imu_yaw = {name: float(rpy[2]) for name, rpy in fresh.items()}
         cycle.imu_roll_pitch = {name: (float(rpy[0]), float(rpy[1])) for name, rpy in fresh.items()}
-        self.rp = {self.lead: [], self.follower: []}
+        self.rp = {name: [] for name in self.robots}
 
     def _sweep_ends(self, cycle: Cycle) -> None:
         """The sweep's attitude (medians), its IMU, servo and gaps checked."""
@@ -282,11 +338,21 @@ class _CycleReader:
             _check_attitude(cycle, lead)
         _check_servo(cycle)
         _check_gaps(cycle)
-        if rp[follower]:
-            cycle.follower_roll_pitch = _median_roll_pitch(rp[follower])
-        elif follower in cycle.imu_roll_pitch:
-            cycle.follower_roll_pitch = cycle.imu_roll_pitch[follower]
-            cycle.imu_samples[follower] = 1
+        cycle.follower_roll_pitch = self._standing_attitude(cycle, follower)
+        for name in self.behind:
+            readings = cycle.behind.setdefault(name, FollowerReadings())
+            readings.roll_pitch = self._standing_attitude(cycle, name)
+            readings.imu_samples = cycle.imu_samples.get(name, 0)
+
+    def _standing_attitude(self, cycle: Cycle, robot: str) -> Optional[tuple[float, float]]:
+        """A follower's attitude while the lead swept (the median of its readings), else its
+        reading when the sweep started."""
+        if self.rp[robot]:
+            return _median_roll_pitch(self.rp[robot])
+        if robot in cycle.imu_roll_pitch:
+            cycle.imu_samples[robot] = 1
+            return cycle.imu_roll_pitch[robot]
+        return None
 
     def _sweep_scan(self, cycle: Cycle, msg) -> None:
         """A lead scan of the sweep, at the tilt last reported (left out without one, or out of order)."""
@@ -363,7 +429,12 @@ class _Producer:
 
 
 def read_ahead(
-    path, lead: str = "lead", follower: str = "follower", depth: int = 4, topics: Optional[dict[str, str]] = None
+    path,
+    lead: str = "lead",
+    follower: str = "follower",
+    depth: int = 4,
+    topics: Optional[dict[str, str]] = None,
+    behind: Sequence[str] = (),
 ) -> Iterator[Cycle]:
     """read_cycles of the recording at ``path`` in a child process, up to ``depth`` cycles
     ahead. Reading is pure Python and holds the interpreter lock, so in a thread (prefetched)
@@ -377,7 +448,7 @@ def read_ahead(
     package_root = str(Path(__file__).resolve().parents[2])  # the child runs this very code
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")])))
     level = logging.getLogger("platoon_slam").getEffectiveLevel()
-    args = [str(path), lead, follower, str(depth), str(level), json.dumps(topics or {})]
+    args = [str(path), lead, follower, str(depth), str(level), json.dumps(topics or {}), json.dumps(list(behind))]
     child = subprocess.Popen(
         [sys.executable, "-c", _CHILD, *args], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, env=env
     )
@@ -410,7 +481,9 @@ def read_ahead(
 _CHILD = "import sys; from platoon_slam.datasets.cycles import _serve_cycles; _serve_cycles(*sys.argv[1:])"
 
 
-def _serve_cycles(path: str, lead: str, follower: str, depth: str, level: str, topics: str = "{}") -> None:
+def _serve_cycles(
+    path: str, lead: str, follower: str, depth: str, level: str, topics: str = "{}", behind: str = "[]"
+) -> None:
     """The child's side of read_ahead: cycles, log records and the error, pickled to stdout."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it ends us
     out = os.fdopen(os.dup(1), "wb")
@@ -423,7 +496,7 @@ def _serve_cycles(path: str, lead: str, follower: str, depth: str, level: str, t
     sender.start()
     try:
         with Recording(path, json.loads(topics)) as rec:
-            for cycle in read_cycles(rec, lead, follower):
+            for cycle in read_cycles(rec, lead, follower, json.loads(behind)):
                 outbox.put(("cycle", cycle))
         outbox.put(("end", None))
     except BaseException as err:  # handed to the parent, raised there

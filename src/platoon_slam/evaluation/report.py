@@ -175,15 +175,16 @@ def _reference_poses(source: Path, folder, reference: Optional[Path | str]) -> t
 def _against_ground_truth(recording: Path, folder) -> dict:
     out_dir, cfg = folder.path, folder.config
     lead, follower = cfg.lead, cfg.follower
+    robots = list(folder.trajectories)  # the platoon in order, lead first
     report: dict = {
         "recording": str(recording),
         "output": str(out_dir),
         "truth": "ground truth",
-        "robots": [lead, follower],
+        "robots": robots,
     }
     pairs = {}  # robot -> (estimate, ground truth at its stamps)
     with Recording(recording) as rec:
-        for robot in (lead, follower):
+        for robot in robots:
             stamps, est = folder.trajectories[robot]
             pairs[robot] = (est, associate(stamps * 1e-9, *ground_truth_poses(rec, robot)))
             report[robot] = trajectory_metrics(*pairs[robot])

@@ -26,14 +26,22 @@ from ..registration.icp2d import icp2d
 from .pose_graph import to_pose_graph
 from .solver import eliminate_qr, levenberg_marquardt
 
-# Keys: L(t), F(t) the lead and the follower at cycle t.
+# Keys: L(t), F(t) the lead and the follower at cycle t; a longer platoon's followers behind
+# the first: robot_key.
 
 log = logging.getLogger(__name__)
 
 
-def vertex_ids(cycles: int) -> dict[int, int]:
-    """The platoon graph's keys as g2o vertex ids: the lead at cycle t is 2t, the follower 2t + 1."""
-    return {key: 2 * t + robot for t in range(cycles) for robot, key in enumerate((L(t), F(t)))}
+def robot_key(k: int, t: int) -> int:
+    """The key of the platoon's robot k at cycle t: the lead L(t), the first follower F(t), the
+    ones behind it M(t), N(t), ..."""
+    return L(t) if k == 0 else F(t) if k == 1 else gtsam.symbol(chr(ord("M") + k - 2), t)
+
+
+def vertex_ids(cycles: int, robots: int = 2) -> dict[int, int]:
+    """The platoon graph's keys as g2o vertex ids: robot k at cycle t is robots * t + k (a
+    pair: the lead 2t, the follower 2t + 1)."""
+    return {robot_key(k, t): robots * t + k for t in range(cycles) for k in range(robots)}
 
 
 CLOSURE_SPACING = 3  # after an accepted loop closure, the next candidate at least this many cycles on
@@ -98,6 +106,29 @@ def _add_cycle(graph, cycles: list, t: int, cfg: GraphConfig) -> int:
     return used
 
 
+def _add_behind(graph, cycles: list, t: int, k: int, name: str, cfg: GraphConfig) -> None:
+    """Follower ``name`` (robot k, behind the first follower) at cycle t: its panel
+    measurements of the robot ahead (robot k - 1), as the first follower's of the lead; seen
+    in neither step, it keeps its estimate relative to the robot ahead, loosely; without a
+    step-1 panel, its dead-reckoned step, loosely too."""
+    c, m = cycles[t], cycles[t].measured.behind[name]
+    key, ahead = robot_key(k, t), robot_key(k - 1, t)
+    if m.T_2 is not None:
+        graph.add(gtsam.BetweenFactorPose2(key, ahead, _pose(m.T_2), _panel_noise(cfg, m.T_2)))
+    else:
+        T_ahead = c.poses.behind.get(m.ahead, c.poses.T_world_follower)
+        rel = se2.inverse(T_ahead) @ c.poses.behind[name]
+        graph.add(gtsam.BetweenFactorPose2(ahead, key, _pose(rel), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+    if t == 0:
+        return
+    before = robot_key(k, t - 1)
+    if m.T_1 is not None:
+        graph.add(gtsam.BetweenFactorPose2(before, ahead, _pose(m.T_1), _panel_noise(cfg, m.T_1)))
+    else:
+        step = se2.inverse(cycles[t - 1].poses.behind[name]) @ c.poses.behind[name]
+        graph.add(gtsam.BetweenFactorPose2(before, key, _pose(step), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+
+
 def optimize_cycles(
     cycles: list, cfg: GraphConfig, icp_cfg: ICPConfig = ICPConfig(), slices=None, progress: Progress = silent
 ) -> tuple[list[LoopClosure], Optional[np.ndarray], object]:
@@ -110,6 +141,9 @@ def optimize_cycles(
     for t, c in enumerate(cycles):
         values.insert(L(t), _pose(c.poses.T_world_lead))
         values.insert(F(t), _pose(c.poses.T_world_follower))
+        for k, name in enumerate(c.measured.behind, start=2):
+            values.insert(robot_key(k, t), _pose(c.poses.behind[name]))
+            _add_behind(graph, cycles, t, k, name, cfg)
     graph.add(
         gtsam.PriorFactorPose2(L(0), _pose(cycles[0].poses.T_world_lead), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
     )  # the gauge
@@ -142,11 +176,14 @@ def optimize_cycles(
     for t, c in enumerate(cycles):
         c.poses.T_world_lead = _matrix(result.atPose2(L(t)))
         c.poses.T_world_follower = _matrix(result.atPose2(F(t)))
+        for k, name in enumerate(c.measured.behind, start=2):
+            c.poses.behind[name] = _matrix(result.atPose2(robot_key(k, t)))
     last = len(cycles) - 1
     progress("the end pose's covariance", 0, None)
     body = end_covariance(graph, result, L(last))
     R = cycles[last].poses.T_world_lead[:2, :2]
-    solved = to_pose_graph(graph, result, vertex_ids(len(cycles)))
+    ids = vertex_ids(len(cycles), 2 + len(cycles[0].measured.behind))
+    solved = to_pose_graph(graph, result, {key: i for key, i in ids.items() if result.exists(key)})
     return closures, None if body is None else R @ body[:2, :2] @ R.T, solved  # tangent: [x, y, theta]
 
 

@@ -44,6 +44,7 @@ from .platoon_graph import (
     lazy_uncertainty,
     nearest_earlier,
     optimize,
+    robot_key,
     robust_noise,
     sigma_floor,
     uncertainty,
@@ -106,6 +107,46 @@ def add_cycle(
     _add_within_cycle(graph, c, t, cfg)
     if t > 0:
         _add_steps(graph, cycles, t, cfg, pairwise)
+    for k, name in enumerate(c.measured.behind, start=2):
+        _add_behind(graph, values, cycles, t, k, name, cfg)
+
+
+def _add_behind(
+    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: list, t: int, k: int, name: str, cfg: GraphConfig
+) -> None:
+    """Follower ``name`` (robot k of the platoon, behind the first follower) at cycle t: its
+    pose, its step-2 panel of the robot ahead (robot k - 1) and its attitude; from the
+    cycle before, its step-1 panel, its ground contact, gyro and wheels: the first follower's
+    factors, one pair further down the chain."""
+    c, m = cycles[t], cycles[t].measured.behind[name]
+    key, ahead = robot_key(k, t), robot_key(k - 1, t)
+    values.insert(key, gtsam.Pose3(c.poses.behind3[name]))
+    if t == 0:
+        values.insert(B(k), gtsam.Rot3())
+        bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.imu.bias_sigma_deg)] * 2 + [1e-3]))
+        graph.add(gtsam.PriorFactorRot3(B(k), gtsam.Rot3(), bias_prior))
+    if m.roll_pitch is not None:
+        graph.add(_attitude(key, B(k), m.roll_pitch, attitude_sigma(cfg, m.imu_samples)))
+    if m.T_2 is not None:
+        T = gtsam.Pose3(se3.lift(m.T_2, 0.0, None))
+        graph.add(gtsam.BetweenFactorPose3(key, ahead, T, _panel_noise(cfg, m.T_2)))
+    else:  # it keeps its estimate relative to the robot ahead, loosely
+        T_ahead = c.poses.behind3.get(m.ahead, c.poses.T3_world_follower)
+        rel = se3.inverse(T_ahead) @ c.poses.behind3[name]
+        graph.add(gtsam.BetweenFactorPose3(ahead, key, gtsam.Pose3(rel), _LOOSE))
+    if t == 0:
+        return
+    before = robot_key(k, t - 1)
+    if m.T_1 is not None:
+        T = gtsam.Pose3(se3.lift(m.T_1, 0.0, None))
+        graph.add(gtsam.BetweenFactorPose3(before, ahead, T, _panel_noise(cfg, m.T_1)))
+    graph.add(_ground_contact(before, key, cfg.ground_sigma_m))
+    if cfg.gyro.enabled and m.gyro_turn is not None:
+        measured = gtsam.Pose3(gtsam.Rot3(m.gyro_turn.rotation), np.zeros(3))
+        graph.add(gtsam.BetweenFactorPose3(before, key, measured, _gyro_noise(cfg, m.gyro_turn)))
+    if cfg.odometry.enabled and m.dead_reckoned is not None:
+        step = gtsam.Pose3(se3.lift(m.dead_reckoned, 0.0, None))
+        graph.add(gtsam.BetweenFactorPose3(before, key, step, _odometry_noise(cfg, m.dead_reckoned)))
 
 
 def _panel_noise(cfg: GraphConfig, T_follower_lead: np.ndarray):
@@ -284,11 +325,14 @@ class OnlineGraph3D:
         self.cycles: list = []
         self.closures: list[LoopClosure] = []
         self._last_closed = -np.inf
+        self.biases: list[int] = []  # every robot's IMU bias key
 
     def add(self, cycle) -> None:
         """Add a cycle (its 3D estimates set) and update the poses it changes in place."""
         cycles = self.cycles + [cycle]  # published under the lock, with the poses
         t = len(cycles) - 1
+        if t == 0:
+            self.biases = [*BIAS.values(), *(B(k) for k in range(2, 2 + len(cycle.measured.behind)))]
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         add_cycle(graph, values, cycles, t, self.cfg)
         estimate = self._update(graph, values, t)
@@ -320,7 +364,7 @@ class OnlineGraph3D:
         with self.lock:
             for k in range(first, t + 1):
                 if estimate.exists(L(k)):
-                    cycles[k].poses.set3(estimate.atPose3(L(k)).matrix(), estimate.atPose3(F(k)).matrix())
+                    _set_poses(cycles[k], k, estimate)
             self.cycles = cycles
 
     def _update(self, graph, values, t: int) -> gtsam.Values:
@@ -329,7 +373,7 @@ class OnlineGraph3D:
             self.isam.update(graph, values)
             return self.isam.calculateEstimate()
         stamps = {key: float(t) for key in values.keys()}
-        stamps.update({key: float(t) for key in BIAS.values()})  # the IMU biases stay in the window
+        stamps.update({key: float(t) for key in self.biases})  # the IMU biases stay in the window
         self.smoother.update(graph, values, stamps)
         return self.smoother.calculateEstimate()
 
@@ -368,13 +412,22 @@ def optimize_cycles_3d(
         len(closures),
     )
     for t, c in enumerate(cycles):
-        c.poses.set3(result.atPose3(L(t)).matrix(), result.atPose3(F(t)).matrix())
+        _set_poses(c, t, result)
     last = len(cycles) - 1
     R = result.atPose3(L(last)).rotation().matrix()
     progress("the end pose's covariance", 0, None)
     body = end_covariance(graph, result, L(last))
-    solved = to_pose_graph(graph, result, vertex_ids(len(cycles)))
+    ids = vertex_ids(len(cycles), 2 + len(cycles[0].measured.behind))
+    solved = to_pose_graph(graph, result, {key: i for key, i in ids.items() if result.exists(key)})
     return closures, None if body is None else R @ body[3:, 3:] @ R.T, solved  # tangent: [rot, trans]
+
+
+def _set_poses(c, t: int, values: gtsam.Values) -> None:
+    """Cycle t's poses, every robot's, from the graph's ``values``."""
+    c.poses.set3(values.atPose3(L(t)).matrix(), values.atPose3(F(t)).matrix())
+    behind = {name: values.atPose3(robot_key(k, t)).matrix() for k, name in enumerate(c.measured.behind, start=2)}
+    if behind:
+        c.poses.set3_behind(behind)
 
 
 def _with_neighbours(

@@ -16,7 +16,7 @@ import math
 import time
 from contextlib import nullcontext
 from dataclasses import replace
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -29,6 +29,7 @@ from ..mapping.point_map import PointMap, voxel_downsample
 from ..platoon import estimator
 from ..platoon.meter import PanelMeter
 from ..registration.icp2d import ICPResult, icp2d, usable
+from .behind import BehindSteps
 from .dead_reckoning import dead_reckoning
 from .estimate import CycleEstimate, CycleFaults, CycleMeasurements, CyclePoses, Snapshot
 from .initial_values import place_online
@@ -51,9 +52,12 @@ class PlatoonMapper:
 
     With ``background`` (the batch 6-DoF graph) the 3D registrations run on two worker
     threads while the next cycles are read and measured; they are in the estimates after
-    ``finish()``."""
+    ``finish()``.
 
-    def __init__(self, cfg: MappingConfig, online: bool = False, background: bool = False):
+    ``behind``: a longer platoon's followers behind ``cfg.follower``, in order (each measures
+    the robot ahead of it; behind.py)."""
+
+    def __init__(self, cfg: MappingConfig, online: bool = False, background: bool = False, behind: Sequence[str] = ()):
         self.cfg = cfg
         self.method = method_of(cfg)
         self.online = None
@@ -72,6 +76,8 @@ class PlatoonMapper:
         self.T_base_tilt = mounts.T_base_tilt(cfg.platform)
         meter = PanelMeter(cfg)
         self.steps = PanelSteps(cfg, meter, self.method.graph) if self.method.panels else OdometrySteps(cfg, meter)
+        robots = [cfg.lead, cfg.follower, *behind]
+        self.behind = BehindSteps(cfg, meter, robots, wheels_only=not self.method.panels)
         self.map = PointMap(cfg.voxel)
         self.state = MapperState()
         self._registrar = Registrar(cfg.registration, background and not online, keep=not online)
@@ -83,7 +89,9 @@ class PlatoonMapper:
         follower_guessed = not first and state.last_T_F_L2 is None  # it moved by dead reckoning last cycle
         T_lead_prev = state.T_world_lead.copy()
         steps = self.steps.first(cycle, state) if first else self.steps.next(cycle, state, follower_guessed)
-        sweep = prepare(cycle, self.cfg, self.T_base_tilt, state.T_F_L_prime)
+        behind = self.behind.measure(cycle, state)
+        crops = self.behind.crops(behind, state)
+        sweep = prepare(cycle, self.cfg, self.T_base_tilt, state.T_F_L_prime, crops)
         icp_result, used = None, False
         if method.slice_icp and state.prev_slice is not None:
             icp_result, used = self._icp_update(sweep.slice, state.prev_slice, T_lead_prev)
@@ -96,6 +104,8 @@ class PlatoonMapper:
         state.prev_pitch, state.prev_slice = sweep.pitch, sweep.slice
         estimate = self._estimate(cycle, steps, sweep, icp_result, used, first, follower_guessed)
         estimate.measured.follower_crop = state.T_F_L_prime
+        estimate.measured.behind, estimate.measured.behind_crops = behind, crops
+        estimate.poses.behind = self.behind.place(cycle, state, behind)
         state.prev_odom, state.prev_yaw, state.prev_stamp = dict(cycle.odometry), dict(cycle.imu_yaw), cycle.stamp
         self._place(cycle, estimate, sweep)
         self._position += 1
@@ -187,6 +197,8 @@ class PlatoonMapper:
         state, poses = self.state, estimate.poses
         state.T_world_lead, state.T_world_follower = poses.T_world_lead.copy(), poses.T_world_follower.copy()
         state.z, state.prev_T3 = poses.z_lead, poses.T3_world_lead
+        for name, T in poses.behind.items():
+            state.behind[name].T_world = T.copy()
 
     def snapshot(self) -> Snapshot:
         """The poses so far and the map rebuilt from them (online form). It may be called from
@@ -206,8 +218,9 @@ class PlatoonMapper:
         """A cycle mapped before the checkpoint this run resumed from: its sweep prepared again,
         as it was then, for the neighbourhood registrations."""
         if self._registrar.kept is not None and self.method.six_dof:
-            T_F_L = estimate.measured.follower_crop
-            self._registrar.keep(estimate.index, prepare(cycle, self.cfg, self.T_base_tilt, T_F_L).points_base)
+            m = estimate.measured
+            sweep = prepare(cycle, self.cfg, self.T_base_tilt, m.follower_crop, m.behind_crops)
+            self._registrar.keep(estimate.index, sweep.points_base)
 
     def sweep_clouds(self, cycles: list) -> Optional[list]:
         """Each cycle's prepared sweep as kept for the neighbourhood registrations (None where

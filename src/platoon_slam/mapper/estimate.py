@@ -8,6 +8,7 @@ from typing import Optional
 import numpy as np
 
 from ..config import MappingConfig
+from ..datasets.gyro import GyroTurn
 from ..geometry import se3
 from ..registration.icp2d import ICPResult
 from ..registration.icp3d import Registration3D
@@ -22,6 +23,8 @@ class CyclePoses:
     z_lead: float
     T3_world_lead: Optional[np.ndarray] = None  # 6-DoF: SE(3) poses (else lifted from SE(2))
     T3_world_follower: Optional[np.ndarray] = None
+    behind: dict = field(default_factory=dict)  # a longer platoon's followers behind the first -> SE(2)
+    behind3: dict = field(default_factory=dict)  # ... -> SE(3), once set3_behind has set them
 
     def pair3(self) -> tuple[np.ndarray, np.ndarray]:
         """The SE(3) lead and follower poses, once set3 has set them."""
@@ -34,6 +37,26 @@ class CyclePoses:
         self.T3_world_lead, self.T3_world_follower = lead, follower
         self.T_world_lead, self.T_world_follower = se3.planar(lead), se3.planar(follower)
         self.z_lead = float(lead[2, 3])
+
+    def set3_behind(self, poses: dict) -> None:
+        """Set the SE(3) poses of the followers behind the first and their planar projections."""
+        self.behind3 = dict(poses)
+        self.behind = {name: se3.planar(T) for name, T in poses.items()}
+
+
+@dataclass
+class FollowerMeasured:
+    """What a follower behind the first measured in the cycle: the robot ahead of it (``ahead``)
+    in its step-1 and step-2 scans, its attitude, its wheels and gyro."""
+
+    ahead: str
+    T_1: Optional[np.ndarray] = None  # T_this_ahead: the robot ahead after it moved, seen from here
+    T_2: Optional[np.ndarray] = None  # ... seen after this one moved too
+    roll_pitch: Optional[tuple[float, float]] = None
+    imu_samples: int = 1
+    dead_reckoned: Optional[np.ndarray] = None  # SE(2) step: wheels, gyro (the graph's odometry factors)
+    gyro_turn: Optional[GyroTurn] = None
+    refused: int = 0  # panel detections refused because the gyros contradict them
 
 
 @dataclass
@@ -57,6 +80,8 @@ class CycleMeasurements:
     dead_reckoned: dict = field(default_factory=dict)  # "lead"/"follower" -> SE(2) step: wheels, gyro
     gyro_turns: dict = field(default_factory=dict)  # "lead"/"follower" -> GyroTurn over its move
     odometry: dict = field(default_factory=dict)  # robot -> its odometry pose (4, 4) as the sweep starts
+    behind: dict = field(default_factory=dict)  # a longer platoon's followers behind the first -> FollowerMeasured
+    behind_crops: list = field(default_factory=list)  # the T_this_lead their returns were dropped at
 
     @property
     def panel_1(self) -> bool:
@@ -109,6 +134,11 @@ class CycleEstimate:
             se3.lift(p.T_world_follower, p.z_lead, m.follower_roll_pitch),
         )
 
+    def lifted_behind(self) -> dict:
+        """The SE(3) poses of the followers behind the first, lifted as ``lifted`` lifts the follower."""
+        m, p = self.measured, self.poses
+        return {name: se3.lift(T, p.z_lead, m.behind[name].roll_pitch) for name, T in p.behind.items()}
+
 
 @dataclass
 class Snapshot:
@@ -134,17 +164,24 @@ class MappingResult:
     recovered: object = None  # a recording cut short: what it kept (datasets.recovery.Recovery)
     # robot -> (odometry frame, base frame) as the recording's odometry names them (for map -> odom)
     odometry_frames: dict = field(default_factory=dict)
+    behind: list = field(default_factory=list)  # a longer platoon's followers behind the first, in order
+
+    @property
+    def robots(self) -> list[str]:
+        """The platoon in order, lead first."""
+        return [self.config.lead, self.config.follower, *self.behind]
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
-        """(stamps, (N,4,4) poses) of the lead or the follower, one per cycle; the stamps are the
+        """(stamps, (N,4,4) poses) of one robot of the platoon, one per cycle; the stamps are the
         recording's, as integer nanoseconds (stamps.seconds gives float seconds)."""
         poses = []
         lead = robot == self.config.lead
         for c in self.cycles:
             p = c.poses
-            if p.T3_world_lead is not None:
+            if robot in self.behind:
+                poses.append(p.behind3[robot] if robot in p.behind3 else se3.from_planar(p.behind[robot], p.z_lead))
+            elif p.T3_world_lead is not None:
                 poses.append(p.T3_world_lead if lead else p.T3_world_follower)
-                continue
-            T2 = p.T_world_lead if lead else p.T_world_follower
-            poses.append(se3.from_planar(T2, p.z_lead))
+            else:
+                poses.append(se3.from_planar(p.T_world_lead if lead else p.T_world_follower, p.z_lead))
         return np.array([c.stamp_ns for c in self.cycles], dtype=np.int64), np.array(poses).reshape(-1, 4, 4)

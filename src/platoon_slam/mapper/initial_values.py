@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import se3
-from .estimate import CycleEstimate
+from .estimate import CycleEstimate, CyclePoses
 
 
 def place_online(estimate: CycleEstimate, placed: list) -> tuple[np.ndarray, np.ndarray]:
@@ -14,21 +14,24 @@ def place_online(estimate: CycleEstimate, placed: list) -> tuple[np.ndarray, np.
     (their optimum): a dead-reckoned cycle starts where its registration puts it (see
     follow_registrations)."""
     lead, follower = estimate.lifted()
+    estimate.poses.set3_behind(estimate.lifted_behind())
     measured, dead_reckoned = estimate.measured, estimate.faults.seed_dead_reckoned
     if dead_reckoned and measured.reg3d_used and measured.reg3d is not None and placed:
-        lead, follower = stepped(placed[-1].poses.T3_world_lead, measured.reg3d.T, lead, follower)
-    elif dead_reckoned and measured.reg3d_skip is not None and len(placed) >= 2:
-        lead, follower = stepped(placed[-2].poses.T3_world_lead, measured.reg3d_skip.T, lead, follower)
+        return stepped(placed[-1].poses.T3_world_lead, measured.reg3d.T, lead, follower, estimate.poses)
+    if dead_reckoned and measured.reg3d_skip is not None and len(placed) >= 2:
+        return stepped(placed[-2].poses.T3_world_lead, measured.reg3d_skip.T, lead, follower, estimate.poses)
     return lead, follower
 
 
 def stepped(
-    before: np.ndarray, step: np.ndarray, lead: np.ndarray, follower: np.ndarray
+    before: np.ndarray, step: np.ndarray, lead: np.ndarray, follower: np.ndarray, poses: CyclePoses
 ) -> tuple[np.ndarray, np.ndarray]:
     """The lead placed ``step`` after the pose ``before``, and the follower moved with it
-    (its pose relative to the lead kept)."""
+    (its pose relative to the lead kept), as are the followers behind it in ``poses``."""
     placed = before @ step
-    return placed, placed @ se3.inverse(lead) @ follower
+    moved = placed @ se3.inverse(lead)
+    poses.set3_behind({name: moved @ T for name, T in poses.behind3.items()})
+    return placed, moved @ follower
 
 
 def follow_registrations(cycles: list[CycleEstimate]) -> None:
@@ -53,5 +56,5 @@ def follow_registrations(cycles: list[CycleEstimate]) -> None:
         else:
             step = se3.inverse(was) @ old_lead
         if moved:
-            c.poses.set3(*stepped(placed, step, old_lead, old_follower))
+            c.poses.set3(*stepped(placed, step, old_lead, old_follower, c.poses))
         placed_before, placed, was = placed, c.poses.pair3()[0], old_lead

@@ -10,7 +10,7 @@ from typing import Callable, Optional
 from .. import config as cfgmod
 from ..config import MappingConfig
 from ..datasets import Recording
-from ..datasets.cycles import read_ahead
+from ..datasets.cycles import platoon_order, read_ahead
 from ..datasets.gyro import GyroTurn
 from ..errors import RecordingError, StartPanelMissing
 from ..formats.checkpoint import Checkpointer, identity
@@ -20,9 +20,9 @@ from ..registration.icp2d import ICPResult
 from ..registration.icp3d import Registration3D
 from .checks import GyroDrift, HeadingGate, RepeatedScans
 from .cycle import PlatoonMapper
-from .estimate import CycleEstimate, CycleFaults, CycleMeasurements, CyclePoses, MappingResult
+from .estimate import CycleEstimate, CycleFaults, CycleMeasurements, CyclePoses, FollowerMeasured, MappingResult
 from .initial_values import follow_registrations
-from .state import MapperState
+from .state import FollowerState, MapperState
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +33,8 @@ RECORD_TYPES = (
     CyclePoses,
     CycleMeasurements,
     CycleFaults,
+    FollowerMeasured,
+    FollowerState,
     ICPResult,
     Registration3D,
     GyroTurn,
@@ -58,10 +60,14 @@ def map_recording(
     ``progress`` hears of each phase: the cycles by the recording's seconds mapped (its span is
     in its summary; counting cycles first would read it all once more), then the graph's."""
     started = time.perf_counter()
-    result = MappingResult(cfg)
-    with Recording(path) as rec:
+    with Recording(path, cfg.topics) as rec:
         first, span = rec.start_time, max(rec.end_time - rec.start_time, 1e-9)
-        result.recovered = rec.recovered
+        robots = platoon_order(rec.topics(), cfg.lead, cfg.follower)
+        recovered = rec.recovered
+    if robots[1] != cfg.follower:
+        log.info("a platoon of %d robots: %s", len(robots), ", ".join(robots))
+        cfg = cfg.model_copy(update={"follower": robots[1]})
+    result = MappingResult(cfg, behind=robots[2:], recovered=recovered)
 
     def mapped(estimate: CycleEstimate) -> None:
         on_cycle(estimate)
@@ -72,7 +78,7 @@ def map_recording(
             f"{len(result.cycles)} cycles",
         )
 
-    mapper = PlatoonMapper(cfg, background=True)
+    mapper = PlatoonMapper(cfg, background=True, behind=result.behind)
     saver = None
     if checkpoints is not None:
         saver = Checkpointer(checkpoints, identity(Path(path), cfgmod.dump(cfg)), RECORD_TYPES)
@@ -124,7 +130,7 @@ def _map_cycles(
     done = {c.index: c for c in result.cycles}  # mapped before the checkpoint
     last = result.cycles[-1].index if result.cycles else -1
     try:
-        for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics):
+        for cycle in read_ahead(path, cfg.lead, cfg.follower, topics=cfg.topics, behind=result.behind):
             result.odometry_frames.update(cycle.odometry_frames)
             if cycle.index <= last:  # before the checkpoint: its sweep is needed again, nothing else
                 if cycle.index in done:
@@ -165,6 +171,7 @@ def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress:
 
             for c in result.cycles:
                 c.poses.set3(*c.lifted())
+                c.poses.set3_behind(c.lifted_behind())
             follow_registrations(result.cycles)
             solved = optimize_cycles_3d(
                 result.cycles,

@@ -12,6 +12,16 @@ from .checks import GyroDrift, HeadingGate, RepeatedScans
 
 
 @dataclass
+class FollowerState:
+    """A follower behind the first one (a longer platoon): where it is, and its latest step-2
+    measurement of the robot ahead."""
+
+    T_world: np.ndarray  # SE(2)
+    T_prime: np.ndarray  # T_this_ahead, measured (or assumed) when it last saw the robot ahead
+    heading: HeadingGate = field(default_factory=HeadingGate)  # its last accepted panel (gyro check)
+
+
+@dataclass
 class MapperState:
     """The world frame is the lead's pose at the first cycle."""
 
@@ -32,3 +42,4 @@ class MapperState:
     heading: HeadingGate = field(default_factory=HeadingGate)  # the last accepted panel (gyro check)
     gyro: GyroDrift = field(default_factory=GyroDrift)
     repeats: RepeatedScans = field(default_factory=RepeatedScans)
+    behind: dict = field(default_factory=dict)  # the followers behind the first -> FollowerState

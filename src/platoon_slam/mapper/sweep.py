@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -28,10 +28,19 @@ class Sweep:
     garbage: int  # returns dropped as garbage
 
 
-def prepare(cycle: Cycle, cfg: MappingConfig, T_base_tilt: np.ndarray, T_F_L: Optional[np.ndarray]) -> Sweep:
-    """The cycle's sweep; ``T_F_L`` (the latest step-2 measurement) says where the follower is."""
+def prepare(
+    cycle: Cycle,
+    cfg: MappingConfig,
+    T_base_tilt: np.ndarray,
+    T_F_L: Optional[np.ndarray],
+    behind: Sequence[np.ndarray] = (),
+) -> Sweep:
+    """The cycle's sweep; ``T_F_L`` (the latest step-2 measurement) says where the follower is,
+    ``behind`` where the followers behind it are (each T_this_lead)."""
     points_base, garbage = without_garbage(cycle, cfg, T_base_tilt)
     points_base = without_robots(points_base, cfg, T_F_L)
+    for T_this_lead in behind:
+        points_base = without_robots(points_base, cfg, T_this_lead, own=False)
     # Without the sweep's attitude (a spike), the reading when it began levels it.
     roll, pitch = cycle.lead_roll_pitch or cycle.imu_roll_pitch.get(cfg.lead) or (0.0, 0.0)
     level = tilt_scan.level(points_base, roll, pitch)
@@ -58,13 +67,17 @@ def without_garbage(cycle: Cycle, cfg: MappingConfig, T_base_tilt: np.ndarray) -
     return points[~garbage], int(garbage.sum())
 
 
-def without_robots(points_base: np.ndarray, cfg: MappingConfig, T_F_L: Optional[np.ndarray]) -> np.ndarray:
-    """Drop returns from the lead's own body and panel and from the follower behind it."""
+def without_robots(
+    points_base: np.ndarray, cfg: MappingConfig, T_F_L: Optional[np.ndarray], own: bool = True
+) -> np.ndarray:
+    """Drop returns from the follower at ``T_F_L`` and, with ``own``, from the lead's own body
+    and panel."""
     m = cfg.self_filter_margin
     half = mounts.body_half_extents(cfg.platform, m)
-    points_base = tilt_scan.crop_box(points_base, np.eye(4), half)
-    panel_box = se3.from_rt(np.eye(3), (cfg.panel.offset_x, 0.0, 0.0))
-    points_base = tilt_scan.crop_box(points_base, panel_box, (0.05 + m, cfg.panel.width / 2 + m, 1.0))
+    if own:
+        points_base = tilt_scan.crop_box(points_base, np.eye(4), half)
+        panel_box = se3.from_rt(np.eye(3), (cfg.panel.offset_x, 0.0, 0.0))
+        points_base = tilt_scan.crop_box(points_base, panel_box, (0.05 + m, cfg.panel.width / 2 + m, 1.0))
     if T_F_L is not None:
         x, y, th = se2.to_xytheta(se2.inverse(T_F_L))
         points_base = tilt_scan.crop_box(points_base, se3.from_xyz_rpy(x, y, 0.0, 0.0, 0.0, th), half)

@@ -16,6 +16,8 @@ import numpy as np  # noqa: E402
 from ..formats import atomic  # noqa: E402
 
 COLOURS = {"lead": "#d6402a", "follower": "#2b73d6", "truth": "#222222"}
+# A longer platoon's robots in order (lead, follower1, follower2, ...): the pair's colours first.
+PLATOON_COLOURS = ["#d6402a", "#2b73d6", "#1f9e55", "#8e44ad", "#e08a1e", "#17a2b8", "#6c757d", "#a0522d"]
 METHOD_COLOURS = {"odometry": "#999999", "platoon": "#e08a1e", "platoon-icp": "#2b73d6", "graph": "#1f9e55"}
 MAX_POINTS = 60_000  # drawn per panel: enough to show walls, fast to draw
 
@@ -84,8 +86,10 @@ def top_view(
         shade = None if flat else shade
     if truth is not None:
         ax.plot(truth[:, 0], truth[:, 1], color=COLOURS["truth"], lw=0.8, ls="--", label="true lead path")
-    for name, xyz in reversed(list(trajectories.items())):  # the first (the lead) on top
-        ax.plot(xyz[:, 0], xyz[:, 1], color=COLOURS.get(name, "#1f9e55"), lw=1.2, label=name)
+    named = list(trajectories.items())
+    for k, (name, xyz) in reversed(list(enumerate(named))):  # the first (the lead) on top
+        colour = COLOURS.get(name, PLATOON_COLOURS[k % len(PLATOON_COLOURS)] if len(named) > 2 else "#1f9e55")
+        ax.plot(xyz[:, 0], xyz[:, 1], color=colour, lw=1.2, label=name)
     first = next(iter(trajectories.values()), None)  # the lead's, or the one robot's
     if first is not None and len(first):
         ax.plot(*first[0, :2], marker="*", ms=12, color="#2b73d6", mec="k", ls="", label="start")

@@ -99,7 +99,8 @@ def _platoon(folder: Path, cloud: np.ndarray, summary: dict) -> MapFolder:
 
     path = folder / "config.yaml"  # the robots' names and mounts; the defaults' where it is missing
     cfg = cfgmod.validate_mapping(cfgmod.read_yaml(path), str(path)) if path.is_file() else cfgmod.MappingConfig()
-    trajectories = {robot: _trajectory(folder, f"{robot}.tum") for robot in (cfg.lead, cfg.follower)}
+    robots = summary.get("robots", [cfg.lead, cfg.follower])  # a longer platoon's summary names them all
+    trajectories = {robot: _trajectory(folder, f"{robot}.tum") for robot in robots}
     lead = trajectories[cfg.lead][1]
     p = cfg.platform  # the bodies up to the laser: space the robots filled, no beam crossed
     return MapFolder(

@@ -24,7 +24,7 @@ def write_outputs(result, out_dir: Path | str, overwrite: bool = False, source: 
     manifest.prepare(out_dir, overwrite)
     cfg = result.config
     paths = {}
-    trajectories = {robot: result.trajectory(robot) for robot in (cfg.lead, cfg.follower)}
+    trajectories = {robot: result.trajectory(robot) for robot in result.robots}
     for robot, (stamps, poses) in trajectories.items():
         paths[f"{robot}_tum"] = out_dir / f"{robot}.tum"
         tum.write(paths[f"{robot}_tum"], stamps, poses)
@@ -66,7 +66,7 @@ def map_transforms(result):
     the correction REP-105 puts above the odometry (``T_map_base T_odom_base^-1``), so that the
     recording's own /tf (odom -> base_link -> laser) places its scans in the map; map ->
     base_link for a robot whose odometry is not in every cycle (a frame has one parent)."""
-    for robot in (result.config.lead, result.config.follower):
+    for robot in result.robots:
         stamps, poses = result.trajectory(robot)
         frames = result.odometry_frames.get(robot)
         with_odometry = frames is not None and all(robot in c.measured.odometry for c in result.cycles)
@@ -148,7 +148,25 @@ def summary(result) -> dict:
         "seconds_per_cycle_median": float(np.median(seconds)),
         "seconds_per_cycle_first_tenth": float(np.median(seconds[:tenth])),
         "seconds_per_cycle_last_tenth": float(np.median(seconds[-tenth:])),
+        **_behind_summary(result),
     }
+
+
+def _behind_summary(result) -> dict:
+    """A longer platoon's robots and the panels each follower behind the first found (a pair's
+    summary has neither)."""
+    if not result.behind:
+        return {}
+    cycles = result.cycles
+    found = {
+        name: {
+            "ahead": cycles[0].measured.behind[name].ahead,
+            "panel_found_step1": int(sum(c.measured.behind[name].T_1 is not None for c in cycles[1:])),
+            "panel_found_step2": int(sum(c.measured.behind[name].T_2 is not None for c in cycles)),
+        }
+        for name in result.behind
+    }
+    return {"robots": result.robots, "followers_behind": found}
 
 
 def write_mesh_outputs(map_dir: Path | str, wall_height: float = 2.0, voxel: float = 0.08) -> dict[str, Path]:

@@ -29,6 +29,17 @@ from ..outputs.map_folder import read as read_map_folder
 log = logging.getLogger(__name__)
 POINT_BUDGET = 1_500_000  # WebGL draws this many points smoothly on a laptop's integrated GPU
 COLOURS = {"lead": [0.90, 0.24, 0.16, 1.0], "follower": [0.16, 0.47, 0.90, 1.0], "robot": [0.15, 0.75, 0.35, 1.0]}
+# A longer platoon's robots in order (lead, follower1, follower2, ...), the pair's colours first.
+PLATOON_COLOURS = [
+    [0.90, 0.24, 0.16, 1.0],
+    [0.16, 0.47, 0.90, 1.0],
+    [0.15, 0.75, 0.35, 1.0],
+    [0.56, 0.27, 0.68, 1.0],
+    [0.88, 0.54, 0.12, 1.0],
+    [0.09, 0.64, 0.72, 1.0],
+    [0.55, 0.55, 0.55, 1.0],
+    [0.63, 0.32, 0.18, 1.0],
+]
 ROOF_CUT_M = 1.2  # above the robots' base: the robots (0.18 m) and the laser (0.28 m) well below it
 
 
@@ -95,13 +106,14 @@ def _layers(paths: dict, lead: np.ndarray, closures: list, origin: np.ndarray) -
     (the scan positions, the start and the end)."""
     lines: list[dict] = []
     markers: list[dict] = []
-    for name, path in paths.items():
+    for k, (name, path) in enumerate(paths.items()):
+        fallback = PLATOON_COLOURS[k % len(PLATOON_COLOURS)] if len(paths) > 2 else COLOURS["robot"]
         if len(path) > 1:
             lines.append(
                 {
                     "group": "trajectories",
                     "name": name,
-                    "rgba": COLOURS.get(name, COLOURS["robot"]),
+                    "rgba": COLOURS.get(name, fallback),
                     "xyz": _b64(path - origin, "<f4"),
                 }
             )

@@ -1,0 +1,145 @@
+"""A longer platoon's followers behind the first: each measures the robot ahead of it as the
+first follower measures the lead (Eqs. 1-4), pair after pair down the chain.
+
+Step 1 (this follower, standing, sees the robot ahead after that one moved) ties the two
+robots' steps together in the graph; step 2 (seen again after this one moved) places it. A
+follower whose step-2 panel is missed moves by dead reckoning; at the start, without a
+panel, it is assumed ``ASSUMED_GAP`` behind the robot ahead (logged)."""
+
+from __future__ import annotations
+
+import logging
+from typing import Optional
+
+import numpy as np
+
+from ..config import MappingConfig
+from ..datasets.cycles import Cycle, FollowerReadings
+from ..geometry import se2
+from ..platoon import estimator
+from ..platoon.meter import PanelMeter
+from .dead_reckoning import dead_reckoning, wheel_step
+from .estimate import FollowerMeasured
+from .state import FollowerState, MapperState
+
+log = logging.getLogger(__name__)
+ASSUMED_GAP = se2.from_xytheta(1.0, 0.0, 0.0)  # T_this_ahead of a follower never seen to start with
+
+
+class BehindSteps:
+    """Steps 1 and 2 of the followers behind the first (``robots``: the platoon in order, lead
+    first). With ``wheels_only`` (the odometry method) they move by their wheels alone, the
+    panel placing them only at the start."""
+
+    def __init__(self, cfg: MappingConfig, meter: PanelMeter, robots: list[str], wheels_only: bool):
+        self.cfg, self.meter, self.wheels_only = cfg, meter, wheels_only
+        self.chain = list(zip(robots[1:-1], robots[2:]))  # (the robot ahead, the follower behind it)
+
+    def measure(self, cycle: Cycle, state: MapperState) -> dict[str, FollowerMeasured]:
+        """Each follower's panel measurements of the robot ahead, searched near where the
+        estimate so far puts it."""
+        measured: dict[str, FollowerMeasured] = {}
+        ahead_pose = state.T_world_follower
+        for ahead, name in self.chain:
+            readings = cycle.behind.get(name, FollowerReadings())
+            m = FollowerMeasured(ahead, roll_pitch=readings.roll_pitch, imu_samples=max(readings.imu_samples, 1))
+            m.gyro_turn = cycle.gyro_turns.get(name)
+            was = state.behind.get(name)
+            if was is None:
+                m.T_2 = self.meter.measure(readings.panel_scan_2, None)
+            else:
+                predicted = None if ahead_pose is None else se2.inverse(was.T_world) @ ahead_pose
+                m.T_1 = self._checked(cycle, state, name, m, 1, self.meter.measure(readings.panel_scan_1, predicted))
+                m.T_2 = self._checked(cycle, state, name, m, 2, self.meter.measure(readings.panel_scan_2, was.T_prime))
+                m.dead_reckoned = dead_reckoning(cycle, state, name)
+            measured[name] = m
+            if ahead_pose is not None:
+                ahead_pose = self._placed(cycle, state, name, m, ahead_pose)
+        return measured
+
+    def _checked(
+        self, cycle: Cycle, state: MapperState, name: str, m: FollowerMeasured, step: int, T: Optional[np.ndarray]
+    ) -> Optional[np.ndarray]:
+        """A panel measurement held to the gyros' turns since the follower's last accepted one
+        (checks.HeadingGate): at a bend it may see the panel of a robot further ahead, or a wall,
+        where the one ahead left its view. None where it is refused (logged, counted)."""
+        gate = state.behind[name].heading
+        yaw_this = (cycle.imu_yaw if step == 2 else state.prev_yaw).get(name)
+        refusal = None if T is None else gate.refusal(T, cycle.imu_yaw.get(m.ahead), yaw_this, self.cfg)
+        gate.moved()  # the robot ahead moved before step 1, this one before step 2
+        if refusal is None:
+            return T
+        log.warning(
+            "cycle %d: %s's step-%d panel measurement of %s refused: the turn it implies is %.1f deg off the "
+            "gyros' (%.0f sigma)",
+            cycle.index,
+            name,
+            step,
+            m.ahead,
+            np.degrees(refusal[0]),
+            refusal[0] / refusal[1],
+        )
+        m.refused += 1
+        return None
+
+    def crops(self, measured: dict[str, FollowerMeasured], state: MapperState) -> list[np.ndarray]:
+        """Where each follower behind the first stands seen from the lead, as T_this_lead (the
+        lead's sweep drops its returns): the chain of the latest step-2 measurements."""
+        if state.T_F_L_prime is None:
+            return []
+        T_lead_this = se2.inverse(state.T_F_L_prime)
+        out = []
+        for name, m in measured.items():
+            was = state.behind.get(name)
+            T_this_ahead = m.T_2 if m.T_2 is not None else (was.T_prime if was is not None else ASSUMED_GAP)
+            T_lead_this = T_lead_this @ se2.inverse(T_this_ahead)
+            out.append(se2.inverse(T_lead_this))
+        return out
+
+    def place(self, cycle: Cycle, state: MapperState, measured: dict[str, FollowerMeasured]) -> dict[str, np.ndarray]:
+        """Each follower placed behind the robot ahead, from the first follower's final pose
+        this cycle; the state carries them on. Returns their SE(2) poses."""
+        ahead_pose = state.T_world_follower
+        assert ahead_pose is not None  # placed by the first follower's steps
+        poses = {}
+        for name, m in measured.items():
+            T = self._placed(cycle, state, name, m, ahead_pose, log_fallback=True)
+            was = state.behind.get(name)
+            if was is None:
+                was = state.behind[name] = FollowerState(T, ASSUMED_GAP if m.T_2 is None else m.T_2)
+                if m.T_2 is not None:
+                    was.heading.accept(m.T_2, cycle.imu_yaw.get(m.ahead), cycle.imu_yaw.get(name))
+            was.T_world = T
+            if m.T_2 is not None:
+                was.T_prime = m.T_2
+            poses[name] = T.copy()
+            ahead_pose = T
+        return poses
+
+    def _placed(
+        self,
+        cycle: Cycle,
+        state: MapperState,
+        name: str,
+        m: FollowerMeasured,
+        ahead_pose: np.ndarray,
+        log_fallback: bool = False,
+    ) -> np.ndarray:
+        """Where the follower ``name`` ended its move: seen in step 2 behind the robot ahead
+        (at ``ahead_pose``), else by dead reckoning (the odometry method: by its wheels)."""
+        was = state.behind.get(name)
+        if was is None:
+            if m.T_2 is None and log_fallback:
+                log.warning("cycle %d: no panel in %s's first scan; assumed 1 m behind %s", cycle.index, name, m.ahead)
+            return se2.normalize(estimator.step2_follower(ahead_pose, m.T_2 if m.T_2 is not None else ASSUMED_GAP))
+        if self.wheels_only:
+            return se2.normalize(was.T_world @ _or_still(wheel_step(cycle, state, name)))
+        if m.T_2 is not None:
+            return se2.normalize(estimator.step2_follower(ahead_pose, m.T_2))
+        if log_fallback:
+            log.warning("cycle %d: no panel measurement in %s's step 2; it moved by dead reckoning", cycle.index, name)
+        return se2.normalize(was.T_world @ _or_still(m.dead_reckoned))
+
+
+def _or_still(step: Optional[np.ndarray]) -> np.ndarray:
+    return np.eye(3) if step is None else step

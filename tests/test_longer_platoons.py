@@ -1,0 +1,132 @@
+"""Platoons of more than two robots: every robot read, measured, estimated and written."""
+
+import json
+
+import numpy as np
+import pytest
+
+from platoon_slam import topics
+from platoon_slam.config import MappingConfig, validate
+from platoon_slam.datasets import Recording
+from platoon_slam.datasets.cycles import platoon_order
+from platoon_slam.evaluation.report import associate, evaluate, ground_truth_poses
+from platoon_slam.formats import tum
+from platoon_slam.geometry import se2, se3
+from platoon_slam.mapper import map_recording
+from platoon_slam.mapper.cycle import PlatoonMapper
+from platoon_slam.outputs.platoon import write_outputs
+from platoon_slam.simulation.run import simulate
+
+ROBOTS = ["lead", "follower1", "follower2"]
+
+
+@pytest.fixture(scope="module")
+def hallway3(tmp_path_factory):
+    """Three robots round the hallway's first corner (seed 1: at cycle 14 the last follower's
+    scans hold a panel-like face of the robot further ahead, 12 degrees off)."""
+    path = tmp_path_factory.mktemp("three") / "three.mcap"
+    simulate(validate({"seed": 1, "world": {"type": "hallway"}, "platoon": {"robots": 3, "cycles": 18}}), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def mapped(hallway3, tmp_path_factory):
+    out = {}
+    for method in ("odometry", "platoon", "platoon-icp", "graph"):
+        folder = tmp_path_factory.mktemp(method)
+        result = map_recording(hallway3, MappingConfig(method=method))
+        write_outputs(result, folder)
+        out[method] = (result, folder, evaluate(hallway3, folder))
+    return out
+
+
+def test_the_platoon_is_read_from_the_recordings_topics():
+    scans = lambda *names: {topics.scan(n) for n in names}  # noqa: E731
+    assert platoon_order(scans("lead", "follower")) == ["lead", "follower"]
+    assert platoon_order(scans("lead", "follower1", "follower2", "follower3")) == [
+        "lead",
+        "follower1",
+        "follower2",
+        "follower3",
+    ]
+    assert platoon_order(scans("lead", "follower1", "follower3")) == ["lead", "follower1"]  # a gap ends it
+    assert platoon_order(scans("lead", "husky2", "husky3"), "lead", "husky2") == ["lead", "husky2", "husky3"]
+    assert platoon_order(scans("lead", "husky", "husky2"), "lead", "husky") == ["lead", "husky"]
+    many = scans("lead", *(f"follower{i}" for i in range(1, 12)))
+    assert len(platoon_order(many)) == 8  # the longest platoon read
+
+
+def test_every_method_maps_every_robot(mapped):
+    for method, (result, folder, report) in mapped.items():
+        assert result.robots == ROBOTS, method
+        assert report["robots"] == ROBOTS, method
+        for robot in ROBOTS:
+            stamps, poses = tum.read(folder / f"{robot}.tum", nanoseconds=True)
+            assert len(poses) == len(result.cycles), (method, robot)
+        assert json.loads((folder / "summary.json").read_text())["robots"] == ROBOTS
+    for method, bound in (("graph", 0.02), ("platoon", 0.06), ("platoon-icp", 0.06)):
+        report = mapped[method][2]
+        for robot in ROBOTS:
+            assert report[robot]["ate_rmse_m"] < bound, (method, robot, report[robot])
+    # The wheels alone on sand: the last follower is where the panels placed it far better.
+    assert mapped["odometry"][2]["follower2"]["ate_rmse_m"] > 3 * mapped["graph"][2]["follower2"]["ate_rmse_m"]
+
+
+def test_the_followers_behind_measure_the_robot_ahead(hallway3, mapped):
+    result = mapped["graph"][0]
+    with Recording(hallway3) as rec:
+        truth = {robot: ground_truth_poses(rec, robot) for robot in ROBOTS}
+    stamps = np.array([c.stamp for c in result.cycles])
+    true = {robot: [se3.planar(T) for T in associate(stamps, *truth[robot])] for robot in ROBOTS}
+    errors, refused = [], 0
+    for t, c in enumerate(result.cycles):
+        m = c.measured.behind["follower2"]
+        assert m.ahead == "follower1"
+        refused += m.refused
+        if m.T_2 is not None:
+            errors.append(se2.to_xytheta(se2.inverse(se2.inverse(true["follower2"][t]) @ true["follower1"][t]) @ m.T_2))
+        if t and m.T_1 is not None:  # from where it stood the cycle before
+            seen = se2.inverse(true["follower2"][t - 1]) @ true["follower1"][t]
+            errors.append(se2.to_xytheta(se2.inverse(seen) @ m.T_1))
+    errors = np.abs(np.array(errors))
+    assert len(errors) >= 2 * len(result.cycles) - 4  # nearly every panel found and kept
+    assert errors[:, :2].max() < 0.02 and np.degrees(errors[:, 2].max()) < 1.0
+    assert refused >= 1  # the face at the corner, 12 degrees off, was held to the gyros and refused
+
+
+def test_a_false_panel_behind_is_refused_and_the_follower_dead_reckoned(hallway3):
+    from platoon_slam.datasets.cycles import read_cycles
+
+    mapper = PlatoonMapper(MappingConfig(follower="follower1"), behind=["follower2"])
+    measure, off = mapper.behind.meter.measure, se2.from_xytheta(0.3, 0.0, np.radians(10.0))
+    with Recording(hallway3) as rec:
+        cycles = list(read_cycles(rec, "lead", "follower1", ["follower2"]))
+        truth = ground_truth_poses(rec, "follower2")
+    estimates = []
+    for cycle in cycles[:9]:
+        falsified = cycle.behind["follower2"].panel_scan_2 if cycle.index == 6 else None
+
+        def wrong(scan, predicted):
+            T = measure(scan, predicted)
+            return T @ off if scan is falsified and T is not None else T
+
+        mapper.behind.meter.measure = wrong
+        estimates.append(mapper.process(cycle))
+    m = estimates[6].measured.behind["follower2"]
+    assert m.refused == 1 and m.T_2 is None and m.T_1 is not None
+    true = [se3.planar(T) for T in associate(np.array([c.stamp for c in estimates]), *truth)]
+    step = se2.inverse(estimates[5].poses.behind["follower2"]) @ estimates[6].poses.behind["follower2"]
+    error = se2.to_xytheta(se2.inverse(se2.inverse(true[5]) @ true[6]) @ step)
+    assert np.hypot(*error[:2]) < 0.15  # dead reckoned, not 0.3 m off
+
+
+def test_the_outputs_show_every_robot(mapped):
+    from platoon_slam.viewer import page_data
+
+    _, folder, _ = mapped["graph"]
+    with Recording(folder / "poses.mcap") as rec:
+        names = set(rec.topics())
+    assert {f"/platoon_slam/{robot}/pose" for robot in ROBOTS} <= names
+    lines = [line for line in page_data(folder)["lines"] if line["group"] == "trajectories"]
+    assert [line["name"] for line in lines] == ROBOTS
+    assert len({tuple(line["rgba"]) for line in lines}) == len(ROBOTS)  # told apart
