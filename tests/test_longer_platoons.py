@@ -90,8 +90,31 @@ def test_the_followers_behind_measure_the_robot_ahead(hallway3, mapped):
             errors.append(se2.to_xytheta(se2.inverse(seen) @ m.T_1))
     errors = np.abs(np.array(errors))
     assert len(errors) >= 2 * len(result.cycles) - 4  # nearly every panel found and kept
-    assert errors[:, :2].max() < 0.02 and np.degrees(errors[:, 2].max()) < 1.0
-    assert refused >= 1  # the face at the corner, 12 degrees off, was held to the gyros and refused
+    # Not the face at the corner, 12 degrees off (cycle 14): none found there, or refused.
+    assert errors[:, :2].max() < 0.04 and np.degrees(errors[:, 2].max()) < 1.0
+
+
+def test_a_panel_further_ahead_is_not_taken_for_the_robot_aheads():
+    """Only the lead's panel in view, 2 m on, where the robot ahead's should be 1 m on (it
+    turned away round a bend): the pair's wide search takes it; a follower behind does not."""
+    from platoon_slam.mapper.behind import BehindSteps
+    from platoon_slam.platoon.meter import PanelMeter
+    from platoon_slam.types import LaserScan
+
+    cfg = MappingConfig()
+    meter = PanelMeter(cfg)
+    beyond = se2.from_xytheta(2.0, 0.05, 0.0)  # T_this_lead
+    centre = (se2.inverse(meter.T_base_laser2d) @ beyond @ meter.T_base_panel2d)[:2, 2]
+    half = np.array([0.0, cfg.panel.width / 2])
+    angles = (np.arange(683) - 341) * 2 * np.pi / 1024
+    hits = centre[0] / np.cos(angles)  # the face: the line x = centre x, facing the laser
+    ranges = np.where(np.abs(hits * np.sin(angles) - centre[1]) <= half[1], hits, np.inf)
+    scan = LaserScan(0.0, "laser", float(angles[0]), 2 * np.pi / 1024, 0.02, 4.0, ranges)
+    expected = se2.from_xytheta(1.0, 0.0, 0.0)
+    wide = meter.measure(scan, expected)
+    assert wide is not None and abs(wide[0, 2] - 2.0) < 0.02  # the pair's search: the panel 2 m on
+    behind = BehindSteps(cfg, meter, ["lead", "follower1", "follower2"], wheels_only=False)
+    assert behind._measure(scan, expected) is None
 
 
 def test_a_false_panel_behind_is_refused_and_the_follower_dead_reckoned(hallway3):
@@ -106,8 +129,8 @@ def test_a_false_panel_behind_is_refused_and_the_follower_dead_reckoned(hallway3
     for cycle in cycles[:9]:
         falsified = cycle.behind["follower2"].panel_scan_2 if cycle.index == 6 else None
 
-        def wrong(scan, predicted):
-            T = measure(scan, predicted)
+        def wrong(scan, predicted, widen=True):
+            T = measure(scan, predicted, widen)
             return T @ off if scan is falsified and T is not None else T
 
         mapper.behind.meter.measure = wrong

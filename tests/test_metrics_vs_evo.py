@@ -145,3 +145,19 @@ def test_align_to_surface_never_reports_a_fit_worse_than_none():
     fitted = metrics.align_to_surface(garbage, surface)
     before = np.median(surface.nearest(garbage)[0])
     assert np.median(surface.nearest(se3.transform_points(fitted, garbage))[0]) <= before
+
+
+def test_coverage_is_the_share_of_the_reachable_surface_mapped():
+    import trimesh
+
+    floor = trimesh.creation.box(extents=(20.0, 20.0, 0.01))  # its top face at z = 0.005
+    path = np.array([[x, 0.0, 1.0] for x in np.linspace(-10.0, 10.0, 201)])
+    grid = np.stack(np.meshgrid(np.arange(-10, 10, 0.02), np.arange(-10, 10, 0.02)), -1).reshape(-1, 2)
+    half = grid[grid[:, 1] > 0]  # every 2 cm over half the top face
+    mapped = np.column_stack([half, np.full(len(half), 0.005)])
+    # Within 2 m of the path: the top strip |y| < ~1.7 m (the box's bottom is as far again), half of it mapped.
+    share = metrics.coverage(floor, mapped, path, reach=2.0)
+    assert share == pytest.approx(0.5, abs=0.02)
+    assert metrics.coverage(floor, mapped + [0.0, 0.0, 0.2], path, reach=2.0) == 0.0  # 20 cm off: none within 5 cm
+    everything = np.column_stack([grid, np.full(len(grid), 0.005)])
+    assert metrics.coverage(floor, everything, path, reach=1.0) == pytest.approx(1.0, abs=0.01)

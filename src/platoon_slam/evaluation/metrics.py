@@ -178,6 +178,25 @@ def align_to_surface(
     return T if np.median(surface.nearest(se3.transform_points(T, sub))[0]) <= start else np.eye(4)
 
 
+def coverage(
+    mesh: trimesh.Trimesh,
+    cloud: np.ndarray,
+    path: np.ndarray,
+    within: float = 0.05,
+    reach: float = 4.0,
+    samples: int = 200_000,
+    seed: int = 0,
+) -> float:
+    """The share of the true surface the lasers could reach (within ``reach`` of ``path``, the
+    true sensor positions) that has a map point within ``within``: over ``samples`` points
+    drawn evenly by area (seeded)."""
+    points = np.asarray(trimesh.sample.sample_surface(mesh, samples, seed=seed)[0])
+    points = points[np.isfinite(cKDTree(path).query(points, distance_upper_bound=reach)[0])]
+    if not len(points) or not len(cloud):
+        return 0.0
+    return float(np.isfinite(cKDTree(cloud).query(points, distance_upper_bound=within)[0]).mean())
+
+
 def _closest_on_triangles(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """Vectorised closest points of triangles (N,3,3) to points (N,3) (Ericson, Real-Time Collision
     Detection, 5.1.5: the closest point by Voronoi regions)."""

@@ -221,15 +221,19 @@ def _against_ground_truth(recording: Path, folder) -> dict:
 def map_accuracy(cloud: np.ndarray, est: np.ndarray, gt: np.ndarray, world) -> dict:
     """Distances of the map's points to the world's true surface: with the map anchored at the
     true start ("map": its drift counts) and fitted onto the surface as one rigid body
-    ("map_fitted": its shape alone, as a map is compared with a survey)."""
+    ("map_fitted": its shape alone, as a map is compared with a survey), and how much of the
+    true surface within the laser's reach of the true path the fitted map covers (within 5 cm)."""
     placed = se3.transform_points(metrics.start_anchor(est, gt), cloud)
     surface = metrics.Surface(world.mesh)
-    fitted = metrics.align_to_surface(placed, surface)
+    fitted_T = metrics.align_to_surface(placed, surface)
+    fitted = se3.transform_points(fitted_T, placed)
     return {
         "map": {"points": len(cloud), **_distance_stats(surface.nearest(placed)[0])},
         "map_fitted": {
-            **_distance_stats(surface.nearest(se3.transform_points(fitted, placed))[0]),
-            "fit_deg": float(np.degrees(np.linalg.norm(rotations.so3_log(fitted[:3, :3])))),
+            **_distance_stats(surface.nearest(fitted)[0]),
+            "fit_deg": float(np.degrees(np.linalg.norm(rotations.so3_log(fitted_T[:3, :3])))),
+            # the true surface within the laser's reach of the true path that the fitted map covers
+            "coverage_5cm": metrics.coverage(world.mesh, fitted, gt[:, :3, 3]),
         },
     }
 

@@ -46,16 +46,25 @@ class BehindSteps:
             m.gyro_turn = cycle.gyro_turns.get(name)
             was = state.behind.get(name)
             if was is None:
-                m.T_2 = self.meter.measure(readings.panel_scan_2, None)
+                # At the start, lined up: the panel a gap ahead, else the best one in view.
+                m.T_2 = self._measure(readings.panel_scan_2, ASSUMED_GAP)
+                if m.T_2 is None:
+                    m.T_2 = self.meter.measure(readings.panel_scan_2, None)
             else:
                 predicted = None if ahead_pose is None else se2.inverse(was.T_world) @ ahead_pose
-                m.T_1 = self._checked(cycle, state, name, m, 1, self.meter.measure(readings.panel_scan_1, predicted))
-                m.T_2 = self._checked(cycle, state, name, m, 2, self.meter.measure(readings.panel_scan_2, was.T_prime))
+                m.T_1 = self._checked(cycle, state, name, m, 1, self._measure(readings.panel_scan_1, predicted))
+                m.T_2 = self._checked(cycle, state, name, m, 2, self._measure(readings.panel_scan_2, was.T_prime))
                 m.dead_reckoned = dead_reckoning(cycle, state, name)
             measured[name] = m
             if ahead_pose is not None:
                 ahead_pose = self._placed(cycle, state, name, m, ahead_pose)
         return measured
+
+    def _measure(self, scan, predicted: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        """The robot ahead's panel, near where it should be and nowhere else: the panels of the
+        robots further ahead may be in view too (round a bend the one ahead's may not), a metre
+        or so beyond it, as far as the meter's wider search reaches."""
+        return self.meter.measure(scan, predicted, widen=predicted is None)
 
     def _checked(
         self, cycle: Cycle, state: MapperState, name: str, m: FollowerMeasured, step: int, T: Optional[np.ndarray]

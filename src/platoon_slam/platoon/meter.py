@@ -26,9 +26,13 @@ class PanelMeter:
         self.T_base_laser2d = se3.planar(mounts.T_base_tilt(cfg.platform))  # the panel scans are taken at tilt 0
         self.T_base_panel2d = se3.planar(mounts.T_base_panel(cfg.panel))
 
-    def measure(self, scan: Optional[LaserScan], predicted_T_F_L: Optional[np.ndarray]) -> Optional[np.ndarray]:
+    def measure(
+        self, scan: Optional[LaserScan], predicted_T_F_L: Optional[np.ndarray], widen: bool = True
+    ) -> Optional[np.ndarray]:
         """T_follower_lead from one follower scan, or None when the panel is not found; a
-        prediction narrows the search to where the panel should be."""
+        prediction narrows the search to where the panel should be. With ``widen`` a panel not
+        found there is searched for further out, then anywhere (where no other panel can be in
+        view: a pair's follower sees only the lead's)."""
         if scan is None:
             return None
         predicted = None
@@ -37,7 +41,7 @@ class PanelMeter:
             predicted = T[:2, 2]
         det = self.detector
         obs = panel.detect(scan.ranges, scan.angles, self.width, det, predicted)
-        if obs is None and predicted is not None:
+        if obs is None and predicted is not None and widen:
             # The prediction is a hint (wheel odometry on sand is poor): look again, wider.
             wide = det.model_copy(update={"gate": det.wide_gate})
             obs = panel.detect(scan.ranges, scan.angles, self.width, wide, predicted)
