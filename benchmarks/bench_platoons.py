@@ -24,6 +24,7 @@ from bench_methods import mean_std, rows_of, seeded_parser
 ABOUT = """N robots, each follower measuring the robot ahead, the lead sweeping; the default method.
 Mean ± std over the seeds; growth: the lead's end error per metre travelled, and its ratio to N = 2."""
 
+LOST_WORLD, LOST_ROBOTS, LOST = "open tube 200 m", 3, ("follower2", "follower1")  # lost at mid-run
 WORLDS = {
     "hallway": {"world": {"type": "hallway"}},
     "lava tube 32 m": {"world": {"type": "lava-tube"}},
@@ -47,35 +48,78 @@ def _map(bag: Path, out: Path) -> tuple[float, float]:
 def run(job) -> list[dict]:
     world_name, seed, robots = job
     from platoon_slam.config import validate
-    from platoon_slam.evaluation.report import evaluate
     from platoon_slam.simulation.run import simulate
 
     with tempfile.TemporaryDirectory() as tmp:
-        bag, out = Path(tmp) / "run.mcap", Path(tmp) / "map"
+        bag = Path(tmp) / "run.mcap"
         simulate(validate({"seed": seed, **WORLDS[world_name], "platoon": {"robots": robots}}), bag)
-        try:
-            seconds, peak_mb = _map(bag, out)
-        except RuntimeError as err:  # reported, not fatal to the table
-            print(f"N = {robots} failed on {world_name} seed {seed}: {err}")
-            return []
-        report = evaluate(bag, out)
-        summary = json.loads((out / "summary.json").read_text())
+        whole = _mapped(bag, bag, Path(tmp) / "map", world_name, seed, robots)
+        rows = [whole] if whole else []
+        if whole and world_name == LOST_WORLD and robots == LOST_ROBOTS:
+            rows += [_lost(bag, Path(tmp), whole, robot) for robot in LOST]
+    for row in rows:
+        row.pop("out", None)  # a temporary folder
+    return [row for row in rows if row]
+
+
+def _mapped(bag: Path, truth: Path, out: Path, world_name: str, seed: int, robots: int) -> dict:
+    """``bag`` mapped into ``out`` and scored against ``truth``'s ground truth: one row."""
+    from platoon_slam.evaluation.report import evaluate
+
+    try:
+        seconds, peak_mb = _map(bag, out)
+    except RuntimeError as err:  # reported, not fatal to the table
+        print(f"N = {robots} failed on {world_name} seed {seed}: {err}")
+        return {}
+    report = evaluate(truth, out)
+    summary = json.loads((out / "summary.json").read_text())
     lead = report["lead"]
-    return [
-        {
-            "world": world_name,
-            "seed": seed,
-            "robots": robots,
-            "end_errors_m": {robot: report[robot]["end_error_m"] for robot in report["robots"]},
-            "path_m": lead["true_path_m"],
-            "growth_mm_per_m": 1000 * lead["end_error_m"] / lead["true_path_m"],
-            "coverage": report["map_fitted"]["coverage_5cm"],
-            "cycles": summary["cycles"],
-            "seconds": seconds,
-            "seconds_per_cycle": seconds / summary["cycles"],
-            "peak_mb": peak_mb,
-        }
-    ]
+    return {
+        "world": world_name,
+        "seed": seed,
+        "robots": robots,
+        "end_errors_m": {robot: report[robot]["end_error_m"] for robot in report["robots"]},
+        "path_m": lead["true_path_m"],
+        "growth_mm_per_m": 1000 * lead["end_error_m"] / lead["true_path_m"],
+        "coverage": report["map_fitted"]["coverage_5cm"],
+        "cycles": summary["cycles"],
+        "seconds": seconds,
+        "seconds_per_cycle": seconds / summary["cycles"],
+        "peak_mb": peak_mb,
+        "out": str(out),
+    }
+
+
+def _lost(bag: Path, tmp: Path, whole: dict, robot: str) -> dict:
+    """The same run with ``robot`` lost at mid-run (and those behind it): its row, with each
+    remaining robot's error at the last cycle before the loss, beside the whole run's there."""
+    from platoon_slam.simulation.faults import FaultPlan, inject
+
+    faulty = tmp / f"lost-{robot}.mcap"
+    plan = FaultPlan(panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0, lost_robot=robot, lost_at=0.5)
+    at = inject(bag, faulty, plan)["lost_robot"][0]
+    row = _mapped(faulty, bag, tmp / f"map-lost-{robot}", whole["world"], whole["seed"], whole["robots"])
+    if not row:
+        return {}
+    robots = list(whole["end_errors_m"])
+    remaining = robots[: robots.index(robot)]
+    row["lost"], row["lost_at"] = robot, at
+    row["at_loss_m"] = {r: _error_at(bag, Path(row["out"]), r, at) for r in remaining}
+    row["whole_at_loss_m"] = {r: _error_at(bag, Path(whole["out"]), r, at) for r in remaining}
+    return row
+
+
+def _error_at(bag: Path, out: Path, robot: str, cycles: int) -> float:
+    """The robot's position error (from the true start) at cycle ``cycles`` - 1 of the map in ``out``."""
+    from platoon_slam.datasets import Recording
+    from platoon_slam.evaluation import metrics
+    from platoon_slam.evaluation.report import associate, ground_truth_poses
+    from platoon_slam.formats import tum
+
+    stamps, poses = tum.read(out / f"{robot}.tum", nanoseconds=True)
+    with Recording(bag) as rec:
+        truth = associate(stamps[:cycles] * 1e-9, *ground_truth_poses(rec, robot))
+    return metrics.end_error(poses[:cycles], truth)
 
 
 COLUMNS = ["world", "N", "end error, lead (m)", "end error, each robot (m)", "growth (mm/m)", "vs N = 2"]
@@ -85,6 +129,7 @@ COLUMNS += ["coverage (%)", "time per cycle (s)", "peak memory (MB)"]
 def table(rows: list[dict], worlds: list[str], counts: list[int]) -> list[list[str]]:
     out = []
     for world in worlds:
+        rows = [r for r in rows if "lost" not in r]
         pair = {r["seed"]: r["growth_mm_per_m"] for r in rows if r["world"] == world and r["robots"] == 2}
         for n in counts:
             sel = [r for r in rows if r["world"] == world and r["robots"] == n]
@@ -109,6 +154,36 @@ def table(rows: list[dict], worlds: list[str], counts: list[int]) -> list[list[s
     return out
 
 
+LOST_COLUMNS = ["lost (at mid-run)", "cycles mapped", "robot", "error at the loss (m)", "without the loss (m)"]
+LOST_COLUMNS += ["ratio", "end error (m)", "without the loss (m)"]
+
+
+def lost_table(rows: list[dict]) -> list[list[str]]:
+    """Each remaining robot of the platoons that lost a follower: its error where the loss came
+    and at the end, beside the same seed's without the loss."""
+    whole = {r["seed"]: r for r in rows if "lost" not in r and r["world"] == LOST_WORLD and r["robots"] == LOST_ROBOTS}
+    out = []
+    for robot in LOST:
+        sel = [r for r in rows if r.get("lost") == robot and r["seed"] in whole]
+        if not sel:
+            continue
+        for k, kept in enumerate(sel[0]["at_loss_m"]):
+            ratios = [r["at_loss_m"][kept] / r["whole_at_loss_m"][kept] for r in sel if r["whole_at_loss_m"][kept]]
+            out.append(
+                [
+                    f"{robot} (and those behind)" if k == 0 else "",
+                    f"{sel[0]['cycles']}" if k == 0 else "",
+                    kept,
+                    mean_std([r["at_loss_m"][kept] for r in sel]),
+                    mean_std([r["whole_at_loss_m"][kept] for r in sel]),
+                    f"{max(ratios):.2f} at most" if ratios else "—",
+                    mean_std([r["end_errors_m"][kept] for r in sel]),
+                    mean_std([whole[r["seed"]]["end_errors_m"][kept] for r in sel]),
+                ]
+            )
+    return out
+
+
 def main() -> None:
     parser = seeded_parser(__doc__)
     parser.add_argument("--robots", nargs="+", type=int, default=[2, 3, 4])
@@ -119,6 +194,9 @@ def main() -> None:
     rows = rows_of(run, jobs, args.workers)
     results = Results("platoons", "Platoons of N robots", ABOUT)
     results.table(COLUMNS, table(rows, args.worlds, args.robots))
+    if any("lost" in r for r in rows):
+        title = f"A follower lost at mid-run, {LOST_WORLD}, N = {LOST_ROBOTS}"
+        results.table(LOST_COLUMNS, lost_table(rows), title=title)
     results.note(
         f"Seeds 0–{args.seeds - 1}. Each robot's end error in platoon order (lead, follower(s)); "
         "the ratio is the mean over the seeds of each seed's growth over its N = 2 growth. Peak memory: the "

@@ -9,6 +9,7 @@ from platoon_slam import topics
 from platoon_slam.config import MappingConfig, validate
 from platoon_slam.datasets import Recording
 from platoon_slam.datasets.cycles import platoon_order
+from platoon_slam.evaluation import metrics
 from platoon_slam.evaluation.report import associate, evaluate, ground_truth_poses
 from platoon_slam.formats import tum
 from platoon_slam.geometry import se2, se3
@@ -153,3 +154,44 @@ def test_the_outputs_show_every_robot(mapped):
     lines = [line for line in page_data(folder)["lines"] if line["group"] == "trajectories"]
     assert [line["name"] for line in lines] == ROBOTS
     assert len({tuple(line["rgba"]) for line in lines}) == len(ROBOTS)  # told apart
+
+
+@pytest.mark.parametrize("lost", ["follower2", "follower1"])
+def test_a_follower_lost_midway_ends_the_platoon_there_and_the_rest_is_mapped(hallway3, mapped, lost, tmp_path):
+    from platoon_slam.simulation.faults import FaultPlan, inject
+
+    faulty = tmp_path / "lost.mcap"
+    plan = FaultPlan(panel_dropout=0.0, corrupt_scan=0.0, slip_bursts=0, lost_robot=lost, lost_at=0.5)
+    at = inject(hallway3, faulty, plan)["lost_robot"][0]
+    gone = ROBOTS[ROBOTS.index(lost) :]  # it and the robots behind it, cut off
+    with Recording(faulty) as rec:
+        late = [
+            (topic, msg)
+            for topic, _, msg in rec.messages([topics.PHASE, *(topics.scan(r) for r in ROBOTS)])
+            if topic != topics.PHASE or json.loads(msg.data)["cycle"] >= at
+        ]
+        kept = sum(1 for _ in rec.ground_truth_messages([topics.gt_pose(lost)]))
+    with Recording(hallway3) as rec:
+        assert kept == sum(1 for _ in rec.ground_truth_messages([topics.gt_pose(lost)]))  # the truth stays whole
+    phases = [json.loads(msg.data) for topic, msg in late if topic == topics.PHASE]
+    assert phases and not any(p["robot"] in gone for p in phases)
+    result = map_recording(faulty, MappingConfig())
+    folder = tmp_path / "map"
+    write_outputs(result, folder)
+    report = evaluate(hallway3, folder)
+    assert json.loads((folder / "summary.json").read_text())["robots_lost"] == {r: at for r in gone}
+    for robot in ROBOTS:
+        expected = at if robot in gone else len(result.cycles)
+        assert report[robot]["poses"] == expected, robot
+        # The lead alone after the loss of the first follower: its registrations without the panels.
+        bound = 0.05 if robot == "lead" and lost == "follower1" else 0.02
+        assert report[robot]["ate_rmse_m"] < bound, (robot, report[robot])
+    with Recording(hallway3) as rec:
+        truth = ground_truth_poses(rec, "lead")
+
+    def error_at_loss(run):  # the lead's error at the last cycle before the loss, from the start
+        stamps, poses = run.trajectory("lead")
+        return metrics.end_error(poses[:at], associate(stamps[:at] * 1e-9, *truth))
+
+    before = error_at_loss(mapped["graph"][0])  # the same recording without the loss
+    assert error_at_loss(result) < max(1.25 * before, before + 0.005)  # what was mapped up to it is kept

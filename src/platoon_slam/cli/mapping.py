@@ -116,6 +116,13 @@ def _platoon_rows(result, s: dict) -> list[tuple[str, str]]:
         f" ({s['panel_refused_by_gyro']} more refused: the gyro contradicts them)" if s["panel_refused_by_gyro"] else ""
     )
     rows.append(("panel found (step 1 / step 2)", f"{s['panel_found_step1']} / {s['panel_found_step2']}{refused}"))
+    if "robots" in s:
+        rows.append(("robots", ", ".join(s["robots"])))
+        for name, found in s["followers_behind"].items():
+            rows.append((f"  {name}: panel found", f"{found['panel_found_step1']} / {found['panel_found_step2']}"))
+    if s.get("robots_lost"):
+        lost = ", ".join(f"{name} from cycle {cycle}" for name, cycle in s["robots_lost"].items())
+        rows.append(("robots lost", f"{lost} (mapped without them from there)"))
     if s["dof"] == 6:
         rows.append(("3D registrations used", f"{s['registration3d_used']} of {s['cycles'] - 1}"))
     else:

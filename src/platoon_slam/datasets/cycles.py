@@ -79,6 +79,12 @@ class Cycle:
     imu_jumped: list[str] = field(default_factory=list)  # robots whose attitude jumped in the sweep (left out)
     gyro_turns: dict[str, GyroTurn] = field(default_factory=dict)  # each robot's gyro over its move (gyro.py)
     behind: dict[str, FollowerReadings] = field(default_factory=dict)  # the followers behind the first, in order
+    # The followers the cycle's phases name (a lost one has none); None where phases name no robot.
+    followers_seen: Optional[set[str]] = None
+
+    def missing(self, robot: str) -> bool:
+        """Whether the follower took no part in the cycle (it was lost), as far as the phases tell."""
+        return self.followers_seen is not None and robot not in self.followers_seen
 
     def skip(self, reason: str) -> None:
         self.skipped_scans[reason] = self.skipped_scans.get(reason, 0) + 1
@@ -287,6 +293,9 @@ class _CycleReader:
         if event["event"] == "start":
             if cycle is None or event["cycle"] != cycle.index:
                 cycle = self.cycle = Cycle(event["cycle"])
+            if "robot" in event:
+                seen = cycle.followers_seen = cycle.followers_seen or set()
+                seen.update({event["robot"]} - {self.lead})
             phase = self.phase = event["phase"]
             self.phase_robot = event.get("robot") if self.behind else None
             if phase.endswith("_move"):

@@ -38,6 +38,11 @@ def robot_key(k: int, t: int) -> int:
     return L(t) if k == 0 else F(t) if k == 1 else gtsam.symbol(chr(ord("M") + k - 2), t)
 
 
+def platoon_size(cycles: list) -> int:
+    """How many robots the cycles' estimates hold: the pair and the followers behind it."""
+    return 1 + max((m.position for c in cycles for m in c.measured.behind.values()), default=1)
+
+
 def vertex_ids(cycles: int, robots: int = 2) -> dict[int, int]:
     """The platoon graph's keys as g2o vertex ids: robot k at cycle t is robots * t + k (a
     pair: the lead 2t, the follower 2t + 1)."""
@@ -106,22 +111,22 @@ def _add_cycle(graph, cycles: list, t: int, cfg: GraphConfig) -> int:
     return used
 
 
-def _add_behind(graph, cycles: list, t: int, k: int, name: str, cfg: GraphConfig) -> None:
-    """Follower ``name`` (robot k, behind the first follower) at cycle t: its panel
-    measurements of the robot ahead (robot k - 1), as the first follower's of the lead; seen
+def _add_behind(graph, cycles: list, t: int, name: str, cfg: GraphConfig) -> None:
+    """Follower ``name`` (behind the first follower) at cycle t: its panel measurements of the
+    robot ahead (the nearest still in the platoon), as the first follower's of the lead; seen
     in neither step, it keeps its estimate relative to the robot ahead, loosely; without a
     step-1 panel, its dead-reckoned step, loosely too."""
     c, m = cycles[t], cycles[t].measured.behind[name]
-    key, ahead = robot_key(k, t), robot_key(k - 1, t)
+    key, ahead = robot_key(m.position, t), robot_key(m.ahead_position, t)
     if m.T_2 is not None:
         graph.add(gtsam.BetweenFactorPose2(key, ahead, _pose(m.T_2), _panel_noise(cfg, m.T_2)))
     else:
-        T_ahead = c.poses.behind.get(m.ahead, c.poses.T_world_follower)
-        rel = se2.inverse(T_ahead) @ c.poses.behind[name]
+        T_ahead = {0: c.poses.T_world_lead, 1: c.poses.T_world_follower}.get(m.ahead_position)
+        rel = se2.inverse(c.poses.behind[m.ahead] if T_ahead is None else T_ahead) @ c.poses.behind[name]
         graph.add(gtsam.BetweenFactorPose2(ahead, key, _pose(rel), gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
-    if t == 0:
+    if t == 0 or name not in cycles[t - 1].measured.behind:
         return
-    before = robot_key(k, t - 1)
+    before = robot_key(m.position, t - 1)
     if m.T_1 is not None:
         graph.add(gtsam.BetweenFactorPose2(before, ahead, _pose(m.T_1), _panel_noise(cfg, m.T_1)))
     else:
@@ -141,9 +146,9 @@ def optimize_cycles(
     for t, c in enumerate(cycles):
         values.insert(L(t), _pose(c.poses.T_world_lead))
         values.insert(F(t), _pose(c.poses.T_world_follower))
-        for k, name in enumerate(c.measured.behind, start=2):
-            values.insert(robot_key(k, t), _pose(c.poses.behind[name]))
-            _add_behind(graph, cycles, t, k, name, cfg)
+        for name, m in c.measured.behind.items():
+            values.insert(robot_key(m.position, t), _pose(c.poses.behind[name]))
+            _add_behind(graph, cycles, t, name, cfg)
     graph.add(
         gtsam.PriorFactorPose2(L(0), _pose(cycles[0].poses.T_world_lead), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
     )  # the gauge
@@ -176,13 +181,13 @@ def optimize_cycles(
     for t, c in enumerate(cycles):
         c.poses.T_world_lead = _matrix(result.atPose2(L(t)))
         c.poses.T_world_follower = _matrix(result.atPose2(F(t)))
-        for k, name in enumerate(c.measured.behind, start=2):
-            c.poses.behind[name] = _matrix(result.atPose2(robot_key(k, t)))
+        for name, m in c.measured.behind.items():
+            c.poses.behind[name] = _matrix(result.atPose2(robot_key(m.position, t)))
     last = len(cycles) - 1
     progress("the end pose's covariance", 0, None)
     body = end_covariance(graph, result, L(last))
     R = cycles[last].poses.T_world_lead[:2, :2]
-    ids = vertex_ids(len(cycles), 2 + len(cycles[0].measured.behind))
+    ids = vertex_ids(len(cycles), platoon_size(cycles))
     solved = to_pose_graph(graph, result, {key: i for key, i in ids.items() if result.exists(key)})
     return closures, None if body is None else R @ body[:2, :2] @ R.T, solved  # tangent: [x, y, theta]
 

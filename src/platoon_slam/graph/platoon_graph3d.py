@@ -44,6 +44,7 @@ from .platoon_graph import (
     lazy_uncertainty,
     nearest_earlier,
     optimize,
+    platoon_size,
     robot_key,
     robust_noise,
     sigma_floor,
@@ -107,34 +108,35 @@ def add_cycle(
     _add_within_cycle(graph, c, t, cfg)
     if t > 0:
         _add_steps(graph, cycles, t, cfg, pairwise)
-    for k, name in enumerate(c.measured.behind, start=2):
-        _add_behind(graph, values, cycles, t, k, name, cfg)
+    for name in c.measured.behind:
+        _add_behind(graph, values, cycles, t, name, cfg)
 
 
 def _add_behind(
-    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: list, t: int, k: int, name: str, cfg: GraphConfig
+    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cycles: list, t: int, name: str, cfg: GraphConfig
 ) -> None:
     """Follower ``name`` (robot k of the platoon, behind the first follower) at cycle t: its
-    pose, its step-2 panel of the robot ahead (robot k - 1) and its attitude; from the
-    cycle before, its step-1 panel, its ground contact, gyro and wheels: the first follower's
-    factors, one pair further down the chain."""
+    pose, its step-2 panel of the robot ahead (the nearest still in the platoon) and its
+    attitude; from the cycle before (if it took part), its step-1 panel, its ground contact,
+    gyro and wheels: the first follower's factors, one pair further down the chain."""
     c, m = cycles[t], cycles[t].measured.behind[name]
-    key, ahead = robot_key(k, t), robot_key(k - 1, t)
+    k = m.position
+    key, ahead = robot_key(k, t), robot_key(m.ahead_position, t)
     values.insert(key, gtsam.Pose3(c.poses.behind3[name]))
     if t == 0:
         values.insert(B(k), gtsam.Rot3())
         bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.imu.bias_sigma_deg)] * 2 + [1e-3]))
         graph.add(gtsam.PriorFactorRot3(B(k), gtsam.Rot3(), bias_prior))
-    if m.roll_pitch is not None:
+    if m.roll_pitch is not None and name in cycles[0].measured.behind:  # its bias is in the graph
         graph.add(_attitude(key, B(k), m.roll_pitch, attitude_sigma(cfg, m.imu_samples)))
     if m.T_2 is not None:
         T = gtsam.Pose3(se3.lift(m.T_2, 0.0, None))
         graph.add(gtsam.BetweenFactorPose3(key, ahead, T, _panel_noise(cfg, m.T_2)))
     else:  # it keeps its estimate relative to the robot ahead, loosely
-        T_ahead = c.poses.behind3.get(m.ahead, c.poses.T3_world_follower)
-        rel = se3.inverse(T_ahead) @ c.poses.behind3[name]
+        T_ahead = {0: c.poses.T3_world_lead, 1: c.poses.T3_world_follower}.get(m.ahead_position)
+        rel = se3.inverse(c.poses.behind3[m.ahead] if T_ahead is None else T_ahead) @ c.poses.behind3[name]
         graph.add(gtsam.BetweenFactorPose3(ahead, key, gtsam.Pose3(rel), _LOOSE))
-    if t == 0:
+    if t == 0 or name not in cycles[t - 1].measured.behind:
         return
     before = robot_key(k, t - 1)
     if m.T_1 is not None:
@@ -332,7 +334,7 @@ class OnlineGraph3D:
         cycles = self.cycles + [cycle]  # published under the lock, with the poses
         t = len(cycles) - 1
         if t == 0:
-            self.biases = [*BIAS.values(), *(B(k) for k in range(2, 2 + len(cycle.measured.behind)))]
+            self.biases = [*BIAS.values(), *(B(m.position) for m in cycle.measured.behind.values())]
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         add_cycle(graph, values, cycles, t, self.cfg)
         estimate = self._update(graph, values, t)
@@ -417,7 +419,7 @@ def optimize_cycles_3d(
     R = result.atPose3(L(last)).rotation().matrix()
     progress("the end pose's covariance", 0, None)
     body = end_covariance(graph, result, L(last))
-    ids = vertex_ids(len(cycles), 2 + len(cycles[0].measured.behind))
+    ids = vertex_ids(len(cycles), platoon_size(cycles))
     solved = to_pose_graph(graph, result, {key: i for key, i in ids.items() if result.exists(key)})
     return closures, None if body is None else R @ body[3:, 3:] @ R.T, solved  # tangent: [rot, trans]
 
@@ -425,7 +427,7 @@ def optimize_cycles_3d(
 def _set_poses(c, t: int, values: gtsam.Values) -> None:
     """Cycle t's poses, every robot's, from the graph's ``values``."""
     c.poses.set3(values.atPose3(L(t)).matrix(), values.atPose3(F(t)).matrix())
-    behind = {name: values.atPose3(robot_key(k, t)).matrix() for k, name in enumerate(c.measured.behind, start=2)}
+    behind = {name: values.atPose3(robot_key(m.position, t)).matrix() for name, m in c.measured.behind.items()}
     if behind:
         c.poses.set3_behind(behind)
 

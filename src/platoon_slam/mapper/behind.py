@@ -33,17 +33,41 @@ class BehindSteps:
 
     def __init__(self, cfg: MappingConfig, meter: PanelMeter, robots: list[str], wheels_only: bool):
         self.cfg, self.meter, self.wheels_only = cfg, meter, wheels_only
-        self.chain = list(zip(robots[1:-1], robots[2:]))  # (the robot ahead, the follower behind it)
+        self.robots = robots
+        self.missed: set[str] = set()  # the followers found lost so far
+
+    def chain(self, cycle: Cycle) -> list[tuple[str, str]]:
+        """(the robot ahead, the follower) for each follower behind the first that took part in
+        the cycle, each measuring the nearest robot ahead still there (a lost one has no phases)."""
+        present = [self.robots[0]] + [r for r in self.robots[1:] if not cycle.missing(r)]
+        return [(present[i - 1], name) for i, name in enumerate(present) if name in self.robots[2:]]
+
+    def lost(self, cycle: Cycle) -> list[str]:
+        """The followers that took no part in the cycle, each logged when it is first missed."""
+        lost = [r for r in self.robots[1:] if cycle.missing(r)]
+        for robot in sorted(set(lost) - self.missed, key=self.robots.index):
+            log.warning("cycle %d: %s is lost (no phases of its own from here); mapped without it", cycle.index, robot)
+        self.missed |= set(lost)
+        return lost
+
+    def _poses(self, cycle: Cycle, state: MapperState) -> dict[str, np.ndarray]:
+        """The poses so far this cycle of the lead and the first follower (if it took part)."""
+        poses = {self.robots[0]: state.T_world_lead}
+        if state.T_world_follower is not None and not cycle.missing(self.robots[1]):
+            poses[self.robots[1]] = state.T_world_follower
+        return poses
 
     def measure(self, cycle: Cycle, state: MapperState) -> dict[str, FollowerMeasured]:
         """Each follower's panel measurements of the robot ahead, searched near where the
         estimate so far puts it."""
         measured: dict[str, FollowerMeasured] = {}
-        ahead_pose = state.T_world_follower
-        for ahead, name in self.chain:
+        poses = self._poses(cycle, state)
+        for ahead, name in self.chain(cycle):
             readings = cycle.behind.get(name, FollowerReadings())
             m = FollowerMeasured(ahead, roll_pitch=readings.roll_pitch, imu_samples=max(readings.imu_samples, 1))
+            m.position, m.ahead_position = self.robots.index(name), self.robots.index(ahead)
             m.gyro_turn = cycle.gyro_turns.get(name)
+            ahead_pose = poses.get(ahead)
             was = state.behind.get(name)
             if was is None:
                 # At the start, lined up: the panel a gap ahead, else the best one in view.
@@ -57,7 +81,7 @@ class BehindSteps:
                 m.dead_reckoned = dead_reckoning(cycle, state, name)
             measured[name] = m
             if ahead_pose is not None:
-                ahead_pose = self._placed(cycle, state, name, m, ahead_pose)
+                poses[name] = self._placed(cycle, state, name, m, ahead_pose)
         return measured
 
     def _measure(self, scan, predicted: Optional[np.ndarray]) -> Optional[np.ndarray]:
@@ -96,23 +120,20 @@ class BehindSteps:
         lead's sweep drops its returns): the chain of the latest step-2 measurements."""
         if state.T_F_L_prime is None:
             return []
-        T_lead_this = se2.inverse(state.T_F_L_prime)
-        out = []
+        T_lead = {self.robots[0]: np.eye(3), self.robots[1]: se2.inverse(state.T_F_L_prime)}  # T_lead_robot
         for name, m in measured.items():
             was = state.behind.get(name)
             T_this_ahead = m.T_2 if m.T_2 is not None else (was.T_prime if was is not None else ASSUMED_GAP)
-            T_lead_this = T_lead_this @ se2.inverse(T_this_ahead)
-            out.append(se2.inverse(T_lead_this))
-        return out
+            T_lead[name] = T_lead[m.ahead] @ se2.inverse(T_this_ahead)
+        return [se2.inverse(T_lead[name]) for name in measured]
 
     def place(self, cycle: Cycle, state: MapperState, measured: dict[str, FollowerMeasured]) -> dict[str, np.ndarray]:
         """Each follower placed behind the robot ahead, from the first follower's final pose
         this cycle; the state carries them on. Returns their SE(2) poses."""
-        ahead_pose = state.T_world_follower
-        assert ahead_pose is not None  # placed by the first follower's steps
+        known = self._poses(cycle, state)
         poses = {}
         for name, m in measured.items():
-            T = self._placed(cycle, state, name, m, ahead_pose, log_fallback=True)
+            T = self._placed(cycle, state, name, m, known[m.ahead], log_fallback=True)
             was = state.behind.get(name)
             if was is None:
                 was = state.behind[name] = FollowerState(T, ASSUMED_GAP if m.T_2 is None else m.T_2)
@@ -121,8 +142,7 @@ class BehindSteps:
             was.T_world = T
             if m.T_2 is not None:
                 was.T_prime = m.T_2
-            poses[name] = T.copy()
-            ahead_pose = T
+            poses[name] = known[name] = T.copy()
         return poses
 
     def _placed(

@@ -106,6 +106,7 @@ class PlatoonMapper:
         estimate.measured.follower_crop = state.T_F_L_prime
         estimate.measured.behind, estimate.measured.behind_crops = behind, crops
         estimate.poses.behind = self.behind.place(cycle, state, behind)
+        estimate.faults.robots_lost = self.behind.lost(cycle)
         state.prev_odom, state.prev_yaw, state.prev_stamp = dict(cycle.odometry), dict(cycle.imu_yaw), cycle.stamp
         self._place(cycle, estimate, sweep)
         self._position += 1

@@ -50,6 +50,8 @@ class FollowerMeasured:
     in its step-1 and step-2 scans, its attitude, its wheels and gyro."""
 
     ahead: str
+    position: int = 2  # this follower's place in the platoon (0: the lead)
+    ahead_position: int = 1  # the robot ahead's
     T_1: Optional[np.ndarray] = None  # T_this_ahead: the robot ahead after it moved, seen from here
     T_2: Optional[np.ndarray] = None  # ... seen after this one moved too
     roll_pitch: Optional[tuple[float, float]] = None
@@ -110,6 +112,7 @@ class CycleFaults:
     # The platoon estimate (the registration's seed) rests on dead reckoning: no step-1 panel,
     # or a follower that had no step-2 panel the cycle before.
     seed_dead_reckoned: bool = False
+    robots_lost: list = field(default_factory=list)  # followers that took no part in the cycle (lost)
 
 
 @dataclass
@@ -172,16 +175,20 @@ class MappingResult:
         return [self.config.lead, self.config.follower, *self.behind]
 
     def trajectory(self, robot: str) -> tuple[np.ndarray, np.ndarray]:
-        """(stamps, (N,4,4) poses) of one robot of the platoon, one per cycle; the stamps are the
-        recording's, as integer nanoseconds (stamps.seconds gives float seconds)."""
-        poses = []
+        """(stamps, (N,4,4) poses) of one robot of the platoon, one per cycle it took part in (a
+        lost robot's end at its loss); the stamps are the recording's, as integer nanoseconds
+        (stamps.seconds gives float seconds)."""
+        poses, stamps = [], []
         lead = robot == self.config.lead
         for c in self.cycles:
+            if robot in c.faults.robots_lost:
+                continue
             p = c.poses
+            stamps.append(c.stamp_ns)
             if robot in self.behind:
                 poses.append(p.behind3[robot] if robot in p.behind3 else se3.from_planar(p.behind[robot], p.z_lead))
             elif p.T3_world_lead is not None:
                 poses.append(p.T3_world_lead if lead else p.T3_world_follower)
             else:
                 poses.append(se3.from_planar(p.T_world_lead if lead else p.T_world_follower, p.z_lead))
-        return np.array([c.stamp_ns for c in self.cycles], dtype=np.int64), np.array(poses).reshape(-1, 4, 4)
+        return np.array(stamps, dtype=np.int64), np.array(poses).reshape(-1, 4, 4)

@@ -152,7 +152,8 @@ class PanelSteps:
             assert state.T_world_follower is not None
             state.T_world_lead = estimator.step1_lead(state.T_world_follower, T_F_L)
         else:
-            log.warning("cycle %d: no panel measurement in step 1; lead moved by dead reckoning", cycle.index)
+            if not cycle.missing(self.cfg.follower):  # a lost follower is said once (behind.py)
+                log.warning("cycle %d: no panel measurement in step 1; lead moved by dead reckoning", cycle.index)
             fallback = dead_reckoning(cycle, state, self.cfg.lead)
             state.T_world_lead = state.T_world_lead @ (fallback if fallback is not None else np.eye(3))
         state.heading.moved()
@@ -167,7 +168,8 @@ class PanelSteps:
             state.T_F_L_prime = T_F_L2
             state.T_world_follower = estimator.step2_follower(state.T_world_lead, T_F_L2)
         else:
-            log.warning("cycle %d: no panel measurement in step 2; follower moved by dead reckoning", cycle.index)
+            if not cycle.missing(self.cfg.follower):
+                log.warning("cycle %d: no panel measurement in step 2; follower moved by dead reckoning", cycle.index)
             delta = dead_reckoning(cycle, state, self.cfg.follower)
             assert state.T_world_follower is not None
             state.T_world_follower = state.T_world_follower @ (delta if delta is not None else np.eye(3))

@@ -69,8 +69,9 @@ def map_transforms(result):
     for robot in result.robots:
         stamps, poses = result.trajectory(robot)
         frames = result.odometry_frames.get(robot)
-        with_odometry = frames is not None and all(robot in c.measured.odometry for c in result.cycles)
-        for ns, pose, cycle in zip(stamps, poses, result.cycles):
+        cycles = [c for c in result.cycles if robot not in c.faults.robots_lost]  # its trajectory's
+        with_odometry = frames is not None and all(robot in c.measured.odometry for c in cycles)
+        for ns, pose, cycle in zip(stamps, poses, cycles):
             if with_odometry:
                 T_map_odom = pose @ se3.inverse(cycle.measured.odometry[robot])
                 yield ns, transform_msg(header_ns(ns, "map"), frames[0], T_map_odom)
@@ -90,8 +91,11 @@ def faults_noticed(result) -> dict[str, list]:
     """What the mapper noticed, from consistency between the measurements, by cycle number."""
     cycles = result.cycles
     by_cycle = {
-        "panel_missed": [
-            c.index for t, c in enumerate(cycles) if not c.measured.panel_2 or (t and not c.measured.panel_1)
+        "panel_missed": [  # where the follower was there to see it
+            c.index
+            for t, c in enumerate(cycles)
+            if (not c.measured.panel_2 or (t and not c.measured.panel_1))
+            and result.config.follower not in c.faults.robots_lost
         ],
         "panel_refused": [c.index for c in cycles if c.faults.panels_refused],
         "panel_scan_stale": [c.index for c in cycles if c.faults.stale_scans],
@@ -152,21 +156,29 @@ def summary(result) -> dict:
     }
 
 
+def _found(cycle, robot: str, step: str) -> bool:
+    m = cycle.measured.behind.get(robot)
+    return m is not None and getattr(m, step) is not None
+
+
 def _behind_summary(result) -> dict:
-    """A longer platoon's robots and the panels each follower behind the first found (a pair's
-    summary has neither)."""
-    if not result.behind:
-        return {}
-    cycles = result.cycles
-    found = {
-        name: {
-            "ahead": cycles[0].measured.behind[name].ahead,
-            "panel_found_step1": int(sum(c.measured.behind[name].T_1 is not None for c in cycles[1:])),
-            "panel_found_step2": int(sum(c.measured.behind[name].T_2 is not None for c in cycles)),
+    """A longer platoon's robots and the panels each follower behind the first found, and the
+    followers lost, from which cycle (a pair that lost none has none of these)."""
+    cycles, out = result.cycles, {}
+    if result.behind:
+        out["robots"] = result.robots
+        out["followers_behind"] = {
+            name: {
+                "panel_found_step1": int(sum(_found(c, name, "T_1") for c in cycles[1:])),
+                "panel_found_step2": int(sum(_found(c, name, "T_2") for c in cycles)),
+            }
+            for name in result.behind
         }
-        for name in result.behind
-    }
-    return {"robots": result.robots, "followers_behind": found}
+    lost: dict[str, int] = {}  # robot -> the first cycle it took no part in
+    for c in cycles:
+        for robot in c.faults.robots_lost:
+            lost.setdefault(robot, c.index)
+    return {**out, "robots_lost": lost} if lost else out
 
 
 def write_mesh_outputs(map_dir: Path | str, wall_height: float = 2.0, voxel: float = 0.08) -> dict[str, Path]:

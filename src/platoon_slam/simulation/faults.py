@@ -18,7 +18,10 @@ The faults, per cycle (cycle numbers from /platoon/phase):
 - ``false_closure``: pairs of cycles (earlier, later) 15 cycles or more apart proposed to the
   mapper as loop-closure candidates (``graph.loop.candidates``); nothing in the bag changes.
   They are drawn blind: on a loop, a pair may by chance be the same place, which a benchmark
-  checks against ground truth.
+  checks against ground truth;
+- ``lost_robot``: a follower that stops publishing from a cycle on (battery, a wheel stuck, the
+  radio): it and the robots behind it, cut off from the platoon by it, vanish from the recording
+  (their sensor topics, transforms and phases); the platoon ends at the gap.
 Ground truth topics are copied untouched.
 """
 
@@ -28,7 +31,7 @@ import json
 import logging
 import math
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -73,12 +76,23 @@ class FaultPlan(Section):
     """Fraction whose lead IMU orientation freezes for the cycle."""
     false_closures: int = 0
     """Cycle pairs 15 or more apart proposed to the mapper as loop-closure candidates."""
+    lost_robot: Optional[str] = None
+    """A follower lost at ``lost_at`` of the run, with the robots behind it (null: none)."""
+    lost_at: float = 0.5
+    """Where in the run the follower is lost (a fraction of the cycles)."""
     seed: int = 0
     """Random seed of the plan."""
 
 
 def plan_cycles(plan: FaultPlan, cycles: int) -> dict[str, list[int]]:
     """The cycles each fault goes to; cycle 0 is left clean (the start must be seen)."""
+    chosen = _planned(plan, cycles)
+    if plan.lost_robot is not None:  # from that cycle on
+        chosen["lost_robot"] = [min(max(1, int(round(plan.lost_at * cycles))), cycles - 1)]
+    return chosen
+
+
+def _planned(plan: FaultPlan, cycles: int) -> dict[str, list[int]]:
     rng = np.random.default_rng(plan.seed)
     candidates = np.arange(1, cycles)
     chosen: dict[str, list] = {}  # kind -> cycles (false closures: cycle pairs)
@@ -141,7 +155,8 @@ def inject(src: Path | str, dst: Path | str, plan: FaultPlan, lead: str = "lead"
     except Exception as err:  # noqa: BLE001 - rosbags' several types
         raise RecordingError(f"{src}: not a readable recording ({err})") from None
     try:
-        _copy_with_faults(reader, dst, at, lead, follower, np.random.default_rng(plan.seed + 1))
+        lost = _cut_off(reader, plan.lost_robot, lead, follower)
+        _copy_with_faults(reader, dst, at, lead, follower, np.random.default_rng(plan.seed + 1), lost)
     finally:
         reader.close()
     atomic.write_text(dst.with_name(dst.name + ".faults.json"), json.dumps(where, indent=1) + "\n")
@@ -149,15 +164,44 @@ def inject(src: Path | str, dst: Path | str, plan: FaultPlan, lead: str = "lead"
     return where
 
 
-def _copy_with_faults(reader, dst: Path, at: dict[str, set], lead: str, follower: str, rng) -> None:
+def _cut_off(reader, robot: Optional[str], lead: str, follower: str) -> list[str]:
+    """The lost follower and the robots behind it, in the recording's platoon order."""
+    if robot is None:
+        return []
+    from ..datasets.cycles import platoon_order
+
+    robots = platoon_order({c.topic for c in reader.connections}, lead, follower)
+    if robot not in robots[1:]:
+        raise RecordingError(f"faults: lost_robot {robot} is not a follower of this platoon ({', '.join(robots)})")
+    return robots[robots.index(robot) :]
+
+
+def _copy_with_faults(
+    reader, dst: Path, at: dict[str, set], lead: str, follower: str, rng, lost: Sequence[str] = ()
+) -> None:
     from ..formats.bag_writer import BagRecorder
 
     faults = _Faults(at, lead, follower, rng)
     with BagRecorder(dst, epoch=0.0) as out:
         for conn, stamp, raw in reader.messages():
             msg = faults.apply(conn.topic, reader.deserialize(raw, conn.msgtype))
+            if msg is not None and lost:
+                msg = _without_lost(conn.topic, msg, lost, faults.cycle >= min(at["lost_robot"]))
             if msg is not None:
                 out.write(conn.topic, conn.msgtype, msg, stamp * 1e-9)
+
+
+def _without_lost(topic: str, msg, lost: Sequence[str], gone: bool):
+    """The message as it is once ``lost`` robots stopped publishing (``gone``): theirs dropped
+    (a phase they would have had too), the others' transforms without theirs. Ground truth stays."""
+    if not gone or topics.is_ground_truth(topic) or topic == topics.TF_STATIC:
+        return msg
+    if topic == topics.PHASE:
+        return None if _json(msg).get("robot") in lost else msg
+    if topic == topics.TF:
+        msg.transforms = [t for t in msg.transforms if t.child_frame_id.split("/")[0] not in lost]
+        return msg if msg.transforms else None
+    return None if topic.split("/")[1] in lost else msg
 
 
 class _Faults:
