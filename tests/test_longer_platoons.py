@@ -195,3 +195,84 @@ def test_a_follower_lost_midway_ends_the_platoon_there_and_the_rest_is_mapped(ha
 
     before = error_at_loss(mapped["graph"][0])  # the same recording without the loss
     assert error_at_loss(result) < max(1.25 * before, before + 0.005)  # what was mapped up to it is kept
+
+
+@pytest.fixture(scope="module")
+def all_sweeping(tmp_path_factory):
+    path = tmp_path_factory.mktemp("all") / "all.mcap"
+    spec = {"seed": 2, "world": {"type": "hallway"}, "platoon": {"robots": 3, "cycles": 8, "sweepers": "all"}}
+    simulate(validate(spec), path)
+    return path
+
+
+def test_the_followers_sweeps_are_tied_to_the_leads_and_mapped(all_sweeping, tmp_path):
+    import platoon_slam.mapper.cycle as cycle_module
+
+    result = map_recording(all_sweeping, MappingConfig())
+    with Recording(all_sweeping) as rec:
+        truth = {robot: ground_truth_poses(rec, robot) for robot in ROBOTS}
+    stamps = np.array([c.stamp for c in result.cycles])
+    true = {robot: associate(stamps, *truth[robot]) for robot in ROBOTS}
+    errors = []
+    for t, c in enumerate(result.cycles):
+        for robot, ties in c.measured.sweep_ties.items():
+            for tie in ties:
+                seen = se3.inverse(true["lead"][tie.earlier]) @ true[robot][t]  # the lead's sweep, then
+                d = se3.inverse(seen) @ tie.registration.T
+                errors.append((np.linalg.norm(d[:3, 3]), np.degrees(np.linalg.norm(se3.log(d)[3:]))))
+    errors = np.array(errors)
+    assert len(errors) >= 0.75 * 2 * 2 * len(result.cycles)  # each follower's sweep to two of the lead's
+    # As good as the lead's own registrations of its sweep to the one before (a corridor's walls
+    # let both slide along it: a hallway's median is a centimetre), held loosely where they slide
+    # by the neighbourhood fits that replace both.
+    own = []
+    for t, c in enumerate(result.cycles[1:], start=1):
+        if c.measured.reg3d is not None:
+            d = se3.inverse(se3.inverse(true["lead"][t - 1]) @ true["lead"][t]) @ c.measured.reg3d.T
+            own.append(np.linalg.norm(d[:3, 3]))
+    assert np.median(errors[:, 0]) < 1.5 * np.median(own) and np.median(errors[:, 1]) < 0.1
+    report = {}
+    with Recording(all_sweeping) as rec:
+        for robot in ROBOTS:
+            stamps, poses = result.trajectory(robot)
+            report[robot] = metrics.ate_rmse(poses, associate(stamps * 1e-9, *ground_truth_poses(rec, robot)))
+    assert max(report.values()) < 0.02, report
+    original = cycle_module.PlatoonMapper._tie_follower_sweeps
+    try:  # the same recording with the followers' sweeps left out: a smaller map
+        cycle_module.PlatoonMapper._tie_follower_sweeps = lambda self, cycle, estimate: None
+        lead_only = map_recording(all_sweeping, MappingConfig())
+    finally:
+        cycle_module.PlatoonMapper._tie_follower_sweeps = original
+    assert len(result.cloud) > 1.2 * len(lead_only.cloud)
+
+
+def test_every_robot_sweeps_where_asked_and_each_sweep_is_read(tmp_path):
+    from platoon_slam import mounts
+    from platoon_slam.datasets.cycles import read_cycles
+    from platoon_slam.evaluation.report import world_of
+    from platoon_slam.sensors import tilt_scan
+
+    path = tmp_path / "all.mcap"
+    cfg = validate({"seed": 2, "world": {"type": "hallway"}, "platoon": {"robots": 3, "cycles": 2, "sweepers": "all"}})
+    simulate(cfg, path)
+    T_base_tilt = mounts.T_base_tilt(cfg.platform)
+    with Recording(path) as rec:
+        cycles = list(read_cycles(rec, "lead", "follower1", ["follower2"]))
+        surface = metrics.Surface(world_of(rec).mesh)
+        truth = {robot: ground_truth_poses(rec, robot) for robot in ROBOTS}
+    assert len(cycles) == 3
+    for c in cycles:
+        assert sorted(c.follower_sweeps) == ["follower1", "follower2"]
+        for robot, sweep in c.follower_sweeps.items():
+            tilts, lead = np.array([s.tilt for s in sweep]), np.array([s.tilt for s in c.sweep])
+            assert len(tilts) == len(lead) and np.abs(tilts - lead).max() < np.radians(0.5)  # the lead's steps
+            T = associate(np.array([sweep[0].stamp]), *truth[robot])[0]  # it stands still through it
+            laser = (T @ T_base_tilt)[:3, 3]
+            cloud = se3.transform_points(T, tilt_scan.sweep_to_base(sweep, T_base_tilt))
+            on = surface.nearest(cloud)[0]
+            assert np.median(on) < 0.01 and np.mean(on < 0.05) > 0.8, (c.index, robot)  # the walls (and robots)
+            assert np.linalg.norm(cloud - laser, axis=1).max() < 4.1  # within the laser's reach
+    pair = validate({"seed": 2, "world": {"type": "hallway"}, "platoon": {"robots": 3, "cycles": 2}})
+    simulate(pair, tmp_path / "lead.mcap")
+    with Recording(tmp_path / "lead.mcap") as rec:
+        assert not any(c.follower_sweeps for c in read_cycles(rec, "lead", "follower1", ["follower2"]))

@@ -500,6 +500,8 @@ class PlatoonConfig(Section):
     """Farthest the follower lets the lead get (m; Sec. 4.2: the error stays ≈ 2 cm below it)."""
     max_relative_angle_deg: Positive = 30.0
     """Largest angle of the lead seen from the follower (degrees)."""
+    sweepers: Literal["lead", "all"] = "lead"
+    """Who takes a 3D sweep in step 3: the lead (the paper), or every robot (the followers first, then the lead)."""
     cycles: Optional[Annotated[int, Field(ge=1)]] = None
     """Cycles to run; null: as far as the path goes."""
 

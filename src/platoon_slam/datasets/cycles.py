@@ -79,6 +79,7 @@ class Cycle:
     imu_jumped: list[str] = field(default_factory=list)  # robots whose attitude jumped in the sweep (left out)
     gyro_turns: dict[str, GyroTurn] = field(default_factory=dict)  # each robot's gyro over its move (gyro.py)
     behind: dict[str, FollowerReadings] = field(default_factory=dict)  # the followers behind the first, in order
+    follower_sweeps: dict[str, list[LaserScan]] = field(default_factory=dict)  # where the followers sweep too
     # The followers the cycle's phases name (a lost one has none); None where phases name no robot.
     followers_seen: Optional[set[str]] = None
 
@@ -262,7 +263,26 @@ class _CycleReader:
             self._sweep_scan(self.cycle, msg)
         elif topic in self.follower_scans and self.phase in ("follower_scan_1", "follower_scan_2"):
             self._panel_scan(self.cycle, self.follower_scans[topic], msg)
+        elif topic in self.follower_scans and self.phase == "follower_3d_scan":
+            self._follower_sweep_scan(self.cycle, self.follower_scans[topic], msg)
         return None
+
+    def _follower_sweep_scan(self, cycle: Cycle, robot: str, msg) -> None:
+        """A follower's sweep scan, in its own sweep phase, at the tilt it reported with it."""
+        if self.phase_robot is not None and self.phase_robot != robot:
+            return
+        tilt_stamp, angle = self.tilt[robot]
+        scan = scan_from_msg(msg, angle)
+        sweep = cycle.follower_sweeps.setdefault(robot, [])
+        if abs(tilt_stamp - scan.stamp) > TILT_MATCH or (sweep and scan.stamp <= sweep[-1].stamp):
+            log.warning(
+                "cycle %d: %s's sweep scan at %.3f without its tilt, or out of order; left out",
+                cycle.index,
+                robot,
+                scan.stamp,
+            )
+            return
+        sweep.append(scan)
 
     def _panel_scan(self, cycle: Cycle, robot: str, msg) -> None:
         """A follower's scan in a panel phase: its own phase's, where the phase names its robot
@@ -297,7 +317,7 @@ class _CycleReader:
                 seen = cycle.followers_seen = cycle.followers_seen or set()
                 seen.update({event["robot"]} - {self.lead})
             phase = self.phase = event["phase"]
-            self.phase_robot = event.get("robot") if self.behind else None
+            self.phase_robot = event.get("robot") if self.behind or self.phase == "follower_3d_scan" else None
             if phase.endswith("_move"):
                 self.moving = event.get("robot")
             if phase == "lead_3d_scan":

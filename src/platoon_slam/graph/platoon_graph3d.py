@@ -110,6 +110,17 @@ def add_cycle(
         _add_steps(graph, cycles, t, cfg, pairwise)
     for name in c.measured.behind:
         _add_behind(graph, values, cycles, t, name, cfg)
+    for robot, ties in c.measured.sweep_ties.items() if pairwise else ():  # a follower's sweep to the lead's
+        key = follower_key(c, robot, t)
+        for tie in sorted(ties, key=lambda tie: tie.earlier):  # in a set order: they come from two threads
+            T, noise = gtsam.Pose3(tie.registration.T), _robust(cfg, tie.registration.information)
+            graph.add(gtsam.BetweenFactorPose3(L(tie.earlier), key, T, noise))
+
+
+def follower_key(c, robot: str, t: int) -> int:
+    """The key of follower ``robot`` at cycle t: F(t) for the first follower, robot_key for one behind it."""
+    follower = c.measured.behind.get(robot)
+    return F(t) if follower is None else robot_key(follower.position, t)
 
 
 def _add_behind(
@@ -388,11 +399,13 @@ def optimize_cycles_3d(
     blocks,
     progress: Progress = silent,
     clouds: Optional[list[Optional[Cloud3D]]] = None,
+    follower_clouds: Optional[dict] = None,
 ) -> tuple[list[LoopClosure], Optional[np.ndarray], object]:
     """Replace each cycle's 3D lead and follower poses by the graph's optimum (in place);
     ``blocks``: the map's blocks (mapping/blocks.py), whose sweeps and slices closures register;
     ``clouds``: each cycle's prepared sweep, for the neighbourhood registrations
-    (``reg_cfg.neighbours``) that then replace the pairwise ones.
+    (``reg_cfg.neighbours``) that then replace the pairwise ones; ``follower_clouds``: the
+    followers' sweeps, prepared ((position, robot) -> cloud), fitted to the lead's around them too.
     Returns the loop closures, the (3,3) covariance of the last lead position (world axes) and
     the solved pose-to-pose factors as a g2o pose graph (IMU and level factors left out)."""
     progress("optimising the graph", 0, None)
@@ -405,7 +418,7 @@ def optimize_cycles_3d(
         result = close_loops(graph, result, closures, lambda lc: _closure_factor(lc, cfg))
     if clouds is not None and reg_cfg.neighbours:
         for _ in range(reg_cfg.neighbour_passes):
-            graph, result = _with_neighbours(cycles, clouds, result, closures, cfg, reg_cfg, progress)
+            graph, result = _with_neighbours(cycles, clouds, result, closures, cfg, reg_cfg, progress, follower_clouds)
     log.info(
         "6-DoF platoon graph: %d cycles, %d factors, loop closures %d accepted of %d candidates",
         len(cycles),
@@ -440,10 +453,12 @@ def _with_neighbours(
     cfg: GraphConfig,
     reg_cfg: Registration3DConfig,
     progress: Progress,
+    follower_clouds: Optional[dict] = None,
 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The graph again, every sweep registered to the union of its neighbours at the solved
-    poses (registration/neighbourhood.py) in place of its pairwise registrations, and each
-    accepted loop closure to the union of its earlier sweep's, solved from ``result``. Only
+    poses (registration/neighbourhood.py) in place of its pairwise registrations (the
+    followers' sweeps, where they swept, to the lead's around them in place of their ties), and
+    each accepted loop closure to the union of its earlier sweep's, solved from ``result``. Only
     sweeps whose own registration was used take part: one refused (dust, a stuck servo) is not
     trusted as a target either."""
     clouds = [c if t == 0 or _registered(cycles[t].measured) else None for t, c in enumerate(clouds)]
@@ -465,6 +480,9 @@ def _with_neighbours(
     for t, group in fits.items():
         for fit in group:
             graph.add(_fit_factor(cfg, fit, t, _chain_floor(cfg, fit, t, blind)))
+    for (t, robot), cloud in sorted((follower_clouds or {}).items()):
+        for factor in _follower_fits(cycles[t], t, robot, cloud, clouds, poses, result, cfg, reg_cfg):
+            graph.add(factor)
     for lc in closures:
         if lc.accepted:
             closing = _closure_fits(clouds, poses, lc, reach, reg_cfg)
@@ -479,6 +497,28 @@ def _with_neighbours(
     )
     progress("optimising with the neighbourhood registrations", 0, None)
     return graph, optimize(graph, result)
+
+
+def _follower_fits(c, t: int, robot: str, cloud, clouds: list, poses: list, result, cfg: GraphConfig, reg_cfg):
+    """A follower's sweep at cycle t fitted to the union of the lead's sweeps around where it
+    stood (at the solved poses): factors from those sweeps' lead poses to its pose, as firm as
+    the chain's own fits (and as independent of them as its laser is of the lead's)."""
+    key = follower_key(c, robot, t)
+    if not result.exists(key):
+        return []
+    pose = result.atPose3(key).matrix()
+    nearest = int(np.argmin([np.linalg.norm(p[:3, 3] - pose[:3, 3]) for p in poses]))
+    span = around(nearest, reg_cfg.neighbours, len(clouds))
+    fits = fits_among([*clouds, cloud], [*poses, pose], len(clouds), span, reg_cfg)
+    return [
+        gtsam.BetweenFactorPose3(
+            L(fit.other),
+            key,
+            gtsam.Pose3(fit.T),
+            robust_noise(fit.information, cfg.neighbour_information_scale, cfg.icp_cauchy, _weak_floor(cfg, fit)),
+        )
+        for fit in fits
+    ]
 
 
 def _fit_factor(cfg: GraphConfig, fit: NeighbourFit, t: int, floor: Optional[np.ndarray] = None):

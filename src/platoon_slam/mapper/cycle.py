@@ -31,6 +31,7 @@ from ..platoon.meter import PanelMeter
 from ..registration.icp2d import ICPResult, icp2d, usable
 from .behind import BehindSteps
 from .dead_reckoning import dead_reckoning
+from .follower_sweeps import FollowerSweeps
 from .estimate import CycleEstimate, CycleFaults, CycleMeasurements, CyclePoses, Snapshot
 from .initial_values import place_online
 from .methods import method_of
@@ -81,6 +82,7 @@ class PlatoonMapper:
         self.map = PointMap(cfg.voxel)
         self.state = MapperState()
         self._registrar = Registrar(cfg.registration, background and not online, keep=not online)
+        self.follower_sweeps = FollowerSweeps(cfg)  # where every robot sweeps (the 6-DoF graph)
 
     def process(self, cycle: Cycle) -> CycleEstimate:
         started = time.perf_counter()
@@ -177,6 +179,8 @@ class PlatoonMapper:
             self._open_estimates.append(estimate)
         if self.method.six_dof:  # in the background, this waits while the registrations are AHEAD cycles behind
             register_sweep(self._registrar, estimate, sweep.points_base, self.state)
+            if cycle.follower_sweeps and self.online is None:
+                self.follower_sweeps.tie(cycle, estimate, self._position, self._registrar)
         if self.online is not None:
             self._update_online(estimate)
         if self.blocks.ready():

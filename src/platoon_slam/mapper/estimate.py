@@ -84,6 +84,7 @@ class CycleMeasurements:
     odometry: dict = field(default_factory=dict)  # robot -> its odometry pose (4, 4) as the sweep starts
     behind: dict = field(default_factory=dict)  # a longer platoon's followers behind the first -> FollowerMeasured
     behind_crops: list = field(default_factory=list)  # the T_this_lead their returns were dropped at
+    sweep_ties: dict = field(default_factory=dict)  # robot -> its sweep registered to the lead's (SweepTies)
 
     @property
     def panel_1(self) -> bool:

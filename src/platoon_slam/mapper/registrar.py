@@ -101,6 +101,15 @@ class Registrar:
         while len(self._pending) > (self.AHEAD if self.pool else 0):
             self._pending.popleft().result()
 
+    @property
+    def latest(self) -> Optional[Future]:
+        """The last sweep added, prepared (or being prepared)."""
+        return self._prev
+
+    def submit(self, fn, *args) -> None:
+        """Another registration, in the background like the sweeps' (settled with them)."""
+        self._pending.append(self._run(fn, *args))
+
     def keep(self, index: int, points_base: np.ndarray) -> None:
         """Keep cycle ``index``'s sweep, prepared, without registering it."""
         if self.kept is not None and (small := compact(Cloud3D.prepare(points_base, self.cfg))) is not None:

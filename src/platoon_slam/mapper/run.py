@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import time
+
+import numpy as np
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -15,6 +17,7 @@ from ..datasets.gyro import GyroTurn
 from ..errors import RecordingError, StartPanelMissing
 from ..formats.checkpoint import Checkpointer, identity
 from ..mapping.blocks import Block
+from ..mapping.point_map import voxel_downsample
 from ..progress import Progress, silent
 from ..registration.icp2d import ICPResult
 from ..registration.icp3d import Registration3D
@@ -22,6 +25,7 @@ from .checks import GyroDrift, HeadingGate, RepeatedScans
 from .cycle import PlatoonMapper
 from .estimate import CycleEstimate, CycleFaults, CycleMeasurements, CyclePoses, FollowerMeasured, MappingResult
 from .initial_values import follow_registrations
+from .follower_sweeps import SweepTie
 from .state import FollowerState, MapperState
 
 log = logging.getLogger(__name__)
@@ -35,6 +39,7 @@ RECORD_TYPES = (
     CycleFaults,
     FollowerMeasured,
     FollowerState,
+    SweepTie,
     ICPResult,
     Registration3D,
     GyroTurn,
@@ -161,6 +166,14 @@ def _map_cycles(
     return skipped
 
 
+def _pose_of(result: MappingResult, position: int, robot: str):
+    """A follower's solved SE(3) pose at the cycle at ``position`` (None where it was lost)."""
+    c = result.cycles[position]
+    if robot in c.faults.robots_lost:
+        return None
+    return c.poses.T3_world_follower if robot == result.config.follower else c.poses.behind3.get(robot)
+
+
 def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress: Progress) -> None:
     """The graph solved (its methods) and the map built from the final poses."""
     stage = time.perf_counter()
@@ -181,6 +194,7 @@ def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress:
                 mapper.blocks,
                 progress,
                 mapper.sweep_clouds(result.cycles),
+                mapper.follower_sweeps.kept,
             )
         else:
             from ..graph.platoon_graph import optimize_cycles
@@ -193,6 +207,9 @@ def _solve_and_build_map(result: MappingResult, mapper: PlatoonMapper, progress:
         result.cloud = mapper.blocks.map(
             [c.poses.T3_world_lead if c.poses.T3_world_lead is not None else c.lifted()[0] for c in result.cycles]
         )
+        if mapper.follower_sweeps.clouds:  # every robot swept: the followers' sweeps at their solved poses
+            followers = mapper.follower_sweeps.map_points(lambda k, robot: _pose_of(result, k, robot))
+            result.cloud = voxel_downsample(np.vstack([result.cloud, followers]), cfg.voxel)
     else:
         result.cloud = mapper.map.points()
     result.stage_seconds["map"] = time.perf_counter() - stage

@@ -2,7 +2,8 @@
 
 1. The lead moves a set distance; each follower takes a stationary scan of the panel ahead.
 2. Each follower moves to just behind the robot ahead and scans the panel again.
-3. The lead takes a stationary 3D scan (a sweep of 2D scans at tilt steps).
+3. The lead takes a stationary 3D scan (a sweep of 2D scans at tilt steps); with ``sweepers``
+   "all" each follower takes one too, before the lead.
 
 The procedure only calls the ``Robot`` methods and reports phases, so a driver for real
 robots replaces the simulated one without touching it. Where to go comes from a ``Guide``
@@ -23,6 +24,7 @@ class Phase(str, Enum):
     FOLLOWER_SCAN_1 = "follower_scan_1"  # step 1: panel seen after the robot ahead moved
     FOLLOWER_MOVE = "follower_move"
     FOLLOWER_SCAN_2 = "follower_scan_2"  # step 2: panel seen after this follower moved
+    FOLLOWER_3D_SCAN = "follower_3d_scan"  # step 3, where every robot sweeps: before the lead's
     LEAD_3D_SCAN = "lead_3d_scan"
 
 
@@ -32,6 +34,7 @@ class Robot(Protocol):
     def move(self, distance: float) -> None: ...
     def turn(self, angle: float) -> None: ...
     def scan(self, tilt: float) -> LaserScan: ...
+    def sweep(self, tilts: Iterable[float]) -> list[LaserScan]: ...  # standing: a 3D scan
     def read_imu(self) -> Optional[ImuSample]: ...  # None before its first reading
     def read_encoders(self) -> EncoderReading: ...
 
@@ -74,6 +77,7 @@ def run(
     panel_tilt: float = 0.0,
     max_cycles: Optional[int] = None,
     on_cycle: Callable[[CycleReport], None] = lambda report: None,
+    sweepers: str = "lead",
 ) -> int:
     """Run platoon cycles until the guide ends the path (or ``max_cycles``); returns the count.
 
@@ -101,8 +105,12 @@ def run(
                     follower.turn(guide.face_ahead(index))
             with _phase(sink, cycle, Phase.FOLLOWER_SCAN_2, follower.name):
                 panel_scans.append(follower.scan(panel_tilt))
+        tilts = list(sweep_tilts)
+        for follower in followers if sweepers == "all" else []:
+            with _phase(sink, cycle, Phase.FOLLOWER_3D_SCAN, follower.name):
+                follower.sweep(tilts)
         with _phase(sink, cycle, Phase.LEAD_3D_SCAN, lead.name):
-            sweep = [lead.scan(tilt) for tilt in sweep_tilts]
+            sweep = [lead.scan(tilt) for tilt in tilts]
         on_cycle(CycleReport(cycle, panel_scans, sweep))
         cycle += 1
 

@@ -80,6 +80,7 @@ def simulate(
             panel_tilt=np.radians(cfg.servo.panel_scan_tilt_deg),
             max_cycles=cfg.platoon.cycles,
             on_cycle=lambda report: on_cycle(report.cycle),
+            sweepers=cfg.platoon.sweepers,
         )
     result = SimulationResult(
         Path(out), world, cycles, dict(rec.counts), sim.t, time.perf_counter() - started, sim.platoon_log

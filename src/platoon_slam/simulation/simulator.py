@@ -165,13 +165,15 @@ class PlatoonSimulator:
     def laser_pose(self, robot: RobotState) -> np.ndarray:
         return robot.T_world_base @ mounts.T_base_tilt(self.cfg.platform) @ mounts.T_tilt_laser(robot.servo.angle)
 
-    def scan(self, index: int, tilt: float) -> LaserScan:
+    def scan(self, index: int, tilt: float, panel: bool = True) -> LaserScan:
+        """Robot ``index``'s scan at ``tilt``; a follower's ``panel`` scan (of the robot ahead)
+        sways that one's panel and logs their geometry."""
         robot = self.robots[index]
         travel, reported = robot.servo.move_to(tilt)
         if travel > 0.0 and abs(reported - robot.tilt_reported) > 1e-9:
             self.wait(travel)
         robot.tilt_reported = reported
-        if index > 0:
+        if index > 0 and panel:
             self.sway_panel(self.robots[index - 1])
         T_world_laser = self.laser_pose(robot)
         centre, cos_inc, edge_a, edge_b = robot.laser.true_ranges(self._casters(), T_world_laser)
@@ -189,7 +191,7 @@ class PlatoonSimulator:
             reported,
         )
         self.publisher.scan(name, t, scan, lc)
-        if index > 0:
+        if index > 0 and panel:
             self._log_platoon_geometry(index, centre, T_world_laser)
         self.wait(lc.scan_time)
         return scan
@@ -281,6 +283,9 @@ class SimRobot:
 
     def scan(self, tilt: float) -> LaserScan:
         return self.sim.scan(self.index, tilt)
+
+    def sweep(self, tilts) -> list[LaserScan]:
+        return [self.sim.scan(self.index, tilt, panel=False) for tilt in tilts]
 
     def read_imu(self) -> ImuSample | None:
         return self.sim.robots[self.index].last_imu
