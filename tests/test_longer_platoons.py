@@ -206,7 +206,7 @@ def all_sweeping(tmp_path_factory):
 
 
 def test_the_followers_sweeps_are_tied_to_the_leads_and_mapped(all_sweeping, tmp_path):
-    import platoon_slam.mapper.cycle as cycle_module
+    from platoon_slam.mapper.follower_sweeps import FollowerSweeps
 
     result = map_recording(all_sweeping, MappingConfig())
     with Recording(all_sweeping) as rec:
@@ -237,12 +237,12 @@ def test_the_followers_sweeps_are_tied_to_the_leads_and_mapped(all_sweeping, tmp
             stamps, poses = result.trajectory(robot)
             report[robot] = metrics.ate_rmse(poses, associate(stamps * 1e-9, *ground_truth_poses(rec, robot)))
     assert max(report.values()) < 0.02, report
-    original = cycle_module.PlatoonMapper._tie_follower_sweeps
+    original = FollowerSweeps.tie
     try:  # the same recording with the followers' sweeps left out: a smaller map
-        cycle_module.PlatoonMapper._tie_follower_sweeps = lambda self, cycle, estimate: None
+        FollowerSweeps.tie = lambda self, *args: None
         lead_only = map_recording(all_sweeping, MappingConfig())
     finally:
-        cycle_module.PlatoonMapper._tie_follower_sweeps = original
+        FollowerSweeps.tie = original
     assert len(result.cloud) > 1.2 * len(lead_only.cloud)
 
 
