@@ -1,10 +1,11 @@
 """Platoons of N robots (issue 22): N = 2, 3, 4 on the hallway, the 32 m tube and the 200 m tube,
-mapped by the default method (6-DoF graph): the end error of every robot, the lead's error growth
-against N = 2 on the same seeds, map coverage (the share of the true surface within the
-laser's reach of the true path with a map point within 5 cm, the map fitted onto the surface),
-time per cycle and the mapper's peak memory (its own process).
+the lead sweeping or every robot, mapped by the default method (6-DoF graph): the end error of
+every robot, the lead's error growth against N = 2 with the lead sweeping on the same seeds, map
+coverage (the share of the true surface within the laser's reach of the true path with a map
+point within 5 cm, the map fitted onto the surface), time per cycle and the mapper's peak memory
+(its own process); and a follower lost at mid-run on the 200 m tube.
 
-    python benchmarks/bench_platoons.py [--seeds 5] [--workers 2] [--robots 2 3 4] [--worlds ...]
+    python benchmarks/bench_platoons.py [--seeds 5] [--workers 2] [--robots 2 3 4] [--sweepers lead all] [--worlds ...]
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from results import Results
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
-ABOUT = """N robots, each follower measuring the robot ahead, the lead sweeping; the default method.
-Mean ± std over the seeds; growth: the lead's end error per metre travelled, and its ratio to N = 2."""
+ABOUT = """N robots, each follower measuring the robot ahead; the lead sweeping, or all; the default method.
+Mean ± std; growth: the lead's end error per metre, and its ratio to N = 2 (lead sweeping, same seeds)."""
 
 LOST_WORLD, LOST_ROBOTS, LOST = "open tube 200 m", 3, ("follower2", "follower1")  # lost at mid-run
 WORLDS = {
@@ -46,17 +47,18 @@ def _map(bag: Path, out: Path) -> tuple[float, float]:
 
 
 def run(job) -> list[dict]:
-    world_name, seed, robots = job
+    world_name, seed, robots, sweepers = job
     from platoon_slam.config import validate
     from platoon_slam.simulation.run import simulate
 
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "run.mcap"
-        simulate(validate({"seed": seed, **WORLDS[world_name], "platoon": {"robots": robots}}), bag)
+        platoon = {"robots": robots, "sweepers": sweepers}
+        simulate(validate({"seed": seed, **WORLDS[world_name], "platoon": platoon}), bag)
         whole = _mapped(bag, bag, Path(tmp) / "map", world_name, seed, robots)
-        rows = [whole] if whole else []
-        if whole and world_name == LOST_WORLD and robots == LOST_ROBOTS:
-            rows += [_lost(bag, Path(tmp), whole, robot) for robot in LOST]
+        rows = [{**whole, "sweepers": sweepers}] if whole else []
+        if whole and world_name == LOST_WORLD and robots == LOST_ROBOTS and sweepers == "lead":
+            rows += [{**_lost(bag, Path(tmp), whole, robot), "sweepers": sweepers} for robot in LOST]
     for row in rows:
         row.pop("out", None)  # a temporary folder
     return [row for row in rows if row]
@@ -122,36 +124,43 @@ def _error_at(bag: Path, out: Path, robot: str, cycles: int) -> float:
     return metrics.end_error(poses[:cycles], truth)
 
 
-COLUMNS = ["world", "N", "end error, lead (m)", "end error, each robot (m)", "growth (mm/m)", "vs N = 2"]
+COLUMNS = ["world", "N", "sweeping", "end error, lead (m)", "end error, each robot (m)", "growth (mm/m)", "vs N = 2"]
 COLUMNS += ["coverage (%)", "time per cycle (s)", "peak memory (MB)"]
 
 
-def table(rows: list[dict], worlds: list[str], counts: list[int]) -> list[list[str]]:
+def table(rows: list[dict], worlds: list[str], counts: list[int], sweepers: list[str]) -> list[list[str]]:
     out = []
+    rows = [r for r in rows if "lost" not in r]
     for world in worlds:
-        rows = [r for r in rows if "lost" not in r]
-        pair = {r["seed"]: r["growth_mm_per_m"] for r in rows if r["world"] == world and r["robots"] == 2}
+        pair = {r["seed"]: r["growth_mm_per_m"] for r in rows if _of(r, world, 2, "lead")}
         for n in counts:
-            sel = [r for r in rows if r["world"] == world and r["robots"] == n]
-            if not sel:
-                continue
-            robots = list(sel[0]["end_errors_m"])
-            each = " / ".join(mean_std([r["end_errors_m"][robot] for r in sel]) for robot in robots)
-            ratios = [r["growth_mm_per_m"] / pair[r["seed"]] for r in sel if pair.get(r["seed"])]
-            out.append(
-                [
-                    world,
-                    n,
-                    mean_std([r["end_errors_m"]["lead"] for r in sel]),
-                    each,
-                    mean_std([r["growth_mm_per_m"] for r in sel], 2),
-                    f"{sum(ratios) / len(ratios):.2f}" if ratios and n != 2 else "—",
-                    mean_std([100 * r["coverage"] for r in sel], 1),
-                    mean_std([r["seconds_per_cycle"] for r in sel], 3),
-                    f"{max(r['peak_mb'] for r in sel):.0f}",
-                ]
-            )
+            for who in sweepers:
+                sel = [r for r in rows if _of(r, world, n, who)]
+                if sel:
+                    out.append(_row(world, n, who, sel, pair))
     return out
+
+
+def _of(row: dict, world: str, robots: int, sweepers: str) -> bool:
+    return row["world"] == world and row["robots"] == robots and row.get("sweepers", "lead") == sweepers
+
+
+def _row(world: str, n: int, who: str, sel: list[dict], pair: dict) -> list:
+    robots = list(sel[0]["end_errors_m"])
+    each = " / ".join(mean_std([r["end_errors_m"][robot] for r in sel]) for robot in robots)
+    ratios = [r["growth_mm_per_m"] / pair[r["seed"]] for r in sel if pair.get(r["seed"])]
+    return [
+        world,
+        n,
+        who,
+        mean_std([r["end_errors_m"]["lead"] for r in sel]),
+        each,
+        mean_std([r["growth_mm_per_m"] for r in sel], 2),
+        f"{sum(ratios) / len(ratios):.2f}" if ratios and (n, who) != (2, "lead") else "—",
+        mean_std([100 * r["coverage"] for r in sel], 1),
+        mean_std([r["seconds_per_cycle"] for r in sel], 3),
+        f"{max(r['peak_mb'] for r in sel):.0f}",
+    ]
 
 
 LOST_COLUMNS = ["lost (at mid-run)", "cycles mapped", "robot", "error at the loss (m)", "without the loss (m)"]
@@ -161,7 +170,7 @@ LOST_COLUMNS += ["ratio", "end error (m)", "without the loss (m)"]
 def lost_table(rows: list[dict]) -> list[list[str]]:
     """Each remaining robot of the platoons that lost a follower: its error where the loss came
     and at the end, beside the same seed's without the loss."""
-    whole = {r["seed"]: r for r in rows if "lost" not in r and r["world"] == LOST_WORLD and r["robots"] == LOST_ROBOTS}
+    whole = {r["seed"]: r for r in rows if "lost" not in r and _of(r, LOST_WORLD, LOST_ROBOTS, "lead")}
     out = []
     for robot in LOST:
         sel = [r for r in rows if r.get("lost") == robot and r["seed"] in whole]
@@ -187,13 +196,20 @@ def lost_table(rows: list[dict]) -> list[list[str]]:
 def main() -> None:
     parser = seeded_parser(__doc__)
     parser.add_argument("--robots", nargs="+", type=int, default=[2, 3, 4])
+    parser.add_argument("--sweepers", nargs="+", default=["lead", "all"], choices=["lead", "all"])
     parser.add_argument("--worlds", nargs="+", default=list(WORLDS), choices=list(WORLDS))
     args = parser.parse_args()
     # The longest first, so that the workers finish together.
-    jobs = [(w, s, n) for w in reversed(args.worlds) for n in args.robots for s in range(args.seeds)]
+    jobs = [
+        (w, s, n, who)
+        for w in reversed(args.worlds)
+        for who in reversed(args.sweepers)
+        for n in args.robots
+        for s in range(args.seeds)
+    ]
     rows = rows_of(run, jobs, args.workers)
     results = Results("platoons", "Platoons of N robots", ABOUT)
-    results.table(COLUMNS, table(rows, args.worlds, args.robots))
+    results.table(COLUMNS, table(rows, args.worlds, args.robots, args.sweepers))
     if any("lost" in r for r in rows):
         title = f"A follower lost at mid-run, {LOST_WORLD}, N = {LOST_ROBOTS}"
         results.table(LOST_COLUMNS, lost_table(rows), title=title)
