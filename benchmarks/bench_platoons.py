@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -124,7 +125,7 @@ def _error_at(bag: Path, out: Path, robot: str, cycles: int) -> float:
     return metrics.end_error(poses[:cycles], truth)
 
 
-COLUMNS = ["world", "N", "sweeping", "end error, lead (m)", "end error, each robot (m)", "growth (mm/m)", "vs N = 2"]
+COLUMNS = ["world", "N", "sweeping", "end error, lead (m)", "each robot's (m, mean)", "growth (mm/m)", "vs N = 2"]
 COLUMNS += ["coverage (%)", "time per cycle (s)", "peak memory (MB)"]
 
 
@@ -147,7 +148,7 @@ def _of(row: dict, world: str, robots: int, sweepers: str) -> bool:
 
 def _row(world: str, n: int, who: str, sel: list[dict], pair: dict) -> list:
     robots = list(sel[0]["end_errors_m"])
-    each = " / ".join(mean_std([r["end_errors_m"][robot] for r in sel]) for robot in robots)
+    each = " / ".join(f"{statistics.mean(r['end_errors_m'][robot] for r in sel):.3f}" for robot in robots)
     ratios = [r["growth_mm_per_m"] / pair[r["seed"]] for r in sel if pair.get(r["seed"])]
     return [
         world,
