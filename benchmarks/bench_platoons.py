@@ -11,7 +11,6 @@ point within 5 cm, the map fitted onto the surface), time per cycle and the mapp
 from __future__ import annotations
 
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -23,8 +22,8 @@ from results import Results
 
 from bench_methods import mean_std, rows_of, seeded_parser
 
-ABOUT = """N robots, each follower measuring the robot ahead; the lead sweeping, or all; the default method.
-Mean ± std; growth: the lead's end error per metre, and its ratio to N = 2 (lead sweeping, same seeds)."""
+ABOUT = """N robots, each measuring the one ahead, the default method. Growth: the lead's end error per
+metre (mean ± std) and its ratio to N = 2 with the lead sweeping, on the same seeds."""
 
 LOST_WORLD, LOST_ROBOTS, LOST = "open tube 200 m", 3, ("follower2", "follower1")  # lost at mid-run
 WORLDS = {
@@ -35,16 +34,22 @@ WORLDS = {
 
 
 def _map(bag: Path, out: Path) -> tuple[float, float]:
-    """`platoon-slam map` in its own process: (its wall time in s, its peak RSS in MB)."""
+    """`platoon-slam map` in its own process: (its wall time in s, the peak resident memory of it
+    and its reader process together in MB, sampled every 0.1 s as bench_speed.py does)."""
+    from bench_speed import process_tree, rss_mb
+
     started = time.perf_counter()
     cli = [sys.executable, "-m", "platoon_slam.cli", "--quiet", "map", str(bag), "-o", str(out)]
-    child = subprocess.Popen(cli, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    stderr = child.stderr.read() if child.stderr is not None else b""
-    _, status, usage = os.wait4(child.pid, 0)
-    child.returncode = os.waitstatus_to_exitcode(status)
-    if child.returncode:
-        raise RuntimeError(f"map failed ({child.returncode}): {stderr.decode()[-400:]}")
-    return time.perf_counter() - started, usage.ru_maxrss / 1024
+    with tempfile.TemporaryFile() as errors:
+        child = subprocess.Popen(cli, stdout=subprocess.DEVNULL, stderr=errors)
+        peak = 0.0
+        while child.poll() is None:
+            peak = max(peak, sum(rss_mb(pid) for pid in process_tree(child.pid)))
+            time.sleep(0.1)
+        if child.returncode:
+            errors.seek(0)
+            raise RuntimeError(f"map failed ({child.returncode}): {errors.read().decode()[-400:]}")
+    return time.perf_counter() - started, peak
 
 
 def run(job) -> list[dict]:
@@ -160,7 +165,7 @@ def _row(world: str, n: int, who: str, sel: list[dict], pair: dict) -> list:
         f"{sum(ratios) / len(ratios):.2f}" if ratios and (n, who) != (2, "lead") else "—",
         mean_std([100 * r["coverage"] for r in sel], 1),
         mean_std([r["seconds_per_cycle"] for r in sel], 3),
-        f"{max(r['peak_mb'] for r in sel):.0f}",
+        f"{max(peaks):.0f}" if (peaks := [r["peak_mb"] for r in sel if "peak_mb" in r]) else "—",
     ]
 
 

@@ -103,7 +103,7 @@ def time_end_to_end(recording: Path) -> tuple[float, float, float]:
         )
         peak = 0.0
         while process.poll() is None:
-            peak = max(peak, sum(_rss_mb(pid) for pid in _tree(process.pid)))
+            peak = max(peak, sum(rss_mb(pid) for pid in process_tree(process.pid)))
             time.sleep(0.1)
         seconds = time.perf_counter() - started
         if process.returncode:
@@ -118,15 +118,15 @@ def _cycle_count(recording: Path) -> int:
     return sum(1 for _ in read_ahead(recording))
 
 
-def _tree(pid: int) -> list[int]:
+def process_tree(pid: int) -> list[int]:
     try:
         children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
     except OSError:
         return [pid]
-    return [pid] + [p for child in children for p in _tree(int(child))]
+    return [pid] + [p for child in children for p in process_tree(int(child))]
 
 
-def _rss_mb(pid: int) -> float:
+def rss_mb(pid: int) -> float:
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
             if line.startswith("VmRSS:"):
