@@ -22,6 +22,25 @@ def plane_world(slope_deg: float = 0.0, material: str = "sand", extra: list | No
     return World("plane", mesh, centreline, False, material, {"type": "plane"})
 
 
+METHODS = ("odometry", "platoon", "platoon-icp", "graph")
+
+
+def map_by_every_method(recording, tmp_path_factory) -> dict:
+    """method -> (its MappingResult, the folder written, evaluate's report against the truth)."""
+    from platoon_slam.config import MappingConfig
+    from platoon_slam.evaluation.report import evaluate
+    from platoon_slam.mapper import map_recording
+    from platoon_slam.outputs.platoon import write_outputs
+
+    out = {}
+    for method in METHODS:
+        folder = tmp_path_factory.mktemp(method)
+        result = map_recording(recording, MappingConfig(method=method))
+        write_outputs(result, folder)
+        out[method] = (result, folder, evaluate(recording, folder))
+    return out
+
+
 @pytest.fixture
 def small_config() -> SimulationConfig:
     return validate({"world": {"type": "sandpit", "path_length": 6.0}, "platoon": {"cycles": 2}})

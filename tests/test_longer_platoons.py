@@ -18,6 +18,8 @@ from platoon_slam.mapper.cycle import PlatoonMapper
 from platoon_slam.outputs.platoon import write_outputs
 from platoon_slam.simulation.run import simulate
 
+from conftest import map_by_every_method
+
 ROBOTS = ["lead", "follower1", "follower2"]
 
 
@@ -32,13 +34,7 @@ def hallway3(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def mapped(hallway3, tmp_path_factory):
-    out = {}
-    for method in ("odometry", "platoon", "platoon-icp", "graph"):
-        folder = tmp_path_factory.mktemp(method)
-        result = map_recording(hallway3, MappingConfig(method=method))
-        write_outputs(result, folder)
-        out[method] = (result, folder, evaluate(hallway3, folder))
-    return out
+    return map_by_every_method(hallway3, tmp_path_factory)
 
 
 def test_the_platoon_is_read_from_the_recordings_topics():

@@ -12,12 +12,13 @@ from platoon_slam.config import MappingConfig, validate
 from platoon_slam.datasets import Recording
 from platoon_slam.datasets.cycles import read_cycles
 from platoon_slam.errors import RecordingError
-from platoon_slam.evaluation.report import evaluate
 from platoon_slam.formats import pointcloud, tum
 from platoon_slam.outputs.platoon import summary, write_outputs
 from platoon_slam.mapper import PlatoonMapper, map_recording
 from platoon_slam.geometry.se3 import planar
 from platoon_slam.simulation.run import simulate
+
+from conftest import map_by_every_method
 
 
 @pytest.fixture(scope="module")
@@ -29,13 +30,8 @@ def tube(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def results(tube, tmp_path_factory):
-    out = {}
-    for method in ("odometry", "platoon", "platoon-icp", "graph"):
-        folder = tmp_path_factory.mktemp(method)
-        result = map_recording(tube, MappingConfig(method=method))
-        write_outputs(result, folder)
-        out[method] = (result, evaluate(tube, folder))
-    return out
+    mapped = map_by_every_method(tube, tmp_path_factory)
+    return {method: (result, report) for method, (result, _, report) in mapped.items()}
 
 
 def test_platoon_beats_odometry_on_sand(results):

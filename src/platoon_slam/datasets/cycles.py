@@ -271,18 +271,10 @@ class _CycleReader:
         """A follower's sweep scan, in its own sweep phase, at the tilt it reported with it."""
         if self.phase_robot is not None and self.phase_robot != robot:
             return
-        tilt_stamp, angle = self.tilt[robot]
-        scan = scan_from_msg(msg, angle)
         sweep = cycle.follower_sweeps.setdefault(robot, [])
-        if abs(tilt_stamp - scan.stamp) > TILT_MATCH or (sweep and scan.stamp <= sweep[-1].stamp):
-            log.warning(
-                "cycle %d: %s's sweep scan at %.3f without its tilt, or out of order; left out",
-                cycle.index,
-                robot,
-                scan.stamp,
-            )
-            return
-        sweep.append(scan)
+        scan = self._swept(cycle, robot, msg, sweep)
+        if scan is not None:
+            sweep.append(scan)
 
     def _panel_scan(self, cycle: Cycle, robot: str, msg) -> None:
         """A follower's scan in a panel phase: its own phase's, where the phase names its robot
@@ -385,26 +377,36 @@ class _CycleReader:
 
     def _sweep_scan(self, cycle: Cycle, msg) -> None:
         """A lead scan of the sweep, at the tilt last reported (left out without one, or out of order)."""
-        tilt_stamp, angle = self.tilt[self.lead]
-        scan = scan_from_msg(msg, angle)
-        if cycle.sweep and scan.stamp <= cycle.sweep[-1].stamp:
-            log.warning(
-                "cycle %d: %s stamped %.6f s, not after the previous scan's %.6f s; left out",
-                cycle.index,
-                self.lead_scan,
-                scan.stamp,
-                cycle.sweep[-1].stamp,
-            )
-            cycle.skip("out of order")
-            return
-        if abs(tilt_stamp - scan.stamp) > TILT_MATCH:
-            # Without its own servo angle a sweep scan would be placed at the wrong tilt.
-            log.warning("cycle %d: lead scan at %.3f has no tilt reading; left out", cycle.index, scan.stamp)
-            cycle.skip("no tilt reading")
+        scan = self._swept(cycle, self.lead, msg, cycle.sweep)
+        if scan is None:
             return
         if not cycle.sweep:
             cycle.stamp, cycle.stamp_ns = scan.stamp, scan.stamp_ns or 0
         cycle.sweep.append(scan)
+
+    def _swept(self, cycle: Cycle, robot: str, msg, sweep: list) -> Optional[LaserScan]:
+        """A sweep scan of ``robot`` at the tilt it last reported, or None (logged; a lead scan
+        counted by reason) where it is not after the ``sweep``'s last or has no tilt reading of
+        its own: without its own servo angle it would be placed at the wrong tilt."""
+        tilt_stamp, angle = self.tilt[robot]
+        scan = scan_from_msg(msg, angle)
+        if sweep and scan.stamp <= sweep[-1].stamp:
+            log.warning(
+                "cycle %d: %s stamped %.6f s, not after the previous scan's %.6f s; left out",
+                cycle.index,
+                topics.scan(robot),
+                scan.stamp,
+                sweep[-1].stamp,
+            )
+            reason = "out of order"
+        elif abs(tilt_stamp - scan.stamp) > TILT_MATCH:
+            log.warning("cycle %d: %s scan at %.3f has no tilt reading; left out", cycle.index, robot, scan.stamp)
+            reason = "no tilt reading"
+        else:
+            return scan
+        if robot == self.lead:
+            cycle.skip(reason)
+        return None
 
 
 def prefetched(items: Iterator, depth: int = 2) -> Iterator:

@@ -135,9 +135,7 @@ def _add_behind(
     key, ahead = robot_key(k, t), robot_key(m.ahead_position, t)
     values.insert(key, gtsam.Pose3(c.poses.behind3[name]))
     if t == 0:
-        values.insert(B(k), gtsam.Rot3())
-        bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.imu.bias_sigma_deg)] * 2 + [1e-3]))
-        graph.add(gtsam.PriorFactorRot3(B(k), gtsam.Rot3(), bias_prior))
+        _add_bias(graph, values, B(k), cfg)
     if m.roll_pitch is not None and name in cycles[0].measured.behind:  # its bias is in the graph
         graph.add(_attitude(key, B(k), m.roll_pitch, attitude_sigma(cfg, m.imu_samples)))
     if m.T_2 is not None:
@@ -154,12 +152,7 @@ def _add_behind(
         T = gtsam.Pose3(se3.lift(m.T_1, 0.0, None))
         graph.add(gtsam.BetweenFactorPose3(before, ahead, T, _panel_noise(cfg, m.T_1)))
     graph.add(_ground_contact(before, key, cfg.ground_sigma_m))
-    if cfg.gyro.enabled and m.gyro_turn is not None:
-        measured = gtsam.Pose3(gtsam.Rot3(m.gyro_turn.rotation), np.zeros(3))
-        graph.add(gtsam.BetweenFactorPose3(before, key, measured, _gyro_noise(cfg, m.gyro_turn)))
-    if cfg.odometry.enabled and m.dead_reckoned is not None:
-        step = gtsam.Pose3(se3.lift(m.dead_reckoned, 0.0, None))
-        graph.add(gtsam.BetweenFactorPose3(before, key, step, _odometry_noise(cfg, m.dead_reckoned)))
+    _add_gyro_and_wheels(graph, before, key, m.gyro_turn, m.dead_reckoned, cfg)
 
 
 def _panel_noise(cfg: GraphConfig, T_follower_lead: np.ndarray):
@@ -176,10 +169,16 @@ def _add_gauge(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, c, cfg: 
     to estimate like every other pose's. And the IMUs' bias rotations."""
     gauge = gtsam.noiseModel.Diagonal.Sigmas(np.array([10.0, 10.0, 1e-6, 1e-6, 1e-6, 1e-6]))
     graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(c.poses.T3_world_lead), gauge))
+    for key in BIAS.values():
+        _add_bias(graph, values, key, cfg)
+
+
+def _add_bias(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, key, cfg: GraphConfig) -> None:
+    """A robot's IMU bias rotation, with its prior: the bias about the vertical is unobservable,
+    held at zero."""
     bias_prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([math.radians(cfg.imu.bias_sigma_deg)] * 2 + [1e-3]))
-    for key in BIAS.values():  # the bias about the vertical is unobservable: held at zero
-        values.insert(key, gtsam.Rot3())
-        graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
+    values.insert(key, gtsam.Rot3())
+    graph.add(gtsam.PriorFactorRot3(key, gtsam.Rot3(), bias_prior))
 
 
 def _add_within_cycle(graph: gtsam.NonlinearFactorGraph, c, t: int, cfg: GraphConfig) -> None:
@@ -235,14 +234,19 @@ def gyro_sigmas(cfg: GraphConfig, turn: GyroTurn) -> np.ndarray:
 def _add_motion_sensors(graph: gtsam.NonlinearFactorGraph, m, t: int, cfg: GraphConfig) -> None:
     """Each robot's gyro over its move; the wheels too where asked for."""
     for robot, key in (("lead", L), ("follower", F)):
-        turn = m.gyro_turns.get(robot)
-        if cfg.gyro.enabled and turn is not None:
-            measured = gtsam.Pose3(gtsam.Rot3(turn.rotation), np.zeros(3))
-            graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), measured, _gyro_noise(cfg, turn)))
-        step = m.dead_reckoned.get(robot)
-        if cfg.odometry.enabled and step is not None:
-            T = gtsam.Pose3(se3.lift(step, 0.0, None))
-            graph.add(gtsam.BetweenFactorPose3(key(t - 1), key(t), T, _odometry_noise(cfg, step)))
+        _add_gyro_and_wheels(graph, key(t - 1), key(t), m.gyro_turns.get(robot), m.dead_reckoned.get(robot), cfg)
+
+
+def _add_gyro_and_wheels(
+    graph: gtsam.NonlinearFactorGraph, before, key, turn: Optional[GyroTurn], step: Optional[np.ndarray], cfg
+) -> None:
+    """One robot's gyro turn over its move and, where enabled, its dead-reckoned step."""
+    if cfg.gyro.enabled and turn is not None:
+        measured = gtsam.Pose3(gtsam.Rot3(turn.rotation), np.zeros(3))
+        graph.add(gtsam.BetweenFactorPose3(before, key, measured, _gyro_noise(cfg, turn)))
+    if cfg.odometry.enabled and step is not None:
+        T = gtsam.Pose3(se3.lift(step, 0.0, None))
+        graph.add(gtsam.BetweenFactorPose3(before, key, T, _odometry_noise(cfg, step)))
 
 
 def _gyro_noise(cfg: GraphConfig, turn: GyroTurn):

@@ -122,9 +122,7 @@ class BehindSteps:
             return []
         T_lead = {self.robots[0]: np.eye(3), self.robots[1]: se2.inverse(state.T_F_L_prime)}  # T_lead_robot
         for name, m in measured.items():
-            was = state.behind.get(name)
-            T_this_ahead = m.T_2 if m.T_2 is not None else (was.T_prime if was is not None else ASSUMED_GAP)
-            T_lead[name] = T_lead[m.ahead] @ se2.inverse(T_this_ahead)
+            T_lead[name] = T_lead[m.ahead] @ se2.inverse(_latest(m, state.behind.get(name)))
         return [se2.inverse(T_lead[name]) for name in measured]
 
     def place(self, cycle: Cycle, state: MapperState, measured: dict[str, FollowerMeasured]) -> dict[str, np.ndarray]:
@@ -135,13 +133,12 @@ class BehindSteps:
         for name, m in measured.items():
             T = self._placed(cycle, state, name, m, known[m.ahead], log_fallback=True)
             was = state.behind.get(name)
+            T_prime = _latest(m, was)
             if was is None:
-                was = state.behind[name] = FollowerState(T, ASSUMED_GAP if m.T_2 is None else m.T_2)
+                was = state.behind[name] = FollowerState(T, T_prime)
                 if m.T_2 is not None:
                     was.heading.accept(m.T_2, cycle.imu_yaw.get(m.ahead), cycle.imu_yaw.get(name))
-            was.T_world = T
-            if m.T_2 is not None:
-                was.T_prime = m.T_2
+            was.T_world, was.T_prime = T, T_prime
             poses[name] = known[name] = T.copy()
         return poses
 
@@ -168,6 +165,14 @@ class BehindSteps:
         if log_fallback:
             log.warning("cycle %d: no panel measurement in %s's step 2; it moved by dead reckoning", cycle.index, name)
         return se2.normalize(was.T_world @ _or_still(m.dead_reckoned))
+
+
+def _latest(m: FollowerMeasured, was: Optional[FollowerState]) -> np.ndarray:
+    """The follower's latest step-2 measurement of the robot ahead: this cycle's, else the one
+    before, else the assumed gap."""
+    if m.T_2 is not None:
+        return m.T_2
+    return was.T_prime if was is not None else ASSUMED_GAP
 
 
 def _or_still(step: Optional[np.ndarray]) -> np.ndarray:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import logging
 import time
-
-import numpy as np
 from pathlib import Path
 from typing import Callable, Optional
+
+import numpy as np
 
 from .. import config as cfgmod
 from ..config import MappingConfig
